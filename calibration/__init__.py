@@ -1,0 +1,1 @@
+"""Camera intrinsics, camera→base hand–eye, base→task frame, flange→tool tip pivot: files, fitting, validity."""

@@ -1,0 +1,331 @@
+"""The cell configuration: one validated YAML file describes a cell, real or mock.
+
+A built-in ``sim`` cell (``runtime/cells/sim.yaml``) is used when no file is given. Every field is validated
+when the file is loaded; an invalid file raises :class:`~runtime.errors.ConfigError` naming the dotted field,
+the value and what is allowed. Unknown fields are refused (a typo must not silently fall back to a default).
+
+Units are SI (m, rad, s) unless a field name says otherwise (``*_deg``, ``*_hz``, ``*_mm``).
+"""
+
+from __future__ import annotations
+
+import math
+from enum import Enum
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from runtime.errors import ConfigError
+
+__all__ = [
+    "CellKind",
+    "RobotConfig",
+    "ToolConfig",
+    "DepthFilterConfig",
+    "CameraConfig",
+    "CalibrationConfig",
+    "ModelStackConfig",
+    "TlsConfig",
+    "ZenohConfig",
+    "ControlConfig",
+    "SafetyLimitsConfig",
+    "CutConfig",
+    "LogConfig",
+    "SimSceneConfig",
+    "CellConfig",
+    "SIM_CELL_PATH",
+    "load_cell_config",
+    "cell_config_from_dict",
+]
+
+SIM_CELL_PATH = Path(__file__).with_name("cells") / "sim.yaml"
+
+Vec3 = Annotated[tuple[float, float, float], Field(description="3-vector [m] or [rad]")]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+
+
+def _finite(v: Any, name: str) -> None:
+    for x in v if isinstance(v, (tuple, list)) else (v,):
+        if isinstance(x, float) and not math.isfinite(x):
+            raise ValueError(f"{name} must be finite, got {v}")
+
+
+class CellKind(str, Enum):
+    SIM = "sim"
+    REAL = "real"
+
+
+class ToolConfig(_Strict):
+    """Nominal cautery tool: tip offset in ``link_ee`` (the calibrated value lives in the calibration file)."""
+
+    tcp_xyz: Vec3 = (0.0, 0.0, 0.15)
+    tcp_rpy: Vec3 = (0.0, 0.0, 0.0)
+
+    @field_validator("tcp_xyz")
+    @classmethod
+    def _tcp_len(cls, v: tuple[float, float, float]) -> tuple[float, float, float]:
+        _finite(v, "tcp_xyz")
+        n = math.sqrt(sum(c * c for c in v))
+        if not 0.0 <= n <= 0.5:
+            raise ValueError(f"tool tip offset length must be within [0, 0.5] m, got {n:.4f} m")
+        return v
+
+
+class RobotConfig(_Strict):
+    model: Literal["med7", "med14"] = "med7"
+    namespace: str = Field("lbr", pattern=r"^[A-Za-z_][A-Za-z0-9_/]*$")
+    home_joints: tuple[float, float, float, float, float, float, float] = (
+        0.0, 0.7034, 0.0, -1.7907, 0.0, 0.6475, 0.0,
+    )
+    tool: ToolConfig = ToolConfig()
+
+    @field_validator("home_joints")
+    @classmethod
+    def _home(cls, v: tuple[float, ...]) -> tuple[float, ...]:
+        _finite(v, "home_joints")
+        return v
+
+
+class DepthFilterConfig(_Strict):
+    """D405 post-processing (applied in librealsense's documented order)."""
+
+    decimation: int = Field(1, ge=1, le=8)
+    disparity: bool = False
+    spatial: bool = True
+    spatial_alpha: float = Field(0.5, ge=0.25, le=1.0)
+    spatial_delta: int = Field(20, ge=1, le=50)
+    temporal: bool = False
+    hole_filling: bool = False
+    min_depth: float = Field(0.07, ge=0.0, le=1.0, description="[m]")
+    max_depth: float = Field(0.5, gt=0.0, le=2.0, description="[m]")
+
+    @model_validator(mode="after")
+    def _range(self) -> DepthFilterConfig:
+        if self.min_depth >= self.max_depth:
+            raise ValueError(f"min_depth {self.min_depth} m must be < max_depth {self.max_depth} m")
+        return self
+
+
+class CameraConfig(_Strict):
+    serial: str = Field("", description="device serial; empty on a real cell picks the only D405 attached")
+    width: Literal[424, 480, 640, 848, 1280] = 848
+    height: Literal[240, 270, 360, 480, 720] = 480
+    fps: Literal[5, 15, 30, 60, 90] = 30
+    recording: Path | None = Field(None, description="play a recorded .db3 instead of a live device")
+    filters: DepthFilterConfig = DepthFilterConfig()
+
+    @field_validator("recording")
+    @classmethod
+    def _db3(cls, v: Path | None) -> Path | None:
+        if v is not None and v.suffix != ".db3":
+            raise ValueError(f"recording must be a rosbag2 .db3 file, got {str(v)!r}")
+        return v
+
+
+class CalibrationConfig(_Strict):
+    file: Path | None = Field(None, description="calibration file; sim cells generate one when None")
+    max_age_days: float = Field(30.0, gt=0.0, le=3650.0)
+
+
+class ModelStackConfig(_Strict):
+    stack: Path | None = Field(None, description="ONNX stack folder; None = the shipped default stack")
+    rollouts: int | None = Field(None, ge=1, le=10_000, description="None = the manifest's value")
+    horizon: int | None = Field(None, ge=1, le=1000, description="None = the manifest's value")
+
+
+class TlsConfig(_Strict):
+    enabled: bool = False
+    root_ca: Path | None = None
+    cert: Path | None = None
+    key: Path | None = None
+
+    @model_validator(mode="after")
+    def _files(self) -> TlsConfig:
+        if self.enabled:
+            missing = [n for n in ("root_ca", "cert", "key") if getattr(self, n) is None]
+            if missing:
+                raise ValueError(f"TLS enabled but {missing} not given (mutual TLS needs all three)")
+        return self
+
+
+_ENDPOINT = r"^(tcp|udp|tls|quic|unixsock-stream)/.+$"
+
+
+class ZenohConfig(_Strict):
+    """Explicit zenoh session settings: no multicast scouting, fixed endpoints."""
+
+    mode: Literal["peer", "client"] = "peer"
+    connect: tuple[Annotated[str, Field(pattern=_ENDPOINT)], ...] = ("tcp/127.0.0.1:7447",)
+    listen: tuple[Annotated[str, Field(pattern=_ENDPOINT)], ...] = ()
+    multicast_scouting: bool = False
+    tls: TlsConfig = TlsConfig()
+
+
+class ControlConfig(_Strict):
+    rate_hz: float = Field(200.0, ge=10.0, le=1000.0, description="setpoint rate; lbr_fri_ros2_stack default")
+    max_deadline_misses: int = Field(10, ge=0, le=1000, description="consecutive misses before a fault")
+    tool_speed: float = Field(0.05, gt=0.0, le=0.25, description="Cartesian tip speed limit [m/s]")
+    tool_speed_near_tissue: float = Field(0.01, gt=0.0, le=0.05, description="[m/s] within near_tissue_height")
+    near_tissue_height: float = Field(0.03, ge=0.0, le=0.2, description="[m] above the target")
+    tool_acceleration: float = Field(0.25, gt=0.0, le=2.0, description="[m/s^2]")
+    tool_jerk: float = Field(2.0, gt=0.0, le=50.0, description="[m/s^3]")
+    retract_height: float = Field(0.08, ge=0.02, le=0.3, description="[m] above the cut point, task frame z")
+
+
+class SafetyLimitsConfig(_Strict):
+    joint_margin_deg: float = Field(5.0, ge=1.0, le=30.0)
+    joint_velocity_scale: float = Field(0.5, gt=0.0, le=1.0, description="fraction of the data-sheet limit")
+    joint_acceleration: float = Field(5.0, gt=0.0, le=50.0, description="[rad/s^2]")
+    max_step: float = Field(0.005, gt=0.0, le=0.05, description="per-setpoint joint step [rad]")
+    max_tool_speed: float = Field(0.1, gt=0.0, le=0.5, description="[m/s]")
+    workspace_min: Vec3 = (-0.15, -0.6, 0.0)
+    workspace_max: Vec3 = (0.15, -0.2, 0.25)
+    min_manipulability: float = Field(0.02, ge=0.0, le=1.0)
+    state_timeout: float = Field(0.05, gt=0.0, le=1.0, description="arm state watchdog [s]")
+    max_tracking_error: float = Field(0.02, gt=0.0, le=0.5, description="commanded vs measured [rad]")
+    cautery_max_distance: float = Field(0.01, gt=0.0, le=0.05, description="tip to target while energised [m]")
+
+    @model_validator(mode="after")
+    def _box(self) -> SafetyLimitsConfig:
+        for i, axis in enumerate("xyz"):
+            if self.workspace_min[i] >= self.workspace_max[i]:
+                raise ValueError(
+                    f"workspace_min.{axis} {self.workspace_min[i]} must be < workspace_max.{axis} "
+                    f"{self.workspace_max[i]} (task frame, m)"
+                )
+        return self
+
+
+class CutConfig(_Strict):
+    """The heuristic cutting motion: left/right oscillation about the estimated attachment point."""
+
+    amplitude: float = Field(0.004, gt=0.0, le=0.02, description="[m] half stroke")
+    frequency: float = Field(1.0, gt=0.0, le=5.0, description="[Hz]")
+    duration: float = Field(3.0, gt=0.0, le=30.0, description="[s]")
+    depth: float = Field(0.0, ge=0.0, le=0.005, description="[m] below the planned end point")
+
+
+class LogConfig(_Strict):
+    dir: Path = Path("logs")
+    min_free_mb: float = Field(500.0, ge=0.0)
+
+
+class SimSceneConfig(_Strict):
+    """Parameters of the mock cell's tissue scene and virtual camera."""
+
+    seed: int = Field(0, ge=0, le=2**31 - 1)
+    tissue_size: tuple[float, float] = (0.20, 0.20)
+    stiffness: float = Field(1.0, gt=0.0, le=100.0, description="relative spring stiffness [-]")
+    attachment: tuple[float, float] | None = Field(None, description="override (x, y) in task frame [m]")
+    lift_height: float = Field(0.06, ge=0.0, le=0.2, description="[m]")
+    camera_noise: float = Field(0.0005, ge=0.0, le=0.02, description="depth noise std at 0.3 m [m]")
+
+    @field_validator("tissue_size")
+    @classmethod
+    def _size(cls, v: tuple[float, float]) -> tuple[float, float]:
+        if not all(0.05 <= s <= 0.5 for s in v):
+            raise ValueError(f"tissue_size entries must be within [0.05, 0.5] m, got {v}")
+        return v
+
+
+class CellConfig(_Strict):
+    name: str = Field(pattern=r"^[A-Za-z0-9_.-]+$")
+    kind: CellKind
+    robot: RobotConfig = RobotConfig()
+    camera: CameraConfig = CameraConfig()
+    calibration: CalibrationConfig = CalibrationConfig()
+    models: ModelStackConfig = ModelStackConfig()
+    zenoh: ZenohConfig = ZenohConfig()
+    control: ControlConfig = ControlConfig()
+    safety: SafetyLimitsConfig = SafetyLimitsConfig()
+    cut: CutConfig = CutConfig()
+    log: LogConfig = LogConfig()
+    sim: SimSceneConfig | None = None
+
+    @model_validator(mode="after")
+    def _kind(self) -> CellConfig:
+        if self.kind == CellKind.SIM and self.sim is None:
+            raise ValueError("a sim cell needs a 'sim' section")
+        if self.kind == CellKind.REAL:
+            if self.sim is not None:
+                raise ValueError("a real cell must not have a 'sim' section")
+            if self.calibration.file is None:
+                raise ValueError("a real cell needs calibration.file")
+            if self.zenoh.multicast_scouting:
+                raise ValueError("a real cell must not use multicast scouting (zenoh.multicast_scouting)")
+        return self
+
+    def with_overrides(self, **sections: dict[str, Any]) -> CellConfig:
+        """A validated copy with sections updated, e.g. ``with_overrides(sim={"seed": 3})``."""
+        data = self.model_dump(mode="python")
+        for key, patch in sections.items():
+            if key not in data:
+                raise ConfigError(f"unknown config section {key!r}; valid: {sorted(data)}")
+            if isinstance(data[key], dict):
+                data[key] = {**data[key], **patch}
+            else:
+                data[key] = patch
+        return cell_config_from_dict(data, source=f"{self.name} with overrides")
+
+
+def _format_errors(e: ValidationError, source: str) -> str:
+    lines = [f"invalid cell config {source}:"]
+    for err in e.errors():
+        loc = ".".join(str(p) for p in err["loc"]) or "<root>"
+        value = err.get("input")
+        shown = repr(value)
+        if len(shown) > 80:
+            shown = shown[:77] + "..."
+        lines.append(f"  {loc} = {shown}: {err['msg']}")
+    return "\n".join(lines)
+
+
+def cell_config_from_dict(data: dict[str, Any], source: str = "<dict>") -> CellConfig:
+    """Validate a mapping into a :class:`CellConfig`; ``ConfigError`` naming field, value and rule."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"cell config {source}: expected a mapping at the top level, got {type(data).__name__}")
+    try:
+        return CellConfig.model_validate(data)
+    except ValidationError as e:
+        raise ConfigError(_format_errors(e, source)) from e
+
+
+def load_cell_config(cell: str | Path | None = None) -> CellConfig:
+    """Load a cell: ``None`` or ``"sim"`` → the built-in sim cell; otherwise a YAML file path.
+
+    Relative paths inside the file (calibration, stack, log dir, recording) are resolved against the file's
+    folder, except in the built-in sim cell, where the log dir is relative to the working directory.
+    """
+    if cell is None or str(cell) == "sim":
+        path, builtin = SIM_CELL_PATH, True
+    else:
+        path, builtin = Path(cell), False
+    if not path.is_file():
+        raise ConfigError(f"cell config file {str(path)!r} does not exist (use 'sim' or a YAML file path)")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as e:
+        raise ConfigError(f"cell config {str(path)!r} is not valid YAML: {e}") from e
+    cfg = cell_config_from_dict(data, source=repr(str(path)))
+    if builtin:
+        return cfg
+    base = path.resolve().parent
+
+    def rel(p: Path | None) -> Path | None:
+        return None if p is None or p.is_absolute() else base / p
+
+    patch: dict[str, dict[str, Any]] = {}
+    if (p := rel(cfg.calibration.file)) is not None:
+        patch["calibration"] = {"file": p}
+    if (p := rel(cfg.models.stack)) is not None:
+        patch["models"] = {"stack": p}
+    if (p := rel(cfg.camera.recording)) is not None:
+        patch["camera"] = {"recording": p}
+    if (p := rel(cfg.log.dir)) is not None:
+        patch["log"] = {"dir": p}
+    return cfg.with_overrides(**patch) if patch else cfg

@@ -1,0 +1,27 @@
+"""The ``cautery`` command line: one sub-command group per concern, each in its own module."""
+
+from __future__ import annotations
+
+import typer
+
+from runtime.cli import sim as sim_cli
+
+__all__ = ["app", "main"]
+
+app = typer.Typer(
+    name="cautery",
+    help="Deployment runtime for the learned electrocautery method on a KUKA LBR Med cell (or the mock cell).",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+app.add_typer(sim_cli.app, name="sim")
+
+
+def main() -> None:
+    """Console-script entry point."""
+    app()
+
+
+if __name__ == "__main__":
+    main()
