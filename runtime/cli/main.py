@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import typer
 
+from runtime.cli import calibrate as calibrate_cli
+from runtime.cli import models as models_cli
 from runtime.cli import sim as sim_cli
 
 __all__ = ["app", "main"]
@@ -16,6 +18,8 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 app.add_typer(sim_cli.app, name="sim")
+app.add_typer(models_cli.app, name="models")
+app.add_typer(calibrate_cli.app, name="calibrate")
 
 
 def main() -> None:

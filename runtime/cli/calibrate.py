@@ -1,0 +1,7 @@
+"""``cautery calibrate …``: intrinsics, hand–eye, pivot, task frame, check."""
+
+from __future__ import annotations
+
+import typer
+
+app = typer.Typer(help="Calibration routines of a cell.", no_args_is_help=True)
