@@ -1,0 +1,180 @@
+"""Stack verification and loading on real exported stacks (random weights): passes when intact, fails
+naming the file on one changed byte, a renamed output, a wrong shape; the CLI; the runtime path never
+imports torch."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import onnx
+import pytest
+from typer.testing import CliRunner
+
+from models.defaults import paper_stack_spec
+from models.errors import ManifestError, ModelInputError, StackNotFoundError, StackVerificationError
+from models.export import StackNetworks, export_graph, export_stack
+from models.manifest import MANIFEST_NAME, StackRole, load_manifest
+from models.stack import load_stack
+from models.verify import sha256_hex, verify_stack
+from runtime.cli.main import app
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="module")
+def fresh_stack(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("stacks") / "fresh"
+    export_stack(StackNetworks.random(7), paper_stack_spec(data="random weights", tool="tests", seed=7), out)
+    return out
+
+
+@pytest.fixture()
+def stack(fresh_stack: Path, tmp_path: Path) -> Path:
+    """A private copy of the fresh stack that a test may damage."""
+    return Path(shutil.copytree(fresh_stack, tmp_path / "stack"))
+
+
+def _rehash(stack: Path, role: StackRole) -> None:
+    """Set the manifest's sha256 of ``role`` to the file's current bytes (so only the graph check fires)."""
+    m = json.loads((stack / MANIFEST_NAME).read_text())
+    m["files"][role.value]["sha256"] = sha256_hex((stack / f"{role.value}.onnx").read_bytes())
+    (stack / MANIFEST_NAME).write_text(json.dumps(m))
+
+
+def test_fresh_stack_verifies_and_loads(fresh_stack: Path) -> None:
+    report = verify_stack(fresh_stack)
+    assert report.ok, report.issues
+    assert [f.role for f in report.files] == list(StackRole)
+    m = load_manifest(fresh_stack)
+    assert all(f.sha256 == m.files.get(f.role).sha256 for f in report.files)
+    assert m.provenance.seed == 7 and m.provenance.code_version
+    assert all(m.provenance.metrics[f"parity_max_abs.{r.value}"] <= 1e-5 for r in StackRole)
+    s = load_stack(fresh_stack)
+    pts = np.random.default_rng(0).random((256, 3)).astype(np.float32) * 0.1
+    z = s.encode(pts[None])
+    assert z.shape == (1, 256) and z.dtype == np.float32
+    assert s.decode(z).shape == (1, 256, 3)
+    assert s.reward(z[0], np.zeros((31, 3))).shape == (31,)
+    out = s.policy(z, np.zeros((200, 3)))
+    assert out.mean.shape == (200, 3) and out.log_std.shape == (3,)
+    assert s.reconstruction_error(pts) >= 0.0
+    assert s.hashes == m.hashes()
+
+
+def test_one_changed_byte_fails_naming_the_file(stack: Path) -> None:
+    path = stack / "reward.onnx"
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0x01
+    path.write_bytes(bytes(data))
+    report = verify_stack(stack)
+    assert not report.ok
+    [issue] = report.issues
+    assert (issue.file, issue.field) == ("reward.onnx", "sha256")
+    with pytest.raises(StackVerificationError) as info:
+        load_stack(stack)
+    assert info.value.file == "reward.onnx" and info.value.field == "sha256"
+    assert "reward.onnx: sha256: expected" in str(info.value)
+
+
+def test_renamed_output_fails_naming_the_file_and_field(stack: Path) -> None:
+    path = stack / "encoder.onnx"
+    model = onnx.load_from_string(path.read_bytes())
+    for node in model.graph.node:
+        node.output[:] = ["embedding" if o == "latent" else o for o in node.output]
+    model.graph.output[0].name = "embedding"
+    path.write_bytes(model.SerializeToString())
+    _rehash(stack, StackRole.ENCODER)
+    report = verify_stack(stack)
+    fields = [(i.file, i.field, i.expected, i.found) for i in report.issues]
+    assert fields == [("encoder.onnx", "outputs[0].name", "'latent'", "'embedding'")]
+    with pytest.raises(StackVerificationError, match=r"encoder\.onnx: outputs\[0\]\.name"):
+        load_stack(stack)
+
+
+def test_wrong_shape_fails_naming_the_file(stack: Path) -> None:
+    # a decoder exported for 128 points in place of 256 (hash updated: only the graph I/O check can catch it)
+    spec = paper_stack_spec(data="x", tool="tests").model_copy(update={"points": 128})
+    (stack / "decoder.onnx").write_bytes(
+        export_graph(StackRole.DECODER, StackNetworks.random(1, points=128), spec)
+    )
+    _rehash(stack, StackRole.DECODER)
+    report = verify_stack(stack)
+    [issue] = report.issues
+    assert issue.file == "decoder.onnx" and issue.field == "outputs[0].shape (points)"
+    assert (issue.expected, issue.found) == ("['B', 256, 3]", "['B', 128, 3]")
+    with pytest.raises(StackVerificationError) as info:
+        load_stack(stack)
+    assert info.value.file == "decoder.onnx"
+
+
+def test_missing_file_and_bad_manifest_are_reported(stack: Path) -> None:
+    (stack / "policy.onnx").unlink()
+    [issue] = verify_stack(stack).issues
+    assert (issue.file, issue.field, issue.found) == ("policy.onnx", "file", "no such file")
+    m = json.loads((stack / MANIFEST_NAME).read_text())
+    m["ood"]["threshold"] = -1.0
+    (stack / MANIFEST_NAME).write_text(json.dumps(m))
+    [issue] = verify_stack(stack).issues
+    assert issue.file == MANIFEST_NAME and "ood.threshold" in issue.field
+    with pytest.raises(ManifestError, match="ood.threshold"):
+        load_stack(stack)
+    with pytest.raises(StackNotFoundError):
+        load_stack(stack / "nope")
+
+
+def test_model_inputs_are_checked(fresh_stack: Path) -> None:
+    s = load_stack(fresh_stack)
+    with pytest.raises(ModelInputError, match="points"):
+        s.encode(np.zeros((1, 100, 3)))
+    with pytest.raises(ModelInputError, match="NaN"):
+        s.reward(np.full(256, np.nan), np.zeros((3, 3)))
+    with pytest.raises(ModelInputError, match="eef"):
+        s.policy(np.zeros(256), np.zeros((3, 4)))
+    with pytest.raises(ModelInputError, match="latent"):
+        s.policy(np.zeros((2, 256)), np.zeros((3, 3)))
+
+
+def test_cli_verify_passes_and_fails_naming_the_file(stack: Path) -> None:
+    runner = CliRunner()
+    ok = runner.invoke(app, ["models", "verify", str(stack)])
+    assert ok.exit_code == 0, ok.output
+    assert "verified: OK" in ok.output
+    path = stack / "policy.onnx"
+    data = bytearray(path.read_bytes())
+    data[-10] ^= 0xFF
+    path.write_bytes(bytes(data))
+    bad = runner.invoke(app, ["models", "verify", str(stack), "--json"])
+    assert bad.exit_code == 1
+    assert "policy.onnx: sha256" in bad.output
+    missing = runner.invoke(app, ["models", "verify", str(stack / "absent")])
+    assert missing.exit_code == 1 and "no model stack folder" in missing.output
+
+
+def test_cli_verify_default_stack_missing_is_a_clear_error() -> None:
+    from models.stack import DEFAULT_STACK_DIR
+
+    result = CliRunner().invoke(app, ["models", "verify"])
+    if DEFAULT_STACK_DIR.is_dir():  # once the default stack ships, it must verify
+        assert result.exit_code == 0, result.output
+    else:
+        assert result.exit_code == 1 and "default stack does not exist yet" in result.output
+
+
+def test_runtime_path_never_imports_torch(fresh_stack: Path) -> None:
+    code = (
+        "import sys\n"
+        "import models, models.manifest, models.stack, models.verify, models.ood, runtime.cli.models\n"
+        f"r = models.verify_stack({str(fresh_stack)!r})\n"
+        f"s = models.load_stack({str(fresh_stack)!r})\n"
+        "assert r.ok\n"
+        "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('torch', 'onnx'))\n"
+        "print('IMPORTED', bad)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert "IMPORTED []" in out.stdout
