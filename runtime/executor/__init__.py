@@ -1,0 +1,45 @@
+"""The executor: task→base mapping, jerk-limited Cartesian reference (Ruckig), resolved-rate control
+(Pinocchio) to joint position setpoints, and the heuristic cut and retract.
+
+Per control cycle the streaming loop calls :meth:`CartesianReference.step` (or samples
+:meth:`CutMotion.cut_path`) and then :meth:`ResolvedRateController.step`.
+"""
+
+from runtime.executor.cartesian_reference import (
+    DEFAULT_BLEND_RADIUS,
+    DEFAULT_MIN_SPACING,
+    CartesianReference,
+    CartesianSetpoint,
+    ReferenceLimits,
+    ReferenceTarget,
+    TargetKind,
+)
+from runtime.executor.cut_motion import CutMotion, retract_waypoint
+from runtime.executor.errors import ExecutorError
+from runtime.executor.frames import check_transform, transform_points, transform_vectors
+from runtime.executor.resolved_rate import (
+    RateCommand,
+    RateGains,
+    ResolvedRateController,
+    joint_speed_bound,
+)
+
+__all__ = [
+    "DEFAULT_BLEND_RADIUS",
+    "DEFAULT_MIN_SPACING",
+    "CartesianReference",
+    "CartesianSetpoint",
+    "ReferenceLimits",
+    "ReferenceTarget",
+    "TargetKind",
+    "CutMotion",
+    "retract_waypoint",
+    "ExecutorError",
+    "check_transform",
+    "transform_points",
+    "transform_vectors",
+    "RateCommand",
+    "RateGains",
+    "ResolvedRateController",
+    "joint_speed_bound",
+]

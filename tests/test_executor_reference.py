@@ -1,0 +1,275 @@
+"""Cartesian reference (Ruckig, online, 3 DoF): waypoints reached, norm limits held, slow group, checks."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from runtime.cell_config import load_cell_config
+from runtime.executor import (
+    CartesianReference,
+    ExecutorError,
+    ReferenceLimits,
+    TargetKind,
+    transform_points,
+)
+
+CONTROL = load_cell_config("sim").control
+LIMITS = ReferenceLimits.from_control(CONTROL)
+START_BASE = np.array([0.5, 0.0, 0.05])  # sim home tip
+BOX_LO = np.array([-0.1, -0.45, 0.03])
+BOX_HI = np.array([0.1, -0.35, 0.1])
+
+
+def _t_base_task() -> np.ndarray:
+    """Nominal sim calibration: Rz(+90°), translation (0.2, 0, 0)."""
+    T = np.eye(4)
+    T[:3, :3] = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
+    T[0, 3] = 0.2
+    return T
+
+
+T_BT = _t_base_task()
+
+
+def _run(ref: CartesianReference, max_time: float = 60.0) -> dict[str, np.ndarray]:
+    """Step until finished; return sampled p, v, a (N, 3), the speed limit in force and the target kind."""
+    n_max = int(max_time / ref.dt)
+    P, V, A, lim, kinds = [], [], [], [], []
+    for _ in range(n_max):
+        tgt = ref.target
+        sp = ref.step()
+        P.append(sp.p)
+        V.append(sp.v)
+        A.append(sp.a)
+        lim.append(tgt.speed)
+        kinds.append(tgt.kind)
+        if sp.finished:
+            break
+    else:
+        raise AssertionError(f"reference did not finish within {max_time} s")
+    return {
+        "p": np.array(P),
+        "v": np.array(V),
+        "a": np.array(A),
+        "limit": np.array(lim),
+        "kind": np.array(kinds, dtype=object),
+    }
+
+
+def _check_norm_limits(ref: CartesianReference, out: dict[str, np.ndarray], lim: ReferenceLimits) -> None:
+    """Speed, acceleration, jerk norms within the tool limits: returned values and finite differences."""
+    dt = ref.dt
+    tol = 1 + 1e-6
+    P = np.vstack([ref.start, out["p"]])
+    V = np.vstack([np.zeros(3), out["v"]])
+    A = np.vstack([np.zeros(3), out["a"]])
+    assert np.all(np.isfinite(P)) and np.all(np.isfinite(V)) and np.all(np.isfinite(A))
+    speed_fd = np.linalg.norm(np.diff(P, axis=0), axis=1) / dt
+    acc_fd = np.linalg.norm(np.diff(V, axis=0), axis=1) / dt
+    jerk_fd = np.linalg.norm(np.diff(A, axis=0), axis=1) / dt
+    assert np.linalg.norm(V, axis=1).max() <= lim.tool_speed * tol
+    assert speed_fd.max() <= lim.tool_speed * tol
+    assert np.linalg.norm(A, axis=1).max() <= lim.tool_acceleration * tol
+    assert acc_fd.max() <= lim.tool_acceleration * tol
+    assert jerk_fd.max() <= lim.tool_jerk * tol
+    # The slow limit applies to every sample produced while heading for a slow target.
+    speeds = np.linalg.norm(out["v"], axis=1)
+    assert np.all(speeds <= out["limit"] * tol)
+    assert np.all(speed_fd <= out["limit"] * tol)
+
+
+def test_passes_each_waypoint_and_reaches_the_last_exactly() -> None:
+    wp = np.array([[0.0, -0.35, 0.09], [0.08, -0.38, 0.07], [-0.05, -0.44, 0.06], [0.02, -0.40, 0.035]])
+    ref = CartesianReference(START_BASE, wp, T_BT, LIMITS, dt=0.005)
+    out = _run(ref)
+    wb = transform_points(T_BT, wp)
+    for i, w in enumerate(wb[:-1]):
+        d = np.linalg.norm(out["p"] - w, axis=1).min()
+        assert d <= LIMITS.blend_radius + 1e-9, f"waypoint {i} missed by {d * 1e3:.3f} mm"
+    np.testing.assert_allclose(out["p"][-1], wb[-1], atol=1e-12)
+    np.testing.assert_allclose(out["v"][-1], 0.0, atol=1e-12)
+    np.testing.assert_allclose(out["a"][-1], 0.0, atol=1e-12)
+    np.testing.assert_allclose(ref.final_position, wb[-1], atol=1e-12)
+    assert ref.finished
+    # Intermediate waypoints are passed without stopping: the speed near them stays well above zero.
+    for w in wb[:2]:
+        k = int(np.argmin(np.linalg.norm(out["p"] - w, axis=1)))
+        assert np.linalg.norm(out["v"][k]) > 0.2 * LIMITS.tool_speed / math.sqrt(3)
+    _check_norm_limits(ref, out, LIMITS)
+    # After finishing the reference holds the final point.
+    again = ref.step()
+    assert again.finished and np.array_equal(again.p, out["p"][-1])
+
+
+def test_target_index_counts_up_through_the_waypoints() -> None:
+    wp = np.array([[0.05, -0.35, 0.09], [0.08, -0.40, 0.07], [0.0, -0.42, 0.04]])
+    ref = CartesianReference(START_BASE, wp, T_BT, LIMITS, dt=0.005)
+    idx = []
+    while True:
+        sp = ref.step()
+        idx.append(sp.target_index)
+        if sp.finished:
+            break
+    assert idx[0] == 0 and idx[-1] == 2
+    assert np.all(np.diff(idx) >= 0)
+    assert set(idx) == {0, 1, 2}
+
+
+def test_slow_group_comes_to_rest_at_its_boundary_then_moves_slowly() -> None:
+    final = np.array([0.02, -0.42, 0.035])
+    wp = np.array([[0.0, -0.38, 0.09], final + [0.01, 0.005, 0.02], final + [0.005, 0.0, 0.008], final])
+    lim = LIMITS
+    ref = CartesianReference(START_BASE, wp, T_BT, lim, dt=0.005)
+    stops = [t for t in ref.targets if t.kind is TargetKind.STOP]
+    assert len(stops) == 1
+    fb = transform_points(T_BT, final)
+    assert np.linalg.norm(stops[0].position - fb) == pytest.approx(lim.near_tissue_radius, abs=1e-9)
+    slow = [t for t in ref.targets if t.speed == lim.tool_speed_near_tissue]
+    assert len(slow) == 3  # the two waypoints inside the sphere and the final one
+    out = _run(ref)
+    # At rest exactly at the boundary point.
+    at_stop = np.linalg.norm(out["p"] - stops[0].position, axis=1) < 1e-12
+    assert at_stop.any()
+    assert np.all(np.linalg.norm(out["v"][at_stop], axis=1) < 1e-12)
+    # Everything after it obeys the near-tissue speed.
+    k = int(np.flatnonzero(at_stop)[0])
+    assert np.linalg.norm(out["v"][k:], axis=1).max() <= lim.tool_speed_near_tissue * (1 + 1e-6)
+    assert np.linalg.norm(out["v"][:k], axis=1).max() > 2 * lim.tool_speed_near_tissue
+    _check_norm_limits(ref, out, lim)
+
+
+def test_start_inside_the_near_tissue_sphere_is_slow_throughout() -> None:
+    start_task = np.array([0.0, -0.4, 0.05])
+    final = start_task + [0.01, 0.0, -0.01]
+    ref = CartesianReference(transform_points(T_BT, start_task), [final], T_BT, LIMITS, dt=0.005)
+    assert [t.kind for t in ref.targets] == [TargetKind.FINAL]
+    assert ref.targets[0].speed == LIMITS.tool_speed_near_tissue
+    out = _run(ref)
+    assert np.linalg.norm(out["v"], axis=1).max() <= LIMITS.tool_speed_near_tissue * (1 + 1e-6)
+
+
+def test_close_waypoints_are_dropped_and_the_last_is_kept() -> None:
+    wp = np.array(
+        [
+            [0.0, -0.3004, 0.05],  # 0.4 mm from the start: dropped
+            [0.05, -0.35, 0.08],
+            [0.0502, -0.3503, 0.0801],  # 0.37 mm from the previous: dropped
+            [0.08, -0.40, 0.06],
+            [0.0805, -0.4003, 0.0601],  # final, 0.6 mm from the previous: the previous is dropped
+        ]
+    )
+    lim = ReferenceLimits(0.05, 0.01, 0.25, 2.0, near_tissue_radius=0.0)
+    ref = CartesianReference(START_BASE, wp, T_BT, lim, dt=0.005)
+    assert [t.source_index for t in ref.targets] == [1, 4]
+    np.testing.assert_allclose(ref.targets[-1].position, transform_points(T_BT, wp[-1]))
+    out = _run(ref)
+    np.testing.assert_allclose(out["p"][-1], transform_points(T_BT, wp[-1]), atol=1e-12)
+
+
+def _random_waypoints(rng: np.random.Generator, n: int) -> np.ndarray:
+    return rng.uniform(BOX_LO, BOX_HI, size=(n, 3))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_random_waypoint_sets_hold_the_limits(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    wp = _random_waypoints(rng, int(rng.integers(2, 9)))
+    dt = [0.005, 0.001, 0.002, 0.01][seed]
+    ref = CartesianReference(START_BASE, wp, T_BT, LIMITS, dt=dt)
+    out = _run(ref)
+    _check_norm_limits(ref, out, LIMITS)
+    np.testing.assert_allclose(out["p"][-1], transform_points(T_BT, wp[-1]), atol=1e-12)
+    # Observed (not guaranteed by Ruckig): blending never leaves the bounding box of start and waypoints.
+    pts = np.vstack([ref.start, ref.waypoints_base])
+    assert np.all(out["p"] >= pts.min(axis=0) - 1e-9) and np.all(out["p"] <= pts.max(axis=0) + 1e-9)
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    n=st.integers(1, 7),
+    speed=st.floats(0.01, 0.25),
+    acc=st.floats(0.05, 2.0),
+    jerk=st.floats(0.5, 50.0),
+    radius=st.floats(0.0, 0.05),
+    blend=st.floats(0.0, 0.01),
+)
+def test_property_random_limits_and_waypoints(
+    seed: int, n: int, speed: float, acc: float, jerk: float, radius: float, blend: float
+) -> None:
+    rng = np.random.default_rng(seed)
+    lim = ReferenceLimits(speed, 0.3 * speed, acc, jerk, radius, blend_radius=blend)
+    wp = _random_waypoints(rng, n)
+    ref = CartesianReference(START_BASE, wp, T_BT, lim, dt=0.01)
+    out = _run(ref, max_time=120.0)
+    _check_norm_limits(ref, out, lim)
+    np.testing.assert_allclose(out["p"][-1], transform_points(T_BT, wp[-1]), atol=1e-12)
+
+
+def test_plan_duration_estimates_the_executed_duration() -> None:
+    rng = np.random.default_rng(7)
+    for _ in range(3):
+        wp = _random_waypoints(rng, 5)
+        ref = CartesianReference(START_BASE, wp, T_BT, LIMITS, dt=0.005)
+        est = ref.plan_duration()
+        actual = _run(ref)["p"].shape[0] * ref.dt
+        assert 0.6 * est <= actual <= 1.05 * est, (actual, est)
+
+
+def test_task_waypoints_are_mapped_into_base() -> None:
+    wp = np.array([[0.0, -0.40, 0.05]])
+    ref = CartesianReference(START_BASE, wp, T_BT, LIMITS, dt=0.005)
+    np.testing.assert_allclose(ref.final_position, [0.6, 0.0, 0.05], atol=1e-12)
+    ident = CartesianReference(START_BASE, [[0.6, 0.0, 0.05]], np.eye(4), LIMITS, dt=0.005)
+    np.testing.assert_allclose(ident.final_position, ref.final_position, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("waypoints", "fragment"),
+    [
+        ([[0.0, -0.4, 0.05], [0.0, math.nan, 0.05]], "waypoint 1"),
+        ([[0.0, -0.4, 0.05], [0.0, -0.4, 0.05], [math.inf, 0.0, 0.0]], "waypoint 2"),
+        ([[0.0, -0.4]], "shape (N, 3)"),
+        (np.zeros((0, 3)), "N >= 1"),
+        ([["a", "b", "c"]], "floats"),
+    ],
+)
+def test_invalid_waypoints_are_refused(waypoints: object, fragment: str) -> None:
+    with pytest.raises(ExecutorError, match=fragment.replace("(", r"\(").replace(")", r"\)")):
+        CartesianReference(START_BASE, waypoints, T_BT, LIMITS, dt=0.005)  # type: ignore[arg-type]
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    n=st.integers(1, 10),
+    bad=st.data(),
+    value=st.sampled_from([math.nan, math.inf, -math.inf]),
+)
+def test_property_first_non_finite_waypoint_is_named(n: int, bad: st.DataObject, value: float) -> None:
+    wp = np.tile([0.0, -0.4, 0.05], (n, 1))
+    rows = bad.draw(st.lists(st.integers(0, n - 1), min_size=1, max_size=n, unique=True))
+    col = bad.draw(st.integers(0, 2))
+    for r in rows:
+        wp[r, col] = value
+    with pytest.raises(ExecutorError, match=rf"waypoint {min(rows)} must be finite"):
+        CartesianReference(START_BASE, wp, T_BT, LIMITS, dt=0.005)
+
+
+def test_invalid_transform_start_period_and_limits_are_refused() -> None:
+    bad_T = T_BT.copy()
+    bad_T[0, 0] = 2.0
+    with pytest.raises(ExecutorError, match="orthonormal"):
+        CartesianReference(START_BASE, [[0, -0.4, 0.05]], bad_T, LIMITS, dt=0.005)
+    with pytest.raises(ExecutorError, match="start"):
+        CartesianReference([0.5, math.nan, 0.05], [[0, -0.4, 0.05]], T_BT, LIMITS, dt=0.005)
+    with pytest.raises(ExecutorError, match="dt"):
+        CartesianReference(START_BASE, [[0, -0.4, 0.05]], T_BT, LIMITS, dt=0.0)
+    with pytest.raises(ExecutorError, match="tool_speed_near_tissue"):
+        ReferenceLimits(0.05, 0.06, 0.25, 2.0, 0.03)
+    with pytest.raises(ExecutorError, match="tool_jerk"):
+        ReferenceLimits(0.05, 0.01, 0.25, math.nan, 0.03)
