@@ -144,7 +144,7 @@ def urdf(model: str, T_flange_tcp: npt.NDArray[np.float64] | None = None) -> str
     if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
         raise RobotDescriptionError("T_flange_tcp: rotation block is not a proper rotation matrix")
     link_mass = spec.mass / 8.0
-    lines = [f'<?xml version="1.0"?>', f'<robot name="lbr_{spec.name}">']
+    lines = ['<?xml version="1.0"?>', f'<robot name="lbr_{spec.name}">']
 
     def link(name: str, mass: float) -> None:
         lines.append(

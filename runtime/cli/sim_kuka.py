@@ -1,10 +1,101 @@
-"""``cautery sim kuka``: run the mock KUKA node (its own process) on zenoh."""
+"""``cautery sim kuka``: run the mock KUKA node (its own process) on zenoh, with the mock ESU beside it.
+
+The mock *listens* and the runtime *connects*: by default the mock listens on the cell's ``zenoh.listen``
+endpoints, or, when that list is empty, on the cell's ``zenoh.connect`` endpoints (the ones the runtime will
+dial). ``--listen`` overrides both. Once running it prints one line ``mock-kuka ready listen=<endpoints>
+namespace=<ns>`` on stdout (tests wait for it), and on exit a summary of the loop timing.
+"""
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import typer
 
+from hardware.errors import HardwareError
+from hardware.zenoh_session import ZenohEndpoints, ZenohMode
+from runtime.cell_config import ZenohConfig, load_cell_config
+from runtime.errors import ConfigError
 
-def kuka() -> None:
-    """Run the mock KUKA LBR Med node over zenoh (placeholder)."""
-    raise typer.Exit(code=2)
+__all__ = ["mock_endpoints", "kuka"]
+
+
+def mock_endpoints(zenoh_cfg: ZenohConfig, listen: list[str] | None = None) -> ZenohEndpoints:
+    """The mock's :class:`~hardware.zenoh_session.ZenohEndpoints` for a cell's ``zenoh`` section.
+
+    ``listen`` (the ``--listen`` override) wins; else the cell's listen endpoints; else its connect endpoints.
+    The mock is a peer with no connect endpoints of its own; TLS files are taken from the cell.
+    """
+    eps = tuple(listen) if listen else (zenoh_cfg.listen or zenoh_cfg.connect)
+    tls = zenoh_cfg.tls
+    return ZenohEndpoints(
+        mode=ZenohMode.PEER,
+        connect=(),
+        listen=tuple(eps),
+        multicast_scouting=zenoh_cfg.multicast_scouting,
+        tls_root_ca=tls.root_ca if tls.enabled else None,
+        tls_cert=tls.cert if tls.enabled else None,
+        tls_key=tls.key if tls.enabled else None,
+    )
+
+
+def kuka(
+    cell: str = typer.Option("sim", "--cell", help="cell config: 'sim' or a YAML file"),
+    listen: list[str] = typer.Option(
+        [], "--listen", help="endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable; overrides the cell)"
+    ),
+    rate: float = typer.Option(1000.0, "--rate", help="simulation and state rate in Hz, 100..1000"),
+    command_timeout: float = typer.Option(0.1, "--command-timeout", help="command watchdog in seconds"),
+    no_commanding: bool = typer.Option(
+        False, "--no-commanding", help="stay in MONITORING_READY until a sim/control 'rearm'"
+    ),
+    no_esu: bool = typer.Option(False, "--no-esu", help="do not run the mock electrosurgical unit"),
+    duration: float = typer.Option(0.0, "--duration", help="stop after this many seconds; 0 = until Ctrl-C"),
+) -> None:
+    """Run the mock KUKA LBR Med node (and the mock ESU) over zenoh until Ctrl-C / SIGTERM."""
+    # imported here: pinocchio and the typestore are only needed by this command
+    from sim_mock.errors import SimError
+    from sim_mock.mock_kuka import MockKukaConfig, run_mock_kuka
+
+    try:
+        cfg = load_cell_config(None if cell == "sim" else Path(cell))
+    except ConfigError as e:
+        typer.echo(str(e), err=True)
+        raise typer.Exit(code=2) from e
+    try:
+        endpoints = mock_endpoints(cfg.zenoh, listen)
+        config = MockKukaConfig(
+            model=cfg.robot.model,
+            namespace=cfg.robot.namespace,
+            home=tuple(cfg.robot.home_joints),
+            rate_hz=rate,
+            command_timeout=command_timeout,
+            commanding=not no_commanding,
+        )
+    except (HardwareError, SimError) as e:
+        typer.echo(f"invalid mock KUKA option: {e}", err=True)
+        raise typer.Exit(code=2) from e
+
+    def ready() -> None:
+        eps = ",".join(endpoints.listen)
+        print(f"mock-kuka ready listen={eps} namespace={config.namespace}", flush=True)
+
+    try:
+        report = run_mock_kuka(
+            config,
+            endpoints,
+            esu=not no_esu,
+            duration_s=duration,
+            on_ready=ready,
+        )
+    except (HardwareError, SimError) as e:
+        typer.echo(f"mock KUKA failed: {e}", err=True)
+        raise typer.Exit(code=1) from e
+    summary = report.pacer.summary() if report.pacer is not None else "no cycles"
+    print(
+        f"mock-kuka stopped after {report.duration:.1f} s: {summary}; commands accepted {report.accepted}, "
+        f"rejected {report.rejected}, ignored {report.ignored}, undecodable {report.decode_errors}",
+        flush=True,
+    )
+    sys.stdout.flush()

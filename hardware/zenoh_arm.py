@@ -1,0 +1,217 @@
+"""The arm link over zenoh: lbr_fri_ros2_stack's topics as zenoh-bridge-ros2dds exposes them, CDR-encoded.
+
+Subscribes ``<ns>/state`` (``lbr_fri_idl/msg/LBRState``) and publishes ``<ns>/command/joint_position``
+(``lbr_fri_idl/msg/LBRJointPositionCommand``). The same code drives the real cell and the mock KUKA.
+
+Threading: the zenoh callback only decodes and validates the payload (CPU work, no zenoh call, no waiting) and
+stores the newest :class:`~hardware.arm.ArmState` under a lock, notifying a condition. Invalid payloads are
+counted and the last error kept; they never replace a good state, so a stream of bad states goes stale and the
+safety supervisor's state watchdog stops the trial.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import zenoh
+
+from hardware.arm import N_JOINTS, ArmState, ConnectionQuality, SessionState
+from hardware.device import DeviceContext
+from hardware.errors import DeviceTimeoutError, HardwareError, MessageError, NotConnectedError
+from hardware.ros_messages import MsgType, decode, encode, joint_position_command, validate_lbr_state
+from hardware.wire_keys import DEFAULT_NAMESPACE, WireKeys
+from hardware.zenoh_session import ZenohEndpoints, open_session
+
+__all__ = ["arm_state_from_lbr_state", "ZenohArm"]
+
+
+def arm_state_from_lbr_state(msg: Any, received: float) -> ArmState:
+    """The :class:`ArmState` of a decoded ``LBRState`` received at local monotonic time ``received`` [s].
+
+    Validates the message first (``MessageError`` on a contract violation).
+    """
+    validate_lbr_state(msg)
+    return ArmState(
+        q=np.array(msg.measured_joint_position, dtype=np.float64),
+        q_commanded=np.array(msg.commanded_joint_position, dtype=np.float64),
+        session_state=SessionState(int(msg.session_state)),
+        connection_quality=ConnectionQuality(int(msg.connection_quality)),
+        sample_time=float(msg.sample_time),
+        stamp=float(msg.time_stamp_sec) + float(msg.time_stamp_nano_sec) * 1e-9,
+        received=received,
+    )
+
+
+class ZenohArm(DeviceContext):
+    """:class:`~hardware.arm.Arm` over zenoh.
+
+    Args:
+        endpoints: session to open on :meth:`connect` (owned: closed on :meth:`disconnect`).
+        namespace: robot namespace (``lbr`` → keys ``lbr/state``, ``lbr/command/joint_position``).
+        session: an already open session to use instead (not closed on disconnect). Give exactly one of
+            ``endpoints`` and ``session``.
+        connect_timeout_s: :meth:`connect` waits this long for the first state and raises
+            ``DeviceTimeoutError`` (after cleaning up) when none arrives [s]; 0 = do not wait.
+    """
+
+    def __init__(
+        self,
+        endpoints: ZenohEndpoints | None = None,
+        namespace: str = DEFAULT_NAMESPACE,
+        session: zenoh.Session | None = None,
+        connect_timeout_s: float = 2.0,
+    ) -> None:
+        if (endpoints is None) == (session is None):
+            raise HardwareError("ZenohArm: give exactly one of endpoints (to open a session) or session")
+        if not (math.isfinite(connect_timeout_s) and connect_timeout_s >= 0.0):
+            raise HardwareError(
+                f"ZenohArm: connect_timeout_s must be finite and >= 0 s, got {connect_timeout_s}"
+            )
+        self._endpoints = endpoints
+        self._external_session = session
+        self.keys = WireKeys(namespace)
+        self.connect_timeout_s = float(connect_timeout_s)
+        self._session: zenoh.Session | None = None
+        self._subscriber: Any = None
+        self._publisher: zenoh.Publisher | None = None
+        self._cond = threading.Condition()
+        self._latest: ArmState | None = None
+        self._seq = 0
+        self._decode_errors = 0
+        self._last_error = ""
+        self._connected = False
+
+    # -- lifecycle -------------------------------------------------------------------------------------
+    @property
+    def is_connected(self) -> bool:
+        return self._connected
+
+    def connect(self) -> None:
+        """Open (or adopt) the session, subscribe the state, declare the command publisher; idempotent."""
+        if self._connected:
+            return
+        try:
+            if self._external_session is not None:
+                self._session = self._external_session
+            else:
+                assert self._endpoints is not None
+                self._session = open_session(self._endpoints)
+            self._subscriber = self._session.declare_subscriber(self.keys.state, self._on_state)
+            self._publisher = self._session.declare_publisher(
+                self.keys.command,
+                congestion_control=zenoh.CongestionControl.DROP,
+                priority=zenoh.Priority.REAL_TIME,
+                express=True,
+            )
+        except HardwareError:
+            self._release()
+            raise
+        except Exception as e:  # zenoh.ZError
+            self._release()
+            raise HardwareError(
+                f"ZenohArm: declaring {self.keys.state} / {self.keys.command} failed: {e}"
+            ) from e
+        self._connected = True
+        if self.connect_timeout_s > 0.0:
+            try:
+                self._wait_first(self.connect_timeout_s)
+            except DeviceTimeoutError:
+                self.disconnect()
+                raise
+
+    def disconnect(self) -> None:
+        """Stop listening and publishing; close the session if it is ours. Never raises."""
+        self._connected = False
+        self._release()
+
+    def _release(self) -> None:
+        for entity in (self._subscriber, self._publisher):
+            if entity is not None:
+                try:
+                    entity.undeclare()
+                except Exception:  # noqa: S110 - teardown must not raise
+                    pass
+        self._subscriber = None
+        self._publisher = None
+        if self._session is not None and self._external_session is None:
+            try:
+                self._session.close()  # type: ignore[no-untyped-call]
+            except Exception:  # noqa: S110
+                pass
+        self._session = None
+
+    # -- state -----------------------------------------------------------------------------------------
+    def _on_state(self, sample: zenoh.Sample) -> None:
+        received = time.monotonic()
+        try:
+            payload = sample.payload.to_bytes()
+            state = arm_state_from_lbr_state(decode(MsgType.LBR_STATE, payload), received)
+        except HardwareError as e:  # MessageError, or ArmState's own checks
+            with self._cond:
+                self._decode_errors += 1
+                self._last_error = str(e)
+            return
+        with self._cond:
+            self._latest = state
+            self._seq += 1
+            self._cond.notify_all()
+
+    def _wait_first(self, timeout_s: float) -> ArmState:
+        with self._cond:
+            if not self._cond.wait_for(lambda: self._latest is not None, timeout=timeout_s):
+                detail = f"; last decode error: {self._last_error}" if self._last_error else ""
+                raise DeviceTimeoutError(
+                    f"ZenohArm: no valid state on {self.keys.state!r} within {timeout_s:.3f} s "
+                    f"({self._decode_errors} invalid payloads{detail})"
+                )
+            assert self._latest is not None
+            return self._latest
+
+    def latest_state(self) -> ArmState | None:
+        """The newest valid state, or None before the first one. Never blocks (beyond a short lock)."""
+        with self._cond:
+            return self._latest
+
+    def wait_for_state(self, timeout_s: float = 1.0) -> ArmState:
+        """Block until a state newer than the current one arrives; ``DeviceTimeoutError`` past timeout_s."""
+        if not self._connected:
+            raise NotConnectedError("ZenohArm: wait_for_state before connect() or after disconnect()")
+        with self._cond:
+            seq0 = self._seq
+            if not self._cond.wait_for(lambda: self._seq > seq0, timeout=timeout_s):
+                raise DeviceTimeoutError(
+                    f"ZenohArm: no new state on {self.keys.state!r} within {timeout_s:.3f} s"
+                )
+            assert self._latest is not None
+            return self._latest
+
+    @property
+    def decode_errors(self) -> int:
+        """Number of state payloads refused (undecodable or outside the LBRState contract)."""
+        with self._cond:
+            return self._decode_errors
+
+    @property
+    def last_decode_error(self) -> str:
+        with self._cond:
+            return self._last_error
+
+    # -- command ---------------------------------------------------------------------------------------
+    def send_joint_position(self, q: npt.NDArray[np.float64]) -> None:
+        """Publish one joint position setpoint [rad], shape (7,), finite. The caller checked its limits."""
+        publisher = self._publisher
+        if not self._connected or publisher is None:
+            raise NotConnectedError("ZenohArm: send_joint_position before connect() or after disconnect()")
+        qa = np.asarray(q, dtype=np.float64)
+        if qa.shape != (N_JOINTS,):
+            raise MessageError(f"joint position command must have shape (7,), got {qa.shape}")
+        payload = encode(MsgType.LBR_JOINT_POSITION_COMMAND, joint_position_command(qa))
+        try:
+            publisher.put(payload)
+        except Exception as e:  # zenoh.ZError
+            raise HardwareError(f"ZenohArm: publishing on {self.keys.command!r} failed: {e}") from e

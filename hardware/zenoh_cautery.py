@@ -1,0 +1,234 @@
+"""The cautery enable line over zenoh: ``CauteryCommand`` out, ``CauteryStatus`` in (project keys).
+
+The electrosurgical unit (real adapter or mock) switches its output off when commands stop arriving (its own
+watchdog, 0.5 s on the mock), so this link repeats the current request every ``keepalive_s`` from a background
+thread: if this process dies or the link drops, the unit goes off by itself. ``disable`` publishes at once
+from the caller's thread and never raises; ``disconnect`` disables first.
+
+The keep-alive thread keeps an enabled unit on for as long as this object lives and nobody calls ``disable``:
+stalls of the caller's control loop must be caught by the caller's own watchdogs (executor, supervisor), which
+call ``disable``.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from typing import Any
+
+import zenoh
+
+from hardware.cautery import CauteryMode, CauteryState
+from hardware.device import DeviceContext
+from hardware.errors import DeviceTimeoutError, HardwareError, NotConnectedError
+from hardware.ros_messages import MsgType, decode, encode, header, new
+from hardware.wire_keys import DEFAULT_NAMESPACE, ProjectTopic, WireKeys
+from hardware.zenoh_session import ZenohEndpoints, open_session
+
+__all__ = ["ZenohCautery"]
+
+_NO_STATUS = "no CauteryStatus received yet"
+
+
+class ZenohCautery(DeviceContext):
+    """:class:`~hardware.cautery.CauteryUnit` over zenoh.
+
+    Args:
+        endpoints: session to open on :meth:`connect` (owned). Give exactly one of ``endpoints``/``session``.
+        prefix: prefix of the project keys (``lbr`` → ``lbr/cautery/command``, ``lbr/cautery/status``).
+        session: an already open session to use (not closed on disconnect).
+        keepalive_s: repeat period of the current request [s], in (0, 0.25].
+    """
+
+    def __init__(
+        self,
+        endpoints: ZenohEndpoints | None = None,
+        prefix: str = DEFAULT_NAMESPACE,
+        session: zenoh.Session | None = None,
+        keepalive_s: float = 0.1,
+    ) -> None:
+        if (endpoints is None) == (session is None):
+            raise HardwareError("ZenohCautery: give exactly one of endpoints (to open a session) or session")
+        if not (math.isfinite(keepalive_s) and 0.0 < keepalive_s <= 0.25):
+            raise HardwareError(f"ZenohCautery: keepalive_s must lie in (0, 0.25] s, got {keepalive_s}")
+        self._endpoints = endpoints
+        self._external_session = session
+        self.keys = WireKeys(prefix, prefix)
+        self.keepalive_s = float(keepalive_s)
+        self._session: zenoh.Session | None = None
+        self._publisher: zenoh.Publisher | None = None
+        self._subscriber: Any = None
+        self._cond = threading.Condition()
+        self._send_lock = threading.Lock()
+        self._want_enable = False
+        self._want_mode = CauteryMode.OFF
+        self._seq = 0
+        self._state = CauteryState(enabled=False, mode=CauteryMode.OFF, stamp=0.0, fault=_NO_STATUS)
+        self._status_seq = 0
+        self._status_errors = 0
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._connected = False
+
+    @property
+    def is_connected(self) -> bool:
+        return self._connected
+
+    def connect(self) -> None:
+        """Open (or adopt) the session, declare publisher and subscriber, start the keep-alive; idempotent."""
+        if self._connected:
+            return
+        cmd_key = self.keys.project(ProjectTopic.CAUTERY_COMMAND)
+        status_key = self.keys.project(ProjectTopic.CAUTERY_STATUS)
+        try:
+            if self._external_session is not None:
+                self._session = self._external_session
+            else:
+                assert self._endpoints is not None
+                self._session = open_session(self._endpoints)
+            self._publisher = self._session.declare_publisher(
+                cmd_key, congestion_control=zenoh.CongestionControl.BLOCK, priority=zenoh.Priority.REAL_TIME
+            )
+            self._subscriber = self._session.declare_subscriber(status_key, self._on_status)
+        except HardwareError:
+            self._release()
+            raise
+        except Exception as e:  # zenoh.ZError
+            self._release()
+            raise HardwareError(f"ZenohCautery: declaring {cmd_key} / {status_key} failed: {e}") from e
+        with self._send_lock:
+            self._want_enable, self._want_mode = False, CauteryMode.OFF
+        self._connected = True
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._keepalive, name="cautery-keepalive", daemon=True)
+        self._thread.start()
+        self._publish_current()
+
+    def disconnect(self) -> None:
+        """Send disable, stop the keep-alive, release zenoh. Never raises."""
+        try:
+            self.disable()
+        except Exception:  # noqa: S110 - disable never raises, but be sure
+            pass
+        self._connected = False
+        self._stop.set()
+        thread = self._thread
+        if thread is not None and thread is not threading.current_thread():
+            thread.join(timeout=1.0)
+        self._thread = None
+        self._release()
+
+    def _release(self) -> None:
+        for entity in (self._subscriber, self._publisher):
+            if entity is not None:
+                try:
+                    entity.undeclare()
+                except Exception:  # noqa: S110
+                    pass
+        self._subscriber = None
+        self._publisher = None
+        if self._session is not None and self._external_session is None:
+            try:
+                self._session.close()  # type: ignore[no-untyped-call]
+            except Exception:  # noqa: S110
+                pass
+        self._session = None
+
+    # -- commands --------------------------------------------------------------------------------------
+    def _publish_current(self) -> None:
+        with self._send_lock:
+            publisher = self._publisher
+            if publisher is None:
+                return
+            self._seq = (self._seq + 1) % 2**32
+            msg = new(
+                MsgType.CAUTERY_COMMAND,
+                header=header(time.time()),
+                enable=self._want_enable,
+                mode=self._want_mode.value,
+                seq=self._seq,
+            )
+            publisher.put(encode(MsgType.CAUTERY_COMMAND, msg))
+
+    def _keepalive(self) -> None:
+        while not self._stop.wait(self.keepalive_s):
+            try:
+                self._publish_current()
+            except Exception:  # noqa: S112 - keep trying; the unit's watchdog covers a dead link
+                continue
+
+    def enable(self, mode: CauteryMode = CauteryMode.CUT) -> None:
+        """Request energy in ``mode`` (CUT or COAG) and keep requesting it until :meth:`disable`."""
+        if not self._connected:
+            raise NotConnectedError("ZenohCautery: enable before connect() or after disconnect()")
+        try:
+            m = CauteryMode(mode)
+        except ValueError:
+            raise HardwareError(
+                f"cautery mode {mode!r} is not valid; valid: {[c.value for c in CauteryMode]}"
+            ) from None
+        if m == CauteryMode.OFF:
+            raise HardwareError(
+                f"enable needs an output mode, got {m.value!r}; valid: "
+                f"{[c.value for c in CauteryMode if c != CauteryMode.OFF]} (use disable() to switch off)"
+            )
+        with self._send_lock:
+            self._want_enable, self._want_mode = True, m
+        try:
+            self._publish_current()
+        except Exception as e:  # zenoh.ZError
+            self.disable()
+            raise HardwareError(f"ZenohCautery: publishing the enable command failed: {e}") from e
+
+    def disable(self) -> None:
+        """Request the output off now. Never raises; safe at any time, repeatedly, before connect too."""
+        try:
+            with self._send_lock:
+                self._want_enable, self._want_mode = False, CauteryMode.OFF
+            self._publish_current()
+        except Exception:  # noqa: S110 - must never raise; the keep-alive repeats the off request
+            pass
+
+    # -- status ----------------------------------------------------------------------------------------
+    def _on_status(self, sample: zenoh.Sample) -> None:
+        received = time.monotonic()
+        try:
+            msg = decode(MsgType.CAUTERY_STATUS, sample.payload.to_bytes())
+            mode = CauteryMode(str(msg.mode))
+            state = CauteryState(enabled=bool(msg.enabled), mode=mode, stamp=received, fault=str(msg.fault))
+        except (HardwareError, ValueError) as e:
+            with self._cond:
+                self._status_errors += 1
+                self._state = CauteryState(
+                    enabled=False, mode=CauteryMode.OFF, stamp=received, fault=f"invalid status: {e}"
+                )
+            return
+        with self._cond:
+            self._state = state
+            self._status_seq += 1
+            self._cond.notify_all()
+
+    def state(self) -> CauteryState:
+        """The unit's last reported state (``stamp``: local monotonic receive time [s]; 0 before any)."""
+        with self._cond:
+            return self._state
+
+    def wait_for_state(self, timeout_s: float = 1.0) -> CauteryState:
+        """Block until a status newer than the current one arrives [s]; ``DeviceTimeoutError`` past it."""
+        if not self._connected:
+            raise NotConnectedError("ZenohCautery: wait_for_state before connect() or after disconnect()")
+        with self._cond:
+            seq0 = self._status_seq
+            if not self._cond.wait_for(lambda: self._status_seq > seq0, timeout=timeout_s):
+                raise DeviceTimeoutError(
+                    f"ZenohCautery: no status on {self.keys.project(ProjectTopic.CAUTERY_STATUS)!r} "
+                    f"within {timeout_s:.3f} s"
+                )
+            return self._state
+
+    @property
+    def status_errors(self) -> int:
+        """Number of status payloads that could not be decoded."""
+        with self._cond:
+            return self._status_errors

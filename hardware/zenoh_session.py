@@ -1,0 +1,154 @@
+"""Explicitly configured zenoh sessions: fixed endpoints, no multicast scouting, optional mutual TLS.
+
+Zenoh's defaults scout by UDP multicast and listen on every interface; a cell must not rely on either. The
+config is built from an empty ``zenoh.Config`` by inserting, key by key: ``mode``, ``connect/endpoints``,
+``listen/endpoints`` (an explicit empty list disables the default ``tcp/[::]:0`` listener of a peer),
+``scouting/multicast/enabled``, and, with TLS, ``transport/link/tls/*`` with ``enable_mtls`` true, so that
+both sides authenticate with certificates signed by the cell's CA. The mock listens; the runtime connects.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass
+from enum import Enum
+from pathlib import Path
+
+import zenoh
+
+from hardware.errors import HardwareError
+
+__all__ = ["ZenohMode", "ZenohEndpoints", "zenoh_config", "open_session"]
+
+_ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|unixsock-stream)/.+$")
+_SECURE = ("tls/", "quic/")
+
+
+class ZenohMode(str, Enum):
+    """Zenoh session mode (a router is never started by this project)."""
+
+    PEER = "peer"
+    CLIENT = "client"
+
+
+@dataclass(frozen=True)
+class ZenohEndpoints:
+    """The endpoints and security of one zenoh session.
+
+    Attributes:
+        mode: ``peer`` or ``client``.
+        connect: endpoints to connect to, e.g. ``("tcp/127.0.0.1:7447",)``.
+        listen: endpoints to listen on (the mock KUKA listens; the runtime usually does not).
+        multicast_scouting: UDP multicast discovery; keep False on a cell.
+        tls_root_ca, tls_cert, tls_key: PEM files for mutual TLS (all three or none). With TLS every endpoint
+            must be ``tls/`` or ``quic/``; without it ``tls/``/``quic/`` endpoints are refused.
+    """
+
+    mode: ZenohMode = ZenohMode.PEER
+    connect: tuple[str, ...] = ()
+    listen: tuple[str, ...] = ()
+    multicast_scouting: bool = False
+    tls_root_ca: Path | None = None
+    tls_cert: Path | None = None
+    tls_key: Path | None = None
+
+    def __post_init__(self) -> None:
+        try:
+            object.__setattr__(self, "mode", ZenohMode(self.mode))
+        except ValueError:
+            raise HardwareError(
+                f"zenoh mode {self.mode!r} is not valid; valid: {[m.value for m in ZenohMode]}"
+            ) from None
+        for name in ("connect", "listen"):
+            value = getattr(self, name)
+            if isinstance(value, str):
+                raise HardwareError(f"zenoh {name} must be a tuple of endpoints, got the string {value!r}")
+            eps = tuple(value)
+            for ep in eps:
+                if not isinstance(ep, str) or not _ENDPOINT.match(ep):
+                    raise HardwareError(
+                        f"zenoh {name} endpoint {ep!r} is not valid; expected <proto>/<address>, "
+                        "proto one of tcp, udp, tls, quic, unixsock-stream (e.g. 'tcp/127.0.0.1:7447')"
+                    )
+            object.__setattr__(self, name, eps)
+        if not self.connect and not self.listen:
+            raise HardwareError(
+                "zenoh endpoints: neither connect nor listen given; without multicast scouting the session "
+                "would reach nobody (give e.g. connect=('tcp/127.0.0.1:7447',))"
+            )
+        if self.mode == ZenohMode.CLIENT and not self.connect:
+            raise HardwareError("zenoh client mode needs at least one connect endpoint, got none")
+        if not isinstance(self.multicast_scouting, bool):
+            raise HardwareError(f"multicast_scouting must be a bool, got {self.multicast_scouting!r}")
+        tls = {"tls_root_ca": self.tls_root_ca, "tls_cert": self.tls_cert, "tls_key": self.tls_key}
+        given = {k: v for k, v in tls.items() if v is not None}
+        if given and len(given) != 3:
+            missing = sorted(set(tls) - set(given))
+            raise HardwareError(f"mutual TLS needs root CA, certificate and key; missing {missing}")
+        for k, v in given.items():
+            p = Path(v)
+            if not p.is_file():
+                raise HardwareError(f"zenoh {k}: file {str(p)!r} does not exist")
+            object.__setattr__(self, k, p)
+        endpoints = self.connect + self.listen
+        if given:
+            plain = [e for e in endpoints if not e.startswith(_SECURE)]
+            if plain:
+                raise HardwareError(f"TLS is configured but endpoints {plain} are not tls/ or quic/")
+        else:
+            secure = [e for e in endpoints if e.startswith(_SECURE)]
+            if secure:
+                raise HardwareError(
+                    f"endpoints {secure} need TLS but tls_root_ca/tls_cert/tls_key are not given"
+                )
+
+    @property
+    def tls(self) -> bool:
+        """True when mutual TLS is configured."""
+        return self.tls_root_ca is not None
+
+
+def zenoh_config(ep: ZenohEndpoints) -> zenoh.Config:
+    """The explicit ``zenoh.Config`` of ``ep`` (see the module docstring for the keys set)."""
+    inserts: list[tuple[str, object]] = [
+        ("mode", ep.mode.value),
+        ("connect/endpoints", list(ep.connect)),
+        ("listen/endpoints", list(ep.listen)),
+        ("scouting/multicast/enabled", ep.multicast_scouting),
+    ]
+    if ep.tls:
+        ca, cert, key = str(ep.tls_root_ca), str(ep.tls_cert), str(ep.tls_key)
+        inserts += [
+            ("transport/link/tls/root_ca_certificate", ca),
+            ("transport/link/tls/enable_mtls", True),
+            ("transport/link/tls/listen_certificate", cert),
+            ("transport/link/tls/listen_private_key", key),
+            ("transport/link/tls/connect_certificate", cert),
+            ("transport/link/tls/connect_private_key", key),
+            ("transport/link/tls/verify_name_on_connect", True),
+        ]
+    config = zenoh.Config()
+    for key_path, value in inserts:
+        try:
+            config.insert_json5(key_path, json.dumps(value))
+        except Exception as e:  # zenoh.ZError
+            raise HardwareError(f"zenoh config: cannot set {key_path} = {value!r}: {e}") from e
+    return config
+
+
+def open_session(ep: ZenohEndpoints) -> zenoh.Session:
+    """Open a zenoh session configured exactly by ``ep``.
+
+    Raises ``HardwareError`` when zenoh refuses (e.g. the listen port is taken, or a client cannot reach any
+    connect endpoint). A peer whose connect endpoints are not up yet opens and keeps retrying in the
+    background.
+    """
+    config = zenoh_config(ep)
+    try:
+        return zenoh.open(config)
+    except Exception as e:  # zenoh.ZError
+        raise HardwareError(
+            f"zenoh session ({ep.mode.value}, connect={list(ep.connect)}, listen={list(ep.listen)}) "
+            f"failed to open: {e}"
+        ) from e

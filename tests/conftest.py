@@ -1,0 +1,250 @@
+"""Shared fixtures: the mock KUKA as a separate process on a free loopback port, and a wire probe.
+
+``start_mock_kuka(*cli_args)`` starts ``cautery sim kuka --listen tcp/127.0.0.1:<free port> <cli_args>`` and
+waits for its ready line; every process started is stopped (SIGINT, then SIGKILL) at teardown. The
+``mock_kuka`` fixture starts one with the args of an indirect parametrisation (``request.param``, a tuple of
+CLI arguments) or none. ``mock_kuka_module`` is one process shared by a test module. ``wire`` is a zenoh
+session connected to the ``mock_kuka`` process with helpers to publish sim controls/truth and to wait for sim
+events.
+"""
+
+from __future__ import annotations
+
+import os
+import queue
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from hardware.ros_messages import MsgType, decode, encode, header, new
+from hardware.wire_keys import ProjectTopic, WireKeys
+from hardware.zenoh_session import ZenohEndpoints, open_session
+
+CAUTERY = str(Path(sys.executable).with_name("cautery"))
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that was free a moment ago."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@dataclass
+class MockKukaProcess:
+    """A running ``cautery sim kuka`` process."""
+
+    proc: subprocess.Popen[str]
+    endpoint: str
+    namespace: str
+    args: tuple[str, ...]
+    stderr_path: Path
+    stdout_lines: queue.Queue[str] = field(default_factory=queue.Queue)
+
+    def endpoints(self) -> ZenohEndpoints:
+        """Client-side endpoints reaching this mock (peer, connect only)."""
+        return ZenohEndpoints(connect=(self.endpoint,))
+
+    @property
+    def keys(self) -> WireKeys:
+        return WireKeys(self.namespace)
+
+    def stop(self, timeout_s: float = 5.0) -> int:
+        """SIGINT, wait, then SIGKILL; the exit code (negative for a signal)."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout=timeout_s)
+        return int(self.proc.returncode)
+
+    def stderr(self) -> str:
+        return self.stderr_path.read_text(errors="replace") if self.stderr_path.exists() else ""
+
+
+def _spawn(args: tuple[str, ...], workdir: Path, ready_timeout_s: float) -> MockKukaProcess:
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    stderr_path = workdir / f"mock_kuka_{port}.stderr"
+    err = stderr_path.open("w")
+    proc = subprocess.Popen(
+        [CAUTERY, "sim", "kuka", "--listen", endpoint, *args],
+        stdout=subprocess.PIPE,
+        stderr=err,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+    err.close()
+    mk = MockKukaProcess(proc, endpoint, "lbr", args, stderr_path)
+
+    def pump() -> None:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            mk.stdout_lines.put(line.rstrip("\n"))
+
+    threading.Thread(target=pump, daemon=True).start()
+    deadline = time.monotonic() + ready_timeout_s
+    while True:
+        remaining = deadline - time.monotonic()
+        if remaining <= 0 or proc.poll() is not None:
+            mk.stop()
+            raise RuntimeError(
+                f"mock KUKA {args} did not become ready (exit {proc.returncode}); stderr:\n{mk.stderr()}"
+            )
+        try:
+            line = mk.stdout_lines.get(timeout=min(remaining, 0.2))
+        except queue.Empty:
+            continue
+        if line.startswith("mock-kuka ready"):
+            return mk
+
+
+@pytest.fixture
+def start_mock_kuka(tmp_path: Path) -> Iterator[Callable[..., MockKukaProcess]]:
+    """Factory: ``start_mock_kuka("--no-esu", "--rate", "500")`` → a ready :class:`MockKukaProcess`."""
+    started: list[MockKukaProcess] = []
+
+    def start(*args: str, ready_timeout_s: float = 30.0) -> MockKukaProcess:
+        mk = _spawn(tuple(args), tmp_path, ready_timeout_s)
+        started.append(mk)
+        return mk
+
+    yield start
+    for mk in started:
+        mk.stop()
+
+
+@pytest.fixture
+def mock_kuka(
+    request: pytest.FixtureRequest, start_mock_kuka: Callable[..., MockKukaProcess]
+) -> MockKukaProcess:
+    """One mock KUKA process for this test; CLI args from an indirect parametrisation, if any."""
+    args = tuple(getattr(request, "param", ()))
+    return start_mock_kuka(*args)
+
+
+@pytest.fixture(scope="module")
+def mock_kuka_module(tmp_path_factory: pytest.TempPathFactory) -> Iterator[MockKukaProcess]:
+    """One mock KUKA process (default options) shared by the tests of a module."""
+    mk = _spawn((), tmp_path_factory.mktemp("mock_kuka"), 30.0)
+    yield mk
+    mk.stop()
+
+
+class WireProbe:
+    """A zenoh session on the mock's endpoint, collecting sim events and publishing sim control / truth."""
+
+    def __init__(self, mk: MockKukaProcess) -> None:
+        self.mk = mk
+        self.keys = mk.keys
+        self.session = open_session(mk.endpoints())
+        self._events: queue.Queue[Any] = queue.Queue()
+        self.events_seen: list[Any] = []
+        self._subs = [
+            self.session.declare_subscriber(
+                self.keys.project(ProjectTopic.SIM_EVENTS),
+                lambda s: self._events.put(s.payload.to_bytes()),
+            )
+        ]
+        self._control = self.session.declare_publisher(self.keys.project(ProjectTopic.SIM_CONTROL))
+        self._truth = self.session.declare_publisher(self.keys.project(ProjectTopic.SIM_TRUTH))
+
+    def subscribe_raw(self, key: str) -> queue.Queue[tuple[float, bytes]]:
+        """Queue of (monotonic arrival time [s], payload) of every sample on ``key``."""
+        q: queue.Queue[tuple[float, bytes]] = queue.Queue()
+        self._subs.append(
+            self.session.declare_subscriber(key, lambda s: q.put((time.monotonic(), s.payload.to_bytes())))
+        )
+        return q
+
+    def publish(self, key: str, msg_type: MsgType, msg: Any) -> None:
+        self.session.put(key, encode(msg_type, msg))
+
+    def control(self, action: str) -> None:
+        msg = new(MsgType.SIM_CONTROL, header=header(time.time()), action=action)
+        self._control.put(encode(MsgType.SIM_CONTROL, msg))
+
+    def truth(self, attachment: Any, T_flange_tcp: Any, radius: float, dwell: float, seed: int = 0) -> None:
+        from scipy.spatial.transform import Rotation
+
+        T = np.asarray(T_flange_tcp, dtype=np.float64)
+        x, y, z, w = Rotation.from_matrix(T[:3, :3]).as_quat()
+        a = np.asarray(attachment, dtype=np.float64)
+        msg = new(
+            MsgType.SIM_TRUTH,
+            header=header(time.time(), "link_0"),
+            attachment_base=new("geometry_msgs/msg/Point", x=float(a[0]), y=float(a[1]), z=float(a[2])),
+            flange_tcp=new(
+                "geometry_msgs/msg/Pose",
+                position=new("geometry_msgs/msg/Point", x=float(T[0, 3]), y=float(T[1, 3]), z=float(T[2, 3])),
+                orientation=new(
+                    "geometry_msgs/msg/Quaternion", x=float(x), y=float(y), z=float(z), w=float(w)
+                ),
+            ),
+            cut_radius=radius,
+            cut_dwell=dwell,
+            seed=seed,
+        )
+        self._truth.put(encode(MsgType.SIM_TRUTH, msg))
+
+    def wait_event(self, kind: str, timeout_s: float = 2.0, contains: str = "") -> Any:
+        """The next SimEvent of ``kind`` (``contains`` in its detail); AssertionError past the timeout."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            for ev in self.events_seen:
+                if ev.kind == kind and contains in ev.detail:
+                    self.events_seen.remove(ev)
+                    return ev
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                kinds = [(e.kind, e.detail) for e in self.events_seen]
+                raise AssertionError(
+                    f"no SimEvent {kind!r} ({contains!r}) within {timeout_s} s; seen {kinds}"
+                )
+            try:
+                raw = self._events.get(timeout=min(remaining, 0.05))
+            except queue.Empty:
+                continue
+            self.events_seen.append(decode(MsgType.SIM_EVENT, raw))
+
+    def drain_events(self, settle_s: float = 0.0) -> list[Any]:
+        """Every event received so far (after waiting ``settle_s``), and forget them."""
+        time.sleep(settle_s)
+        while True:
+            try:
+                self.events_seen.append(decode(MsgType.SIM_EVENT, self._events.get_nowait()))
+            except queue.Empty:
+                break
+        out, self.events_seen = self.events_seen, []
+        return out
+
+    def close(self) -> None:
+        for s in self._subs:
+            s.undeclare()
+        self.session.close()
+
+
+@pytest.fixture
+def wire(mock_kuka: MockKukaProcess) -> Iterator[WireProbe]:
+    probe = WireProbe(mock_kuka)
+    yield probe
+    probe.close()
+
+
+@pytest.fixture
+def wire_module(mock_kuka_module: MockKukaProcess) -> Iterator[WireProbe]:
+    probe = WireProbe(mock_kuka_module)
+    yield probe
+    probe.close()

@@ -1,0 +1,307 @@
+"""Hardware-in-the-loop: ``cautery sim kuka`` as a separate process, driven over real zenoh on loopback.
+
+The project's own arm and cautery links (``ZenohArm``, ``ZenohCautery``) talk to the mock exactly as they
+would to lbr_fri_ros2_stack behind zenoh-bridge-ros2dds.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from hardware.arm import ArmState, SessionState
+from hardware.cautery import CauteryMode
+from hardware.errors import DeviceTimeoutError
+from hardware.kinematics import RobotKinematics
+from hardware.loop_pacer import LoopPacer
+from hardware.robot_description import JOINT_NAMES, robot_spec
+from hardware.ros_messages import MsgType, decode, encode, header, new
+from hardware.wire_keys import ProjectTopic
+from hardware.zenoh_arm import ZenohArm
+from hardware.zenoh_cautery import ZenohCautery
+from hardware.zenoh_session import ZenohEndpoints
+from tests.conftest import MockKukaProcess, WireProbe, free_port
+
+pytestmark = pytest.mark.hil
+
+T_FLANGE_TCP = np.eye(4)
+T_FLANGE_TCP[2, 3] = 0.15  # the sim cell's nominal tool (runtime/cells/sim.yaml)
+
+
+def wait_commandable(arm: ZenohArm, timeout_s: float = 5.0) -> ArmState:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        st = arm.wait_for_state(1.0)
+        if st.commandable:
+            return st
+    raise AssertionError(f"arm not commandable within {timeout_s} s: {arm.latest_state()}")
+
+
+def wait_session(arm: ZenohArm, session: SessionState, timeout_s: float) -> ArmState:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        st = arm.wait_for_state(1.0)
+        if st.session_state == session:
+            return st
+    raise AssertionError(f"session not {session.name} within {timeout_s} s: {arm.latest_state()}")
+
+
+def stream(arm: ZenohArm, trajectory: np.ndarray, rate_hz: float = 200.0) -> None:
+    """Send each row of ``trajectory`` [rad], shape (N, 7), at ``rate_hz``."""
+    pacer = LoopPacer(rate_hz, spin_s=0.0)
+    for q in trajectory:
+        pacer.wait()
+        arm.send_joint_position(q)
+
+
+def smooth_ramp(q0: np.ndarray, q1: np.ndarray, n: int) -> np.ndarray:
+    s = np.linspace(0.0, 1.0, n)[:, None]
+    return q0 + (q1 - q0) * (3 * s**2 - 2 * s**3)
+
+
+def rearm(wire: WireProbe, arm: ZenohArm) -> ArmState:
+    wire.control("rearm")
+    return wait_commandable(arm)
+
+
+# -- the arm link ----------------------------------------------------------------------------------------
+def test_small_joint_motion_is_tracked(mock_kuka: MockKukaProcess) -> None:
+    """ZenohArm with its own session: a 0.05 rad motion over 0.5 s is tracked within 1 mrad."""
+    with ZenohArm(endpoints=mock_kuka.endpoints(), connect_timeout_s=5.0) as arm:
+        assert isinstance(arm, ZenohArm)
+        st0 = wait_commandable(arm)
+        assert st0.sample_time == pytest.approx(1e-3)
+        q0 = st0.q.copy()
+        np.testing.assert_allclose(q0, (0.0, 0.7034, 0.0, -1.7907, 0.0, 0.6475, 0.0), atol=1e-9)
+        target = q0 + np.array([0.05, 0.0, 0.0, -0.04, 0.0, 0.03, 0.0])
+        stream(arm, np.vstack([smooth_ramp(q0, target, 100), np.repeat(target[None], 60, axis=0)]))
+        st = arm.wait_for_state(1.0)
+        assert st.session_state == SessionState.COMMANDING_ACTIVE
+        np.testing.assert_allclose(st.q_commanded, target, atol=1e-12)
+        assert np.max(np.abs(st.q - target)) < 1e-3
+        assert time.monotonic() - st.received < 0.1
+        assert arm.decode_errors == 0
+
+
+def test_joint_states_follow_the_arm(mock_kuka: MockKukaProcess, wire: WireProbe) -> None:
+    """``<ns>/joint_states`` carries sensor_msgs/JointState A1..A7 equal to LBRState's measured joints."""
+    js = wire.subscribe_raw(wire.keys.joint_states)
+    arm = ZenohArm(session=wire.session, connect_timeout_s=5.0)
+    arm.connect()
+    try:
+        st = arm.wait_for_state(1.0)
+        _, raw = js.get(timeout=2.0)
+        msg = decode(MsgType.JOINT_STATE, raw)
+        assert tuple(msg.name) == JOINT_NAMES
+        np.testing.assert_allclose(msg.position, st.q, atol=1e-6)
+        assert len(msg.velocity) == 7
+    finally:
+        arm.disconnect()
+
+
+def test_watchdog_stops_the_mock_and_it_holds(mock_kuka: MockKukaProcess, wire: WireProbe) -> None:
+    """Commands stop mid-motion → after the 0.1 s timeout the session leaves COMMANDING_ACTIVE; q is still."""
+    arm = ZenohArm(session=wire.session, connect_timeout_s=5.0)
+    arm.connect()
+    try:
+        q0 = wait_commandable(arm).q.copy()
+        target = q0 + np.array([0.08, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+        stream(arm, smooth_ramp(q0, target, 120)[:60])  # stop half-way, while moving
+        t_stop = time.monotonic()
+        ev = wire.wait_event("watchdog", timeout_s=2.0)
+        assert ev.value >= 0.1
+        st = wait_session(arm, SessionState.MONITORING_READY, 1.0)
+        assert st.received - t_stop < 0.5
+        held = arm.wait_for_state(1.0).q.copy()
+        assert 0.0 < held[0] - q0[0] < 0.08  # stopped somewhere along the way
+        samples = []
+        for _ in range(3):
+            time.sleep(0.1)
+            samples.append(arm.wait_for_state(1.0).q.copy())
+        assert max(float(np.max(np.abs(s - held))) for s in samples) < 1e-9
+        # commands outside COMMANDING_ACTIVE are ignored: the arm stays
+        stream(arm, np.repeat((held + 0.002)[None], 20, axis=0))
+        assert float(np.max(np.abs(arm.wait_for_state(1.0).q - held))) < 1e-9
+        assert arm.latest_state().session_state == SessionState.MONITORING_READY  # type: ignore[union-attr]
+        # a rearm (and only a rearm) gives commanding back
+        st = rearm(wire, arm)
+        np.testing.assert_allclose(st.q, held, atol=1e-9)
+    finally:
+        arm.disconnect()
+
+
+@pytest.mark.parametrize(
+    ("name", "change", "expect"),
+    [
+        ("position limit", (1, "limit+0.05"), "position limits"),
+        ("jump", (0, 0.2), "velocity limit"),
+        ("non-finite", (3, math.nan), "non-finite"),
+    ],
+)
+def test_bad_command_is_refused(
+    mock_kuka_module: MockKukaProcess,
+    wire_module: WireProbe,
+    name: str,
+    change: tuple[int, object],
+    expect: str,
+) -> None:
+    """Bad commands (out of limits, jump, NaN) are refused: the event names the joint; commanding ends."""
+    wire = wire_module
+    arm = ZenohArm(session=wire.session, connect_timeout_s=5.0)
+    arm.connect()
+    try:
+        st = arm.wait_for_state(1.0)
+        if not st.commandable:
+            st = rearm(wire, arm)
+        wire.drain_events()
+        q0 = st.q.copy()
+        stream(arm, np.repeat(q0[None], 10, axis=0))  # a valid command first: the guard compares to it
+        joint, value = change
+        bad = q0.copy()
+        limit = robot_spec("med7").q_max[joint]
+        bad[joint] = limit + 0.05 if value == "limit+0.05" else q0[joint] + float(value)  # type: ignore[arg-type]
+        if math.isnan(bad[joint]):
+            raw = encode(
+                MsgType.LBR_JOINT_POSITION_COMMAND,
+                new(MsgType.LBR_JOINT_POSITION_COMMAND, joint_position=bad),
+            )
+            wire.session.put(wire.keys.command, raw)  # ZenohArm itself refuses to send NaN
+        else:
+            arm.send_joint_position(bad)
+        ev = wire.wait_event("command_rejected", timeout_s=2.0)
+        assert JOINT_NAMES[joint] in ev.detail and expect in ev.detail, ev.detail
+        after = wait_session(arm, SessionState.MONITORING_READY, 1.0)
+        time.sleep(0.1)
+        after = arm.wait_for_state(1.0)
+        assert float(np.max(np.abs(after.q - q0))) < 1e-6, f"{name}: the arm moved"
+        np.testing.assert_allclose(after.q_commanded, after.q, atol=1e-6)
+        # following good commands are not accepted until a rearm
+        arm.send_joint_position(q0)
+        assert arm.wait_for_state(1.0).session_state != SessionState.COMMANDING_ACTIVE
+    finally:
+        arm.disconnect()
+
+
+def test_arm_connect_times_out_without_a_mock() -> None:
+    arm = ZenohArm(endpoints=ZenohEndpoints(connect=(f"tcp/127.0.0.1:{free_port()}",)), connect_timeout_s=0.3)
+    with pytest.raises(DeviceTimeoutError, match="no valid state"):
+        arm.connect()
+    assert not arm.is_connected
+
+
+# -- the cautery link and the mock ESU ------------------------------------------------------------------
+def test_cautery_enable_disable_round_trip(mock_kuka: MockKukaProcess, wire: WireProbe) -> None:
+    """enable → the unit reports CUT on (and stays on past its 0.5 s watchdog thanks to the keep-alive)."""
+    unit = ZenohCautery(session=wire.session)
+    unit.connect()
+    try:
+        st = unit.wait_for_state(1.0)
+        assert not st.enabled and st.mode == CauteryMode.OFF and st.fault == ""
+        unit.enable(CauteryMode.CUT)
+        deadline = time.monotonic() + 1.0
+        while not unit.state().enabled and time.monotonic() < deadline:
+            unit.wait_for_state(0.5)
+        assert unit.state().enabled and unit.state().mode == CauteryMode.CUT
+        time.sleep(0.8)
+        st = unit.wait_for_state(0.5)
+        assert st.enabled, f"keep-alive failed: {st}"
+        unit.disable()
+        deadline = time.monotonic() + 0.5
+        while unit.state().enabled and time.monotonic() < deadline:
+            unit.wait_for_state(0.5)
+        assert not unit.state().enabled and unit.state().mode == CauteryMode.OFF
+        unit.enable(CauteryMode.COAG)
+        time.sleep(0.2)
+        assert unit.wait_for_state(0.5).mode == CauteryMode.COAG
+    finally:
+        unit.disconnect()  # disables first
+    st_q = wire.subscribe_raw(wire.keys.project(ProjectTopic.CAUTERY_STATUS))
+    _, raw = st_q.get(timeout=1.0)
+    assert not decode(MsgType.CAUTERY_STATUS, raw).enabled
+
+
+def test_esu_watchdog_switches_off_and_latches(mock_kuka: MockKukaProcess, wire: WireProbe) -> None:
+    status = wire.subscribe_raw(wire.keys.project(ProjectTopic.CAUTERY_STATUS))
+    key = wire.keys.project(ProjectTopic.CAUTERY_COMMAND)
+
+    def command(enable: bool, mode: str) -> None:
+        msg = new(MsgType.CAUTERY_COMMAND, header=header(time.time()), enable=enable, mode=mode, seq=1)
+        wire.publish(key, MsgType.CAUTERY_COMMAND, msg)
+
+    command(True, "cut")  # once, no keep-alive
+    t0 = time.monotonic()
+    ev = wire.wait_event("esu_watchdog", timeout_s=2.0)
+    assert 0.5 <= ev.value < 1.0
+    assert 0.45 <= time.monotonic() - t0 < 1.5
+    while not status.empty():
+        status.get_nowait()
+    _, raw = status.get(timeout=1.0)
+    last = decode(MsgType.CAUTERY_STATUS, raw)
+    assert not last.enabled and last.fault.startswith("watchdog")
+    command(True, "cut")  # refused while latched
+    time.sleep(0.1)
+    _, raw = status.get(timeout=1.0)
+    while not status.empty():
+        _, raw = status.get_nowait()
+    assert not decode(MsgType.CAUTERY_STATUS, raw).enabled
+    command(False, "off")  # an explicit disable clears the latch
+    time.sleep(0.1)
+    while not status.empty():
+        _, raw = status.get_nowait()
+    assert decode(MsgType.CAUTERY_STATUS, raw).fault == ""
+
+
+def test_cut_registered_when_energised_tip_dwells_at_the_attachment(
+    mock_kuka: MockKukaProcess, wire: WireProbe
+) -> None:
+    arm = ZenohArm(session=wire.session, connect_timeout_s=5.0)
+    unit = ZenohCautery(session=wire.session)
+    arm.connect()
+    unit.connect()
+    try:
+        q = arm.wait_for_state(1.0).q
+        tip = RobotKinematics("med7", T_FLANGE_TCP).tcp_position(q)
+        # attachment 5 cm away: energy alone does not cut
+        wire.truth(tip + np.array([0.05, 0.0, 0.0]), T_FLANGE_TCP, radius=0.003, dwell=0.3)
+        wire.wait_event("truth", timeout_s=2.0)
+        unit.enable(CauteryMode.CUT)
+        time.sleep(0.6)
+        unit.disable()
+        assert not [e for e in wire.drain_events(0.1) if e.kind == "cut_registered"]
+        # attachment at the tip: dwelling energised for 0.3 s cuts
+        wire.truth(tip, T_FLANGE_TCP, radius=0.003, dwell=0.3)
+        wire.wait_event("truth", timeout_s=2.0)
+        time.sleep(0.1)
+        assert not [e for e in wire.drain_events() if e.kind == "cut_registered"]  # not without energy
+        t_on = time.monotonic()
+        unit.enable(CauteryMode.CUT)
+        ev = wire.wait_event("cut_registered", timeout_s=2.0)
+        assert ev.value >= 0.3
+        assert time.monotonic() - t_on >= 0.3
+    finally:
+        unit.disconnect()
+        arm.disconnect()
+
+
+@pytest.mark.parametrize("mock_kuka", [("--no-commanding", "--no-esu", "--rate", "500")], indirect=True)
+def test_no_commanding_option_waits_for_rearm(mock_kuka: MockKukaProcess, wire: WireProbe) -> None:
+    """``--no-commanding``: stays MONITORING_READY (commands ignored) until a rearm; ``--rate``; no ESU."""
+    status = wire.subscribe_raw(wire.keys.project(ProjectTopic.CAUTERY_STATUS))
+    arm = ZenohArm(session=wire.session, connect_timeout_s=5.0)
+    arm.connect()
+    try:
+        st = arm.wait_for_state(1.0)
+        assert st.sample_time == pytest.approx(2e-3)
+        q0 = st.q.copy()
+        time.sleep(0.6)  # longer than the start-up delay
+        stream(arm, np.repeat((q0 + 0.003)[None], 20, axis=0))
+        st = arm.wait_for_state(1.0)
+        assert st.session_state == SessionState.MONITORING_READY
+        assert float(np.max(np.abs(st.q - q0))) < 1e-12
+        rearm(wire, arm)
+        assert status.empty()  # --no-esu: nobody publishes cautery status
+    finally:
+        arm.disconnect()

@@ -1,0 +1,173 @@
+"""Explicit zenoh sessions: validation, the config really set, loopback pub/sub, mutual TLS."""
+
+from __future__ import annotations
+
+import json
+import queue
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+from hardware.errors import HardwareError
+from hardware.zenoh_session import ZenohEndpoints, ZenohMode, open_session, zenoh_config
+from tests.conftest import free_port
+
+
+def test_validation() -> None:
+    with pytest.raises(HardwareError, match="neither connect nor listen"):
+        ZenohEndpoints()
+    with pytest.raises(HardwareError, match="not valid"):
+        ZenohEndpoints(connect=("127.0.0.1:7447",))
+    with pytest.raises(HardwareError, match="tuple of endpoints"):
+        ZenohEndpoints(connect="tcp/127.0.0.1:7447")  # type: ignore[arg-type]
+    with pytest.raises(HardwareError, match="valid"):
+        ZenohEndpoints(mode="router", connect=("tcp/127.0.0.1:7447",))  # type: ignore[arg-type]
+    with pytest.raises(HardwareError, match="client mode needs"):
+        ZenohEndpoints(mode=ZenohMode.CLIENT, listen=("tcp/127.0.0.1:7447",))
+    with pytest.raises(HardwareError, match="need TLS"):
+        ZenohEndpoints(connect=("tls/127.0.0.1:7447",))
+    with pytest.raises(HardwareError, match="missing"):
+        ZenohEndpoints(connect=("tls/127.0.0.1:7447",), tls_root_ca=Path("/nonexistent"))
+    assert ZenohEndpoints(mode="client", connect=("tcp/127.0.0.1:1",)).mode == ZenohMode.CLIENT  # type: ignore[arg-type]
+
+
+def test_config_is_explicit() -> None:
+    cfg = zenoh_config(ZenohEndpoints(connect=("tcp/127.0.0.1:7447",)))
+    assert json.loads(cfg.get_json("mode")) == "peer"
+    assert json.loads(cfg.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7447"]
+    assert json.loads(cfg.get_json("listen/endpoints")) == []  # not zenoh's default tcp/[::]:0
+    assert json.loads(cfg.get_json("scouting/multicast/enabled")) is False
+
+
+def _pubsub(listener: ZenohEndpoints, dialer: ZenohEndpoints, timeout_s: float = 3.0) -> bytes | None:
+    a = open_session(listener)
+    b = open_session(dialer)
+    got: queue.Queue[bytes] = queue.Queue()
+    try:
+        sub = a.declare_subscriber("test/key", lambda s: got.put(s.payload.to_bytes()))
+        pub = b.declare_publisher("test/key")
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            pub.put(b"ping")
+            try:
+                return got.get(timeout=0.1)
+            except queue.Empty:
+                continue
+        sub.undeclare()
+        return None
+    finally:
+        b.close()
+        a.close()
+
+
+def test_loopback_pub_sub() -> None:
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    assert (
+        _pubsub(ZenohEndpoints(listen=(ep,)), ZenohEndpoints(mode=ZenohMode.CLIENT, connect=(ep,))) == b"ping"
+    )
+
+
+def test_busy_listen_port_raises_hardware_error() -> None:
+    ep = ZenohEndpoints(listen=(f"tcp/127.0.0.1:{free_port()}",))
+    s = open_session(ep)
+    try:
+        with pytest.raises(HardwareError, match="failed to open"):
+            open_session(ep)
+    finally:
+        s.close()
+
+
+def _openssl(*args: str, cwd: Path) -> None:
+    subprocess.run(["openssl", *args], cwd=cwd, check=True, capture_output=True)
+
+
+def _make_ca(d: Path, name: str) -> None:
+    _openssl(
+        "req",
+        "-x509",
+        "-newkey",
+        "rsa:2048",
+        "-nodes",
+        "-days",
+        "2",
+        "-subj",
+        f"/CN={name}",
+        "-keyout",
+        f"{name}.key",
+        "-out",
+        f"{name}.pem",
+        "-addext",
+        "basicConstraints=critical,CA:TRUE",
+        "-addext",
+        "keyUsage=critical,keyCertSign",
+        cwd=d,
+    )
+
+
+def _make_leaf(d: Path, ca: str, name: str) -> None:
+    _openssl(
+        "req",
+        "-newkey",
+        "rsa:2048",
+        "-nodes",
+        "-subj",
+        f"/CN={name}",
+        "-keyout",
+        f"{name}.key",
+        "-out",
+        f"{name}.csr",
+        cwd=d,
+    )
+    (d / f"{name}.ext").write_text(
+        "subjectAltName=DNS:localhost,IP:127.0.0.1\nbasicConstraints=CA:FALSE\n"
+        "keyUsage=digitalSignature,keyEncipherment\nextendedKeyUsage=serverAuth,clientAuth\n"
+    )
+    _openssl(
+        "x509",
+        "-req",
+        "-in",
+        f"{name}.csr",
+        "-CA",
+        f"{ca}.pem",
+        "-CAkey",
+        f"{ca}.key",
+        "-CAcreateserial",
+        "-days",
+        "2",
+        "-out",
+        f"{name}.pem",
+        "-extfile",
+        f"{name}.ext",
+        cwd=d,
+    )
+
+
+def test_mutual_tls(tmp_path: Path) -> None:
+    """Both sides certified by the cell CA talk; a dialer trusting the cell CA but holding a certificate
+    of another CA gets nothing (the listener authenticates clients)."""
+    _make_ca(tmp_path, "cell_ca")
+    _make_ca(tmp_path, "other_ca")
+    _make_leaf(tmp_path, "cell_ca", "mock")
+    _make_leaf(tmp_path, "cell_ca", "runtime")
+    _make_leaf(tmp_path, "other_ca", "intruder")
+
+    def ep(name: str, ca: str, **kw: tuple[str, ...]) -> ZenohEndpoints:
+        return ZenohEndpoints(
+            tls_root_ca=tmp_path / f"{ca}.pem",
+            tls_cert=tmp_path / f"{name}.pem",
+            tls_key=tmp_path / f"{name}.key",
+            **kw,  # type: ignore[arg-type]
+        )
+
+    cfg = zenoh_config(ep("runtime", "cell_ca", connect=("tls/localhost:1",)))
+    assert json.loads(cfg.get_json("transport/link/tls/enable_mtls")) is True
+    url = f"tls/localhost:{free_port()}"
+    assert _pubsub(ep("mock", "cell_ca", listen=(url,)), ep("runtime", "cell_ca", connect=(url,))) == b"ping"
+    url = f"tls/localhost:{free_port()}"
+    assert (
+        _pubsub(ep("mock", "cell_ca", listen=(url,)), ep("intruder", "cell_ca", connect=(url,)), 1.5) is None
+    )
+    with pytest.raises(HardwareError, match="not tls/ or quic/"):
+        ep("runtime", "cell_ca", connect=("tcp/127.0.0.1:1",))
