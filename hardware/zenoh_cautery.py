@@ -5,9 +5,11 @@ watchdog, 0.5 s on the mock), so this link repeats the current request every ``k
 thread: if this process dies or the link drops, the unit goes off by itself. ``disable`` publishes at once
 from the caller's thread and never raises; ``disconnect`` disables first.
 
-The keep-alive thread keeps an enabled unit on for as long as this object lives and nobody calls ``disable``:
-stalls of the caller's control loop must be caught by the caller's own watchdogs (executor, supervisor), which
-call ``disable``.
+An enable is a *lease* (dead-man's switch): ``enable()`` grants energy for ``lease_s`` only, and the caller's
+control loop must renew it by calling ``enable()`` again (cheap: it publishes only when the request changes or
+``keepalive_s`` has passed). When the lease runs out — the control loop stalled, crashed or forgot — the
+keep-alive thread switches the request to off and publishes it. So the keep-alive thread can never keep the
+electrode energised on its own: safety over convenience.
 """
 
 from __future__ import annotations
@@ -47,6 +49,7 @@ class ZenohCautery(DeviceContext):
         prefix: str = DEFAULT_NAMESPACE,
         session: zenoh.Session | None = None,
         keepalive_s: float = 0.1,
+        lease_s: float = 0.25,
     ) -> None:
         if (endpoints is None) == (session is None):
             raise HardwareError("ZenohCautery: give exactly one of endpoints (to open a session) or session")
@@ -56,6 +59,11 @@ class ZenohCautery(DeviceContext):
         self._external_session = session
         self.keys = WireKeys(prefix, prefix)
         self.keepalive_s = float(keepalive_s)
+        if not (math.isfinite(lease_s) and keepalive_s <= lease_s <= 1.0):
+            raise HardwareError(f"ZenohCautery: lease_s must lie in [keepalive_s, 1] s, got {lease_s}")
+        self.lease_s = float(lease_s)
+        self._lease_until = 0.0
+        self._last_publish = 0.0
         self._session: zenoh.Session | None = None
         self._publisher: zenoh.Publisher | None = None
         self._subscriber: Any = None
@@ -150,16 +158,22 @@ class ZenohCautery(DeviceContext):
                 seq=self._seq,
             )
             publisher.put(encode(MsgType.CAUTERY_COMMAND, msg))
+            self._last_publish = time.monotonic()
 
     def _keepalive(self) -> None:
-        while not self._stop.wait(self.keepalive_s):
+        while not self._stop.wait(self.keepalive_s / 2):
             try:
-                self._publish_current()
+                with self._send_lock:
+                    expired = self._want_enable and time.monotonic() > self._lease_until
+                    if expired:
+                        self._want_enable, self._want_mode = False, CauteryMode.OFF
+                if expired or time.monotonic() - self._last_publish >= self.keepalive_s:
+                    self._publish_current()
             except Exception:  # noqa: S112 - keep trying; the unit's watchdog covers a dead link
                 continue
 
     def enable(self, mode: CauteryMode = CauteryMode.CUT) -> None:
-        """Request energy in ``mode`` (CUT or COAG) and keep requesting it until :meth:`disable`."""
+        """Request energy in ``mode`` (CUT or COAG) for ``lease_s``; call again to renew before it runs out."""
         if not self._connected:
             raise NotConnectedError("ZenohCautery: enable before connect() or after disconnect()")
         try:
@@ -174,7 +188,11 @@ class ZenohCautery(DeviceContext):
                 f"{[c.value for c in CauteryMode if c != CauteryMode.OFF]} (use disable() to switch off)"
             )
         with self._send_lock:
+            changed = not self._want_enable or self._want_mode != m
             self._want_enable, self._want_mode = True, m
+            self._lease_until = time.monotonic() + self.lease_s
+        if not changed and time.monotonic() - self._last_publish < self.keepalive_s:
+            return
         try:
             self._publish_current()
         except Exception as e:  # zenoh.ZError

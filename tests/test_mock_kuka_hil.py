@@ -194,7 +194,7 @@ def test_arm_connect_times_out_without_a_mock() -> None:
 
 # -- the cautery link and the mock ESU ------------------------------------------------------------------
 def test_cautery_enable_disable_round_trip(mock_kuka: MockKukaProcess, wire: WireProbe) -> None:
-    """enable → the unit reports CUT on (and stays on past its 0.5 s watchdog thanks to the keep-alive)."""
+    """enable → the unit reports CUT on, and stays on past its 0.5 s watchdog while the lease is renewed."""
     unit = ZenohCautery(session=wire.session)
     unit.connect()
     try:
@@ -205,7 +205,10 @@ def test_cautery_enable_disable_round_trip(mock_kuka: MockKukaProcess, wire: Wir
         while not unit.state().enabled and time.monotonic() < deadline:
             unit.wait_for_state(0.5)
         assert unit.state().enabled and unit.state().mode == CauteryMode.CUT
-        time.sleep(0.8)
+        t_end = time.monotonic() + 0.8
+        while time.monotonic() < t_end:  # the control loop renews the lease every cycle
+            unit.enable(CauteryMode.CUT)
+            time.sleep(0.01)
         st = unit.wait_for_state(0.5)
         assert st.enabled, f"keep-alive failed: {st}"
         unit.disable()
@@ -221,6 +224,26 @@ def test_cautery_enable_disable_round_trip(mock_kuka: MockKukaProcess, wire: Wir
     st_q = wire.subscribe_raw(wire.keys.project(ProjectTopic.CAUTERY_STATUS))
     _, raw = st_q.get(timeout=1.0)
     assert not decode(MsgType.CAUTERY_STATUS, raw).enabled
+
+
+def test_cautery_lease_expires_when_not_renewed(mock_kuka: MockKukaProcess, wire: WireProbe) -> None:
+    """A stalled control loop (no enable renewal) turns the electrode off after the lease, not the ESU's 0.5 s."""
+    unit = ZenohCautery(session=wire.session, lease_s=0.2)
+    unit.connect()
+    try:
+        unit.wait_for_state(1.0)
+        unit.enable(CauteryMode.CUT)
+        t0 = time.monotonic()
+        while not unit.state().enabled and time.monotonic() - t0 < 1.0:
+            unit.wait_for_state(0.5)
+        assert unit.state().enabled
+        while unit.state().enabled and time.monotonic() - t0 < 2.0:
+            unit.wait_for_state(0.5)
+        off_after = time.monotonic() - t0
+        assert not unit.state().enabled and unit.state().fault == ""  # off by request, not by the ESU watchdog
+        assert 0.15 <= off_after < 0.45, off_after
+    finally:
+        unit.disconnect()
 
 
 def test_esu_watchdog_switches_off_and_latches(mock_kuka: MockKukaProcess, wire: WireProbe) -> None:
@@ -277,8 +300,12 @@ def test_cut_registered_when_energised_tip_dwells_at_the_attachment(
         time.sleep(0.1)
         assert not [e for e in wire.drain_events() if e.kind == "cut_registered"]  # not without energy
         t_on = time.monotonic()
-        unit.enable(CauteryMode.CUT)
-        ev = wire.wait_event("cut_registered", timeout_s=2.0)
+        seen: list = []
+        while not seen and time.monotonic() - t_on < 2.0:
+            unit.enable(CauteryMode.CUT)  # renew the lease like the control loop does
+            seen = [e for e in wire.drain_events(0.02) if e.kind == "cut_registered"]
+        assert seen, "no cut registered within 2 s"
+        ev = seen[0]
         assert ev.value >= 0.3
         assert time.monotonic() - t_on >= 0.3
     finally:
