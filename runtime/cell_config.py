@@ -189,6 +189,7 @@ class SafetyLimitsConfig(_Strict):
     state_timeout: float = Field(0.05, gt=0.0, le=1.0, description="arm state watchdog [s]")
     max_tracking_error: float = Field(0.02, gt=0.0, le=0.5, description="commanded vs measured [rad]")
     cautery_max_distance: float = Field(0.01, gt=0.0, le=0.05, description="tip to target while energised [m]")
+    stop_jerk: float = Field(50.0, gt=0.0, le=1000.0, description="joint jerk of the safe stop [rad/s^3]")
 
     @model_validator(mode="after")
     def _box(self) -> SafetyLimitsConfig:

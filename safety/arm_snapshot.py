@@ -1,0 +1,49 @@
+"""What the supervisor needs to know about the arm for one check (safety-local: no hardware import)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from safety.errors import SafetyError
+
+__all__ = ["ArmSnapshot"]
+
+
+@dataclass(frozen=True)
+class ArmSnapshot:
+    """The newest arm state as the supervisor sees it.
+
+    Construction checks types and shapes only; the *values* are judged by the supervisor, which turns a
+    NaN, a stale time or a non-commanding session state into a violation (so a bad state is reported like
+    any other fault instead of raising inside the control loop).
+
+    Attributes:
+        q_measured: measured joint positions [rad], shape (n,) (read-only float64 copy).
+        session_state: the arm's session state as its integer wire value (FRI: 4 = COMMANDING_ACTIVE).
+        received: local monotonic time at which the state arrived [s].
+    """
+
+    q_measured: npt.NDArray[np.float64]
+    session_state: int
+    received: float
+
+    def __post_init__(self) -> None:
+        try:
+            q = np.array(self.q_measured, dtype=np.float64)
+        except (TypeError, ValueError) as e:
+            raise SafetyError(f"ArmSnapshot.q_measured must be numeric, got {self.q_measured!r}") from e
+        if q.ndim != 1 or q.size == 0:
+            raise SafetyError(f"ArmSnapshot.q_measured must be a non-empty vector (n,), got shape {q.shape}")
+        q.setflags(write=False)
+        object.__setattr__(self, "q_measured", q)
+        state = self.session_state
+        if isinstance(state, bool) or not isinstance(state, (int, np.integer)):
+            raise SafetyError(f"ArmSnapshot.session_state must be an int wire value, got {state!r}")
+        object.__setattr__(self, "session_state", int(state))
+        try:
+            object.__setattr__(self, "received", float(self.received))
+        except (TypeError, ValueError) as e:
+            raise SafetyError(f"ArmSnapshot.received must be a time in seconds, got {self.received!r}") from e

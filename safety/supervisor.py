@@ -1,0 +1,620 @@
+"""The setpoint supervisor: every joint setpoint is checked before it is sent; a violation latches a stop.
+
+Usage in the control loop (one call per setpoint, in the executor's thread)::
+
+    verdict = supervisor.check(q_cmd, time.monotonic(), ArmSnapshot(q_meas, session_state, received))
+    if verdict.ok:
+        arm.send_joint_position(verdict.q)
+    else:
+        cautery.off()                                    # first
+        s = supervisor.stop_start()                      # then a jerk-limited stop ...
+        stop = plan_joint_stop(s.q, s.qd, s.qdd, limits.joints, supervisor.dt)
+        # ... whose rows are sent, each through supervisor.check(), then the rest position (HOLD).
+
+Modes (:class:`~safety.mode.SupervisorMode`):
+
+RUNNING
+    All checks block, measured against the previous *accepted* setpoints (finite differences at the nominal
+    period ``dt``): non-finite / shape, joint position (margin applied), joint velocity, acceleration, step,
+    stoppability (the time-optimal jerk-limited stop from the new state must stay inside the position
+    limits and below the velocity limit), tool tip inside the workspace box, tool speed, manipulability,
+    arm-state age, tracking error (last accepted command vs measured), session state, clock, e-stop.
+    The first setpoint is measured against the measured joints, assumed at rest.
+STOPPING
+    Entered on the first rejected setpoint or :meth:`SetpointSupervisor.trip`. Blocking: non-finite /
+    shape of the setpoint, joint position, velocity, acceleration, step, the stop envelope (each joint must
+    stay inside the position range of the time-optimal stop from the last accepted state, as planned by
+    :func:`safety.stop.plan_joint_stop`) and the stop deadline (planned duration + grace). Workspace, tool
+    speed, singularity, arm state, tracking, session and e-stop are reported, never block the stop.
+    A setpoint equal to the previous one (at rest) moves to HOLD; a rejected one moves to HOLD too.
+HOLD
+    Only the hold position (the last accepted setpoint) passes.
+
+Back to RUNNING only through :meth:`SetpointSupervisor.reset` with an operator acknowledgement.
+
+Events: every violation becomes a :class:`~safety.violation.SafetyEvent` (value and bound included) in a
+bounded log and is passed to the optional ``on_event`` callback, called after the check has released its
+lock, in the caller's thread: it must be cheap and must not block (put it on a queue). Violations that only
+repeat (same kind, reported or rejected without a mode change) are logged once, when they start.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from safety.arm_snapshot import ArmSnapshot
+from safety.braking import BrakeEnvelope, brake_bound, brake_envelope_unchecked
+from safety.checks import (
+    check_clock,
+    check_hold,
+    check_joint_acceleration,
+    check_joint_positions,
+    check_joint_velocity,
+    check_manipulability,
+    check_session,
+    check_staleness,
+    check_step,
+    check_stop_envelope,
+    check_stoppable,
+    check_tool_speed,
+    check_tracking,
+    check_workspace,
+)
+from safety.errors import KinematicsError, SafetyError
+from safety.estop import EStopLatch
+from safety.limits import SafetyLimits
+from safety.mode import SupervisorMode
+from safety.stop import MotionState, stop_acceleration
+from safety.tool_kinematics import ToolKinematics
+from safety.violation import SafetyAction, SafetyEvent, Violation, ViolationKind
+
+__all__ = ["Verdict", "SetpointSupervisor"]
+
+FloatArray = npt.NDArray[np.float64]
+
+_STOP_SLACK = 1e-9
+_MIN_DT = 1e-4
+_MAX_DT = 0.1
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """The supervisor's answer for one setpoint.
+
+    Attributes:
+        ok: True when the setpoint may be sent.
+        q: the joint setpoint to send [rad], shape (n,) (read-only), or None when not ok. In HOLD it is the
+            hold position.
+        violations: everything found by this check, blocking or reported (may be non-empty when ok, e.g. a
+            workspace report during a stop).
+        mode: the supervisor's mode after this check.
+    """
+
+    ok: bool
+    q: FloatArray | None
+    violations: tuple[Violation, ...]
+    mode: SupervisorMode
+
+    def __post_init__(self) -> None:
+        if self.ok != (self.q is not None):
+            raise SafetyError(f"Verdict: ok={self.ok} but q is {'set' if self.q is not None else 'None'}")
+
+    @property
+    def cautery_allowed(self) -> bool:
+        """True only in RUNNING with the setpoint accepted and nothing reported (input to the interlock)."""
+        return self.ok and self.mode is SupervisorMode.RUNNING and not self.violations
+
+
+class SetpointSupervisor:
+    """Checks every joint setpoint; latches STOPPING then HOLD on a violation.
+
+    Args:
+        urdf: URDF text of the arm with its tool (the supervisor builds its own Pinocchio model).
+        limits: every limit enforced.
+        tcp_frame: name of the tool tip frame in the URDF.
+        dt: nominal setpoint period [s], in [1e-4, 0.1].
+        estop: an e-stop latch to consult on every check (optional).
+        on_event: callback receiving each new :class:`SafetyEvent` (cheap, non-blocking; exceptions are
+            counted in :attr:`callback_errors` and swallowed).
+        max_events: size of the bounded event log (older events are dropped and counted).
+        stop_grace: time allowed beyond the planned stop duration before STOPPING gives up [s], > 0.
+        position_tolerance: tolerance of the stop-envelope and hold-position checks [rad], >= 0
+            (absorbs rounding between the planned stop and the closed-form envelope).
+        future_tolerance: how far an arm state's receive time may lie after ``now`` [s] (thread race).
+
+    Thread-safety: :meth:`check` is meant for one control thread; :meth:`trip`, :meth:`enter_hold`,
+    :meth:`reset` and the read-only properties may be called from other threads.
+    """
+
+    def __init__(
+        self,
+        urdf: str,
+        limits: SafetyLimits,
+        tcp_frame: str = "tcp",
+        dt: float = 0.005,
+        *,
+        estop: EStopLatch | None = None,
+        on_event: Callable[[SafetyEvent], None] | None = None,
+        max_events: int = 1000,
+        stop_grace: float = 0.1,
+        position_tolerance: float = 1e-7,
+        future_tolerance: float = 1e-3,
+    ) -> None:
+        if not isinstance(limits, SafetyLimits):
+            raise SafetyError(f"limits must be a SafetyLimits, got {type(limits).__name__}")
+        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and _MIN_DT <= dt <= _MAX_DT):
+            raise SafetyError(f"dt must be within [{_MIN_DT}, {_MAX_DT}] s, got {dt!r}")
+        if isinstance(max_events, bool) or not isinstance(max_events, int) or max_events < 1:
+            raise SafetyError(f"max_events must be an int >= 1, got {max_events!r}")
+        for name, value, allow_zero in (
+            ("stop_grace", stop_grace, False),
+            ("position_tolerance", position_tolerance, True),
+            ("future_tolerance", future_tolerance, True),
+        ):
+            if not (math.isfinite(value) and (value > 0.0 or (allow_zero and value == 0.0))):
+                raise SafetyError(f"{name} must be finite and {'>=' if allow_zero else '>'} 0, got {value!r}")
+        if estop is not None and not isinstance(estop, EStopLatch):
+            raise SafetyError(f"estop must be an EStopLatch or None, got {type(estop).__name__}")
+        if on_event is not None and not callable(on_event):
+            raise SafetyError(f"on_event must be callable or None, got {on_event!r}")
+        self._kin = ToolKinematics(urdf, tcp_frame)
+        n = limits.joints.n
+        if self._kin.nq != n:
+            raise KinematicsError(f"the URDF has {self._kin.nq} joints but the limits are for {n}")
+        self._limits = limits
+        self._n = n
+        self._dt = float(dt)
+        self._estop = estop
+        self._on_event = on_event
+        self._stop_grace = float(stop_grace)
+        self._tol = float(position_tolerance)
+        self._future_tol = float(future_tolerance)
+        jl = limits.joints
+        self._v_limit: FloatArray = np.minimum(jl.v_max, jl.max_step / self._dt)
+        self._a_stop: FloatArray = stop_acceleration(jl)
+        self._j: FloatArray = jl.j_max
+        self._a_stop_list: list[float] = self._a_stop.tolist()
+        self._j_list: list[float] = jl.j_max.tolist()
+        # Same slack as check_stoppable's default, so the bound never accepts what the exact check refuses.
+        self._v_bound: FloatArray = self._v_limit * (1.0 - _STOP_SLACK)
+        self._lower_slack: FloatArray = jl.lower + _STOP_SLACK
+        self._upper_slack: FloatArray = jl.upper - _STOP_SLACK
+        self._lock = threading.Lock()
+        self._events: deque[SafetyEvent] = deque(maxlen=max_events)
+        self._dropped = 0
+        self._callback_errors = 0
+        self._phase = ""
+        self._mode = SupervisorMode.RUNNING
+        self._active: frozenset[ViolationKind] = frozenset()
+        self._last_now: float | None = None
+        self._accepted = 0
+        self._clear_motion()
+
+    # ------------------------------------------------------------------ state
+    def _clear_motion(self) -> None:
+        self._q1: FloatArray | None = None  # last accepted (or seeded) setpoint
+        self._q2: FloatArray | None = None  # the one before
+        self._p1: FloatArray | None = None  # tip at _q1 [m]
+        self._v1: FloatArray | None = None  # velocity estimate at _q1 [rad/s]
+        self._a1: FloatArray | None = None  # acceleration estimate at _q1 [rad/s²]
+        self._commanded = False  # an accepted setpoint exists since the last reset
+        self._stop_lo: FloatArray | None = None
+        self._stop_hi: FloatArray | None = None
+        self._stop_deadline = math.nan
+        self._hold: FloatArray | None = None
+
+    @property
+    def mode(self) -> SupervisorMode:
+        return self._mode
+
+    @property
+    def dt(self) -> float:
+        """Nominal setpoint period [s]."""
+        return self._dt
+
+    @property
+    def limits(self) -> SafetyLimits:
+        return self._limits
+
+    @property
+    def hold_position(self) -> FloatArray | None:
+        """The position held in HOLD [rad], shape (n,), or None."""
+        with self._lock:
+            return None if self._hold is None else self._hold.copy()
+
+    @property
+    def last_accepted(self) -> FloatArray | None:
+        """The last accepted (or, before any, the seeded measured) setpoint [rad], shape (n,), or None."""
+        with self._lock:
+            return None if self._q1 is None else self._q1.copy()
+
+    @property
+    def stop_envelope(self) -> tuple[FloatArray, FloatArray] | None:
+        """(lower, upper) joint positions [rad], each (n,), a stop must stay within while STOPPING."""
+        with self._lock:
+            if self._stop_lo is None or self._stop_hi is None:
+                return None
+            return self._stop_lo.copy(), self._stop_hi.copy()
+
+    @property
+    def accepted_count(self) -> int:
+        """Setpoints accepted since construction."""
+        return self._accepted
+
+    @property
+    def dropped_events(self) -> int:
+        """Events pushed out of the bounded log."""
+        return self._dropped
+
+    @property
+    def callback_errors(self) -> int:
+        """Calls of ``on_event`` that raised."""
+        return self._callback_errors
+
+    def events(self) -> tuple[SafetyEvent, ...]:
+        """The event log, oldest first (bounded)."""
+        with self._lock:
+            return tuple(self._events)
+
+    def set_phase(self, phase: str) -> None:
+        """Label stamped on later events (the trial phase, e.g. ``"approach"``, ``"cut"``)."""
+        self._phase = str(phase)
+
+    def stop_start(self) -> MotionState | None:
+        """The state the stop starts from: the last accepted setpoint with its velocity and acceleration.
+
+        The velocity is the finite difference of the last two accepted setpoints advanced by half a period
+        (``(q1 − q2)/dt + a·dt/2``), the acceleration the second difference: with these, the sampled stop of
+        :func:`~safety.stop.plan_joint_stop` continues the accepted sequence within the limits. None when no
+        state is known (no valid arm state was ever seen).
+        """
+        with self._lock:
+            if self._q1 is None or self._v1 is None or self._a1 is None:
+                return None
+            return MotionState(self._q1.copy(), self._v1.copy(), self._a1.copy())
+
+    # --------------------------------------------------------------- control
+    def check(self, q_cmd: npt.ArrayLike, now: float, arm: ArmSnapshot) -> Verdict:
+        """Check one setpoint.
+
+        Args:
+            q_cmd: joint position setpoint [rad], shape (n,).
+            now: the caller's monotonic time [s] (same clock as ``arm.received``).
+            arm: the newest arm state.
+
+        Returns:
+            The verdict; never raises for bad values (they are violations).
+        """
+        with self._lock:
+            verdict, events = self._check_locked(q_cmd, now, arm)
+        self._dispatch(events)
+        return verdict
+
+    def trip(self, violation: Violation, now: float) -> None:
+        """Latch a fault found outside the supervisor (e-stop, deadline misses, interlock): RUNNING →
+        STOPPING; in STOPPING or HOLD it is only logged."""
+        if not isinstance(violation, Violation):
+            violation = Violation(ViolationKind.INVALID_INPUT, math.nan, math.nan, None, f"trip({violation!r})")
+        with self._lock:
+            t = now if math.isfinite(now) else (self._last_now if self._last_now is not None else math.nan)
+            mode = self._mode
+            if mode is SupervisorMode.RUNNING:
+                action = self._enter_stopping(t)
+            else:
+                action = SafetyAction.REPORT
+            events = self._record([(violation, action)], mode, t, always=True)
+        self._dispatch(events)
+
+    def enter_hold(self) -> None:
+        """Go to HOLD at the last accepted setpoint (e.g. the executor's stop is complete)."""
+        with self._lock:
+            self._enter_hold()
+
+    def reset(self, operator_ack: str) -> None:
+        """Back to RUNNING (operator action). Motion history is cleared: the next setpoint is measured
+        against the measured joints again.
+
+        Raises:
+            SafetyError: no acknowledgement text, or the e-stop latch is still triggered.
+        """
+        if not isinstance(operator_ack, str) or not operator_ack.strip():
+            raise SafetyError(f"a supervisor reset needs a non-empty operator acknowledgement, got {operator_ack!r}")
+        if self._estop is not None and self._estop.is_triggered:
+            raise SafetyError(f"cannot reset the supervisor while the e-stop is triggered ({self._estop.reason})")
+        with self._lock:
+            self._mode = SupervisorMode.RUNNING
+            self._active = frozenset()
+            self._clear_motion()
+
+    # -------------------------------------------------------------- internals
+    def _enter_stopping(self, now: float) -> SafetyAction:
+        if self._q1 is None or self._v1 is None or self._a1 is None:
+            self._enter_hold()
+            return SafetyAction.HOLD
+        env = self._envelope(self._v1, self._a1)
+        self._mode = SupervisorMode.STOPPING
+        self._stop_lo = self._q1 + env.lo
+        self._stop_hi = self._q1 + env.hi
+        self._stop_deadline = now + env.duration + self._stop_grace + self._dt
+        return SafetyAction.STOP
+
+    def _enter_hold(self) -> None:
+        self._mode = SupervisorMode.HOLD
+        self._hold = None if self._q1 is None else self._q1.copy()
+        if self._hold is not None:
+            self._hold.setflags(write=False)
+
+    def _envelope(self, v: FloatArray, a: FloatArray) -> BrakeEnvelope:
+        return brake_envelope_unchecked(v.tolist(), a.tolist(), self._a_stop_list, self._j_list)
+
+    def _stoppable_by_bound(self, q: FloatArray, v: FloatArray, a: FloatArray) -> bool:
+        """True when the cheap conservative bound already proves the stop from (q, v, a) stays inside the
+        position limits and below the velocity limit (the exact envelope is then not needed)."""
+        if not (np.abs(a) <= self._a_stop).all():
+            return False
+        peak, excursion = brake_bound(v, a, self._a_stop, self._j)
+        return bool(
+            (peak <= self._v_bound).all()
+            & ((q - excursion) >= self._lower_slack).all()
+            & ((q + excursion) <= self._upper_slack).all()
+        )
+
+    def _seed(self, q_meas: FloatArray) -> None:
+        q = q_meas.copy()
+        q.setflags(write=False)
+        zero = np.zeros(self._n)
+        self._q1 = q
+        self._q2 = q
+        self._v1 = zero
+        self._a1 = zero
+        self._p1 = self._kin.tip(q)
+
+    def _check_locked(self, q_cmd: npt.ArrayLike, now: float, arm: ArmSnapshot) -> tuple[Verdict, list[SafetyEvent]]:
+        mode = self._mode
+        running = mode is SupervisorMode.RUNNING
+        lim = self._limits
+        jl = lim.joints
+        n = self._n
+        dt = self._dt
+        blocking: list[Violation] = []
+        reported: list[Violation] = []
+        arm_side = blocking if running else reported
+
+        # --- the setpoint itself
+        q: FloatArray | None
+        try:
+            q = np.array(q_cmd, dtype=np.float64)
+        except (TypeError, ValueError):
+            q = None
+            blocking.append(
+                Violation(
+                    ViolationKind.INVALID_INPUT,
+                    math.nan,
+                    math.nan,
+                    None,
+                    f"setpoint is not numeric: {q_cmd!r}",
+                )
+            )
+        if q is not None and q.shape != (n,):
+            blocking.append(
+                Violation(
+                    ViolationKind.INVALID_INPUT,
+                    float(q.size),
+                    float(n),
+                    None,
+                    f"setpoint must have shape ({n},), got {q.shape}",
+                )
+            )
+            q = None
+        if q is not None and not np.all(np.isfinite(q)):
+            i = int(np.flatnonzero(~np.isfinite(q))[0])
+            blocking.append(Violation(ViolationKind.NON_FINITE, float(q[i]), math.nan, i, f"setpoint[{i}] is {q[i]}"))
+            q = None
+
+        # --- time
+        try:
+            t = float(now)
+        except (TypeError, ValueError):
+            t = math.nan
+        v = check_clock(t, self._last_now)
+        if v is not None:
+            arm_side.append(v)
+        elif math.isfinite(t):
+            self._last_now = t
+
+        # --- the arm state
+        q_meas: FloatArray | None = None
+        if not isinstance(arm, ArmSnapshot):
+            arm_side.append(
+                Violation(
+                    ViolationKind.INVALID_INPUT,
+                    math.nan,
+                    math.nan,
+                    None,
+                    f"arm must be an ArmSnapshot, got {type(arm).__name__}",
+                )
+            )
+        else:
+            qm = arm.q_measured
+            if qm.shape != (n,):
+                arm_side.append(
+                    Violation(
+                        ViolationKind.INVALID_INPUT,
+                        float(qm.size),
+                        float(n),
+                        None,
+                        f"measured q must have shape ({n},), got {qm.shape}",
+                    )
+                )
+            elif not np.all(np.isfinite(qm)):
+                i = int(np.flatnonzero(~np.isfinite(qm))[0])
+                arm_side.append(
+                    Violation(ViolationKind.NON_FINITE, float(qm[i]), math.nan, i, f"measured q[{i}] is {qm[i]}")
+                )
+            else:
+                q_meas = qm
+            v = check_staleness(t, arm.received, lim.state_timeout, self._future_tol)
+            if v is not None:
+                arm_side.append(v)
+            v = check_session(arm.session_state, lim.commandable_states)
+            if v is not None:
+                arm_side.append(v)
+        if self._estop is not None:
+            v = self._estop.violation()
+            if v is not None:
+                arm_side.append(v)
+
+        if running and self._q1 is None and q_meas is not None:
+            self._seed(q_meas)
+
+        # --- motion checks
+        p: FloatArray | None = None
+        v_est: FloatArray | None = None
+        a_fd: FloatArray | None = None
+        if mode is SupervisorMode.HOLD:
+            if q is not None:
+                if self._hold is None:
+                    blocking.append(
+                        Violation(
+                            ViolationKind.HOLD_MOTION,
+                            math.nan,
+                            0.0,
+                            None,
+                            "holding without a known hold position: no setpoint can be accepted",
+                        )
+                    )
+                else:
+                    v = check_hold(q, self._hold, self._tol)
+                    if v is not None:
+                        blocking.append(v)
+        elif q is not None and self._q1 is not None and self._q2 is not None and self._p1 is not None:
+            q1, q2 = self._q1, self._q2
+            for v in (
+                check_joint_positions(q, jl),
+                check_joint_velocity(q, q1, dt, jl),
+                check_joint_acceleration(q, q1, q2, dt, jl),
+                check_step(q, q1, jl),
+            ):
+                if v is not None:
+                    blocking.append(v)
+            v_fd = (q - q1) / dt
+            a_fd = (q - 2.0 * q1 + q2) / (dt * dt)
+            v_est = v_fd + (0.5 * dt) * a_fd
+            if running:
+                if self._commanded and q_meas is not None:
+                    v = check_tracking(q1, q_meas, lim.max_tracking_error)
+                    if v is not None:
+                        blocking.append(v)
+                if not self._stoppable_by_bound(q, v_est, a_fd):
+                    blocking.extend(check_stoppable(q, self._envelope(v_est, a_fd), jl, self._v_limit, _STOP_SLACK))
+            else:
+                if self._stop_lo is not None and self._stop_hi is not None:
+                    v = check_stop_envelope(q, self._stop_lo, self._stop_hi, self._tol)
+                    if v is not None:
+                        blocking.append(v)
+                if not t <= self._stop_deadline:
+                    blocking.append(
+                        Violation(
+                            ViolationKind.STOP_TIMEOUT,
+                            t,
+                            self._stop_deadline,
+                            None,
+                            f"stop still running at {t:.6g} s, deadline {self._stop_deadline:.6g} s",
+                        )
+                    )
+                if q_meas is not None:
+                    v = check_tracking(q1, q_meas, lim.max_tracking_error)
+                    if v is not None:
+                        reported.append(v)
+            p, w = self._kin.tip_and_manipulability(q)
+            cart_side = blocking if running else reported
+            for v in (
+                check_workspace(p, lim.workspace),
+                check_tool_speed(p, self._p1, dt, lim.max_tool_speed),
+                check_manipulability(w, lim.min_manipulability),
+            ):
+                if v is not None:
+                    cart_side.append(v)
+        elif q is not None and not blocking:
+            # No motion history (no valid arm state ever seen): nothing to measure the setpoint against.
+            blocking.append(
+                Violation(
+                    ViolationKind.INVALID_INPUT,
+                    math.nan,
+                    math.nan,
+                    None,
+                    "no valid arm state known yet: cannot check the setpoint",
+                )
+            )
+
+        # --- decide
+        ok = not blocking
+        pairs: list[tuple[Violation, SafetyAction]]
+        if ok:
+            assert q is not None
+            q.setflags(write=False)
+            if mode is SupervisorMode.HOLD:
+                out_q = self._hold
+            else:
+                at_rest = self._q1 is not None and bool(np.array_equal(q, self._q1))
+                self._q2 = self._q1
+                self._q1 = q
+                self._v1 = v_est
+                self._a1 = a_fd
+                self._p1 = p
+                self._commanded = True
+                self._accepted += 1
+                out_q = q
+                if mode is SupervisorMode.STOPPING and at_rest:
+                    self._enter_hold()
+            pairs = [(r, SafetyAction.REPORT) for r in reported]
+        else:
+            out_q = None
+            if mode is SupervisorMode.RUNNING:
+                action = self._enter_stopping(t if math.isfinite(t) else math.nan)
+            elif mode is SupervisorMode.STOPPING:
+                self._enter_hold()
+                action = SafetyAction.HOLD
+            else:
+                action = SafetyAction.REJECT
+            pairs = [(b, action) for b in blocking] + [(r, SafetyAction.REPORT) for r in reported]
+        events = self._record(pairs, mode, t, always=False)
+        verdict = Verdict(ok, out_q, tuple(blocking) + tuple(reported), self._mode)
+        return verdict, events
+
+    def _record(
+        self, pairs: list[tuple[Violation, SafetyAction]], mode: SupervisorMode, t: float, *, always: bool
+    ) -> list[SafetyEvent]:
+        """Log new violations; returns the events to dispatch. Kinds already active in the previous check
+        are logged again only when the action changes the mode (STOP, HOLD) or ``always``."""
+        events: list[SafetyEvent] = []
+        previous = self._active
+        kinds: set[ViolationKind] = set()
+        for violation, action in pairs:
+            kinds.add(violation.kind)
+            if always or action in (SafetyAction.STOP, SafetyAction.HOLD) or violation.kind not in previous:
+                ev = SafetyEvent(t, violation, mode, action, self._phase)
+                if len(self._events) == self._events.maxlen:
+                    self._dropped += 1
+                self._events.append(ev)
+                events.append(ev)
+        if not always:
+            self._active = frozenset(kinds)
+        return events
+
+    def _dispatch(self, events: list[SafetyEvent]) -> None:
+        cb = self._on_event
+        if cb is None:
+            return
+        for ev in events:
+            try:
+                cb(ev)
+            except Exception:
+                self._callback_errors += 1
