@@ -1,0 +1,492 @@
+"""The cell factory: the one place that chooses between real and mock hardware.
+
+``open_cell(config)`` returns a :class:`Cell` holding the camera, the arm link, the cautery line, the robot
+kinematics with the calibrated tool, the calibrated frames, the e-stop latch (fed over zenoh) and, in the sim
+cell only, the scene's ground truth. Everything else in the runtime sees the ``hardware`` Protocols only.
+
+Sim cell: the camera is the virtual D405 filming a tissue scene generated from ``config.sim``; the arm and the
+electrosurgical unit are the mock KUKA process (``cautery sim kuka``), spawned here when none answers on the
+cell's endpoint (``spawn_mock``), reached over the same zenoh wire as the real cell; the mock ESU is told the
+scene's true attachment point over the sim-only key ``<ns>/sim/truth`` so it can register the cut. The sim cell's
+frames are its true geometry (nominal unless a calibration file is configured).
+
+Real cell: the RealSense D405 (by serial or a ``.db3`` recording), the arm over zenoh (lbr_fri_ros2_stack via
+zenoh-bridge-ros2dds), the cautery adapter over zenoh; the calibration file is loaded and refused when missing,
+malformed, for another camera or robot, above its residual bounds or stale.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from datetime import timedelta
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import yaml
+
+from hardware.arm import Arm
+from hardware.camera import Camera
+from hardware.cautery import CauteryUnit
+from hardware.errors import DeviceTimeoutError, HardwareError
+from hardware.kinematics import RobotKinematics
+from hardware.ros_messages import MsgType, decode, encode, header, new
+from hardware.wire_keys import ProjectTopic, WireKeys
+from hardware.zenoh_arm import ZenohArm
+from hardware.zenoh_cautery import ZenohCautery
+from hardware.zenoh_session import ZenohEndpoints, ZenohMode, open_session
+from runtime.cell_config import CellConfig, CellKind, ZenohConfig
+from runtime.errors import CauteryRuntimeError
+from safety.estop import EStopLatch, EStopSource
+
+__all__ = [
+    "CellError",
+    "CellFrames",
+    "SimTruth",
+    "Cell",
+    "runtime_endpoints",
+    "tool_transform",
+    "open_cell",
+    "CUT_RADIUS",
+    "CUT_DWELL",
+    "wait_commandable",
+]
+
+#: The mock ESU registers the cut when the energised tip stays within this radius of the attachment [m] ...
+CUT_RADIUS = 0.005
+#: ... for this long, summed within one energised burst [s] (see ``sim_mock.cut_physics``).
+CUT_DWELL = 1.0
+
+
+class CellError(CauteryRuntimeError):
+    """The cell could not be opened (a device missing, the mock not answering, bad calibration)."""
+
+
+def _check_T(T: npt.ArrayLike, name: str) -> npt.NDArray[np.float64]:
+    a = np.asarray(T, dtype=np.float64)
+    if a.shape != (4, 4) or not np.all(np.isfinite(a)):
+        raise CellError(f"{name} must be a finite 4x4 transform, got shape {a.shape}")
+    R = a[:3, :3]
+    if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0 or not np.allclose(a[3], [0, 0, 0, 1]):
+        raise CellError(f"{name} is not a rigid transform")
+    a = a.copy()
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True)
+class CellFrames:
+    """The calibrated frames of a cell (``T_a_b`` maps frame-b coordinates to frame a), [m], each (4, 4).
+
+    Attributes:
+        T_base_task: the models' task frame in the robot base.
+        T_base_camera: the D405 depth optical frame in the robot base.
+        T_flange_tcp: the cautery tip in ``link_ee``.
+        source: where they came from (``"sim-truth"`` or the calibration file path).
+    """
+
+    T_base_task: npt.NDArray[np.float64]
+    T_base_camera: npt.NDArray[np.float64]
+    T_flange_tcp: npt.NDArray[np.float64]
+    source: str
+
+    def __post_init__(self) -> None:
+        for name in ("T_base_task", "T_base_camera", "T_flange_tcp"):
+            object.__setattr__(self, name, _check_T(getattr(self, name), name))
+
+    @property
+    def T_task_camera(self) -> npt.NDArray[np.float64]:
+        """Camera in the task frame, inv(T_base_task) @ T_base_camera [m], shape (4, 4)."""
+        return np.linalg.inv(self.T_base_task) @ self.T_base_camera
+
+    def task_to_base(self, p_task: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """Points from the task frame to the base frame [m], shape (..., 3)."""
+        p = np.asarray(p_task, dtype=np.float64)
+        return p @ self.T_base_task[:3, :3].T + self.T_base_task[:3, 3]
+
+    def base_to_task(self, p_base: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """Points from the base frame to the task frame [m], shape (..., 3)."""
+        p = np.asarray(p_base, dtype=np.float64)
+        R, t = self.T_base_task[:3, :3], self.T_base_task[:3, 3]
+        return (p - t) @ R
+
+
+@dataclass(frozen=True)
+class SimTruth:
+    """Ground truth of the sim cell — for evaluation and the mock hardware only, never for planning.
+
+    Attributes:
+        scene: the generated tissue scene (``sim_mock.scene.Scene``).
+        attachment_task: true attachment point [m], task frame, shape (3,).
+        attachment_base: the same in the base frame [m], shape (3,).
+        frames: the true frames of the mock cell.
+    """
+
+    scene: Any
+    attachment_task: npt.NDArray[np.float64]
+    attachment_base: npt.NDArray[np.float64]
+    frames: CellFrames
+
+
+def tool_transform(xyz: tuple[float, float, float], rpy: tuple[float, float, float]) -> npt.NDArray[np.float64]:
+    """``T_flange_tcp`` from a tip offset [m] and URDF roll-pitch-yaw [rad], shape (4, 4)."""
+    from scipy.spatial.transform import Rotation
+
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler("xyz", rpy).as_matrix()
+    T[:3, 3] = xyz
+    return T
+
+
+def runtime_endpoints(z: ZenohConfig) -> ZenohEndpoints:
+    """The runtime's zenoh session settings from the cell's ``zenoh`` section (explicit, no multicast)."""
+    tls = z.tls
+    return ZenohEndpoints(
+        mode=ZenohMode(z.mode),
+        connect=tuple(z.connect),
+        listen=tuple(z.listen),
+        multicast_scouting=z.multicast_scouting,
+        tls_root_ca=tls.root_ca if tls.enabled else None,
+        tls_cert=tls.cert if tls.enabled else None,
+        tls_key=tls.key if tls.enabled else None,
+    )
+
+
+@dataclass
+class Cell:
+    """An opened cell. Use as a context manager; closing disables the cautery first, then releases the rest.
+
+    Attributes:
+        config: the validated cell configuration.
+        frames: calibrated frames (what the runtime believes).
+        kinematics: Pinocchio model of the arm with the calibrated tool.
+        urdf: that model's URDF text (the safety supervisor builds its own model from it).
+        session: the zenoh session shared by the arm, cautery and e-stop links.
+        arm, cautery, camera: the hardware behind its Protocols.
+        estop: latched by any e-stop message on ``<ns>/estop`` (and by the CLI).
+        keys: the wire's key expressions.
+        truth: sim cell only — the ground truth (evaluation and mock hardware only).
+        mock_process: sim cell only — the mock KUKA process this cell spawned (None if one was running).
+    """
+
+    config: CellConfig
+    frames: CellFrames
+    kinematics: RobotKinematics
+    urdf: str
+    session: Any
+    arm: Arm
+    cautery: CauteryUnit
+    camera: Camera
+    estop: EStopLatch
+    keys: WireKeys
+    truth: SimTruth | None = None
+    mock_process: subprocess.Popen[bytes] | None = None
+    _subscribers: list[Any] = field(default_factory=list, repr=False)
+    _closed: bool = field(default=False, repr=False)
+
+    @property
+    def is_sim(self) -> bool:
+        return self.config.kind is CellKind.SIM
+
+    def trigger_estop(self, source: EStopSource, reason: str) -> None:
+        """Latch the e-stop locally and announce it on the wire (so every node sees it)."""
+        self.estop.trigger(source, reason)
+        try:
+            msg = new(MsgType.ESTOP, header=header(time.time()), source=EStopSource(source).value, reason=reason)
+            self.session.put(self.keys.project(ProjectTopic.ESTOP), encode(MsgType.ESTOP, msg))
+        except Exception:  # noqa: BLE001 - the local latch already holds; the wire is best effort
+            pass
+
+    def close(self) -> None:
+        """Cautery off first, then the camera, the arm link, the session and the spawned mock. Never raises."""
+        if self._closed:
+            return
+        self._closed = True
+        for step in (
+            self.cautery.disable,
+            self.cautery.disconnect,
+            self.camera.disconnect,
+            self.arm.disconnect,
+            *[s.undeclare for s in self._subscribers],
+            self.session.close,
+        ):
+            try:
+                step()
+            except Exception:  # noqa: BLE001, S112 - closing must go on
+                continue
+        if self.mock_process is not None:
+            _stop_process(self.mock_process)
+
+    def __enter__(self) -> Cell:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close()
+
+
+def _stop_process(p: subprocess.Popen[bytes]) -> None:
+    if p.poll() is not None:
+        return
+    p.terminate()
+    try:
+        p.wait(timeout=5.0)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        p.wait(timeout=5.0)
+
+
+def _spawn_mock(config: CellConfig, listen: str, ready_timeout_s: float) -> subprocess.Popen[bytes]:
+    """Start ``cautery sim kuka`` for this cell, listening on ``listen``; wait for its ready line."""
+    tmp = tempfile.NamedTemporaryFile("w", suffix=".yaml", prefix="cautery-cell-", delete=False)
+    with tmp:
+        yaml.safe_dump(config.model_dump(mode="json"), tmp)
+    cmd = [sys.executable, "-m", "runtime.cli.main", "sim", "kuka", "--cell", tmp.name, "--listen", listen]
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+    deadline = time.monotonic() + ready_timeout_s
+    assert p.stdout is not None
+    while time.monotonic() < deadline:
+        line = p.stdout.readline().decode(errors="replace")
+        if "mock-kuka ready" in line:
+            return p
+        if not line and p.poll() is not None:
+            break
+    err = p.stderr.read().decode(errors="replace")[-2000:] if p.stderr and p.poll() is not None else ""
+    _stop_process(p)
+    raise CellError(f"the mock KUKA process did not become ready within {ready_timeout_s} s on {listen}: {err}")
+
+
+def _sim_truth(config: CellConfig, T_flange_tcp: npt.NDArray[np.float64]) -> SimTruth:
+    from sim_mock.cell_geometry import NOMINAL_T_BASE_TASK, NOMINAL_T_TASK_CAMERA
+    from sim_mock.scene import generate_scene
+    from sim_mock.scene_params import SceneParams
+
+    sim = config.sim
+    assert sim is not None
+    params = SceneParams(
+        seed=sim.seed,
+        tissue_size=tuple(sim.tissue_size),
+        stiffness=sim.stiffness,
+        attachment=None if sim.attachment is None else tuple(sim.attachment),
+        lift_height=sim.lift_height,
+    )
+    scene = generate_scene(params)
+    T_base_task = np.asarray(NOMINAL_T_BASE_TASK, dtype=np.float64)
+    frames = CellFrames(
+        T_base_task=T_base_task,
+        T_base_camera=T_base_task @ np.asarray(NOMINAL_T_TASK_CAMERA, dtype=np.float64),
+        T_flange_tcp=T_flange_tcp,
+        source="sim-truth",
+    )
+    a_task = np.asarray(scene.attachment_task, dtype=np.float64)
+    return SimTruth(scene=scene, attachment_task=a_task, attachment_base=frames.task_to_base(a_task), frames=frames)
+
+
+def _publish_truth(session: Any, keys: WireKeys, truth: SimTruth, seed: int) -> None:
+    from scipy.spatial.transform import Rotation
+
+    T = truth.frames.T_flange_tcp
+    x, y, z, w = Rotation.from_matrix(T[:3, :3]).as_quat()
+    a = truth.attachment_base
+    msg = new(
+        MsgType.SIM_TRUTH,
+        header=header(time.time(), "link_0"),
+        attachment_base=new("geometry_msgs/msg/Point", x=float(a[0]), y=float(a[1]), z=float(a[2])),
+        flange_tcp=new(
+            "geometry_msgs/msg/Pose",
+            position=new("geometry_msgs/msg/Point", x=float(T[0, 3]), y=float(T[1, 3]), z=float(T[2, 3])),
+            orientation=new("geometry_msgs/msg/Quaternion", x=float(x), y=float(y), z=float(z), w=float(w)),
+        ),
+        cut_radius=CUT_RADIUS,
+        cut_dwell=CUT_DWELL,
+        seed=seed,
+    )
+    session.put(keys.project(ProjectTopic.SIM_TRUTH), encode(MsgType.SIM_TRUTH, msg))
+
+
+def _real_frames(config: CellConfig, serial: str) -> CellFrames:
+    from calibration.calibration_file import load_calibration
+    from calibration.errors import CalibrationError
+
+    path = config.calibration.file
+    if path is None:
+        raise CellError("calibration.file is not set; a real cell refuses to run without calibration")
+    try:
+        cal = load_calibration(
+            path,
+            expected_serial=serial,
+            expected_robot=config.robot.model,
+            max_age=timedelta(days=config.calibration.max_age_days),
+            expected_cell=config.name,
+            resolution=(config.camera.width, config.camera.height),
+        )
+    except CalibrationError as e:
+        raise CellError(f"calibration refused: {e}") from e
+    return CellFrames(
+        T_base_task=cal.T_base_task.matrix,
+        T_base_camera=cal.T_base_camera.matrix,
+        T_flange_tcp=cal.T_flange_tcp.matrix,
+        source=str(path),
+    )
+
+
+def _filters(config: CellConfig) -> Any:
+    from hardware.depth_filters import DepthFilterSettings
+
+    f = config.camera.filters
+    return DepthFilterSettings(
+        decimation=f.decimation,
+        disparity=f.disparity,
+        spatial=f.spatial,
+        spatial_alpha=f.spatial_alpha,
+        spatial_delta=f.spatial_delta,
+        temporal=f.temporal,
+        hole_filling=f.hole_filling,
+        min_depth=f.min_depth,
+        max_depth=f.max_depth,
+    )
+
+
+def open_cell(
+    config: CellConfig,
+    *,
+    spawn_mock: bool = True,
+    connect_timeout_s: float = 3.0,
+    mock_ready_timeout_s: float = 30.0,
+) -> Cell:
+    """Open every device of the cell and return it (close it, or use it as a context manager).
+
+    Args:
+        config: the validated cell configuration.
+        spawn_mock: sim cell only — start the mock KUKA process when none answers on the cell's endpoint.
+        connect_timeout_s: wait this long for the arm's first state [s].
+        mock_ready_timeout_s: wait this long for a spawned mock to come up [s].
+
+    Raises:
+        CellError: a device is missing or refused (the message says which and why); nothing stays open.
+    """
+    keys = WireKeys(config.robot.namespace)
+    tool_nominal = tool_transform(config.robot.tool.tcp_xyz, config.robot.tool.tcp_rpy)
+    truth: SimTruth | None = None
+    mock: subprocess.Popen[bytes] | None = None
+    opened: list[Any] = []
+    try:
+        if config.kind is CellKind.SIM:
+            truth = _sim_truth(config, tool_nominal)
+            frames = truth.frames
+        try:
+            session = open_session(runtime_endpoints(config.zenoh))
+        except HardwareError as e:
+            raise CellError(f"cannot open the zenoh session: {e}") from e
+        opened.append(session.close)
+        estop = EStopLatch()
+        subscribers: list[Any] = []
+
+        def on_estop(sample: Any) -> None:
+            try:
+                m = decode(MsgType.ESTOP, bytes(sample.payload.to_bytes()))
+                estop.trigger(EStopSource.ZENOH, f"{m.source or 'wire'}: {m.reason or 'e-stop message'}")
+            except Exception:  # noqa: BLE001 - an undecodable e-stop still stops
+                estop.trigger(EStopSource.ZENOH, "undecodable e-stop message")
+
+        subscribers.append(session.declare_subscriber(keys.project(ProjectTopic.ESTOP), on_estop))
+
+        probe_s = min(connect_timeout_s, 1.0) if config.kind is CellKind.SIM and spawn_mock else connect_timeout_s
+        arm = ZenohArm(session=session, namespace=config.robot.namespace, connect_timeout_s=probe_s)
+        try:
+            arm.connect()
+        except DeviceTimeoutError as e:
+            if config.kind is not CellKind.SIM or not spawn_mock:
+                raise CellError(f"the arm does not answer on {list(config.zenoh.connect)}: {e}") from e
+            listen = (config.zenoh.listen or config.zenoh.connect)[0]
+            mock = _spawn_mock(config, listen, mock_ready_timeout_s)
+            arm = ZenohArm(session=session, namespace=config.robot.namespace, connect_timeout_s=10.0)
+            try:
+                arm.connect()
+            except DeviceTimeoutError as e2:
+                raise CellError(f"the spawned mock KUKA does not answer on {listen}: {e2}") from e2
+        opened.append(arm.disconnect)
+
+        cautery = ZenohCautery(session=session, prefix=config.robot.namespace)
+        cautery.connect()
+        opened.insert(0, cautery.disconnect)
+
+        if config.kind is CellKind.SIM:
+            from sim_mock.virtual_d405 import VirtualD405
+
+            assert truth is not None and config.sim is not None
+            camera: Any = VirtualD405(
+                truth.scene,
+                T_task_camera=truth.frames.T_task_camera,
+                noise_std=config.sim.camera_noise,
+                seed=config.sim.seed,
+                filters=_filters(config),
+                serial=config.camera.serial or "sim-d405",
+            )
+            camera.connect()
+            _publish_truth(session, keys, truth, config.sim.seed)
+        else:
+            from hardware.realsense import RealSenseCamera
+
+            camera = RealSenseCamera(
+                serial=config.camera.serial,
+                recording=config.camera.recording,
+                width=config.camera.width,
+                height=config.camera.height,
+                fps=config.camera.fps,
+                filters=_filters(config),
+            )
+            try:
+                camera.connect()
+            except HardwareError as e:
+                raise CellError(f"camera: {e}") from e
+            opened.append(camera.disconnect)
+            frames = _real_frames(config, camera.serial)
+        kin = RobotKinematics(config.robot.model, frames.T_flange_tcp)
+        return Cell(
+            config=config,
+            frames=frames,
+            kinematics=kin,
+            urdf=kin.urdf,
+            session=session,
+            arm=arm,
+            cautery=cautery,
+            camera=camera,
+            estop=estop,
+            keys=keys,
+            truth=truth,
+            mock_process=mock,
+            _subscribers=subscribers,
+        )
+    except BaseException:
+        for close in opened:
+            try:
+                close()
+            except Exception:  # noqa: BLE001, S112
+                continue
+        if mock is not None:
+            _stop_process(mock)
+        raise
+
+
+def wait_commandable(arm: Arm, timeout_s: float = 5.0) -> None:
+    """Block until the arm reports a commandable session; ``CellError`` naming the state otherwise."""
+    deadline = time.monotonic() + timeout_s
+    st = arm.latest_state()
+    while time.monotonic() < deadline:
+        st = arm.wait_for_state(timeout_s=max(0.05, deadline - time.monotonic()))
+        if st.commandable:
+            return
+    state = "no state" if st is None else f"{st.session_state.name} / {st.connection_quality.name}"
+    raise CellError(f"the arm is not commandable after {timeout_s} s ({state}); needs COMMANDING_ACTIVE / GOOD")
+
+
+
