@@ -21,9 +21,11 @@ import os
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from dataclasses import dataclass, field
 from datetime import timedelta
+from pathlib import Path
 from types import TracebackType
 from typing import Any
 
@@ -244,24 +246,39 @@ def _stop_process(p: subprocess.Popen[bytes]) -> None:
 
 
 def _spawn_mock(config: CellConfig, listen: str, ready_timeout_s: float) -> subprocess.Popen[bytes]:
-    """Start ``cautery sim kuka`` for this cell, listening on ``listen``; wait for its ready line."""
+    """Start ``cautery sim kuka`` for this cell, listening on ``listen``; wait for its ready line.
+
+    Its stderr goes to a temporary file (named in errors), its stdout is drained by a daemon thread so the
+    mock can never block on a full pipe.
+    """
     tmp = tempfile.NamedTemporaryFile("w", suffix=".yaml", prefix="cautery-cell-", delete=False)
     with tmp:
         yaml.safe_dump(config.model_dump(mode="json"), tmp)
+    err_path = Path(tmp.name).with_suffix(".mock.stderr")
     cmd = [sys.executable, "-m", "runtime.cli.main", "sim", "kuka", "--cell", tmp.name, "--listen", listen]
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
-    deadline = time.monotonic() + ready_timeout_s
+    with err_path.open("wb") as err:
+        p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, env=env)
     assert p.stdout is not None
-    while time.monotonic() < deadline:
-        line = p.stdout.readline().decode(errors="replace")
-        if "mock-kuka ready" in line:
-            return p
-        if not line and p.poll() is not None:
-            break
-    err = p.stderr.read().decode(errors="replace")[-2000:] if p.stderr and p.poll() is not None else ""
-    _stop_process(p)
-    raise CellError(f"the mock KUKA process did not become ready within {ready_timeout_s} s on {listen}: {err}")
+    ready = threading.Event()
+    stdout = p.stdout
+
+    def pump() -> None:
+        for line in iter(stdout.readline, b""):
+            if b"mock-kuka ready" in line:
+                ready.set()
+
+    threading.Thread(target=pump, name="mock-kuka-stdout", daemon=True).start()
+    deadline = time.monotonic() + ready_timeout_s
+    while not ready.wait(0.1):
+        if p.poll() is not None or time.monotonic() > deadline:
+            _stop_process(p)
+            tail = err_path.read_text(errors="replace")[-2000:]
+            raise CellError(
+                f"the mock KUKA process did not become ready within {ready_timeout_s} s on {listen} "
+                f"(exit {p.returncode}); stderr ({err_path}):\n{tail}"
+            )
+    return p
 
 
 def _sim_truth(config: CellConfig, T_flange_tcp: npt.NDArray[np.float64]) -> SimTruth:
