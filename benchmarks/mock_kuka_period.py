@@ -118,9 +118,7 @@ def main() -> None:
         f"  (min {s.period_min * ms:.3f} ms)"
     )
     print(f"jitter std / max       {s.jitter_std * ms:.3f} / {s.jitter_max * ms:.3f} ms (|period - nominal|)")
-    print(
-        f"lateness p99 / max     {s.lateness_p99 * ms:.3f} / {s.lateness_max * ms:.3f} ms after the deadline"
-    )
+    print(f"lateness p99 / max     {s.lateness_p99 * ms:.3f} / {s.lateness_max * ms:.3f} ms after the deadline")
     print(
         f"deadline misses        {s.missed} cycles late by > {0.5 / s.rate_hz * ms:.2f} ms "
         f"({100.0 * s.missed / s.cycles:.2f} %), {s.skipped} deadlines skipped"

@@ -6,6 +6,7 @@ This package imports nothing else of the project.
 from hardware.arm import N_JOINTS, Arm, ArmState, ConnectionQuality, SessionState
 from hardware.camera import Camera, CameraIntrinsics, DepthFrame
 from hardware.cautery import CauteryMode, CauteryState, CauteryUnit
+from hardware.depth_filters import DepthFilterSettings, DepthFrameProcessor
 from hardware.device import Device, DeviceContext
 from hardware.errors import (
     DeviceNotFoundError,
@@ -28,6 +29,8 @@ __all__ = [
     "CauteryMode",
     "CauteryState",
     "CauteryUnit",
+    "DepthFilterSettings",
+    "DepthFrameProcessor",
     "Device",
     "DeviceContext",
     "DeviceNotFoundError",

@@ -170,7 +170,9 @@ class ControlConfig(_Strict):
     rate_hz: float = Field(200.0, ge=10.0, le=1000.0, description="setpoint rate; lbr_fri_ros2_stack default")
     max_deadline_misses: int = Field(10, ge=0, le=1000, description="consecutive misses before a fault")
     tool_speed: float = Field(0.05, gt=0.0, le=0.25, description="Cartesian tip speed limit [m/s]")
-    tool_speed_near_tissue: float = Field(0.01, gt=0.0, le=0.05, description="[m/s] within near_tissue_radius of the target")
+    tool_speed_near_tissue: float = Field(
+        0.01, gt=0.0, le=0.05, description="[m/s] within near_tissue_radius of the target"
+    )
     near_tissue_radius: float = Field(0.03, ge=0.0, le=0.2, description="[m] around the final target")
     tool_acceleration: float = Field(0.25, gt=0.0, le=2.0, description="[m/s^2]")
     tool_jerk: float = Field(2.0, gt=0.0, le=50.0, description="[m/s^3]")
@@ -221,7 +223,7 @@ class SimSceneConfig(_Strict):
 
     seed: int = Field(0, ge=0, le=2**31 - 1)
     tissue_size: tuple[float, float] = (0.20, 0.20)
-    stiffness: float = Field(1.0, gt=0.0, le=100.0, description="relative spring stiffness [-]")
+    stiffness: float = Field(1.0, ge=0.01, le=100.0, description="relative stiffness [-]")
     attachment: tuple[float, float] | None = Field(None, description="override (x, y) in task frame [m]")
     lift_height: float = Field(0.06, ge=0.0, le=0.2, description="[m]")
     camera_noise: float = Field(0.0005, ge=0.0, le=0.02, description="depth noise std at 0.3 m [m]")
@@ -229,8 +231,11 @@ class SimSceneConfig(_Strict):
     @field_validator("tissue_size")
     @classmethod
     def _size(cls, v: tuple[float, float]) -> tuple[float, float]:
-        if not all(0.05 <= s <= 0.5 for s in v):
-            raise ValueError(f"tissue_size entries must be within [0.05, 0.5] m, got {v}")
+        if not (0.07 <= v[0] <= 0.5 and 0.0725 <= v[1] <= 0.5):
+            raise ValueError(
+                "tissue_size must be within [0.07, 0.5] x [0.0725, 0.5] m (it must hold the attachment "
+                f"rectangle), got {v}"
+            )
         return v
 
 

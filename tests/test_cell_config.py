@@ -1,0 +1,107 @@
+"""Cell configuration: the built-in sim cell loads; bad values are refused naming field, value and rule."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import yaml
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from runtime.cell_config import CellKind, cell_config_from_dict, load_cell_config
+from runtime.errors import ConfigError
+
+
+def _sim() -> dict:
+    return {"name": "t", "kind": "sim", "sim": {}}
+
+
+def test_builtin_sim_cell_is_default() -> None:
+    a, b = load_cell_config(None), load_cell_config("sim")
+    assert a == b
+    assert a.kind is CellKind.SIM and a.sim is not None
+    assert a.robot.model == "med7" and a.camera.width == 848 and a.camera.height == 480
+    assert a.zenoh.multicast_scouting is False
+
+
+@pytest.mark.parametrize(
+    ("patch", "field", "value_fragment"),
+    [
+        ({"robot": {"model": "med9"}}, "robot.model", "'med9'"),
+        ({"control": {"rate_hz": 5000}}, "control.rate_hz", "5000"),
+        ({"camera": {"width": 1000}}, "camera.width", "1000"),
+        ({"camera": {"recording": "x.bag"}}, "camera.recording", "x.bag"),
+        ({"zenoh": {"connect": ["127.0.0.1:7447"]}}, "zenoh.connect.0", "127.0.0.1"),
+        ({"safety": {"workspace_min": [0, 0, 0], "workspace_max": [1, -1, 1]}}, "safety", "workspace_min.y"),
+        ({"robot": {"tool": {"tcp_xyz": [0, 0, 0.9]}}}, "robot.tool.tcp_xyz", "0.9"),
+        ({"robot": {"colour": "red"}}, "robot.colour", "red"),
+        ({"sim": {"tissue_size": [0.01, 0.2]}}, "sim.tissue_size", "0.01"),
+        ({"zenoh": {"tls": {"enabled": True}}}, "zenoh.tls", "root_ca"),
+    ],
+)
+def test_bad_value_names_field_and_value(patch: dict, field: str, value_fragment: str) -> None:
+    data = _sim()
+    for k, v in patch.items():
+        data[k] = {**data.get(k, {}), **v}
+    with pytest.raises(ConfigError) as ei:
+        cell_config_from_dict(data, source="test.yaml")
+    msg = str(ei.value)
+    assert "test.yaml" in msg and field in msg and value_fragment in msg, msg
+
+
+def test_real_cell_requires_calibration_and_no_sim_section() -> None:
+    with pytest.raises(ConfigError, match="calibration.file"):
+        cell_config_from_dict({"name": "r", "kind": "real"})
+    with pytest.raises(ConfigError, match="sim"):
+        cell_config_from_dict({"name": "r", "kind": "real", "calibration": {"file": "c.yaml"}, "sim": {}})
+
+
+def test_file_relative_paths_resolve_against_file(tmp_path: Path) -> None:
+    f = tmp_path / "cell.yaml"
+    f.write_text(yaml.safe_dump({"name": "r", "kind": "real", "calibration": {"file": "cal/c.yaml"}}))
+    cfg = load_cell_config(f)
+    assert cfg.calibration.file == tmp_path / "cal" / "c.yaml"
+    assert cfg.log.dir == tmp_path / "logs"
+
+
+def test_missing_and_malformed_files(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="does not exist"):
+        load_cell_config(tmp_path / "nope.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: [unclosed")
+    with pytest.raises(ConfigError, match="not valid YAML"):
+        load_cell_config(bad)
+    top = tmp_path / "list.yaml"
+    top.write_text("- 1\n- 2\n")
+    with pytest.raises(ConfigError, match="mapping"):
+        load_cell_config(top)
+
+
+def test_overrides_are_validated() -> None:
+    cfg = load_cell_config("sim")
+    assert cfg.with_overrides(sim={"seed": 7}).sim.seed == 7
+    with pytest.raises(ConfigError, match="sim.seed"):
+        cfg.with_overrides(sim={"seed": -1})
+    with pytest.raises(ConfigError, match="unknown config section"):
+        cfg.with_overrides(bogus={})
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    rate=st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-10**6, 10**6), st.text(max_size=5)),
+    speed=st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.none()),
+)
+def test_validator_accepts_only_in_range_values(rate: object, speed: object) -> None:
+    """Property: the config either validates to in-range values or raises ConfigError — nothing else."""
+    data = _sim()
+    data["control"] = {"rate_hz": rate}
+    if speed is not None:
+        data["control"]["tool_speed"] = speed
+    try:
+        cfg = cell_config_from_dict(data)
+    except ConfigError as e:
+        assert "control." in str(e)
+        return
+    assert 10.0 <= cfg.control.rate_hz <= 1000.0
+    assert 0.0 < cfg.control.tool_speed <= 0.25
