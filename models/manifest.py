@@ -125,6 +125,7 @@ class OutlierMethod(str, Enum):
     """Outlier removal applied by perception before sampling."""
 
     NONE = "none"
+    GRID = "grid"
     STATISTICAL = "statistical"
     RADIUS = "radius"
 
@@ -327,13 +328,15 @@ class OodSpec(_Strict):
 
 
 class OutlierSpec(_Strict):
-    """Outlier removal (``statistical``: neighbours, std_ratio; ``radius``: radius, min_neighbours)."""
+    """Outlier removal (``grid``: cell_size, min_neighbours; ``statistical``: neighbours, std_ratio;
+    ``radius``: radius, min_neighbours) — the runtime's ``runtime.perception`` filters of the same names."""
 
-    method: OutlierMethod = OutlierMethod.STATISTICAL
+    method: OutlierMethod = OutlierMethod.GRID
+    cell_size: float = Field(default=0.004, gt=0.0, le=0.1, description="[m] grid filter cell")
     neighbours: int = Field(default=20, ge=1, le=1000)
     std_ratio: float = Field(default=2.0, gt=0.0, le=100.0)
     radius: float = Field(default=0.005, gt=0.0, le=0.5, description="[m]")
-    min_neighbours: int = Field(default=5, ge=1, le=1000)
+    min_neighbours: int = Field(default=6, ge=1, le=1000)
 
 
 class PerceptionSpec(_Strict):
@@ -344,7 +347,7 @@ class PerceptionSpec(_Strict):
     depth_min: float = Field(default=0.07, ge=0.0, le=2.0, description="[m]")
     depth_max: float = Field(default=0.5, gt=0.0, le=10.0, description="[m]")
     voxel_size: float | None = Field(
-        default=None, gt=0.0, le=0.05, description="[m]; None = no pre-downsample"
+        default=0.002, gt=0.0, le=0.05, description="[m]; None = no pre-downsample"
     )
     outlier: OutlierSpec = OutlierSpec()
     n_points: int = Field(default=256, ge=1, le=100_000)
