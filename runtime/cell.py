@@ -54,6 +54,7 @@ __all__ = [
     "Cell",
     "runtime_endpoints",
     "tool_transform",
+    "open_camera",
     "open_cell",
     "CUT_RADIUS",
     "CUT_DWELL",
@@ -282,7 +283,13 @@ def _spawn_mock(config: CellConfig, listen: str, ready_timeout_s: float) -> subp
 
 
 def _sim_truth(config: CellConfig, T_flange_tcp: npt.NDArray[np.float64]) -> SimTruth:
-    from sim_mock.cell_geometry import NOMINAL_T_BASE_TASK, NOMINAL_T_TASK_CAMERA
+    """The sim cell's ground truth: its scene and its TRUE frames (``sim_mock.cell_truth.draw_true_frames``).
+
+    With ``sim.perturb_frames`` the camera pose, the tool and the task frame are drawn perturbed from nominal
+    (seeded by ``sim.seed``); otherwise they are exactly nominal (``T_flange_tcp``: the config's nominal tool).
+    The scene (tissue, table) lies in the TRUE task frame; the virtual D405 films it from the TRUE camera pose.
+    """
+    from sim_mock.cell_truth import draw_true_frames
     from sim_mock.scene import generate_scene
     from sim_mock.scene_params import SceneParams
 
@@ -296,11 +303,11 @@ def _sim_truth(config: CellConfig, T_flange_tcp: npt.NDArray[np.float64]) -> Sim
         lift_height=sim.lift_height,
     )
     scene = generate_scene(params)
-    T_base_task = np.asarray(NOMINAL_T_BASE_TASK, dtype=np.float64)
+    true = draw_true_frames(sim.seed, sim.perturb_frames, T_flange_tcp)
     frames = CellFrames(
-        T_base_task=T_base_task,
-        T_base_camera=T_base_task @ np.asarray(NOMINAL_T_TASK_CAMERA, dtype=np.float64),
-        T_flange_tcp=T_flange_tcp,
+        T_base_task=true.T_base_task,
+        T_base_camera=true.T_base_camera,
+        T_flange_tcp=true.T_flange_tcp,
         source="sim-truth",
     )
     a_task = np.asarray(scene.attachment_task, dtype=np.float64)
@@ -372,6 +379,60 @@ def _filters(config: CellConfig) -> Any:
     )
 
 
+def open_camera(config: CellConfig, truth: SimTruth | None = None) -> tuple[Camera, CellFrames, SimTruth | None]:
+    """Open the cell's camera only (for capture and planning without the arm), connected.
+
+    Returns (camera, frames, truth): the sim cell's virtual D405 filming its scene with the true frames (and
+    the truth), or the real D405 with the frames from the calibration file (truth None).
+
+    Raises:
+        CellError: the camera is missing or the calibration is refused.
+    """
+    if config.kind is CellKind.SIM:
+        from sim_mock.virtual_d405 import VirtualD405
+
+        if truth is None:
+            truth = _sim_truth(config, tool_transform(config.robot.tool.tcp_xyz, config.robot.tool.tcp_rpy))
+        assert config.sim is not None
+        camera: Any = VirtualD405(
+            truth.scene,
+            T_task_camera=truth.frames.T_task_camera,
+            noise_std=config.sim.camera_noise,
+            seed=config.sim.seed,
+            filters=_filters(config),
+            serial=config.camera.serial or "sim-d405",
+        )
+        frames = truth.frames
+        if config.calibration.file is not None:  # the runtime believes the (recovered) file, not the truth
+            try:
+                frames = _real_frames(config, camera.serial)
+            except BaseException:
+                camera.disconnect()
+                raise
+        camera.connect()
+        return camera, frames, truth
+    from hardware.realsense import RealSenseCamera
+
+    camera = RealSenseCamera(
+        serial=config.camera.serial,
+        recording=config.camera.recording,
+        width=config.camera.width,
+        height=config.camera.height,
+        fps=config.camera.fps,
+        filters=_filters(config),
+    )
+    try:
+        camera.connect()
+    except HardwareError as e:
+        raise CellError(f"camera: {e}") from e
+    try:
+        frames = _real_frames(config, camera.serial)
+    except BaseException:
+        camera.disconnect()
+        raise
+    return camera, frames, None
+
+
 def open_cell(
     config: CellConfig,
     *,
@@ -399,6 +460,8 @@ def open_cell(
         if config.kind is CellKind.SIM:
             truth = _sim_truth(config, tool_nominal)
             frames = truth.frames
+            if config.calibration.file is not None:  # the runtime believes the (recovered) file, not the truth
+                frames = _real_frames(config, config.camera.serial or "sim-d405")
         try:
             session = open_session(runtime_endpoints(config.zenoh))
         except HardwareError as e:
@@ -436,37 +499,10 @@ def open_cell(
         cautery.connect()
         opened.insert(0, cautery.disconnect)
 
-        if config.kind is CellKind.SIM:
-            from sim_mock.virtual_d405 import VirtualD405
-
-            assert truth is not None and config.sim is not None
-            camera: Any = VirtualD405(
-                truth.scene,
-                T_task_camera=truth.frames.T_task_camera,
-                noise_std=config.sim.camera_noise,
-                seed=config.sim.seed,
-                filters=_filters(config),
-                serial=config.camera.serial or "sim-d405",
-            )
-            camera.connect()
+        camera, frames, _ = open_camera(config, truth=truth)
+        opened.append(camera.disconnect)
+        if truth is not None and config.sim is not None:
             _publish_truth(session, keys, truth, config.sim.seed)
-        else:
-            from hardware.realsense import RealSenseCamera
-
-            camera = RealSenseCamera(
-                serial=config.camera.serial,
-                recording=config.camera.recording,
-                width=config.camera.width,
-                height=config.camera.height,
-                fps=config.camera.fps,
-                filters=_filters(config),
-            )
-            try:
-                camera.connect()
-            except HardwareError as e:
-                raise CellError(f"camera: {e}") from e
-            opened.append(camera.disconnect)
-            frames = _real_frames(config, camera.serial)
         kin = RobotKinematics(config.robot.model, frames.T_flange_tcp)
         return Cell(
             config=config,

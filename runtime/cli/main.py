@@ -6,6 +6,7 @@ import typer
 
 from runtime.cli import calibrate as calibrate_cli
 from runtime.cli import models as models_cli
+from runtime.cli import plan as plan_cli
 from runtime.cli import sim as sim_cli
 
 __all__ = ["app", "main"]
@@ -20,6 +21,7 @@ app = typer.Typer(
 app.add_typer(sim_cli.app, name="sim")
 app.add_typer(models_cli.app, name="models")
 app.add_typer(calibrate_cli.app, name="calibrate")
+app.command("plan")(plan_cli.plan)
 
 
 def main() -> None:
