@@ -5,6 +5,7 @@ from __future__ import annotations
 import typer
 
 from runtime.cli import calibrate as calibrate_cli
+from runtime.cli import log_cli
 from runtime.cli import models as models_cli
 from runtime.cli import plan as plan_cli
 from runtime.cli import sim as sim_cli
@@ -22,6 +23,7 @@ app.add_typer(sim_cli.app, name="sim")
 app.add_typer(models_cli.app, name="models")
 app.add_typer(calibrate_cli.app, name="calibrate")
 app.command("plan")(plan_cli.plan)
+app.add_typer(log_cli.app, name="log")
 
 
 def main() -> None:

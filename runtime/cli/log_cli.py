@@ -1,0 +1,64 @@
+"""``cautery log …``: inspect trial logs (``info``) and rescue a killed trial's log (``recover``).
+
+Exit status: 0 the log was read (a truncated log too: it is flagged in the output), 1 the file is not a
+readable MCAP log (or the recovery could not be written).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from runtime.trial_log.errors import TrialLogError
+from runtime.trial_log.recover import recover as recover_log
+from runtime.trial_log.summary import log_info
+
+__all__ = ["app", "info", "recover"]
+
+app = typer.Typer(help="Trial logs (MCAP): summarise, recover.", no_args_is_help=True)
+
+
+def _fail(message: str) -> typer.Exit:
+    typer.echo(f"error: {message}", err=True)
+    return typer.Exit(code=1)
+
+
+@app.command("info")
+def info(
+    log: Annotated[Path, typer.Argument(help="the trial log (.mcap)")],
+    as_json: Annotated[bool, typer.Option("--json", help="print the summary as JSON")] = False,
+) -> None:
+    """Summarise a trial log: topics with counts, types and rates, duration, outcome, metadata, attachments,
+    and whether it was truncated (a killed trial) or closed cleanly."""
+    try:
+        summary = log_info(log)
+    except TrialLogError as e:
+        raise _fail(str(e)) from e
+    if as_json:
+        typer.echo(json.dumps(summary.to_dict(), indent=2))
+    else:
+        typer.echo(summary.render())
+
+
+@app.command("recover")
+def recover(
+    log: Annotated[Path, typer.Argument(help="the (truncated) trial log")],
+    out: Annotated[Path, typer.Argument(help="the complete log to write (must not exist)")],
+) -> None:
+    """Rewrite everything readable of a killed trial's log as a complete MCAP file (indexes, summary)."""
+    try:
+        report = recover_log(log, out)
+    except TrialLogError as e:
+        raise _fail(str(e)) from e
+    state = f"source truncated: {report.reason}" if report.source_truncated else "source was complete"
+    typer.echo(
+        f"recovered {report.messages} messages, {report.attachments} attachments, "
+        f"{report.metadata_records} metadata records into {report.output} ({state})"
+    )
+
+
+if __name__ == "__main__":
+    app()

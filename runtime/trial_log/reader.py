@@ -1,0 +1,468 @@
+"""Reading a trial log back: messages by topic (decoded), attachments, metadata — also of a killed trial.
+
+:meth:`TrialLog.open` reads the file record by record from the start (it does not need the summary): each
+record's length is checked against the file size before it is read, and every chunk's CRC is checked when it
+is unpacked. A file whose writer was killed ends in a partial record (or a partial chunk): everything before
+it is returned and :attr:`TrialLog.truncated` is True. A complete file ends with the footer and the closing
+magic. Messages come in file order (the order of the writer's ``log()`` calls), decoded with
+:func:`hardware.ros_messages.decode` (the project's typestore), or raw.
+
+:func:`runtime.trial_log.decision.decisions` and :func:`~runtime.trial_log.decision.planner_inputs` (also
+:meth:`TrialLog.decisions`, :meth:`TrialLog.planner_inputs`) give replay the plan's inputs and its decision.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import io
+import struct
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType, TracebackType
+from typing import IO, TYPE_CHECKING, Any
+
+from mcap.data_stream import ReadDataStream
+from mcap.opcode import Opcode
+from mcap.records import Attachment, Channel, Chunk, Footer, Header, Message, Metadata, Schema
+from mcap.stream_reader import breakup_chunk
+
+from hardware.errors import MessageError
+from hardware.ros_messages import decode
+from runtime.trial_log.errors import LogReadError
+from runtime.trial_log.metadata import MetadataName
+
+if TYPE_CHECKING:
+    from collections.abc import Mapping
+
+    from runtime.trial_log.decision import LoggedDecision, PlannerInputs
+
+__all__ = [
+    "MCAP_MAGIC",
+    "LogMessage",
+    "LoggedAttachment",
+    "TopicInfo",
+    "ScanStatus",
+    "TrialLog",
+    "iter_records",
+]
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+_RECORD_HEAD = struct.Struct("<BQ")
+
+
+@dataclass(frozen=True, eq=False)
+class LogMessage:
+    """One logged message.
+
+    Attributes:
+        topic: the channel's topic.
+        msg_type: its ROS 2 type (the channel's schema name).
+        log_time_ns, publish_time_ns: MCAP times [ns since the epoch].
+        sequence: the writer's per-topic counter (1, 2, ...; a gap means drops).
+        data: the CDR bytes.
+        msg: the decoded message (``decode=True``), else None.
+    """
+
+    topic: str
+    msg_type: str
+    log_time_ns: int
+    publish_time_ns: int
+    sequence: int
+    data: bytes = field(repr=False)
+    msg: Any = field(default=None, repr=False)
+
+    def decoded(self) -> Any:
+        """The message (decoding now if it was read raw); ``LogReadError`` when the bytes do not decode."""
+        if self.msg is not None:
+            return self.msg
+        return _decode(self.topic, self.msg_type, self.sequence, self.data)
+
+
+@dataclass(frozen=True, eq=False)
+class LoggedAttachment:
+    """An attachment and its integrity.
+
+    Attributes:
+        name, media_type: as attached.
+        data: the bytes.
+        log_time_ns: when it was attached [ns since the epoch].
+        sha256: of ``data`` as read.
+        recorded_sha256: as recorded by the writer (``cautery.attachment``), or None.
+    """
+
+    name: str
+    media_type: str
+    data: bytes = field(repr=False)
+    log_time_ns: int
+    sha256: str
+    recorded_sha256: str | None
+
+    @property
+    def verified(self) -> bool:
+        """The bytes read are those the writer attached."""
+        return self.recorded_sha256 is not None and self.recorded_sha256 == self.sha256
+
+    def text(self) -> str:
+        return self.data.decode("utf-8")
+
+
+@dataclass(frozen=True)
+class TopicInfo:
+    """One channel of the log.
+
+    Attributes:
+        topic, msg_type: the channel.
+        count: readable messages.
+        first_ns, last_ns: first and last log time [ns] (0 when no message).
+        qos: the ``offered_qos_profiles`` YAML.
+        message_encoding, schema_encoding: ``cdr`` and ``ros2msg`` for our logs.
+    """
+
+    topic: str
+    msg_type: str
+    count: int
+    first_ns: int
+    last_ns: int
+    qos: str
+    message_encoding: str
+    schema_encoding: str
+
+
+@dataclass
+class ScanStatus:
+    """How a linear read of the file ended.
+
+    Attributes:
+        complete: the footer and the closing magic were read.
+        truncated: the file ends in a partial or corrupt record (a killed writer).
+        readable_bytes: offset just past the last complete record [B].
+        size_bytes: file size [B].
+        reason: why reading stopped early ("" when complete).
+    """
+
+    complete: bool = False
+    truncated: bool = False
+    readable_bytes: int = 0
+    size_bytes: int = 0
+    reason: str = ""
+
+
+def _parse(op: int, body: bytes) -> Any:
+    s = ReadDataStream(io.BytesIO(body))
+    if op == Opcode.HEADER:
+        return Header.read(s)
+    if op == Opcode.FOOTER:
+        return Footer.read(s)
+    if op == Opcode.SCHEMA:
+        return Schema.read(s)
+    if op == Opcode.CHANNEL:
+        return Channel.read(s)
+    if op == Opcode.MESSAGE:
+        return Message.read(s, len(body))
+    if op == Opcode.CHUNK:
+        return Chunk.read(s)
+    if op == Opcode.ATTACHMENT:
+        return Attachment.read(s)
+    if op == Opcode.METADATA:
+        return Metadata.read(s)
+    return None  # indexes, statistics, summary offsets, data end: not needed for a linear read
+
+
+def iter_records(stream: IO[bytes], status: ScanStatus) -> Iterator[Any]:
+    """The records of an MCAP stream in file order, chunks unpacked (CRC-checked); never reads past the end.
+
+    Yields ``Header``, ``Schema``, ``Channel``, ``Message``, ``Attachment``, ``Metadata``, then ``Footer``.
+    ``status`` is filled in when the generator ends: complete, or truncated with the reason.
+    """
+    stream.seek(0, io.SEEK_END)
+    size = stream.tell()
+    stream.seek(0)
+    status.size_bytes = size
+    if stream.read(8) != MCAP_MAGIC:
+        raise LogReadError(getattr(stream, "name", "<stream>"), "not an MCAP file (bad magic)")
+    offset = 8
+    status.readable_bytes = offset
+    while True:
+        head = stream.read(_RECORD_HEAD.size)
+        if len(head) < _RECORD_HEAD.size:
+            status.truncated = True
+            status.reason = "file ends without a footer" if not head else "file ends inside a record header"
+            return
+        op, length = _RECORD_HEAD.unpack(head)
+        end = offset + _RECORD_HEAD.size + length
+        if end > size:
+            status.truncated = True
+            status.reason = f"record (opcode 0x{op:02x}) at offset {offset} runs {end - size} B past the end"
+            return
+        body = stream.read(length)
+        try:
+            record = _parse(op, body)
+            records = breakup_chunk(record, validate_crc=True) if isinstance(record, Chunk) else [record]
+        except Exception as e:  # any failure to unpack a record is corruption (zstd, lz4, struct, utf-8, ...)
+            status.truncated = True
+            status.reason = f"corrupt record (opcode 0x{op:02x}) at offset {offset}: {type(e).__name__}: {e}"
+            return
+        offset = end
+        status.readable_bytes = offset
+        for r in records:
+            if r is not None:
+                yield r
+        if isinstance(record, Footer):
+            if stream.read(8) == MCAP_MAGIC:
+                status.complete = True
+                status.readable_bytes = offset + 8
+            else:
+                status.truncated = True
+                status.reason = "footer without the closing magic"
+            return
+
+
+def _decode(topic: str, msg_type: str, seq: int, data: bytes) -> Any:
+    try:
+        return decode(msg_type, data)
+    except MessageError as e:
+        raise LogReadError(topic, f"message #{seq} ({msg_type}) does not decode: {e}") from e
+
+
+class TrialLog:
+    """A trial log opened for reading (use :meth:`open`; a context manager)."""
+
+    def __init__(self, path: Path) -> None:
+        self._path = path
+        with self._open_file() as f:
+            self._scan(f)
+
+    def _open_file(self) -> IO[bytes]:
+        try:
+            return open(self._path, "rb")
+        except OSError as e:
+            raise LogReadError(str(self._path), f"cannot open: {e.strerror or e}") from e
+
+    @classmethod
+    def open(cls, path: str | Path) -> TrialLog:
+        """Open and index ``path`` (one linear read); ``LogReadError`` when it is not an MCAP file."""
+        return cls(Path(path))
+
+    def _scan(self, f: IO[bytes]) -> None:
+        self.status = ScanStatus()
+        self._header: Header | None = None
+        self._schemas: dict[int, Schema] = {}
+        self._channels: dict[int, Channel] = {}
+        counts: dict[int, list[int]] = {}
+        metas: list[tuple[str, dict[str, str]]] = []
+        attachments: list[Attachment] = []
+        for r in iter_records(f, self.status):
+            if isinstance(r, Message):
+                c = counts.get(r.channel_id)
+                if c is None:
+                    counts[r.channel_id] = [1, r.log_time, r.log_time]
+                else:
+                    c[0] += 1
+                    c[1] = min(c[1], r.log_time)
+                    c[2] = max(c[2], r.log_time)
+            elif isinstance(r, Schema):
+                self._schemas.setdefault(r.id, r)
+            elif isinstance(r, Channel):
+                self._channels.setdefault(r.id, r)
+            elif isinstance(r, Metadata):
+                metas.append((r.name, dict(r.metadata)))
+            elif isinstance(r, Attachment):
+                attachments.append(r)
+            elif isinstance(r, Header):
+                self._header = r
+        if self._header is None:
+            raise LogReadError(str(self._path), f"no MCAP header record ({self.status.reason})")
+        self._metadata_records = tuple((n, MappingProxyType(m)) for n, m in metas)
+        recorded = {
+            m["name"]: m.get("sha256") for n, m in metas if n == MetadataName.ATTACHMENT.value and "name" in m
+        }
+        self._attachments = {
+            a.name: LoggedAttachment(
+                a.name,
+                a.media_type,
+                a.data,
+                a.log_time,
+                hashlib.sha256(a.data).hexdigest(),
+                recorded.get(a.name),
+            )
+            for a in attachments
+        }
+        topics: dict[str, TopicInfo] = {}
+        for cid, ch in sorted(self._channels.items()):
+            sch = self._schemas.get(ch.schema_id)
+            n, first, last = counts.get(cid, [0, 0, 0])
+            topics[ch.topic] = TopicInfo(
+                topic=ch.topic,
+                msg_type=sch.name if sch is not None else "",
+                count=n,
+                first_ns=first,
+                last_ns=last,
+                qos=ch.metadata.get("offered_qos_profiles", ""),
+                message_encoding=ch.message_encoding,
+                schema_encoding=sch.encoding if sch is not None else "",
+            )
+        self._topics = MappingProxyType(topics)
+
+    # -- properties ------------------------------------------------------------------------------------
+    @property
+    def path(self) -> Path:
+        return self._path
+
+    @property
+    def truncated(self) -> bool:
+        """The file ends in a partial or corrupt record (the writer was killed); what precedes it is read."""
+        return self.status.truncated
+
+    @property
+    def complete(self) -> bool:
+        """The file is a finished MCAP (summary, footer, closing magic)."""
+        return self.status.complete
+
+    @property
+    def closed_cleanly(self) -> bool:
+        """The writer's ``close()`` ran: complete and with a ``cautery.trial_end`` record."""
+        return self.complete and self.trial_end is not None
+
+    @property
+    def profile(self) -> str:
+        assert self._header is not None
+        return str(self._header.profile)
+
+    @property
+    def library(self) -> str:
+        assert self._header is not None
+        return str(self._header.library)
+
+    @property
+    def topics(self) -> Mapping[str, TopicInfo]:
+        """Every channel, keyed by topic."""
+        return self._topics
+
+    @property
+    def metadata_records(self) -> tuple[tuple[str, Mapping[str, str]], ...]:
+        """Every metadata record in file order (names may repeat, e.g. ``cautery.attachment``)."""
+        return self._metadata_records
+
+    def metadata(self, name: str | MetadataName) -> Mapping[str, str] | None:
+        """The last metadata record called ``name``, or None."""
+        n = name.value if isinstance(name, MetadataName) else name
+        found = [m for k, m in self._metadata_records if k == n]
+        return found[-1] if found else None
+
+    @property
+    def trial(self) -> Mapping[str, str]:
+        """The ``cautery.trial`` record (written when the log was opened); empty if absent."""
+        return self.metadata(MetadataName.TRIAL) or MappingProxyType({})
+
+    @property
+    def trial_end(self) -> Mapping[str, str] | None:
+        """The ``cautery.trial_end`` record (outcome, counts, drops), None for a killed trial."""
+        return self.metadata(MetadataName.TRIAL_END)
+
+    @property
+    def attachments(self) -> Mapping[str, LoggedAttachment]:
+        """Attachments by name (the last one of a name wins)."""
+        return MappingProxyType(self._attachments)
+
+    def attachment(self, name: str) -> LoggedAttachment | None:
+        """The attachment called ``name`` (an ``AttachmentName`` works), or None."""
+        return self._attachments.get(str(getattr(name, "value", name)))
+
+    @property
+    def message_count(self) -> int:
+        return sum(t.count for t in self._topics.values())
+
+    @property
+    def start_ns(self) -> int:
+        """First message log time [ns] (0 without messages)."""
+        firsts = [t.first_ns for t in self._topics.values() if t.count]
+        return min(firsts) if firsts else 0
+
+    @property
+    def end_ns(self) -> int:
+        """Last message log time [ns] (0 without messages)."""
+        lasts = [t.last_ns for t in self._topics.values() if t.count]
+        return max(lasts) if lasts else 0
+
+    # -- messages --------------------------------------------------------------------------------------
+    def messages(
+        self,
+        topics: str | Iterable[str] | None = None,
+        *,
+        decode: bool = True,
+        start_ns: int | None = None,
+        end_ns: int | None = None,
+    ) -> Iterator[LogMessage]:
+        """Messages in file order, optionally of some topics and within ``[start_ns, end_ns)`` log time.
+
+        Args:
+            topics: a topic, several, or None for all (``LogTopic`` members work).
+            decode: decode each message (``LogMessage.msg``); False yields the CDR bytes only.
+        Raises:
+            LogReadError: a message does not decode (names topic, sequence and type).
+        """
+        wanted: set[str] | None
+        if topics is None:
+            wanted = None
+        elif isinstance(topics, str):
+            wanted = {str(getattr(topics, "value", topics))}
+        else:
+            wanted = {str(getattr(t, "value", t)) for t in topics}
+        ids = {cid for cid, ch in self._channels.items() if wanted is None or ch.topic in wanted}
+        if not ids:
+            return
+        types = {
+            cid: (s.name if (s := self._schemas.get(ch.schema_id)) else "")
+            for cid, ch in self._channels.items()
+        }
+        with self._open_file() as f:  # a handle per iteration: iterations may interleave
+            for r in iter_records(f, ScanStatus()):
+                if not isinstance(r, Message) or r.channel_id not in ids:
+                    continue
+                if start_ns is not None and r.log_time < start_ns:
+                    continue
+                if end_ns is not None and r.log_time >= end_ns:
+                    continue
+                ch = self._channels[r.channel_id]
+                mt = types[r.channel_id]
+                msg = _decode(ch.topic, mt, r.sequence, r.data) if decode else None
+                yield LogMessage(ch.topic, mt, r.log_time, r.publish_time, r.sequence, bytes(r.data), msg)
+
+    def first(self, topic: str) -> LogMessage | None:
+        """The first message on ``topic``, or None."""
+        return next(iter(self.messages(topic)), None)
+
+    def last(self, topic: str) -> LogMessage | None:
+        """The last message on ``topic``, or None."""
+        out = None
+        for m in self.messages(topic, decode=False):
+            out = m
+        return None if out is None else dataclasses.replace(out, msg=out.decoded())
+
+    # -- replay ----------------------------------------------------------------------------------------
+    def decisions(self) -> list[LoggedDecision]:
+        """Every logged plan decision, in order (see :func:`runtime.trial_log.decision.decisions`)."""
+        from runtime.trial_log.decision import decisions
+
+        return decisions(self)
+
+    def planner_inputs(self, plan_id: str | None = None) -> PlannerInputs:
+        """What the plan ``plan_id`` (default: the first) was made from (see
+        :func:`runtime.trial_log.decision.planner_inputs`)."""
+        from runtime.trial_log.decision import planner_inputs
+
+        return planner_inputs(self, plan_id)
+
+    # -- lifetime --------------------------------------------------------------------------------------
+    def close(self) -> None:
+        """Nothing to release (every read opens its own handle); kept for the context manager."""
+
+    def __enter__(self) -> TrialLog:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close()

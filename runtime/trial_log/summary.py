@@ -1,0 +1,179 @@
+"""``log_info``: what a trial log holds, for ``cautery log info LOG [--json]``."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from runtime.trial_log.reader import TrialLog
+
+__all__ = ["TopicSummary", "AttachmentSummary", "LogInfo", "log_info"]
+
+
+@dataclass(frozen=True)
+class TopicSummary:
+    """One topic: type, readable messages, first/last log time [ns], mean rate [Hz], sequence gaps.
+
+    ``gaps`` counts the sequence numbers missing between the first and the last readable message (messages
+    the writer dropped because its queue was full).
+    """
+
+    topic: str
+    msg_type: str
+    count: int
+    first_ns: int
+    last_ns: int
+    rate_hz: float
+    gaps: int
+
+
+@dataclass(frozen=True)
+class AttachmentSummary:
+    """One attachment: name, media type, size [B], sha256, whether it matches the writer's record."""
+
+    name: str
+    media_type: str
+    size: int
+    sha256: str
+    verified: bool
+
+
+@dataclass(frozen=True)
+class LogInfo:
+    """Summary of one trial log.
+
+    Attributes:
+        path, size_bytes: the file [B].
+        profile, library: the MCAP header.
+        complete: summary and footer present; truncated: ends in a partial record (killed writer);
+        truncation_reason: why reading stopped ("" when complete); readable_bytes: [B] up to there.
+        closed_cleanly: the writer's ``close()`` ran; outcome: from ``cautery.trial_end`` ("" if absent).
+        start_ns, end_ns: first and last message [ns since the epoch]; duration_s: between them [s].
+        message_count: readable messages; dropped: as recorded by the writer (-1 when unknown: killed).
+        topics, attachments: per topic / attachment.
+        metadata: every metadata record (name, entries) in file order, but ``rosbag2``'s YAML body.
+    """
+
+    path: str
+    size_bytes: int
+    profile: str
+    library: str
+    complete: bool
+    truncated: bool
+    truncation_reason: str
+    readable_bytes: int
+    closed_cleanly: bool
+    outcome: str
+    start_ns: int
+    end_ns: int
+    duration_s: float
+    message_count: int
+    dropped: int
+    topics: tuple[TopicSummary, ...]
+    attachments: tuple[AttachmentSummary, ...]
+    metadata: tuple[tuple[str, Mapping[str, str]], ...]
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able dict (the ``--json`` output)."""
+        return {
+            "path": self.path,
+            "size_bytes": self.size_bytes,
+            "profile": self.profile,
+            "library": self.library,
+            "complete": self.complete,
+            "truncated": self.truncated,
+            "truncation_reason": self.truncation_reason,
+            "readable_bytes": self.readable_bytes,
+            "closed_cleanly": self.closed_cleanly,
+            "outcome": self.outcome,
+            "start_ns": self.start_ns,
+            "end_ns": self.end_ns,
+            "duration_s": self.duration_s,
+            "message_count": self.message_count,
+            "dropped": self.dropped,
+            "topics": [t.__dict__ for t in self.topics],
+            "attachments": [a.__dict__ for a in self.attachments],
+            "metadata": [{"name": n, "entries": dict(m)} for n, m in self.metadata],
+        }
+
+    def render(self) -> str:
+        """Human-readable text (the default output)."""
+        state = "complete" if self.complete else f"TRUNCATED ({self.truncation_reason})"
+        closed = "closed cleanly" if self.closed_cleanly else "NOT closed cleanly (killed or crashed)"
+        lines = [
+            f"log       {self.path}",
+            f"size      {self.size_bytes} B ({self.readable_bytes} B readable), {state}, {closed}",
+            f"profile   {self.profile} ({self.library})",
+            f"outcome   {self.outcome or '-'}",
+            f"duration  {self.duration_s:.3f} s, {self.message_count} messages, "
+            + (f"{self.dropped} dropped" if self.dropped >= 0 else "drops unknown"),
+            "topics:",
+        ]
+        w = max([len(t.topic) for t in self.topics] + [5])
+        for t in self.topics:
+            gaps = f"  {t.gaps} missing" if t.gaps else ""
+            lines.append(f"  {t.topic:<{w}}  {t.count:>7}  {t.rate_hz:8.2f} Hz  {t.msg_type}{gaps}")
+        lines.append("attachments:" if self.attachments else "attachments: none")
+        for a in self.attachments:
+            ok = "sha256 ok" if a.verified else "sha256 UNVERIFIED"
+            lines.append(f"  {a.name}  {a.media_type}  {a.size} B  {a.sha256[:16]}…  {ok}")
+        lines.append("metadata:")
+        for name, entries in self.metadata:
+            shown = ", ".join(f"{k}={v}" for k, v in entries.items())
+            lines.append(f"  {name}: {shown[:300]}")
+        return "\n".join(lines)
+
+
+def log_info(path: str | Path) -> LogInfo:
+    """Summarise the trial log at ``path`` (truncated logs too); ``LogReadError`` for a non-MCAP file."""
+    log = TrialLog.open(path)
+    seqs: dict[str, tuple[int, int]] = {}
+    for m in log.messages(decode=False):
+        lo, hi = seqs.get(m.topic, (m.sequence, m.sequence))
+        seqs[m.topic] = (min(lo, m.sequence), max(hi, m.sequence))
+    topics = []
+    for t in log.topics.values():
+        span = (t.last_ns - t.first_ns) * 1e-9
+        lo, hi = seqs.get(t.topic, (0, -1))
+        topics.append(
+            TopicSummary(
+                topic=t.topic,
+                msg_type=t.msg_type,
+                count=t.count,
+                first_ns=t.first_ns,
+                last_ns=t.last_ns,
+                rate_hz=(t.count - 1) / span if t.count > 1 and span > 0 else 0.0,
+                gaps=max(0, hi - lo + 1 - t.count),
+            )
+        )
+    end = log.trial_end
+    dropped = int(end.get("dropped", "-1")) if end is not None else -1
+    metadata = tuple(
+        (n, {"serialized_metadata": "<rosbag2 metadata.yaml>"} if n == "rosbag2" else m)
+        for n, m in log.metadata_records
+    )
+    return LogInfo(
+        path=str(log.path),
+        size_bytes=log.status.size_bytes,
+        profile=log.profile,
+        library=log.library,
+        complete=log.complete,
+        truncated=log.truncated,
+        truncation_reason=log.status.reason,
+        readable_bytes=log.status.readable_bytes,
+        closed_cleanly=log.closed_cleanly,
+        outcome=end.get("outcome", "") if end is not None else "",
+        start_ns=log.start_ns,
+        end_ns=log.end_ns,
+        duration_s=(log.end_ns - log.start_ns) * 1e-9,
+        message_count=log.message_count,
+        dropped=dropped,
+        topics=tuple(topics),
+        attachments=tuple(
+            AttachmentSummary(a.name, a.media_type, len(a.data), a.sha256, a.verified)
+            for a in log.attachments.values()
+        ),
+        metadata=metadata,
+    )

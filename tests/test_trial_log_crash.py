@@ -1,0 +1,175 @@
+"""Crash safety of the trial log: a writer process SIGKILLed mid-trial leaves a file whose messages up to the
+last second are readable (and recoverable into a complete MCAP); the reader survives any truncation or
+corruption of a file (Hypothesis) and returns an in-order prefix of what was written."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from mcap.reader import make_reader
+
+from runtime.trial_log import (
+    LogReadError,
+    LogTopic,
+    MetadataName,
+    TrialLog,
+    TrialLogWriter,
+    WriterSettings,
+    recover,
+)
+from runtime.trial_log import builders as b
+
+RATE_HZ = 200.0
+RUN_S = 3.0
+
+_CHILD = r"""
+import sys, time
+import numpy as np
+from runtime.trial_log import LogTopic, TrialLogWriter, WriterSettings
+from runtime.trial_log import builders as b
+
+# chunks far larger than 3 s of data: only the periodic flush can make the last second readable
+settings = WriterSettings(chunk_size=4 * 2**20)
+w = TrialLogWriter(sys.argv[1], {"trial_id": "killed", "rate_hz": sys.argv[2]}, settings)
+w.attach("calibration.json", b'{"format": 1}', "application/json")
+print("ready", flush=True)
+period = 1.0 / float(sys.argv[2])
+next_t = time.monotonic()
+i = 0
+while True:
+    i += 1
+    w.log(LogTopic.JOINT_STATES, b.joint_state_msg(time.time(), np.full(7, i * 1e-4)))
+    w.log(LogTopic.JOINT_COMMAND, b.joint_command_msg(np.full(7, i * 1e-4)))
+    next_t += period
+    time.sleep(max(0.0, next_t - time.monotonic()))
+"""
+
+
+def _contiguous_from_one(seqs: list[int]) -> bool:
+    return seqs == list(range(1, len(seqs) + 1))
+
+
+def test_sigkill_leaves_every_message_older_than_a_second_readable(tmp_path: Path) -> None:
+    path = tmp_path / "killed.mcap"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _CHILD, str(path), str(RATE_HZ)], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        assert proc.stdout is not None
+        assert proc.stdout.readline().strip() == "ready"
+        time.sleep(RUN_S)
+        kill_ns = time.time_ns()
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+
+    log = TrialLog.open(path)
+    assert log.truncated and not log.complete and not log.closed_cleanly and log.trial_end is None
+    assert log.trial["trial_id"] == "killed"
+    cal = log.attachment("calibration.json")
+    assert cal is not None and cal.verified
+    for topic in (LogTopic.JOINT_STATES, LogTopic.JOINT_COMMAND):
+        msgs = list(log.messages(topic))
+        seqs = [m.sequence for m in msgs]
+        assert _contiguous_from_one(seqs), f"{topic.value}: gaps in {seqs[:5]}…{seqs[-5:]}"
+        # nothing older than ~1 s before the kill is missing: the readable messages run up to kill - 1 s
+        assert msgs[-1].log_time_ns >= kill_ns - 1_000_000_000, (kill_ns - msgs[-1].log_time_ns) * 1e-9
+        assert len(msgs) >= RATE_HZ * (RUN_S - 1.0) * 0.8  # ~200 Hz for ~2 s at least, on a loaded machine
+        for m in msgs[:: max(1, len(msgs) // 20)]:  # data intact: message i carries i * 1e-4
+            values = m.msg.position if topic is LogTopic.JOINT_STATES else m.msg.joint_position
+            assert abs(float(values[0]) - m.sequence * 1e-4) < 1e-12
+
+    out = tmp_path / "recovered.mcap"
+    report = recover(path, out)
+    assert report.source_truncated and report.messages == log.message_count and report.attachments == 1
+    with open(out, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.statistics is not None
+    assert summary.statistics.message_count == log.message_count
+    rec = TrialLog.open(out)
+    assert rec.complete and not rec.truncated and not rec.closed_cleanly  # honest: the trial never ended
+    assert rec.metadata(MetadataName.RECOVERED) is not None and rec.trial["trial_id"] == "killed"
+    assert [m.data for m in rec.messages(decode=False)] == [m.data for m in log.messages(decode=False)]
+
+
+@pytest.fixture(scope="module")
+def small_chunked_log(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, int]:
+    """A complete log of 400 messages in many small chunks, and its message count."""
+    path = tmp_path_factory.mktemp("trunc") / "full.mcap"
+    with TrialLogWriter(path, {"trial_id": "t"}, WriterSettings(chunk_size=4096)) as w:
+        w.attach("calibration.json", b"{}", "application/json")
+        for i in range(200):
+            w.log(
+                LogTopic.JOINT_STATES, b.joint_state_msg(1.0 + i * 0.005, [i * 1e-3] * 7), stamp_ns=10**18 + i
+            )
+            w.log(LogTopic.TRIAL_EVENTS, b.trial_event_msg(1.0, "t", f"s{i}"), stamp_ns=10**18 + i)
+    return path, 400
+
+
+def _check_prefix(path: Path, total: int) -> TrialLog | None:
+    try:
+        log = TrialLog.open(path)
+    except LogReadError:
+        return None
+    by_topic: dict[str, list[int]] = {}
+    for m in log.messages():
+        by_topic.setdefault(m.topic, []).append(m.sequence)
+    for topic, seqs in by_topic.items():
+        assert _contiguous_from_one(seqs), topic
+    assert log.message_count == sum(len(s) for s in by_topic.values()) <= total
+    return log
+
+
+@given(frac=st.floats(0.0, 1.0))
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+def test_any_truncation_reads_an_in_order_prefix(
+    small_chunked_log: tuple[Path, int], tmp_path: Path, frac: float
+) -> None:
+    full, total = small_chunked_log
+    data = full.read_bytes()
+    cut = int(frac * len(data))
+    p = tmp_path / f"cut_{cut}.mcap"
+    p.write_bytes(data[:cut])
+    log = _check_prefix(p, total)
+    if cut >= 200:  # past the header and the first metadata record, the file opens
+        assert log is not None
+    if log is not None:
+        assert log.truncated == (cut < len(data)) and log.complete == (cut == len(data))
+        assert log.status.readable_bytes <= cut
+        if cut == len(data):
+            assert log.message_count == total and log.closed_cleanly
+
+
+@given(offset=st.integers(8, 10_000_000), value=st.integers(0, 255))
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+def test_a_corrupt_byte_never_crashes_the_reader(
+    small_chunked_log: tuple[Path, int], tmp_path: Path, offset: int, value: int
+) -> None:
+    full, total = small_chunked_log
+    data = full.read_bytes()
+    buf = bytearray(data)
+    i = offset % len(buf)
+    buf[i] = value if value != buf[i] else (value + 1) % 256
+    p = tmp_path / "corrupt.mcap"
+    p.write_bytes(bytes(buf))
+    _check_prefix(p, total)  # only LogReadError may escape; whatever is returned is an in-order prefix
+
+
+def test_not_an_mcap_file_is_refused(tmp_path: Path) -> None:
+    p = tmp_path / "x.mcap"
+    p.write_bytes(b"PK\x03\x04 definitely a zip")
+    with pytest.raises(LogReadError, match="not an MCAP file"):
+        TrialLog.open(p)
+    with pytest.raises(LogReadError, match="cannot open"):
+        TrialLog.open(tmp_path / "absent.mcap")

@@ -1,0 +1,208 @@
+"""A plan logged and read back for replay: the decision bit for bit (real ``runtime.planner`` result types,
+real convergence rule), the inputs (exact depth frame, cloud, seed, model hashes, settings, attachments)
+matched to the right plan, and a bitwise comparison that says where a re-run diverges."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from types import MappingProxyType
+
+import numpy as np
+import pytest
+
+from hardware.camera import CameraIntrinsics, DepthFrame
+from runtime.planner import (
+    GateResult,
+    PlannerSettings,
+    PlanResult,
+    PlanStatus,
+    PlanTimings,
+    find_convergence,
+)
+from runtime.planner.settings import GateMode
+from runtime.trial_log import (
+    AttachmentName,
+    InputMatch,
+    LogReadError,
+    LogTopic,
+    TrialLog,
+    TrialLogWriter,
+    decision_differences,
+    plan_messages,
+)
+from runtime.trial_log import builders as b
+
+HASHES = MappingProxyType(
+    {r: f"{i:x}" * 64 for i, r in enumerate(("encoder", "decoder", "reward", "policy"))}
+)
+CALIB = b'{"format": 1, "T_base_task": "exact bytes"}'
+MANIFEST = b'{"format_version": 1, "files": {}}'
+
+
+def _plan(seed: int, status: PlanStatus, n: int = 12, t: int = 30) -> PlanResult:
+    rng = np.random.default_rng(seed)
+    start = np.array([0.0, -0.3, 0.05])
+    targets = rng.uniform([-0.1, -0.45, 0.03], [0.1, -0.35, 0.1], (n, 3))
+    decay = 0.5 ** np.arange(t + 1)[None, :, None]
+    rollouts = (targets[:, None, :] + (start - targets)[:, None, :] * decay).astype(np.float32)
+    rollouts += rng.normal(0, 1e-4, rollouts.shape).astype(np.float32)
+    step_rewards = rng.normal(size=(n, t + 1)).astype(np.float32)
+    returns = step_rewards.astype(np.float64).sum(axis=1)
+    chosen = int(np.argmax(returns))
+    conv = find_convergence(rollouts[chosen])
+    assert conv.converged
+    refused = status is PlanStatus.OOD_REFUSED
+    gate = GateResult(
+        score=9e-4 if refused else 1e-5, threshold=4e-4, accepted=not refused, mode=GateMode.ENFORCE
+    )
+    waypoints = None
+    if status is PlanStatus.PLANNED:
+        assert conv.index is not None
+        waypoints = rollouts[chosen, : conv.index + 1].astype(np.float64)
+    return PlanResult(
+        status=status,
+        rollouts=rollouts,
+        step_rewards=step_rewards,
+        returns=returns,
+        chosen_index=chosen,
+        chosen_trajectory=rollouts[chosen],
+        convergence=conv,
+        gate=gate,
+        seed=seed,
+        model_hashes=HASHES,
+        timings=PlanTimings(0.01, 0.002, 0.2, 0.05, 0.27),
+        settings=PlannerSettings(rollouts=n, horizon=t),
+        waypoints=waypoints,
+    )
+
+
+def _frame(t: float, seed: int) -> DepthFrame:
+    intr = CameraIntrinsics(80, 60, 53.3, 53.3, 40.2, 29.9, "brown_conrady", (0.0, 0.0, 0.0, 0.0, 0.0))
+    depth = np.random.default_rng(seed).integers(1000, 5000, (60, 80), dtype=np.uint16)
+    return DepthFrame(depth, 1e-4, intr, t, frame_number=seed, serial="D405-1")
+
+
+def _log_inputs(w: TrialLogWriter, frame: DepthFrame, cloud: np.ndarray) -> None:
+    t = frame.timestamp
+    w.log(LogTopic.DEPTH_IMAGE, b.depth_image_msg(frame))
+    w.log(LogTopic.DEPTH_CAMERA_INFO, b.camera_info_msg(frame.intrinsics, t))
+    w.log(LogTopic.DEPTH_FRAME_INFO, b.depth_frame_info_msg(frame))
+    w.log(LogTopic.CLOUD_RAW, b.pointcloud_msg(np.vstack([cloud, cloud * 0.5]), t))
+    w.log(LogTopic.CLOUD, b.pointcloud_msg(cloud, t))
+
+
+@pytest.fixture(scope="module")
+def two_plans(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
+    """A log with a planned plan p1 on frame A, then an OOD-refused re-plan p2 on frame B."""
+    path = tmp_path_factory.mktemp("decision") / "trial.mcap"
+    rng = np.random.default_rng(3)
+    fa, fb = _frame(1000.125, 1), _frame(1010.5, 2)
+    ca = rng.uniform(-0.1, 0.1, (256, 3)).astype(np.float32)
+    cb = rng.uniform(-0.1, 0.1, (256, 3)).astype(np.float32)
+    p1, p2 = _plan(11, PlanStatus.PLANNED), _plan(2**64 - 3, PlanStatus.OOD_REFUSED)
+    with TrialLogWriter(path, {"trial_id": "replay-me"}) as w:
+        w.attach(AttachmentName.CALIBRATION.value, CALIB, "application/json")
+        w.attach(AttachmentName.MODEL_MANIFEST.value, MANIFEST, "application/json")
+        _log_inputs(w, fa, ca)
+        for topic, msg in plan_messages(
+            p1, t=1001.0, plan_id="p1", input_stamp=fa.timestamp, distance_from_tool=0.05
+        ):
+            w.log(topic, msg)
+        _log_inputs(w, fb, cb)
+        for topic, msg in plan_messages(p2, t=1011.0, plan_id="p2", input_stamp=fb.timestamp):
+            w.log(topic, msg)
+    return {"path": path, "fa": fa, "fb": fb, "ca": ca, "cb": cb, "p1": p1, "p2": p2}
+
+
+def test_decisions_are_read_back_bit_for_bit(two_plans: dict[str, object]) -> None:
+    log = TrialLog.open(two_plans["path"])  # type: ignore[arg-type]
+    d1, d2 = log.decisions()
+    p1, p2 = two_plans["p1"], two_plans["p2"]
+    assert isinstance(p1, PlanResult) and isinstance(p2, PlanResult)
+    assert decision_differences(d1, p1) == [] and decision_differences(d2, p2) == []
+    assert (d1.plan_id, d1.status, d1.seed, d1.chosen) == ("p1", "planned", 11, p1.chosen_index)
+    assert (
+        d1.truncation_index == p1.truncation_index and d1.waypoints is not None and p1.waypoints is not None
+    )
+    assert d1.waypoints.tobytes() == p1.waypoints.tobytes()
+    assert d1.plan_path is not None and d1.plan_path.tobytes() == p1.waypoints.tobytes()
+    assert d1.step_rewards is not None and d1.step_rewards.tobytes() == p1.step_rewards.tobytes()
+    assert d1.gate is not None and (d1.gate.accepted, d1.gate.refuses, d1.gate.mode) == (
+        True,
+        False,
+        "enforce",
+    )
+    s1 = d1.summary
+    assert s1 is not None and s1.model_hashes == dict(HASHES) and s1.distance_from_tool == 0.05
+    assert s1.end_point is not None and s1.end_point.tolist() == p1.waypoints[-1].tolist()
+    assert s1.settings["rollouts"] == 12 and s1.settings["gate"] == "enforce"
+    assert s1.settings["convergence"] == {"mean_threshold": 0.005, "std_threshold": 0.001}
+    assert s1.predicted_return == p1.predicted_return and s1.planning_time == 0.27
+    # the refused plan: its rollouts are kept, nothing is to be executed
+    assert (d2.status, d2.seed, d2.truncation_index, d2.waypoints, d2.plan_path) == (
+        "ood_refused", 2**64 - 3, None, None, None
+    )  # fmt: skip
+    assert d2.gate is not None and d2.gate.refuses and d2.gate.score == 9e-4
+    assert d2.summary is not None and d2.summary.end_point is None and d2.summary.distance_from_tool is None
+
+
+def test_planner_inputs_are_the_exact_ones_of_each_plan(two_plans: dict[str, object]) -> None:
+    log = TrialLog.open(two_plans["path"])  # type: ignore[arg-type]
+    for plan_id, frame_key, cloud_key in (("p1", "fa", "ca"), ("p2", "fb", "cb")):
+        inp = log.planner_inputs(plan_id)
+        frame, cloud = two_plans[frame_key], two_plans[cloud_key]
+        assert isinstance(frame, DepthFrame) and isinstance(cloud, np.ndarray)
+        assert inp.plan_id == plan_id and inp.matched_by is InputMatch.INPUT_STAMP
+        assert (
+            inp.cloud is not None and inp.cloud.dtype == np.float32 and inp.cloud.tobytes() == cloud.tobytes()
+        )
+        assert inp.cloud_raw is not None and inp.cloud_raw.shape == (512, 3)
+        d = inp.depth_frame
+        assert d is not None and np.array_equal(d.depth, frame.depth) and d.intrinsics == frame.intrinsics
+        assert (d.timestamp, d.depth_scale, d.frame_number, d.serial) == (
+            frame.timestamp, frame.depth_scale, frame.frame_number, frame.serial
+        )  # fmt: skip
+        assert inp.model_hashes == dict(HASHES) and inp.settings["horizon"] == 30
+        assert inp.calibration is not None and inp.calibration.data == CALIB and inp.calibration.verified
+        assert (
+            inp.model_manifest is not None and inp.model_manifest.data == MANIFEST and inp.cell_config is None
+        )
+    assert log.planner_inputs().plan_id == "p1" and log.planner_inputs("p2").seed == 2**64 - 3
+    with pytest.raises(LogReadError, match=r"no plan 'p9'.*\['p1', 'p2'\]"):
+        log.planner_inputs("p9")
+
+
+def test_a_diverging_rerun_is_located(two_plans: dict[str, object]) -> None:
+    (d1, _) = TrialLog.open(two_plans["path"]).decisions()  # type: ignore[arg-type]
+    p1 = two_plans["p1"]
+    assert isinstance(p1, PlanResult)
+    rollouts = p1.rollouts.copy()
+    rollouts[4, 17, 2] = np.nextafter(rollouts[4, 17, 2], np.float32(1))  # one ulp
+    returns = p1.returns.copy()
+    returns[0] += 1e-12
+    changed = PlanResult(**{**p1.__dict__, "rollouts": rollouts, "returns": returns})
+    diffs = decision_differences(d1, changed)
+    assert len(diffs) == 2
+    assert diffs[0].startswith("rollouts: 1 of 1116 values differ bit-wise, first at (4, 17, 2)")
+    assert diffs[1].startswith("returns: 1 of 12 values differ bit-wise, first at (0,)")
+    other = _plan(12, PlanStatus.PLANNED)
+    assert any(d.startswith("seed: 11 logged, 12 now") for d in decision_differences(d1, other))
+
+
+def test_without_a_summary_the_latest_inputs_before_the_plan_are_used(tmp_path: Path) -> None:
+    path = tmp_path / "nosummary.mcap"
+    p = _plan(5, PlanStatus.PLANNED)
+    frame = _frame(500.0, 9)
+    cloud = np.zeros((256, 3), np.float32)
+    with TrialLogWriter(path) as w:
+        _log_inputs(w, frame, cloud)
+        for topic, msg in plan_messages(p, t=501.0, plan_id="only", input_stamp=frame.timestamp):
+            if topic is not LogTopic.PLAN_SUMMARY:
+                w.log(topic, msg)
+    inp = TrialLog.open(path).planner_inputs()
+    assert inp.matched_by is InputMatch.LATEST_BEFORE and inp.seed == 5 and inp.model_hashes == {}
+    assert inp.depth_frame is not None and np.array_equal(inp.depth_frame.depth, frame.depth)
+    with TrialLogWriter(tmp_path / "empty.mcap"):
+        pass
+    with pytest.raises(LogReadError, match=r"no plan None.*plans: \[\]"):
+        TrialLog.open(tmp_path / "empty.mcap").planner_inputs()
