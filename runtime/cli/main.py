@@ -9,6 +9,7 @@ from runtime.cli import log_cli
 from runtime.cli import models as models_cli
 from runtime.cli import plan as plan_cli
 from runtime.cli import sim as sim_cli
+from runtime.cli import trial as trial_cli
 
 __all__ = ["app", "main"]
 
@@ -24,6 +25,7 @@ app.add_typer(models_cli.app, name="models")
 app.add_typer(calibrate_cli.app, name="calibrate")
 app.command("plan")(plan_cli.plan)
 app.add_typer(log_cli.app, name="log")
+app.command("trial")(trial_cli.trial)
 
 
 def main() -> None:

@@ -1,0 +1,137 @@
+"""``cautery trial``: one whole trial, with progress, the plan review, the operator's confirmation.
+
+Exit status (``runtime.cli.exit_codes.ExitCode``): 0 success, 3 refused (no motion after the refusal),
+4 aborted (Ctrl-C / e-stop: cautery off, arm stopped), 5 fault (safety violation or device fault: cautery off,
+arm stopped), 2 bad command line or config. Ctrl-C at any point aborts; during motion it is a safe stop.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from runtime.cli.exit_codes import ExitCode
+
+__all__ = ["trial"]
+
+_EXIT = {"success": ExitCode.OK, "refused": ExitCode.REFUSED, "aborted": ExitCode.ABORTED, "fault": ExitCode.FAULT}
+
+
+def _show_plan(console: Any, plan: dict[str, Any]) -> None:
+    from rich.table import Table
+
+    t = Table(title="Plan — review before any motion", show_header=False)
+    end = plan.get("end_point_task")
+    t.add_row(
+        "chosen end point (task frame)", "—" if end is None else "(" + ", ".join(f"{v:+.4f}" for v in end) + ") m"
+    )
+    d = plan.get("distance_from_tool_m")
+    t.add_row("distance from the tool tip", "—" if d is None else f"{d * 1000:.1f} mm")
+    t.add_row("predicted return", f"{plan.get('predicted_return', float('nan')):.4g}")
+    g = plan.get("gate", {})
+    if g:
+        t.add_row(
+            "out-of-distribution gate",
+            f"{g['score']:.3g} m² vs {g['threshold']:.3g} m² → " + ("accepted" if g["accepted"] else "REFUSED"),
+        )
+    t.add_row("truncation step", str(plan.get("truncation_index")))
+    t.add_row("rollouts", f"{plan.get('rollouts')} × {plan.get('horizon')}, chosen #{plan.get('chosen_index')}")
+    console.print(t)
+
+
+def trial(
+    cell: str = typer.Option("sim", "--cell", help="cell config: 'sim' or a YAML file"),
+    seed: int = typer.Option(0, "--seed", min=0, help="planner seed; in the sim cell also the scene seed"),
+    yes: bool = typer.Option(False, "--yes", help="mock cell and tests only: confirm and hold the enable"),
+    models: Path | None = typer.Option(None, "--models", help="model stack folder"),
+    log_dir: Path | None = typer.Option(None, "--log-dir", help="override the cell's log directory"),
+    as_json: bool = typer.Option(False, "--json", help="print the result as one JSON object on stdout"),
+) -> None:
+    """Run a whole trial: preflight, capture, plan, review, approach, cut, retract."""
+    from rich.console import Console
+
+    from runtime.cell_config import CellKind, load_cell_config
+    from runtime.errors import CauteryRuntimeError, ConfigError
+    from runtime.trial import PreapprovedOperator, TerminalOperator, TrialOptions, TrialRunner, TrialState
+
+    console = Console(stderr=True)
+    try:
+        cfg = load_cell_config(None if cell == "sim" else Path(cell))
+        if cfg.kind is CellKind.SIM:
+            cfg = cfg.with_overrides(sim={"seed": seed})
+        if log_dir is not None:
+            cfg = cfg.with_overrides(log={"dir": log_dir})
+    except ConfigError as e:
+        console.print(f"[red]{e}[/red]")
+        raise typer.Exit(ExitCode.USAGE) from e
+    if yes and cfg.kind is not CellKind.SIM:
+        console.print(
+            "[red]--yes is refused on a real cell: the operator must confirm the plan and hold the cautery enable[/red]"
+        )
+        raise typer.Exit(ExitCode.USAGE)
+    runner_box: dict[str, Any] = {}
+
+    def progress(state: TrialState, detail: str) -> None:
+        style = {"refused": "yellow", "aborted": "yellow", "fault": "red", "done": "green"}.get(state.value, "cyan")
+        console.print(f"[{style}]● {state.value:<9}[/{style}] {detail}")
+        if state is TrialState.REVIEW and "runner" in runner_box:
+            _show_plan(console, runner_box["runner"]._plan_summary)
+
+    if yes:
+        operator: Any = PreapprovedOperator()
+    else:
+
+        def ask(prompt: str) -> str:
+            return console.input(f"[bold]{prompt}[/bold]")
+
+        operator = TerminalOperator(ask=ask)
+    try:
+        runner = TrialRunner(cfg, TrialOptions(seed=seed, models=models), operator, progress)
+    except CauteryRuntimeError as e:
+        console.print(f"[red]{e}[/red]")
+        raise typer.Exit(ExitCode.USAGE) from e
+    runner_box["runner"] = runner
+
+    def on_sigint(signum: int, frame: Any) -> None:
+        console.print("[yellow]Ctrl-C: aborting — cautery off, stopping the arm[/yellow]")
+        runner.abort("operator abort (Ctrl-C)")
+        if not runner.in_motion:
+            raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGINT, on_sigint)
+    try:
+        result = runner.run()
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    d = result.to_dict()
+    if as_json:
+        print(json.dumps(d, indent=2))
+    style = {"success": "green", "refused": "yellow", "aborted": "yellow"}.get(result.outcome.value, "red")
+    console.print(
+        f"[bold {style}]trial {result.outcome.value.upper()}[/bold {style}]"
+        + (f" — {result.reason}" if result.reason else "")
+    )
+    if result.sim:
+        s = result.sim
+        ta = s.get("true_attachment_task")
+        if ta is not None:
+            dist = s.get("distance_to_truth_m")
+            console.print(
+                "  sim truth: attachment ("
+                + ", ".join(f"{v:+.4f}" for v in ta)
+                + ") m"
+                + ("" if dist is None else f", planned end point {dist * 1000:.1f} mm from it")
+            )
+        console.print(f"  sim: mock unit registered the cut: {'yes' if s.get('cut_registered') else 'no'}")
+    t = result.timings
+    console.print("  timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in t.items()))
+    console.print(f"  log: {result.log_path}")
+    for line in result.safety_events[:10]:
+        console.print(f"  safety event: {line}")
+    sys.stdout.flush()
+    raise typer.Exit(_EXIT[result.outcome.value])

@@ -1,0 +1,570 @@
+"""The trial state machine: preflight → capture → plan → review → approach → cut → retract → done.
+
+Every state can end in a refusal (before motion), an abort (operator, Ctrl-C, e-stop) or a fault; once the
+arm may move, every ending goes through the executor's safe stop: cautery off first, jerk-limited stop, hold.
+One MCAP log per trial records the inputs of the decision (depth frame, intrinsics, frames, cloud, seed,
+model hashes, planner settings), the decision (all rollouts, returns, chosen, truncation), the wire traffic
+(joint states, commands, FRI state, cautery command and status, e-stops, sim events), safety events, trial
+events and operator actions, and the cell config, calibration and model manifest as attachments. The log is
+written off the control thread and is closed on every path, so a refused or aborted trial leaves its log too.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+import uuid
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from hardware.ros_messages import MsgType, decode
+from hardware.wire_keys import ProjectTopic
+from runtime.cell_config import CellConfig, CellKind
+from runtime.errors import CauteryRuntimeError
+from runtime.trial.operator_console import OperatorConsole
+from runtime.trial.preflight import PreflightCheck, PreflightRefused, check_log_dir
+from runtime.trial.states import TrialOutcome, TrialState
+from safety.estop import EStopSource
+
+__all__ = ["TrialOptions", "TrialResult", "TrialRunner", "FRAMES_ATTACHMENT"]
+
+#: Attachment holding the exact (float64) frames the trial planned and moved with.
+FRAMES_ATTACHMENT = "frames.json"
+
+ProgressCallback = Callable[[TrialState, str], None]
+
+
+@dataclass(frozen=True)
+class TrialOptions:
+    """What the operator chose for this trial.
+
+    Attributes:
+        seed: the planner's seed (logged; replay uses it). In the sim cell also the scene seed unless the
+            config override says otherwise.
+        models: model stack folder (None: the cell's, else the shipped default).
+        spawn_mock: sim cell only — start the mock KUKA process when none answers.
+        state_timeout: wait this long for a commandable arm in preflight [s].
+    """
+
+    seed: int
+    models: Path | None = None
+    spawn_mock: bool = True
+    state_timeout: float = 5.0
+
+
+@dataclass(frozen=True)
+class TrialResult:
+    """How a trial ended.
+
+    Attributes:
+        trial_id: unique id (also the log's file stem).
+        outcome: see :class:`TrialOutcome`.
+        state: the state the trial ended in (DONE, REFUSED, ABORTED, FAULT) and ``last_state`` the last
+            regular state it reached.
+        reason: one line for humans ("" on success).
+        log_path: the trial's MCAP file (None only when the log directory itself was refused).
+        plan: the plan summary shown to the operator (empty before planning).
+        execution: the executor's summary (empty before motion).
+        timings: wall time per state [s].
+        sim: sim cell only — true attachment, distance of the planned end point, cut registered by the mock.
+        safety_events: one line per safety event (value and bound).
+    """
+
+    trial_id: str
+    outcome: TrialOutcome
+    state: TrialState
+    last_state: TrialState
+    reason: str
+    log_path: Path | None
+    plan: dict[str, Any] = field(default_factory=dict)
+    execution: dict[str, Any] = field(default_factory=dict)
+    timings: dict[str, float] = field(default_factory=dict)
+    sim: dict[str, Any] = field(default_factory=dict)
+    safety_events: tuple[str, ...] = ()
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "trial_id": self.trial_id,
+            "outcome": self.outcome.value,
+            "state": self.state.value,
+            "last_state": self.last_state.value,
+            "reason": self.reason,
+            "log_path": None if self.log_path is None else str(self.log_path),
+            "plan": self.plan,
+            "execution": self.execution,
+            "timings_s": self.timings,
+            "sim": self.sim,
+            "safety_events": list(self.safety_events),
+        }
+
+
+class _Abort(CauteryRuntimeError):
+    """Raised inside the runner when an abort was requested outside motion."""
+
+
+class _Refuse(CauteryRuntimeError):
+    def __init__(self, state: TrialState, reason: str) -> None:
+        super().__init__(reason)
+        self.state = state
+        self.reason = reason
+
+
+# wire key → log topic for the traffic logged verbatim (CDR bytes as received)
+def _wire_topics(keys: Any) -> list[tuple[str, str]]:
+    from runtime.trial_log.topics import LogTopic
+
+    return [
+        (keys.state, LogTopic.LBR_STATE.value),
+        (keys.joint_states, LogTopic.JOINT_STATES.value),
+        (keys.command, LogTopic.JOINT_COMMAND.value),
+        (keys.project(ProjectTopic.CAUTERY_COMMAND), LogTopic.CAUTERY_COMMAND.value),
+        (keys.project(ProjectTopic.CAUTERY_STATUS), LogTopic.CAUTERY_STATUS.value),
+        (keys.project(ProjectTopic.ESTOP), LogTopic.ESTOP.value),
+        (keys.project(ProjectTopic.SIM_TRUTH), LogTopic.SIM_TRUTH.value),
+        (keys.project(ProjectTopic.SIM_EVENTS), LogTopic.SIM_EVENTS.value),
+    ]
+
+
+def _frames_json(frames: Any) -> bytes:
+    return json.dumps(
+        {
+            "source": frames.source,
+            "T_base_task": frames.T_base_task.tolist(),
+            "T_base_camera": frames.T_base_camera.tolist(),
+            "T_flange_tcp": frames.T_flange_tcp.tolist(),
+        },
+        indent=1,
+    ).encode()
+
+
+class TrialRunner:
+    """Runs one trial on a cell configuration.
+
+    Args:
+        config: the validated cell configuration.
+        options: the operator's choices.
+        operator: the operator console (terminal, or pre-approved for the mock cell only).
+        progress: called on every state change with a one-line detail (the CLI shows it).
+
+    Raises:
+        CauteryRuntimeError: a pre-approved operator on a real cell (refused: ``--yes`` is for the mock only).
+    """
+
+    def __init__(
+        self,
+        config: CellConfig,
+        options: TrialOptions,
+        operator: OperatorConsole,
+        progress: ProgressCallback | None = None,
+    ) -> None:
+        from runtime.trial.operator_console import PreapprovedOperator
+
+        if isinstance(operator, PreapprovedOperator) and config.kind is not CellKind.SIM:
+            raise CauteryRuntimeError(
+                "a pre-approved operator (--yes) is refused on a real cell: the operator must confirm the plan "
+                "and hold the cautery enable"
+            )
+        self.config = config
+        self.options = options
+        self.operator = operator
+        self._progress = progress or (lambda s, d: None)
+        now = datetime.now(timezone.utc)
+        self.trial_id = f"trial-{now:%Y%m%dT%H%M%S}-{config.name}-s{options.seed}-{uuid.uuid4().hex[:6]}"
+        self._abort = threading.Event()
+        self._abort_reason = ""
+        self._lock = threading.Lock()
+        self._executor: Any = None
+        self._cell: Any = None
+        self._writer: Any = None
+        self._state = TrialState.PREFLIGHT
+        self._last_state = TrialState.PREFLIGHT
+        self._timings: dict[str, float] = {}
+        self._t_state = time.monotonic()
+        self._safety_lines: list[str] = []
+        self._cut_registered = threading.Event()
+        self._phase_seen = ""
+        self._truth: Any = None
+
+    # ------------------------------------------------------------------------------------------- abort
+    def abort(self, reason: str = "operator abort") -> None:
+        """Abort from any thread (Ctrl-C handler): motion → safe stop; otherwise the trial ends before moving."""
+        with self._lock:
+            if not self._abort.is_set():
+                self._abort_reason = reason
+                self._abort.set()
+            ex = self._executor
+        self.operator.release_cautery_enable()
+        if ex is not None:
+            ex.abort(reason)
+
+    @property
+    def in_motion(self) -> bool:
+        """True once the executor exists (from then on an abort is a safe stop, not an exception)."""
+        return self._executor is not None
+
+    @property
+    def abort_requested(self) -> bool:
+        return self._abort.is_set()
+
+    def _check_abort(self) -> None:
+        if self._abort.is_set():
+            raise _Abort(self._abort_reason or "abort requested")
+
+    # ------------------------------------------------------------------------------------------- logging
+    def _log(self, topic: Any, msg: Any, stamp_ns: int | None = None) -> None:
+        w = self._writer
+        if w is not None:
+            w.log(topic, msg, stamp_ns)
+
+    def _enter(self, state: TrialState, detail: str = "") -> None:
+        from runtime.trial_log.builders import trial_event_msg
+        from runtime.trial_log.topics import LogTopic
+
+        now = time.monotonic()
+        self._timings[self._state.value] = self._timings.get(self._state.value, 0.0) + now - self._t_state
+        self._t_state = now
+        self._state = state
+        if state not in (TrialState.REFUSED, TrialState.ABORTED, TrialState.FAULT, TrialState.SAFE_STOP):
+            self._last_state = state
+        self._log(LogTopic.TRIAL_EVENTS, trial_event_msg(time.time(), self.trial_id, state.value, detail))
+        self._progress(state, detail)
+
+    def _operator_action(self, action: str, detail: str = "") -> None:
+        from runtime.trial_log.builders import operator_action_msg
+        from runtime.trial_log.topics import LogTopic
+
+        self._log(LogTopic.OPERATOR_ACTIONS, operator_action_msg(time.time(), action, detail))
+
+    def _on_safety_event(self, ev: Any) -> None:  # loop thread: no blocking
+        from runtime.trial_log.builders import safety_event_msg
+        from runtime.trial_log.topics import LogTopic
+
+        v = ev.violation
+        line = f"{v.kind.value}: {v.message} (value {v.value:.6g}, bound {v.bound:.6g}) → {ev.action.value}"
+        self._safety_lines.append(line)
+        try:
+            self._log(
+                LogTopic.SAFETY_EVENTS,
+                safety_event_msg(time.time(), v.kind.value, v.message, float(v.value), float(v.bound), ev.phase),
+            )
+        except Exception:  # noqa: BLE001, S110 - never break the loop thread over a log message
+            pass
+
+    def _on_cycle(self, record: Any) -> None:  # loop thread: no blocking
+        label = record.label
+        if label != self._phase_seen:
+            self._phase_seen = label
+            state = {"approach": TrialState.APPROACH, "cut": TrialState.CUT, "retract": TrialState.RETRACT}.get(label)
+            if state is not None:
+                self._enter(state, f"executor phase {label}")
+
+    def _subscribe_wire(self, cell: Any) -> None:
+        writer = self._writer
+
+        def logger(topic: str) -> Callable[[Any], None]:
+            def cb(sample: Any) -> None:
+                writer.log(topic, bytes(sample.payload.to_bytes()), time.time_ns())
+
+            return cb
+
+        for key, topic in _wire_topics(cell.keys):
+            cell._subscribers.append(cell.session.declare_subscriber(key, logger(topic)))
+
+        def on_sim_event(sample: Any) -> None:
+            try:
+                m = decode(MsgType.SIM_EVENT, bytes(sample.payload.to_bytes()))
+            except Exception:  # noqa: BLE001
+                return
+            if m.kind == "cut_registered":
+                self._cut_registered.set()
+
+        cell._subscribers.append(
+            cell.session.declare_subscriber(cell.keys.project(ProjectTopic.SIM_EVENTS), on_sim_event)
+        )
+
+    # ------------------------------------------------------------------------------------------- run
+    def run(self) -> TrialResult:
+        """Run the trial to its end. Never raises for refusals, aborts or faults: see the result."""
+        from runtime.trial_log.writer import TrialLogWriter
+
+        cfg = self.config
+        try:
+            log_dir = check_log_dir(Path(cfg.log.dir), cfg.log.min_free_mb)
+        except PreflightRefused as e:
+            self._progress(TrialState.REFUSED, e.reason)
+            return self._result(TrialOutcome.REFUSED, TrialState.REFUSED, str(e), None)
+        log_path = log_dir / f"{self.trial_id}.mcap"
+        self._writer = TrialLogWriter(
+            log_path,
+            metadata={
+                "trial_id": self.trial_id,
+                "cell": cfg.name,
+                "cell_kind": cfg.kind.value,
+                "seed": str(self.options.seed),
+                "started": datetime.now(timezone.utc).isoformat(),
+            },
+        )
+        self._writer.attach(
+            "cell_config.yaml", yaml.safe_dump(cfg.model_dump(mode="json")).encode(), "application/yaml"
+        )
+        outcome, state, reason = TrialOutcome.FAULT, TrialState.FAULT, "internal error"
+        plan_summary: dict[str, Any] = {}
+        execution: dict[str, Any] = {}
+        try:
+            try:
+                plan_summary, execution = self._run_states()
+                outcome, state, reason = self._judge(execution)
+            except _Refuse as e:
+                outcome, state, reason = TrialOutcome.REFUSED, TrialState.REFUSED, e.reason
+                plan_summary = getattr(e, "plan_summary", {}) or self._plan_summary
+            except (_Abort, KeyboardInterrupt) as e:
+                outcome, state, reason = TrialOutcome.ABORTED, TrialState.ABORTED, str(e) or "operator abort (Ctrl-C)"
+                plan_summary, execution = self._plan_summary, self._execution
+            except Exception as e:  # noqa: BLE001 - any fault ends the same safe way
+                outcome, state = TrialOutcome.FAULT, TrialState.FAULT
+                reason = f"{type(e).__name__}: {e}"
+                plan_summary, execution = self._plan_summary, self._execution
+            if outcome is not TrialOutcome.SUCCESS:
+                self._enter(state, reason)
+        finally:
+            self._shutdown()
+            sim = self._sim_summary(plan_summary)
+            try:
+                self._writer.close(
+                    outcome.value,
+                    {"reason": reason[:500], "state": state.value, "cut_registered": str(sim.get("cut_registered"))},
+                )
+            except Exception:  # noqa: BLE001, S110 - the result still reports; the file may be recoverable
+                pass
+        return self._result(outcome, state, reason, log_path, plan_summary, execution, sim)
+
+    _plan_summary: dict[str, Any] = {}
+    _execution: dict[str, Any] = {}
+
+    def _judge(self, execution: dict[str, Any]) -> tuple[TrialOutcome, TrialState, str]:
+        status = execution.get("status")
+        if status == "done" and not self._safety_lines:
+            if self.config.kind is CellKind.SIM and not self._cut_registered.wait(1.0):
+                return TrialOutcome.FAULT, TrialState.FAULT, "motion done but the mock unit did not register the cut"
+            return TrialOutcome.SUCCESS, TrialState.DONE, ""
+        if status == "done":
+            return TrialOutcome.FAULT, TrialState.FAULT, f"done with safety events: {self._safety_lines[0]}"
+        if status in ("aborted", "estop"):
+            return TrialOutcome.ABORTED, TrialState.ABORTED, execution.get("message", status)
+        if status == "refused":
+            return TrialOutcome.REFUSED, TrialState.REFUSED, execution.get("message", "motion refused")
+        return TrialOutcome.FAULT, TrialState.FAULT, execution.get("message", f"execution {status}")
+
+    def _run_states(self) -> tuple[dict[str, Any], dict[str, Any]]:
+        from models.errors import ModelError
+        from models.stack import DEFAULT_STACK_DIR, load_stack
+        from runtime.cell import CellError, open_cell, wait_commandable
+        from runtime.decision import DecisionPipeline, DecisionStatus
+        from runtime.executor.executor import Executor
+        from runtime.trial_log.builders import (
+            camera_info_msg,
+            depth_frame_info_msg,
+            depth_image_msg,
+            pointcloud_msg,
+            stamp_ns,
+            transforms_msg,
+        )
+        from runtime.trial_log.metadata import MetadataName
+        from runtime.trial_log.plan_result import plan_messages
+        from runtime.trial_log.topics import LogTopic
+
+        cfg, opts, writer = self.config, self.options, self._writer
+        # ---- PREFLIGHT
+        self._enter(TrialState.PREFLIGHT, f"cell {cfg.name} ({cfg.kind.value}), seed {opts.seed}")
+        stack_dir = opts.models or cfg.models.stack or DEFAULT_STACK_DIR
+        try:
+            stack = load_stack(stack_dir)
+        except ModelError as e:
+            raise _Refuse(TrialState.PREFLIGHT, str(PreflightRefused(PreflightCheck.MODEL_STACK, str(e)))) from e
+        writer.attach_file(Path(stack_dir) / "manifest.json", "model_manifest.json")
+        writer.add_metadata(MetadataName.MODELS, dict(stack.hashes))
+        self._check_abort()
+        try:
+            cell = open_cell(cfg, spawn_mock=opts.spawn_mock)
+        except CellError as e:
+            msg = str(e)
+            check = (
+                PreflightCheck.CALIBRATION
+                if "calibration" in msg
+                else (PreflightCheck.CAMERA if "camera" in msg else PreflightCheck.ARM)
+            )
+            raise _Refuse(TrialState.PREFLIGHT, str(PreflightRefused(check, msg))) from e
+        self._cell = cell
+        self._truth = cell.truth
+        self._subscribe_wire(cell)
+        if cfg.calibration.file is not None:
+            writer.attach_file(cfg.calibration.file, "calibration.json")
+        writer.attach(FRAMES_ATTACHMENT, _frames_json(cell.frames), "application/json")
+        f = cell.frames
+        writer.log(
+            LogTopic.TF_STATIC,
+            transforms_msg(
+                time.time(),
+                [
+                    ("base", "task", f.T_base_task),
+                    ("base", "camera", f.T_base_camera),
+                    ("flange", "tcp", f.T_flange_tcp),
+                ],
+            ),
+        )
+        try:
+            wait_commandable(cell.arm, opts.state_timeout)
+        except CellError as e:
+            raise _Refuse(TrialState.PREFLIGHT, str(PreflightRefused(PreflightCheck.ARM, str(e)))) from e
+        if cell.estop.is_triggered:
+            raise _Refuse(TrialState.PREFLIGHT, f"e-stop is latched ({cell.estop.reason}); reset it first")
+        self._check_abort()
+        # ---- CAPTURE
+        self._enter(TrialState.CAPTURE, f"camera {cell.camera.serial}")
+        try:
+            frame = cell.camera.read(timeout_s=5.0)
+        except Exception as e:  # noqa: BLE001 - a camera fault refuses before any motion
+            raise _Refuse(TrialState.CAPTURE, str(PreflightRefused(PreflightCheck.CAMERA, str(e)))) from e
+        img = depth_image_msg(frame)
+        writer.log(LogTopic.DEPTH_IMAGE, img)
+        writer.log(LogTopic.DEPTH_CAMERA_INFO, camera_info_msg(frame.intrinsics, frame.timestamp))
+        writer.log(LogTopic.DEPTH_FRAME_INFO, depth_frame_info_msg(frame))
+        self._check_abort()
+        # ---- PLAN
+        self._enter(TrialState.PLAN, f"stack {Path(stack_dir).name}")
+        pipeline = DecisionPipeline(stack, f.T_task_camera)
+        decision = pipeline.decide(frame, seed=opts.seed)
+        if decision.cloud is not None:
+            writer.log(LogTopic.CLOUD, pointcloud_msg(decision.cloud.points, frame.timestamp))
+        q_now = cell.arm.latest_state().q
+        tip_task = f.base_to_task(cell.kinematics.tcp_position(q_now))
+        end = decision.attachment
+        distance = None if end is None else float(np.linalg.norm(end - tip_task))
+        if decision.plan is not None:
+            for topic, msg in plan_messages(
+                decision.plan,
+                t=time.time(),
+                plan_id=self.trial_id,
+                input_stamp=frame.timestamp,
+                distance_from_tool=distance,
+            ):
+                writer.log(topic, msg)
+        from runtime.cli.plan import decision_summary
+
+        summary = decision_summary(decision, None, 0.0)
+        summary["distance_from_tool_m"] = distance
+        self._plan_summary = summary
+        if decision.status is not DecisionStatus.PLANNED:
+            raise _Refuse(TrialState.PLAN, decision.refusal)
+        _ = stamp_ns
+        self._check_abort()
+        # ---- REVIEW
+        self._enter(TrialState.REVIEW, "waiting for the operator's confirmation")
+        if not self.operator.confirm_motion(summary):
+            self._operator_action("decline", "plan not confirmed")
+            raise _Refuse(TrialState.REVIEW, "the operator did not confirm the plan (no motion)")
+        self._operator_action("confirm", f"approach to {summary['end_point_task']}")
+        if not self.operator.arm_cautery_enable():
+            self._operator_action("cautery_enable_refused", "")
+            raise _Refuse(TrialState.REVIEW, "the operator did not hold the cautery enable (no motion)")
+        self._operator_action("cautery_enable_held", "")
+        self._check_abort()
+        # ---- APPROACH / CUT / RETRACT (the executor runs the chain; its phases become trial states)
+        ex = Executor.from_cell(
+            cell,
+            operator_enable=self.operator.cautery_enable_held,
+            on_event=self._on_safety_event,
+            on_cycle=self._on_cycle,
+        )
+        with self._lock:
+            self._executor = ex
+            aborted = self._abort.is_set()
+        if aborted:
+            raise _Abort(self._abort_reason)
+        self._enter(TrialState.APPROACH, f"{len(decision.waypoints)} waypoints")
+        result = ex.execute(decision.waypoints)
+        self.operator.release_cautery_enable()
+        self._operator_action("cautery_enable_released", "")
+        execution = {
+            "status": result.status.value,
+            "phase_reached": result.phase_reached.value,
+            "message": result.message,
+            "final_tip_error_m": float(result.final_tip_error),
+            "cautery_on_time_s": float(result.cautery_on_time),
+            "setpoints_sent": int(result.setpoints_sent),
+            "loop": {
+                k: (float(v) if isinstance(v, (int, float, np.floating)) else str(v))
+                for k, v in vars(result.timing).items()
+            },
+        }
+        self._execution = execution
+        if result.status.value == "done":
+            self._enter(TrialState.DONE, "retracted")
+        return summary, execution
+
+    def _shutdown(self) -> None:
+        """Cautery off, executor closed (its close stops and holds), cell closed. Never raises."""
+        try:
+            self.operator.release_cautery_enable()
+        except Exception:  # noqa: BLE001, S110
+            pass
+        ex, self._executor = self._executor, None
+        if ex is not None:
+            try:
+                if self._abort.is_set():
+                    ex.abort(self._abort_reason or "abort")
+                ex.close()
+            except Exception:  # noqa: BLE001, S110
+                pass
+        cell, self._cell = self._cell, None
+        if cell is not None:
+            if self._abort.is_set():
+                try:
+                    cell.trigger_estop(EStopSource.CLI, self._abort_reason or "operator abort")
+                except Exception:  # noqa: BLE001, S110
+                    pass
+            cell.close()
+
+    def _sim_summary(self, plan_summary: dict[str, Any]) -> dict[str, Any]:
+        if self.config.kind is not CellKind.SIM:
+            return {}
+        if self._truth is None:
+            return {"cut_registered": self._cut_registered.is_set()}
+        a = self._truth.attachment_task
+        end = plan_summary.get("end_point_task")
+        return {
+            "true_attachment_task": [float(v) for v in a],
+            "distance_to_truth_m": None if end is None else float(np.linalg.norm(np.asarray(end) - a)),
+            "cut_registered": self._cut_registered.is_set(),
+        }
+
+    def _result(
+        self,
+        outcome: TrialOutcome,
+        state: TrialState,
+        reason: str,
+        log_path: Path | None,
+        plan: dict[str, Any] | None = None,
+        execution: dict[str, Any] | None = None,
+        sim: dict[str, Any] | None = None,
+    ) -> TrialResult:
+        return TrialResult(
+            trial_id=self.trial_id,
+            outcome=outcome,
+            state=state,
+            last_state=self._last_state,
+            reason=reason,
+            log_path=log_path,
+            plan=plan or {},
+            execution=execution or {},
+            timings=dict(self._timings),
+            sim=sim or {},
+            safety_events=tuple(self._safety_lines),
+        )
