@@ -8,6 +8,7 @@ from runtime.cli import calibrate as calibrate_cli
 from runtime.cli import log_cli
 from runtime.cli import models as models_cli
 from runtime.cli import plan as plan_cli
+from runtime.cli import replay as replay_cli
 from runtime.cli import sim as sim_cli
 from runtime.cli import trial as trial_cli
 
@@ -26,6 +27,7 @@ app.add_typer(calibrate_cli.app, name="calibrate")
 app.command("plan")(plan_cli.plan)
 app.add_typer(log_cli.app, name="log")
 app.command("trial")(trial_cli.trial)
+app.command("replay")(replay_cli.replay)
 
 
 def main() -> None:

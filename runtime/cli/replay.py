@@ -1,0 +1,54 @@
+"""``cautery replay LOG``: re-run perception and planning from a trial log and compare with the logged decision.
+
+Exit status: 0 reproduced bit for bit (or, with ``--models``, the other stack planned), 3 diverged (the
+differences are listed), 2 the log or the stack is unusable.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import typer
+
+from runtime.cli.exit_codes import ExitCode
+
+__all__ = ["replay"]
+
+
+def replay(
+    log: Path = typer.Argument(..., exists=True, dir_okay=False, help="the trial's .mcap file"),
+    models: Path | None = typer.Option(None, "--models", help="replay with this stack instead of the logged one"),
+    as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
+    png: Path | None = typer.Option(None, "--png", help="draw rollouts, chosen, executed path, convergence"),
+) -> None:
+    """Re-run perception and planning from LOG with the logged seed; report whether the decision reproduces."""
+    from runtime.errors import CauteryRuntimeError
+    from runtime.replay import executed_path_task, replay_log
+    from runtime.trial_log.reader import TrialLog
+
+    try:
+        report = replay_log(log, models=models)
+    except CauteryRuntimeError as e:
+        typer.echo(f"replay failed: {e}", err=True)
+        raise typer.Exit(ExitCode.USAGE) from e
+    d = report.to_dict()
+    if png is not None and report.decision.plan is not None:
+        from runtime.replay_plot import plot_replay
+
+        plot_replay(report, executed_path_task(TrialLog.open(log)), png)
+        d["png"] = str(png)
+    if as_json:
+        print(json.dumps(d, indent=2))
+    else:
+        verdict = "REPRODUCED bit for bit" if report.reproduced else "DIVERGED"
+        if models is not None and not report.same_stack:
+            verdict = f"what stack {models} would have chosen"
+        print(f"replay of {log} (plan {report.plan_id}): {verdict}")
+        print(f"  logged:   {report.logged}")
+        print(f"  replayed: {report.replayed}")
+        for line in report.differences:
+            print(f"  difference: {line}")
+    if models is not None and not report.same_stack:
+        raise typer.Exit(ExitCode.OK)
+    raise typer.Exit(ExitCode.OK if report.reproduced else ExitCode.REFUSED)
