@@ -84,6 +84,9 @@ def _frames(log: TrialLog) -> dict[str, npt.NDArray[np.float64]]:
 
 
 def _logged_stack_dir(log: TrialLog) -> Path:
+    models = log.metadata("cautery.models") or {}
+    if models.get("dir"):
+        return Path(models["dir"])
     att = log.attachment("cell_config.yaml")
     if att is not None:
         cfg = yaml.safe_load(att.data) or {}
@@ -136,7 +139,8 @@ def replay_log(path: str | Path, models: str | Path | None = None, plan_id: str 
         stack = load_stack(stack_dir)
     except ModelError as e:
         raise ReplayError(f"model stack {stack_dir} refused: {e}") from e
-    same_stack = dict(stack.hashes) == dict(inputs.model_hashes)
+    logged_hashes = {k: v for k, v in dict(inputs.model_hashes).items() if k != "dir"}
+    same_stack = dict(stack.hashes) == logged_hashes
     conv = (inputs.settings or {}).get("convergence") or {}
     settings = PlannerSettings(
         rollouts=int(logged.rollouts.shape[0]),

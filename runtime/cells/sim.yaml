@@ -22,6 +22,10 @@ zenoh:
   multicast_scouting: false
 control:
   rate_hz: 200
+safety:
+  # The mock cell runs on a laptop beside everything else (2 shared cores in CI): the arm-state watchdog is
+  # relaxed from the 0.05 s default to 0.1 s here only. A real cell keeps the default.
+  state_timeout: 0.1
 log:
   dir: logs
   min_free_mb: 100

@@ -12,6 +12,7 @@ written off the control thread and is closed on every path, so a refused or abor
 from __future__ import annotations
 
 import json
+import queue
 import threading
 import time
 import uuid
@@ -191,6 +192,7 @@ class TrialRunner:
         self._cut_registered = threading.Event()
         self._phase_seen = ""
         self._truth: Any = None
+        self._phases: queue.SimpleQueue[str | None] = queue.SimpleQueue()
 
     # ------------------------------------------------------------------------------------------- abort
     def abort(self, reason: str = "operator abort") -> None:
@@ -257,12 +259,21 @@ class TrialRunner:
         except Exception:  # noqa: BLE001, S110 - never break the loop thread over a log message
             pass
 
-    def _on_cycle(self, record: Any) -> None:  # loop thread: no blocking
+    def _on_cycle(self, record: Any) -> None:  # loop thread: never blocks, only hands the label over
         label = record.label
         if label != self._phase_seen:
             self._phase_seen = label
-            state = {"approach": TrialState.APPROACH, "cut": TrialState.CUT, "retract": TrialState.RETRACT}.get(label)
-            if state is not None:
+            self._phases.put(label)
+
+    def _watch_phases(self) -> None:
+        """Turn the executor's phase changes into trial states (progress, log) outside the control thread."""
+        names = {"approach": TrialState.APPROACH, "cut": TrialState.CUT, "retract": TrialState.RETRACT}
+        while True:
+            label = self._phases.get()
+            if label is None:
+                return
+            state = names.get(label)
+            if state is not None and state is not self._state:
                 self._enter(state, f"executor phase {label}")
 
     def _subscribe_wire(self, cell: Any) -> None:
@@ -350,6 +361,8 @@ class TrialRunner:
 
     def _judge(self, execution: dict[str, Any]) -> tuple[TrialOutcome, TrialState, str]:
         status = execution.get("status")
+        if self._abort.is_set():  # the operator's abort: whatever the executor reports, it is the abort's stop
+            return TrialOutcome.ABORTED, TrialState.ABORTED, self._abort_reason or f"aborted ({status})"
         if status == "done" and not self._safety_lines:
             if self.config.kind is CellKind.SIM and not self._cut_registered.wait(1.0):
                 return TrialOutcome.FAULT, TrialState.FAULT, "motion done but the mock unit did not register the cut"
@@ -389,7 +402,7 @@ class TrialRunner:
         except ModelError as e:
             raise _Refuse(TrialState.PREFLIGHT, str(PreflightRefused(PreflightCheck.MODEL_STACK, str(e)))) from e
         writer.attach_file(Path(stack_dir) / "manifest.json", "model_manifest.json")
-        writer.add_metadata(MetadataName.MODELS, dict(stack.hashes))
+        writer.add_metadata(MetadataName.MODELS, {**dict(stack.hashes), "dir": str(Path(stack_dir).resolve())})
         self._check_abort()
         try:
             cell = open_cell(cfg, spawn_mock=opts.spawn_mock)
@@ -489,7 +502,13 @@ class TrialRunner:
         if aborted:
             raise _Abort(self._abort_reason)
         self._enter(TrialState.APPROACH, f"{len(decision.waypoints)} waypoints")
-        result = ex.execute(decision.waypoints)
+        watcher = threading.Thread(target=self._watch_phases, name="trial-phases", daemon=True)
+        watcher.start()
+        try:
+            result = ex.execute(decision.waypoints)
+        finally:
+            self._phases.put(None)
+            watcher.join(timeout=2.0)
         self.operator.release_cautery_enable()
         self._operator_action("cautery_enable_released", "")
         execution = {

@@ -1,0 +1,271 @@
+"""The trial state machine against the mock KUKA process over real zenoh.
+
+Refused preflights (each reason): no motion after the refusal, the log kept and closed. An abort at each state
+(the same path Ctrl-C takes): cautery off, arm stopped, log closed. Replay of a logged decision reproduces it.
+The model stack here is a real exported ONNX stack with random weights and a permissive gate (so it plans);
+the trained stack's end-to-end success is tested in ``test_trial_e2e.py``.
+"""
+
+from __future__ import annotations
+
+import shutil
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+
+from hardware.ros_messages import MsgType, decode
+from runtime.cell_config import cell_config_from_dict, load_cell_config
+from runtime.trial import PreapprovedOperator, PreflightCheck, TrialOptions, TrialOutcome, TrialRunner, TrialState
+from runtime.trial_log.reader import TrialLog
+from runtime.trial_log.topics import LogTopic
+
+pytestmark = pytest.mark.hil
+
+
+@pytest.fixture(scope="module")
+def random_stack(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from models.defaults import paper_stack_spec
+    from models.export import StackNetworks, export_stack
+
+    out = tmp_path_factory.mktemp("stacks") / "random"
+    export_stack(
+        StackNetworks.random(0), paper_stack_spec(data="random weights (test)", tool="test", ood_threshold=1.0), out
+    )
+    return out
+
+
+def _cfg(endpoint: str, log_dir: Path, **sections: dict[str, Any]) -> Any:
+    cfg = load_cell_config("sim").with_overrides(zenoh={"connect": [endpoint]}, log={"dir": log_dir, "min_free_mb": 1})
+    return cfg.with_overrides(**sections) if sections else cfg
+
+
+def _commands_in(log_path: Path) -> int:
+    log = TrialLog.open(log_path)
+    return sum(1 for _ in log.messages([LogTopic.JOINT_COMMAND.value], decode=False))
+
+
+def _trial_end(log_path: Path) -> dict[str, str]:
+    log = TrialLog.open(log_path)
+    assert log.closed_cleanly, f"log {log_path} not closed cleanly"
+    return dict(log.metadata("cautery.trial_end") or {})
+
+
+class _Recorder:
+    def __init__(self) -> None:
+        self.states: list[TrialState] = []
+
+    def __call__(self, state: TrialState, detail: str) -> None:
+        self.states.append(state)
+
+
+# ------------------------------------------------------------------------------------------- refusals
+def test_refused_when_model_stack_fails_verification(mock_kuka, random_stack: Path, tmp_path: Path) -> None:
+    bad = tmp_path / "bad_stack"
+    shutil.copytree(random_stack, bad)
+    p = bad / "policy.onnx"
+    data = bytearray(p.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    p.write_bytes(bytes(data))
+    rec = _Recorder()
+    r = TrialRunner(
+        _cfg(mock_kuka.endpoint, tmp_path / "logs"), TrialOptions(seed=1, models=bad), PreapprovedOperator(), rec
+    ).run()
+    assert r.outcome is TrialOutcome.REFUSED and r.last_state is TrialState.PREFLIGHT
+    assert PreflightCheck.MODEL_STACK.value in r.reason and "policy.onnx" in r.reason
+    assert r.log_path is not None and _trial_end(r.log_path)["outcome"] == "refused"
+    assert _commands_in(r.log_path) == 0
+    assert TrialState.CAPTURE not in rec.states
+
+
+def test_refused_when_calibration_missing(mock_kuka, random_stack: Path, tmp_path: Path) -> None:
+    cfg = _cfg(mock_kuka.endpoint, tmp_path / "logs", calibration={"file": tmp_path / "nope.json"})
+    r = TrialRunner(cfg, TrialOptions(seed=1, models=random_stack), PreapprovedOperator()).run()
+    assert r.outcome is TrialOutcome.REFUSED and "calibration" in r.reason and "nope.json" in r.reason
+    assert _commands_in(r.log_path) == 0
+
+
+def test_refused_when_calibration_malformed(mock_kuka, random_stack: Path, tmp_path: Path) -> None:
+    bad = tmp_path / "cal.json"
+    bad.write_text('{"format_version": 1, "cell": "sim"')
+    cfg = _cfg(mock_kuka.endpoint, tmp_path / "logs", calibration={"file": bad})
+    r = TrialRunner(cfg, TrialOptions(seed=1, models=random_stack), PreapprovedOperator()).run()
+    assert r.outcome is TrialOutcome.REFUSED and "calibration" in r.reason
+    assert _commands_in(r.log_path) == 0
+
+
+def test_refused_when_arm_not_connected(random_stack: Path, tmp_path: Path) -> None:
+    from tests.conftest import free_port
+
+    cfg = _cfg(f"tcp/127.0.0.1:{free_port()}", tmp_path / "logs")
+    r = TrialRunner(cfg, TrialOptions(seed=1, models=random_stack, spawn_mock=False), PreapprovedOperator()).run()
+    assert r.outcome is TrialOutcome.REFUSED and PreflightCheck.ARM.value in r.reason and "does not answer" in r.reason
+    assert _commands_in(r.log_path) == 0
+
+
+@pytest.mark.parametrize("mock_kuka", [("--no-commanding",)], indirect=True)
+def test_refused_when_arm_not_commandable(mock_kuka, random_stack: Path, tmp_path: Path) -> None:
+    cfg = _cfg(mock_kuka.endpoint, tmp_path / "logs")
+    r = TrialRunner(
+        cfg, TrialOptions(seed=1, models=random_stack, spawn_mock=False, state_timeout=1.0), PreapprovedOperator()
+    ).run()
+    assert r.outcome is TrialOutcome.REFUSED and "not commandable" in r.reason and "MONITORING_READY" in r.reason
+    assert _commands_in(r.log_path) == 0
+
+
+def test_refused_when_camera_missing(mock_kuka, random_stack: Path, tmp_path: Path) -> None:
+    data = load_cell_config("sim").model_dump(mode="json")
+    data.update(kind="real", sim=None, name="bench")
+    data["zenoh"]["connect"] = [mock_kuka.endpoint]
+    data["camera"]["recording"] = str(tmp_path / "missing.db3")
+    data["calibration"]["file"] = str(tmp_path / "cal.json")
+    data["log"] = {"dir": str(tmp_path / "logs"), "min_free_mb": 1}
+    del data["sim"]
+    cfg = cell_config_from_dict(data)
+    from runtime.trial import TerminalOperator
+
+    answers = iter(["move", "cut"])
+    r = TrialRunner(
+        cfg, TrialOptions(seed=1, models=random_stack, spawn_mock=False), TerminalOperator(ask=lambda _: next(answers))
+    ).run()
+    assert r.outcome is TrialOutcome.REFUSED and "camera" in r.reason and "missing.db3" in r.reason
+    assert _commands_in(r.log_path) == 0
+
+
+def test_refused_when_log_dir_unwritable(random_stack: Path, tmp_path: Path) -> None:
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a directory")
+    cfg = _cfg("tcp/127.0.0.1:9", blocker / "logs")
+    r = TrialRunner(cfg, TrialOptions(seed=1, models=random_stack), PreapprovedOperator()).run()
+    assert r.outcome is TrialOutcome.REFUSED and PreflightCheck.LOG_DIR.value in r.reason and r.log_path is None
+
+
+def test_refused_when_too_little_disk_space(random_stack: Path, tmp_path: Path) -> None:
+    cfg = _cfg("tcp/127.0.0.1:9", tmp_path / "logs").with_overrides(log={"min_free_mb": 1e12})
+    r = TrialRunner(cfg, TrialOptions(seed=1, models=random_stack), PreapprovedOperator()).run()
+    assert r.outcome is TrialOutcome.REFUSED and PreflightCheck.DISK_SPACE.value in r.reason and "MB free" in r.reason
+
+
+def test_yes_is_refused_on_a_real_cell(tmp_path: Path) -> None:
+    data = {"name": "bench", "kind": "real", "calibration": {"file": str(tmp_path / "c.json")}}
+    with pytest.raises(Exception, match="real cell"):
+        TrialRunner(cell_config_from_dict(data), TrialOptions(seed=0), PreapprovedOperator())
+
+
+def test_operator_declining_refuses_without_motion(mock_kuka, random_stack: Path, tmp_path: Path) -> None:
+    from runtime.trial import TerminalOperator
+
+    r = TrialRunner(
+        _cfg(mock_kuka.endpoint, tmp_path / "logs"),
+        TrialOptions(seed=2, models=random_stack),
+        TerminalOperator(ask=lambda _: "no"),
+    ).run()
+    assert r.outcome is TrialOutcome.REFUSED and r.last_state is TrialState.REVIEW and "did not confirm" in r.reason
+    assert _commands_in(r.log_path) == 0
+    actions = [
+        decode(MsgType.OPERATOR_ACTION, m.data).action
+        for m in TrialLog.open(r.log_path).messages([LogTopic.OPERATOR_ACTIONS.value], decode=False)
+    ]
+    assert actions == ["decline"]
+
+
+# ------------------------------------------------------------------------------------------- aborts
+@pytest.mark.parametrize(
+    "at", [TrialState.PREFLIGHT, TrialState.CAPTURE, TrialState.PLAN, TrialState.REVIEW, TrialState.APPROACH]
+)
+def test_abort_at_each_state_stops_safely(mock_kuka, random_stack: Path, tmp_path: Path, at: TrialState) -> None:
+    box: dict[str, Any] = {}
+    t_abort: list[float] = []
+
+    def progress(state: TrialState, detail: str) -> None:
+        if state is at and not t_abort:
+            t_abort.append(time.time())
+            box["runner"].abort(f"test abort at {at.value}")
+
+    runner = TrialRunner(
+        _cfg(mock_kuka.endpoint, tmp_path / "logs"),
+        TrialOptions(seed=3, models=random_stack),
+        PreapprovedOperator(),
+        progress,
+    )
+    box["runner"] = runner
+    r = runner.run()
+    assert r.outcome is TrialOutcome.ABORTED, r
+    assert _trial_end(r.log_path)["outcome"] == "aborted"
+    log = TrialLog.open(r.log_path)
+    # cautery off: no enable was ever requested (aborted before the cut)
+    cmds = [
+        decode(MsgType.CAUTERY_COMMAND, m.data) for m in log.messages([LogTopic.CAUTERY_COMMAND.value], decode=False)
+    ]
+    assert not any(c.enable for c in cmds)
+    if at is not TrialState.APPROACH:
+        assert _commands_in(r.log_path) == 0  # aborted before any motion
+    else:
+        # the arm came to rest: the last 100 ms of measured joints move less than 0.1 mrad
+        q = [
+            (m.log_time_ns, np.array(decode(MsgType.LBR_STATE, m.data).measured_joint_position))
+            for m in log.messages([LogTopic.LBR_STATE.value], decode=False)
+        ]
+        t_end = q[-1][0]
+        tail = np.array([v for t, v in q if t >= t_end - 100_000_000])
+        assert np.max(np.abs(tail - tail[-1])) < 1e-4
+
+
+@pytest.mark.parametrize("at", [TrialState.CUT, TrialState.RETRACT])
+def test_abort_during_cut_or_retract(mock_kuka, random_stack: Path, tmp_path: Path, at: TrialState) -> None:
+    """Abort from the control thread itself once the phase starts: cautery off at once, arm stopped."""
+    box: dict[str, Any] = {}
+    cfg = _cfg(mock_kuka.endpoint, tmp_path / "logs")
+
+    def progress(state: TrialState, detail: str) -> None:
+        if state is at and "aborted" not in box:
+            box["aborted"] = time.time()
+            box["runner"].abort(f"test abort at {at.value}")
+
+    runner = TrialRunner(cfg, TrialOptions(seed=3, models=random_stack), PreapprovedOperator(), progress)
+    box["runner"] = runner
+    r = runner.run()
+    assert r.outcome is TrialOutcome.ABORTED, r
+    log = TrialLog.open(r.log_path)
+    status = [
+        decode(MsgType.CAUTERY_STATUS, m.data) for m in log.messages([LogTopic.CAUTERY_STATUS.value], decode=False)
+    ]
+    assert status and not status[-1].enabled
+
+
+# ------------------------------------------------------------------------------------------- replay
+def test_replay_reproduces_the_logged_decision(mock_kuka, random_stack: Path, tmp_path: Path) -> None:
+    from runtime.replay import replay_log
+
+    box: dict[str, Any] = {}
+
+    def progress(state: TrialState, detail: str) -> None:
+        if state is TrialState.REVIEW:
+            box["runner"].abort("stop after planning")
+
+    runner = TrialRunner(
+        _cfg(mock_kuka.endpoint, tmp_path / "logs"),
+        TrialOptions(seed=11, models=random_stack),
+        PreapprovedOperator(),
+        progress,
+    )
+    box["runner"] = runner
+    r = runner.run()
+    rep = replay_log(r.log_path)
+    assert rep.reproduced and rep.cloud_identical and rep.differences == (), rep.differences
+    assert rep.replayed == rep.logged
+    # another stack: not a reproduction, and the replay says so and what it would have chosen
+    from models.defaults import paper_stack_spec
+    from models.export import StackNetworks, export_stack
+
+    other = tmp_path / "other_stack"
+    export_stack(StackNetworks.random(1), paper_stack_spec(data="random (test)", tool="test", ood_threshold=1.0), other)
+    rep2 = replay_log(r.log_path, models=other)
+    assert not rep2.same_stack and not rep2.reproduced
+    assert rep2.differences and rep2.differences[0].startswith("stack:")
+    assert rep2.replayed["status"] in ("planned", "no_convergence", "ood_refused")
+    cfg_yaml = yaml.safe_load(TrialLog.open(r.log_path).attachment("cell_config.yaml").data)
+    assert cfg_yaml["name"] == "sim"
