@@ -77,15 +77,37 @@ def test_bad_settings_refused(v: float) -> None:
 
 @settings(max_examples=200, deadline=None)
 @given(arrays(np.float64, st.tuples(st.integers(2, 40), st.just(3)), elements=st.floats(-0.5, 0.5)))
-def test_running_deltas_match_brute_force(P: np.ndarray) -> None:
+def test_running_deltas_match_brute_force(P: np.ndarray) -> None:  # the paper rule alone
     dm, ds = running_mean_std_deltas(P)
     rm, rs = _reference_deltas(P)
     np.testing.assert_allclose(dm, rm, atol=1e-9)
     np.testing.assert_allclose(ds, rs, atol=1e-6)
-    r = find_convergence(P)
+    r = find_convergence(P, ConvergenceSettings(max_step=None))
     if r.converged:
         k = r.index
         assert dm[k - 1] <= 0.005 and ds[k - 1] <= 0.001
         assert not np.any((dm[: k - 1] <= 0.005) & (ds[: k - 1] <= 0.001))
     else:
         assert not np.any((dm <= 0.005) & (ds <= 0.001))
+
+
+def test_settle_guard_refuses_a_bounded_oscillation_the_paper_rule_accepts() -> None:
+    """Corner-to-corner jumps in the paper's box: the paper's rule alone 'converges', the guard does not."""
+    lo, hi = np.array([-0.1, -0.45, 0.03]), np.array([0.1, -0.35, 0.1])
+    P = np.array([[0.0, -0.3, 0.05]] + [lo if t % 2 else hi for t in range(1, 31)])
+    paper = find_convergence(P, ConvergenceSettings(max_step=None))
+    assert paper.converged  # the paper's rule is fooled by the 1/t shrinking of the running mean
+    assert not find_convergence(P).converged
+
+
+def test_settle_guard_needs_the_last_two_steps_small() -> None:
+    t = np.arange(31)[:, None]
+    P = np.array([0.0, -0.4, 0.03]) + np.array([0.05, 0.0, 0.0]) * np.exp(-t / 3.0)
+    r = find_convergence(P)
+    assert r.converged
+    steps = np.linalg.norm(np.diff(P, axis=0), axis=1)
+    assert steps[r.index - 1] <= 0.015 and steps[r.index - 2] <= 0.015
+    with pytest.raises(CauteryRuntimeError, match="settle_steps"):
+        ConvergenceSettings(settle_steps=0)
+    with pytest.raises(CauteryRuntimeError, match="max_step"):
+        ConvergenceSettings(max_step=-1.0)

@@ -7,6 +7,13 @@ The standard deviation is the population one (``ddof=0``, numpy's default, as th
 The plan is truncated there: waypoints 0..k, and position k is the estimated attachment point.
 If no step converges within the horizon there is no plan (the authors' script crashes there; we return a
 typed result and the caller refuses, re-plans or asks).
+
+Settle guard (ours, on by default — a safety choice): the running mean and std of *all* positions 0..t change
+by roughly (P_t − mean)/(t+1), so for any trajectory bounded in the paper's box the paper's rule eventually
+fires even when the tip still jumps about (measured: a corner-to-corner oscillation "converges" at k = 23
+of 30). Position k is where the electrode will be energised, so we also require the last ``settle_steps``
+steps into k to be at most ``max_step`` long — the authors' commented alternative rule ("step size ≤ 0.015
+twice in a row"). ``max_step=None`` gives the paper's rule alone.
 """
 
 from __future__ import annotations
@@ -36,16 +43,28 @@ class ConvergenceStatus(str, Enum):
 
 @dataclass(frozen=True)
 class ConvergenceSettings:
-    """Thresholds of the rule [m]. Paper: mean 0.005, std 0.001."""
+    """Thresholds of the rule [m]. Paper: mean 0.005, std 0.001; settle guard: 2 steps of at most 0.015."""
 
     mean_threshold: float = 0.005
     std_threshold: float = 0.001
+    max_step: float | None = 0.015
+    settle_steps: int = 2
 
     def __post_init__(self) -> None:
         for name in ("mean_threshold", "std_threshold"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and 0.0 < v < 1.0):
                 raise CauteryRuntimeError(f"convergence {name} must be in (0, 1) m, got {v!r}")
+        if self.max_step is not None and not (
+            isinstance(self.max_step, (int, float)) and math.isfinite(self.max_step) and 0.0 < self.max_step < 1.0
+        ):
+            raise CauteryRuntimeError(f"convergence max_step must be None or in (0, 1) m, got {self.max_step!r}")
+        if (
+            isinstance(self.settle_steps, bool)
+            or not isinstance(self.settle_steps, int)
+            or not 1 <= self.settle_steps <= 10
+        ):
+            raise CauteryRuntimeError(f"convergence settle_steps must be an int in [1, 10], got {self.settle_steps!r}")
 
 
 @dataclass(frozen=True)
@@ -111,6 +130,13 @@ def find_convergence(
     P = np.asarray(positions, dtype=np.float64)
     dm, ds = running_mean_std_deltas(P)
     ok = (dm <= s.mean_threshold) & (ds <= s.std_threshold)
+    if s.max_step is not None:
+        step = np.linalg.norm(np.diff(P, axis=0), axis=1)  # step into t, for t = 1..T
+        small = step <= s.max_step
+        settled = small.copy()
+        for j in range(1, s.settle_steps):  # the j-th previous step too, where it exists
+            settled[j:] &= small[:-j]
+        ok &= settled
     if not ok.any():
         return ConvergenceResult(ConvergenceStatus.NOT_CONVERGED, None, None, dm, ds)
     k = int(np.argmax(ok)) + 1
