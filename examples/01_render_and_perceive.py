@@ -29,12 +29,16 @@ def main() -> None:
     with VirtualD405(scene, T_task_camera=NOMINAL_T_TASK_CAMERA, seed=args.seed) as camera:
         frame = camera.read()
     valid = int((frame.depth > 0).sum())
-    print(f"depth frame {frame.depth.shape[1]}x{frame.depth.shape[0]}, {valid} valid pixels, "
-          f"depth scale {frame.depth_scale} m/unit, fx {frame.intrinsics.fx:.1f} px")
+    print(
+        f"depth frame {frame.depth.shape[1]}x{frame.depth.shape[0]}, {valid} valid pixels, "
+        f"depth scale {frame.depth_scale} m/unit, fx {frame.intrinsics.fx:.1f} px"
+    )
     cloud = Perception(PerceptionSettings(), NOMINAL_T_TASK_CAMERA).perceive(frame)
     c = cloud.counts
-    print(f"perception: {c.valid_pixels} valid → {c.in_crop} in crop → {c.after_outliers} after outliers → "
-          f"{cloud.points.shape[0]} points (task frame)")
+    print(
+        f"perception: {c.valid_pixels} valid → {c.in_crop} in crop → {c.after_outliers} after outliers → "
+        f"{cloud.points.shape[0]} points (task frame)"
+    )
     lo, hi = cloud.points.min(axis=0), cloud.points.max(axis=0)
     print("cloud extent [m]: " + ", ".join(f"{a} [{lo[i]:+.3f}, {hi[i]:+.3f}]" for i, a in enumerate("xyz")))
     assert cloud.points.shape == (256, 3)
