@@ -297,9 +297,9 @@ def _sim_truth(config: CellConfig, T_flange_tcp: npt.NDArray[np.float64]) -> Sim
     assert sim is not None
     params = SceneParams(
         seed=sim.seed,
-        tissue_size=tuple(sim.tissue_size),
+        tissue_size=(sim.tissue_size[0], sim.tissue_size[1]),
         stiffness=sim.stiffness,
-        attachment=None if sim.attachment is None else tuple(sim.attachment),
+        attachment=None if sim.attachment is None else (sim.attachment[0], sim.attachment[1]),
         lift_height=sim.lift_height,
     )
     scene = generate_scene(params)

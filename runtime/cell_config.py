@@ -227,6 +227,11 @@ class SimSceneConfig(_Strict):
     attachment: tuple[float, float] | None = Field(None, description="override (x, y) in task frame [m]")
     lift_height: float = Field(0.06, ge=0.0, le=0.2, description="[m]")
     camera_noise: float = Field(0.0005, ge=0.0, le=0.02, description="depth noise std at 0.3 m [m]")
+    perturb_frames: bool = Field(
+        False,
+        description="draw the true camera pose, tool and task frame perturbed from nominal (seeded by 'seed'; "
+        "see sim_mock.cell_truth); False = exactly nominal",
+    )
 
     @field_validator("tissue_size")
     @classmethod

@@ -53,10 +53,13 @@ from sim_mock.cell_geometry import (
 from sim_mock.errors import SimError
 from sim_mock.scene import Scene
 
-__all__ = ["NOISE_REFERENCE_DEPTH", "DepthRenderer", "render_depth", "VirtualD405"]
+__all__ = ["NOISE_REFERENCE_DEPTH", "CAST_ROWS", "DepthRenderer", "render_depth", "VirtualD405"]
 
 NOISE_REFERENCE_DEPTH = 0.3
 """Depth [m] at which ``noise_std`` is the noise's standard deviation."""
+
+CAST_ROWS = 32
+"""Image rows per ray-casting call (bounds how long the renderer holds the GIL at a time, ≈ 3 ms)."""
 
 
 def _check_pose(T: npt.ArrayLike, name: str) -> npt.NDArray[np.float64]:
@@ -118,13 +121,21 @@ class DepthRenderer:
         self._raycast.add_triangles(
             o3d.core.Tensor.from_numpy(self._mesh_np[0]), o3d.core.Tensor.from_numpy(self._mesh_np[1])
         )
-        self._rays_np = _pinhole_rays(self.T_task_camera, intrinsics)  # kept: the tensor shares its memory
-        self._rays = o3d.core.Tensor.from_numpy(self._rays_np)
+        self._rays_np = _pinhole_rays(self.T_task_camera, intrinsics)  # kept: the tensors share its memory
+        self._ray_blocks = [
+            o3d.core.Tensor.from_numpy(self._rays_np[r : r + CAST_ROWS])
+            for r in range(0, intrinsics.height, CAST_ROWS)
+        ]
 
     def planar_depth(self) -> npt.NDArray[np.float32]:
-        """Noise-free planar depth z [m] of every pixel, shape (H, W); ``inf`` where no surface is hit."""
-        t_hit = self._raycast.cast_rays(self._rays)["t_hit"].numpy()
-        return np.asarray(t_hit, dtype=np.float32)  # ray directions have camera-frame z = 1: t is depth z
+        """Noise-free planar depth z [m] of every pixel, shape (H, W); ``inf`` where no surface is hit.
+
+        Cast in blocks of :data:`CAST_ROWS` rows: open3d holds the GIL for a whole ``cast_rays`` call
+        (≈ 50 ms for 848×480), which would starve a control thread of the same process (the calibration
+        routines stream setpoints while the camera renders); between blocks other threads run.
+        """
+        blocks = [self._raycast.cast_rays(b)["t_hit"].numpy() for b in self._ray_blocks]
+        return np.concatenate(blocks, axis=0).astype(np.float32, copy=False)  # camera z = 1: t is depth z
 
     def render(
         self,

@@ -1,0 +1,242 @@
+"""The calibration workbook: parts of a calibration kept beside the file until all of them exist.
+
+``cautery calibrate intrinsics|handeye|pivot|task`` each fit one part, at different times (the operator may
+redo one). The file format holds all of them at once, so each part is kept as JSON in
+``<file stem>.data/parts/<part>.json`` (its fit data ``.npz`` beside, in ``<file stem>.data/``) and the
+calibration file is (re)written by :meth:`CalibrationWorkbook.write` whenever every part is there — through
+``calibration.save_calibration``, which validates what it writes.
+
+Dependencies: the task frame is touched with the calibrated tool, so its part records the sha256 of the tool
+part it used; if the pivot is redone afterwards the task frame must be redone too (refused otherwise).
+Camera intrinsics are merged per resolution (another serial or depth scale is refused).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from calibration import (
+    CalibratedTransform,
+    Calibration,
+    CalibrationError,
+    CalibrationMethod,
+    CalibrationMismatch,
+    CameraCalibration,
+    DistortionModel,
+    ResidualBounds,
+    Residuals,
+    StreamIntrinsics,
+    TransformName,
+    data_dir,
+    save_calibration,
+)
+from calibration.calibration_file import file_sha256
+from runtime.calibration_routines.errors import CalibrationIncomplete
+
+__all__ = ["PART_COMMAND", "CalibrationWorkbook"]
+
+PART_COMMAND: dict[str, str] = {
+    "camera": "cautery calibrate intrinsics",
+    TransformName.T_BASE_CAMERA.value: "cautery calibrate handeye",
+    TransformName.T_FLANGE_TCP.value: "cautery calibrate pivot",
+    TransformName.T_BASE_TASK.value: "cautery calibrate task",
+}
+"""The command that produces each part."""
+
+_FIT_DATA = {
+    TransformName.T_BASE_CAMERA: "handeye.npz",
+    TransformName.T_FLANGE_TCP: "pivot.npz",
+    TransformName.T_BASE_TASK: "task.npz",
+}
+
+
+def _atomic_json(path: Path, doc: dict[str, Any]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
+    tmp.replace(path)
+
+
+class CalibrationWorkbook:
+    """Parts of one cell's calibration file ``out`` (``.json``).
+
+    Args:
+        out: the calibration file to (re)write.
+        cell: the cell's name; robot_model: ``"med7"`` / ``"med14"``.
+    """
+
+    def __init__(self, out: str | Path, cell: str, robot_model: str) -> None:
+        self.out = Path(out)
+        if self.out.suffix != ".json":
+            raise CalibrationError(f"calibration file must end in .json, got {str(self.out)!r}")
+        self.cell = cell
+        self.robot_model = robot_model
+        self.data = data_dir(self.out)
+        self.parts = self.data / "parts"
+
+    def fit_data_path(self, name: TransformName) -> Path:
+        """Where the fit data of ``name`` is kept (``<stem>.data/<step>.npz``)."""
+        return self.data / _FIT_DATA[name]
+
+    def _part(self, name: str) -> Path:
+        return self.parts / f"{name}.json"
+
+    # ------------------------------------------------------------------------------------------ camera
+    def put_camera(self, camera: CameraCalibration) -> CameraCalibration:
+        """Record the camera; intrinsics merged per resolution with those already held.
+
+        Raises:
+            CalibrationMismatch: another serial or depth scale than the one held.
+        """
+        held = self.camera()
+        intr: dict[tuple[int, int], StreamIntrinsics] = {}
+        if held is not None:
+            if held.serial != camera.serial:
+                raise CalibrationMismatch("camera serial", held.serial, camera.serial)
+            if not math.isclose(held.depth_scale, camera.depth_scale, rel_tol=1e-9):
+                raise CalibrationMismatch("depth scale", held.depth_scale, camera.depth_scale)
+            intr = {(i.width, i.height): i for i in held.intrinsics}
+        for i in camera.intrinsics:
+            intr[(i.width, i.height)] = i
+        merged = CameraCalibration(
+            serial=camera.serial, depth_scale=camera.depth_scale, intrinsics=tuple(intr.values())
+        )
+        doc = {
+            "serial": merged.serial,
+            "depth_scale": merged.depth_scale,
+            "intrinsics": [
+                {
+                    "width": i.width,
+                    "height": i.height,
+                    "fx": i.fx,
+                    "fy": i.fy,
+                    "ppx": i.ppx,
+                    "ppy": i.ppy,
+                    "model": i.model.value,
+                    "coeffs": list(i.coeffs),
+                }
+                for i in merged.intrinsics
+            ],
+        }
+        _atomic_json(self._part("camera"), doc)
+        return merged
+
+    def camera(self) -> CameraCalibration | None:
+        """The camera part, or None."""
+        p = self._part("camera")
+        if not p.is_file():
+            return None
+        try:
+            d = json.loads(p.read_text())
+            return CameraCalibration(
+                serial=str(d["serial"]),
+                depth_scale=float(d["depth_scale"]),
+                intrinsics=tuple(
+                    StreamIntrinsics(
+                        width=int(i["width"]),
+                        height=int(i["height"]),
+                        fx=float(i["fx"]),
+                        fy=float(i["fy"]),
+                        ppx=float(i["ppx"]),
+                        ppy=float(i["ppy"]),
+                        model=DistortionModel(i["model"]),
+                        coeffs=tuple(float(c) for c in i["coeffs"]),  # type: ignore[arg-type]
+                    )
+                    for i in d["intrinsics"]
+                ),
+            )
+        except (KeyError, TypeError, ValueError) as e:
+            raise CalibrationError(f"calibration part {str(p)!r} is malformed: {e}; redo it") from e
+
+    # -------------------------------------------------------------------------------------- transforms
+    def put_transform(self, t: CalibratedTransform) -> None:
+        """Record a fitted transform (its fit data must already be under ``<stem>.data/``)."""
+        doc: dict[str, Any] = {
+            "name": t.name.value,
+            "matrix": np.asarray(t.matrix).tolist(),
+            "method": t.method.value,
+            "date": t.date.isoformat(),
+            "residuals": {"per_point": t.residuals.per_point.tolist(), "rms": t.residuals.rms, "max": t.residuals.max},
+            "bounds": {"rms": t.bounds.rms, "max": t.bounds.max},
+            "data": t.data_path.resolve().relative_to(self.data.resolve()).as_posix(),
+            "data_sha256": t.data_sha256,
+        }
+        if t.name is TransformName.T_BASE_TASK:
+            tool = self._part(TransformName.T_FLANGE_TCP.value)
+            if not tool.is_file():
+                raise CalibrationIncomplete([f"the tool ({PART_COMMAND[TransformName.T_FLANGE_TCP.value]}) first"])
+            doc["tool_part_sha256"] = file_sha256(tool)
+        _atomic_json(self._part(t.name.value), doc)
+
+    def transform(self, name: TransformName) -> CalibratedTransform | None:
+        """The part ``name``, or None."""
+        p = self._part(name.value)
+        if not p.is_file():
+            return None
+        try:
+            d = json.loads(p.read_text())
+            r = d["residuals"]
+            return CalibratedTransform(
+                name=TransformName(d["name"]),
+                matrix=np.asarray(d["matrix"], dtype=np.float64),
+                method=CalibrationMethod(d["method"]),
+                date=datetime.fromisoformat(d["date"]),
+                residuals=Residuals(per_point=np.asarray(r["per_point"]), rms=float(r["rms"]), max=float(r["max"])),
+                bounds=ResidualBounds(rms=float(d["bounds"]["rms"]), max=float(d["bounds"]["max"])),
+                data_path=self.data / str(d["data"]),
+                data_sha256=str(d["data_sha256"]),
+            )
+        except (KeyError, TypeError, ValueError) as e:
+            raise CalibrationError(f"calibration part {str(p)!r} is malformed: {e}; redo it") from e
+
+    def _task_tool_sha(self) -> str | None:
+        p = self._part(TransformName.T_BASE_TASK.value)
+        return str(json.loads(p.read_text()).get("tool_part_sha256")) if p.is_file() else None
+
+    # ------------------------------------------------------------------------------------------- file
+    def missing(self) -> list[str]:
+        """What is still to do, each with its command (empty when the file can be written)."""
+        out = []
+        if self.camera() is None:
+            out.append(f"camera intrinsics ({PART_COMMAND['camera']})")
+        for name in TransformName:
+            if self.transform(name) is None:
+                out.append(f"{name.value} ({PART_COMMAND[name.value]})")
+        tool = self._part(TransformName.T_FLANGE_TCP.value)
+        task_sha = self._task_tool_sha()
+        if tool.is_file() and task_sha is not None and task_sha != file_sha256(tool):
+            out.append(f"T_base_task again: the tool was recalibrated since ({PART_COMMAND['T_base_task']})")
+        return out
+
+    def assemble(self) -> Calibration:
+        """The full :class:`Calibration` from the parts; :class:`CalibrationIncomplete` listing what is missing."""
+        todo = self.missing()
+        if todo:
+            raise CalibrationIncomplete(todo)
+        camera = self.camera()
+        cam_t, tool_t, task_t = (self.transform(n) for n in TransformName)
+        assert camera is not None and cam_t is not None and tool_t is not None and task_t is not None
+        return Calibration(
+            cell=self.cell,
+            robot_model=self.robot_model,
+            camera=camera,
+            T_base_camera=cam_t,
+            T_flange_tcp=tool_t,
+            T_base_task=task_t,
+        )
+
+    def write(self) -> Path:
+        """Assemble and write the calibration file (validated, atomic); returns its path."""
+        save_calibration(self.out, self.assemble())
+        return self.out
+
+    def digest(self) -> str:
+        """sha256 of the written calibration file."""
+        return hashlib.sha256(self.out.read_bytes()).hexdigest()

@@ -1,0 +1,348 @@
+"""Calibration in the sim cell, end to end: the mock KUKA (own process, real zenoh) moves the fiducial, the
+virtual D405 (librealsense software device) films it, the routines fit and save; refusals in the cell context.
+
+One seed end to end (module fixture, ~60 s on this machine): intrinsics, hand–eye (14 poses), pivot (10),
+task frame (5 marks), the file, a check at two points. The true frames are perturbed from nominal (seeded),
+camera noise on.
+
+The machine is shared (load 5–9 on 2 cores while this was written) and stalls processes for 50–150 ms at
+times; the safety limits then stop the arm, correctly, and the run fails. So this file (only) relaxes them:
+arm-state staleness 0.5 s, tracking error 0.1 rad, 100 consecutive deadline misses, and the mock's command
+watchdog 1 s and velocity-guard time allowance 50 ms (under CPU starvation zenoh drops queued commands of the
+DROP-congestion publisher and sends the survivors back to back, which the guard reads as a jump). The limits
+themselves are the safety and executor tests' business.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import threading
+from collections.abc import Iterator
+from datetime import datetime, timedelta, timezone
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from calibration import (
+    CalibrationMalformed,
+    CalibrationMismatch,
+    CalibrationStale,
+    FiducialNotFound,
+    ResidualBounds,
+    ResidualTooLarge,
+    TooFewPoses,
+    TransformName,
+    fit_hand_eye,
+    load_calibration,
+)
+from calibration.transform import rotation_angle
+from runtime.calibration_routines.accuracy import ISSUE_TARGETS, calibration_accuracy
+from runtime.calibration_routines.handeye_routine import (
+    DEFAULT_FIDUCIAL,
+    DEFAULT_HANDEYE_OFFSETS,
+    HandEyeSettings,
+    run_handeye,
+)
+from runtime.calibration_routines.runner import CellCalibration
+from runtime.calibration_routines.workbook import CalibrationWorkbook
+from runtime.cell import CellError, open_cell
+from runtime.cell_config import CellConfig
+from runtime.cli.calibrate import calibration_config
+from sim_mock.cell_geometry import NOMINAL_T_BASE_TASK
+from sim_mock.cell_truth import FramePerturbation, draw_true_frames, nominal_T_base_camera
+from sim_mock.fiducial import FIDUCIAL_RADIUS, NOMINAL_FIDUCIAL_FLANGE
+from tests.conftest import CAUTERY, MockKukaProcess, free_port
+
+pytestmark = pytest.mark.hil
+
+SEED = 4
+LOADED_MACHINE = {"state_timeout": 0.5, "max_tracking_error": 0.1}
+LOADED_CONTROL = {"max_deadline_misses": 100}
+
+
+_MOCK = """
+import sys
+from sim_mock.mock_kuka import MockKukaConfig, run_mock_kuka
+from hardware.zenoh_session import ZenohEndpoints
+cfg = MockKukaConfig(command_timeout=1.0, jump_tolerance_s=0.05)
+run_mock_kuka(cfg, ZenohEndpoints(listen=(sys.argv[1],)), on_ready=lambda: print("mock-kuka ready", flush=True))
+"""
+
+
+@pytest.fixture(scope="module")
+def mock(tmp_path_factory: pytest.TempPathFactory) -> Iterator[MockKukaProcess]:
+    """The mock KUKA in its own process with the relaxed watchdog and guard allowance (module docstring)."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    err = tmp_path_factory.mktemp("mock") / "mock.stderr"
+    with err.open("w") as fh:
+        proc = subprocess.Popen(
+            [sys.executable, "-c", _MOCK, endpoint],
+            stdout=subprocess.PIPE,
+            stderr=fh,
+            text=True,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
+    mk = MockKukaProcess(proc, endpoint, "lbr", (), err)
+    assert proc.stdout is not None
+    line = proc.stdout.readline()
+    assert line.startswith("mock-kuka ready"), mk.stderr()
+    stdout = proc.stdout
+
+    def drain() -> None:
+        for _ in stdout:
+            pass
+
+    threading.Thread(target=drain, daemon=True).start()
+    yield mk
+    mk.stop()
+
+
+def _cfg(mock: MockKukaProcess, **overrides: dict[str, Any]) -> CellConfig:
+    base = calibration_config("sim", SEED, nominal=False)
+    return base.with_overrides(
+        zenoh={"connect": [mock.endpoint]}, safety=LOADED_MACHINE, control=LOADED_CONTROL, **overrides
+    )
+
+
+@pytest.fixture(scope="module")
+def session(mock: MockKukaProcess, tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any]]:
+    out = tmp_path_factory.mktemp("cal") / "cal.json"
+    with open_cell(_cfg(mock), spawn_mock=False) as cell:
+        run = CellCalibration.for_sim(cell, out)
+        try:
+            cal = run.run_all()
+            report = run.check(cal, points_task=[[0.0, -0.40, 0.05], [0.0, -0.3, 0.05]])
+            yield {"cell": cell, "run": run, "cal": cal, "report": report, "out": out}
+        finally:
+            run.close()
+
+
+# ------------------------------------------------------------------------------------------- recovery
+def test_end_to_end_recovers_the_true_frames(session: dict[str, Any]) -> None:
+    cell, cal = session["cell"], session["cal"]
+    truth = cell.truth.frames
+    acc = calibration_accuracy(cal, truth.T_base_camera, truth.T_flange_tcp, truth.T_base_task)
+    assert acc.passed, acc.as_dict()
+    # the truth really is off nominal (else recovering it would prove nothing)
+    assert np.linalg.norm(truth.T_base_camera[:3, 3] - nominal_T_base_camera()[:3, 3]) > 1e-3
+    assert rotation_angle(truth.T_base_task, NOMINAL_T_BASE_TASK) > np.radians(0.1)
+    # and the calibration is far closer to the truth than the nominal guess was
+    nominal = np.linalg.norm(truth.T_base_camera[:3, 3] - nominal_T_base_camera()[:3, 3])
+    assert acc.camera.translation < 0.1 * nominal
+    assert acc.camera.translation <= ISSUE_TARGETS.camera_translation
+    assert acc.tool.translation <= ISSUE_TARGETS.tool_offset
+    # the file on disk holds what was fitted, for this camera and robot
+    loaded = load_calibration(
+        session["out"], expected_serial="sim-d405", expected_robot="med7", max_age=timedelta(days=1)
+    )
+    assert np.allclose(loaded.T_base_camera.matrix, cal.T_base_camera.matrix, atol=1e-12)
+    assert loaded.camera.for_resolution(848, 480).fx == pytest.approx(426.6, abs=1e-3)
+
+
+def test_check_moves_the_calibrated_tip_within_a_millimetre(session: dict[str, Any]) -> None:
+    report = session["report"]
+    assert report.source == "sim-truth"
+    assert len(report.measured) == 2
+    assert report.passed, [p.error for p in report.points]
+    assert all(p.reach < 1e-4 for p in report.points)
+
+
+def test_recovered_calibration_drives_the_sim_cell_but_not_its_truth(
+    session: dict[str, Any], mock: MockKukaProcess
+) -> None:
+    first = session["cell"]
+    cfg = _cfg(mock, calibration={"file": session["out"]})
+    with open_cell(cfg, spawn_mock=False) as cell:
+        cal = session["cal"]
+        assert cell.frames.source == str(session["out"])
+        for name in ("T_base_camera", "T_flange_tcp", "T_base_task"):
+            mine = getattr(cell.frames, name)
+            assert np.allclose(mine, getattr(cal, name).matrix, atol=1e-12)
+            assert not np.allclose(mine, getattr(cell.truth.frames, name), atol=1e-9)  # recovered, not true
+            assert np.array_equal(getattr(cell.truth.frames, name), getattr(first.truth.frames, name))
+        tip = cell.kinematics.tcp_pose(np.asarray(cfg.robot.home_joints))
+        flange = cell.kinematics.frame_pose(np.asarray(cfg.robot.home_joints), "link_ee")
+        assert np.allclose(np.linalg.inv(flange) @ tip, cal.T_flange_tcp.matrix, atol=1e-9)
+
+
+# ------------------------------------------------------------------------------------------- refusals
+def _copy(session: dict[str, Any], dest: Path) -> Path:
+    src: Path = session["out"]
+    dest.mkdir(parents=True, exist_ok=True)
+    shutil.copy(src, dest / src.name)
+    shutil.copytree(src.with_name(src.stem + ".data"), dest / (src.stem + ".data"))
+    return dest / src.name
+
+
+def _refused(mock: MockKukaProcess, path: Path, **overrides: dict[str, Any]) -> BaseException:
+    with pytest.raises(CellError) as ei:
+        open_cell(_cfg(mock, calibration={"file": path}, **overrides), spawn_mock=False)
+    assert ei.value.__cause__ is not None
+    return ei.value.__cause__
+
+
+def test_cell_refuses_a_calibration_of_another_camera(session: dict[str, Any], mock: MockKukaProcess) -> None:
+    cause = _refused(mock, session["out"], camera={"serial": "d405-other"})
+    assert isinstance(cause, CalibrationMismatch)
+    assert cause.expected == "d405-other" and cause.found == "sim-d405"
+
+
+def test_cell_refuses_a_stale_calibration(session: dict[str, Any], mock: MockKukaProcess, tmp_path: Path) -> None:
+    path = _copy(session, tmp_path)
+    doc = json.loads(path.read_text())
+    old = (datetime.now(timezone.utc) - timedelta(days=45)).isoformat()
+    for name in TransformName:
+        doc[name.value]["date"] = old
+    path.write_text(json.dumps(doc))
+    cause = _refused(mock, path)
+    assert isinstance(cause, CalibrationStale)
+    assert cause.max_age == timedelta(days=30)
+
+
+def test_cell_refuses_residuals_over_their_bounds(
+    session: dict[str, Any], mock: MockKukaProcess, tmp_path: Path
+) -> None:
+    path = _copy(session, tmp_path)
+    doc = json.loads(path.read_text())
+    r = doc["T_base_camera"]["residuals"]
+    doc["T_base_camera"]["bounds"] = {"rms": r["rms"] / 2.0, "max": r["max"] / 2.0 + r["rms"]}
+    path.write_text(json.dumps(doc))
+    cause = _refused(mock, path)
+    assert isinstance(cause, ResidualTooLarge)
+    assert cause.value == pytest.approx(r["rms"]) and cause.bound == pytest.approx(r["rms"] / 2.0)
+
+
+def test_hand_eye_fit_from_the_saved_data_refuses_tight_bounds(session: dict[str, Any]) -> None:
+    wb = CalibrationWorkbook(session["out"], "sim", "med7")
+    data = np.load(wb.fit_data_path(TransformName.T_BASE_CAMERA))
+    clouds = [data[f"cloud_{k}"] for k in range(len(data["captured"]))]
+    again = fit_hand_eye(clouds, data["T_base_flange"], float(data["fiducial_radius"]))
+    assert np.allclose(again.T_base_camera, session["cal"].T_base_camera.matrix, atol=1e-9)  # reproducible
+    with pytest.raises(ResidualTooLarge):
+        fit_hand_eye(clouds, data["T_base_flange"], FIDUCIAL_RADIUS, bounds=ResidualBounds(rms=1e-7, max=2e-7))
+
+
+def test_cell_refuses_a_malformed_calibration(session: dict[str, Any], mock: MockKukaProcess, tmp_path: Path) -> None:
+    path = _copy(session, tmp_path)
+    doc = json.loads(path.read_text())
+    del doc["T_flange_tcp"]["method"]
+    path.write_text(json.dumps(doc))
+    cause = _refused(mock, path)
+    assert isinstance(cause, CalibrationMalformed)
+    assert any("T_flange_tcp.method" in p for p in cause.problems)
+    path.write_text(path.read_text()[:-40])  # truncated
+    assert isinstance(_refused(mock, path), CalibrationMalformed)
+
+
+def test_cell_refuses_fit_data_that_was_changed(session: dict[str, Any], mock: MockKukaProcess, tmp_path: Path) -> None:
+    path = _copy(session, tmp_path)
+    npz = path.with_name(path.stem + ".data") / "pivot.npz"
+    npz.write_bytes(npz.read_bytes() + b"\0")
+    cause = _refused(mock, path)
+    assert isinstance(cause, CalibrationMalformed)
+    assert "pivot.npz" in str(cause)
+
+
+def test_too_few_poses_are_refused_before_anything_moves(session: dict[str, Any]) -> None:
+    run: CellCalibration = session["run"]
+    moves = run.mover.moves
+    few = HandEyeSettings(offsets=DEFAULT_HANDEYE_OFFSETS[:5])
+    with pytest.raises(TooFewPoses) as ei:
+        run_handeye(
+            run.mover,
+            run.cell.camera,
+            run.prior.T_base_camera,
+            run.rig.handeye_center(),
+            Path("unused.npz"),
+            settings=few,
+        )
+    assert (ei.value.count, ei.value.minimum) == (5, 12)
+    assert run.mover.moves == moves
+
+
+def test_a_fiducial_missing_from_one_pose_is_named_by_its_index(session: dict[str, Any]) -> None:
+    run: CellCalibration = session["run"]
+    part = run.workbook.parts / "T_base_camera.json"
+    before = part.read_bytes()
+    moves = run.mover.moves
+    run.rig.hidden_poses = {2}
+    try:
+        with pytest.raises(FiducialNotFound) as ei:
+            run.handeye()
+    finally:
+        run.rig.hidden_poses = set()
+    assert ei.value.pose_index == 2
+    assert "pose 2" in str(ei.value)
+    assert run.mover.moves - moves == 3  # stopped at the pose, nothing after it
+    assert part.read_bytes() == before  # the refused run did not replace the part
+
+
+def test_task_frame_is_stale_once_the_tool_is_recalibrated(session: dict[str, Any], tmp_path: Path) -> None:
+    path = _copy(session, tmp_path)
+    wb = CalibrationWorkbook(path, "sim", "med7")
+    assert wb.missing() == []
+    tool = wb.transform(TransformName.T_FLANGE_TCP)
+    assert tool is not None
+    from dataclasses import replace
+
+    wb.put_transform(replace(tool, date=tool.date + timedelta(seconds=1)))  # a pivot redone
+    assert any("T_base_task again" in m for m in wb.missing())
+
+
+# ------------------------------------------------------------------------------------------- CLI
+def test_cli_reads_intrinsics_and_refuses_a_missing_file(mock: MockKukaProcess, tmp_path: Path) -> None:
+    cell = yaml.safe_load(Path("runtime/cells/sim.yaml").read_text())
+    cell["zenoh"]["connect"] = [mock.endpoint]
+    cell_file = tmp_path / "cell.yaml"
+    cell_file.write_text(yaml.safe_dump(cell))
+    out = tmp_path / "c.json"
+    args = ["--cell", str(cell_file), "--seed", str(SEED), "--out", str(out), "--json"]
+    p = subprocess.run([CAUTERY, "calibrate", "intrinsics", *args], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    doc = json.loads(p.stdout)
+    assert doc["serial"] == "sim-d405" and doc["intrinsics"][0]["width"] == 848
+    assert any("handeye" in m for m in doc["missing"])
+    p = subprocess.run([CAUTERY, "calibrate", "check", *args], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 1
+    assert "CalibrationMissing" in p.stderr
+
+
+# ------------------------------------------------------------------------------------------- truth draw
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1))
+def test_true_frames_stay_within_their_documented_perturbation(seed: int) -> None:
+    m = FramePerturbation()
+    t = draw_true_frames(seed, True)
+    assert draw_true_frames(seed, True).T_base_camera.tobytes() == t.T_base_camera.tobytes()  # deterministic
+    d_cam = np.linalg.inv(nominal_T_base_camera()) @ t.T_base_camera  # applied in the camera frame
+    assert np.all(np.abs(d_cam[:3, 3]) <= m.camera_translation + 1e-12)
+    assert rotation_angle(np.eye(3), d_cam[:3, :3]) <= m.camera_rotation + 1e-9
+    d_task = np.linalg.inv(NOMINAL_T_BASE_TASK) @ t.T_base_task
+    assert np.all(np.abs(d_task[:3, 3]) <= m.task_translation + 1e-12)
+    assert rotation_angle(np.eye(3), d_task[:3, :3]) <= m.task_rotation + 1e-9
+    tip = t.T_flange_tcp[:3, 3] - np.array([0.0, 0.0, 0.15])  # bend about the flange + offset at the tip
+    assert np.linalg.norm(tip) <= 0.15 * m.tool_rotation + np.sqrt(3) * m.tool_translation + 1e-9
+    assert np.all(np.abs(t.fiducial_flange - np.asarray(NOMINAL_FIDUCIAL_FLANGE)) <= m.fiducial_translation)
+    nominal = draw_true_frames(seed, False)
+    assert np.array_equal(nominal.T_base_task, NOMINAL_T_BASE_TASK)
+
+
+def test_the_routines_fixture_matches_the_mock_fiducial() -> None:
+    assert DEFAULT_FIDUCIAL.radius == FIDUCIAL_RADIUS
+    assert DEFAULT_FIDUCIAL.offset_flange == NOMINAL_FIDUCIAL_FLANGE
+
+
+def test_parts_of_another_sim_truth_are_refused(session: dict[str, Any], mock: MockKukaProcess) -> None:
+    with open_cell(_cfg(mock, sim={"seed": SEED + 1}), spawn_mock=False) as other:
+        with pytest.raises(CalibrationMismatch) as ei:
+            CellCalibration.for_sim(other, session["out"])
+    assert ei.value.found == {"seed": SEED, "perturb_frames": True}
