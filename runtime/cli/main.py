@@ -7,6 +7,7 @@ import typer
 from runtime.cli import calibrate as calibrate_cli
 from runtime.cli import log_cli
 from runtime.cli import models as models_cli
+from runtime.cli import move as move_cli
 from runtime.cli import plan as plan_cli
 from runtime.cli import replay as replay_cli
 from runtime.cli import sim as sim_cli
@@ -28,6 +29,7 @@ app.command("plan")(plan_cli.plan)
 app.add_typer(log_cli.app, name="log")
 app.command("trial")(trial_cli.trial)
 app.command("replay")(replay_cli.replay)
+app.command("move")(move_cli.move)
 
 
 def main() -> None:

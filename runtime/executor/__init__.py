@@ -16,6 +16,7 @@ from runtime.executor.cartesian_reference import (
 )
 from runtime.executor.cut_motion import CutMotion, retract_waypoint
 from runtime.executor.errors import ExecutorError
+from runtime.executor.executor import ExecutionResult, ExecutionStatus, Executor, Frame, Phase
 from runtime.executor.frames import check_transform, transform_points, transform_vectors
 from runtime.executor.resolved_rate import (
     RateCommand,
@@ -23,8 +24,19 @@ from runtime.executor.resolved_rate import (
     ResolvedRateController,
     joint_speed_bound,
 )
+from runtime.executor.safety_limits import safety_limits_from_config
+from runtime.executor.streaming_loop import LoopSettings, LoopTiming, StreamingLoop
 
 __all__ = [
+    "ExecutionResult",
+    "ExecutionStatus",
+    "Executor",
+    "Frame",
+    "Phase",
+    "safety_limits_from_config",
+    "LoopSettings",
+    "LoopTiming",
+    "StreamingLoop",
     "DEFAULT_BLEND_RADIUS",
     "DEFAULT_MIN_SPACING",
     "CartesianReference",

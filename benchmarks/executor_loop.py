@@ -1,0 +1,263 @@
+"""The streaming loop at 1 kHz against the mock KUKA process, beside the bare Pinocchio + Ruckig calls.
+
+What runs: the sim cell is opened on a free loopback port (``runtime.cell.open_cell``), which spawns the mock
+KUKA as a subprocess (``cautery sim kuka``: 1 kHz state, command watchdog 0.1 s, mock ESU); an ``Executor`` at
+``--rate`` streams back-to-back ``move_to`` motions between seeded random points of the task action box for
+``--seconds`` (the loop never stops in between: it holds for a few cycles at each hand-over; when a safeguard
+stops it — a deadline fault, a stale state — the stop is counted, the mock re-armed and a new executor goes
+on). Every cycle is timed, wake → end of its work (state snapshot, e-stop/abort/deadline checks, Cartesian
+reference, resolved-rate step, governor, supervisor check, CDR encode + zenoh put, cautery logic), in wall
+time and in the loop thread's CPU time (which leaves out the time the OS gave to other work: on a shared
+machine the gap between the two is the machine, not the code).
+
+Beside it, in the same process and run (before and after the loop, so under the same machine load):
+  * bare Ruckig: one 7-DoF ``update`` + ``pass_to_input`` with a new target every call, so that every call
+    computes a trajectory (FACTS: ≈ 20 µs); the sampling-only update of an unchanged target is printed too;
+  * bare Pinocchio: ``computeJointJacobians`` + ``updateFramePlacements`` + ``getFrameJacobian`` and the 6×6
+    damped least-squares solve (FACTS: ≈ 17 µs);
+  * the loop's own parts, in isolation (no zenoh, no threads): source step, supervisor check, CDR encode.
+Overhead ratio = loop compute / (bare Ruckig + bare Pinocchio), at p50 and p99.9.
+
+Targets (issue 5): compute p99.9 ≤ 0.3 ms, no cycle later than 2 ms, overhead ≤ 2×. The machine this runs on
+may be shared: the figures say what they measured, nothing more.
+
+Usage: ``/work/venv/bin/python benchmarks/executor_loop.py [--seconds 60] [--rate 1000] [--seed 0]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import socket
+import time
+
+import numpy as np
+import pinocchio as pin
+import ruckig
+from scipy.linalg import lapack
+
+from hardware.ros_messages import MsgType, encode, joint_position_command
+from runtime.cell import open_cell, wait_commandable
+from runtime.cell_config import load_cell_config
+from runtime.executor import ReferenceLimits
+from runtime.executor.executor import CartesianSource, Executor, MotionOutcome, Phase
+from safety import ArmSnapshot, SetpointSupervisor
+
+BOX_LO = np.array([-0.08, -0.44, 0.035])
+BOX_HI = np.array([0.08, -0.33, 0.095])
+
+
+def _pct(x: np.ndarray) -> tuple[float, float, float]:
+    p50, p999, mx = np.percentile(x, [50.0, 99.9, 100.0])
+    return float(p50), float(p999), float(mx)
+
+
+def _line(name: str, seconds: np.ndarray) -> tuple[float, float]:
+    p50, p999, mx = _pct(seconds * 1e6)
+    print(f"  {name:<44} p50 {p50:8.1f} µs   p99.9 {p999:8.1f} µs   max {mx:9.1f} µs")
+    return p50, p999
+
+
+def bare_costs(kin, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(7-DoF ruckig update with a trajectory calculation [s], sampling-only update [s], FK + Jacobian + 6×6
+    DLS [s]) per call, ``n`` calls each, interleaved."""
+    dt = 1e-3
+    otg = ruckig.Ruckig(7, dt)
+    inp, out = ruckig.InputParameter(7), ruckig.OutputParameter(7)
+    inp.current_position = [0.0] * 7
+    inp.max_velocity = [1.0] * 7
+    inp.max_acceleration = [5.0] * 7
+    inp.max_jerk = [50.0] * 7
+    inp.target_position = rng.uniform(-1.0, 1.0, 7).tolist()
+    model, data = kin.model, kin.model.createData()
+    lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+    eye6 = np.eye(6)
+    twist = np.array([0.01, -0.01, 0.005, 0.0, 0.0, 0.0])
+    q = np.array([0.0, 0.7034, 0.0, -1.7907, 0.0, 0.6475, 0.0])
+    targets = rng.uniform(-1.0, 1.0, (64, 7)).tolist()
+    t_r = np.empty(n)
+    t_s = np.empty(n)
+    t_p = np.empty(n)
+    clock = time.perf_counter
+    for k in range(n):
+        inp.target_position = targets[k % 64]
+        t0 = clock()
+        otg.update(inp, out)  # a new target: computes a trajectory
+        out.pass_to_input(inp)
+        t1 = clock()
+        res = otg.update(inp, out)  # same target: samples the trajectory
+        out.pass_to_input(inp)
+        t2 = clock()
+        if res == ruckig.Result.Finished:
+            inp.current_position = [0.0] * 7
+            inp.current_velocity = [0.0] * 7
+            inp.current_acceleration = [0.0] * 7
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        J = pin.getFrameJacobian(model, data, kin.tcp_id, lwa)
+        _, y, _ = lapack.dposv(J @ J.T + 1e-4 * eye6, twist)
+        _ = J.T @ y
+        t3 = clock()
+        t_r[k], t_s[k], t_p[k] = t1 - t0, t2 - t1, t3 - t2
+    return t_r, t_s, t_p
+
+
+def part_costs(ex: Executor, n: int) -> dict[str, np.ndarray]:
+    """The loop's parts in isolation: source step, supervisor check, CDR encode (no zenoh, no threads)."""
+    cfg = ex.config
+    sup = SetpointSupervisor(ex.urdf, ex.limits, "tcp", ex.dt)
+    drive = ex.new_drive()
+    q = np.array(cfg.robot.home_joints)
+    R = drive.tip.pose(q)[1]
+    limits = ReferenceLimits.from_control(cfg.control)
+    wp = np.array([[0.05, -0.40, 0.08], [-0.05, -0.36, 0.05]])
+    out = MotionOutcome(Phase.MOVE, wp[-1])
+    src = CartesianSource(Phase.MOVE, drive, q, wp, ex.T_base_task, limits, R, 1e-4, 10**9, out)
+    dt = ex.dt
+    names = ("source step (reference + rate + governor)", "supervisor check", "CDR encode")
+    costs = {k: np.empty(n) for k in names}
+    a, b, c = (costs[k] for k in names)
+    clock = time.perf_counter
+    t = 0.0
+    for k in range(n):
+        snap = ArmSnapshot(q, 4, t)
+        t0 = clock()
+        s = src.step(q, q)
+        t1 = clock()
+        v = sup.check(s.q_next, t, snap)
+        t2 = clock()
+        encode(MsgType.LBR_JOINT_POSITION_COMMAND, joint_position_command(v.q))
+        t3 = clock()
+        a[k], b[k], c[k] = t1 - t0, t2 - t1, t3 - t2
+        q = np.array(v.q)
+        t += dt
+    return costs
+
+
+def rearm(cell) -> None:
+    """Re-arm the mock KUKA (its own command watchdog ends the commanding session when this process stalls
+    for longer than 0.1 s) and wait until it commands again."""
+    from hardware.ros_messages import header, new
+    from hardware.wire_keys import ProjectTopic
+    from runtime.cell import CellError
+
+    msg = new(MsgType.SIM_CONTROL, header=header(time.time()), action="rearm")
+    cell.session.put(cell.keys.project(ProjectTopic.SIM_CONTROL), encode(MsgType.SIM_CONTROL, msg))
+    time.sleep(0.05)
+    try:
+        wait_commandable(cell.arm, timeout_s=5.0)
+    except CellError as e:
+        print(f"    the mock did not re-arm: {e}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seconds", type=float, default=60.0, help="how long the loop streams [s]")
+    ap.add_argument("--rate", type=float, default=1000.0, help="control rate [Hz]")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--bare-calls", type=int, default=20000, help="calls of each bare function per pass")
+    args = ap.parse_args()
+
+    rng = np.random.default_rng(args.seed)
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = int(s.getsockname()[1])
+    cfg = load_cell_config("sim").with_overrides(
+        zenoh={"connect": [f"tcp/127.0.0.1:{port}"]}, control={"rate_hz": args.rate}
+    )
+    with open_cell(cfg, spawn_mock=True) as cell:
+        if cell.mock_process is None:
+            raise SystemExit(f"something else answers on port {port}: refusing to benchmark against it")
+        wait_commandable(cell.arm)
+        r1, s1, p1 = bare_costs(cell.kinematics, args.bare_calls, rng)
+        moves = 0
+        statuses: dict[str, int] = {}
+        stops: list[str] = []
+        computes: list[np.ndarray] = []
+        cpus: list[np.ndarray] = []
+        periods: list[np.ndarray] = []
+        misses = skipped = over = 0
+        latest_wake = 0.0
+        parts: dict[str, np.ndarray] = {}
+        t_end = time.monotonic() + args.seconds
+        while time.monotonic() < t_end:
+            # one executor until a safeguard stops it; then a fresh one (after re-arming the mock)
+            with Executor.from_cell(cell, preflight=False) as ex:
+                if not parts:
+                    parts = part_costs(ex, min(args.bare_calls, 5000))
+                while time.monotonic() < t_end:
+                    res = ex.move_to(rng.uniform(BOX_LO, BOX_HI))
+                    moves += 1
+                    statuses[res.status.value] = statuses.get(res.status.value, 0) + 1
+                    if res.status.value != "done":
+                        stops.append(f"motion {moves}: {res.status.value}: {res.message}")
+                        break
+            tm = ex.loop.timing()
+            computes.append(ex.loop.compute_times())
+            cpus.append(ex.loop.cpu_times())
+            periods.append(ex.loop.period_times())
+            misses, skipped, over = misses + tm.missed, skipped + tm.skipped, over + tm.over_budget
+            latest_wake = max(latest_wake, tm.lateness_max)
+            if time.monotonic() < t_end:
+                rearm(cell)
+        compute = np.concatenate(computes)
+        cpu = np.concatenate(cpus)
+        period = np.concatenate(periods)
+        r2, s2, p2 = bare_costs(cell.kinematics, args.bare_calls, rng)
+
+    load = os.getloadavg()
+    print(f"executor loop at {args.rate:g} Hz for {args.seconds:g} s against the mock KUKA subprocess")
+    print(
+        f"  machine: {os.cpu_count()} cores, load average {load[0]:.2f} / {load[1]:.2f} (1 / 5 min) — shared"
+    )
+    print(f"  motions: {moves} ({statuses}); each stop below was a safeguard firing (first 8 shown):")
+    for line in stops[:8]:
+        print(f"    {line[:160]}")
+    print("loop (every cycle, wake → end of work):")
+    lp50, lp999 = _line("compute (wall time)", compute)
+    cp50, cp999 = _line("compute (loop thread CPU time)", cpu)
+    ms = 1e3
+    jit = np.abs(period - 1.0 / args.rate)
+    print(
+        f"  period p50 {np.percentile(period, 50) * ms:.3f} ms   p99 "
+        f"{np.percentile(period, 99) * ms:.3f} ms   max {period.max() * ms:.3f} ms;  jitter "
+        f"|period − {1e3 / args.rate:.3f} ms| p99 "
+        f"{np.percentile(jit, 99) * ms:.3f} ms   max {jit.max() * ms:.3f} ms"
+    )
+    print(
+        f"  cycles {len(compute)}; deadline misses {misses} (late > half a period), skipped deadlines "
+        f"{skipped}; work over one period {over}; latest wake {latest_wake * ms:.3f} ms"
+    )
+    print("bare calls (same process, before | after the loop):")
+    _line("ruckig 7-DoF update, new target (before)", r1)
+    _line("ruckig 7-DoF update, new target (after)", r2)
+    _line("ruckig 7-DoF update, sampling only", np.concatenate([s1, s2]))
+    _line("pinocchio FK + J + 6x6 DLS (before)", p1)
+    _line("pinocchio FK + J + 6x6 DLS (after)", p2)
+    rr = np.concatenate([r1, r2])
+    pp = np.concatenate([p1, p2])
+    r50, r999 = float(np.percentile(rr, 50)) * 1e6, float(np.percentile(rr, 99.9)) * 1e6
+    q50, q999 = float(np.percentile(pp, 50)) * 1e6, float(np.percentile(pp, 99.9)) * 1e6
+    print("the loop's parts in isolation (no zenoh, no threads):")
+    for name, x in parts.items():
+        _line(name, x)
+    print(
+        f"overhead ratio loop / (ruckig + pinocchio): wall p50 {lp50 / (r50 + q50):.2f}x, p99.9 "
+        f"{lp999 / (r999 + q999):.2f}x;  CPU p50 {cp50 / (r50 + q50):.2f}x, "
+        f"p99.9 {cp999 / (r999 + q999):.2f}x"
+    )
+    print("targets:")
+    print(
+        f"  compute p99.9 <= 0.3 ms: wall {'met' if lp999 <= 300.0 else 'NOT met'} ({lp999 / 1e3:.3f} ms), "
+        f"CPU {'met' if cp999 <= 300.0 else 'NOT met'} ({cp999 / 1e3:.3f} ms)"
+    )
+    late = max(float(period.max()), 1.0 / args.rate + latest_wake)
+    print(
+        f"  no cycle later than 2 ms: {'met' if late <= 2e-3 else 'NOT met'} "
+        f"(longest period {late * ms:.3f} ms)"
+    )
+    print(f"  overhead <= 2x (p50): {'met' if lp50 <= 2 * (r50 + q50) else 'NOT met'}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,110 @@
+"""``cautery move --cell sim --to X Y Z [--frame task|base] [--json]``: move the tool tip there (bring-up).
+
+Opens the cell (the sim cell spawns the mock KUKA when none answers), waits until the arm is commandable, and
+moves the tip to the target with the tool orientation held, through the executor and its safety supervisor
+(dry run first: a target that would violate a limit is refused before anything is sent). Prints the final
+error, measured from the arm's state at rest, in millimetres. The cautery is never energised by this command.
+Ctrl-C stops the arm the safe way (jerk-limited stop, hold).
+
+Exit codes: 0 reached within the reach tolerance (1 mm); 1 refused, stopped, not reached, or the cell could
+not be opened; 2 invalid configuration.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from runtime.errors import CauteryRuntimeError, ConfigError
+from runtime.executor.executor import ExecutionResult, Executor, Frame
+
+__all__ = ["move", "result_summary"]
+
+
+def result_summary(
+    result: ExecutionResult, target: tuple[float, float, float], frame: Frame
+) -> dict[str, Any]:
+    """The result as plain JSON-able data (lengths in mm, times in ms)."""
+    err = result.final_tip_error
+    t = result.timing
+    return {
+        "status": result.status.value,
+        "reached": result.ok,
+        "frame": frame.value,
+        "target_m": list(target),
+        "final_error_mm": None if not math.isfinite(err) else round(err * 1e3, 4),
+        "message": result.message,
+        "setpoints_sent": result.setpoints_sent,
+        "events": [
+            {
+                "kind": ev.violation.kind.value,
+                "value": ev.violation.value if math.isfinite(ev.violation.value) else None,
+                "bound": ev.violation.bound if math.isfinite(ev.violation.bound) else None,
+                "action": ev.action.value,
+                "phase": ev.phase,
+                "message": str(ev.violation),
+            }
+            for ev in result.events
+        ],
+        "timing_ms": {
+            "rate_hz": t.rate_hz,
+            "cycles": t.cycles,
+            "compute_p50": round(t.compute_p50 * 1e3, 4),
+            "compute_p999": round(t.compute_p999 * 1e3, 4),
+            "period_max": round(t.period_max * 1e3, 4),
+            "jitter_p99": round(t.jitter_p99 * 1e3, 4),
+            "deadline_misses": t.missed,
+        },
+    }
+
+
+def move(
+    to: tuple[float, float, float] = typer.Option(..., "--to", help="target X Y Z in metres"),
+    cell: str = typer.Option("sim", "--cell", help="cell config: 'sim' or a YAML file"),
+    frame: Frame = typer.Option(Frame.TASK, "--frame", help="frame of the target: task or base"),
+    json_out: bool = typer.Option(False, "--json", help="print the result as JSON"),
+    timeout: float = typer.Option(0.0, "--timeout", help="motion timeout in seconds; 0 = from the dry run"),
+) -> None:
+    """Move the tool tip to X Y Z (orientation held) and report the final error in mm."""
+    from runtime.cell import open_cell, wait_commandable
+    from runtime.cell_config import load_cell_config
+
+    try:
+        cfg = load_cell_config(None if cell == "sim" else Path(cell))
+    except ConfigError as e:
+        typer.echo(str(e), err=True)
+        raise typer.Exit(code=2) from e
+    if not (math.isfinite(timeout) and timeout >= 0.0):
+        typer.echo(f"--timeout must be finite and >= 0 s, got {timeout}", err=True)
+        raise typer.Exit(code=2)
+    target = (float(to[0]), float(to[1]), float(to[2]))
+    try:
+        with open_cell(cfg) as c:
+            wait_commandable(c.arm)
+            with Executor.from_cell(c) as ex:
+                result = ex.move_to(target, frame, timeout=timeout or None)
+    except CauteryRuntimeError as e:
+        typer.echo(f"move failed: {e}", err=True)
+        raise typer.Exit(code=1) from e
+    except KeyboardInterrupt:
+        typer.echo("interrupted before the motion started; nothing was sent", err=True)
+        raise typer.Exit(code=130) from None
+    summary = result_summary(result, target, frame)
+    if json_out:
+        typer.echo(json.dumps(summary, indent=2))
+    else:
+        err = summary["final_error_mm"]
+        err_text = "unknown" if err is None else f"{err:.3f} mm"
+        typer.echo(
+            f"{result.status.value}: tip to {list(target)} m ({frame.value} frame), final error {err_text}; "
+            f"{result.setpoints_sent} setpoints"
+        )
+        if result.status.value != "done":
+            typer.echo(f"  {result.message}")
+        for ev in summary["events"]:
+            typer.echo(f"  safety event [{ev['phase']}] {ev['action']}: {ev['message']}")
+    raise typer.Exit(code=0 if result.ok else 1)

@@ -1,0 +1,939 @@
+"""The one control loop: joint setpoints streamed at the control rate, every one checked by the supervisor.
+
+A dedicated thread paced by :class:`hardware.loop_pacer.LoopPacer` (absolute deadlines, ``time.monotonic``,
+the clock of ``ArmState.received``). Each cycle:
+
+1. read the newest arm state (``Arm.latest_state()``, never blocks) into a :class:`safety.ArmSnapshot`;
+2. while RUNNING, look for faults found outside the supervisor, in this order: the e-stop latch, an abort
+   request, the deadline counter (more than ``max_deadline_misses`` consecutive late cycles);
+3. step the active :class:`MotionSource` (Cartesian reference → resolved rate → ``q_next``; a cut; a hold)
+   from the last commanded joints; check ``q_next`` with the supervisor; send it only if accepted;
+4. cautery: only a source that declares itself the cut may ask for energy, and energy is switched on only
+   when :class:`safety.CauteryInterlock` allows it (cut phase, tip within ``cautery_max_distance`` of the
+   target — the larger of the measured and the commanded tip's distance —, operator enable held, no e-stop,
+   supervisor RUNNING with this very setpoint accepted and nothing reported). The enable is a lease renewed
+   by calling ``enable()`` every such cycle; it is switched off the moment any condition fails and when the
+   cut source ends.
+
+Fault path — on ANY fault (supervisor verdict, e-stop, abort, deadline misses, stale arm state, which the
+supervisor reports, or an exception anywhere in the cycle), in the same cycle: **cautery off first**, then
+the supervisor's jerk-limited stop is planned ONCE from its last accepted state (``plan_joint_stop``, ~1 ms)
+and its first row is sent in that same cycle; its rows follow one per cycle, each checked; then HOLD.
+
+HOLD — keep sending, or stop sending? We keep sending the hold position (the last accepted setpoint, the rest
+position of the stop), checked by the supervisor, every cycle for as long as this loop runs. Reasons:
+
+* the stop ends at rest and the hold position equals its last row, so every command sent in HOLD is the
+  position the arm already stands at: nothing moves;
+* lbr_fri_ros2_stack's ``LBRJointPositionCommandController`` re-applies the last command it received on
+  every controller update when commands stop, so on the real cell "stop sending" also holds the last
+  command — provided that last command is a rest position, which it is here in either case;
+* an arm-side command watchdog (the mock KUKA's, 0.1 s, like an FRI session that gets no commands) would
+  otherwise end the commanding session by itself — a second, arm-side stop transient that buys nothing, and
+  FACTS: "late commands end the commanding session". Keeping the session leaves recovery to an explicit
+  operator reset of the supervisor.
+
+Sending stops only when the loop closes (after the arm is at rest) or when even the stop or the hold cannot be
+sent (an exception in STOPPING/HOLD): then the last command that reached the arm is the one it holds.
+
+Events: the supervisor records every violation (value, bound) and calls its ``on_event`` callback; faults
+found here are passed to it with :meth:`SetpointSupervisor.trip`, so there is one event log. Timing: the
+compute time of every cycle (wake → end of the cycle's work) is kept, with the pacer's period and lateness.
+Logging: ``on_cycle(record)`` is called at the end of each cycle, after everything safety-relevant; it must
+only enqueue (exceptions are counted and swallowed).
+"""
+
+from __future__ import annotations
+
+import gc
+import math
+import sys
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from enum import Enum
+from typing import Protocol
+
+import numpy as np
+import numpy.typing as npt
+import pinocchio as pin
+
+from hardware.arm import Arm
+from hardware.cautery import CauteryMode, CauteryUnit
+from hardware.kinematics import RobotKinematics
+from hardware.loop_pacer import CycleTiming, LoopPacer
+from runtime.executor.errors import ExecutorError
+from safety import (
+    ArmSnapshot,
+    CauteryInterlock,
+    DeadlineCounter,
+    EStopLatch,
+    SetpointSupervisor,
+    StopPlanningError,
+    SupervisorMode,
+    Verdict,
+    Violation,
+    ViolationKind,
+    plan_joint_stop,
+)
+
+__all__ = [
+    "MotionStep",
+    "MotionSource",
+    "MotionFactory",
+    "FaultKind",
+    "LoopFault",
+    "StopRecord",
+    "CycleRecord",
+    "LoopTiming",
+    "LoopSettings",
+    "StreamingLoop",
+]
+
+FloatArray = npt.NDArray[np.float64]
+
+_RUNNING = SupervisorMode.RUNNING
+_STOPPING = SupervisorMode.STOPPING
+_HOLD = SupervisorMode.HOLD
+
+
+# ----------------------------------------------------------------------------------------------- interface
+@dataclass(frozen=True)
+class MotionStep:
+    """One cycle's output of a motion source.
+
+    Attributes:
+        q_next: joint setpoint for the next cycle [rad], shape (7,).
+        finished: this is the source's last setpoint (the next cycle starts the next source, or holds).
+        energize: the source asks for cautery energy in this cycle (honoured only for a cut source, and only
+            when the interlock allows it).
+        target: the cautery target point in the base frame [m], shape (3,), or None (required to energize).
+    """
+
+    q_next: FloatArray
+    finished: bool = False
+    energize: bool = False
+    target: FloatArray | None = None
+
+
+class MotionSource(Protocol):
+    """Produces one joint setpoint per cycle (created in the loop thread by a :data:`MotionFactory`).
+
+    Attributes:
+        label: the phase label stamped on safety events while this source runs (e.g. ``"approach"``).
+        cut_phase: True only for the cut: the only source whose ``energize`` requests are considered.
+    """
+
+    label: str
+    cut_phase: bool
+
+    def step(self, q_cmd: FloatArray, q_measured: FloatArray | None) -> MotionStep:
+        """The next setpoint from the last commanded joints ``q_cmd`` [rad], shape (7,); ``q_measured`` [rad],
+        shape (7,), is the newest measured state (None when none is known)."""
+        ...
+
+
+MotionFactory = Callable[[FloatArray], MotionSource]
+"""Builds a source in the loop thread from the last commanded joints [rad], shape (7,), at hand-over time, so
+consecutive motions join without a gap and each starts exactly where the previous one left the arm."""
+
+
+class FaultKind(str, Enum):
+    """Why the loop stopped the arm."""
+
+    SAFETY = "safety"
+    """The supervisor refused a setpoint (its violations name the limit: workspace, speed, stale state...)."""
+    ESTOP = "estop"
+    """The e-stop latch was triggered."""
+    ABORT = "abort"
+    """:meth:`StreamingLoop.request_abort` (operator, Ctrl-C, executor timeout)."""
+    DEADLINE = "deadline"
+    """More consecutive control deadlines were missed than allowed."""
+    EXCEPTION = "exception"
+    """An exception in the cycle (source, arm link, cautery link, interlock)."""
+
+
+@dataclass(frozen=True)
+class LoopFault:
+    """The first fault since the last reset.
+
+    Attributes:
+        kind: the fault class.
+        violations: what was violated (value and bound each).
+        time: monotonic time of the cycle [s].
+        cycle: loop cycle index.
+        label: label of the motion source running at the time ("" when idle).
+        message: human-readable summary.
+    """
+
+    kind: FaultKind
+    violations: tuple[Violation, ...]
+    time: float
+    cycle: int
+    label: str
+    message: str
+
+
+@dataclass(frozen=True)
+class StopRecord:
+    """The jerk-limited stop the loop executed.
+
+    Attributes:
+        q_start: last accepted setpoint when the fault hit [rad], shape (7,).
+        qd_start: its velocity estimate [rad/s], shape (7,).
+        qdd_start: its acceleration estimate [rad/s²], shape (7,).
+        planned_distance: rest position minus ``q_start`` per joint [rad], shape (7,).
+        duration: planned stop duration [s].
+        rows: number of stop setpoints.
+        plan_cost: wall time spent planning it [s].
+        time: monotonic time of the fault cycle [s].
+    """
+
+    q_start: FloatArray
+    qd_start: FloatArray
+    qdd_start: FloatArray
+    planned_distance: FloatArray
+    duration: float
+    rows: int
+    plan_cost: float
+    time: float
+
+
+@dataclass(frozen=True)
+class CycleRecord:
+    """What one cycle did (for the trial log; built only when ``on_cycle`` is set).
+
+    Attributes:
+        index: cycle index since the loop started.
+        time: monotonic wake time [s].
+        label: running source's label ("" when idle, "stop" while stopping, "hold" in HOLD).
+        mode: supervisor mode after the cycle.
+        q_sent: setpoint sent [rad], shape (7,), or None when nothing was sent.
+        q_measured: newest measured joints [rad], shape (7,), or None.
+        state_received: monotonic receive time of that state [s] (NaN when none).
+        cautery_on: energy requested at the end of the cycle.
+        compute: wall time of the cycle's work [s].
+        lateness: wake time after the deadline [s].
+    """
+
+    index: int
+    time: float
+    label: str
+    mode: SupervisorMode
+    q_sent: FloatArray | None
+    q_measured: FloatArray | None
+    state_received: float
+    cautery_on: bool
+    compute: float
+    lateness: float
+
+
+@dataclass(frozen=True)
+class LoopTiming:
+    """Per-cycle timing statistics (percentiles over the last ``history`` cycles). Times in seconds.
+
+    Attributes:
+        rate_hz: nominal rate [Hz].
+        cycles: cycles run.
+        compute_p50, compute_p99, compute_p999, compute_max: cycle work, wake → end [s].
+        period_p50, period_p99, period_max: achieved period [s].
+        jitter_p99, jitter_max: |period − nominal| [s].
+        lateness_max: largest wake delay after a deadline [s].
+        missed: cycles flagged late by the pacer; skipped: whole deadlines skipped.
+        over_budget: cycles whose work took longer than one period.
+    """
+
+    rate_hz: float
+    cycles: int
+    compute_p50: float
+    compute_p99: float
+    compute_p999: float
+    compute_max: float
+    period_p50: float
+    period_p99: float
+    period_max: float
+    jitter_p99: float
+    jitter_max: float
+    lateness_max: float
+    missed: int
+    skipped: int
+    over_budget: int
+
+    def summary(self) -> str:
+        """One line in milliseconds."""
+        ms = 1e3
+        return (
+            f"{self.cycles} cycles at {self.rate_hz:g} Hz: compute p50 {self.compute_p50 * ms:.3f} ms, p99.9 "
+            f"{self.compute_p999 * ms:.3f} ms, max {self.compute_max * ms:.3f} ms; period p99 "
+            f"{self.period_p99 * ms:.3f} ms, max {self.period_max * ms:.3f} ms; jitter p99 "
+            f"{self.jitter_p99 * ms:.3f} ms, max {self.jitter_max * ms:.3f} ms; missed {self.missed}, "
+            f"skipped {self.skipped}, over budget {self.over_budget}"
+        )
+
+
+@dataclass(frozen=True)
+class LoopSettings:
+    """Parameters of the loop.
+
+    Attributes:
+        rate_hz: control rate [Hz], in [10, 1000] (the supervisor's ``dt`` must be ``1 / rate_hz``).
+        max_deadline_misses: consecutive late cycles tolerated while RUNNING, >= 0.
+        spin_s: the pacer's spin before each deadline [s] (2e-4 suits 1 kHz).
+        hold_settle: after a stop has reached HOLD, time before the fault is reported complete [s] (lets the
+            arm come to rest behind its command), >= 0.
+        history: cycles kept for the timing percentiles, >= 1.
+        freeze_gc: call ``gc.freeze()`` when the thread starts (start-up objects leave the collector's
+            generations: shorter collector pauses in the loop).
+        switch_interval: while the loop runs, the interpreter's thread switch interval is lowered to this
+            [s] (``sys.setswitchinterval``, process-wide, restored on close): a thread that computes
+            without releasing the GIL (a dry run, a decode) then delays a cycle by at most this much instead
+            of the default 5 ms. None leaves it alone.
+    """
+
+    rate_hz: float
+    max_deadline_misses: int = 10
+    spin_s: float = 2e-4
+    hold_settle: float = 0.2
+    history: int = 200_000
+    freeze_gc: bool = True
+    switch_interval: float | None = 1e-4
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.rate_hz) and 10.0 <= self.rate_hz <= 1000.0):
+            raise ExecutorError(f"rate_hz must be within [10, 1000] Hz, got {self.rate_hz!r}")
+        m = self.max_deadline_misses
+        if isinstance(m, bool) or not isinstance(m, int) or m < 0:
+            raise ExecutorError(f"max_deadline_misses must be an int >= 0, got {m!r}")
+        if not (math.isfinite(self.spin_s) and 0.0 <= self.spin_s <= 1.0 / self.rate_hz):
+            raise ExecutorError(f"spin_s must be within [0, {1.0 / self.rate_hz}] s, got {self.spin_s!r}")
+        if not (math.isfinite(self.hold_settle) and 0.0 <= self.hold_settle <= 10.0):
+            raise ExecutorError(f"hold_settle must be within [0, 10] s, got {self.hold_settle!r}")
+        if isinstance(self.history, bool) or not isinstance(self.history, int) or self.history < 1:
+            raise ExecutorError(f"history must be an int >= 1, got {self.history!r}")
+        si = self.switch_interval
+        if si is not None and not (math.isfinite(si) and 1e-6 <= si <= 0.005):
+            raise ExecutorError(f"switch_interval must be None or within [1e-6, 0.005] s, got {si!r}")
+
+
+# ------------------------------------------------------------------------------------------------ the loop
+class StreamingLoop:
+    """The control loop thread (see the module docstring).
+
+    Args:
+        arm: the arm link (states in, setpoints out).
+        cautery: the cautery enable line.
+        supervisor: checks every setpoint; its ``dt`` must equal ``1 / settings.rate_hz``.
+        kinematics: the arm with its tool (its model is used with a private ``Data`` for the tip).
+        settings: rate, deadline bound, hold settle time.
+        estop: the cell's e-stop latch (checked first in every cycle).
+        interlock: the stateful cautery interlock (dead-man enable, re-arm after a cut-off).
+        operator_enable: returns True while the operator holds the cautery enable (called in the loop
+            thread in cut cycles only; an exception counts as not held).
+        on_cycle: optional logging hook, called with a :class:`CycleRecord` at the end of every cycle; must
+            not block.
+
+    Lifecycle: the thread starts with the first :meth:`submit` and from then on sends a setpoint every cycle
+    (motion, hold in RUNNING, stop, hold in HOLD) until :meth:`close`.
+    """
+
+    def __init__(
+        self,
+        arm: Arm,
+        cautery: CauteryUnit,
+        supervisor: SetpointSupervisor,
+        kinematics: RobotKinematics,
+        settings: LoopSettings,
+        *,
+        estop: EStopLatch,
+        interlock: CauteryInterlock,
+        operator_enable: Callable[[], bool],
+        on_cycle: Callable[[CycleRecord], None] | None = None,
+    ) -> None:
+        dt = 1.0 / settings.rate_hz
+        if abs(supervisor.dt - dt) > 1e-12:
+            raise ExecutorError(f"supervisor dt {supervisor.dt} s must equal 1 / rate_hz = {dt} s")
+        if not callable(operator_enable):
+            raise ExecutorError(f"operator_enable must be callable, got {operator_enable!r}")
+        self.arm = arm
+        self.cautery = cautery
+        self.supervisor = supervisor
+        self.settings = settings
+        self.estop = estop
+        self.interlock = interlock
+        self.dt = dt
+        self._operator_enable = operator_enable
+        self._on_cycle = on_cycle
+        self._model = kinematics.model
+        self._data = self._model.createData()
+        self._tcp = kinematics.tcp_id
+        self._n = int(self._model.nq)
+        self._no_state = ArmSnapshot(np.full(self._n, math.nan), -1, -math.inf)
+        self._deadlines = DeadlineCounter(settings.max_deadline_misses)
+        self._lock = threading.Lock()
+        self._queue: deque[MotionFactory] = deque()
+        self._active: MotionSource | None = None
+        self._done = threading.Event()
+        self._done.set()
+        self._closing = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._abort_reason: str | None = None
+        self._reset_request: str | None = None
+        self._reset_done = threading.Event()
+        self._reset_error: BaseException | None = None
+        self._fault: LoopFault | None = None
+        self._stop: StopRecord | None = None
+        self._stop_rows: FloatArray | None = None
+        self._stop_k = 0
+        self._hold_q: FloatArray | None = None
+        self._hold_since = math.nan
+        self._q_last: FloatArray | None = None
+        self._cautery_on = False
+        self._on_since = 0.0
+        self._on_time = 0.0
+        self._cycle_index = 0
+        self._sent = 0
+        self._sent_cycle = -1
+        self._callback_errors = 0
+        self._exit_error: BaseException | None = None
+        self._pacer = LoopPacer(settings.rate_hz, spin_s=settings.spin_s, clock=time.monotonic)
+        self._compute = np.zeros(settings.history)
+        self._cpu = np.zeros(settings.history)
+        self._periods = np.zeros(settings.history)
+        self._over_budget = 0
+        self._completed: list[tuple[str, int, float]] = []
+
+    # ------------------------------------------------------------------------------------ properties
+    @property
+    def running(self) -> bool:
+        """True while the loop thread is alive."""
+        return self._thread is not None and self._thread.is_alive()
+
+    @property
+    def fault(self) -> LoopFault | None:
+        """The first fault since the last reset, or None."""
+        return self._fault
+
+    @property
+    def stop_record(self) -> StopRecord | None:
+        """The last stop executed since the last reset, or None."""
+        return self._stop
+
+    @property
+    def cautery_on(self) -> bool:
+        return self._cautery_on
+
+    @property
+    def cautery_on_time(self) -> float:
+        """Total time energy was requested [s] (the current burst included)."""
+        extra = time.monotonic() - self._on_since if self._cautery_on else 0.0
+        return self._on_time + extra
+
+    @property
+    def sent(self) -> int:
+        """Setpoints sent since construction."""
+        return self._sent
+
+    @property
+    def last_sent(self) -> FloatArray | None:
+        """The last setpoint sent [rad], shape (7,), or None."""
+        q = self._q_last
+        return None if q is None else q.copy()
+
+    @property
+    def callback_errors(self) -> int:
+        """Calls of ``on_cycle`` that raised."""
+        return self._callback_errors
+
+    @property
+    def exit_error(self) -> BaseException | None:
+        """The exception that made the loop stop sending (in STOPPING/HOLD), or None."""
+        return self._exit_error
+
+    @property
+    def busy(self) -> bool:
+        """True while a submitted motion chain (or a stop after a fault) is not complete."""
+        return not self._done.is_set()
+
+    @property
+    def completed(self) -> tuple[tuple[str, int, float], ...]:
+        """(label, cycle, monotonic time [s]) of every motion source that finished."""
+        return tuple(self._completed)
+
+    # --------------------------------------------------------------------------------------- control
+    def submit(self, factories: Sequence[MotionFactory]) -> None:
+        """Queue a chain of motions (run back to back, then hold) and start the thread if needed.
+
+        Raises:
+            ExecutorError: a chain is still running, a fault is latched (reset first), the loop stopped
+                sending, or the chain is empty.
+        """
+        if not factories:
+            raise ExecutorError("submit needs at least one motion")
+        with self._lock:
+            if self._exit_error is not None or self._closing.is_set():
+                raise ExecutorError(
+                    f"the control loop has stopped sending ({self._exit_error!r}); open a new one"
+                )
+            if self._fault is not None:
+                raise ExecutorError(f"a fault is latched ({self._fault.message}); reset it first")
+            if not self._done.is_set():
+                raise ExecutorError("a motion chain is still running; wait for it or abort it")
+            self._queue.extend(factories)
+            self._done.clear()
+        self._start_thread()
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Block until the submitted chain is complete or the stop after a fault has settled in HOLD.
+
+        Returns True when complete, False on timeout.
+        """
+        return self._done.wait(timeout)
+
+    def request_abort(self, reason: str) -> None:
+        """Stop the arm the safe way (cautery off, jerk-limited stop, hold) at the next cycle; thread-safe."""
+        text = str(reason) or "abort requested"
+        with self._lock:
+            if self._abort_reason is None:
+                self._abort_reason = text
+
+    def reset(self, operator_ack: str, timeout: float = 2.0) -> None:
+        """Operator reset after a fault: the supervisor back to RUNNING (measured against the measured
+        joints again), the deadline counter and the latched fault cleared; the loop holds where it stands.
+
+        Waits (up to ``timeout`` [s]) for a running stop to settle in HOLD first.
+
+        Raises:
+            SafetyError: the acknowledgement is empty or the e-stop latch is still triggered.
+            ExecutorError: the stop did not settle, or the loop did not take the reset in time.
+        """
+        deadline = time.monotonic() + timeout
+        while self.supervisor.mode is _STOPPING or (self.running and self._fault is not None and self.busy):
+            if time.monotonic() > deadline:
+                raise ExecutorError(f"the stop is still running after {timeout} s; reset once the arm holds")
+            self._done.wait(0.01)
+        if not self.running:
+            self._do_reset(operator_ack)
+            return
+        with self._lock:
+            self._reset_error = None
+            self._reset_done.clear()
+            self._reset_request = operator_ack
+        if not self._reset_done.wait(timeout):
+            raise ExecutorError(f"the control loop did not take the reset within {timeout} s")
+        if self._reset_error is not None:
+            raise self._reset_error
+
+    def close(self, timeout: float = 5.0) -> None:
+        """Stop the arm if it moves (abort → stop → hold), then end the thread (sending stops at the hold
+        position) and switch the cautery off. Never raises."""
+        try:
+            if self.running and not self._done.is_set():
+                if self.supervisor.mode is _RUNNING:
+                    self.request_abort("control loop closing")
+                self._done.wait(timeout)  # the stop runs to HOLD before sending ends
+        except Exception:  # noqa: S110 - closing goes on
+            pass
+        self._closing.set()
+        t = self._thread
+        if t is not None and t is not threading.current_thread():
+            t.join(timeout)
+        self._cautery_off(time.monotonic())
+
+    def compute_times(self) -> FloatArray:
+        """Work time of each recorded cycle [s], shape (min(cycles, history),) (ring order)."""
+        return self._compute[: min(self._cycle_index, self.settings.history)].copy()
+
+    def cpu_times(self) -> FloatArray:
+        """CPU time of the loop thread in each recorded cycle [s] (excludes time the OS ran other work; the
+        compute times are wall time), shape (min(cycles, history),) (ring order)."""
+        return self._cpu[: min(self._cycle_index, self.settings.history)].copy()
+
+    def period_times(self) -> FloatArray:
+        """Achieved period of each recorded cycle [s], shape (min(cycles, history),) (ring order)."""
+        return self._periods[: min(self._cycle_index, self.settings.history)].copy()
+
+    def timing(self) -> LoopTiming:
+        """Timing statistics of the cycles so far (zeros before the first cycle)."""
+        n = min(self._cycle_index, self.settings.history)
+        if n == 0:
+            z = 0.0
+            return LoopTiming(self.settings.rate_hz, 0, z, z, z, z, z, z, z, z, z, z, 0, 0, 0)
+        c = self._compute[:n]
+        p50, p99, p999 = (float(x) for x in np.percentile(c, [50.0, 99.0, 99.9]))
+        st = self._pacer.stats()
+        jit = np.abs(self._periods[:n] - self.dt)
+        return LoopTiming(
+            rate_hz=self.settings.rate_hz,
+            cycles=self._cycle_index,
+            compute_p50=p50,
+            compute_p99=p99,
+            compute_p999=p999,
+            compute_max=float(c.max()),
+            period_p50=st.period_p50,
+            period_p99=st.period_p99,
+            period_max=st.period_max,
+            jitter_p99=float(np.percentile(jit, 99.0)),
+            jitter_max=float(jit.max()),
+            lateness_max=st.lateness_max,
+            missed=st.missed,
+            skipped=st.skipped,
+            over_budget=self._over_budget,
+        )
+
+    # ---------------------------------------------------------------------------------------- thread
+    def _start_thread(self) -> None:
+        if self._thread is not None:
+            return
+        self._thread = threading.Thread(target=self._run, name="cautery-control-loop", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        if self.settings.freeze_gc:
+            gc.freeze()
+        si = self.settings.switch_interval
+        previous_si = sys.getswitchinterval()
+        if si is not None and si < previous_si:
+            sys.setswitchinterval(si)
+        pacer = self._pacer
+        clock = time.monotonic
+        compute = self._compute
+        cpu = self._cpu
+        cpu_clock = time.thread_time
+        periods = self._periods
+        hist = self.settings.history
+        period = self.dt
+        pacer.start()
+        while not self._closing.is_set():
+            timing = pacer.wait()
+            t0 = clock()
+            c0 = cpu_clock()
+            label, q_sent, snap = self._cycle(timing, t0)
+            work = clock() - t0
+            i = self._cycle_index % hist
+            cpu[i] = cpu_clock() - c0
+            compute[i] = work
+            periods[i] = timing.period
+            if work > period:
+                self._over_budget += 1
+            if self._on_cycle is not None:
+                self._emit(timing, t0, label, q_sent, snap, work)
+            self._cycle_index += 1
+            if self._exit_error is not None:
+                break
+        if si is not None and sys.getswitchinterval() == si:
+            sys.setswitchinterval(previous_si)
+        self._done.set()
+
+    def _emit(
+        self,
+        timing: CycleTiming,
+        t0: float,
+        label: str,
+        q_sent: FloatArray | None,
+        snap: ArmSnapshot,
+        work: float,
+    ) -> None:
+        cb = self._on_cycle
+        if cb is None:
+            return
+        try:
+            ok = math.isfinite(snap.received)
+            cb(
+                CycleRecord(
+                    index=self._cycle_index,
+                    time=t0,
+                    label=label,
+                    mode=self.supervisor.mode,
+                    q_sent=q_sent,
+                    q_measured=snap.q_measured if ok else None,
+                    state_received=snap.received if ok else math.nan,
+                    cautery_on=self._cautery_on,
+                    compute=work,
+                    lateness=timing.lateness,
+                )
+            )
+        except Exception:
+            self._callback_errors += 1
+
+    # ----------------------------------------------------------------------------------------- cycle
+    def _cycle(self, timing: CycleTiming, wake: float) -> tuple[str, FloatArray | None, ArmSnapshot]:
+        """One cycle; returns (label, setpoint sent or None, the snapshot used)."""
+        state = self.arm.latest_state()
+        # the check's time is taken AFTER the state is read: a state that arrived while this thread was
+        # descheduled must not look as if it came from the future (it can only look older: conservative)
+        now = max(time.monotonic(), wake)
+        if state is None:
+            snap = self._no_state
+        else:
+            snap = ArmSnapshot(state.q, int(state.session_state), state.received)
+        if self._reset_request is not None:
+            self._take_reset(snap)
+        sup = self.supervisor
+        mode = sup.mode
+        if mode is _RUNNING:
+            try:
+                return self._running_cycle(timing, now, snap)
+            except Exception as e:  # anything in the cycle: fail closed
+                v = Violation(
+                    ViolationKind.INVALID_INPUT,
+                    math.nan,
+                    math.nan,
+                    None,
+                    f"exception in the control cycle: {type(e).__name__}: {e}",
+                )
+                label = self._active.label if self._active is not None else ""
+                return self._fault_cycle(FaultKind.EXCEPTION, (v,), now, snap, label)
+        try:
+            if mode is _STOPPING:
+                return "stop", self._stopping_cycle(now, snap), snap
+            return "hold", self._hold_cycle(now, snap), snap
+        except Exception as e:  # even the stop / hold cannot be sent: stop sending (see the docstring)
+            self._cautery_off(now)
+            self._exit_error = e
+            if self._fault is None:
+                v = Violation(
+                    ViolationKind.INVALID_INPUT, math.nan, math.nan, None, f"{type(e).__name__}: {e}"
+                )
+                self._fault = LoopFault(FaultKind.EXCEPTION, (v,), now, self._cycle_index, "", str(v))
+            return "hold", None, snap
+
+    def _running_cycle(
+        self, timing: CycleTiming, now: float, snap: ArmSnapshot
+    ) -> tuple[str, FloatArray | None, ArmSnapshot]:
+        active = self._active
+        label = active.label if active is not None else ""
+        # --- faults found outside the supervisor (the supervisor also consults the e-stop latch itself)
+        if self.estop.is_triggered:
+            v = self.estop.violation() or Violation(ViolationKind.ESTOP, 1.0, 0.0, None, "e-stop")
+            return self._fault_cycle(FaultKind.ESTOP, (v,), now, snap, label)
+        if self._abort_reason is not None:
+            v = Violation(ViolationKind.ESTOP, 1.0, 0.0, None, f"abort: {self._abort_reason}")
+            return self._fault_cycle(FaultKind.ABORT, (v,), now, snap, label)
+        if self._deadlines.record(not timing.missed):
+            v = self._deadlines.violation() or Violation(ViolationKind.DEADLINE, math.nan, math.nan)
+            return self._fault_cycle(FaultKind.DEADLINE, (v,), now, snap, label)
+
+        # --- the motion source
+        q_last = self._q_last
+        if q_last is None:  # first cycle: start from the measured joints (the supervisor seeds from them)
+            if not math.isfinite(snap.received):
+                v = Violation(
+                    ViolationKind.STALE_STATE, math.inf, math.nan, None, "no arm state received yet"
+                )
+                return self._fault_cycle(FaultKind.SAFETY, (v,), now, snap, label)
+            q_last = np.array(snap.q_measured, dtype=np.float64)
+            self._q_last = q_last
+        if active is None and self._queue:
+            with self._lock:
+                factory = self._queue.popleft() if self._queue else None
+            if factory is not None:
+                active = factory(q_last)
+                self._active = active
+                label = active.label
+                self.supervisor.set_phase(label)
+        q_meas = snap.q_measured if math.isfinite(snap.received) else None
+        if active is not None:
+            step = active.step(q_last, q_meas)
+            q_next = step.q_next
+        else:
+            step = None
+            q_next = q_last  # idle: hold the last setpoint (RUNNING, checked like any other)
+
+        verdict = self.supervisor.check(q_next, now, snap)
+        if not verdict.ok:  # an e-stop latched since the check above is found by the supervisor: same kind
+            estop = any(v.kind is ViolationKind.ESTOP for v in verdict.violations)
+            kind = FaultKind.ESTOP if estop else FaultKind.SAFETY
+            return self._fault_cycle(kind, verdict.violations, now, snap, label)
+        q_sent = verdict.q
+        assert q_sent is not None
+        self.arm.send_joint_position(q_sent)
+        self._q_last = q_sent
+        self._sent += 1
+        self._sent_cycle = self._cycle_index
+
+        # --- cautery: only the cut may ask, only the interlock decides; off the moment anything fails
+        if step is not None and step.energize and active is not None and active.cut_phase:
+            self._cautery_cycle(now, step, q_sent, q_meas, verdict)
+        elif self._cautery_on:
+            self._cautery_off(now)
+
+        if step is not None and step.finished:
+            if self._cautery_on:
+                self._cautery_off(now)
+            self._completed.append((label, self._cycle_index, now))
+            self._active = None
+            with self._lock:
+                if not self._queue:
+                    self._done.set()
+        return label, q_sent, snap
+
+    def _cautery_cycle(
+        self,
+        now: float,
+        step: MotionStep,
+        q_sent: FloatArray,
+        q_meas: FloatArray | None,
+        verdict: Verdict,
+    ) -> None:
+        try:
+            held = self._operator_enable() is True
+        except Exception:
+            held = False
+        il = self.interlock
+        il.set_operator_enable(held, now)
+        target = step.target
+        if target is None or q_meas is None:
+            distance = math.nan  # unknown → denied
+        else:
+            distance = max(self._tip_distance(q_meas, target), self._tip_distance(q_sent, target))
+        decision = il.evaluate(now, True, distance, self.estop.is_triggered, verdict.cautery_allowed)
+        if decision.allowed:
+            self.cautery.enable(CauteryMode.CUT)
+            if not self._cautery_on:
+                self._cautery_on = True
+                self._on_since = now
+        elif self._cautery_on:
+            self._cautery_off(now)
+
+    def _tip_distance(self, q: FloatArray, target: FloatArray) -> float:
+        pin.framesForwardKinematics(self._model, self._data, q)
+        d = self._data.oMf[self._tcp].translation - target
+        return math.sqrt(float(d @ d))
+
+    def _cautery_off(self, now: float) -> None:
+        """Request the output off (``disable`` never raises) and close the on-time interval."""
+        self.cautery.disable()
+        if self._cautery_on:
+            self._on_time += max(now - self._on_since, 0.0)
+            self._cautery_on = False
+
+    # ----------------------------------------------------------------------------------- fault path
+    def _fault_cycle(
+        self, kind: FaultKind, violations: tuple[Violation, ...], now: float, snap: ArmSnapshot, label: str
+    ) -> tuple[str, FloatArray | None, ArmSnapshot]:
+        """Cautery off FIRST, then latch the supervisor, plan the stop once and send its first row."""
+        self._cautery_off(now)
+        sup = self.supervisor
+        if sup.mode is _RUNNING:
+            for v in violations[:1]:
+                sup.trip(v, now)
+        if self._fault is None:
+            text = "; ".join(str(v) for v in violations) or kind.value
+            self._fault = LoopFault(kind, violations, now, self._cycle_index, label, f"{kind.value}: {text}")
+        with self._lock:
+            self._queue.clear()
+            self._done.clear()  # busy until the stop has settled in HOLD (even if a chain just completed)
+        self._active = None
+        self._plan_stop(now)
+        if self._sent_cycle == self._cycle_index:
+            # this cycle's setpoint already went out (the fault came after the send, e.g. in the cautery
+            # logic): the stop's first row is the NEXT cycle's setpoint, never a second one in this cycle
+            return ("stop" if sup.mode is _STOPPING else "hold"), None, snap
+        if sup.mode is _STOPPING:
+            return "stop", self._stopping_cycle(now, snap), snap
+        return "hold", self._hold_cycle(now, snap), snap
+
+    def _plan_stop(self, now: float) -> None:
+        sup = self.supervisor
+        self._stop_rows = None
+        self._stop_k = 0
+        if sup.mode is not _STOPPING:
+            return
+        start = sup.stop_start()
+        if start is None:
+            sup.enter_hold()
+            return
+        t0 = time.perf_counter()
+        try:
+            traj = plan_joint_stop(start.q, start.qd, start.qdd, sup.limits.joints, self.dt)
+        except StopPlanningError:
+            sup.enter_hold()
+            return
+        cost = time.perf_counter() - t0
+        self._stop_rows = traj.positions
+        self._stop = StopRecord(
+            q_start=np.array(start.q),
+            qd_start=np.array(start.qd),
+            qdd_start=np.array(start.qdd),
+            planned_distance=np.array(traj.stopping_distance),
+            duration=traj.duration,
+            rows=int(traj.positions.shape[0]),
+            plan_cost=cost,
+            time=now,
+        )
+
+    def _stopping_cycle(self, now: float, snap: ArmSnapshot) -> FloatArray | None:
+        rows = self._stop_rows
+        sup = self.supervisor
+        if rows is None:
+            sup.enter_hold()
+            return self._hold_cycle(now, snap)
+        k = min(self._stop_k, rows.shape[0] - 1)
+        self._stop_k += 1
+        verdict = sup.check(rows[k], now, snap)
+        q_sent = None
+        if verdict.ok and verdict.q is not None:
+            q_sent = verdict.q
+            self.arm.send_joint_position(q_sent)
+            self._q_last = q_sent
+            self._sent += 1
+            self._sent_cycle = self._cycle_index
+        if sup.mode is _HOLD:
+            self._enter_hold(now)
+        return q_sent
+
+    def _enter_hold(self, now: float) -> None:
+        if self._hold_q is None:
+            self._hold_q = self.supervisor.hold_position
+            self._hold_since = now
+
+    def _hold_cycle(self, now: float, snap: ArmSnapshot) -> FloatArray | None:
+        self._enter_hold(now)
+        if self._cautery_on:
+            self._cautery_off(now)
+        hold = self._hold_q
+        q_sent = None
+        if hold is not None:
+            verdict = self.supervisor.check(hold, now, snap)
+            if verdict.ok and verdict.q is not None:
+                q_sent = verdict.q
+                self.arm.send_joint_position(q_sent)
+                self._q_last = q_sent
+                self._sent += 1
+                self._sent_cycle = self._cycle_index
+        if not self._done.is_set() and now - self._hold_since >= self.settings.hold_settle:
+            self._done.set()
+        return q_sent
+
+    # ---------------------------------------------------------------------------------------- reset
+    def _take_reset(self, snap: ArmSnapshot) -> None:
+        with self._lock:
+            ack = self._reset_request
+            self._reset_request = None
+        if ack is None:
+            return
+        try:
+            self._do_reset(ack)
+            if math.isfinite(snap.received):
+                self._q_last = np.array(snap.q_measured, dtype=np.float64)
+        except BaseException as e:  # reported to the caller of reset()
+            self._reset_error = e
+        finally:
+            self._reset_done.set()
+
+    def _do_reset(self, ack: str) -> None:
+        self.supervisor.reset(ack)
+        self._deadlines.reset()
+        with self._lock:
+            self._fault = None
+            self._abort_reason = None
+            self._queue.clear()
+        self._active = None
+        self._stop_rows = None
+        self._stop_k = 0
+        self._stop = None
+        self._hold_q = None
+        self._hold_since = math.nan
+        self._done.set()

@@ -1,0 +1,570 @@
+"""Hardware-in-the-loop: the executor's streaming loop against the mock KUKA process over real zenoh.
+
+One mock KUKA subprocess (``cautery sim kuka`` on a free loopback port) serves the module; the sim cell is
+opened on it with the real cell factory (``runtime.cell.open_cell``), so the arm link, the cautery lease,
+the e-stop subscriber and the supervisor are the production ones. A second zenoh session (the conftest
+``WireProbe``) watches the wire: joint commands, cautery commands, arm states; and it publishes the e-stop.
+Zenoh peers do not forward between two peers that both only connect to a third, so the probe also listens
+on its own port and the cell's session connects to the mock and to the probe. Before each test the mock is
+put back at its home joints and re-armed.
+
+Two pure tests come first (no mock): the safety limits built from the config, and a property of the
+joint acceleration governor. Every other test is marked ``hil``.
+
+Loaded machine (2 cores, load average 6-12 and CPU pressure ~98 % from other jobs while this was written):
+whole processes were seen to stall for 0.1-1.4 s, and the timing watchdogs then stop the motions — correctly,
+but that is not the feature under test. So, except where a test is about one of them, the tests run the cell
+with the loosest timing the config allows: a 1 s arm-state timeout (default 0.05 s), 1000 tolerated
+consecutive deadline misses (default 10), a 0.1 rad tracking bound (default 0.02), and the mock with a 2 s
+command watchdog (default 0.1 s). On an idle machine the defaults hold (see benchmarks/executor_loop.py).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import queue
+import signal
+import threading
+import time
+from collections.abc import Iterator
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hardware.kinematics import RobotKinematics
+from hardware.ros_messages import MsgType, decode, header, new
+from hardware.wire_keys import ProjectTopic
+from hardware.zenoh_session import ZenohEndpoints
+from runtime.cell import Cell, open_cell, wait_commandable
+from runtime.cell_config import CellConfig, load_cell_config
+from runtime.executor import ExecutorError, joint_speed_bound
+from runtime.executor.executor import ExecutionStatus, Executor, Frame, JointAccelerationGovernor, Phase
+from runtime.executor.safety_limits import safety_limits_from_config
+from runtime.executor.streaming_loop import CycleRecord, FaultKind
+from safety import MotionState, ViolationKind, predicted_stop_distance
+from tests.conftest import MockKukaProcess, WireProbe, _spawn, free_port
+
+hil = pytest.mark.hil
+
+FAST = {
+    "rate_hz": 200.0,
+    "tool_speed": 0.08,
+    "tool_speed_near_tissue": 0.02,
+    "near_tissue_radius": 0.01,
+    "tool_acceleration": 0.5,
+    "tool_jerk": 5.0,
+    "retract_height": 0.03,
+    "max_deadline_misses": 1000,  # see LOADED_MACHINE
+}
+LOADED_MACHINE = {"state_timeout": 1.0, "max_tracking_error": 0.1}
+HOME_TIP_TASK = np.array([0.0, -0.3, 0.05])  # the sim cell's home joints put the tip here (task frame)
+TRIAL = np.array([[0.0, -0.31, 0.045], [0.004, -0.32, 0.035]])  # a short approach near the home tip
+
+
+def config(probe: WireProbe, **sections: dict[str, Any]) -> CellConfig:
+    """The sim cell on the mock's and the probe's endpoints, the test settings, ``sections`` patched in."""
+    base: dict[str, dict[str, Any]] = {
+        "zenoh": {"connect": [probe.mk.endpoint, probe.listen_endpoint]},
+        "control": dict(FAST),
+        "safety": dict(LOADED_MACHINE),
+        "cut": {"duration": 1.0},
+    }
+    for key, patch in sections.items():
+        base[key] = {**base.get(key, {}), **patch}
+    return load_cell_config("sim").with_overrides(**base)
+
+
+@pytest.fixture(scope="module")
+def mock(tmp_path_factory: pytest.TempPathFactory) -> Iterator[MockKukaProcess]:
+    mk = _spawn(("--command-timeout", "2.0"), tmp_path_factory.mktemp("executor_hil"), 30.0)
+    yield mk
+    mk.stop()
+
+
+@pytest.fixture(scope="module")
+def probe(mock: MockKukaProcess) -> Iterator[WireProbe]:
+    listen = f"tcp/127.0.0.1:{free_port()}"
+    target = SimpleNamespace(
+        endpoint=mock.endpoint,
+        keys=mock.keys,
+        proc=mock.proc,
+        endpoints=lambda: ZenohEndpoints(connect=(mock.endpoint,), listen=(listen,)),
+    )
+    p = WireProbe(target)  # type: ignore[arg-type]
+    p.listen_endpoint = listen  # type: ignore[attr-defined]
+    yield p
+    p.close()
+
+
+@pytest.fixture(scope="module")
+def cell(probe: WireProbe) -> Iterator[Cell]:
+    with open_cell(config(probe), spawn_mock=False) as c:
+        yield c
+
+
+@pytest.fixture
+def home(cell: Cell, probe: WireProbe, mock: MockKukaProcess) -> Cell:
+    """The mock at its home joints, commanding, nothing sent yet; the e-stop latch clear."""
+    if mock.proc.poll() is None:
+        os.kill(mock.proc.pid, signal.SIGCONT)  # in case a test left it stopped
+    if cell.estop.is_triggered:
+        cell.estop.reset("test setup")
+    probe.drain_events()
+    probe.control("home")
+    probe.control("rearm")
+    probe.wait_event("rearmed", timeout_s=5.0)
+    wait_commandable(cell.arm, timeout_s=5.0)
+    st = cell.arm.latest_state()
+    assert st is not None and st.commandable
+    np.testing.assert_allclose(st.q, cell.config.robot.home_joints, atol=1e-9)
+    return cell
+
+
+def executor(cell: Cell, cfg: CellConfig | None = None, **kw: Any) -> Executor:
+    c = cfg if cfg is not None else cell.config
+    return Executor(
+        cell.arm, cell.cautery, cell.kinematics, cell.urdf, cell.frames.T_base_task, c, estop=cell.estop, **kw
+    )
+
+
+def drain(q: queue.Queue[tuple[float, bytes]]) -> list[tuple[float, bytes]]:
+    out = []
+    while True:
+        try:
+            out.append(q.get_nowait())
+        except queue.Empty:
+            return out
+
+
+def commands(q: queue.Queue[tuple[float, bytes]]) -> tuple[np.ndarray, np.ndarray]:
+    """(arrival times [s] shape (N,), joint commands [rad] shape (N, 7)) seen on the command key."""
+    items = drain(q)
+    t = np.array([a for a, _ in items])
+    qs = np.array([decode(MsgType.LBR_JOINT_POSITION_COMMAND, b).joint_position for _, b in items])
+    qs = qs.reshape(-1, 7)
+    return t, qs
+
+
+def why(result: Any, probe: WireProbe) -> str:
+    """The result's message and what the mock said meanwhile (for failure messages)."""
+    events = [f"{e.kind}: {e.detail}" for e in probe.drain_events()]
+    return f"{result.status.value}: {result.message}; mock events: {events}"
+
+
+def tip_kinematics(cell: Cell) -> RobotKinematics:
+    """The test's own kinematics (hardware package) with the cell's tool."""
+    return RobotKinematics(cell.config.robot.model, cell.frames.T_flange_tcp)
+
+
+def measured_tip(cell: Cell, kin: RobotKinematics) -> np.ndarray:
+    st = cell.arm.latest_state()
+    assert st is not None
+    return kin.tcp_position(np.array(st.q))
+
+
+def wait_at_rest(cell: Cell, timeout_s: float = 2.0) -> np.ndarray:
+    """Measured joints once two states 50 ms apart agree within 1e-6 rad."""
+    deadline = time.monotonic() + timeout_s
+    st = cell.arm.latest_state()
+    assert st is not None
+    q_prev = np.array(st.q)
+    while time.monotonic() < deadline:
+        time.sleep(0.05)
+        st = cell.arm.latest_state()
+        assert st is not None
+        q = np.array(st.q)
+        if np.max(np.abs(q - q_prev)) < 1e-6:
+            return q
+        q_prev = q
+    raise AssertionError("the arm did not come to rest")
+
+
+# ------------------------------------------------------------------------------------------------- pure
+def test_safety_limits_follow_the_cell_config() -> None:
+    cfg = load_cell_config("sim")
+    kin = RobotKinematics("med7", np.diag([1.0, 1.0, 1.0, 1.0]))
+    T = np.array([[0.0, -1.0, 0.0, 0.2], [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+    lim = safety_limits_from_config(cfg.safety, kin.urdf, T)
+    s = cfg.safety
+    np.testing.assert_allclose(lim.joints.lower, kin.q_lower + math.radians(s.joint_margin_deg))
+    np.testing.assert_allclose(lim.joints.upper, kin.q_upper - math.radians(s.joint_margin_deg))
+    np.testing.assert_allclose(lim.joints.v_max, kin.v_max * s.joint_velocity_scale)
+    assert np.all(lim.joints.a_max == s.joint_acceleration) and np.all(lim.joints.j_max == s.stop_jerk)
+    assert np.all(lim.joints.max_step == s.max_step)
+    assert (lim.max_tool_speed, lim.min_manipulability, lim.state_timeout) == (
+        s.max_tool_speed, s.min_manipulability, s.state_timeout
+    )
+    assert lim.max_tracking_error == s.max_tracking_error
+    assert lim.cautery_max_distance == s.cautery_max_distance
+    # the box is configured in the task frame: its corners (just inside / just outside) map through T
+    lo, hi = np.array(s.workspace_min), np.array(s.workspace_max)
+    to_base = lambda p: T[:3, :3] @ p + T[:3, 3]  # noqa: E731
+    for corner in (lo, hi, np.array([lo[0], hi[1], lo[2]])):
+        inward = corner + 1e-6 * np.sign((lo + hi) / 2 - corner)
+        outward = corner - 1e-3 * np.sign((lo + hi) / 2 - corner)
+        assert lim.workspace.contains(to_base(inward)) and not lim.workspace.contains(to_base(outward))
+    with pytest.raises(ExecutorError, match="T_base_task"):
+        safety_limits_from_config(s, kin.urdf, np.diag([1.0, 1.0, -1.0, 1.0]))
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    a_max=st.floats(0.5, 5.0),
+    steps=st.lists(
+        st.lists(st.floats(-0.02, 0.02, allow_nan=False), min_size=7, max_size=7), min_size=2, max_size=40
+    ),
+)
+def test_property_governor_bounds_every_second_difference(a_max: float, steps: list[list[float]]) -> None:
+    """Whatever the wanted setpoints, consecutive governed ones differ in velocity by at most a_max·dt."""
+    dt = 0.005
+    gov = JointAccelerationGovernor(a_max, dt)
+    q = np.zeros(7)
+    history = [q.copy()]
+    for step in steps:
+        wanted = q + np.array(step)
+        q_new = gov(q, wanted)
+        if len(history) >= 2:
+            v_prev = (history[-1] - history[-2]) / dt
+        else:
+            v_prev = np.zeros(7)
+        dv = (q_new - q) / dt - v_prev
+        assert np.all(np.abs(dv) <= a_max * dt * (1 + 1e-9) + 1e-12)
+        if np.all(np.abs((wanted - q) / dt - v_prev) <= a_max * dt):
+            np.testing.assert_array_equal(q_new, wanted)  # within the bound: untouched
+        history.append(q_new)
+        q = q_new
+    # a setpoint the governor did not produce restarts from rest
+    q_other = q + 1e-3
+    out = gov(q_other, q_other + 1.0)
+    assert np.all(np.abs((out - q_other) / dt) <= a_max * dt * (1 + 1e-9))
+
+
+# ------------------------------------------------------------------------------------------------ reach
+@hil
+def test_reaches_a_set_of_waypoints_within_1mm(home: Cell, probe: WireProbe) -> None:
+    cell = home
+    kin = tip_kinematics(cell)
+    cmd_q = probe.subscribe_raw(probe.keys.command)
+    targets = [(0.03, -0.33, 0.07), (-0.04, -0.37, 0.045), (0.01, -0.34, 0.06)]
+    sent = 0
+    with executor(cell) as ex:
+        for p in targets:
+            r = ex.move_to(p, Frame.TASK)
+            assert r.status is ExecutionStatus.DONE, why(r, probe)
+            target_base = cell.frames.task_to_base(np.array(p))
+            err = float(np.linalg.norm(measured_tip(cell, kin) - target_base))
+            assert err < 1e-3, f"task target {p}: measured tip {err * 1e3:.3f} mm away"
+            assert r.final_tip_error < 1e-3 and r.ok
+            assert r.preflight is not None and r.preflight.ok
+            sent += r.setpoints_sent
+        # a base-frame target, through an intermediate point (passed within the blend radius)
+        base_target = np.array([0.52, 0.03, 0.06])
+        r = ex.move_to([[0.55, 0.0, 0.08], base_target], Frame.BASE)
+        assert r.status is ExecutionStatus.DONE, why(r, probe)
+        assert float(np.linalg.norm(measured_tip(cell, kin) - base_target)) < 1e-3
+        sent += r.setpoints_sent
+        assert not ex.events, ex.events
+        timing = ex.loop.timing()
+    t, qs = commands(cmd_q)
+    assert len(qs) >= 0.98 * sent > 0  # they went over the wire (DROP congestion control may lose a few)
+    assert timing.cycles > 0 and timing.compute_p50 > 0.0
+
+
+# ----------------------------------------------------------------------------------------------- e-stop
+@hil
+def test_estop_mid_cut_cautery_off_within_one_cycle_and_arm_stops_within_its_stopping_distance(
+    home: Cell, probe: WireProbe
+) -> None:
+    cell = home
+    cfg = config(probe, cut={"duration": 2.0, "amplitude": 0.006})
+    records: list[CycleRecord] = []
+    caut_q = probe.subscribe_raw(probe.keys.project(ProjectTopic.CAUTERY_COMMAND))
+    published: list[float] = []
+
+    def estop_when_energised() -> None:
+        deadline = time.monotonic() + 20.0
+        first_on = math.inf
+        seen = 0
+        while time.monotonic() < deadline:
+            n = len(records)
+            for rec in records[seen:n]:
+                if rec.cautery_on and first_on == math.inf:
+                    first_on = rec.time
+            seen = n
+            if time.monotonic() - first_on > 0.6:  # mid-cut, the tip moving left/right
+                msg = new(MsgType.ESTOP, header=header(time.time()), source="operator", reason="test e-stop")
+                published.append(time.monotonic())
+                probe.publish(probe.keys.project(ProjectTopic.ESTOP), MsgType.ESTOP, msg)
+                return
+            time.sleep(0.005)
+
+    th = threading.Thread(target=estop_when_energised, daemon=True)
+    with executor(cell, cfg, operator_enable=lambda: True, on_cycle=records.append) as ex:
+        th.start()
+        r = ex.execute(TRIAL)
+        th.join(5.0)
+        assert published, "the test never saw the cautery on"
+        assert r.status is ExecutionStatus.ESTOP, why(r, probe)
+        assert r.phase_reached is Phase.CUT
+        assert r.fault is not None and r.fault.kind is FaultKind.ESTOP
+        ev = [e for e in r.events if e.violation.kind is ViolationKind.ESTOP]
+        assert ev and ev[0].violation.value == 1.0 and ev[0].violation.bound == 0.0 and ev[0].phase == "cut"
+        # cautery off within one cycle: the first cycle that began after the latch has energy off
+        latch = cell.estop.record
+        assert latch is not None
+        after = [rec for rec in records if rec.time >= latch.time]
+        before = [rec for rec in records if rec.time < latch.time]
+        assert any(rec.cautery_on for rec in before[-3:]), "energy was on when the e-stop arrived"
+        assert not after[0].cautery_on and after[0].label == "stop"
+        assert after[0].time - latch.time <= 1.5 / cfg.control.rate_hz + 0.02
+        assert all(not rec.cautery_on for rec in after)
+        # ... and on the wire: an off command well within the ESU lease (0.25 s)
+        caut = [(t, decode(MsgType.CAUTERY_COMMAND, b).enable) for t, b in drain(caut_q)]
+        off = [t for t, en in caut if not en and t >= published[0]]
+        assert off and off[0] - published[0] < 0.1
+        assert all(not en for t, en in caut if t > off[0])
+        # the arm stopped within its jerk-limited stopping distance (from the last accepted state)
+        stop = r.stop
+        assert stop is not None
+        predicted = predicted_stop_distance(
+            MotionState(stop.q_start, stop.qd_start, stop.qdd_start), ex.limits.joints
+        )
+        assert np.max(np.abs(stop.qd_start)) > 1e-3, "the arm was not moving: nothing to stop"
+        q_rest = wait_at_rest(cell)
+        travelled = q_rest - stop.q_start
+        assert np.all(np.abs(travelled) <= np.abs(predicted) + 1e-4), (travelled, predicted)
+        np.testing.assert_allclose(stop.planned_distance, predicted, atol=1e-6)
+        last = ex.loop.last_sent
+        assert last is not None
+        np.testing.assert_allclose(q_rest, last, atol=1e-5)  # at rest on the hold position
+    assert r.cautery_on_time > 0.5
+
+
+# ------------------------------------------------------------------------------------------ abort, reset
+@hil
+def test_abort_from_another_thread_stops_safely_and_a_reset_resumes(home: Cell, probe: WireProbe) -> None:
+    cell = home
+    kin = tip_kinematics(cell)
+    with executor(cell) as ex:
+        timer = threading.Timer(0.5, ex.abort, args=("operator pressed Ctrl-C",))
+        timer.start()
+        r = ex.move_to((0.05, -0.42, 0.06), Frame.TASK)
+        timer.join()
+        assert r.status is ExecutionStatus.ABORTED, why(r, probe)
+        assert r.fault is not None and r.fault.kind is FaultKind.ABORT and "Ctrl-C" in r.fault.message
+        assert r.stop is not None and np.max(np.abs(r.stop.qd_start)) > 1e-3  # stopped from motion
+        q_rest = wait_at_rest(cell)
+        assert np.all(np.abs(q_rest - r.stop.q_start) <= np.abs(r.stop.planned_distance) + 1e-4)
+        refused = ex.move_to((0.0, -0.33, 0.06), Frame.TASK)
+        assert refused.status is ExecutionStatus.REFUSED and refused.setpoints_sent == 0  # until a reset
+        ex.reset("test: operator acknowledged the abort")
+        r2 = ex.move_to((0.0, -0.33, 0.06), Frame.TASK)
+        assert r2.status is ExecutionStatus.DONE, why(r2, probe)
+        target = cell.frames.task_to_base(np.array([0.0, -0.33, 0.06]))
+        assert np.linalg.norm(measured_tip(cell, kin) - target) < 1e-3
+
+
+# ------------------------------------------------------------------------------------------- stale state
+@hil
+def test_arm_state_stops_arriving_stops_the_motion(
+    home: Cell, probe: WireProbe, mock: MockKukaProcess
+) -> None:
+    cell = home
+    stopped_at: list[float] = []
+
+    def freeze_mock() -> None:
+        time.sleep(0.5)
+        stopped_at.append(time.monotonic())
+        os.kill(mock.proc.pid, signal.SIGSTOP)
+
+    # the state watchdog is the safeguard under test: a tracking-error bound loose enough not to fire first
+    # (the commanded joints run away from the frozen measured ones), a state timeout near the default
+    cfg = config(probe, safety={"state_timeout": 0.2, "max_tracking_error": 0.5})
+    th = threading.Thread(target=freeze_mock, daemon=True)
+    try:
+        with executor(cell, cfg) as ex:
+            th.start()
+            r = ex.move_to((0.05, -0.42, 0.06), Frame.TASK)
+            th.join(2.0)
+    finally:
+        os.kill(mock.proc.pid, signal.SIGCONT)
+    assert stopped_at, "the mock was never frozen"
+    assert r.status is ExecutionStatus.STOPPED_SAFETY, why(r, probe)
+    assert r.fault is not None and r.fault.kind is FaultKind.SAFETY
+    v = r.fault.violations[0]
+    assert v.kind is ViolationKind.STALE_STATE
+    timeout = cfg.safety.state_timeout
+    assert v.bound == timeout and v.value > timeout
+    assert r.fault.time - stopped_at[0] < timeout + 0.15  # by the watchdog, not at the end of the motion
+    assert r.stop is not None and r.stop.rows >= 1  # the jerk-limited stop ran (open loop: no state)
+    assert r.cautery_on_time == 0.0
+
+
+# ---------------------------------------------------------------------------------------- bad waypoints
+@hil
+@pytest.mark.parametrize(
+    ("case", "target", "sections", "kinds"),
+    [
+        ("workspace", (0.0, -0.30, 0.30), {}, {ViolationKind.WORKSPACE}),
+        ("joint limit", (0.0, -0.21, 0.01), {}, {ViolationKind.JOINT_POSITION, ViolationKind.STOP_DISTANCE}),
+        ("speed", (0.0, -0.45, 0.05), {"control": {"tool_speed": 0.2}}, {ViolationKind.TOOL_SPEED}),
+    ],
+)
+def test_bad_waypoint_is_refused_before_anything_is_sent(
+    home: Cell,
+    probe: WireProbe,
+    case: str,
+    target: tuple[float, float, float],
+    sections: dict[str, Any],
+    kinds: set[ViolationKind],
+) -> None:
+    cell = home
+    cmd_q = probe.subscribe_raw(probe.keys.command)
+    cfg = config(probe, **sections)
+    with executor(cell, cfg) as ex:
+        r = ex.move_to(target, Frame.TASK)
+        assert r.status is ExecutionStatus.REFUSED, f"{case}: {r.status} {r.message}"
+        assert r.setpoints_sent == 0 and ex.loop.sent == 0
+        found = {e.violation.kind for e in r.events}
+        assert found & kinds, f"{case}: events {found}"
+        for e in r.events:
+            assert math.isfinite(e.violation.value) and math.isfinite(e.violation.bound)
+        if case == "joint limit":
+            assert all(e.violation.index == 3 for e in r.events)  # A4, the elbow
+        if case == "speed":
+            assert r.events[0].violation.value > r.events[0].violation.bound == cfg.safety.max_tool_speed
+        # the same target in a trial is refused too
+        r2 = ex.execute([target])
+        assert r2.status is ExecutionStatus.REFUSED and r2.setpoints_sent == 0
+    time.sleep(0.3)
+    assert drain(cmd_q) == [], f"{case}: commands reached the wire"
+
+
+@hil
+def test_joint_limit_without_the_dry_run_is_stopped_by_the_live_supervisor(
+    home: Cell, probe: WireProbe
+) -> None:
+    cell = home
+    cmd_q = probe.subscribe_raw(probe.keys.command)
+    with executor(cell, preflight=False) as ex:
+        r = ex.move_to((0.0, -0.21, 0.01), Frame.TASK)
+        lower, upper = ex.limits.joints.lower, ex.limits.joints.upper
+    assert r.status is ExecutionStatus.STOPPED_SAFETY, why(r, probe)
+    assert r.fault is not None
+    kinds = {v.kind for v in r.fault.violations}
+    assert kinds & {ViolationKind.JOINT_POSITION, ViolationKind.STOP_DISTANCE}, why(r, probe)
+    time.sleep(0.2)
+    _, qs = commands(cmd_q)
+    assert len(qs) > 10  # it did move ...
+    assert np.all(qs >= lower) and np.all(qs <= upper)  # ... but never beyond the margin-shrunk limits
+    assert np.min(qs[:, 3]) < lower[3] + 0.02  # and it got close to the elbow's limit
+
+
+# ------------------------------------------------------------------------------------------ singularity
+@hil
+def test_path_through_the_stretched_elbow_has_no_joint_velocity_spike(home: Cell, probe: WireProbe) -> None:
+    """Out along base x to 3 mm beyond reach (the elbow straightens: manipulability → 0) and back, with the
+    singularity check switched off so that only the damping, the velocity scaling and the acceleration
+    governor stand between the path and a spike."""
+    cell = home
+    cfg = config(
+        probe,
+        safety={"min_manipulability": 0.0, "workspace_min": (-0.15, -0.65, 0.0)},
+        control={"tool_speed": 0.06},
+    )
+    cmd_q = probe.subscribe_raw(probe.keys.command)
+    kin = tip_kinematics(cell)
+    records: list[CycleRecord] = []
+    with executor(cell, cfg, on_cycle=records.append) as ex:
+        r = ex.move_to([[0.803, 0.0, 0.05], [0.74, 0.0, 0.05]], Frame.BASE)
+        dt = ex.dt
+        bound = joint_speed_bound(cell.kinematics, dt, cfg.safety)
+        governor = ex.governor_acceleration
+    assert r.status is ExecutionStatus.DONE, why(r, probe)
+    assert r.final_tip_error < 1e-3
+    assert not [e for e in r.events if e.action.value != "report"], r.events
+    sent = np.array([rec.q_sent for rec in records if rec.q_sent is not None])
+    w = np.array([kin.manipulability(q) for q in sent[::2]])
+    assert w.min() < 0.005, f"the path never came near the singularity (min w = {w.min():.4f})"
+    qd = np.diff(sent, axis=0) / dt
+    qdd = np.diff(qd, axis=0) / dt
+    assert np.all(np.abs(qd) <= bound * (1 + 1e-6)), np.abs(qd).max(axis=0) / bound
+    assert np.abs(qdd).max() <= governor * (1 + 1e-6) + 1e-6, np.abs(qdd).max()
+    # what reached the wire is that stream, in order (a few may be dropped: DROP congestion control)
+    time.sleep(0.2)
+    _, wire = commands(cmd_q)
+    assert len(wire) >= 0.98 * len(sent)
+    j = 0
+    for q in wire:
+        while j < len(sent) and not np.array_equal(sent[j], q):
+            j += 1
+        assert j < len(sent), "a command on the wire that the loop did not send"
+        j += 1
+
+
+# ---------------------------------------------------------------------------------------------- cautery
+def _cut_window(records: list[CycleRecord]) -> tuple[float, float]:
+    cut = [rec.time for rec in records if rec.label == "cut"]
+    assert cut, "no cut cycles"
+    return cut[0], cut[-1]
+
+
+@hil
+def test_cautery_energy_only_in_the_cut_and_only_near_the_target(home: Cell, probe: WireProbe) -> None:
+    """A cut stroke of ±15 mm with energy allowed within 10 mm: the interlock must switch the energy off as
+    the tip swings beyond 10 mm (and keep it off: the operator would have to re-press the enable)."""
+    cell = home
+    cfg = config(probe, cut={"duration": 1.5, "amplitude": 0.015})
+    kin = tip_kinematics(cell)
+    records: list[CycleRecord] = []
+    caut_q = probe.subscribe_raw(probe.keys.project(ProjectTopic.CAUTERY_COMMAND))
+    state_q = probe.subscribe_raw(probe.keys.state)
+    with executor(cell, cfg, operator_enable=lambda: True, on_cycle=records.append) as ex:
+        r = ex.execute(TRIAL)
+    assert r.status is ExecutionStatus.DONE, why(r, probe)
+    assert [m.phase for m in r.motions] == [Phase.APPROACH, Phase.CUT, Phase.RETRACT, Phase.RETRACT]
+    assert r.motions[0].final_tip_error < 1e-3  # the approach reached the last waypoint
+    centre = cell.frames.task_to_base(TRIAL[-1])
+    t0, t1 = _cut_window(records)
+    # in the loop: energy only in cut cycles, only with the commanded tip near the target
+    for rec in records:
+        if rec.cautery_on:
+            assert rec.label == "cut"
+            assert rec.q_sent is not None
+            assert np.linalg.norm(kin.tcp_position(rec.q_sent) - centre) <= cfg.safety.cautery_max_distance
+    # on the wire: every enable=True command arrives during the cut, with the measured tip near the target
+    time.sleep(0.3)
+    caut = [(t, decode(MsgType.CAUTERY_COMMAND, b)) for t, b in drain(caut_q)]
+    states = [(t, np.array(decode(MsgType.LBR_STATE, b).measured_joint_position)) for t, b in drain(state_q)]
+    st_t = np.array([t for t, _ in states])
+    enables = [t for t, m in caut if m.enable]
+    assert enables, "the cautery was never energised"
+    for t in enables:
+        assert t0 - 0.01 <= t <= t1 + 0.05, (t - t0, t1 - t0)
+        i = int(np.searchsorted(st_t, t)) - 1
+        tip = kin.tcp_position(states[max(i, 0)][1])
+        assert np.linalg.norm(tip - centre) <= cfg.safety.cautery_max_distance + 1e-3
+    assert not caut[-1][1].enable
+    # the stroke did go beyond the allowed distance, and energy was cut for it
+    far = max(np.linalg.norm(kin.tcp_position(q) - centre) for t, q in states if t0 <= t <= t1)
+    assert far > cfg.safety.cautery_max_distance + 2e-3
+    assert 0.05 < r.cautery_on_time < cfg.cut.duration - 0.3
+
+
+@hil
+def test_no_energy_without_the_operator_enable(home: Cell, probe: WireProbe) -> None:
+    cell = home
+    cfg = config(probe, cut={"duration": 0.5})
+    caut_q = probe.subscribe_raw(probe.keys.project(ProjectTopic.CAUTERY_COMMAND))
+    with executor(cell, cfg, operator_enable=lambda: False) as ex:
+        r = ex.execute(TRIAL)
+    assert r.status is ExecutionStatus.DONE, why(r, probe)
+    time.sleep(0.2)
+    caut = [decode(MsgType.CAUTERY_COMMAND, b) for _, b in drain(caut_q)]
+    assert caut and not any(m.enable for m in caut)
+    assert r.cautery_on_time == 0.0
