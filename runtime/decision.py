@@ -100,8 +100,13 @@ class DecisionPipeline:
             cloud = self.perception.perceive(frame)
         except PerceptionError as e:
             return Decision(
-                DecisionStatus.PERCEPTION_REFUSED, seed, None, None, f"perception refused: {e}",
-                time.perf_counter() - t0, 0.0,
+                DecisionStatus.PERCEPTION_REFUSED,
+                seed,
+                None,
+                None,
+                f"perception refused: {e}",
+                time.perf_counter() - t0,
+                0.0,
             )
         t1 = time.perf_counter()
         plan = self.planner.plan(cloud.points, seed=seed)
@@ -114,8 +119,10 @@ class DecisionPipeline:
                 f"threshold {plan.gate.threshold:.3g} m² — the scene does not look like the training scenes"
             )
         elif status is DecisionStatus.NO_CONVERGENCE:
+            c = plan.settings.convergence
+            guard = "" if c.max_step is None else f", last {c.settle_steps} steps <= {c.max_step} m"
             refusal = (
-                f"no convergence within {plan.horizon} steps (thresholds mean "
-                f"{plan.settings.convergence.mean_threshold} m, std {plan.settings.convergence.std_threshold} m)"
+                f"no convergence within {plan.horizon} steps (thresholds: mean {c.mean_threshold} m, "
+                f"std {c.std_threshold} m{guard})"
             )
         return Decision(status, seed, cloud, plan, refusal, t1 - t0, t2 - t1)

@@ -127,9 +127,7 @@ def start_mock_kuka(tmp_path: Path) -> Iterator[Callable[..., MockKukaProcess]]:
 
 
 @pytest.fixture
-def mock_kuka(
-    request: pytest.FixtureRequest, start_mock_kuka: Callable[..., MockKukaProcess]
-) -> MockKukaProcess:
+def mock_kuka(request: pytest.FixtureRequest, start_mock_kuka: Callable[..., MockKukaProcess]) -> MockKukaProcess:
     """One mock KUKA process for this test; CLI args from an indirect parametrisation, if any."""
     args = tuple(getattr(request, "param", ()))
     return start_mock_kuka(*args)
@@ -189,9 +187,7 @@ class WireProbe:
             flange_tcp=new(
                 "geometry_msgs/msg/Pose",
                 position=new("geometry_msgs/msg/Point", x=float(T[0, 3]), y=float(T[1, 3]), z=float(T[2, 3])),
-                orientation=new(
-                    "geometry_msgs/msg/Quaternion", x=float(x), y=float(y), z=float(z), w=float(w)
-                ),
+                orientation=new("geometry_msgs/msg/Quaternion", x=float(x), y=float(y), z=float(z), w=float(w)),
             ),
             cut_radius=radius,
             cut_dwell=dwell,
@@ -210,9 +206,7 @@ class WireProbe:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 kinds = [(e.kind, e.detail) for e in self.events_seen]
-                raise AssertionError(
-                    f"no SimEvent {kind!r} ({contains!r}) within {timeout_s} s; seen {kinds}"
-                )
+                raise AssertionError(f"no SimEvent {kind!r} ({contains!r}) within {timeout_s} s; seen {kinds}")
             try:
                 raw = self._events.get(timeout=min(remaining, 0.05))
             except queue.Empty:
@@ -248,3 +242,22 @@ def wire_module(mock_kuka_module: MockKukaProcess) -> Iterator[WireProbe]:
     probe = WireProbe(mock_kuka_module)
     yield probe
     probe.close()
+
+
+@pytest.fixture(scope="session")
+def homing_stack(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A real exported ONNX stack whose policy provably heads for the task point (0, −0.40, 0.035) m.
+
+    Random weights elsewhere, the policy's last layer set to a constant mean with a small std, and a
+    permissive out-of-distribution threshold, so every trial with it plans, converges and moves — the
+    trained stack's end-to-end success is tested separately.
+    """
+    from models.defaults import paper_stack_spec
+    from models.export import StackNetworks, export_stack
+    from tests.test_planner_stacks import logit_of_position, set_constant_policy
+
+    nets = StackNetworks.random(0)
+    set_constant_policy(nets, logit_of_position([0.0, -0.40, 0.035]), 0.05)
+    out = tmp_path_factory.mktemp("stacks") / "homing"
+    export_stack(nets, paper_stack_spec(data="hand-built homing policy (tests)", tool="tests", ood_threshold=1.0), out)
+    return out

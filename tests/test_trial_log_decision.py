@@ -32,9 +32,7 @@ from runtime.trial_log import (
 )
 from runtime.trial_log import builders as b
 
-HASHES = MappingProxyType(
-    {r: f"{i:x}" * 64 for i, r in enumerate(("encoder", "decoder", "reward", "policy"))}
-)
+HASHES = MappingProxyType({r: f"{i:x}" * 64 for i, r in enumerate(("encoder", "decoder", "reward", "policy"))})
 CALIB = b'{"format": 1, "T_base_task": "exact bytes"}'
 MANIFEST = b'{"format_version": 1, "files": {}}'
 
@@ -52,9 +50,7 @@ def _plan(seed: int, status: PlanStatus, n: int = 12, t: int = 30) -> PlanResult
     conv = find_convergence(rollouts[chosen])
     assert conv.converged
     refused = status is PlanStatus.OOD_REFUSED
-    gate = GateResult(
-        score=9e-4 if refused else 1e-5, threshold=4e-4, accepted=not refused, mode=GateMode.ENFORCE
-    )
+    gate = GateResult(score=9e-4 if refused else 1e-5, threshold=4e-4, accepted=not refused, mode=GateMode.ENFORCE)
     waypoints = None
     if status is PlanStatus.PLANNED:
         assert conv.index is not None
@@ -104,9 +100,7 @@ def two_plans(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
         w.attach(AttachmentName.CALIBRATION.value, CALIB, "application/json")
         w.attach(AttachmentName.MODEL_MANIFEST.value, MANIFEST, "application/json")
         _log_inputs(w, fa, ca)
-        for topic, msg in plan_messages(
-            p1, t=1001.0, plan_id="p1", input_stamp=fa.timestamp, distance_from_tool=0.05
-        ):
+        for topic, msg in plan_messages(p1, t=1001.0, plan_id="p1", input_stamp=fa.timestamp, distance_from_tool=0.05):
             w.log(topic, msg)
         _log_inputs(w, fb, cb)
         for topic, msg in plan_messages(p2, t=1011.0, plan_id="p2", input_stamp=fb.timestamp):
@@ -121,9 +115,7 @@ def test_decisions_are_read_back_bit_for_bit(two_plans: dict[str, object]) -> No
     assert isinstance(p1, PlanResult) and isinstance(p2, PlanResult)
     assert decision_differences(d1, p1) == [] and decision_differences(d2, p2) == []
     assert (d1.plan_id, d1.status, d1.seed, d1.chosen) == ("p1", "planned", 11, p1.chosen_index)
-    assert (
-        d1.truncation_index == p1.truncation_index and d1.waypoints is not None and p1.waypoints is not None
-    )
+    assert d1.truncation_index == p1.truncation_index and d1.waypoints is not None and p1.waypoints is not None
     assert d1.waypoints.tobytes() == p1.waypoints.tobytes()
     assert d1.plan_path is not None and d1.plan_path.tobytes() == p1.waypoints.tobytes()
     assert d1.step_rewards is not None and d1.step_rewards.tobytes() == p1.step_rewards.tobytes()
@@ -136,7 +128,12 @@ def test_decisions_are_read_back_bit_for_bit(two_plans: dict[str, object]) -> No
     assert s1 is not None and s1.model_hashes == dict(HASHES) and s1.distance_from_tool == 0.05
     assert s1.end_point is not None and s1.end_point.tolist() == p1.waypoints[-1].tolist()
     assert s1.settings["rollouts"] == 12 and s1.settings["gate"] == "enforce"
-    assert s1.settings["convergence"] == {"mean_threshold": 0.005, "std_threshold": 0.001}
+    assert s1.settings["convergence"] == {
+        "mean_threshold": 0.005,
+        "std_threshold": 0.001,
+        "max_step": 0.015,
+        "settle_steps": 2,
+    }
     assert s1.predicted_return == p1.predicted_return and s1.planning_time == 0.27
     # the refused plan: its rollouts are kept, nothing is to be executed
     assert (d2.status, d2.seed, d2.truncation_index, d2.waypoints, d2.plan_path) == (
@@ -153,9 +150,7 @@ def test_planner_inputs_are_the_exact_ones_of_each_plan(two_plans: dict[str, obj
         frame, cloud = two_plans[frame_key], two_plans[cloud_key]
         assert isinstance(frame, DepthFrame) and isinstance(cloud, np.ndarray)
         assert inp.plan_id == plan_id and inp.matched_by is InputMatch.INPUT_STAMP
-        assert (
-            inp.cloud is not None and inp.cloud.dtype == np.float32 and inp.cloud.tobytes() == cloud.tobytes()
-        )
+        assert inp.cloud is not None and inp.cloud.dtype == np.float32 and inp.cloud.tobytes() == cloud.tobytes()
         assert inp.cloud_raw is not None and inp.cloud_raw.shape == (512, 3)
         d = inp.depth_frame
         assert d is not None and np.array_equal(d.depth, frame.depth) and d.intrinsics == frame.intrinsics
@@ -164,9 +159,7 @@ def test_planner_inputs_are_the_exact_ones_of_each_plan(two_plans: dict[str, obj
         )  # fmt: skip
         assert inp.model_hashes == dict(HASHES) and inp.settings["horizon"] == 30
         assert inp.calibration is not None and inp.calibration.data == CALIB and inp.calibration.verified
-        assert (
-            inp.model_manifest is not None and inp.model_manifest.data == MANIFEST and inp.cell_config is None
-        )
+        assert inp.model_manifest is not None and inp.model_manifest.data == MANIFEST and inp.cell_config is None
     assert log.planner_inputs().plan_id == "p1" and log.planner_inputs("p2").seed == 2**64 - 3
     with pytest.raises(LogReadError, match=r"no plan 'p9'.*\['p1', 'p2'\]"):
         log.planner_inputs("p9")

@@ -26,18 +26,6 @@ from runtime.trial_log.topics import LogTopic
 pytestmark = pytest.mark.hil
 
 
-@pytest.fixture(scope="module")
-def random_stack(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from models.defaults import paper_stack_spec
-    from models.export import StackNetworks, export_stack
-
-    out = tmp_path_factory.mktemp("stacks") / "random"
-    export_stack(
-        StackNetworks.random(0), paper_stack_spec(data="random weights (test)", tool="test", ood_threshold=1.0), out
-    )
-    return out
-
-
 def _cfg(endpoint: str, log_dir: Path, **sections: dict[str, Any]) -> Any:
     cfg = load_cell_config("sim").with_overrides(zenoh={"connect": [endpoint]}, log={"dir": log_dir, "min_free_mb": 1})
     return cfg.with_overrides(**sections) if sections else cfg
@@ -63,9 +51,9 @@ class _Recorder:
 
 
 # ------------------------------------------------------------------------------------------- refusals
-def test_refused_when_model_stack_fails_verification(mock_kuka, random_stack: Path, tmp_path: Path) -> None:
+def test_refused_when_model_stack_fails_verification(mock_kuka, homing_stack: Path, tmp_path: Path) -> None:
     bad = tmp_path / "bad_stack"
-    shutil.copytree(random_stack, bad)
+    shutil.copytree(homing_stack, bad)
     p = bad / "policy.onnx"
     data = bytearray(p.read_bytes())
     data[len(data) // 2] ^= 0xFF
@@ -81,42 +69,42 @@ def test_refused_when_model_stack_fails_verification(mock_kuka, random_stack: Pa
     assert TrialState.CAPTURE not in rec.states
 
 
-def test_refused_when_calibration_missing(mock_kuka, random_stack: Path, tmp_path: Path) -> None:
+def test_refused_when_calibration_missing(mock_kuka, homing_stack: Path, tmp_path: Path) -> None:
     cfg = _cfg(mock_kuka.endpoint, tmp_path / "logs", calibration={"file": tmp_path / "nope.json"})
-    r = TrialRunner(cfg, TrialOptions(seed=1, models=random_stack), PreapprovedOperator()).run()
+    r = TrialRunner(cfg, TrialOptions(seed=1, models=homing_stack), PreapprovedOperator()).run()
     assert r.outcome is TrialOutcome.REFUSED and "calibration" in r.reason and "nope.json" in r.reason
     assert _commands_in(r.log_path) == 0
 
 
-def test_refused_when_calibration_malformed(mock_kuka, random_stack: Path, tmp_path: Path) -> None:
+def test_refused_when_calibration_malformed(mock_kuka, homing_stack: Path, tmp_path: Path) -> None:
     bad = tmp_path / "cal.json"
     bad.write_text('{"format_version": 1, "cell": "sim"')
     cfg = _cfg(mock_kuka.endpoint, tmp_path / "logs", calibration={"file": bad})
-    r = TrialRunner(cfg, TrialOptions(seed=1, models=random_stack), PreapprovedOperator()).run()
+    r = TrialRunner(cfg, TrialOptions(seed=1, models=homing_stack), PreapprovedOperator()).run()
     assert r.outcome is TrialOutcome.REFUSED and "calibration" in r.reason
     assert _commands_in(r.log_path) == 0
 
 
-def test_refused_when_arm_not_connected(random_stack: Path, tmp_path: Path) -> None:
+def test_refused_when_arm_not_connected(homing_stack: Path, tmp_path: Path) -> None:
     from tests.conftest import free_port
 
     cfg = _cfg(f"tcp/127.0.0.1:{free_port()}", tmp_path / "logs")
-    r = TrialRunner(cfg, TrialOptions(seed=1, models=random_stack, spawn_mock=False), PreapprovedOperator()).run()
+    r = TrialRunner(cfg, TrialOptions(seed=1, models=homing_stack, spawn_mock=False), PreapprovedOperator()).run()
     assert r.outcome is TrialOutcome.REFUSED and PreflightCheck.ARM.value in r.reason and "does not answer" in r.reason
     assert _commands_in(r.log_path) == 0
 
 
 @pytest.mark.parametrize("mock_kuka", [("--no-commanding",)], indirect=True)
-def test_refused_when_arm_not_commandable(mock_kuka, random_stack: Path, tmp_path: Path) -> None:
+def test_refused_when_arm_not_commandable(mock_kuka, homing_stack: Path, tmp_path: Path) -> None:
     cfg = _cfg(mock_kuka.endpoint, tmp_path / "logs")
     r = TrialRunner(
-        cfg, TrialOptions(seed=1, models=random_stack, spawn_mock=False, state_timeout=1.0), PreapprovedOperator()
+        cfg, TrialOptions(seed=1, models=homing_stack, spawn_mock=False, state_timeout=1.0), PreapprovedOperator()
     ).run()
     assert r.outcome is TrialOutcome.REFUSED and "not commandable" in r.reason and "MONITORING_READY" in r.reason
     assert _commands_in(r.log_path) == 0
 
 
-def test_refused_when_camera_missing(mock_kuka, random_stack: Path, tmp_path: Path) -> None:
+def test_refused_when_camera_missing(mock_kuka, homing_stack: Path, tmp_path: Path) -> None:
     data = load_cell_config("sim").model_dump(mode="json")
     data.update(kind="real", sim=None, name="bench")
     data["zenoh"]["connect"] = [mock_kuka.endpoint]
@@ -129,23 +117,23 @@ def test_refused_when_camera_missing(mock_kuka, random_stack: Path, tmp_path: Pa
 
     answers = iter(["move", "cut"])
     r = TrialRunner(
-        cfg, TrialOptions(seed=1, models=random_stack, spawn_mock=False), TerminalOperator(ask=lambda _: next(answers))
+        cfg, TrialOptions(seed=1, models=homing_stack, spawn_mock=False), TerminalOperator(ask=lambda _: next(answers))
     ).run()
     assert r.outcome is TrialOutcome.REFUSED and "camera" in r.reason and "missing.db3" in r.reason
     assert _commands_in(r.log_path) == 0
 
 
-def test_refused_when_log_dir_unwritable(random_stack: Path, tmp_path: Path) -> None:
+def test_refused_when_log_dir_unwritable(homing_stack: Path, tmp_path: Path) -> None:
     blocker = tmp_path / "a_file"
     blocker.write_text("not a directory")
     cfg = _cfg("tcp/127.0.0.1:9", blocker / "logs")
-    r = TrialRunner(cfg, TrialOptions(seed=1, models=random_stack), PreapprovedOperator()).run()
+    r = TrialRunner(cfg, TrialOptions(seed=1, models=homing_stack), PreapprovedOperator()).run()
     assert r.outcome is TrialOutcome.REFUSED and PreflightCheck.LOG_DIR.value in r.reason and r.log_path is None
 
 
-def test_refused_when_too_little_disk_space(random_stack: Path, tmp_path: Path) -> None:
+def test_refused_when_too_little_disk_space(homing_stack: Path, tmp_path: Path) -> None:
     cfg = _cfg("tcp/127.0.0.1:9", tmp_path / "logs").with_overrides(log={"min_free_mb": 1e12})
-    r = TrialRunner(cfg, TrialOptions(seed=1, models=random_stack), PreapprovedOperator()).run()
+    r = TrialRunner(cfg, TrialOptions(seed=1, models=homing_stack), PreapprovedOperator()).run()
     assert r.outcome is TrialOutcome.REFUSED and PreflightCheck.DISK_SPACE.value in r.reason and "MB free" in r.reason
 
 
@@ -155,12 +143,12 @@ def test_yes_is_refused_on_a_real_cell(tmp_path: Path) -> None:
         TrialRunner(cell_config_from_dict(data), TrialOptions(seed=0), PreapprovedOperator())
 
 
-def test_operator_declining_refuses_without_motion(mock_kuka, random_stack: Path, tmp_path: Path) -> None:
+def test_operator_declining_refuses_without_motion(mock_kuka, homing_stack: Path, tmp_path: Path) -> None:
     from runtime.trial import TerminalOperator
 
     r = TrialRunner(
         _cfg(mock_kuka.endpoint, tmp_path / "logs"),
-        TrialOptions(seed=2, models=random_stack),
+        TrialOptions(seed=2, models=homing_stack),
         TerminalOperator(ask=lambda _: "no"),
     ).run()
     assert r.outcome is TrialOutcome.REFUSED and r.last_state is TrialState.REVIEW and "did not confirm" in r.reason
@@ -176,7 +164,7 @@ def test_operator_declining_refuses_without_motion(mock_kuka, random_stack: Path
 @pytest.mark.parametrize(
     "at", [TrialState.PREFLIGHT, TrialState.CAPTURE, TrialState.PLAN, TrialState.REVIEW, TrialState.APPROACH]
 )
-def test_abort_at_each_state_stops_safely(mock_kuka, random_stack: Path, tmp_path: Path, at: TrialState) -> None:
+def test_abort_at_each_state_stops_safely(mock_kuka, homing_stack: Path, tmp_path: Path, at: TrialState) -> None:
     box: dict[str, Any] = {}
     t_abort: list[float] = []
 
@@ -187,7 +175,7 @@ def test_abort_at_each_state_stops_safely(mock_kuka, random_stack: Path, tmp_pat
 
     runner = TrialRunner(
         _cfg(mock_kuka.endpoint, tmp_path / "logs"),
-        TrialOptions(seed=3, models=random_stack),
+        TrialOptions(seed=3, models=homing_stack),
         PreapprovedOperator(),
         progress,
     )
@@ -215,7 +203,7 @@ def test_abort_at_each_state_stops_safely(mock_kuka, random_stack: Path, tmp_pat
 
 
 @pytest.mark.parametrize("at", [TrialState.CUT, TrialState.RETRACT])
-def test_abort_during_cut_or_retract(mock_kuka, random_stack: Path, tmp_path: Path, at: TrialState) -> None:
+def test_abort_during_cut_or_retract(mock_kuka, homing_stack: Path, tmp_path: Path, at: TrialState) -> None:
     """Abort from the control thread itself once the phase starts: cautery off at once, arm stopped."""
     box: dict[str, Any] = {}
     cfg = _cfg(mock_kuka.endpoint, tmp_path / "logs")
@@ -225,7 +213,7 @@ def test_abort_during_cut_or_retract(mock_kuka, random_stack: Path, tmp_path: Pa
             box["aborted"] = time.time()
             box["runner"].abort(f"test abort at {at.value}")
 
-    runner = TrialRunner(cfg, TrialOptions(seed=3, models=random_stack), PreapprovedOperator(), progress)
+    runner = TrialRunner(cfg, TrialOptions(seed=3, models=homing_stack), PreapprovedOperator(), progress)
     box["runner"] = runner
     r = runner.run()
     assert r.outcome is TrialOutcome.ABORTED, r
@@ -237,7 +225,7 @@ def test_abort_during_cut_or_retract(mock_kuka, random_stack: Path, tmp_path: Pa
 
 
 # ------------------------------------------------------------------------------------------- replay
-def test_replay_reproduces_the_logged_decision(mock_kuka, random_stack: Path, tmp_path: Path) -> None:
+def test_replay_reproduces_the_logged_decision(mock_kuka, homing_stack: Path, tmp_path: Path) -> None:
     from runtime.replay import replay_log
 
     box: dict[str, Any] = {}
@@ -248,7 +236,7 @@ def test_replay_reproduces_the_logged_decision(mock_kuka, random_stack: Path, tm
 
     runner = TrialRunner(
         _cfg(mock_kuka.endpoint, tmp_path / "logs"),
-        TrialOptions(seed=11, models=random_stack),
+        TrialOptions(seed=11, models=homing_stack),
         PreapprovedOperator(),
         progress,
     )

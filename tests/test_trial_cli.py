@@ -1,0 +1,185 @@
+"""``cautery trial`` as a subprocess against the mock KUKA process over real zenoh.
+
+- End to end with the shipped stack: the mock unit registers the cut, exit status 0, and the log holds the
+  topics, counts and metadata DESIGN asks for.
+- SIGKILL during the approach: the log's messages up to the last second before the kill are readable.
+- SIGINT (Ctrl-C) during the approach: exit status 4, cautery never on, the log closed cleanly.
+"""
+
+from __future__ import annotations
+
+import os
+import queue
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from hardware.ros_messages import MsgType, decode
+from runtime.cell_config import load_cell_config
+from runtime.trial_log.reader import TrialLog
+from runtime.trial_log.topics import LogTopic
+
+pytestmark = pytest.mark.hil
+
+CAUTERY = str(Path(sys.executable).with_name("cautery"))
+
+
+def _cell_file(tmp_path: Path, endpoint: str) -> Path:
+    data = load_cell_config("sim").model_dump(mode="json")
+    data["zenoh"]["connect"] = [endpoint]
+    data["log"] = {"dir": str(tmp_path / "logs"), "min_free_mb": 10}
+    f = tmp_path / "cell.yaml"
+    f.write_text(yaml.safe_dump(data))
+    return f
+
+
+def _start(args: list[str]) -> tuple[subprocess.Popen[str], queue.Queue[tuple[float, str]]]:
+    p = subprocess.Popen(
+        [CAUTERY, "trial", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1", "COLUMNS": "200"},
+    )
+    lines: queue.Queue[tuple[float, str]] = queue.Queue()
+
+    def pump() -> None:
+        assert p.stderr is not None
+        for line in p.stderr:
+            lines.put((time.time(), line.rstrip("\n")))
+
+    threading.Thread(target=pump, daemon=True).start()
+    return p, lines
+
+
+def _wait_line(lines: queue.Queue[tuple[float, str]], needle: str, timeout: float) -> float:
+    deadline = time.monotonic() + timeout
+    seen = []
+    while time.monotonic() < deadline:
+        try:
+            t, line = lines.get(timeout=0.5)
+        except queue.Empty:
+            continue
+        seen.append(line)
+        if needle in line:
+            return t
+    raise AssertionError(f"{needle!r} not seen within {timeout} s; stderr so far:\n" + "\n".join(seen))
+
+
+def test_trial_end_to_end_registers_the_cut(mock_kuka, tmp_path: Path) -> None:
+    from models.stack import DEFAULT_STACK_DIR
+
+    assert (DEFAULT_STACK_DIR / "manifest.json").exists(), f"the shipped stack {DEFAULT_STACK_DIR} is missing"
+    cell = _cell_file(tmp_path, mock_kuka.endpoint)
+    p = subprocess.run(
+        [CAUTERY, "trial", "--cell", str(cell), "--seed", "7", "--yes", "--json"],
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
+    import json
+
+    assert p.returncode == 0, f"exit {p.returncode}\n{p.stderr[-3000:]}"
+    res = json.loads(p.stdout)
+    assert res["outcome"] == "success" and res["sim"]["cut_registered"] is True, res
+    assert res["safety_events"] == []
+    log = TrialLog.open(res["log_path"])
+    assert log.closed_cleanly and not log.truncated
+    counts = {
+        t: sum(1 for _ in log.messages([t], decode=False))
+        for t in (
+            LogTopic.DEPTH_IMAGE.value,
+            LogTopic.CLOUD.value,
+            LogTopic.ROLLOUTS.value,
+            LogTopic.PLAN.value,
+            LogTopic.PLAN_SUMMARY.value,
+            LogTopic.TF_STATIC.value,
+            LogTopic.JOINT_COMMAND.value,
+            LogTopic.JOINT_STATES.value,
+            LogTopic.TRIAL_EVENTS.value,
+            LogTopic.CAUTERY_COMMAND.value,
+        )
+    }
+    for t in (
+        LogTopic.DEPTH_IMAGE,
+        LogTopic.CLOUD,
+        LogTopic.ROLLOUTS,
+        LogTopic.PLAN,
+        LogTopic.PLAN_SUMMARY,
+        LogTopic.TF_STATIC,
+    ):
+        assert counts[t.value] == 1, counts
+    assert counts[LogTopic.JOINT_COMMAND.value] > 100 and counts[LogTopic.JOINT_STATES.value] > 100
+    states = [
+        decode(MsgType.TRIAL_EVENT, m.data).state for m in log.messages([LogTopic.TRIAL_EVENTS.value], decode=False)
+    ]
+    for s in ("preflight", "capture", "plan", "review", "approach", "cut", "retract", "done"):
+        assert s in states, states
+    assert states.index("approach") < states.index("cut") < states.index("retract") < states.index("done")
+    enables = [
+        decode(MsgType.CAUTERY_COMMAND, m.data).enable
+        for m in log.messages([LogTopic.CAUTERY_COMMAND.value], decode=False)
+    ]
+    assert any(enables) and not enables[-1]
+    assert set(log.attachments) >= {"cell_config.yaml", "model_manifest.json", "frames.json"}
+    assert log.metadata("cautery.trial_end")["outcome"] == "success"
+    assert log.metadata("cautery.models")["policy"]
+
+
+def test_sigkill_during_approach_leaves_a_readable_log(mock_kuka, homing_stack: Path, tmp_path: Path) -> None:
+    cell = _cell_file(tmp_path, mock_kuka.endpoint)
+    p, lines = _start(["--cell", str(cell), "--seed", "3", "--yes", "--models", str(homing_stack)])
+    try:
+        _wait_line(lines, "approach", 120)
+        time.sleep(3.0)
+        t_kill = time.time()
+        p.send_signal(signal.SIGKILL)
+        p.wait(timeout=10)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    logs = list((tmp_path / "logs").glob("*.mcap"))
+    assert len(logs) == 1
+    log = TrialLog.open(logs[0])
+    assert not log.closed_cleanly  # no summary, no trial_end record: the writer never closed
+    stamps = [m.log_time_ns / 1e9 for m in log.messages([LogTopic.LBR_STATE.value], decode=False)]
+    assert stamps, "no arm state readable"
+    assert stamps[-1] >= t_kill - 1.0, f"last readable state {t_kill - stamps[-1]:.2f} s before the kill"
+    # the decision before the motion is readable too
+    assert log.decisions() and log.planner_inputs().depth_frame is not None
+    cmds = [m.log_time_ns / 1e9 for m in log.messages([LogTopic.JOINT_COMMAND.value], decode=False)]
+    assert cmds and cmds[-1] >= t_kill - 1.0
+
+
+def test_ctrl_c_during_approach_aborts_safely(mock_kuka, homing_stack: Path, tmp_path: Path) -> None:
+    cell = _cell_file(tmp_path, mock_kuka.endpoint)
+    p, lines = _start(["--cell", str(cell), "--seed", "3", "--yes", "--models", str(homing_stack)])
+    try:
+        _wait_line(lines, "approach", 120)
+        time.sleep(1.5)
+        p.send_signal(signal.SIGINT)
+        try:
+            rc = p.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            rest = []
+            while not lines.empty():
+                rest.append(lines.get()[1])
+            raise AssertionError("trial did not end within 60 s of SIGINT; stderr:\n" + "\n".join(rest)) from None
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert rc == 4, f"exit {rc}"
+    log = TrialLog.open(next((tmp_path / "logs").glob("*.mcap")))
+    assert log.closed_cleanly and log.metadata("cautery.trial_end")["outcome"] == "aborted"
+    enables = [
+        decode(MsgType.CAUTERY_COMMAND, m.data).enable
+        for m in log.messages([LogTopic.CAUTERY_COMMAND.value], decode=False)
+    ]
+    assert not any(enables)
