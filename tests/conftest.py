@@ -244,6 +244,19 @@ def wire_module(mock_kuka_module: MockKukaProcess) -> Iterator[WireProbe]:
     probe.close()
 
 
+def export_homing_stack(out: Path, target: tuple[float, float, float], sigma: float) -> Path:
+    """Export a real ONNX stack whose policy heads for ``target`` [m] (task frame) with raw-action std ``sigma``."""
+    from models.defaults import paper_stack_spec
+    from models.export import StackNetworks, export_stack
+    from tests.test_planner_stacks import logit_of_position, set_constant_policy
+
+    nets = StackNetworks.random(0)
+    set_constant_policy(nets, logit_of_position(list(target)), sigma)
+    spec = paper_stack_spec(data=f"hand-built policy homing to {target} (tests)", tool="tests", ood_threshold=1.0)
+    export_stack(nets, spec, out)
+    return out
+
+
 @pytest.fixture(scope="session")
 def homing_stack(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A real exported ONNX stack whose policy provably heads for the task point (0, −0.40, 0.035) m.

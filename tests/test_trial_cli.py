@@ -73,10 +73,18 @@ def _wait_line(lines: queue.Queue[tuple[float, str]], needle: str, timeout: floa
 
 
 def test_trial_end_to_end_registers_the_cut(mock_kuka, tmp_path: Path) -> None:
-    from models.stack import DEFAULT_STACK_DIR
+    """The whole runtime path end to end; the decision comes from a hand-built stack homing on the scene's
+    attachment (override), so this proves the trial machinery — model quality is measured by
+    ``cautery models eval`` and ``benchmarks/planner_success.py``, not here."""
+    from tests.conftest import export_homing_stack
 
-    assert (DEFAULT_STACK_DIR / "manifest.json").exists(), f"the shipped stack {DEFAULT_STACK_DIR} is missing"
+    attachment = (0.004, -0.401)
+    stack = export_homing_stack(tmp_path / "homing", (attachment[0], attachment[1], 0.0305), 0.01)
     cell = _cell_file(tmp_path, mock_kuka.endpoint)
+    data = yaml.safe_load(cell.read_text())
+    data["sim"]["attachment"] = list(attachment)
+    data["models"]["stack"] = str(stack)
+    cell.write_text(yaml.safe_dump(data))
     p = subprocess.run(
         [CAUTERY, "trial", "--cell", str(cell), "--seed", "7", "--yes", "--json"],
         capture_output=True,
