@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 from enum import Enum
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any, cast
 
 import typer
 
@@ -18,7 +18,7 @@ from models.manifest import NoiseConvention, ObservationPart
 from models.stack import DEFAULT_STACK_DIR
 from models.verify import VerificationReport, verify_stack
 
-__all__ = ["app", "verify", "import_stack", "ObservationOrder"]
+__all__ = ["app", "verify", "import_stack", "train", "evaluate", "ObservationOrder"]
 
 app = typer.Typer(help="ONNX model stacks: verify, import, train, eval.", no_args_is_help=True)
 
@@ -127,3 +127,118 @@ def import_stack(
     )
     for role, digest in manifest.hashes().items():
         typer.echo(f"  {role:8s} sha256 {digest}")
+
+
+def _training_import_error(e: ModuleNotFoundError, command: str) -> typer.Exit:
+    if e.name and e.name.split(".")[0] == "torch":
+        return _fail(f"torch is needed for `cautery models {command}`: {_TRAIN_HINT}")
+    raise e
+
+
+@app.command("train")
+def train(
+    smoke: Annotated[
+        bool, typer.Option("--smoke", help="tiny stack for CI (< 2 min); not a usable model")
+    ] = False,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            help="stack folder to write (replaced); default: the shipped stack, or WORKDIR/smoke-stack"
+        ),
+    ] = None,
+    workdir: Annotated[
+        Path | None, typer.Option(help="cache + checkpoints (resumable); default: data/training")
+    ] = None,
+    seed: Annotated[int, typer.Option(min=0, help="training seed")] = 0,
+    eval_scenes: Annotated[int, typer.Option(min=1, help="held-out scenes evaluated after training")] = 100,
+    evaluate: Annotated[
+        bool, typer.Option(help="evaluate the stack after training (into training.json)")
+    ] = True,
+) -> None:
+    """Train the whole stack in the mock cell (data → AE → T-REX → PPO → export), resumable from WORKDIR."""
+    try:
+        from models.training.config import TrainingConfig
+        from models.training.pipeline import DEFAULT_WORKDIR, train_stack
+    except ModuleNotFoundError as e:
+        raise _training_import_error(e, "train") from e
+    work = workdir if workdir is not None else DEFAULT_WORKDIR
+    cfg = TrainingConfig.smoke(seed) if smoke else TrainingConfig.full(seed)
+    target = out if out is not None else (work / "smoke-stack" if smoke else DEFAULT_STACK_DIR)
+    try:
+        result = train_stack(
+            cfg, target, work, evaluate=evaluate, eval_scenes=min(eval_scenes, 5) if smoke else eval_scenes
+        )
+    except ModelError as e:
+        raise _fail(str(e)) from e
+    typer.echo(f"wrote stack {result.out_dir} in {result.timings.get('total', 0.0):.0f} s")
+    for k in ("reward.heldout_accuracy", "autoencoder.val_chamfer_mean"):
+        if k in result.metrics:
+            typer.echo(f"  {k} = {result.metrics[k]:.6g}")
+
+
+@app.command("eval")
+def evaluate(
+    directory: Annotated[
+        Path | None, typer.Argument(help="stack folder (default: the shipped stack models/stacks/default)")
+    ] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="print the figures as JSON")] = False,
+    png: Annotated[Path | None, typer.Option(help="write the learned-reward heat map PNG here")] = None,
+    scenes: Annotated[int, typer.Option(min=1, max=10_000, help="held-out planning scenes")] = 100,
+    baselines: Annotated[
+        bool, typer.Option(help="also plan with the baselines shipped beside the stack")
+    ] = True,
+    workdir: Annotated[Path | None, typer.Option(help="cloud cache; default: data/training")] = None,
+    sample_efficiency: Annotated[
+        bool,
+        typer.Option(
+            "--sample-efficiency", help="(re)train the reward nets on 13050 … 407 pairs (torch, minutes)"
+        ),
+    ] = False,
+    record: Annotated[
+        bool, typer.Option("--record", help="with --sample-efficiency: store the table in the manifest")
+    ] = False,
+) -> None:
+    """Held-out figures of a stack: AE Chamfer, reward pair accuracy, sample efficiency, planning success."""
+    try:
+        from models.training.evaluation import evaluate_stack
+        from models.training.pipeline import DEFAULT_WORKDIR
+    except ModuleNotFoundError as e:
+        raise _training_import_error(e, "eval") from e
+    d = directory if directory is not None else DEFAULT_STACK_DIR
+    work = workdir if workdir is not None else DEFAULT_WORKDIR
+    se: dict[str, float] | None = None
+    if sample_efficiency:
+        try:
+            from models.training.sample_efficiency import sample_efficiency as run_sample_efficiency
+
+            se = run_sample_efficiency(d, work / "clouds", record=record, show_progress=not as_json)
+        except ModuleNotFoundError as e:
+            raise _training_import_error(e, "eval --sample-efficiency") from e
+        except ModelError as e:
+            raise _fail(str(e)) from e
+    try:
+        figures = evaluate_stack(
+            d, work / "clouds", scenes, png=png, baselines=baselines, show_progress=not as_json
+        )
+    except ModelError as e:
+        raise _fail(str(e)) from e
+    if se is not None:
+        figures["sample_efficiency"] = se
+    if as_json:
+        typer.echo(json.dumps(figures, indent=2))
+        return
+    ae = cast(dict[str, Any], figures["autoencoder"])
+    rw = cast(dict[str, Any], figures["reward"])
+    typer.echo(f"stack {d}")
+    typer.echo(
+        f"  autoencoder held-out Chamfer {ae['heldout_chamfer_mean_m2']:.3g} m², "
+        f"{ae['ood_refused']} refused by the OOD gate"
+    )
+    typer.echo(f"  reward held-out pair accuracy {rw['heldout_pair_accuracy']:.4f}")
+    for n, acc in cast(dict[str, float], figures["sample_efficiency"]).items():
+        typer.echo(f"  sample efficiency {n:>6} pairs: {acc:.4f}")
+    for name, p in cast(dict[str, dict[str, Any]], figures["planning"]).items():
+        typer.echo(
+            f"  planning {name:10s} success {p['success_rate']:.2f}  planned {p['planned']}/{p['scenes']}  "
+            f"median error {p['median_error_mm']:.1f} mm"
+        )

@@ -1,0 +1,255 @@
+"""What a training run is: data sizes and seeds, network training budgets — the full stack and the smoke one.
+
+:class:`DataParams` fixes every datum (scene seeds, counts, camera noise); its :meth:`DataParams.key` (a hash
+of the parameters, the camera pose, intrinsics and perception settings) names the cache folders under the
+work dir, so a re-run with the same parameters reuses what was generated. :class:`TrainingConfig` adds the
+optimisation budgets. ``TrainingConfig.full()`` fits the whole stack (data included) in < 1 h on this 2-core
+machine; reductions vs the paper are documented on each field. ``TrainingConfig.smoke()`` trains a tiny
+stack in < 2 min for CI (not for use).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass, field, replace
+
+import numpy as np
+
+from models.errors import ModelError
+
+__all__ = [
+    "AE_SEED_BASE",
+    "DEMO_TRAIN_SEED_BASE",
+    "DEMO_TEST_SEED_BASE",
+    "EVAL_SEED_BASE",
+    "DataParams",
+    "AutoencoderConfig",
+    "RewardConfig",
+    "PolicyConfig",
+    "BCConfig",
+    "TrainingConfig",
+    "SAMPLE_EFFICIENCY_PAIRS",
+    "TRAINING_RECORD",
+]
+
+AE_SEED_BASE = 1_000_000
+"""Scene seeds of the autoencoder set: AE_SEED_BASE + i (disjoint from every other set below)."""
+DEMO_TRAIN_SEED_BASE = 2_000_000
+"""Scene seeds of the K demonstration (reward training) scenes."""
+DEMO_TEST_SEED_BASE = 2_100_000
+"""Scene seeds of the held-out demonstration scenes (reward test pairs)."""
+EVAL_SEED_BASE = 3_000_000
+"""Scene seeds of the held-out planning-evaluation scenes (no training set uses them)."""
+
+TRAINING_RECORD = "training.json"
+"""The stack's data-free provenance beside the manifest: config, data params, perception settings, figures."""
+
+SAMPLE_EFFICIENCY_PAIRS: tuple[int, ...] = (13050, 6525, 3262, 1631, 815, 407)
+"""The paper's Table II pair counts."""
+
+
+def _positive(name: str, v: object) -> None:
+    if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+        raise ModelError(f"{name} must be an int >= 1, got {v!r}")
+
+
+@dataclass(frozen=True)
+class DataParams:
+    """Every datum of a run (the scenes are nominal mock-cell tissue with a random attachment point).
+
+    Attributes:
+        ae_clouds: autoencoder clouds (paper: 10,000), scene seeds ``AE_SEED_BASE + i``; 5 % held out (AE
+            validation and OOD-threshold calibration).
+        demo_scenes: K demonstration scenes (paper: 60).
+        demo_test_scenes: held-out demonstration scenes for the reward test pairs.
+        trajectories: C suboptimal trajectories per scene (paper: 30).
+        horizon: steps per trajectory (30; 31 positions with the fixed start).
+        train_pairs: M ranked pairs sampled with replacement within a scene (paper: 14,000).
+        test_pairs: held-out pairs (from the held-out scenes).
+        noise_std: virtual D405 depth noise σ at 0.3 m [m].
+        seed: seed of the demonstrations and pair sampling.
+    """
+
+    ae_clouds: int = 10_000
+    demo_scenes: int = 60
+    demo_test_scenes: int = 20
+    trajectories: int = 30
+    horizon: int = 30
+    train_pairs: int = 14_000
+    test_pairs: int = 2_000
+    noise_std: float = 0.0005
+    seed: int = 0
+    aim_noise_max: float = 0.02
+    """Largest aiming error of the suboptimal demonstrator [m] (:class:`SuboptimalPlanner`)."""
+
+    def __post_init__(self) -> None:
+        for name in ("ae_clouds", "demo_scenes", "demo_test_scenes", "horizon", "train_pairs", "test_pairs"):
+            _positive(name, getattr(self, name))
+        if (
+            isinstance(self.trajectories, bool)
+            or not isinstance(self.trajectories, int)
+            or self.trajectories < 2
+        ):
+            raise ModelError(f"trajectories must be an int >= 2 (pairs need two), got {self.trajectories!r}")
+        if not 0.0 <= self.noise_std <= 0.02:
+            raise ModelError(f"noise_std must lie in [0, 0.02] m, got {self.noise_std}")
+
+    def to_dict(self) -> dict[str, object]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, object]) -> DataParams:
+        known = {f for f in cls.__dataclass_fields__}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ModelError(f"data params: unknown keys {unknown}; valid: {sorted(known)}")
+        return cls(**d)  # type: ignore[arg-type]
+
+    def key(self, *extra: object) -> str:
+        """12-hex-digit hash of these parameters and ``extra`` (camera pose, perception settings, …)."""
+        text = json.dumps([self.to_dict(), *[_jsonable(e) for e in extra]], sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+    def describe(self) -> str:
+        """One line for the manifest's provenance ``data`` field."""
+        return (
+            f"mock cell (sim_mock nominal tissue, random attachment; virtual D405 noise "
+            f"{self.noise_std} m at 0.3 m, nominal T_task_camera; runtime.perception): "
+            f"AE {self.ae_clouds} clouds (seeds "
+            f"{AE_SEED_BASE}+i); demos K={self.demo_scenes} scenes (seeds {DEMO_TRAIN_SEED_BASE}+k) x "
+            f"C={self.trajectories} suboptimal trajectories of {self.horizon} steps, M={self.train_pairs} "
+            f"pairs; held-out {self.demo_test_scenes} scenes (seeds {DEMO_TEST_SEED_BASE}+k), "
+            f"{self.test_pairs} pairs; demo seed {self.seed}"
+        )
+
+
+def _jsonable(x: object) -> object:
+    if isinstance(x, np.ndarray):
+        return np.round(x.astype(np.float64), 12).tolist()
+    return x
+
+
+@dataclass(frozen=True)
+class AutoencoderConfig:
+    """Autoencoder training. Paper: Adam 1e-3 halved every 100 epochs, 201 epochs, batch 300.
+
+    Reduction: ``epochs`` (and the halving period with it) — one epoch of 9,500 clouds costs ≈ 20–40 s here.
+    EMD: exact assignment (Hungarian) on the first ``emd_subset`` clouds of each batch.
+    """
+
+    epochs: int = 7
+    batch: int = 300
+    lr: float = 1e-3
+    halve_every: int = 8
+    emd_subset: int = 16
+    one_fifth: float = 0.2
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """T-REX. Paper: Adam 1.5e-3, weight decay 1e-5, 401 epochs, batch 5000 (≈ 1,100 optimiser steps on
+    14,000 pairs). Here batch 200 × 15 epochs ≈ 1,050 steps for a fifth of the paper's compute (with batch
+    1000 × 12 epochs = 168 steps the reward under-fitted: train ≈ held-out accuracy)."""
+
+    epochs: int = 15
+    batch: int = 200
+    lr: float = 1.5e-3
+    weight_decay: float = 1e-5
+    sample_efficiency_steps: int = 100
+    """Optimiser steps of each sample-efficiency reward net (whatever its number of pairs)."""
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    """PPO on a per-step reward. Paper: 450 parallel robots (Isaac Gym). Here the env is eef_{t+1} =
+    squash(a_t) (position control: the executor tracks it), ``envs`` parallel envs each with a training
+    scene's latent, 30-step episodes from the fixed start."""
+
+    iterations: int = 120
+    envs: int = 256
+    epochs: int = 4
+    minibatches: int = 4
+    lr: float = 1e-3
+    gamma: float = 0.0
+    """Discount. 0: in this env the reward of step t depends on a_t alone (eef_{t+1} = squash(a_t) is
+    absolute), later rewards depend on a_t only through the policy's state dependence, so the return-to-go
+    adds variance, not signal. Measured (GT reward, 60 iterations × 256 envs): γ 0 → last-step distance
+    2.5 mm, γ 0.99 (512 envs) → 18 mm."""
+    lam: float = 0.95
+    clip: float = 0.2
+    value_coef: float = 1.0
+    entropy_coef: float = 0.0
+    max_grad_norm: float = 1.0
+    initial_std: float = 1.0
+    log_std_lr: float = 1e-2
+    """Adam lr of the learned log-std (its own parameter group): with a few thousand optimiser steps the
+    shared lr could move log-std by only ≈ 1, too little for rollouts tight enough for a 5 mm success."""
+
+
+@dataclass(frozen=True)
+class BCConfig:
+    """Behavioural cloning baselines (deterministic actor regression, then a fitted log-std)."""
+
+    epochs: int = 10
+    batch: int = 1024
+    lr: float = 1e-3
+
+
+@dataclass(frozen=True)
+class TrainingConfig:
+    """A whole run: data, the four trainings, the OOD calibration."""
+
+    data: DataParams = field(default_factory=DataParams)
+    autoencoder: AutoencoderConfig = field(default_factory=AutoencoderConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    bc: BCConfig = field(default_factory=BCConfig)
+    seed: int = 0
+    workers: int = 2
+    ood_margin: float = 1.5
+    """OOD threshold = ``ood_margin`` × the 99th percentile of held-out in-distribution Chamfer errors."""
+    sample_efficiency: bool = False
+    """Train the sample-efficiency reward nets inside the run (off by default to keep the full run under an
+    hour on the shared machine: ``cautery models eval --sample-efficiency`` computes and records them)."""
+    baselines: bool = True
+    is_smoke: bool = False
+
+    def __post_init__(self) -> None:
+        _positive("workers", self.workers)
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ModelError(f"seed must be an int >= 0, got {self.seed!r}")
+        if not self.ood_margin >= 1.0:
+            raise ModelError(f"ood_margin must be >= 1, got {self.ood_margin}")
+
+    @classmethod
+    def full(cls, seed: int = 0) -> TrainingConfig:
+        return cls(seed=seed)
+
+    @classmethod
+    def smoke(cls, seed: int = 0) -> TrainingConfig:
+        """A tiny stack for CI (< 2 min): few clouds, few epochs; not a usable model."""
+        return cls(
+            data=DataParams(
+                ae_clouds=60,
+                demo_scenes=6,
+                demo_test_scenes=3,
+                trajectories=8,
+                train_pairs=300,
+                test_pairs=100,
+            ),
+            autoencoder=AutoencoderConfig(epochs=2, batch=30, halve_every=1, emd_subset=4),
+            reward=RewardConfig(epochs=3, batch=100, sample_efficiency_steps=2),
+            policy=PolicyConfig(iterations=3, envs=32, epochs=2, minibatches=2),
+            bc=BCConfig(epochs=2, batch=256),
+            seed=seed,
+            sample_efficiency=False,
+            baselines=False,
+            is_smoke=True,
+        )
+
+    def with_seed(self, seed: int) -> TrainingConfig:
+        return replace(self, seed=seed)
+
+    def to_dict(self) -> dict[str, object]:
+        return asdict(self)
