@@ -80,8 +80,9 @@ class DataParams:
     test_pairs: int = 2_000
     noise_std: float = 0.0005
     seed: int = 0
-    aim_noise_max: float = 0.02
-    """Largest aiming error of the suboptimal demonstrator [m] (:class:`SuboptimalPlanner`)."""
+    aim_noise_max: float = 0.0
+    """Largest aiming error of the suboptimal demonstrator [m] (:class:`SuboptimalPlanner`). 0 for the
+    shipped stack; 0.02 was tried (held-out pair accuracy 0.78–0.81, no better localisation)."""
 
     def __post_init__(self) -> None:
         for name in ("ae_clouds", "demo_scenes", "demo_test_scenes", "horizon", "train_pairs", "test_pairs"):
@@ -149,11 +150,12 @@ class AutoencoderConfig:
 @dataclass(frozen=True)
 class RewardConfig:
     """T-REX. Paper: Adam 1.5e-3, weight decay 1e-5, 401 epochs, batch 5000 (≈ 1,100 optimiser steps on
-    14,000 pairs). Here batch 200 × 15 epochs ≈ 1,050 steps for a fifth of the paper's compute (with batch
-    1000 × 12 epochs = 168 steps the reward under-fitted: train ≈ held-out accuracy)."""
+    14,000 pairs). Here batch 1000 × 12 epochs = 168 steps (the shipped stack; train ≈ held-out accuracy:
+    under-fitted). Tried: batch 200 × 15 epochs ≈ 1,050 steps with aim noise: held-out accuracy 0.81, the
+    learned-reward PPO still ≈ 16 mm from b after 21 iterations (run stopped for time)."""
 
-    epochs: int = 15
-    batch: int = 200
+    epochs: int = 12
+    batch: int = 1000
     lr: float = 1.5e-3
     weight_decay: float = 1e-5
     sample_efficiency_steps: int = 100
