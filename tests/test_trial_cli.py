@@ -16,6 +16,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 import yaml
@@ -27,6 +28,15 @@ from runtime.trial_log.topics import LogTopic
 
 pytestmark = pytest.mark.hil
 
+
+@pytest.fixture
+def mock_kuka(request: pytest.FixtureRequest, start_mock_kuka: Any) -> Any:
+    """The mock KUKA with a 0.5 s command watchdog: whole trials stream for tens of seconds on a shared 2-core
+    CI machine, where a 100 ms stall of either process is not what these tests are about (the watchdogs have
+    their own tests with tight timeouts in test_mock_kuka_hil.py and test_executor_hil.py)."""
+    return start_mock_kuka(*tuple(getattr(request, "param", ())), "--command-timeout", "0.5")
+
+
 CAUTERY = str(Path(sys.executable).with_name("cautery"))
 
 
@@ -34,6 +44,7 @@ def _cell_file(tmp_path: Path, endpoint: str) -> Path:
     data = load_cell_config("sim").model_dump(mode="json")
     data["zenoh"]["connect"] = [endpoint]
     data["log"] = {"dir": str(tmp_path / "logs"), "min_free_mb": 10}
+    data["safety"]["state_timeout"] = 0.3  # see the mock_kuka fixture above
     f = tmp_path / "cell.yaml"
     f.write_text(yaml.safe_dump(data))
     return f

@@ -26,8 +26,18 @@ from runtime.trial_log.topics import LogTopic
 pytestmark = pytest.mark.hil
 
 
+@pytest.fixture
+def mock_kuka(request: pytest.FixtureRequest, start_mock_kuka: Any) -> Any:
+    """The mock KUKA with a 0.5 s command watchdog: whole trials stream for tens of seconds on a shared 2-core
+    CI machine, where a 100 ms stall of either process is not what these tests are about (the watchdogs have
+    their own tests with tight timeouts in test_mock_kuka_hil.py and test_executor_hil.py)."""
+    return start_mock_kuka(*tuple(getattr(request, "param", ())), "--command-timeout", "0.5")
+
+
 def _cfg(endpoint: str, log_dir: Path, **sections: dict[str, Any]) -> Any:
-    cfg = load_cell_config("sim").with_overrides(zenoh={"connect": [endpoint]}, log={"dir": log_dir, "min_free_mb": 1})
+    cfg = load_cell_config("sim").with_overrides(
+        zenoh={"connect": [endpoint]}, log={"dir": log_dir, "min_free_mb": 1}, safety={"state_timeout": 0.3}
+    )
     return cfg.with_overrides(**sections) if sections else cfg
 
 

@@ -11,6 +11,7 @@ written off the control thread and is closed on every path, so a refused or abor
 
 from __future__ import annotations
 
+import gc
 import json
 import queue
 import threading
@@ -504,9 +505,18 @@ class TrialRunner:
         self._enter(TrialState.APPROACH, f"{len(decision.waypoints)} waypoints")
         watcher = threading.Thread(target=self._watch_phases, name="trial-phases", daemon=True)
         watcher.start()
+        # No cyclic-GC pass may stall the control loop mid-motion (a full collection of this heap can take
+        # ~100 ms): collect and freeze now, keep the collector off until the motion has ended.
+        gc.collect()
+        gc.freeze()
+        gc_was_enabled = gc.isenabled()
+        gc.disable()
         try:
             result = ex.execute(decision.waypoints)
         finally:
+            if gc_was_enabled:
+                gc.enable()
+            gc.unfreeze()
             self._phases.put(None)
             watcher.join(timeout=2.0)
         self.operator.release_cautery_enable()
