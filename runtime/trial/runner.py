@@ -512,6 +512,7 @@ class TrialRunner:
         gc_was_enabled = gc.isenabled()
         gc.disable()
         try:
+            cell.arm.wait_for_state(1.0)  # the collection held the GIL: start from a fresh arm state
             result = ex.execute(decision.waypoints)
         finally:
             if gc_was_enabled:
