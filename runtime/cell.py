@@ -363,20 +363,10 @@ def _real_frames(config: CellConfig, serial: str) -> CellFrames:
 
 
 def _filters(config: CellConfig) -> Any:
+    """The driver's filter settings: the same fields as the config's ``camera.filters`` section."""
     from hardware.depth_filters import DepthFilterSettings
 
-    f = config.camera.filters
-    return DepthFilterSettings(
-        decimation=f.decimation,
-        disparity=f.disparity,
-        spatial=f.spatial,
-        spatial_alpha=f.spatial_alpha,
-        spatial_delta=f.spatial_delta,
-        temporal=f.temporal,
-        hole_filling=f.hole_filling,
-        min_depth=f.min_depth,
-        max_depth=f.max_depth,
-    )
+    return DepthFilterSettings(**config.camera.filters.model_dump())
 
 
 def open_camera(config: CellConfig, truth: SimTruth | None = None) -> tuple[Camera, CellFrames, SimTruth | None]:

@@ -193,6 +193,8 @@ class TrialRunner:
         self._cut_registered = threading.Event()
         self._phase_seen = ""
         self._truth: Any = None
+        self._plan_summary: dict[str, Any] = {}
+        self._execution: dict[str, Any] = {}
         self._phases: queue.SimpleQueue[str | None] = queue.SimpleQueue()
 
     # ------------------------------------------------------------------------------------------- abort
@@ -335,7 +337,7 @@ class TrialRunner:
                 outcome, state, reason = self._judge(execution)
             except _Refuse as e:
                 outcome, state, reason = TrialOutcome.REFUSED, TrialState.REFUSED, e.reason
-                plan_summary = getattr(e, "plan_summary", {}) or self._plan_summary
+                plan_summary = self._plan_summary
             except (_Abort, KeyboardInterrupt) as e:
                 outcome, state, reason = TrialOutcome.ABORTED, TrialState.ABORTED, str(e) or "operator abort (Ctrl-C)"
                 plan_summary, execution = self._plan_summary, self._execution
@@ -356,9 +358,6 @@ class TrialRunner:
             except Exception:  # noqa: BLE001, S110 - the result still reports; the file may be recoverable
                 pass
         return self._result(outcome, state, reason, log_path, plan_summary, execution, sim)
-
-    _plan_summary: dict[str, Any] = {}
-    _execution: dict[str, Any] = {}
 
     def _judge(self, execution: dict[str, Any]) -> tuple[TrialOutcome, TrialState, str]:
         status = execution.get("status")
@@ -387,7 +386,6 @@ class TrialRunner:
             depth_frame_info_msg,
             depth_image_msg,
             pointcloud_msg,
-            stamp_ns,
             transforms_msg,
         )
         from runtime.trial_log.metadata import MetadataName
@@ -477,7 +475,6 @@ class TrialRunner:
         self._plan_summary = summary
         if decision.status is not DecisionStatus.PLANNED:
             raise _Refuse(TrialState.PLAN, decision.refusal)
-        _ = stamp_ns
         self._check_abort()
         # ---- REVIEW
         self._enter(TrialState.REVIEW, "waiting for the operator's confirmation")
