@@ -369,6 +369,25 @@ def test_abort_from_another_thread_stops_safely_and_a_reset_resumes(home: Cell, 
         assert np.linalg.norm(measured_tip(cell, kin) - target) < 1e-3
 
 
+def test_abort_before_the_first_setpoint_ends_promptly_with_nothing_sent(home: Cell, probe: WireProbe) -> None:
+    """Ctrl-C can land between the plan's confirmation and the loop's first cycle: the loop then trips with
+    no setpoint ever accepted (no hold position). It must settle and report the abort — not wait forever
+    (a regression: its settle clock restarted every cycle while the hold position was unknown)."""
+    cell = home
+    cmd_q = probe.subscribe_raw(probe.keys.command)
+    with executor(cell) as ex:
+        ex.abort("operator pressed Ctrl-C before the motion")
+        t0 = time.monotonic()
+        r = ex.move_to((0.05, -0.42, 0.06), Frame.TASK, timeout=30.0)
+        took = time.monotonic() - t0
+        assert r.status is ExecutionStatus.ABORTED, why(r, probe)
+        assert r.setpoints_sent == 0 and ex.loop.sent == 0
+        assert not ex.loop.busy
+        assert took < 5.0, f"the abort took {took:.1f} s to settle"
+    time.sleep(0.3)
+    assert drain(cmd_q) == [], "commands reached the wire after an abort"
+
+
 # ------------------------------------------------------------------------------------------- stale state
 @hil
 def test_arm_state_stops_arriving_stops_the_motion(

@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 import yaml
 
@@ -67,6 +68,36 @@ def _start(args: list[str]) -> tuple[subprocess.Popen[str], queue.Queue[tuple[fl
 
     threading.Thread(target=pump, daemon=True).start()
     return p, lines
+
+
+def _wait_commands(log_dir: Path, n: int, timeout: float) -> int:
+    """Wait until the trial's (still open) log holds at least ``n`` joint commands; returns how many."""
+    deadline = time.monotonic() + timeout
+    count = 0
+    while time.monotonic() < deadline:
+        for f in log_dir.glob("*.mcap"):
+            try:
+                count = sum(1 for _ in TrialLog.open(f).messages([LogTopic.JOINT_COMMAND.value], decode=False))
+            except Exception:  # noqa: BLE001 - a chunk being written; try again
+                continue
+            if count >= n:
+                return count
+        time.sleep(0.2)
+    raise AssertionError(f"fewer than {n} joint commands in the log within {timeout} s (saw {count})")
+
+
+def _stacks(p: subprocess.Popen[str], lines: queue.Queue[tuple[float, str]]) -> str:
+    """Ask a hung trial for every thread's stack (``cautery`` registers SIGUSR1 with faulthandler), kill it,
+    return what it printed."""
+    p.send_signal(signal.SIGUSR1)
+    time.sleep(2.0)
+    p.kill()
+    p.wait(timeout=10)
+    time.sleep(0.5)
+    rest = []
+    while not lines.empty():
+        rest.append(lines.get()[1])
+    return "\n".join(rest)
 
 
 def _wait_line(lines: queue.Queue[tuple[float, str]], needle: str, timeout: float) -> float:
@@ -181,16 +212,14 @@ def test_ctrl_c_during_approach_aborts_safely(mock_kuka, homing_stack: Path, tmp
     p, lines = _start(["--cell", str(cell), "--seed", "3", "--yes", "--models", str(homing_stack)])
     try:
         _wait_line(lines, "approach", 120)
-        time.sleep(1.5)
+        n_before = _wait_commands(tmp_path / "logs", 50, 60.0)  # the arm is moving: commands are streaming
         p.send_signal(signal.SIGINT)
         try:
             rc = p.wait(timeout=60)
         except subprocess.TimeoutExpired:
-            p.kill()
-            rest = []
-            while not lines.empty():
-                rest.append(lines.get()[1])
-            raise AssertionError("trial did not end within 60 s of SIGINT; stderr:\n" + "\n".join(rest)) from None
+            raise AssertionError(
+                "trial did not end within 60 s of SIGINT; stderr with every thread's stack:\n" + _stacks(p, lines)
+            ) from None
     finally:
         if p.poll() is None:
             p.kill()
@@ -202,3 +231,8 @@ def test_ctrl_c_during_approach_aborts_safely(mock_kuka, homing_stack: Path, tmp
         for m in log.messages([LogTopic.CAUTERY_COMMAND.value], decode=False)
     ]
     assert not any(enables)
+    cmds = list(log.messages([LogTopic.JOINT_COMMAND.value], decode=False))
+    assert len(cmds) >= n_before  # the abort came during the motion, not before it
+    states = [decode(MsgType.LBR_STATE, m.data) for m in log.messages([LogTopic.LBR_STATE.value], decode=False)]
+    q_end = [np.asarray(st.measured_joint_position) for st in states[-20:]]
+    assert max(float(np.max(np.abs(q - q_end[-1]))) for q in q_end) < 1e-4, "the arm was still moving at the end"

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import faulthandler
+import signal
+import sys
+
 import typer
 
 from runtime.cli import calibrate as calibrate_cli
@@ -33,7 +37,13 @@ app.command("move")(move_cli.move)
 
 
 def main() -> None:
-    """Console-script entry point."""
+    """Console-script entry point.
+
+    ``kill -USR1 <pid>`` prints every thread's Python stack to stderr (a hung process can be diagnosed
+    without stopping it; the process goes on).
+    """
+    if hasattr(signal, "SIGUSR1"):
+        faulthandler.register(signal.SIGUSR1, file=sys.stderr, all_threads=True)
     app()
 
 

@@ -885,9 +885,13 @@ class StreamingLoop:
         return q_sent
 
     def _enter_hold(self, now: float) -> None:
+        # The settle clock starts once, when HOLD is entered — also when no hold position is known (an
+        # abort before the first setpoint: nothing was ever commanded, nothing is sent, and the stop has
+        # settled after ``hold_settle`` like any other).
+        if math.isnan(self._hold_since):
+            self._hold_since = now
         if self._hold_q is None:
             self._hold_q = self.supervisor.hold_position
-            self._hold_since = now
 
     def _hold_cycle(self, now: float, snap: ArmSnapshot) -> FloatArray | None:
         self._enter_hold(now)
