@@ -226,12 +226,22 @@ def test_abort_during_cut_or_retract(mock_kuka, homing_stack: Path, tmp_path: Pa
     runner = TrialRunner(cfg, TrialOptions(seed=3, models=homing_stack), PreapprovedOperator(), progress)
     box["runner"] = runner
     r = runner.run()
+    assert "aborted" in box, f"the trial never reached {at.value}: {r}"  # the abort came in that phase
     assert r.outcome is TrialOutcome.ABORTED, r
+    assert r.last_state is at, r
+    assert r.execution.get("phase_reached") == ("cut" if at is TrialState.CUT else "retract"), r.execution
     log = TrialLog.open(r.log_path)
     status = [
         decode(MsgType.CAUTERY_STATUS, m.data) for m in log.messages([LogTopic.CAUTERY_STATUS.value], decode=False)
     ]
     assert status and not status[-1].enabled
+    # the arm came to rest: the last 100 ms of measured joints move less than 0.1 mrad
+    q = [
+        (m.log_time_ns, np.array(decode(MsgType.LBR_STATE, m.data).measured_joint_position))
+        for m in log.messages([LogTopic.LBR_STATE.value], decode=False)
+    ]
+    tail = np.array([v for t, v in q if t >= q[-1][0] - 100_000_000])
+    assert np.max(np.abs(tail - tail[-1])) < 1e-4
 
 
 # ------------------------------------------------------------------------------------------- replay

@@ -6,8 +6,10 @@ moves the tip to the target with the tool orientation held, through the executor
 error, measured from the arm's state at rest, in millimetres. The cautery is never energised by this command.
 Ctrl-C stops the arm the safe way (jerk-limited stop, hold).
 
-Exit codes: 0 reached within the reach tolerance (1 mm); 1 refused, stopped, not reached, or the cell could
-not be opened; 2 invalid configuration.
+Exit codes (``runtime.cli.exit_codes.ExitCode``, as for ``cautery trial``): 0 reached within the reach
+tolerance (1 mm); 2 invalid command line or configuration; 3 refused before anything was sent (the dry run
+found a violation, the arm is not commandable, the cell could not be opened); 4 aborted (Ctrl-C, e-stop: the
+arm stopped); 5 fault (the supervisor stopped the arm, the motion did not complete or missed the target).
 """
 
 from __future__ import annotations
@@ -19,10 +21,25 @@ from typing import Any
 
 import typer
 
+from runtime.cli.exit_codes import ExitCode
 from runtime.errors import CauteryRuntimeError, ConfigError
-from runtime.executor.executor import ExecutionResult, Executor, Frame
+from runtime.executor.executor import ExecutionResult, ExecutionStatus, Executor, Frame
 
-__all__ = ["move", "result_summary"]
+__all__ = ["exit_code", "move", "result_summary"]
+
+_STATUS_EXIT = {
+    ExecutionStatus.DONE: ExitCode.FAULT,  # done but a motion missed its target (ok is False)
+    ExecutionStatus.REFUSED: ExitCode.REFUSED,
+    ExecutionStatus.ABORTED: ExitCode.ABORTED,
+    ExecutionStatus.ESTOP: ExitCode.ABORTED,
+    ExecutionStatus.STOPPED_SAFETY: ExitCode.FAULT,
+    ExecutionStatus.FAULT: ExitCode.FAULT,
+}
+
+
+def exit_code(result: ExecutionResult) -> ExitCode:
+    """The command's exit status for a motion result: OK only when every motion reached its target."""
+    return ExitCode.OK if result.ok else _STATUS_EXIT[result.status]
 
 
 def result_summary(
@@ -77,10 +94,10 @@ def move(
         cfg = load_cell_config(None if cell == "sim" else Path(cell))
     except ConfigError as e:
         typer.echo(str(e), err=True)
-        raise typer.Exit(code=2) from e
+        raise typer.Exit(code=ExitCode.USAGE) from e
     if not (math.isfinite(timeout) and timeout >= 0.0):
         typer.echo(f"--timeout must be finite and >= 0 s, got {timeout}", err=True)
-        raise typer.Exit(code=2)
+        raise typer.Exit(code=ExitCode.USAGE)
     target = (float(to[0]), float(to[1]), float(to[2]))
     try:
         with open_cell(cfg) as c:
@@ -88,11 +105,11 @@ def move(
             with Executor.from_cell(c) as ex:
                 result = ex.move_to(target, frame, timeout=timeout or None)
     except CauteryRuntimeError as e:
-        typer.echo(f"move failed: {e}", err=True)
-        raise typer.Exit(code=1) from e
+        typer.echo(f"move refused: {e}", err=True)
+        raise typer.Exit(code=ExitCode.REFUSED) from e
     except KeyboardInterrupt:
         typer.echo("interrupted before the motion started; nothing was sent", err=True)
-        raise typer.Exit(code=130) from None
+        raise typer.Exit(code=ExitCode.ABORTED) from None
     summary = result_summary(result, target, frame)
     if json_out:
         typer.echo(json.dumps(summary, indent=2))
@@ -107,4 +124,4 @@ def move(
             typer.echo(f"  {result.message}")
         for ev in summary["events"]:
             typer.echo(f"  safety event [{ev['phase']}] {ev['action']}: {ev['message']}")
-    raise typer.Exit(code=0 if result.ok else 1)
+    raise typer.Exit(code=exit_code(result))
