@@ -12,7 +12,6 @@ safety supervisor's state watchdog stops the trial.
 from __future__ import annotations
 
 import math
-import threading
 import time
 from typing import Any
 
@@ -25,7 +24,8 @@ from hardware.device import DeviceContext
 from hardware.errors import DeviceTimeoutError, HardwareError, MessageError, NotConnectedError
 from hardware.ros_messages import MsgType, decode, encode, joint_position_command, validate_lbr_state
 from hardware.wire_keys import DEFAULT_NAMESPACE, WireKeys
-from hardware.zenoh_session import ZenohEndpoints, open_session
+from hardware.zenoh_link import LatestValue, ZenohLink
+from hardware.zenoh_session import ZenohEndpoints
 
 __all__ = ["arm_state_from_lbr_state", "ZenohArm"]
 
@@ -66,24 +66,15 @@ class ZenohArm(DeviceContext):
         session: zenoh.Session | None = None,
         connect_timeout_s: float = 2.0,
     ) -> None:
-        if (endpoints is None) == (session is None):
-            raise HardwareError("ZenohArm: give exactly one of endpoints (to open a session) or session")
         if not (math.isfinite(connect_timeout_s) and connect_timeout_s >= 0.0):
             raise HardwareError(
                 f"ZenohArm: connect_timeout_s must be finite and >= 0 s, got {connect_timeout_s}"
             )
-        self._endpoints = endpoints
-        self._external_session = session
+        self._link = ZenohLink("ZenohArm", endpoints, session)
         self.keys = WireKeys(namespace)
         self.connect_timeout_s = float(connect_timeout_s)
-        self._session: zenoh.Session | None = None
-        self._subscriber: Any = None
         self._publisher: zenoh.Publisher | None = None
-        self._cond = threading.Condition()
-        self._latest: ArmState | None = None
-        self._seq = 0
-        self._decode_errors = 0
-        self._last_error = ""
+        self._latest: LatestValue[ArmState] = LatestValue()
         self._connected = False
 
     # -- lifecycle -------------------------------------------------------------------------------------
@@ -96,13 +87,8 @@ class ZenohArm(DeviceContext):
         if self._connected:
             return
         try:
-            if self._external_session is not None:
-                self._session = self._external_session
-            else:
-                assert self._endpoints is not None
-                self._session = open_session(self._endpoints)
-            self._subscriber = self._session.declare_subscriber(self.keys.state, self._on_state)
-            self._publisher = self._session.declare_publisher(
+            self._link.declare_subscriber(self.keys.state, self._on_state)
+            self._publisher = self._link.declare_publisher(
                 self.keys.command,
                 congestion_control=zenoh.CongestionControl.DROP,
                 priority=zenoh.Priority.REAL_TIME,
@@ -111,11 +97,6 @@ class ZenohArm(DeviceContext):
         except HardwareError:
             self._release()
             raise
-        except Exception as e:  # zenoh.ZError
-            self._release()
-            raise HardwareError(
-                f"ZenohArm: declaring {self.keys.state} / {self.keys.command} failed: {e}"
-            ) from e
         self._connected = True
         if self.connect_timeout_s > 0.0:
             try:
@@ -130,20 +111,8 @@ class ZenohArm(DeviceContext):
         self._release()
 
     def _release(self) -> None:
-        for entity in (self._subscriber, self._publisher):
-            if entity is not None:
-                try:
-                    entity.undeclare()
-                except Exception:  # noqa: S110 - teardown must not raise
-                    pass
-        self._subscriber = None
         self._publisher = None
-        if self._session is not None and self._external_session is None:
-            try:
-                self._session.close()  # type: ignore[no-untyped-call]
-            except Exception:  # noqa: S110
-                pass
-        self._session = None
+        self._link.release()
 
     # -- state -----------------------------------------------------------------------------------------
     def _on_state(self, sample: zenoh.Sample) -> None:
@@ -152,54 +121,42 @@ class ZenohArm(DeviceContext):
             payload = sample.payload.to_bytes()
             state = arm_state_from_lbr_state(decode(MsgType.LBR_STATE, payload), received)
         except HardwareError as e:  # MessageError, or ArmState's own checks
-            with self._cond:
-                self._decode_errors += 1
-                self._last_error = str(e)
+            self._latest.refuse(str(e))
             return
-        with self._cond:
-            self._latest = state
-            self._seq += 1
-            self._cond.notify_all()
+        self._latest.put(state)
 
     def _wait_first(self, timeout_s: float) -> ArmState:
-        with self._cond:
-            if not self._cond.wait_for(lambda: self._latest is not None, timeout=timeout_s):
-                detail = f"; last decode error: {self._last_error}" if self._last_error else ""
-                raise DeviceTimeoutError(
-                    f"ZenohArm: no valid state on {self.keys.state!r} within {timeout_s:.3f} s "
-                    f"({self._decode_errors} invalid payloads{detail})"
-                )
-            assert self._latest is not None
-            return self._latest
+        state = self._latest.wait_first(timeout_s)
+        if state is None:
+            err = self._latest.last_error
+            detail = f"; last decode error: {err}" if err else ""
+            raise DeviceTimeoutError(
+                f"ZenohArm: no valid state on {self.keys.state!r} within {timeout_s:.3f} s "
+                f"({self._latest.errors} invalid payloads{detail})"
+            )
+        return state
 
     def latest_state(self) -> ArmState | None:
         """The newest valid state, or None before the first one. Never blocks (beyond a short lock)."""
-        with self._cond:
-            return self._latest
+        return self._latest.get()
 
     def wait_for_state(self, timeout_s: float = 1.0) -> ArmState:
         """Block until a state newer than the current one arrives; ``DeviceTimeoutError`` past timeout_s."""
         if not self._connected:
             raise NotConnectedError("ZenohArm: wait_for_state before connect() or after disconnect()")
-        with self._cond:
-            seq0 = self._seq
-            if not self._cond.wait_for(lambda: self._seq > seq0, timeout=timeout_s):
-                raise DeviceTimeoutError(
-                    f"ZenohArm: no new state on {self.keys.state!r} within {timeout_s:.3f} s"
-                )
-            assert self._latest is not None
-            return self._latest
+        state = self._latest.wait_newer(timeout_s)
+        if state is None:
+            raise DeviceTimeoutError(f"ZenohArm: no new state on {self.keys.state!r} within {timeout_s:.3f} s")
+        return state
 
     @property
     def decode_errors(self) -> int:
         """Number of state payloads refused (undecodable or outside the LBRState contract)."""
-        with self._cond:
-            return self._decode_errors
+        return self._latest.errors
 
     @property
     def last_decode_error(self) -> str:
-        with self._cond:
-            return self._last_error
+        return self._latest.last_error
 
     # -- command ---------------------------------------------------------------------------------------
     def send_joint_position(self, q: npt.NDArray[np.float64]) -> None:

@@ -17,7 +17,6 @@ from __future__ import annotations
 import math
 import threading
 import time
-from typing import Any
 
 import zenoh
 
@@ -26,7 +25,8 @@ from hardware.device import DeviceContext
 from hardware.errors import DeviceTimeoutError, HardwareError, NotConnectedError
 from hardware.ros_messages import MsgType, decode, encode, header, new
 from hardware.wire_keys import DEFAULT_NAMESPACE, ProjectTopic, WireKeys
-from hardware.zenoh_session import ZenohEndpoints, open_session
+from hardware.zenoh_link import LatestValue, ZenohLink
+from hardware.zenoh_session import ZenohEndpoints
 
 __all__ = ["ZenohCautery"]
 
@@ -51,12 +51,9 @@ class ZenohCautery(DeviceContext):
         keepalive_s: float = 0.1,
         lease_s: float = 0.25,
     ) -> None:
-        if (endpoints is None) == (session is None):
-            raise HardwareError("ZenohCautery: give exactly one of endpoints (to open a session) or session")
         if not (math.isfinite(keepalive_s) and 0.0 < keepalive_s <= 0.25):
             raise HardwareError(f"ZenohCautery: keepalive_s must lie in (0, 0.25] s, got {keepalive_s}")
-        self._endpoints = endpoints
-        self._external_session = session
+        self._link = ZenohLink("ZenohCautery", endpoints, session)
         self.keys = WireKeys(prefix, prefix)
         self.keepalive_s = float(keepalive_s)
         if not (math.isfinite(lease_s) and keepalive_s <= lease_s <= 1.0):
@@ -64,17 +61,14 @@ class ZenohCautery(DeviceContext):
         self.lease_s = float(lease_s)
         self._lease_until = 0.0
         self._last_publish = 0.0
-        self._session: zenoh.Session | None = None
         self._publisher: zenoh.Publisher | None = None
-        self._subscriber: Any = None
-        self._cond = threading.Condition()
         self._send_lock = threading.Lock()
         self._want_enable = False
         self._want_mode = CauteryMode.OFF
         self._seq = 0
-        self._state = CauteryState(enabled=False, mode=CauteryMode.OFF, stamp=0.0, fault=_NO_STATUS)
-        self._status_seq = 0
-        self._status_errors = 0
+        self._status: LatestValue[CauteryState] = LatestValue(
+            CauteryState(enabled=False, mode=CauteryMode.OFF, stamp=0.0, fault=_NO_STATUS)
+        )
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._connected = False
@@ -90,21 +84,13 @@ class ZenohCautery(DeviceContext):
         cmd_key = self.keys.project(ProjectTopic.CAUTERY_COMMAND)
         status_key = self.keys.project(ProjectTopic.CAUTERY_STATUS)
         try:
-            if self._external_session is not None:
-                self._session = self._external_session
-            else:
-                assert self._endpoints is not None
-                self._session = open_session(self._endpoints)
-            self._publisher = self._session.declare_publisher(
+            self._publisher = self._link.declare_publisher(
                 cmd_key, congestion_control=zenoh.CongestionControl.BLOCK, priority=zenoh.Priority.REAL_TIME
             )
-            self._subscriber = self._session.declare_subscriber(status_key, self._on_status)
+            self._link.declare_subscriber(status_key, self._on_status)
         except HardwareError:
             self._release()
             raise
-        except Exception as e:  # zenoh.ZError
-            self._release()
-            raise HardwareError(f"ZenohCautery: declaring {cmd_key} / {status_key} failed: {e}") from e
         with self._send_lock:
             self._want_enable, self._want_mode = False, CauteryMode.OFF
         self._connected = True
@@ -128,20 +114,9 @@ class ZenohCautery(DeviceContext):
         self._release()
 
     def _release(self) -> None:
-        for entity in (self._subscriber, self._publisher):
-            if entity is not None:
-                try:
-                    entity.undeclare()
-                except Exception:  # noqa: S110
-                    pass
-        self._subscriber = None
-        self._publisher = None
-        if self._session is not None and self._external_session is None:
-            try:
-                self._session.close()  # type: ignore[no-untyped-call]
-            except Exception:  # noqa: S110
-                pass
-        self._session = None
+        with self._send_lock:
+            self._publisher = None
+        self._link.release()
 
     # -- commands --------------------------------------------------------------------------------------
     def _publish_current(self) -> None:
@@ -216,37 +191,30 @@ class ZenohCautery(DeviceContext):
             mode = CauteryMode(str(msg.mode))
             state = CauteryState(enabled=bool(msg.enabled), mode=mode, stamp=received, fault=str(msg.fault))
         except (HardwareError, ValueError) as e:
-            with self._cond:
-                self._status_errors += 1
-                self._state = CauteryState(
-                    enabled=False, mode=CauteryMode.OFF, stamp=received, fault=f"invalid status: {e}"
-                )
+            fault = CauteryState(enabled=False, mode=CauteryMode.OFF, stamp=received, fault=f"invalid status: {e}")
+            self._status.refuse(str(e), fault)
             return
-        with self._cond:
-            self._state = state
-            self._status_seq += 1
-            self._cond.notify_all()
+        self._status.put(state)
 
     def state(self) -> CauteryState:
         """The unit's last reported state (``stamp``: local monotonic receive time [s]; 0 before any)."""
-        with self._cond:
-            return self._state
+        state = self._status.get()
+        assert state is not None  # initialised with the "no status yet" state
+        return state
 
     def wait_for_state(self, timeout_s: float = 1.0) -> CauteryState:
         """Block until a status newer than the current one arrives [s]; ``DeviceTimeoutError`` past it."""
         if not self._connected:
             raise NotConnectedError("ZenohCautery: wait_for_state before connect() or after disconnect()")
-        with self._cond:
-            seq0 = self._status_seq
-            if not self._cond.wait_for(lambda: self._status_seq > seq0, timeout=timeout_s):
-                raise DeviceTimeoutError(
-                    f"ZenohCautery: no status on {self.keys.project(ProjectTopic.CAUTERY_STATUS)!r} "
-                    f"within {timeout_s:.3f} s"
-                )
-            return self._state
+        state = self._status.wait_newer(timeout_s)
+        if state is None:
+            raise DeviceTimeoutError(
+                f"ZenohCautery: no status on {self.keys.project(ProjectTopic.CAUTERY_STATUS)!r} "
+                f"within {timeout_s:.3f} s"
+            )
+        return state
 
     @property
     def status_errors(self) -> int:
         """Number of status payloads that could not be decoded."""
-        with self._cond:
-            return self._status_errors
+        return self._status.errors
