@@ -26,7 +26,6 @@ import queue
 import threading
 import time
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -38,6 +37,7 @@ from hardware.kinematics import RobotKinematics
 from hardware.loop_pacer import LoopPacer
 from hardware.ros_messages import MsgType, decode, encode, header, new
 from hardware.wire_keys import ProjectTopic, WireKeys
+from hardware.zenoh_link import ZenohLink
 from sim_mock.cut_physics import CutState, CutTracker, DwellMode
 from sim_mock.errors import SimError
 from sim_mock.sim_wire import SimControlAction, SimEventKind, SimEventRecord
@@ -256,7 +256,7 @@ class MockEsu:
         self._latest_state: bytes | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._entities: list[Any] = []
+        self._link = ZenohLink("mock ESU", None, session)
         self._status_pub: zenoh.Publisher | None = None
         self._events_pub: zenoh.Publisher | None = None
         self.decode_errors = 0
@@ -281,21 +281,17 @@ class MockEsu:
     def start(self) -> None:
         if self._thread is not None:
             return
-        s, k = self.session, self.keys
+        k, link = self.keys, self._link
         try:
-            self._status_pub = s.declare_publisher(
+            self._status_pub = link.declare_publisher(
                 k.project(ProjectTopic.CAUTERY_STATUS), priority=zenoh.Priority.REAL_TIME
             )
-            self._events_pub = s.declare_publisher(k.project(ProjectTopic.SIM_EVENTS))
-            self._entities = [
-                self._status_pub,
-                self._events_pub,
-                s.declare_subscriber(k.project(ProjectTopic.CAUTERY_COMMAND), self._on_command),
-                s.declare_subscriber(k.project(ProjectTopic.SIM_TRUTH), self._on_truth),
-                s.declare_subscriber(k.project(ProjectTopic.SIM_CONTROL), self._on_control),
-                s.declare_subscriber(k.state, self._on_state),
-            ]
-        except Exception as e:  # zenoh.ZError
+            self._events_pub = link.declare_publisher(k.project(ProjectTopic.SIM_EVENTS))
+            link.declare_subscriber(k.project(ProjectTopic.CAUTERY_COMMAND), self._on_command)
+            link.declare_subscriber(k.project(ProjectTopic.SIM_TRUTH), self._on_truth)
+            link.declare_subscriber(k.project(ProjectTopic.SIM_CONTROL), self._on_control)
+            link.declare_subscriber(k.state, self._on_state)
+        except HardwareError as e:
             self._undeclare()
             raise SimError(f"mock ESU: declaring its keys failed: {e}") from e
         self._stop.clear()
@@ -313,21 +309,11 @@ class MockEsu:
             self._publish_status(time.time())
         except Exception:  # noqa: S110
             pass
-        for e in self._entities:
-            try:
-                e.undeclare()
-            except Exception:  # noqa: S110
-                pass
-        self._entities = []
-        self._status_pub = self._events_pub = None
+        self._undeclare()
 
     def _undeclare(self) -> None:
-        for e in self._entities:
-            try:
-                e.undeclare()
-            except Exception:  # noqa: S110
-                pass
-        self._entities = []
+        self._link.release()  # the session is adopted: only the entities go
+        self._status_pub = self._events_pub = None
 
     @property
     def running(self) -> bool:

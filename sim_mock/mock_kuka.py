@@ -52,6 +52,7 @@ from hardware.loop_pacer import LoopPacer, PacerStats
 from hardware.robot_description import JOINT_NAMES, robot_spec
 from hardware.ros_messages import MsgType, decode, encode, header, joint_state, new
 from hardware.wire_keys import ProjectTopic, WireKeys
+from hardware.zenoh_link import ZenohLink
 from hardware.zenoh_session import ZenohEndpoints, open_session
 from sim_mock.errors import SimError
 from sim_mock.mock_esu import MockEsu, MockEsuConfig
@@ -377,7 +378,7 @@ class MockKuka:
         self._inbox = _Inbox()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._entities: list[Any] = []
+        self._link = ZenohLink("mock KUKA", None, session)
         self._state_pub: zenoh.Publisher | None = None
         self._joints_pub: zenoh.Publisher | None = None
         self._events_pub: zenoh.Publisher | None = None
@@ -396,24 +397,17 @@ class MockKuka:
         """Declare publishers and subscribers and start the loop thread."""
         if self._thread is not None:
             return
-        s = self.session
+        link = self._link
         try:
             drop = zenoh.CongestionControl.DROP
-            self._state_pub = s.declare_publisher(
+            self._state_pub = link.declare_publisher(
                 self.keys.state, congestion_control=drop, express=True, priority=zenoh.Priority.REAL_TIME
             )
-            self._joints_pub = s.declare_publisher(
-                self.keys.joint_states, congestion_control=drop, express=True
-            )
-            self._events_pub = s.declare_publisher(self.keys.project(ProjectTopic.SIM_EVENTS))
-            self._entities = [
-                self._state_pub,
-                self._joints_pub,
-                self._events_pub,
-                s.declare_subscriber(self.keys.command, self._on_command),
-                s.declare_subscriber(self.keys.project(ProjectTopic.SIM_CONTROL), self._on_control),
-            ]
-        except Exception as e:  # zenoh.ZError
+            self._joints_pub = link.declare_publisher(self.keys.joint_states, congestion_control=drop, express=True)
+            self._events_pub = link.declare_publisher(self.keys.project(ProjectTopic.SIM_EVENTS))
+            link.declare_subscriber(self.keys.command, self._on_command)
+            link.declare_subscriber(self.keys.project(ProjectTopic.SIM_CONTROL), self._on_control)
+        except HardwareError as e:
             self._undeclare()
             raise SimError(f"mock KUKA: declaring its keys failed: {e}") from e
         self._stop.clear()
@@ -434,12 +428,7 @@ class MockKuka:
         self._undeclare()
 
     def _undeclare(self) -> None:
-        for e in self._entities:
-            try:
-                e.undeclare()
-            except Exception:  # noqa: S110
-                pass
-        self._entities = []
+        self._link.release()  # the session is adopted: only the entities go
         self._state_pub = self._joints_pub = self._events_pub = None
 
     @property
