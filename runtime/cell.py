@@ -315,24 +315,9 @@ def _sim_truth(config: CellConfig, T_flange_tcp: npt.NDArray[np.float64]) -> Sim
 
 
 def _publish_truth(session: Any, keys: WireKeys, truth: SimTruth, seed: int) -> None:
-    from scipy.spatial.transform import Rotation
+    from sim_mock.sim_wire import sim_truth_msg
 
-    T = truth.frames.T_flange_tcp
-    x, y, z, w = Rotation.from_matrix(T[:3, :3]).as_quat()
-    a = truth.attachment_base
-    msg = new(
-        MsgType.SIM_TRUTH,
-        header=header(time.time(), "link_0"),
-        attachment_base=new("geometry_msgs/msg/Point", x=float(a[0]), y=float(a[1]), z=float(a[2])),
-        flange_tcp=new(
-            "geometry_msgs/msg/Pose",
-            position=new("geometry_msgs/msg/Point", x=float(T[0, 3]), y=float(T[1, 3]), z=float(T[2, 3])),
-            orientation=new("geometry_msgs/msg/Quaternion", x=float(x), y=float(y), z=float(z), w=float(w)),
-        ),
-        cut_radius=CUT_RADIUS,
-        cut_dwell=CUT_DWELL,
-        seed=seed,
-    )
+    msg = sim_truth_msg(time.time(), truth.attachment_base, truth.frames.T_flange_tcp, CUT_RADIUS, CUT_DWELL, seed)
     session.put(keys.project(ProjectTopic.SIM_TRUTH), encode(MsgType.SIM_TRUTH, msg))
 
 

@@ -1,11 +1,15 @@
-"""Vocabulary of the mock cell's wire: ``SimControl.action`` and ``SimEvent.kind`` values."""
+"""Vocabulary of the mock cell's wire: ``SimControl.action`` and ``SimEvent.kind`` values, the truth message."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import Enum
+from typing import Any
 
-__all__ = ["SimControlAction", "SimEventKind", "SimEventRecord"]
+import numpy as np
+import numpy.typing as npt
+
+__all__ = ["SimControlAction", "SimEventKind", "SimEventRecord", "sim_truth_msg"]
 
 
 class SimControlAction(str, Enum):
@@ -45,3 +49,43 @@ class SimEventRecord:
     kind: SimEventKind
     detail: str
     value: float = 0.0
+
+
+def sim_truth_msg(
+    stamp: float,
+    attachment_base: npt.ArrayLike,
+    T_flange_tcp: npt.ArrayLike,
+    cut_radius: float,
+    cut_dwell: float,
+    seed: int = 0,
+) -> Any:
+    """The ``cautery_msgs/msg/SimTruth`` the mock ESU judges the cut by (evaluation only, never the runtime's).
+
+    Args:
+        stamp: header time [s since the epoch].
+        attachment_base: the true attachment point in the base frame [m], shape (3,).
+        T_flange_tcp: the true flange → tool tip transform, shape (4, 4).
+        cut_radius: the tip must stay within this distance of the attachment [m].
+        cut_dwell: ... energised for this long [s].
+        seed: the scene seed.
+    """
+    from scipy.spatial.transform import Rotation
+
+    from hardware.ros_messages import MsgType, header, new
+
+    T = np.asarray(T_flange_tcp, dtype=np.float64)
+    a = np.asarray(attachment_base, dtype=np.float64)
+    x, y, z, w = Rotation.from_matrix(T[:3, :3]).as_quat()
+    return new(
+        MsgType.SIM_TRUTH,
+        header=header(stamp, "link_0"),
+        attachment_base=new("geometry_msgs/msg/Point", x=float(a[0]), y=float(a[1]), z=float(a[2])),
+        flange_tcp=new(
+            "geometry_msgs/msg/Pose",
+            position=new("geometry_msgs/msg/Point", x=float(T[0, 3]), y=float(T[1, 3]), z=float(T[2, 3])),
+            orientation=new("geometry_msgs/msg/Quaternion", x=float(x), y=float(y), z=float(z), w=float(w)),
+        ),
+        cut_radius=float(cut_radius),
+        cut_dwell=float(cut_dwell),
+        seed=int(seed),
+    )

@@ -23,7 +23,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pytest
 
 from hardware.ros_messages import MsgType, decode, encode, header, new
@@ -175,24 +174,9 @@ class WireProbe:
         self._control.put(encode(MsgType.SIM_CONTROL, msg))
 
     def truth(self, attachment: Any, T_flange_tcp: Any, radius: float, dwell: float, seed: int = 0) -> None:
-        from scipy.spatial.transform import Rotation
+        from sim_mock.sim_wire import sim_truth_msg
 
-        T = np.asarray(T_flange_tcp, dtype=np.float64)
-        x, y, z, w = Rotation.from_matrix(T[:3, :3]).as_quat()
-        a = np.asarray(attachment, dtype=np.float64)
-        msg = new(
-            MsgType.SIM_TRUTH,
-            header=header(time.time(), "link_0"),
-            attachment_base=new("geometry_msgs/msg/Point", x=float(a[0]), y=float(a[1]), z=float(a[2])),
-            flange_tcp=new(
-                "geometry_msgs/msg/Pose",
-                position=new("geometry_msgs/msg/Point", x=float(T[0, 3]), y=float(T[1, 3]), z=float(T[2, 3])),
-                orientation=new("geometry_msgs/msg/Quaternion", x=float(x), y=float(y), z=float(z), w=float(w)),
-            ),
-            cut_radius=radius,
-            cut_dwell=dwell,
-            seed=seed,
-        )
+        msg = sim_truth_msg(time.time(), attachment, T_flange_tcp, radius, dwell, seed)
         self._truth.put(encode(MsgType.SIM_TRUTH, msg))
 
     def wait_event(self, kind: str, timeout_s: float = 2.0, contains: str = "") -> Any:
