@@ -69,6 +69,9 @@ def main() -> None:
         )
     _ = NOMINAL_T_BASE_TASK
     pipeline = DecisionPipeline(stack, T_believed)
+    # with a recovered calibration, every frame is also planned with the TRUE camera pose: the success rate
+    # with the recovered calibration is compared with the rate the same scenes give with a perfect one
+    reference = DecisionPipeline(stack, T_true) if args.calibration is not None else None
     thr = stack.manifest.ood.threshold
     rows: list[dict[str, object]] = []
     cam = VirtualD405(generate_scene(SceneParams(seed=args.first_seed)), T_task_camera=T_true, seed=args.first_seed)
@@ -94,8 +97,27 @@ def main() -> None:
                 score = None if d.plan is None else float(d.plan.gate.score)
                 accepted = d.plan is not None and bool(d.plan.gate.accepted)
                 err = None if d.attachment is None else float(np.linalg.norm(d.attachment - scene.attachment_task))
+                ref: dict[str, object] = {}
+                if reference is not None and name == "in_distribution":
+                    dr = reference.decide(frame, seed=seed)
+                    err_r = (
+                        None if dr.attachment is None else float(np.linalg.norm(dr.attachment - scene.attachment_task))
+                    )
+                    shift = (
+                        None
+                        if dr.attachment is None or d.attachment is None
+                        else float(np.linalg.norm(dr.attachment - d.attachment))
+                    )
+                    ref = {
+                        "true_cal_error_m": err_r,
+                        "true_cal_success": dr.status is DecisionStatus.PLANNED
+                        and err_r is not None
+                        and err_r <= args.tolerance,
+                        "end_point_shift_m": shift,
+                    }
                 rows.append(
                     {
+                        **ref,
                         "seed": seed,
                         "variant": name,
                         "status": d.status.value,
@@ -127,6 +149,18 @@ def main() -> None:
     errs = np.array([r["error_m"] for r in ind if r["error_m"] is not None], dtype=float)
     if errs.size:
         print(f"  end-point error: median {1000 * np.median(errs):.1f} mm, p90 {1000 * np.percentile(errs, 90):.1f} mm")
+    if reference is not None:
+        succ_t = sum(bool(r["true_cal_success"]) for r in ind)
+        shifts = np.array([r["end_point_shift_m"] for r in ind if r["end_point_shift_m"] is not None], dtype=float)
+        print(
+            f"  same scenes planned with the TRUE camera pose: {succ_t}/{len(ind)} = {100 * succ_t / len(ind):.1f} %"
+            f" → recovered − true calibration: {100 * (succ - succ_t) / len(ind):+.1f} points"
+        )
+        if shifts.size:
+            print(
+                f"  planned end point, recovered vs true calibration: median shift {1000 * np.median(shifts):.2f} mm,"
+                f" max {1000 * shifts.max():.2f} mm ({shifts.size} scenes planned by both)"
+            )
     print(f"gate accept rate in distribution: {acc}/{len(ind)} = {100 * acc / len(ind):.1f} % (target >= 95 %)")
     if not args.no_perturbed:
         pert = [r for r in rows if r["variant"] != "in_distribution"]
