@@ -22,7 +22,8 @@ import zenoh
 from hardware.arm import N_JOINTS, ArmState, ConnectionQuality, SessionState
 from hardware.device import DeviceContext
 from hardware.errors import DeviceTimeoutError, HardwareError, MessageError, NotConnectedError
-from hardware.ros_messages import MsgType, decode, encode, joint_position_command, validate_lbr_state
+from hardware.lbr_codec import arm_state_from_cdr, encode_joint_position_command
+from hardware.ros_messages import MsgType, decode, validate_lbr_state
 from hardware.wire_keys import DEFAULT_NAMESPACE, WireKeys
 from hardware.zenoh_link import LatestValue, ZenohLink
 from hardware.zenoh_session import ZenohEndpoints
@@ -119,7 +120,9 @@ class ZenohArm(DeviceContext):
         received = time.monotonic()
         try:
             payload = sample.payload.to_bytes()
-            state = arm_state_from_lbr_state(decode(MsgType.LBR_STATE, payload), received)
+            state = arm_state_from_cdr(payload, received)  # the fixed layout: a few µs
+            if state is None:  # any other valid CDR encoding: the generic decoder
+                state = arm_state_from_lbr_state(decode(MsgType.LBR_STATE, payload), received)
         except HardwareError as e:  # MessageError, or ArmState's own checks
             self._latest.refuse(str(e))
             return
@@ -167,7 +170,7 @@ class ZenohArm(DeviceContext):
         qa = np.asarray(q, dtype=np.float64)
         if qa.shape != (N_JOINTS,):
             raise MessageError(f"joint position command must have shape (7,), got {qa.shape}")
-        payload = encode(MsgType.LBR_JOINT_POSITION_COMMAND, joint_position_command(qa))
+        payload = encode_joint_position_command(qa)  # byte-identical to the generic encoder (tested)
         try:
             publisher.put(payload)
         except Exception as e:  # zenoh.ZError

@@ -1,0 +1,173 @@
+"""The fixed-layout codec of the control path against the generic (rosbags) CDR codec: same bytes, same
+states, same refusals — on every message Hypothesis draws, valid or not, and on arbitrary bytes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hardware.errors import HardwareError, MessageError
+from hardware.lbr_codec import (
+    JOINT_POSITION_COMMAND_CDR_SIZE,
+    LBR_STATE_CDR_SIZE,
+    arm_state_from_cdr,
+    encode_joint_position_command,
+)
+from hardware.ros_messages import MsgType, decode, encode, joint_position_command, new
+from hardware.zenoh_arm import arm_state_from_lbr_state
+
+any_float = st.floats(allow_nan=True, allow_infinity=True, width=64)
+joints = st.lists(any_float, min_size=7, max_size=7)
+mostly_finite = st.one_of(st.lists(st.floats(-10, 10), min_size=7, max_size=7), joints)
+int8 = st.integers(-128, 127)
+
+
+def _generic(data: bytes, received: float) -> object:
+    """The reference: rosbags decode + the contract check + ArmState's own checks."""
+    try:
+        return arm_state_from_lbr_state(decode(MsgType.LBR_STATE, data), received)
+    except HardwareError as e:
+        return type(e)
+
+
+def _fast(data: bytes, received: float) -> object:
+    try:
+        return arm_state_from_cdr(data, received)
+    except HardwareError as e:
+        return type(e)
+
+
+def _same(a: object, b: object) -> bool:
+    if isinstance(a, type) or isinstance(b, type):
+        return a is b
+    fields = ("session_state", "connection_quality", "sample_time", "stamp", "received")
+    return (
+        np.array_equal(a.q, b.q)  # type: ignore[attr-defined]
+        and np.array_equal(a.q_commanded, b.q_commanded)  # type: ignore[attr-defined]
+        and all(getattr(a, f) == getattr(b, f) for f in fields)
+    )
+
+
+@st.composite
+def lbr_states(draw: st.DrawFn) -> bytes:
+    msg = new(
+        MsgType.LBR_STATE,
+        sample_time=draw(st.one_of(st.floats(1e-4, 1.0), any_float)),
+        session_state=draw(st.one_of(st.integers(0, 4), int8)),
+        connection_quality=draw(st.one_of(st.integers(0, 3), int8)),
+        safety_state=draw(int8),
+        operation_mode=draw(int8),
+        drive_state=draw(int8),
+        client_command_mode=draw(int8),
+        overlay_type=draw(int8),
+        control_mode=draw(int8),
+        time_stamp_sec=draw(st.integers(0, 2**32 - 1)),
+        time_stamp_nano_sec=draw(st.one_of(st.integers(0, 999_999_999), st.integers(0, 2**32 - 1))),
+        measured_joint_position=np.array(draw(mostly_finite)),
+        commanded_joint_position=np.array(draw(mostly_finite)),
+        measured_torque=np.array(draw(mostly_finite)),
+        commanded_torque=np.array(draw(mostly_finite)),
+        external_torque=np.array(draw(mostly_finite)),
+        ipo_joint_position=np.array(draw(mostly_finite)),
+        tracking_performance=draw(st.one_of(st.floats(0, 1), any_float)),
+    )
+    return encode(MsgType.LBR_STATE, msg)
+
+
+@settings(max_examples=300, deadline=None)
+@given(lbr_states())
+def test_property_fast_decode_agrees_with_the_generic_decoder(data: bytes) -> None:
+    assert len(data) == LBR_STATE_CDR_SIZE
+    fast, ref = _fast(data, 12.5), _generic(data, 12.5)
+    assert fast is not None  # this layout is always taken by the fast path
+    assert _same(fast, ref), (fast, ref)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(min_size=0, max_size=400))
+def test_property_arbitrary_bytes_are_refused_or_left_to_the_generic_decoder(data: bytes) -> None:
+    fast = _fast(data, 0.0)
+    if fast is None:
+        return  # not the fixed layout: the generic decoder decides (it has its own property tests)
+    assert _same(fast, _generic(data, 0.0))
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.binary(min_size=LBR_STATE_CDR_SIZE - 4, max_size=LBR_STATE_CDR_SIZE - 4))
+def test_property_fixed_length_payloads_agree(body: bytes) -> None:
+    data = b"\x00\x01\x00\x00" + body
+    assert _same(_fast(data, 1.0), _generic(data, 1.0))
+
+
+def test_other_layouts_are_left_to_the_generic_decoder() -> None:
+    good = encode(MsgType.LBR_STATE, decode(MsgType.LBR_STATE, _valid_state()))
+    assert arm_state_from_cdr(good, 0.0) is not None
+    assert arm_state_from_cdr(b"\x00\x00\x00\x00" + good[4:], 0.0) is None  # big-endian encapsulation
+    assert arm_state_from_cdr(good + b"\x00\x00\x00\x00", 0.0) is None  # trailing padding
+    assert arm_state_from_cdr(good[:-8], 0.0) is None
+
+
+def _valid_state() -> bytes:
+    return encode(
+        MsgType.LBR_STATE,
+        new(
+            MsgType.LBR_STATE,
+            sample_time=0.001,
+            session_state=4,
+            connection_quality=3,
+            safety_state=0,
+            operation_mode=0,
+            drive_state=0,
+            client_command_mode=1,
+            overlay_type=0,
+            control_mode=0,
+            time_stamp_sec=5,
+            time_stamp_nano_sec=7,
+            measured_joint_position=np.linspace(-1, 1, 7),
+            commanded_joint_position=np.linspace(-1, 1, 7) + 1e-3,
+            measured_torque=np.zeros(7),
+            commanded_torque=np.zeros(7),
+            external_torque=np.zeros(7),
+            ipo_joint_position=np.zeros(7),
+            tracking_performance=1.0,
+        ),
+    )
+
+
+def test_refusals_name_the_field() -> None:
+    raw = bytearray(_valid_state())
+    bad = bytearray(raw)
+    bad[4 + 24 + 56 * 2 : 4 + 24 + 56 * 2 + 8] = np.float64(np.nan).tobytes()  # measured_torque[0]
+    with pytest.raises(MessageError, match="measured_torque: must be finite"):
+        arm_state_from_cdr(bytes(bad), 0.0)
+    bad = bytearray(raw)
+    bad[4 + 8] = 9  # session_state
+    with pytest.raises(MessageError, match="session_state: 9 is not an FRI session state; valid: 0 IDLE"):
+        arm_state_from_cdr(bytes(bad), 0.0)
+    s = arm_state_from_cdr(bytes(raw), 3.0)
+    assert s is not None and s.received == 3.0 and s.stamp == pytest.approx(5.000000007)
+    assert np.array_equal(s.q, np.linspace(-1, 1, 7)) and not s.q.flags.writeable
+
+
+@settings(max_examples=300, deadline=None)
+@given(joints)
+def test_property_command_encoding_is_byte_identical_or_refused_alike(q: list[float]) -> None:
+    qa = np.array(q)
+    try:
+        ref: bytes | type = encode(MsgType.LBR_JOINT_POSITION_COMMAND, joint_position_command(qa))
+    except MessageError:
+        ref = MessageError
+    try:
+        fast: bytes | type = encode_joint_position_command(qa)
+    except MessageError:
+        fast = MessageError
+    assert fast == ref
+    if isinstance(fast, bytes):
+        assert len(fast) == JOINT_POSITION_COMMAND_CDR_SIZE
+
+
+def test_command_shape_is_checked() -> None:
+    with pytest.raises(MessageError, match="7 finite values"):
+        encode_joint_position_command(np.zeros(6))
