@@ -18,6 +18,15 @@ Beside it, in the same process and run (before and after the loop, so under the 
   * the loop's own parts, in isolation (no zenoh, no threads): source step, supervisor check, CDR encode.
 Overhead ratio = loop compute / (bare Ruckig + bare Pinocchio), at p50 and p99.9.
 
+Then, after the cell is closed, the same executor code in-process for ``--inproc-seconds``: the loop thread at
+``--rate`` against a loopback arm (perfect tracking; it CDR-encodes each command with the rosbags encoder as
+the zenoh arm does, and produces the next state, but publishes nothing) and a null cautery line. Its cycle
+CPU time is printed with and without the arm link's share (the encode, building the next state), so that
+the executor's own per-cycle cost is measured without the wire and without the mock process. Beside it, the
+command encoding alone: rosbags (``encode(joint_position_command(q))``, what ``ZenohArm`` does today) and the
+fixed layout (``hardware.lbr_codec`` when present, else a CDR header + 7 float64 ``struct`` written here),
+checked byte for byte against it.
+
 Targets (issue 5): compute p99.9 ≤ 0.3 ms, no cycle later than 2 ms, overhead ≤ 2×. The machine this runs on
 may be shared: the figures say what they measured, nothing more.
 
@@ -29,19 +38,23 @@ from __future__ import annotations
 import argparse
 import os
 import socket
+import struct
 import time
+from collections.abc import Callable
 
 import numpy as np
 import pinocchio as pin
 import ruckig
 from scipy.linalg import lapack
 
+from hardware.arm import ArmState, ConnectionQuality, SessionState
+from hardware.cautery import CauteryMode, CauteryState
 from hardware.ros_messages import MsgType, encode, joint_position_command
 from runtime.cell import open_cell, wait_commandable
 from runtime.cell_config import load_cell_config
 from runtime.executor import ReferenceLimits
 from runtime.executor.executor import CartesianSource, Executor, MotionOutcome, Phase
-from safety import ArmSnapshot, SetpointSupervisor
+from safety import ArmSnapshot, EStopLatch, SetpointSupervisor
 
 BOX_LO = np.array([-0.08, -0.44, 0.035])
 BOX_HI = np.array([0.08, -0.33, 0.095])
@@ -102,8 +115,12 @@ def bare_costs(kin, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.nd
     return t_r, t_s, t_p
 
 
-def part_costs(ex: Executor, n: int) -> dict[str, np.ndarray]:
-    """The loop's parts in isolation: source step, supervisor check, CDR encode (no zenoh, no threads)."""
+def part_costs(ex: Executor, n: int, gap_s: float = 0.0, label: str = "") -> dict[str, np.ndarray]:
+    """The loop's parts in isolation: source step, supervisor check, CDR encode (no zenoh, no threads).
+
+    With ``gap_s`` > 0 the thread sleeps that long before each iteration, as the loop does between cycles:
+    on a shared machine the caches are then cold (the other jobs ran meanwhile) and the same code costs
+    several times more than back to back."""
     cfg = ex.config
     sup = SetpointSupervisor(ex.urdf, ex.limits, "tcp", ex.dt)
     drive = ex.new_drive()
@@ -114,13 +131,17 @@ def part_costs(ex: Executor, n: int) -> dict[str, np.ndarray]:
     out = MotionOutcome(Phase.MOVE, wp[-1])
     src = CartesianSource(Phase.MOVE, drive, q, wp, ex.T_base_task, limits, R, 1e-4, 10**9, out)
     dt = ex.dt
-    names = ("source step (reference + rate + governor)", "supervisor check", "CDR encode")
+    names = tuple(
+        f"{x}{label}" for x in ("source step (reference + rate + governor)", "supervisor check", "CDR encode")
+    )
     costs = {k: np.empty(n) for k in names}
     a, b, c = (costs[k] for k in names)
     clock = time.perf_counter
     t = 0.0
     for k in range(n):
         snap = ArmSnapshot(q, 4, t)
+        if gap_s > 0.0:
+            time.sleep(gap_s)
         t0 = clock()
         s = src.step(q, q)
         t1 = clock()
@@ -132,6 +153,126 @@ def part_costs(ex: Executor, n: int) -> dict[str, np.ndarray]:
         q = np.array(v.q)
         t += dt
     return costs
+
+
+class LoopbackArm:
+    """An in-process arm for the benchmark: tracks perfectly; each command is CDR-encoded (rosbags, as
+    ``ZenohArm.send_joint_position`` does) and becomes the next state; nothing is published. The thread CPU
+    time spent in the link (``latest_state`` + ``send_joint_position``) is recorded per cycle."""
+
+    def __init__(self, q0: np.ndarray) -> None:
+        self._state = self._make(np.array(q0, dtype=np.float64))
+        self.link_cpu: list[int] = []  # [ns] per cycle (one latest_state call starts a cycle)
+
+    @staticmethod
+    def _make(q: np.ndarray) -> ArmState:
+        return ArmState(
+            q=q,
+            q_commanded=q,
+            session_state=SessionState.COMMANDING_ACTIVE,
+            connection_quality=ConnectionQuality.EXCELLENT,
+            sample_time=1e-3,
+            stamp=time.time(),
+            received=time.monotonic(),
+        )
+
+    def latest_state(self) -> ArmState:
+        t0 = time.thread_time_ns()
+        state = self._state
+        self.link_cpu.append(time.thread_time_ns() - t0)
+        return state
+
+    def send_joint_position(self, q: np.ndarray) -> None:
+        t0 = time.thread_time_ns()
+        encode(MsgType.LBR_JOINT_POSITION_COMMAND, joint_position_command(q))
+        self._state = self._make(np.array(q, dtype=np.float64))
+        if self.link_cpu:
+            self.link_cpu[-1] += time.thread_time_ns() - t0
+
+
+class NullCautery:
+    """A cautery line that records nothing (no cut in this benchmark)."""
+
+    def enable(self, mode: CauteryMode = CauteryMode.CUT) -> None:
+        pass
+
+    def disable(self) -> None:
+        pass
+
+    def state(self) -> CauteryState:
+        return CauteryState(False, CauteryMode.CUT, time.monotonic())
+
+
+def inprocess_loop(
+    cell_parts: tuple, seconds: float, rate: float, rng: np.random.Generator
+) -> dict[str, np.ndarray]:
+    """The executor's loop against :class:`LoopbackArm` for ``seconds``: per-cycle CPU time [s], with and
+    without the arm link's share, and the wall compute time [s]."""
+    kinematics, urdf, T_base_task, config = cell_parts
+    arm = LoopbackArm(np.array(config.robot.home_joints))
+    ex = Executor(
+        arm,
+        NullCautery(),
+        kinematics,
+        urdf,
+        T_base_task,
+        config,
+        estop=EStopLatch(),
+        preflight=False,
+        rate_hz=rate,
+    )
+    moves = 0
+    t_end = time.monotonic() + seconds
+    with ex:
+        while time.monotonic() < t_end:
+            res = ex.move_to(rng.uniform(BOX_LO, BOX_HI))
+            moves += 1
+            if res.status.value != "done":
+                print(f"    in-process motion {moves}: {res.status.value}: {res.message[:120]}")
+                break
+        cpu = ex.loop.cpu_times()
+        wall = ex.loop.compute_times()
+        fast = getattr(ex.supervisor, "fast_accepts", 0)
+        print(f"    supervisor: {ex.supervisor.accepted_count} setpoints accepted, {fast} by its fused pass")
+    n = min(cpu.size, len(arm.link_cpu))
+    link = np.array(arm.link_cpu[:n], dtype=np.float64) * 1e-9
+    return {"cpu": cpu[:n], "link": link, "own": cpu[:n] - link, "wall": wall[:n], "moves": np.array([moves])}
+
+
+_CDR_HEADER = b"\x00\x01\x00\x00"  # CDR little-endian encapsulation, options 0
+_JOINT_COMMAND = struct.Struct("<4s7d")
+
+
+def _fixed_layout_encoder() -> tuple[str, Callable[[np.ndarray], bytes]]:
+    """``hardware.lbr_codec.encode_joint_position_command`` when the repository has it, else the same layout
+    written here (CDR header + struct of 7 float64)."""
+    try:
+        from hardware.lbr_codec import encode_joint_position_command
+    except ImportError:
+        return "preencoded CDR header + struct 7 float64", lambda q: _JOINT_COMMAND.pack(
+            _CDR_HEADER, *q.tolist()
+        )
+    return "hardware.lbr_codec.encode_joint_position_command", encode_joint_position_command
+
+
+def encoding_costs(n: int, rng: np.random.Generator) -> tuple[str, np.ndarray, np.ndarray, bool]:
+    """(name of the fixed-layout encoder, rosbags encode [s], fixed-layout encode [s], byte-identical on every
+    call)."""
+    name, fixed = _fixed_layout_encoder()
+    t_r = np.empty(n)
+    t_s = np.empty(n)
+    same = True
+    clock = time.perf_counter
+    for k in range(n):
+        q = rng.uniform(-2.0, 2.0, 7)
+        t0 = clock()
+        a = encode(MsgType.LBR_JOINT_POSITION_COMMAND, joint_position_command(q))
+        t1 = clock()
+        b = fixed(q)
+        t2 = clock()
+        same = same and a == b
+        t_r[k], t_s[k] = t1 - t0, t2 - t1
+    return name, t_r, t_s, same
 
 
 def rearm(cell) -> None:
@@ -156,6 +297,12 @@ def main() -> None:
     ap.add_argument("--rate", type=float, default=1000.0, help="control rate [Hz]")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--bare-calls", type=int, default=20000, help="calls of each bare function per pass")
+    ap.add_argument(
+        "--inproc-seconds", type=float, default=10.0, help="in-process loop duration [s] (0: skip)"
+    )
+    ap.add_argument(
+        "--skip-wire", action="store_true", help="skip the loop against the mock (in-process only)"
+    )
     args = ap.parse_args()
 
     rng = np.random.default_rng(args.seed)
@@ -165,26 +312,29 @@ def main() -> None:
     cfg = load_cell_config("sim").with_overrides(
         zenoh={"connect": [f"tcp/127.0.0.1:{port}"]}, control={"rate_hz": args.rate}
     )
+    moves = 0
+    statuses: dict[str, int] = {}
+    stops: list[str] = []
+    computes: list[np.ndarray] = []
+    cpus: list[np.ndarray] = []
+    periods: list[np.ndarray] = []
+    misses = skipped = over = 0
+    latest_wake = 0.0
+    parts: dict[str, np.ndarray] = {}
+    load_wire = os.getloadavg()
     with open_cell(cfg, spawn_mock=True) as cell:
         if cell.mock_process is None:
             raise SystemExit(f"something else answers on port {port}: refusing to benchmark against it")
         wait_commandable(cell.arm)
+        cell_parts = (cell.kinematics, cell.urdf, cell.frames.T_base_task, cell.config)
         r1, s1, p1 = bare_costs(cell.kinematics, args.bare_calls, rng)
-        moves = 0
-        statuses: dict[str, int] = {}
-        stops: list[str] = []
-        computes: list[np.ndarray] = []
-        cpus: list[np.ndarray] = []
-        periods: list[np.ndarray] = []
-        misses = skipped = over = 0
-        latest_wake = 0.0
-        parts: dict[str, np.ndarray] = {}
-        t_end = time.monotonic() + args.seconds
+        t_end = time.monotonic() + (0.0 if args.skip_wire else args.seconds)
         while time.monotonic() < t_end:
             # one executor until a safeguard stops it; then a fresh one (after re-arming the mock)
             with Executor.from_cell(cell, preflight=False) as ex:
                 if not parts:
-                    parts = part_costs(ex, min(args.bare_calls, 5000))
+                    parts = part_costs(ex, min(args.bare_calls, 5000), 0.0, ", back to back")
+                    parts.update(part_costs(ex, min(args.bare_calls, 2000), 7e-4, ", 0.7 ms sleep before"))
                 while time.monotonic() < t_end:
                     res = ex.move_to(rng.uniform(BOX_LO, BOX_HI))
                     moves += 1
@@ -200,33 +350,21 @@ def main() -> None:
             latest_wake = max(latest_wake, tm.lateness_max)
             if time.monotonic() < t_end:
                 rearm(cell)
-        compute = np.concatenate(computes)
-        cpu = np.concatenate(cpus)
-        period = np.concatenate(periods)
+        load_wire = os.getloadavg()
         r2, s2, p2 = bare_costs(cell.kinematics, args.bare_calls, rng)
+    inproc: dict[str, np.ndarray] = {}
+    if args.inproc_seconds > 0.0:
+        inproc = inprocess_loop(cell_parts, args.inproc_seconds, args.rate, rng)
+    load_inproc = os.getloadavg()
+    enc_name, enc_r, enc_s, enc_same = encoding_costs(min(args.bare_calls, 5000), rng)
 
-    load = os.getloadavg()
-    print(f"executor loop at {args.rate:g} Hz for {args.seconds:g} s against the mock KUKA subprocess")
-    print(
-        f"  machine: {os.cpu_count()} cores, load average {load[0]:.2f} / {load[1]:.2f} (1 / 5 min) — shared"
-    )
-    print(f"  motions: {moves} ({statuses}); each stop below was a safeguard firing (first 8 shown):")
-    for line in stops[:8]:
-        print(f"    {line[:160]}")
-    print("loop (every cycle, wake → end of work):")
-    lp50, lp999 = _line("compute (wall time)", compute)
-    cp50, cp999 = _line("compute (loop thread CPU time)", cpu)
+    rr = np.concatenate([r1, r2])
+    pp = np.concatenate([p1, p2])
+    r50, r999 = float(np.percentile(rr, 50)) * 1e6, float(np.percentile(rr, 99.9)) * 1e6
+    q50, q999 = float(np.percentile(pp, 50)) * 1e6, float(np.percentile(pp, 99.9)) * 1e6
     ms = 1e3
-    jit = np.abs(period - 1.0 / args.rate)
     print(
-        f"  period p50 {np.percentile(period, 50) * ms:.3f} ms   p99 "
-        f"{np.percentile(period, 99) * ms:.3f} ms   max {period.max() * ms:.3f} ms;  jitter "
-        f"|period − {1e3 / args.rate:.3f} ms| p99 "
-        f"{np.percentile(jit, 99) * ms:.3f} ms   max {jit.max() * ms:.3f} ms"
-    )
-    print(
-        f"  cycles {len(compute)}; deadline misses {misses} (late > half a period), skipped deadlines "
-        f"{skipped}; work over one period {over}; latest wake {latest_wake * ms:.3f} ms"
+        f"machine: {os.cpu_count()} cores, shared; load average (1 / 5 min) {load_wire[0]:.2f} / {load_wire[1]:.2f}"
     )
     print("bare calls (same process, before | after the loop):")
     _line("ruckig 7-DoF update, new target (before)", r1)
@@ -234,29 +372,64 @@ def main() -> None:
     _line("ruckig 7-DoF update, sampling only", np.concatenate([s1, s2]))
     _line("pinocchio FK + J + 6x6 DLS (before)", p1)
     _line("pinocchio FK + J + 6x6 DLS (after)", p2)
-    rr = np.concatenate([r1, r2])
-    pp = np.concatenate([p1, p2])
-    r50, r999 = float(np.percentile(rr, 50)) * 1e6, float(np.percentile(rr, 99.9)) * 1e6
-    q50, q999 = float(np.percentile(pp, 50)) * 1e6, float(np.percentile(pp, 99.9)) * 1e6
-    print("the loop's parts in isolation (no zenoh, no threads):")
-    for name, x in parts.items():
-        _line(name, x)
-    print(
-        f"overhead ratio loop / (ruckig + pinocchio): wall p50 {lp50 / (r50 + q50):.2f}x, p99.9 "
-        f"{lp999 / (r999 + q999):.2f}x;  CPU p50 {cp50 / (r50 + q50):.2f}x, "
-        f"p99.9 {cp999 / (r999 + q999):.2f}x"
-    )
-    print("targets:")
-    print(
-        f"  compute p99.9 <= 0.3 ms: wall {'met' if lp999 <= 300.0 else 'NOT met'} ({lp999 / 1e3:.3f} ms), "
-        f"CPU {'met' if cp999 <= 300.0 else 'NOT met'} ({cp999 / 1e3:.3f} ms)"
-    )
-    late = max(float(period.max()), 1.0 / args.rate + latest_wake)
-    print(
-        f"  no cycle later than 2 ms: {'met' if late <= 2e-3 else 'NOT met'} "
-        f"(longest period {late * ms:.3f} ms)"
-    )
-    print(f"  overhead <= 2x (p50): {'met' if lp50 <= 2 * (r50 + q50) else 'NOT met'}")
+    if computes:
+        compute = np.concatenate(computes)
+        cpu = np.concatenate(cpus)
+        period = np.concatenate(periods)
+        print(f"executor loop at {args.rate:g} Hz for {args.seconds:g} s against the mock KUKA subprocess")
+        print(f"  motions: {moves} ({statuses}); each stop below was a safeguard firing (first 8 shown):")
+        for line in stops[:8]:
+            print(f"    {line[:160]}")
+        print("  loop (every cycle, wake → end of work):")
+        lp50, lp999 = _line("compute (wall time)", compute)
+        cp50, cp999 = _line("compute (loop thread CPU time)", cpu)
+        jit = np.abs(period - 1.0 / args.rate)
+        print(
+            f"  period p50 {np.percentile(period, 50) * ms:.3f} ms   p99 "
+            f"{np.percentile(period, 99) * ms:.3f} ms   max {period.max() * ms:.3f} ms;  jitter "
+            f"|period − {1e3 / args.rate:.3f} ms| p99 "
+            f"{np.percentile(jit, 99) * ms:.3f} ms   max {jit.max() * ms:.3f} ms"
+        )
+        print(
+            f"  cycles {len(compute)}; deadline misses {misses} (late > half a period), skipped deadlines "
+            f"{skipped}; work over one period {over}; latest wake {latest_wake * ms:.3f} ms"
+        )
+        print("  the loop's parts in isolation (no zenoh, no threads; wall time):")
+        for name, x in parts.items():
+            _line(name, x)
+        print(
+            f"  overhead ratio loop / (ruckig + pinocchio): wall p50 {lp50 / (r50 + q50):.2f}x, p99.9 "
+            f"{lp999 / (r999 + q999):.2f}x;  CPU p50 {cp50 / (r50 + q50):.2f}x, "
+            f"p99.9 {cp999 / (r999 + q999):.2f}x"
+        )
+        print("  targets:")
+        print(
+            f"    compute p99.9 <= 0.3 ms: wall {'met' if lp999 <= 300.0 else 'NOT met'} ({lp999 / 1e3:.3f} ms), "
+            f"CPU {'met' if cp999 <= 300.0 else 'NOT met'} ({cp999 / 1e3:.3f} ms)"
+        )
+        late = max(float(period.max()), 1.0 / args.rate + latest_wake)
+        print(
+            f"    no cycle later than 2 ms: {'met' if late <= 2e-3 else 'NOT met'} "
+            f"(longest period {late * ms:.3f} ms)"
+        )
+        print(f"    overhead <= 2x (p50): {'met' if lp50 <= 2 * (r50 + q50) else 'NOT met'}")
+    if inproc:
+        print(
+            f"in-process loop at {args.rate:g} Hz for {args.inproc_seconds:g} s (loopback arm, no zenoh, no mock "
+            f"process; {int(inproc['moves'][0])} motions; load {load_inproc[0]:.2f}):"
+        )
+        _line("compute (wall time)", inproc["wall"])
+        i50, i999 = _line("compute (loop thread CPU time)", inproc["cpu"])
+        _line("  of which the arm link (CDR encode, state)", inproc["link"])
+        o50, o999 = _line("  the executor's own (CPU minus link)", inproc["own"])
+        print(
+            f"  overhead ratio / (ruckig + pinocchio): CPU p50 {i50 / (r50 + q50):.2f}x, p99.9 "
+            f"{i999 / (r999 + q999):.2f}x;  own p50 {o50 / (r50 + q50):.2f}x, p99.9 {o999 / (r999 + q999):.2f}x"
+        )
+    print("joint command encoding (LBRJointPositionCommand, 60 bytes):")
+    _line("rosbags encode(joint_position_command(q))", enc_r)
+    _line(enc_name, enc_s)
+    print(f"  byte-identical on every call: {enc_same}")
 
 
 if __name__ == "__main__":

@@ -32,6 +32,14 @@ HOLD
 
 Back to RUNNING only through :meth:`SetpointSupervisor.reset` with an operator acknowledgement.
 
+Fast path: in RUNNING, :class:`~safety.fused_check.FusedRunningCheck` first tries to prove, in one pass over
+the joints (Python floats, the reference's own expressions) and one Pinocchio call, that the setpoint passes
+every check with nothing to report; only then is it accepted directly. Whenever it cannot (any violation, any
+NaN, a tip within 1e-9 of the workspace or tool-speed bound, a stop the cheap bound cannot prove, STOPPING,
+HOLD, no history yet) the reference path below — the pure checks of :mod:`safety.checks` — decides and
+describes. Both give the same verdict and the same state (a
+property test compares them on random streams); ``fast_path=False`` runs the reference path only.
+
 Events: every violation becomes a :class:`~safety.violation.SafetyEvent` (value and bound included) in a
 bounded log and is passed to the optional ``on_event`` callback, called after the check has released its
 lock, in the caller's thread: it must be cheap and must not block (put it on a queue). Violations that only
@@ -69,6 +77,7 @@ from safety.checks import (
 )
 from safety.errors import KinematicsError, SafetyError
 from safety.estop import EStopLatch
+from safety.fused_check import FusedRunningCheck
 from safety.limits import SafetyLimits
 from safety.mode import SupervisorMode
 from safety.stop import MotionState, stop_acceleration
@@ -78,6 +87,9 @@ from safety.violation import SafetyAction, SafetyEvent, Violation, ViolationKind
 __all__ = ["Verdict", "SetpointSupervisor"]
 
 FloatArray = npt.NDArray[np.float64]
+
+_HistoryLists = tuple[FloatArray, FloatArray, FloatArray, list[float], list[float], list[float]]
+"""(q1, q2, p1, q1.tolist(), q2.tolist(), p1.tolist())."""
 
 _STOP_SLACK = 1e-9
 _MIN_DT = 1e-4
@@ -128,6 +140,8 @@ class SetpointSupervisor:
         position_tolerance: tolerance of the stop-envelope and hold-position checks [rad], >= 0
             (absorbs rounding between the planned stop and the closed-form envelope).
         future_tolerance: how far an arm state's receive time may lie after ``now`` [s] (thread race).
+        fast_path: try the fused no-violation pass first in RUNNING (same verdicts, see the module
+            docstring); False runs the reference checks only (for comparison and tests).
 
     Thread-safety: :meth:`check` is meant for one control thread; :meth:`trip`, :meth:`enter_hold`,
     :meth:`reset` and the read-only properties may be called from other threads.
@@ -146,6 +160,7 @@ class SetpointSupervisor:
         stop_grace: float = 0.1,
         position_tolerance: float = 1e-7,
         future_tolerance: float = 1e-3,
+        fast_path: bool = True,
     ) -> None:
         if not isinstance(limits, SafetyLimits):
             raise SafetyError(f"limits must be a SafetyLimits, got {type(limits).__name__}")
@@ -186,6 +201,17 @@ class SetpointSupervisor:
         self._v_bound: FloatArray = self._v_limit * (1.0 - _STOP_SLACK)
         self._lower_slack: FloatArray = jl.lower + _STOP_SLACK
         self._upper_slack: FloatArray = jl.upper - _STOP_SLACK
+        self._fast = bool(fast_path)
+        self._fused = FusedRunningCheck(
+            limits, self._dt, self._a_stop, self._v_bound, self._lower_slack, self._upper_slack
+        )
+        self._shape = (n,)
+        self._state_timeout = float(limits.state_timeout)
+        self._states = limits.commandable_states
+        self._fast_accepts = 0
+        # (q1, q2, p1, q1.tolist(), q2.tolist(), p1.tolist()): the history as floats for the fused pass,
+        # valid while the arrays are the very objects held in _q1, _q2, _p1 (never modified in place)
+        self._lists: _HistoryLists | None = None
         self._lock = threading.Lock()
         self._events: deque[SafetyEvent] = deque(maxlen=max_events)
         self._dropped = 0
@@ -244,9 +270,30 @@ class SetpointSupervisor:
             return self._stop_lo.copy(), self._stop_hi.copy()
 
     @property
+    def last_tip(self) -> FloatArray | None:
+        """Tool tip [m], shape (3,), base frame, at :attr:`last_accepted` (this supervisor's kinematics), or
+        None."""
+        with self._lock:
+            return None if self._p1 is None else self._p1.copy()
+
+    def tip(self, q: npt.ArrayLike) -> FloatArray:
+        """Tool tip [m], shape (3,), base frame, at joints ``q`` [rad], shape (n,), by this supervisor's own
+        kinematics (thread-safe: serialised with :meth:`check`)."""
+        qa = np.array(q, dtype=np.float64)
+        if qa.shape != self._shape:
+            raise SafetyError(f"q must have shape ({self._n},) [rad], got {qa.shape}")
+        with self._lock:
+            return self._kin.tip(qa)
+
+    @property
     def accepted_count(self) -> int:
         """Setpoints accepted since construction."""
         return self._accepted
+
+    @property
+    def fast_accepts(self) -> int:
+        """Setpoints accepted by the fused pass (the rest of :attr:`accepted_count` by the reference)."""
+        return self._fast_accepts
 
     @property
     def dropped_events(self) -> int:
@@ -293,6 +340,10 @@ class SetpointSupervisor:
             The verdict; never raises for bad values (they are violations).
         """
         with self._lock:
+            if self._fast and self._mode is SupervisorMode.RUNNING:
+                fast = self._check_fast(q_cmd, now, arm)
+                if fast is not None:
+                    return fast  # accepted with nothing to report: no event
             verdict, events = self._check_locked(q_cmd, now, arm)
         self._dispatch(events)
         return verdict
@@ -375,6 +426,64 @@ class SetpointSupervisor:
         self._v1 = zero
         self._a1 = zero
         self._p1 = self._kin.tip(q)
+
+    def _check_fast(self, q_cmd: npt.ArrayLike, now: float, arm: ArmSnapshot) -> Verdict | None:
+        """RUNNING only: the verdict when the fused pass proves the setpoint passes every check with nothing
+        to report (state updated exactly as :meth:`_check_locked` would), else None with NOTHING changed."""
+        q1, q2, p1 = self._q1, self._q2, self._p1
+        if q1 is None or q2 is None or p1 is None or type(arm) is not ArmSnapshot:
+            return None
+        try:
+            q = np.array(q_cmd, dtype=np.float64)
+            t = float(now)
+        except (TypeError, ValueError):
+            return None
+        shape = self._shape
+        if q.shape != shape:
+            return None
+        # check_clock, check_staleness, check_session, the e-stop latch
+        last = self._last_now
+        if not (math.isfinite(t) and (last is None or t >= last)):
+            return None
+        if not (-self._future_tol <= t - arm.received <= self._state_timeout):
+            return None
+        if arm.session_state not in self._states:
+            return None
+        estop = self._estop
+        if estop is not None and estop.is_triggered:
+            return None
+        qm = arm.q_measured
+        if qm.shape != shape:
+            return None
+        qm_list: list[float] = qm.tolist()
+        if not math.isfinite(sum(qm_list)):  # NaN / inf (or an overflowing sum: the reference decides)
+            return None
+        lists = self._lists
+        if lists is None or lists[0] is not q1 or lists[1] is not q2 or lists[2] is not p1:
+            lists = (q1, q2, p1, q1.tolist(), q2.tolist(), p1.tolist())
+        q_list: list[float] = q.tolist()
+        fused = self._fused
+        motion = fused.joints(q_list, lists[3], lists[4], qm_list if self._commanded else None)
+        if motion is None:
+            return None
+        p, w = self._kin.tip_and_manipulability(q)
+        p_list: list[float] = p.tolist()
+        if not fused.cartesian(p_list, lists[5], w):
+            return None
+        # accepted: exactly the reference's "ok in RUNNING" update
+        self._last_now = t
+        q.setflags(write=False)
+        self._q2 = q1
+        self._q1 = q
+        self._v1 = np.array(motion[0])
+        self._a1 = np.array(motion[1])
+        self._p1 = p
+        self._commanded = True
+        self._accepted += 1
+        self._fast_accepts += 1
+        self._active = frozenset()
+        self._lists = (q, q1, p, q_list, lists[3], p_list)
+        return Verdict(True, q, (), SupervisorMode.RUNNING)
 
     def _check_locked(self, q_cmd: npt.ArrayLike, now: float, arm: ArmSnapshot) -> tuple[Verdict, list[SafetyEvent]]:
         mode = self._mode

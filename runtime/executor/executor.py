@@ -269,7 +269,10 @@ class JointAccelerationGovernor:
         self._inv_dv = 1.0 / (a * dt)
         self.dt = float(dt)
         self._q_out: FloatArray | None = None
+        self._q_out_list: list[float] | None = None  # _q_out.tolist(): the "is q_cmd my output" test
         self._v = np.zeros(7)
+        self._zero = np.zeros(7)
+        self._zero.setflags(write=False)
 
     def __call__(self, q_cmd: FloatArray, q_next: FloatArray) -> FloatArray:
         """The governed setpoint [rad], shape (7,), from the last commanded ``q_cmd`` and the wanted one.
@@ -278,8 +281,9 @@ class JointAccelerationGovernor:
         (a motion starting from rest).
         """
         dt = self.dt
-        last = self._q_out
-        v_prev = self._v if last is not None and np.array_equal(last, q_cmd) else np.zeros(7)
+        last = self._q_out_list
+        # np.array_equal semantics (NaN never equal) for a fraction of its cost
+        v_prev = self._v if last is not None and last == q_cmd.tolist() else self._zero
         v_des = (q_next - q_cmd) / dt
         dv = v_des - v_prev
         r = max(map(abs, (dv * self._inv_dv).tolist()))
@@ -290,6 +294,7 @@ class JointAccelerationGovernor:
             v = v_des
             out = q_next
         self._q_out = out
+        self._q_out_list = out.tolist()
         self._v = v
         return out
 

@@ -4,8 +4,8 @@ joint-limit avoidance in the null space and uniform velocity scaling; integrated
 Per cycle, at joint positions ``q`` [rad] (measured or last commanded) and the reference for the time
 ``t + dt`` at which ``q_next`` is meant to be reached:
 
-1. one ``computeJointJacobians`` + ``updateFramePlacements`` gives the tip pose ``(p, R)`` and the 6×7
-   LOCAL_WORLD_ALIGNED Jacobian ``J`` (rows: linear velocity [m/s], angular velocity [rad/s]);
+1. one ``computeFrameJacobian`` gives the tip pose ``(p, R)`` and the 6×7 LOCAL_WORLD_ALIGNED Jacobian ``J``
+   (rows: linear velocity [m/s], angular velocity [rad/s]);
 2. the pose error is taken against the reference at ``t``, extrapolated back to first order:
    ``e_p = p_ref − v_ref·dt − p`` [m], ``e_R = log3(R_ref Rᵀ)`` [rad] (world-aligned axis-angle);
    twist ``ξ = [v_ref + Kp·e_p, ω_ref + Kr·e_R]``. With ``Kp = 1/dt`` this is the one-step (dead-beat) law
@@ -215,7 +215,15 @@ class ResolvedRateController:
         self._lam_floor2 = g.lambda_floor**2
         self._lam_max2 = g.lambda_max**2
         self._w0 = g.w0
-        self._twist = np.empty(6)
+        self._kp = float(g.kp)
+        self._kr = float(g.kr)
+        self._floor_eye = self._lam_floor2 * np.eye(6)
+        # the activation band |x_i| <= ρ in joint space (x_i = (q_i − q_mid_i)/half_i): a cheap per-cycle
+        # test of whether the null-space term can be non-zero (the term itself is computed from x exactly)
+        half = 1.0 / self._inv_half
+        self._band: list[tuple[float, float]] = list(
+            zip((self._q_mid - self._rho * half).tolist(), (self._q_mid + self._rho * half).tolist(), strict=True)
+        )
 
     def _check_q(self, q: npt.ArrayLike) -> npt.NDArray[np.float64]:
         qa = np.asarray(q, dtype=np.float64)
@@ -226,9 +234,7 @@ class ResolvedRateController:
     def jacobian(self, q: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """The Jacobian the controller uses: tip, LOCAL_WORLD_ALIGNED, rows (v [m/s], ω [rad/s]), (6, 7)."""
         qa = self._check_q(q)
-        pin.computeJointJacobians(self._model, self._data, qa)
-        pin.updateFramePlacements(self._model, self._data)
-        return np.array(pin.getFrameJacobian(self._model, self._data, self._tcp, _LWA))
+        return np.array(pin.computeFrameJacobian(self._model, self._data, qa, self._tcp, _LWA))
 
     def damping_squared(self, w: float) -> float:
         """λ² [-] for manipulability ``w`` [-]: rises from the floor as ``w`` falls below ``w0``."""
@@ -272,30 +278,42 @@ class ResolvedRateController:
         qa = np.asarray(q, dtype=np.float64)
         if qa.shape != self._q_shape:
             raise ExecutorError(f"q must be finite with shape ({self.nq},) [rad], got shape {qa.shape}")
-        model, data = self._model, self._data
-        pin.computeJointJacobians(model, data, qa)
-        pin.updateFramePlacements(model, data)
-        M = data.oMf[self._tcp]
-        J = pin.getFrameJacobian(model, data, self._tcp, _LWA)
-        g = self.gains
-        e_p = p_ref - v_ref * self.dt - M.translation
+        model, data, tcp = self._model, self._data, self._tcp
+        dt = self.dt
+        J = pin.computeFrameJacobian(model, data, qa, tcp, _LWA)  # forward kinematics + tip Jacobian, one call
+        M = data.oMf[tcp]  # updated by computeFrameJacobian
+        e_p = p_ref - v_ref * dt - M.translation
         e_r = pin.log3(R_ref @ M.rotation.T)
-        tw = self._twist
-        tw[:3] = v_ref + g.kp * e_p
+        # the twist from Python floats (the same IEEE operations as numpy's element-wise ones, without the
+        # per-call overhead of five small-array operations and two slice assignments)
+        ex, ey, ez = e_p.tolist()
+        rx, ry, rz = e_r.tolist()
+        vx, vy, vz = v_ref.tolist()
+        kp, kr = self._kp, self._kr
         if omega_ref is None:
-            tw[3:] = g.kr * e_r
+            tw = np.array((vx + kp * ex, vy + kp * ey, vz + kp * ez, kr * rx, kr * ry, kr * rz))
         else:
-            tw[3:] = omega_ref + g.kr * e_r
+            ox, oy, oz = np.asarray(omega_ref, dtype=np.float64).tolist()
+            tw = np.array((vx + kp * ex, vy + kp * ey, vz + kp * ez, ox + kr * rx, oy + kr * ry, oz + kr * rz))
         A = J @ J.T
         # Manipulability from the Cholesky factor of J Jᵀ: w = sqrt(det) = Π diag(U). LAPACK directly: the
         # numpy.linalg wrappers cost ~5 µs each on 6×6 (benchmarks/executor_cycle_cost.py).
         U, info = _dpotrf(A)
         w = math.prod(U.ravel()[::7].tolist()) if info == 0 else 0.0
-        lam2 = self.damping_squared(w)
-        A.ravel()[::7] += lam2
-        x = (qa - self._q_mid) * self._inv_half
-        ax = np.abs(x)
-        if float(ax.max()) > self._rho:
+        if w < self._w0:
+            lam2 = self.damping_squared(w)
+            A.ravel()[::7] += lam2
+        else:
+            lam2 = self._lam_floor2
+            A += self._floor_eye
+        outside = False
+        for qi, (lo, hi) in zip(qa.tolist(), self._band, strict=True):
+            if not lo <= qi <= hi:
+                outside = True
+                break
+        if outside:
+            x = (qa - self._q_mid) * self._inv_half
+            ax = np.abs(x)
             z = self._null_gain * np.sign(x) * np.maximum(ax - self._rho, 0.0)
             _, y, info = _dposv(A, tw - J @ z)
             qdot = J.T @ y + z
@@ -313,13 +331,13 @@ class ResolvedRateController:
             qdot *= s
         try:
             return RateCommand(
-                q_next=qa + qdot * self.dt,
+                q_next=qa + qdot * dt,
                 qdot=qdot,
                 manipulability=w,
                 damping=math.sqrt(lam2),
                 scale=s,
-                position_error=math.hypot(*e_p.tolist()),
-                orientation_error=math.hypot(*e_r.tolist()),
+                position_error=math.hypot(ex, ey, ez),
+                orientation_error=math.hypot(rx, ry, rz),
             )
         except ExecutorError as e:  # fail closed, naming the input that was not finite
             raise ExecutorError(self._diagnose(qa, p_ref, v_ref, R_ref, omega_ref)) from e

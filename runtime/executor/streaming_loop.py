@@ -10,10 +10,11 @@ the clock of ``ArmState.received``). Each cycle:
    from the last commanded joints; check ``q_next`` with the supervisor; send it only if accepted;
 4. cautery: only a source that declares itself the cut may ask for energy, and energy is switched on only
    when :class:`safety.CauteryInterlock` allows it (cut phase, tip within ``cautery_max_distance`` of the
-   target — the larger of the measured and the commanded tip's distance —, operator enable held, no e-stop,
-   supervisor RUNNING with this very setpoint accepted and nothing reported). The enable is a lease renewed
-   by calling ``enable()`` every such cycle; it is switched off the moment any condition fails and when the
-   cut source ends.
+   target — the larger of the measured and the commanded tip's distance, the commanded tip being the one the
+   supervisor has just computed for that setpoint when its model agrees with the loop's —, operator enable
+   held, no e-stop, supervisor RUNNING with this very setpoint accepted and nothing reported). The enable is
+   a lease renewed by calling ``enable()`` every such cycle; it is switched off the moment any condition
+   fails and when the cut source ends.
 
 Fault path — on ANY fault (supervisor verdict, e-stop, abort, deadline misses, stale arm state, which the
 supervisor reports, or an exception anywhere in the cycle), in the same cycle: **cautery off first**, then
@@ -317,6 +318,32 @@ class LoopSettings:
             raise ExecutorError(f"switch_interval must be None or within [1e-6, 0.005] s, got {si!r}")
 
 
+def _distance(p: FloatArray, target: FloatArray) -> float:
+    """‖p − target‖ [m] of two points [m], shape (3,) (NaN in → NaN out)."""
+    d = p - target
+    return math.sqrt(float(d @ d))
+
+
+def _same_tip(
+    supervisor: SetpointSupervisor, kinematics: RobotKinematics, model: pin.Model, data: pin.Data, tcp: int
+) -> bool:
+    """True when the supervisor's tool tip equals the loop's (within 1e-9 m) at a few configurations
+    across the joint ranges: the supervisor's tip of a setpoint may then stand for the loop's own."""
+    lo, hi = kinematics.q_lower, kinematics.q_upper
+    for f in (0.5, 0.3, 0.7, 0.45):
+        q = lo + f * (hi - lo)
+        q[::2] = lo[::2] + (1.0 - f) * (hi[::2] - lo[::2])
+        pin.framesForwardKinematics(model, data, q)
+        mine = np.array(data.oMf[tcp].translation)
+        try:
+            theirs = supervisor.tip(q)
+        except Exception:  # a supervisor for another arm: do not reuse
+            return False
+        if not float(np.abs(mine - theirs).max()) <= 1e-9:
+            return False
+    return True
+
+
 # ------------------------------------------------------------------------------------------------ the loop
 class StreamingLoop:
     """The control loop thread (see the module docstring).
@@ -370,6 +397,13 @@ class StreamingLoop:
         self._tcp = kinematics.tcp_id
         self._n = int(self._model.nq)
         self._no_state = ArmSnapshot(np.full(self._n, math.nan), -1, -math.inf)
+        # the snapshot of the last state object read (an ArmState is immutable: the same object, the same
+        # snapshot — no copy when no new state arrived since the previous cycle)
+        self._snap_state: object = None
+        self._snap = self._no_state
+        # the commanded tip for the cautery distance: the supervisor's own tip of the setpoint it has just
+        # accepted (no second forward kinematics), when both kinematic models agree
+        self._reuse_tip = _same_tip(supervisor, kinematics, self._model, self._data, self._tcp)
         self._deadlines = DeadlineCounter(settings.max_deadline_misses)
         self._lock = threading.Lock()
         self._queue: deque[MotionFactory] = deque()
@@ -666,8 +700,12 @@ class StreamingLoop:
         now = max(time.monotonic(), wake)
         if state is None:
             snap = self._no_state
+        elif state is self._snap_state:
+            snap = self._snap
         else:
             snap = ArmSnapshot(state.q, int(state.session_state), state.received)
+            self._snap_state = state
+            self._snap = snap
         if self._reset_request is not None:
             self._take_reset(snap)
         sup = self.supervisor
@@ -787,7 +825,9 @@ class StreamingLoop:
         if target is None or q_meas is None:
             distance = math.nan  # unknown → denied
         else:
-            distance = max(self._tip_distance(q_meas, target), self._tip_distance(q_sent, target))
+            tip_cmd = self.supervisor.last_tip if self._reuse_tip else None  # the tip of q_sent, just checked
+            d_cmd = self._tip_distance(q_sent, target) if tip_cmd is None else _distance(tip_cmd, target)
+            distance = max(self._tip_distance(q_meas, target), d_cmd)
         decision = il.evaluate(now, True, distance, self.estop.is_triggered, verdict.cautery_allowed)
         if decision.allowed:
             self.cautery.enable(CauteryMode.CUT)
@@ -799,8 +839,7 @@ class StreamingLoop:
 
     def _tip_distance(self, q: FloatArray, target: FloatArray) -> float:
         pin.framesForwardKinematics(self._model, self._data, q)
-        d = self._data.oMf[self._tcp].translation - target
-        return math.sqrt(float(d @ d))
+        return _distance(self._data.oMf[self._tcp].translation, target)
 
     def _cautery_off(self, now: float) -> None:
         """Request the output off (``disable`` never raises) and close the on-time interval."""
