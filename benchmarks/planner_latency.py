@@ -17,8 +17,10 @@ Printed in the same run:
 All references use the same standard normals as the planner and are checked to choose the same rollout.
 Figures are wall time on a shared 2-core machine: noisy; compare ratios measured in the same run.
 
+Also printed: the policy call through the stack's verified session vs the planner's load-time rewritten one
+(``runtime.planner.activation_rewrite``: Selu → vectorised elementwise nodes), interleaved, 1 thread.
+
 Run: /work/venv/bin/python benchmarks/planner_latency.py [--plans 200] [--configs 1 2spin 2] [--profile]
-     [--selu-experiment]
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from __future__ import annotations
 import argparse
 import gc
 import json
+import logging
 import os
 import shutil
 import subprocess
@@ -47,7 +50,8 @@ from models.export import StackNetworks, export_stack
 from models.manifest import Manifest, NoiseConvention, StackRole
 from models.stack import ModelStack, load_stack
 from runtime.perception import Perception, PerceptionSettings
-from runtime.planner import Planner, PlannerSettings, draw_noise
+from runtime.planner import OrtFastPath, Planner, PlannerSettings, draw_noise
+from runtime.planner.activation_rewrite import rewrite_exp_activations
 
 MATMUL = (6000, 256, 128)
 
@@ -179,7 +183,7 @@ def _std_t(nets: StackNetworks, m: Manifest) -> torch.Tensor:
 def torch_eager_authors(
     nets: StackNetworks, m: Manifest, cloud: npt.NDArray[np.float32], eps: npt.NDArray[np.float64]
 ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float64], int]:
-    """Rollout by rollout, step by step, as ``example_code.py``: returns positions (N, T+1, 3), returns, argmax."""
+    """Rollout by rollout, step by step, as ``example_code.py``: positions (N, T+1, 3), returns, argmax."""
     t_steps, n, _ = eps.shape
     emb = nets.encoder(torch.from_numpy(cloud[None]))  # (1, L), once per cloud
     lo, hi = m.action_box.min, m.action_box.max
@@ -299,7 +303,7 @@ def ort_profile(stack_dir: Path, cloud: npt.NDArray[np.float32], threads: int) -
 
     from models.session import SessionSettings
 
-    print(f"\n  onnxruntime profile ({threads} intra-op thread(s)), per call, sorted:")
+    print(f"\n  onnxruntime profile of the planner's graphs ({threads} intra-op thread(s)), per call:")
     m_stack = load_stack(stack_dir, intra_op_threads=threads)
     latent = m_stack.encode(cloud[None])
     rng = np.random.default_rng(0)
@@ -307,9 +311,9 @@ def ort_profile(stack_dir: Path, cloud: npt.NDArray[np.float32], threads: int) -
         so = SessionSettings(intra_op_threads=threads).options()
         so.enable_profiling = True
         so.profile_file_prefix = str(Path(tempfile.gettempdir()) / f"planner_prof_{role.value}")
-        sess = ort.InferenceSession(
-            str(stack_dir / f"{role.value}.onnx"), so, providers=["CPUExecutionProvider"]
-        )
+        # the graph as the planner runs it (load-time rewrite)
+        data = rewrite_exp_activations((stack_dir / f"{role.value}.onnx").read_bytes()).model
+        sess = ort.InferenceSession(data, so, providers=["CPUExecutionProvider"])
         eef = rng.uniform([-0.1, -0.45, 0.03], [0.1, -0.35, 0.1], (rows, 3)).astype(np.float32)
         for _ in range(20):
             sess.run(None, {"latent": latent, "eef": eef})
@@ -324,72 +328,36 @@ def ort_profile(stack_dir: Path, cloud: npt.NDArray[np.float32], threads: int) -
             print(f"      {v:8.0f} µs  {k}")
 
 
-# ------------------------------------------------------------- experiment: SELU exported without ``Selu``
+# ------------------------------------------------------------ the load-time Selu rewrite, policy call A/B
 
 
-class _DecomposedSelu(torch.nn.Module):
-    """selu(x) = λ·relu(x) + λα·(exp(min(x, 0)) − 1): onnxruntime's Exp is vectorised, its Selu is not."""
-
-    ALPHA = 1.6732632423543772848170429916717
-    SCALE = 1.0507009873554804934193349852946
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.SCALE * F.relu(x) + (self.SCALE * self.ALPHA) * (torch.exp(torch.clamp(x, max=0.0)) - 1.0)
-
-
-def selu_experiment(
-    nets: StackNetworks, stack_dir: Path, clouds: list[npt.NDArray[np.float32]], reps: int
-) -> None:
-    """Plan time with the policy graph re-exported with a decomposed SELU (measurement only: the session is
-    swapped into a ModelStack outside the manifest's hashes), to size a change in ``models/``."""
-    import copy
-
-    import onnxruntime as ort
-
-    from models.networks import PolicyGraph
-
-    pol = copy.deepcopy(nets.policy)
-    for i, layer in enumerate(pol.actor):
-        if isinstance(layer, torch.nn.SELU):
-            pol.actor[i] = _DecomposedSelu()
-    graph = PolicyGraph(pol).eval()
-    path = stack_dir.parent / "policy_decomposed_selu.onnx"
-    lat, eef = torch.rand(1, nets.policy.latent), torch.rand(7, 3)
-    import warnings
-
-    with warnings.catch_warnings(), torch.no_grad():
-        warnings.simplefilter("ignore")
-        torch.onnx.export(
-            graph,
-            (lat, eef),
-            str(path),
-            dynamo=False,
-            opset_version=17,
-            input_names=["latent", "eef"],
-            output_names=["mean", "log_std"],
-            do_constant_folding=False,
-            dynamic_axes={"eef": {0: "N"}, "mean": {0: "N"}},
-        )
-    base = load_stack(stack_dir)
-    sessions = dict(base._sessions)
-    sessions[StackRole.POLICY] = ort.InferenceSession(
-        str(path), base.settings.options(), providers=list(base.settings.providers)
-    )
-    variant = ModelStack(base.directory, base.manifest, sessions, base.settings)
-    out = {}
-    for name, stack in (("Selu op (as exported)", base), ("decomposed SELU", variant)):
-        planner = Planner(stack)
-        for i in range(3):
-            planner.plan(clouds[0], seed=i)
-        rs = [planner.plan(clouds[i % len(clouds)], seed=i) for i in range(reps)]
-        out[name] = rs
-        print(
-            f"  {name:24s} plan p50 {np.median([r.timings.total for r in rs]) * 1e3:6.2f} ms, "
-            f"rollouts p50 {np.median([r.timings.rollouts for r in rs]) * 1e3:6.2f} ms"
-        )
-    a, b = out["Selu op (as exported)"][0], out["decomposed SELU"][0]
+def rewrite_ab(stack_dir: Path, cloud: npt.NDArray[np.float32], reps: int) -> None:
+    """Policy call (200 rows, 1 thread) through the verified session vs the planner's rewritten session,
+    interleaved call by call; and the largest output difference between the two."""
+    stack = load_stack(stack_dir)
+    fast = OrtFastPath(stack)
+    verified = stack._sessions[StackRole.POLICY]
+    latent = stack.encode(cloud[None])
+    rng = np.random.default_rng(0)
+    box = stack.manifest.action_box
+    eef = box.squash(rng.standard_normal((200, 3))).astype(np.float32)
+    feeds = {"latent": latent, "eef": eef}
+    ts: dict[str, list[float]] = defaultdict(list)
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        verified.run(["mean", "log_std"], feeds)
+        t1 = time.perf_counter()
+        fast.policy(latent, eef)
+        t2 = time.perf_counter()
+        ts["verified"].append(t1 - t0)
+        ts["rewritten"].append(t2 - t1)
+    d = float(np.abs(verified.run(["mean"], feeds)[0] - fast.policy(latent, eef)[0]).max())
+    v, r = (float(np.median(ts[k])) * 1e6 for k in ("verified", "rewritten"))
     print(
-        f"  same choice: {a.chosen_index == b.chosen_index}; max |Δpos| {np.abs(a.rollouts - b.rollouts).max():.1e} m"
+        f"\npolicy call, 200 rows, 1 thread ({reps} interleaved calls; rewritten "
+        f"{dict(fast.rewrites['policy'])}): "
+        f"verified graph p50 {v:.0f} µs, planner's rewritten graph p50 {r:.0f} µs "
+        f"(−{(v - r) * (stack.manifest.horizon - 1) / 1e3:.2f} ms per plan); max |Δmean| {d:.1e}"
     )
 
 
@@ -403,22 +371,24 @@ def main() -> None:
         "--configs",
         nargs="+",
         default=["1", "2", "2spin"],
-        help="onnxruntime settings: 1 = one intra-op thread; 2spin = two, spinning (onnxruntime's default, "
-        "what SessionSettings gives today); 2 = two, spinning off",
+        help="the stack's onnxruntime settings: 1 = one intra-op thread; 2spin = two, spinning (onnxruntime's"
+        " default, what SessionSettings gives today); 2 = two, spinning off. The planner turns k intra-op "
+        "threads into k concurrent rollout blocks on one-thread sessions (runtime.planner.ort_fast_path), so "
+        "2spin and 2 plan alike; torch gets k threads",
     )
     ap.add_argument("--eager-plans", type=int, default=2, help="timed runs of the authors'-style reference")
     ap.add_argument("--torch-plans", type=int, default=30, help="timed runs of each batched torch version")
     ap.add_argument("--frames", type=int, default=4, help="distinct scenes cycled through")
     ap.add_argument("--profile", action="store_true", help="print an onnxruntime per-operator profile")
-    ap.add_argument(
-        "--selu-experiment", action="store_true", help="time a policy exported with a decomposed SELU"
-    )
     args = ap.parse_args()
 
     print(
         "planner capture→decision benchmark (wall time, shared 2-core machine: noisy); load average "
         + " ".join(f"{x:.2f}" for x in os.getloadavg())
     )
+    # random weights + an uncalibrated gate: every plan is refused and the planner would log a warning per
+    # plan; counted below instead of printed (printing is not part of the decision being timed)
+    logging.getLogger("runtime.planner").setLevel(logging.ERROR)
     nets = StackNetworks.random(0)
     tmp = Path(tempfile.mkdtemp(prefix="planner_bench_"))
     try:
@@ -489,7 +459,8 @@ def run(args: argparse.Namespace, nets: StackNetworks, tmp: Path) -> None:
     floor_best_ms = total_flops / (gf_best * 1e9) * 1e3
     floor1_ms = total_flops / (gf1[0] * 1e9) * 1e3
     print(
-        f"FLOP floor of planning: {floor_ms:.2f} ms at the p50 throughput ({floor_best_ms:.2f} ms at the best; "
+        f"FLOP floor of planning: {floor_ms:.2f} ms at the p50 throughput "
+        f"({floor_best_ms:.2f} ms at the best; "
         f"{floor1_ms:.2f} ms at the 1-thread p50)"
     )
 
@@ -534,14 +505,15 @@ def run(args: argparse.Namespace, nets: StackNetworks, tmp: Path) -> None:
 
     # ----------------------------------------------------------------------------------- ratios
     print(
-        "\nratios from interleaved rounds (each round times ours, (b), (b'), the matmul throughput and, in the "
+        "\nratios from interleaved rounds (each round times ours, (b), (b'), the matmul throughput and, in"
+        " the "
         "first rounds, (a) back to back, so slow load changes hit all alike; median of per-round ratios; "
         "the torch references include their encoder call):"
     )
     for cfg in args.configs:
         label, th, spinning = CONFIGS[cfg]
         if spinning and th > 1:
-            continue  # pathological here (see above); not worth the rounds
+            continue  # the planner runs it as "2" (one-thread sessions); not worth the rounds
         torch.set_num_threads(th)
         plan_once = Planner(stack_for(stack_dir, th, spinning)).plan
         rounds: dict[str, list[float]] = defaultdict(list)
@@ -558,7 +530,8 @@ def run(args: argparse.Namespace, nets: StackNetworks, tmp: Path) -> None:
                 rounds["a"].append(timed(lambda: torch_eager_authors(nets, m, cloud, eps), 1)[0] / o)
         med = {k: float(np.median(v)) for k, v in rounds.items()}
         print(
-            f"  {label} (torch {th} thread(s)), {args.torch_plans} rounds: ours p50 {med['ours'] * 1e3:.2f} ms | "
+            f"  {label} (torch {th} thread(s)), {args.torch_plans} rounds: "
+            f"ours p50 {med['ours'] * 1e3:.2f} ms | "
             f"vs (a) {med['a']:5.1f}× (≥ 10) | vs (b) {med['b']:4.2f}× (≥ 2) | vs (b') {med['s']:4.2f}× | "
             f"ours / floor {med['floor']:4.2f} (≤ 3; floor at numpy's default threads)"
         )
@@ -567,9 +540,7 @@ def run(args: argparse.Namespace, nets: StackNetworks, tmp: Path) -> None:
     print("load average at the end: " + " ".join(f"{x:.2f}" for x in os.getloadavg()))
     if args.profile:
         ort_profile(stack_dir, cloud, 1)
-    if args.selu_experiment:
-        print("\nexperiment: policy SELU exported as Relu/Min/Exp (a models/ export change), 1 thread:")
-        selu_experiment(nets, stack_dir, clouds, max(20, args.plans // 4))
+    rewrite_ab(stack_dir, clouds[0].astype(np.float32), reps=200)
 
 
 if __name__ == "__main__":

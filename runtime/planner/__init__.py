@@ -19,6 +19,7 @@ from runtime.planner.errors import (
     InvalidPlannerSettings,
     PlannerError,
     PlannerModelError,
+    RewriteParityError,
 )
 from runtime.planner.gate import GateResult, evaluate_gate
 from runtime.planner.ort_fast_path import OrtFastPath
@@ -45,6 +46,7 @@ __all__ = [
     "InvalidPlannerSettings",
     "PlannerError",
     "PlannerModelError",
+    "RewriteParityError",
     "GateResult",
     "evaluate_gate",
     "OrtFastPath",

@@ -56,15 +56,21 @@ class ConvergenceSettings:
             if not (isinstance(v, (int, float)) and math.isfinite(v) and 0.0 < v < 1.0):
                 raise CauteryRuntimeError(f"convergence {name} must be in (0, 1) m, got {v!r}")
         if self.max_step is not None and not (
-            isinstance(self.max_step, (int, float)) and math.isfinite(self.max_step) and 0.0 < self.max_step < 1.0
+            isinstance(self.max_step, (int, float))
+            and math.isfinite(self.max_step)
+            and 0.0 < self.max_step < 1.0
         ):
-            raise CauteryRuntimeError(f"convergence max_step must be None or in (0, 1) m, got {self.max_step!r}")
+            raise CauteryRuntimeError(
+                f"convergence max_step must be None or in (0, 1) m, got {self.max_step!r}"
+            )
         if (
             isinstance(self.settle_steps, bool)
             or not isinstance(self.settle_steps, int)
             or not 1 <= self.settle_steps <= 10
         ):
-            raise CauteryRuntimeError(f"convergence settle_steps must be an int in [1, 10], got {self.settle_steps!r}")
+            raise CauteryRuntimeError(
+                f"convergence settle_steps must be an int in [1, 10], got {self.settle_steps!r}"
+            )
 
 
 @dataclass(frozen=True)

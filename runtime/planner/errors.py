@@ -9,7 +9,13 @@ from __future__ import annotations
 
 from runtime.errors import CauteryRuntimeError
 
-__all__ = ["PlannerError", "InvalidPlannerSettings", "InvalidPlannerInput", "PlannerModelError"]
+__all__ = [
+    "PlannerError",
+    "InvalidPlannerSettings",
+    "InvalidPlannerInput",
+    "PlannerModelError",
+    "RewriteParityError",
+]
 
 
 class PlannerError(CauteryRuntimeError):
@@ -43,3 +49,20 @@ class PlannerModelError(PlannerError):
         self.stage = stage
         self.detail = detail
         super().__init__(f"planner stage {stage!r}: {detail} (fail closed: no plan)")
+
+
+class RewriteParityError(PlannerModelError):
+    """A load-time rewritten graph does not compute what the verified graph computes: the planner refuses the
+    stack (names the file, the probe batch, the output, the deviation found and the tolerance)."""
+
+    def __init__(self, file: str, probe: int, output: str, deviation: float, tolerance: float) -> None:
+        self.file = file
+        self.probe = probe
+        self.output = output
+        self.deviation = deviation
+        self.tolerance = tolerance
+        super().__init__(
+            "load",
+            f"{file}: the rewritten graph's output {output!r} deviates from the verified graph's by "
+            f"{deviation:.3g} on probe batch {probe}; allowed at most {tolerance:.3g} (relative above 1)",
+        )

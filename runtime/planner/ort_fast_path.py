@@ -8,21 +8,47 @@ guard safety: output shapes and finiteness (an ``inf`` action mean would otherwi
 the box's edge). IOBinding and ``run_with_ort_values`` were measured and are SLOWER here for these small
 CPU tensors (≈ 41 µs vs 13 µs per call for one row), so plain ``run`` is used.
 
-The sessions are the very ones ``load_stack`` verified against the manifest (same bytes, same hashes).
+Load-time graph rewrite: the policy's ``Selu`` (or ``Elu``) nodes are slow in onnxruntime's CPU kernels, so
+the file's bytes are read again, their sha256 checked against the manifest (a file replaced on disk since
+``load_stack`` is refused), rewritten by :func:`~runtime.planner.activation_rewrite.rewrite_exp_activations`
+into vectorised elementwise nodes and opened in a new in-memory session with the verified session's own
+options; :func:`~runtime.planner.checked_session.checked_session` compares it with the verified session on
+seeded probe batches (in and far outside the action box, and a NaN latent) and refuses the stack on any
+deviation above 1e-5. A graph with nothing to rewrite (e.g. the reward's ``LeakyRelu``, which onnxruntime
+fuses into its GEMMs) keeps the verified session itself. The probes are fixed, so the session a stack gets
+is the same on every load: plans stay bit-for-bit reproducible for a given seed, stack, thread count and
+machine.
+
+Threads: for a stack loaded with k > 1 intra-op threads the planner's sessions get ONE intra-op thread each
+and :attr:`OrtFastPath.workers` = k: the planner splits the rollouts into k contiguous blocks run
+concurrently (a session run releases the GIL), and the reward chunks likewise. onnxruntime's own pool would
+synchronise its threads on each of the ≈ 15 small kernels of each of the T steps, which measured slower
+than one thread on this machine (26 vs 19 ms per plan). Rows are independent in these graphs, so the split
+does not change the values (checked on this machine; the guarantee stays "for a fixed thread count").
 """
 
 from __future__ import annotations
 
+import math
+import os
+from collections.abc import Mapping
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-from models.manifest import StackRole
+from models.manifest import Manifest, StackRole
 from models.stack import ModelStack
+from models.verify import sha256_hex
+from runtime.planner.activation_rewrite import rewrite_exp_activations
+from runtime.planner.checked_session import checked_session
 from runtime.planner.errors import PlannerModelError
 
-__all__ = ["OrtFastPath"]
+__all__ = ["PROBE_ROWS", "probe_batches", "OrtFastPath"]
+
+PROBE_ROWS = 257
+"""Rows of each probe batch of the parity check (odd, so no kernel sees only its aligned fast path)."""
 
 F32 = npt.NDArray[np.float32]
 
@@ -36,19 +62,96 @@ def _sessions(stack: ModelStack) -> dict[StackRole, Any]:
     return sessions
 
 
+def probe_batches(manifest: Manifest) -> list[dict[str, npt.NDArray[np.float32]]]:
+    """The fixed probe batches ``{"latent": (1, latent), "eef": (PROBE_ROWS, 3)}`` float32 of the parity
+    check:
+    (0) latent N(0, 1), positions uniform over the action box widened by half its size on each side, the
+    start first; (1) latent |N(0, 3)| (encoder latents are ≥ 0), positions N(0, 1) [m], far outside the box;
+    (2) batch 0 with one NaN in the latent (a NaN must propagate as in the verified graph)."""
+    rng = np.random.Generator(np.random.PCG64(20240611))
+    lo, hi = np.asarray(manifest.action_box.min), np.asarray(manifest.action_box.max)
+    w = hi - lo
+    eef0 = rng.uniform(lo - w / 2, hi + w / 2, (PROBE_ROWS, 3))
+    eef0[0] = manifest.start
+    lat0 = rng.standard_normal((1, manifest.latent))
+    lat1 = np.abs(3.0 * rng.standard_normal((1, manifest.latent)))
+    eef1 = rng.standard_normal((PROBE_ROWS, 3))
+    lat2 = lat0.copy()
+    lat2[0, manifest.latent // 2] = np.nan
+    f = np.float32
+    return [
+        {"latent": lat0.astype(f), "eef": eef0.astype(f)},
+        {"latent": lat1.astype(f), "eef": eef1.astype(f)},
+        {"latent": lat2.astype(f), "eef": eef0.astype(f)},
+    ]
+
+
+def _workers(verified: Any) -> int:
+    """Worker threads for a stack whose verified session has this intra-op setting (0 = all cores)."""
+    n = int(verified.get_session_options().intra_op_num_threads)
+    return n if n >= 1 else max(1, os.cpu_count() or 1)
+
+
+def _fast_session(
+    stack: ModelStack, role: StackRole, verified: Any, workers: int
+) -> tuple[Any, Mapping[str, int]]:
+    """The verified session of ``role`` with its exp-activations rewritten and, for ``workers`` > 1, one
+    intra-op thread (checked against the verified session); the verified session itself if neither applies."""
+    spec = stack.manifest.files.get(role)
+    path = stack.directory / spec.file
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise PlannerModelError("load", f"{spec.file}: cannot re-read {path} for the rewrite: {e}") from e
+    digest = sha256_hex(data)
+    if digest != spec.sha256:
+        raise PlannerModelError(
+            "load",
+            f"{spec.file}: sha256 on disk is {digest}, the manifest says {spec.sha256}: the file changed "
+            "since the stack was loaded (reload the stack)",
+        )
+    rewrite = rewrite_exp_activations(data)
+    if not rewrite.changed and workers == 1:
+        return verified, rewrite.replaced
+    options = verified.get_session_options()
+    options.intra_op_num_threads = 1
+    session = checked_session(verified, rewrite.model, spec.file, probe_batches(stack.manifest), options)
+    return session, rewrite.replaced
+
+
 class OrtFastPath:
     """Policy and reward calls on a loaded stack with per-call overhead cut to the bare session run.
 
     Inputs must already be C-contiguous float32 of the contract's shapes (the planner builds them so).
+
+    Raises:
+        PlannerModelError: a file changed on disk since the stack was loaded, or onnxruntime refused a
+            rewritten graph.
+        RewriteParityError: a rewritten graph does not reproduce the verified one (fail closed: no planner).
     """
 
     def __init__(self, stack: ModelStack) -> None:
         sessions = _sessions(stack)
-        self._policy = sessions[StackRole.POLICY]
-        self._reward = sessions[StackRole.REWARD]
+        self._workers = _workers(sessions[StackRole.POLICY])
+        w = self._workers
+        self._policy, policy_rw = _fast_session(stack, StackRole.POLICY, sessions[StackRole.POLICY], w)
+        self._reward, reward_rw = _fast_session(stack, StackRole.REWARD, sessions[StackRole.REWARD], w)
+        self._rewrites: Mapping[str, Mapping[str, int]] = MappingProxyType(
+            {StackRole.POLICY.value: policy_rw, StackRole.REWARD.value: reward_rw}
+        )
         self._policy_file = stack.manifest.files.policy.file
         self._reward_file = stack.manifest.files.reward.file
         self._latent = stack.manifest.latent
+
+    @property
+    def workers(self) -> int:
+        """Concurrent callers the sessions are built for (the stack's intra-op threads; 1 by default)."""
+        return self._workers
+
+    @property
+    def rewrites(self) -> Mapping[str, Mapping[str, int]]:
+        """``{role: {op type: nodes rewritten}}`` for the policy and the reward (empty: verified session)."""
+        return self._rewrites
 
     def policy(self, latent: F32, eef: F32) -> tuple[F32, F32]:
         """Raw action means (n, 3) and log-std (3,) at positions ``eef`` (n, 3) [m]; latent (1, latent).
@@ -67,7 +170,8 @@ class OrtFastPath:
                 f"{self._policy_file} returned mean {mean.shape}, log_std {log_std.shape}; "
                 f"expected ({n}, 3), (3,)",
             )
-        if not (np.isfinite(mean).all() and np.isfinite(log_std).all()):
+        # log_std: the sum of 3 float32 as Python floats is finite iff all are (cheaper than a ufunc here)
+        if not (np.isfinite(mean).all() and math.isfinite(sum(log_std.tolist()))):
             raise PlannerModelError("rollouts", f"{self._policy_file} returned a non-finite mean or log_std")
         m: F32 = mean
         ls: F32 = log_std

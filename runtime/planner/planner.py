@@ -1,8 +1,9 @@
 """The planner: one task-frame cloud + a seed → a :class:`PlanResult` (the decision half of a trial).
 
 Stages (each timed): encode the cloud ONCE → the out-of-distribution gate on that latent (decoder
-reconstruction Chamfer vs the manifest's threshold) → N open-loop rollouts × T steps → ONE reward call over
-all positions → argmax of the normalised return → the paper's convergence rule on the chosen rollout.
+reconstruction Chamfer vs the manifest's threshold) → N open-loop rollouts × T steps → reward calls over all
+positions (in cache-sized chunks) → argmax of the normalised return → the paper's convergence rule on the
+chosen rollout.
 
 Outcomes are results, not exceptions: ``PLANNED`` (waypoints 0..k exist), ``NO_CONVERGENCE`` (the chosen
 rollout never settles within T: no waypoints; the authors' script crashes here), ``OOD_REFUSED`` (the gate
@@ -19,6 +20,7 @@ import logging
 import secrets
 import time
 from collections.abc import Mapping
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from enum import Enum
 from types import MappingProxyType
@@ -156,6 +158,13 @@ class Planner:
             raise InvalidPlannerSettings("settings", self._settings, "a PlannerSettings")
         self._stack = stack
         self._fast = OrtFastPath(stack)
+        # the stack's intra-op threads become concurrent rollout blocks (see OrtFastPath); idle threads of a
+        # dropped planner exit when the executor is garbage collected
+        self._executor = (
+            ThreadPoolExecutor(max_workers=self._fast.workers, thread_name_prefix="planner")
+            if self._fast.workers > 1
+            else None
+        )
         self._n, self._t = self._settings.resolve(stack.manifest)
         m = stack.manifest
         self._start = np.asarray(m.start, dtype=np.float64)
@@ -245,9 +254,10 @@ class Planner:
         gate = evaluate_gate(self._stack, cloud, latent, self._settings.gate)
         t2 = time.perf_counter()
         eps = draw_noise(s, self._n, self._t)
-        positions = sample_rollouts(self._fast, latent, self._start, m.action_box, m.noise, eps)
+        steps = sample_rollouts(self._fast, latent, self._start, m.action_box, m.noise, eps, self._executor)
+        positions = np.ascontiguousarray(steps.transpose(1, 0, 2))  # (N, T + 1, 3), rollout-major
         t3 = time.perf_counter()
-        scores = score_rollouts(self._fast, latent, positions, m.return_normalisation)
+        scores = score_rollouts(self._fast, latent, steps, m.return_normalisation, self._executor)
         chosen = choose_rollout(scores.returns)
         conv = find_convergence(positions[chosen], self._settings.convergence)
         t4 = time.perf_counter()

@@ -11,19 +11,25 @@ Sampling (:func:`sample_rollouts`), for N rollouts of T steps from the manifest'
    ``raw = mean + σ · eps[t]`` with σ = ``manifest.noise.effective_std(log_std)`` — exp(log_std), or
    exp(log_std)² for the authors' ``std_squared`` quirk; ``p_{t+1} = min + (max − min)·sigmoid(raw)``
    (``manifest.action_box.squash``, the paper's absolute-position action, computed in place on preallocated
-   buffers, equal to ``Box3.squash`` to float64 rounding), stored as float32 and clipped
+   buffers, equal to ``Box3.squash`` to float64 rounding; σ·ε is formed for all steps at once), stored as
+   float32 straight into the step-major position buffer (the next call's input) and clipped
    to the box's float32 bounds rounded inward (a saturated sample such as y = −0.35 would otherwise round to
    the float32 −0.34999999, 6 nm outside the box; clipping changes nothing else). At t = 0
    every rollout sits at s, so the policy is evaluated once on s and broadcast (same values, 1/N the work).
+4. With k = ``fast.workers`` > 1 (a stack loaded with k intra-op threads) the N rollouts are split into k
+   contiguous blocks (:func:`row_blocks`) whose T-step loops run concurrently, each on its rows of the same
+   ``eps`` and position arrays: rollouts never interact, so this is the same computation.
 
-Scoring (:func:`score_rollouts`): ONE reward call over every scored position — the start once (it is the
-same point in every rollout) and the N·T sampled positions; each rollout's return is the sum over its T + 1
+Scoring (:func:`score_rollouts`): the start once (it is the same point in every rollout), then the N·T
+sampled positions in chunks of :data:`REWARD_CHUNK_ROWS` (a batch the size of a core's L2 cache); each
+rollout's return is the sum over its T + 1
 positions (start included, 31 in the paper), summed in float64, then normalised as the manifest says
 (``(R − offset·(T+1)) / scale``, monotone). :func:`choose_rollout`: the argmax, ties to the lowest index.
 """
 
 from __future__ import annotations
 
+from concurrent.futures import Executor
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,7 +40,9 @@ from runtime.planner.ort_fast_path import OrtFastPath
 
 __all__ = [
     "RAW_CLIP",
+    "REWARD_CHUNK_ROWS",
     "inner_f32_bounds",
+    "row_blocks",
     "draw_noise",
     "sample_rollouts",
     "RolloutScores",
@@ -67,17 +75,51 @@ RAW_CLIP = 80.0
 the paper box): raw actions are clipped there before ``exp`` so a huge (finite) mean cannot overflow."""
 
 
-def _squash_into(raw: F64, lo: F64, width: F64, out: F32, lo32: F32, hi32: F32) -> None:
-    """``out = lo + width · sigmoid(raw)`` in place (raw (n, 3) float64 is clobbered), then float32 clipped
-    to the inward-rounded box. Same values as ``Box3.squash`` to float64 rounding, in 8 buffer operations."""
-    np.clip(raw, -RAW_CLIP, RAW_CLIP, out=raw)
-    np.negative(raw, out=raw)
-    np.exp(raw, out=raw)
-    raw += 1.0
-    np.divide(width, raw, out=raw)
-    raw += lo
-    np.copyto(out, raw, casting="same_kind")
+def _squash_into(neg_raw: F64, lo: F64, width: F64, out: F32, lo32: F32, hi32: F32) -> None:
+    """``out = lo + width · sigmoid(raw)`` in place from ``neg_raw = −raw``, shape (n, 3) float64 (clobbered),
+    then float32 clipped to the inward-rounded box. Same values as ``Box3.squash`` to float64 rounding."""
+    np.clip(neg_raw, -RAW_CLIP, RAW_CLIP, out=neg_raw)
+    np.exp(neg_raw, out=neg_raw)
+    neg_raw += 1.0
+    np.divide(width, neg_raw, out=neg_raw)
+    neg_raw += lo
+    np.copyto(out, neg_raw, casting="same_kind")
     np.clip(out, lo32, hi32, out=out)
+
+
+def _sample_block(
+    fast: OrtFastPath,
+    latent: F32,
+    s: F32,
+    box: Box3,
+    noise: NoiseSpec,
+    eps: F64,
+    steps: F32,
+) -> None:
+    """The T-step loop for one block of rollouts: ``eps`` (T, n, 3) and ``steps`` (T + 1, n, 3) are views of
+    the plan's arrays for these rollouts; ``steps[0]`` is already the start."""
+    t_steps, n, _ = eps.shape
+    lo = np.asarray(box.min, dtype=np.float64)
+    width = np.asarray(box.max, dtype=np.float64) - lo
+    lo32, hi32 = inner_f32_bounds(box)
+    neg_raw = np.empty((n, 3), dtype=np.float64)
+    neg_noise = np.empty((t_steps, n, 3), dtype=np.float64)  # −σ·ε of steps t.. (redone if log_std changes)
+    seen = b""  # the bytes of the log_std σ was last computed from
+    for t in range(t_steps):
+        # at t = 0 every rollout sits at s: one row, broadcast by the subtraction below
+        mean, log_std = fast.policy(latent, s if t == 0 else steps[t])
+        if log_std.tobytes() != seen:
+            np.multiply(eps[t:], -noise.effective_std(log_std), out=neg_noise[t:])
+            seen = log_std.tobytes()
+        np.subtract(neg_noise[t], mean, out=neg_raw)  # −(mean + σ·ε), bit for bit
+        _squash_into(neg_raw, lo, width, steps[t + 1], lo32, hi32)
+
+
+def row_blocks(n: int, k: int) -> list[tuple[int, int]]:
+    """``min(k, n)`` contiguous, near-equal blocks ``[a, b)`` covering rows 0..n−1 in order."""
+    k = max(1, min(k, n))
+    edges = [i * n // k for i in range(k + 1)]
+    return list(zip(edges[:-1], edges[1:], strict=True))
 
 
 def sample_rollouts(
@@ -87,6 +129,7 @@ def sample_rollouts(
     box: Box3,
     noise: NoiseSpec,
     eps: F64,
+    executor: Executor | None = None,
 ) -> F32:
     """Sample N open-loop rollouts of T steps from the policy.
 
@@ -97,30 +140,35 @@ def sample_rollouts(
         box: the action box (task frame) the actions are squashed into.
         noise: the manifest's noise convention.
         eps: standard normals from :func:`draw_noise`, shape (T, N, 3).
+        executor: with ``fast.workers`` > 1, runs the ``fast.workers`` blocks of rollouts
+            (:func:`row_blocks`) concurrently; None runs everything on the calling thread.
     Returns:
-        positions, shape (N, T + 1, 3) float32 [m], task frame; position 0 is the start.
+        positions, shape (T + 1, N, 3) float32 [m], task frame, STEP-major: step t's positions of a block are
+        one contiguous array, written in place and handed as such to the next policy call; row 0 is the start.
+    Raises:
+        PlannerModelError: the policy failed or returned a non-finite value (from any block).
     """
     t_steps, n, _ = eps.shape
-    positions = np.empty((n, t_steps + 1, 3), dtype=np.float32)
+    steps = np.empty((t_steps + 1, n, 3), dtype=np.float32)
     s = np.asarray(start, dtype=np.float32).reshape(1, 3)
-    positions[:, 0, :] = s
-    lo = np.asarray(box.min, dtype=np.float64)
-    width = np.asarray(box.max, dtype=np.float64) - lo
-    lo32, hi32 = inner_f32_bounds(box)
-    cur = np.empty((n, 3), dtype=np.float32)  # the next call's input, rewritten in place each step
-    raw = np.empty((n, 3), dtype=np.float64)
-    std = np.ones(3)
-    seen: F32 | None = None
-    for t in range(t_steps):
-        # at t = 0 every rollout sits at s: one row, broadcast by the addition below
-        mean, log_std = fast.policy(latent, s if t == 0 else cur)
-        if seen is None or not np.array_equal(log_std, seen):
-            std, seen = noise.effective_std(log_std), log_std.copy()
-        np.multiply(eps[t], std, out=raw)
-        raw += mean
-        _squash_into(raw, lo, width, cur, lo32, hi32)
-        positions[:, t + 1, :] = cur
-    return positions
+    steps[0] = s
+    blocks = row_blocks(n, fast.workers if executor is not None else 1)
+
+    def run(block: tuple[int, int]) -> None:
+        a, b = block
+        _sample_block(fast, latent, s, box, noise, eps[:, a:b], steps[:, a:b])
+
+    if len(blocks) == 1 or executor is None:
+        for block in blocks:
+            run(block)
+    else:
+        list(executor.map(run, blocks))  # re-raises a block's exception here
+    return steps
+
+
+REWARD_CHUNK_ROWS = 1024
+"""Positions per reward call: chunks this size keep a call's (rows × 128) float32 intermediates in a core's
+L2 cache (measured ≈ 10 % faster than one 6001-row call; rows are independent, so the values are the same)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -139,17 +187,33 @@ class RolloutScores:
 
 
 def score_rollouts(
-    fast: OrtFastPath, latent: F32, positions: F32, normalisation: ReturnNormalisation
+    fast: OrtFastPath,
+    latent: F32,
+    steps: F32,
+    normalisation: ReturnNormalisation,
+    executor: Executor | None = None,
 ) -> RolloutScores:
-    """Score every position of ``positions`` (N, T + 1, 3) [m] with ONE reward call (start scored once)."""
-    n, t1, _ = positions.shape
-    eef = np.empty((1 + n * (t1 - 1), 3), dtype=np.float32)
-    eef[0] = positions[0, 0]
-    eef[1:] = positions[:, 1:, :].reshape(-1, 3)
-    r = fast.reward(latent, eef)
+    """Score the positions ``steps`` (T + 1, N, 3) [m] (step-major, from :func:`sample_rollouts`): the start
+    once, then the N·T sampled positions in chunks of :data:`REWARD_CHUNK_ROWS` rows (spread over
+    ``executor`` when given)."""
+    t1, n, _ = steps.shape
+    flat = steps[1:].reshape(-1, 3)  # a contiguous view, step-major
+    r = np.empty(1 + flat.shape[0], dtype=np.float32)
+    r[:1] = fast.reward(latent, np.ascontiguousarray(steps[0, :1]))
+
+    def run(i: int) -> None:
+        chunk = flat[i : i + REWARD_CHUNK_ROWS]
+        r[1 + i : 1 + i + chunk.shape[0]] = fast.reward(latent, chunk)
+
+    starts = range(0, flat.shape[0], REWARD_CHUNK_ROWS)
+    if executor is None or fast.workers == 1:
+        for i in starts:
+            run(i)
+    else:
+        list(executor.map(run, starts))
     step = np.empty((n, t1), dtype=np.float32)
     step[:, 0] = r[0]
-    step[:, 1:] = r[1:].reshape(n, t1 - 1)
+    step[:, 1:] = r[1:].reshape(t1 - 1, n).T
     raw = step.sum(axis=1, dtype=np.float64)
     return RolloutScores(step_rewards=step, raw_returns=raw, returns=normalisation.apply(raw, t1))
 
