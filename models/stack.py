@@ -11,8 +11,10 @@ follow the contract of :func:`models.manifest.contract_io`.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from types import MappingProxyType
 
 import numpy as np
 import numpy.typing as npt
@@ -77,6 +79,7 @@ class ModelStack:
         manifest: Manifest,
         sessions: dict[StackRole, ort.InferenceSession],
         settings: SessionSettings,
+        model_bytes: dict[StackRole, bytes] | None = None,
     ) -> None:
         missing = [r.value for r in StackRole if r not in sessions]
         if missing:
@@ -85,6 +88,25 @@ class ModelStack:
         self.manifest = manifest
         self.settings = settings
         self._sessions = dict(sessions)
+        self._bytes = dict(model_bytes or {})
+
+    @property
+    def sessions(self) -> Mapping[StackRole, ort.InferenceSession]:
+        """The verified onnxruntime session of each role (read-only view; the sessions are shared)."""
+        return MappingProxyType(self._sessions)
+
+    def model_bytes(self, role: StackRole) -> bytes:
+        """The very bytes of ``role``'s file that were hashed against the manifest and loaded.
+
+        Raises:
+            ModelInputError: the stack was built without them (not by :func:`load_stack`).
+        """
+        data = self._bytes.get(StackRole(role))
+        if data is None:
+            raise ModelInputError(
+                f"the stack holds no verified bytes for {StackRole(role).value}; load it with load_stack"
+            )
+        return data
 
     @property
     def hashes(self) -> dict[str, str]:
@@ -174,9 +196,11 @@ def load_stack(
     )
     manifest = load_manifest(d)
     sessions: dict[StackRole, ort.InferenceSession] = {}
+    data: dict[StackRole, bytes] = {}
     for role in StackRole:
-        session, _, issues = open_verified_session(d, manifest.files.get(role), settings)
-        if issues or session is None:
-            raise issues[0].to_error(len(issues) - 1)
-        sessions[role] = session
-    return ModelStack(d, manifest, sessions, settings)
+        vf = open_verified_session(d, manifest.files.get(role), settings)
+        if vf.issues or vf.session is None or vf.data is None:
+            raise vf.issues[0].to_error(len(vf.issues) - 1)
+        sessions[role] = vf.session
+        data[role] = vf.data
+    return ModelStack(d, manifest, sessions, settings, data)

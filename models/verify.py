@@ -31,6 +31,7 @@ __all__ = [
     "VerificationReport",
     "sha256_hex",
     "check_graph_io",
+    "VerifiedFile",
     "open_verified_session",
     "smoke_run",
     "verify_stack",
@@ -152,29 +153,47 @@ def check_graph_io(spec: FileSpec, session: ort.InferenceSession) -> list[Issue]
     )
 
 
-def open_verified_session(
-    directory: Path, spec: FileSpec, settings: SessionSettings
-) -> tuple[ort.InferenceSession | None, str | None, list[Issue]]:
-    """Read ``spec.file`` once, hash it, and only if the hash matches build a session from those bytes and
-    check its I/O. Returns (session or None, sha256 found or None, issues); the session is None unless
-    issues is empty.
+@dataclass(frozen=True)
+class VerifiedFile:
+    """What :func:`open_verified_session` found for one file.
+
+    Attributes:
+        session: the onnxruntime session built from ``data``; None unless ``issues`` is empty.
+        sha256: the hash of the bytes read, or None when the file could not be read.
+        data: the very bytes hashed and loaded (None when the file could not be read) — a consumer that
+            transforms the graph works on these, never on a second read of the file.
+        issues: every mismatch found (empty when the file is as the manifest says).
     """
+
+    session: ort.InferenceSession | None
+    sha256: str | None
+    data: bytes | None
+    issues: tuple[Issue, ...]
+
+
+def open_verified_session(directory: Path, spec: FileSpec, settings: SessionSettings) -> VerifiedFile:
+    """Read ``spec.file`` once, hash it, and only if the hash matches build a session from those bytes and
+    check its I/O. The session is None unless no issue was found."""
     path = directory / spec.file
     if not path.is_file():
-        return None, None, [Issue(spec.file, "file", f"a file at {path}", "no such file")]
+        return VerifiedFile(None, None, None, (Issue(spec.file, "file", f"a file at {path}", "no such file"),))
     size = path.stat().st_size
     if size > _MAX_FILE_BYTES:
-        return None, None, [Issue(spec.file, "size", f"<= {_MAX_FILE_BYTES} bytes", f"{size} bytes")]
+        return VerifiedFile(
+            None, None, None, (Issue(spec.file, "size", f"<= {_MAX_FILE_BYTES} bytes", f"{size} bytes"),)
+        )
     data = path.read_bytes()
     digest = sha256_hex(data)
     if digest != spec.sha256:
-        return None, digest, [Issue(spec.file, "sha256", spec.sha256, digest)]
+        return VerifiedFile(None, digest, data, (Issue(spec.file, "sha256", spec.sha256, digest),))
     try:
         session = create_session(data, settings)
     except ModelError as e:
-        return None, digest, [Issue(spec.file, "graph", "an ONNX model onnxruntime accepts", str(e))]
-    issues = check_graph_io(spec, session)
-    return (None if issues else session), digest, issues
+        return VerifiedFile(
+            None, digest, data, (Issue(spec.file, "graph", "an ONNX model onnxruntime accepts", str(e)),)
+        )
+    issues = tuple(check_graph_io(spec, session))
+    return VerifiedFile(None if issues else session, digest, data, issues)
 
 
 def _smoke_inputs(role: StackRole, manifest: Manifest, rng: np.random.Generator) -> dict[str, np.ndarray]:
@@ -240,8 +259,9 @@ def verify_stack(
     reports: list[FileReport] = []
     for role in StackRole:
         spec = manifest.files.get(role)
-        session, digest, issues = open_verified_session(d, spec, settings)
-        if session is not None and run:
-            issues = smoke_run(role, manifest, session)
-        reports.append(FileReport(role, spec.file, digest, tuple(issues)))
+        vf = open_verified_session(d, spec, settings)
+        issues = list(vf.issues)
+        if vf.session is not None and run:
+            issues = smoke_run(role, manifest, vf.session)
+        reports.append(FileReport(role, spec.file, vf.sha256, tuple(issues)))
     return VerificationReport(d, manifest, tuple(reports))

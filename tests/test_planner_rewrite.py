@@ -17,6 +17,7 @@ from hypothesis import strategies as st
 from onnx import TensorProto, helper
 
 import runtime.planner.activation_rewrite as activation_rewrite
+from models.errors import StackVerificationError
 from models.export import StackNetworks
 from models.manifest import StackRole
 from models.networks import ActorCritic
@@ -250,14 +251,21 @@ def test_candidate_that_swallows_nan_is_refused(selu_stack: ModelStack) -> None:
     assert info.value.probe == 2 and info.value.deviation == float("inf")
 
 
-def test_file_changed_on_disk_after_load_is_refused(selu_stack: ModelStack, tmp_path: Path) -> None:
+def test_the_rewrite_works_on_the_verified_bytes_not_on_a_second_read(
+    selu_stack: ModelStack, tmp_path: Path
+) -> None:
+    """A file replaced on disk after load_stack cannot reach the planner: it rewrites the bytes load_stack
+    hashed and loaded (ModelStack.model_bytes), so its plans are those of the verified stack."""
     shutil.copytree(selu_stack.directory, tmp_path / "stack")
     stack = load_stack(tmp_path / "stack")
     other = export(_nets(78), tmp_path / "other")
     shutil.copy(other.directory / "policy.onnx", tmp_path / "stack" / "policy.onnx")
-    with pytest.raises(PlannerModelError, match="sha256") as info:
-        Planner(stack, PlannerSettings(rollouts=4))
-    assert info.value.stage == "load"
+    assert stack.model_bytes(StackRole.POLICY) == (selu_stack.directory / "policy.onnx").read_bytes()
+    a = Planner(stack, PlannerSettings(rollouts=8)).plan(plane_grid(), seed=3)
+    b = Planner(selu_stack, PlannerSettings(rollouts=8)).plan(plane_grid(), seed=3)
+    assert np.array_equal(a.rollouts, b.rollouts) and a.chosen_index == b.chosen_index  # the verified model
+    with pytest.raises(StackVerificationError, match="policy.onnx"):
+        load_stack(tmp_path / "stack")  # a reload verifies the new file (and refuses it)
 
 
 def test_parity_deviation_rules() -> None:

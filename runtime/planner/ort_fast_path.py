@@ -38,9 +38,9 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from models.errors import ModelError
 from models.manifest import Manifest, StackRole
 from models.stack import ModelStack
-from models.verify import sha256_hex
 from runtime.planner.activation_rewrite import rewrite_exp_activations
 from runtime.planner.checked_session import checked_session
 from runtime.planner.errors import PlannerModelError
@@ -53,12 +53,10 @@ PROBE_ROWS = 257
 F32 = npt.NDArray[np.float32]
 
 
-def _sessions(stack: ModelStack) -> dict[StackRole, Any]:
-    # ModelStack has no public accessor for its sessions yet (requested in the H9 report); read the
-    # attribute it sets in __init__ and fail loudly if that ever changes.
-    sessions = getattr(stack, "_sessions", None)
-    if not isinstance(sessions, dict) or not all(r in sessions for r in StackRole):
-        raise PlannerModelError("load", "the ModelStack does not expose its onnxruntime sessions")
+def _sessions(stack: ModelStack) -> Mapping[StackRole, Any]:
+    sessions = stack.sessions
+    if not all(r in sessions for r in StackRole):
+        raise PlannerModelError("load", "the ModelStack does not hold a session for every role")
     return sessions
 
 
@@ -98,18 +96,10 @@ def _fast_session(
     """The verified session of ``role`` with its exp-activations rewritten and, for ``workers`` > 1, one
     intra-op thread (checked against the verified session); the verified session itself if neither applies."""
     spec = stack.manifest.files.get(role)
-    path = stack.directory / spec.file
     try:
-        data = path.read_bytes()
-    except OSError as e:
-        raise PlannerModelError("load", f"{spec.file}: cannot re-read {path} for the rewrite: {e}") from e
-    digest = sha256_hex(data)
-    if digest != spec.sha256:
-        raise PlannerModelError(
-            "load",
-            f"{spec.file}: sha256 on disk is {digest}, the manifest says {spec.sha256}: the file changed "
-            "since the stack was loaded (reload the stack)",
-        )
+        data = stack.model_bytes(role)  # the very bytes load_stack hashed and loaded: no second read
+    except ModelError as e:
+        raise PlannerModelError("load", f"{spec.file}: {e}") from e
     rewrite = rewrite_exp_activations(data)
     if not rewrite.changed and workers == 1:
         return verified, rewrite.replaced
