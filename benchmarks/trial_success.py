@@ -52,11 +52,29 @@ def main() -> None:
     for line in mock.stdout:
         if "mock-kuka ready" in line:
             break
+    from hardware.ros_messages import MsgType, encode, header, new
+    from hardware.wire_keys import ProjectTopic, WireKeys
+    from hardware.zenoh_session import ZenohEndpoints, open_session
+    from sim_mock.sim_wire import SimControlAction
+
+    # Between trials the cell is reset as an operator would: the arm back at its home joints, commanding
+    # re-armed (a trial ends with the arm holding and the command stream stopped: FRI leaves commanding).
+    control_session = open_session(ZenohEndpoints(connect=(endpoint,)))
+    control_key = WireKeys("lbr").project(ProjectTopic.SIM_CONTROL)
+
+    def reset_cell() -> None:
+        for action in (SimControlAction.HOME, SimControlAction.REARM):
+            msg = new(MsgType.SIM_CONTROL, header=header(time.time()), action=action.value)
+            control_session.put(control_key, encode(MsgType.SIM_CONTROL, msg))
+            time.sleep(0.2)
+
     rows = []
     t_all = time.monotonic()
     try:
         for i in range(args.trials):
             seed = args.first_seed + i
+            if i > 0:
+                reset_cell()
             cfg = load_cell_config("sim").with_overrides(
                 zenoh={"connect": [endpoint]}, log={"dir": log_dir, "min_free_mb": 10}, sim={"seed": seed}
             )
@@ -66,7 +84,7 @@ def main() -> None:
             ).run()
             dt = time.monotonic() - t0
             ok = res.outcome is TrialOutcome.SUCCESS and bool(res.sim.get("cut_registered")) and not res.safety_events
-            rep_ok, rep_note = False, ""
+            rep_ok, rep_note = False, "no decision logged"
             if res.log_path is not None and res.plan:
                 try:
                     rep = replay_log(res.log_path, models=args.models)
@@ -90,20 +108,23 @@ def main() -> None:
                 }
             )
             dist = "   n/a" if d is None else f"{1000 * d:6.1f}"
+            replay = "exact" if rep_ok else ("n/a" if not res.plan else "DIFF " + rep_note)
             print(
                 f"seed {seed}: {'OK  ' if ok else 'FAIL'} {res.outcome.value:<8} plan→truth {dist} mm, "
                 f"cut {'yes' if res.sim.get('cut_registered') else 'no '}, replay "
-                f"{'exact' if rep_ok else 'DIFF ' + rep_note}, {dt:5.1f} s" + ("" if ok else f" — {res.reason}"),
+                f"{replay}, {dt:5.1f} s" + ("" if ok else f" — {res.reason}"),
                 flush=True,
             )
     finally:
+        control_session.close()
         mock.terminate()
         mock.wait(timeout=10)
     n = len(rows)
     succ = sum(r["success"] for r in rows)
     rep = sum(r["replay_reproduced"] for r in rows)
     print(f"\nmock-cell trials: {succ}/{n} succeeded ({100 * succ / max(n, 1):.1f} %; target >= 90 %)")
-    print(f"replays reproduced bit for bit: {rep}/{sum(1 for r in rows if r['log'])}")
+    planned = sum(1 for r in rows if r["replay_note"] != "no decision logged")
+    print(f"replays reproduced bit for bit: {rep}/{planned} (trials that logged a decision)")
     reasons = Counter(r["reason"].split(":")[0] for r in rows if not r["success"])
     for reason, count in reasons.most_common():
         print(f"  failure: {count} × {reason}")
