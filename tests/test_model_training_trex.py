@@ -89,3 +89,30 @@ def test_short_training_ranks_held_out_pairs(tmp_path) -> None:  # type: ignore[
     )
     assert len(again.history) == len(res.history)
     assert again.test_accuracy == pytest.approx(res.test_accuracy)
+
+
+def test_latent_noise_is_applied_in_training_only() -> None:
+    """Noise far above the latent's scene signal hides the goal: held-out ranking drops; eval stays clean."""
+    rng = np.random.default_rng(1)
+    goal = rng.uniform(-1, 1, (30, 3))
+    lat = np.zeros((30, 256), np.float32)
+    lat[:, :3] = goal
+    traj = goal[:, None, None, :] + 0.3 * rng.standard_normal((30, 10, 31, 3))
+    traj[:, :, :, :] += rng.uniform(0.0, 1.5, (30, 10, 1, 1)) * rng.standard_normal((30, 10, 1, 3))
+    ret = -np.linalg.norm(traj - goal[:, None, None, :], axis=-1).sum(-1)
+    s, i = rng.integers(0, 30, 3000), rng.integers(0, 10, 3000)
+    j = (i + rng.integers(1, 10, 3000)) % 10
+    pairs = np.stack([s, i, j, (ret[s, j] > ret[s, i]).astype(np.int64)], 1)
+    tr, te = (traj[:22].astype(np.float32), lat[:22], pairs[s < 22]), None
+    held = (traj.astype(np.float32), lat, pairs[s >= 22] - np.array([0, 0, 0, 0]))
+    accs = {}
+    for noise in (0.0, 30.0):
+        res = train_reward(
+            *tr, te, epochs=12, batch=200, lr=3e-3, weight_decay=1e-5, seed=0, checkpoint=None,
+            show_progress=False, latent_noise=noise,
+        )
+        accs[noise] = pair_accuracy(res.net, *held)
+        # evaluation is deterministic (no noise, no dropout)
+        assert pair_accuracy(res.net, *held) == pytest.approx(accs[noise])
+    assert accs[0.0] > 0.8
+    assert accs[30.0] < accs[0.0] - 0.05

@@ -19,6 +19,7 @@ import torch
 
 from models.networks import ActorCritic
 from models.training.config import BCConfig
+from models.training.eef_norm import EefNorm
 from models.training.progress import progress
 
 __all__ = ["BC_KINDS", "bc_pair_trajectories", "bc_total_trajectories", "train_bc"]
@@ -53,14 +54,20 @@ def train_bc(
     seed: int,
     label: str,
     show_progress: bool = True,
+    eef_norm: EefNorm | None = None,
 ) -> ActorCritic:
-    """Clone trajectories (n, T+1, 3) [m] whose scenes have latents (n, latent); returns the policy."""
+    """Clone trajectories (n, T+1, 3) [m] whose scenes have latents (n, latent); returns the policy.
+
+    ``eef_norm``: the policy observes scaled positions (as the PPO policy; fold it in at export).
+    """
     tr = torch.as_tensor(np.asarray(trajectories, np.float32))
     lat = torch.as_tensor(np.asarray(latents, np.float32))
     n, t1, _ = tr.shape
     lo = torch.as_tensor(np.asarray(box_min, np.float32))
     hi = torch.as_tensor(np.asarray(box_max, np.float32))
     eef = tr[:, :-1].reshape(-1, 3)
+    if eef_norm is not None:
+        eef = eef_norm.apply_torch(eef)
     target = ((tr[:, 1:].reshape(-1, 3) - lo) / (hi - lo)).clamp(1e-4, 1 - 1e-4)
     traj_of = torch.arange(n).repeat_interleave(t1 - 1)
     torch.manual_seed(seed)

@@ -61,7 +61,13 @@ class DataParams:
     Attributes:
         ae_clouds: autoencoder clouds (paper: 10,000), scene seeds ``AE_SEED_BASE + i``; 5 % held out (AE
             validation and OOD-threshold calibration).
-        demo_scenes: K demonstration scenes (paper: 60).
+        demo_scenes: K demonstration scenes (paper: 60; here 2,000 — a measured departure: with K = 60 the
+            learned reward's peak generalises to held-out scenes only as far as 60 scenes can pin down the
+            latent → attachment map (reward proxy, 100 eval scenes: peak 4.9 mm median, 51 % within 5 mm,
+            though 2.5 mm / 93 % on the 60 training scenes; a ridge probe fitted on 60 latents: 4.7 mm,
+            59 %); K = 600: 3.7 mm / 73 % (proxy, AE scenes), full pipeline 4.6 mm / 57 %, planning 0.61;
+            K = 2,000: 4.2 mm / 65 %, planning 0.66 (a ridge probe on 9,500 latents: 3.9 mm, 70 %). C and
+            M unchanged, so ≈ 7 pairs per scene instead of 233; rendering 2,000 clouds costs ≈ 4 min.
         demo_test_scenes: held-out demonstration scenes for the reward test pairs.
         trajectories: C suboptimal trajectories per scene (paper: 30).
         horizon: steps per trajectory (30; 31 positions with the fixed start).
@@ -72,7 +78,7 @@ class DataParams:
     """
 
     ae_clouds: int = 10_000
-    demo_scenes: int = 60
+    demo_scenes: int = 2000
     demo_test_scenes: int = 20
     trajectories: int = 30
     horizon: int = 30
@@ -80,9 +86,13 @@ class DataParams:
     test_pairs: int = 2_000
     noise_std: float = 0.0005
     seed: int = 0
-    aim_noise_max: float = 0.0
-    """Largest aiming error of the suboptimal demonstrator [m] (:class:`SuboptimalPlanner`). 0 for the
-    shipped stack; 0.02 was tried (held-out pair accuracy 0.78–0.81, no better localisation)."""
+    aim_noise_max: float = 0.02
+    """Largest aiming error of the suboptimal demonstrator [m] (:class:`SuboptimalPlanner`). Without it
+    (0, session 1) every demo heading for b reaches b exactly and the pairs are decided by dwell time, which a
+    scene-independent bump over the attachment rectangle ranks well (held-out accuracy 0.95–0.96) — the
+    reward proxy's peak stayed 14–15 mm from b, even on the training scenes and with K = 2,000. With 2 cm
+    (and box-scaled positions, :mod:`models.training.eef_norm`) the pairs rank dwell points by their
+    distance to b: K = 60, peak 4.9 mm median (accuracy 0.87); K = 600, 3.7 mm (0.89)."""
 
     def __post_init__(self) -> None:
         for name in ("ae_clouds", "demo_scenes", "demo_test_scenes", "horizon", "train_pairs", "test_pairs"):
@@ -119,7 +129,8 @@ class DataParams:
             f"{self.noise_std} m at 0.3 m, nominal T_task_camera; runtime.perception): "
             f"AE {self.ae_clouds} clouds (seeds "
             f"{AE_SEED_BASE}+i); demos K={self.demo_scenes} scenes (seeds {DEMO_TRAIN_SEED_BASE}+k) x "
-            f"C={self.trajectories} suboptimal trajectories of {self.horizon} steps, M={self.train_pairs} "
+            f"C={self.trajectories} suboptimal trajectories of {self.horizon} steps (aim noise <= "
+            f"{self.aim_noise_max} m), M={self.train_pairs} "
             f"pairs; held-out {self.demo_test_scenes} scenes (seeds {DEMO_TEST_SEED_BASE}+k), "
             f"{self.test_pairs} pairs; demo seed {self.seed}"
         )
@@ -150,25 +161,34 @@ class AutoencoderConfig:
 @dataclass(frozen=True)
 class RewardConfig:
     """T-REX. Paper: Adam 1.5e-3, weight decay 1e-5, 401 epochs, batch 5000 (≈ 1,100 optimiser steps on
-    14,000 pairs). Here batch 1000 × 12 epochs = 168 steps (the shipped stack; train ≈ held-out accuracy:
-    under-fitted). Tried: batch 200 × 15 epochs ≈ 1,050 steps with aim noise: held-out accuracy 0.81, the
-    learned-reward PPO still ≈ 16 mm from b after 21 iterations (run stopped for time)."""
+    14,000 pairs). Here batch 500 × 72 epochs = 2,016 steps (a tenth of the paper's pairs per step; K = 600:
+    1,008 steps peak 4.6 mm / 57 % within 5 mm, planning 0.61; 2,016 steps 4.1 mm / 61 %, planning 0.60).
+    Session 1 shipped 168 steps × 1000 (peak 14.8 mm from b, no latent use). Tried:
+    Gaussian noise 0.5 on the standardised latent (K = 60): peak 5.6 mm / 43 % within 5 mm vs 4.9 mm / 51 %
+    without — not used."""
 
-    epochs: int = 12
-    batch: int = 1000
+    epochs: int = 72
+    batch: int = 500
     lr: float = 1.5e-3
     weight_decay: float = 1e-5
-    sample_efficiency_steps: int = 100
+    sample_efficiency_steps: int = 300
     """Optimiser steps of each sample-efficiency reward net (whatever its number of pairs)."""
+    latent_noise: float = 0.0
+    """Std of Gaussian noise on the standardised latent of each training pair (fresh per step; 0 = off)."""
 
 
 @dataclass(frozen=True)
 class PolicyConfig:
     """PPO on a per-step reward. Paper: 450 parallel robots (Isaac Gym). Here the env is eef_{t+1} =
     squash(a_t) (position control: the executor tracks it), ``envs`` parallel envs each with a training
-    scene's latent, 30-step episodes from the fixed start."""
+    scene's latent, 30-step episodes from the fixed start.
 
-    iterations: int = 120
+    Measured on the 100 eval scenes (torch rollouts, policy mean; K = 600 aim-noise reward; box-scaled
+    positions): 120 iterations at a constant lr collapsed twice (training distance 5.6 → 31 mm at
+    iteration 100) and ended at 6.9 mm median, 32 % within 5 mm; 200 iterations with the lr decaying
+    linearly to 5 %: 3.9 mm, 67 % (the GT-reward oracle: 3.4 mm, 74 %; before the box scaling 6 mm)."""
+
+    iterations: int = 200
     envs: int = 256
     epochs: int = 4
     minibatches: int = 4
@@ -187,6 +207,9 @@ class PolicyConfig:
     log_std_lr: float = 1e-2
     """Adam lr of the learned log-std (its own parameter group): with a few thousand optimiser steps the
     shared lr could move log-std by only ≈ 1, too little for rollouts tight enough for a 5 mm success."""
+    lr_final_fraction: float = 0.05
+    """Both learning rates decay linearly from their value at the first iteration to this fraction of it
+    at the last (1 = constant)."""
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,10 @@ creation time, metrics), ``training.json`` (config, data params, perception sett
 wall times: the data-free provenance; the data are re-created from it), and, unless smoke, the baseline
 policies for evaluation (``baselines.json``, ``baseline-<name>-policy.onnx``).
 
+Inputs: the reward, policy and BC nets train on standardised latents (:mod:`models.training.latent_norm`) and
+box-scaled positions (:mod:`models.training.eef_norm`); both affine maps are folded into the first layers
+at export, so the ONNX graphs keep the contract (raw latent, metres) and the paper's layers.
+
 OOD threshold: ``ood_margin`` (1.5) × the 99th percentile of the decoder's Chamfer error over the held-out 5 %
 of the autoencoder clouds (in-distribution, never trained on). The manifest's ``ood.calibration`` records
 those statistics.
@@ -53,6 +57,7 @@ from models.training.config import (
     TrainingConfig,
 )
 from models.training.demo_data import build_demos
+from models.training.eef_norm import EefNorm, fold_policy_eef, fold_reward_eef
 from models.training.latent_norm import LatentNorm, fold_policy, fold_reward
 from models.training.policy_training import gt_step_reward, learned_step_reward, train_policy
 from models.training.progress import log
@@ -60,8 +65,8 @@ from models.training.reward_training import train_reward, trajectory_returns
 
 __all__ = ["DEFAULT_WORKDIR", "TrainResult", "perception_spec", "train_stack"]
 
-_LATENT = "standardised-latent-v1"
-"""Part of the reward/policy checkpoint keys: they train on standardised latents."""
+_LATENT = "standardised-latent-v1+box-scaled-eef-v1"
+"""Part of the reward/policy checkpoint keys: they train on standardised latents and box-scaled positions."""
 
 DEFAULT_WORKDIR = Path(__file__).resolve().parents[2] / "data" / "training"
 """Default work dir (``<repo>/data/training``; ``data/`` is git-ignored)."""
@@ -220,13 +225,16 @@ def train_stack(
     # export (models.training.latent_norm)
     lnorm = LatentNorm.fit(lat_ae)
     lat_train, lat_test, lat_ae = lnorm.apply(lat_train), lnorm.apply(lat_test), lnorm.apply(lat_ae)
+    # and on box-scaled positions (models.training.eef_norm), folded in at export too
+    enorm = EefNorm.from_box(box_min, box_max)
+    traj_train, traj_test = enorm.apply(demos.train.trajectories), enorm.apply(demos.test.trajectories)
     t = lap("autoencoder", t)
 
     # --- reward (T-REX) -----------------------------------------------------------------------------------
     rc = cfg.reward
-    test = (demos.test.trajectories, lat_test, demos.test_pairs)
+    test = (traj_test, lat_test, demos.test_pairs)
     rr = train_reward(
-        demos.train.trajectories,
+        traj_train,
         lat_train,
         demos.train_pairs,
         test,
@@ -238,6 +246,7 @@ def train_stack(
         run / f"reward-{k_rw}.pt",
         "reward",
         show_progress=show_progress,
+        latent_noise=rc.latent_noise,
     )
     metrics["reward.train_accuracy"] = rr.train_accuracy
     metrics["reward.heldout_accuracy"] = rr.test_accuracy
@@ -250,7 +259,7 @@ def train_stack(
             if n > len(demos.train_pairs):
                 continue
             se = train_reward(
-                demos.train.trajectories,
+                traj_train,
                 lat_train,
                 demos.train_pairs[:n],
                 test,
@@ -263,6 +272,7 @@ def train_stack(
                 f"reward {n} pairs",
                 min_steps=steps,
                 show_progress=show_progress,
+                latent_noise=rc.latent_noise,
             )
             metrics[f"reward.sample_efficiency.{n}"] = se.test_accuracy
             log(f"sample efficiency: {n} pairs -> held-out accuracy {se.test_accuracy:.4f}")
@@ -270,7 +280,7 @@ def train_stack(
 
     # return normalisation: per-step mean and return std of the learned reward over the training demos
     with torch.no_grad():
-        tr = torch.as_tensor(demos.train.trajectories.reshape(-1, dp.horizon + 1, 3), dtype=torch.float32)
+        tr = torch.as_tensor(traj_train.reshape(-1, dp.horizon + 1, 3), dtype=torch.float32)
         lat_rep = torch.as_tensor(np.repeat(lat_train, dp.trajectories, axis=0))
         rets = trajectory_returns(rr.net, tr, lat_rep).numpy().astype(np.float64)
     norm = ReturnNormalisation(
@@ -280,7 +290,7 @@ def train_stack(
     # --- policies -----------------------------------------------------------------------------------------
     pc = cfg.policy
     learned = train_policy(
-        learned_step_reward(rr.net, lat_ae),
+        learned_step_reward(rr.net, lat_ae, enorm),
         lat_ae,
         box_min,
         box_max,
@@ -292,6 +302,7 @@ def train_stack(
         "PPO learned reward",
         attachments=ae_train.attachments,
         show_progress=show_progress,
+        eef_norm=enorm,
     )
     metrics["policy.learned.final_gt_distance"] = learned.history[-1]["final_gt_distance"]
     metrics["policy.learned.iterations"] = float(pc.iterations)
@@ -311,6 +322,7 @@ def train_stack(
             "PPO GT reward (oracle)",
             attachments=ae_train.attachments,
             show_progress=show_progress,
+            eef_norm=enorm,
         )
         metrics["policy.oracle.final_gt_distance"] = oracle.history[-1]["final_gt_distance"]
         baselines["oracle"] = oracle.policy
@@ -324,6 +336,7 @@ def train_stack(
             cfg.seed,
             "BC pair",
             show_progress,
+            enorm,
         )
         s_idx, j_idx = bc_total_trajectories(demos.train.returns)
         baselines["bc_total"] = train_bc(
@@ -335,6 +348,7 @@ def train_stack(
             cfg.seed,
             "BC total",
             show_progress,
+            enorm,
         )
         k, c = demos.expert.returns.shape
         baselines["bc_perfect"] = train_bc(
@@ -346,6 +360,7 @@ def train_stack(
             cfg.seed,
             "BC perfect",
             show_progress,
+            enorm,
         )
         t = lap("baselines", t)
 
@@ -372,12 +387,12 @@ def train_stack(
         metrics=metrics,
     )
     spec = spec.model_copy(update={"ood": OodSpec(threshold=threshold, calibration=calib)})
-    reward_raw = fold_reward(rr.net, lnorm)
+    reward_raw = fold_reward(fold_reward_eef(rr.net, enorm), lnorm)
     nets = StackNetworks(
         encoder=aer.model.encoder,
         decoder=aer.model.decoder,
         reward=reward_raw,
-        policy=fold_policy(learned.policy, lnorm),
+        policy=fold_policy(fold_policy_eef(learned.policy, enorm), lnorm),
     )
     out = Path(out_dir)
     manifest = export_stack(nets, spec, out, overwrite=True)
@@ -389,7 +404,7 @@ def train_stack(
                     encoder=aer.model.encoder,
                     decoder=aer.model.decoder,
                     reward=reward_raw,
-                    policy=fold_policy(pol, lnorm),
+                    policy=fold_policy(fold_policy_eef(pol, enorm), lnorm),
                 )
                 for name, pol in baselines.items()
             },
@@ -403,6 +418,7 @@ def train_stack(
         "perception_settings": pdict,
         "return_normalisation": norm.model_dump(),
         "latent_norm": lnorm.to_dict(),
+        "eef_norm": enorm.to_dict(),
         "ood": {"margin": cfg.ood_margin, "threshold": threshold, "calibration": calib.model_dump()},
         "metrics": metrics,
         "timings_s": timings,

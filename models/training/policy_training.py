@@ -8,8 +8,11 @@ layout). The policy is :class:`models.networks.ActorCritic` (actor [256, 128, 64
 state-independent log-std, initial std 1), sampling std = exp(log_std) (the ``std`` convention).
 
 PPO: GAE(γ, λ) advantages (normalised per batch), clipped surrogate, value MSE, optional entropy bonus,
-gradient clipping, Adam (the log-std in its own group with ``log_std_lr``). Step rewards are standardised by
-the mean/std of the reward over uniform box positions of the training scenes (measured once at the start).
+gradient clipping, Adam (the log-std in its own group with ``log_std_lr``; both learning rates decay
+linearly to ``lr_final_fraction`` of their start over the iterations). The policy may observe box-scaled
+positions (``eef_norm``, :mod:`models.training.eef_norm`); the env and the reward work in metres. Step
+rewards are standardised by the mean/std of the reward over uniform box positions of the training scenes
+(measured once at the start).
 
 Two rewards: :func:`learned_step_reward` (the T-REX net; the learned-reward policy) and
 :func:`gt_step_reward` (ε/(‖eef − b‖² + ε) = the ground truth scaled to (0, 1]; the oracle policy).
@@ -30,6 +33,7 @@ from models.manifest import NoiseConvention
 from models.networks import ActorCritic, RewardNet
 from models.training.checkpoint import load_checkpoint, save_checkpoint
 from models.training.config import PolicyConfig
+from models.training.eef_norm import EefNorm
 from models.training.progress import log, progress
 from models.training.suboptimal_demos import GT_EPSILON
 
@@ -44,8 +48,13 @@ def squash(raw: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor) -> torch.Tenso
     return lo + (hi - lo) * torch.sigmoid(raw)
 
 
-def learned_step_reward(net: RewardNet, latents: npt.ArrayLike) -> StepReward:
-    """The learned per-step reward of scenes with latents (S, latent); the object branch computed once."""
+def learned_step_reward(
+    net: RewardNet, latents: npt.ArrayLike, eef_norm: EefNorm | None = None
+) -> StepReward:
+    """The learned per-step reward of scenes with latents (S, latent); the object branch computed once.
+
+    ``eef_norm``: the net was trained on scaled positions (:class:`EefNorm`); the reward still takes metres.
+    """
     net.eval()
     lat = torch.as_tensor(np.asarray(latents, np.float32))
     w = net.fc1.weight
@@ -53,8 +62,9 @@ def learned_step_reward(net: RewardNet, latents: npt.ArrayLike) -> StepReward:
         obj_share = F.linear(net.object_features(lat), w[:, 128:], net.fc1.bias)  # (S, 128)
 
     def reward(idx: torch.Tensor, eef: torch.Tensor) -> torch.Tensor:
+        e = eef if eef_norm is None else eef_norm.apply_torch(eef)
         with torch.no_grad():
-            return net.head(F.linear(net.eef_features(eef), w[:, :128]) + obj_share[idx])
+            return net.head(F.linear(net.eef_features(e), w[:, :128]) + obj_share[idx])
 
     return reward
 
@@ -111,11 +121,15 @@ def train_policy(
     label: str = "policy",
     attachments: npt.ArrayLike | None = None,
     show_progress: bool = True,
+    eef_norm: EefNorm | None = None,
 ) -> PolicyResult:
     """Train an :class:`ActorCritic` by PPO on ``reward`` over training scenes with latents (S, latent).
 
     ``attachments`` (S, 3) [m], optional, is only LOGGED (distance of the last step to b): never a reward.
+    ``eef_norm``: the policy observes scaled positions (fold it in at export with
+    :func:`~models.training.eef_norm.fold_policy_eef`); the reward always gets metres.
     """
+    scale = (lambda x: x) if eef_norm is None else eef_norm.apply_torch
     lat = torch.as_tensor(np.asarray(latents, np.float32))
     n_scenes = lat.shape[0]
     lo = torch.as_tensor(np.asarray(box_min, np.float32))
@@ -148,6 +162,10 @@ def train_policy(
     e, t_len = cfg.envs, horizon
     with progress(label, cfg.iterations - start_it, show_progress) as advance:
         for it in range(start_it, cfg.iterations):
+            # linear learning-rate decay towards lr_final_fraction (a function of the iteration: resumable)
+            frac = 1.0 - (1.0 - cfg.lr_final_fraction) * it / max(1, cfg.iterations - 1)
+            for group, base in zip(opt.param_groups, (cfg.lr, cfg.log_std_lr), strict=True):
+                group["lr"] = base * frac
             scene = torch.randint(0, n_scenes, (e,), generator=gen)
             lat_e = lat[scene]
             eef = torch.empty(t_len, e, 3)
@@ -160,10 +178,11 @@ def train_policy(
             with torch.no_grad():
                 std = policy.log_std.exp()
                 for t in range(t_len):
-                    mean = _split_forward(policy.actor, policy, lat_e, env, p)
+                    ps = scale(p)
+                    mean = _split_forward(policy.actor, policy, lat_e, env, ps)
                     a = mean + std * torch.randn(e, 3, generator=gen)
-                    eef[t], acts[t] = p, a
-                    vals[t] = _split_forward(policy.critic, policy, lat_e, env, p).squeeze(-1)
+                    eef[t], acts[t] = ps, a
+                    vals[t] = _split_forward(policy.critic, policy, lat_e, env, ps).squeeze(-1)
                     logp[t] = torch.distributions.Normal(mean, std).log_prob(a).sum(-1)  # type: ignore[no-untyped-call]
                     p = squash(a, lo, hi)
                     rews[t] = (reward(scene, p) - r_mean) / r_std

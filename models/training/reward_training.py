@@ -99,12 +99,15 @@ def train_reward(
     label: str = "reward",
     min_steps: int = 0,
     show_progress: bool = True,
+    latent_noise: float = 0.0,
 ) -> RewardResult:
     """Train a :class:`RewardNet` by T-REX on ``pairs`` (M, 4) of trajectories (K, C, T+1, 3) [m] and
     latents (K, L).
 
     ``test``: (trajectories, latents, pairs) of held-out scenes for the test accuracy. ``min_steps``: train
     at least this many optimiser steps (more epochs on small pair sets: the sample-efficiency runs).
+    ``latent_noise``: std of Gaussian noise added to each training pair's (standardised) latent, a fresh
+    draw per pair and step (regularises the reward's use of the latent; 0 = off; never at evaluation).
     """
     traj = torch.as_tensor(np.asarray(trajectories, np.float32))
     lat = torch.as_tensor(np.asarray(latents, np.float32))
@@ -132,6 +135,8 @@ def train_reward(
             total = 0.0
             for s in range(steps_per_epoch):
                 ti, tj, lb, y = _batch(traj, lat, pr[perm[s * b : (s + 1) * b]])
+                if latent_noise > 0.0:
+                    lb = lb + latent_noise * torch.randn(lb.shape, generator=gen)
                 loss = trex_loss(trajectory_returns(net, ti, lb), trajectory_returns(net, tj, lb), y)
                 opt.zero_grad()
                 loss.backward()  # type: ignore[no-untyped-call]

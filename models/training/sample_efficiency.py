@@ -1,9 +1,11 @@
 """The paper's sample-efficiency table (Table II): held-out pair accuracy of T-REX reward nets trained on
 13050, 6525, 3262, 1631, 815 and 407 of the training pairs, for a trained stack.
 
-The latents come from the stack's own ONNX encoder (the one its reward was trained with), the demos and
-pairs are rebuilt from its ``training.json``; each net gets the same number of optimiser steps
-(``RewardConfig.sample_efficiency_steps``) whatever its pair count, so the smaller sets get more epochs. The
+The latents come from the stack's own ONNX encoder (the one its reward was trained with), standardised
+and the positions box-scaled as the stack's reward was trained (``latent_norm`` / ``eef_norm`` of its
+``training.json``, when recorded), the demos and pairs are rebuilt from its ``training.json``; each net
+gets the same number of optimiser steps (``RewardConfig.sample_efficiency_steps``) whatever its pair
+count, so the smaller sets get more epochs. The
 figures are recorded in the manifest's provenance metrics (``reward.sample_efficiency.<n>``; the ONNX files
 and their hashes are untouched) and in ``training.json``.
 """
@@ -12,6 +14,8 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+
+import numpy as np
 
 from models.manifest import Manifest, load_manifest, write_manifest
 from models.stack import load_stack
@@ -25,6 +29,8 @@ from models.training.config import (
     RewardConfig,
 )
 from models.training.demo_data import build_demos
+from models.training.eef_norm import EefNorm
+from models.training.latent_norm import LatentNorm
 from models.training.progress import log
 from models.training.reward_training import train_reward
 
@@ -82,13 +88,21 @@ def sample_efficiency(
     demos = build_demos(params, train_c.attachments, test_c.attachments, box.min, box.max, manifest.start)
     stack = load_stack(d)
     lat_train, lat_test = stack.encode(train_c.points), stack.encode(test_c.points)
-    test = (demos.test.trajectories, lat_test, demos.test_pairs)
+    traj_train, traj_test = demos.train.trajectories, demos.test.trajectories
+    ln = rec.get("latent_norm")
+    if isinstance(ln, dict):
+        norm = LatentNorm(np.asarray(ln["mean"], np.float32), np.asarray(ln["std"], np.float32))
+        lat_train, lat_test = norm.apply(lat_train), norm.apply(lat_test)
+    if isinstance(rec.get("eef_norm"), dict):
+        en = EefNorm.from_box(box.min, box.max)
+        traj_train, traj_test = en.apply(traj_train), en.apply(traj_test)
+    test = (traj_test, lat_test, demos.test_pairs)
     out: dict[str, float] = {}
     for n in pair_counts:
         if n > len(demos.train_pairs):
             continue
         res = train_reward(
-            demos.train.trajectories,
+            traj_train,
             lat_train,
             demos.train_pairs[:n],
             test,
@@ -101,6 +115,7 @@ def sample_efficiency(
             f"reward {n} pairs",
             min_steps=rc.sample_efficiency_steps,
             show_progress=show_progress,
+            latent_noise=rc.latent_noise,
         )
         out[str(n)] = res.test_accuracy
         log(f"sample efficiency: {n} pairs -> held-out accuracy {res.test_accuracy:.4f}")
