@@ -18,13 +18,12 @@ guesses. The tests check both paths agree on every message, valid or not, and th
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import numpy.typing as npt
 
 from hardware.arm import N_JOINTS, ArmState, ConnectionQuality, SessionState
 from hardware.errors import MessageError
+from hardware.ros_messages import LBR_STATE_ARRAYS, check_lbr_state_scalars
 
 __all__ = [
     "LBR_STATE_CDR_SIZE",
@@ -36,28 +35,17 @@ __all__ = [
 _CDR_LE = b"\x00\x01\x00\x00"
 LBR_STATE_CDR_SIZE = 372
 JOINT_POSITION_COMMAND_CDR_SIZE = 60
-_MAX_SAMPLE_TIME = 1.0  # [s], as hardware.ros_messages.validate_lbr_state
-_ARRAYS = (
-    "measured_joint_position",
-    "commanded_joint_position",
-    "measured_torque",
-    "commanded_torque",
-    "external_torque",
-    "ipo_joint_position",
-)
 _STATE = np.dtype(
     [
         ("sample_time", "<f8"),
         ("modes", "i1", (8,)),
         ("sec", "<u4"),
         ("nsec", "<u4"),
-        ("arrays", "<f8", (len(_ARRAYS), N_JOINTS)),
+        ("arrays", "<f8", (len(LBR_STATE_ARRAYS), N_JOINTS)),
         ("tracking", "<f8"),
     ]
 )
 assert _STATE.itemsize == LBR_STATE_CDR_SIZE - len(_CDR_LE)
-_SESSIONS = frozenset(int(s) for s in SessionState)
-_QUALITIES = frozenset(int(c) for c in ConnectionQuality)
 
 
 def arm_state_from_cdr(data: bytes, received: float) -> ArmState | None:
@@ -79,28 +67,11 @@ def arm_state_from_cdr(data: bytes, received: float) -> ArmState | None:
     arrays = rec["arrays"]
     if not np.isfinite(arrays).all():
         row = int(np.flatnonzero(~np.isfinite(arrays).all(axis=1))[0])
-        raise MessageError(f"LBRState.{_ARRAYS[row]}: must be finite, got {arrays[row].tolist()}")
-    st = float(rec["sample_time"])
-    if not (math.isfinite(st) and 0.0 < st <= _MAX_SAMPLE_TIME):
-        raise MessageError(f"LBRState.sample_time: must lie in (0, {_MAX_SAMPLE_TIME}] s, got {st}")
-    tracking = float(rec["tracking"])
-    if not math.isfinite(tracking):
-        raise MessageError(f"LBRState.tracking_performance: must be finite, got {tracking}")
+        raise MessageError(f"LBRState.{LBR_STATE_ARRAYS[row]}: must be finite, got {arrays[row].tolist()}")
     modes = rec["modes"]
-    session, quality = int(modes[0]), int(modes[1])
-    if session not in _SESSIONS:
-        raise MessageError(
-            f"LBRState.session_state: {session} is not an FRI session state; valid: "
-            + ", ".join(f"{int(s)} {s.name}" for s in SessionState)
-        )
-    if quality not in _QUALITIES:
-        raise MessageError(
-            f"LBRState.connection_quality: {quality} is not an FRI quality; valid: "
-            + ", ".join(f"{int(c)} {c.name}" for c in ConnectionQuality)
-        )
-    nsec = int(rec["nsec"])
-    if nsec >= 1_000_000_000:
-        raise MessageError(f"LBRState.time_stamp_nano_sec: must be < 1e9 ns, got {nsec}")
+    session, quality, nsec = int(modes[0]), int(modes[1]), int(rec["nsec"])
+    st = float(rec["sample_time"])
+    check_lbr_state_scalars(st, float(rec["tracking"]), session, quality, nsec)
     return ArmState(
         q=arrays[0].copy(),
         q_commanded=arrays[1].copy(),

@@ -311,7 +311,7 @@ def joint_state(t: float, names: tuple[str, ...], position: Any, velocity: Any, 
     )
 
 
-_LBR_STATE_ARRAYS = (
+LBR_STATE_ARRAYS = (
     "measured_joint_position",
     "commanded_joint_position",
     "measured_torque",
@@ -319,7 +319,39 @@ _LBR_STATE_ARRAYS = (
     "external_torque",
     "ipo_joint_position",
 )
-_MAX_SAMPLE_TIME = 1.0  # [s]; FRI offers 1-10 ms, a slow mock may use up to 1 s
+"""The joint arrays of ``LBRState``, in their wire order (7 values each)."""
+MAX_SAMPLE_TIME = 1.0
+"""[s] largest ``LBRState.sample_time`` accepted; FRI offers 1-10 ms, a slow mock may use up to 1 s."""
+
+
+def check_lbr_state_scalars(
+    sample_time: float, tracking: float, session_state: int, connection_quality: int, nano_sec: int
+) -> None:
+    """The scalar part of the ``LBRState`` contract (shared by the generic and the fixed-layout decoder).
+
+    Raises ``MessageError`` naming the field: ``sample_time`` [s] outside (0, MAX_SAMPLE_TIME], a non-finite
+    ``tracking_performance``, an unknown FRI session state or connection quality, ``time_stamp_nano_sec`` ≥ 1e9.
+    """
+    if not (math.isfinite(sample_time) and 0.0 < sample_time <= MAX_SAMPLE_TIME):
+        raise MessageError(f"LBRState.sample_time: must lie in (0, {MAX_SAMPLE_TIME}] s, got {sample_time}")
+    if not math.isfinite(tracking):
+        raise MessageError(f"LBRState.tracking_performance: must be finite, got {tracking}")
+    if session_state not in _SESSION_VALUES:
+        raise MessageError(
+            f"LBRState.session_state: {session_state} is not an FRI session state; valid: "
+            + ", ".join(f"{int(s)} {s.name}" for s in SessionState)
+        )
+    if connection_quality not in _QUALITY_VALUES:
+        raise MessageError(
+            f"LBRState.connection_quality: {connection_quality} is not an FRI quality; valid: "
+            + ", ".join(f"{int(c)} {c.name}" for c in ConnectionQuality)
+        )
+    if nano_sec >= 1_000_000_000:
+        raise MessageError(f"LBRState.time_stamp_nano_sec: must be < 1e9 ns, got {nano_sec}")
+
+
+_SESSION_VALUES = frozenset(int(s) for s in SessionState)
+_QUALITY_VALUES = frozenset(int(c) for c in ConnectionQuality)
 
 
 def validate_lbr_state(msg: Any) -> None:
@@ -331,27 +363,16 @@ def validate_lbr_state(msg: Any) -> None:
     """
     if getattr(msg, "__msgtype__", None) != MsgType.LBR_STATE.value:
         raise MessageError(f"expected an {MsgType.LBR_STATE.value}, got {type(msg).__name__}")
-    for f in _LBR_STATE_ARRAYS:
+    for f in LBR_STATE_ARRAYS:
         v = np.asarray(getattr(msg, f), dtype=np.float64)
         if v.shape != (N_JOINTS,):
             raise MessageError(f"LBRState.{f}: expected shape (7,), got {v.shape}")
         if not np.all(np.isfinite(v)):
             raise MessageError(f"LBRState.{f}: must be finite, got {v.tolist()}")
-    st = float(msg.sample_time)
-    if not (math.isfinite(st) and 0.0 < st <= _MAX_SAMPLE_TIME):
-        raise MessageError(f"LBRState.sample_time: must lie in (0, {_MAX_SAMPLE_TIME}] s, got {st}")
-    if not math.isfinite(float(msg.tracking_performance)):
-        raise MessageError(f"LBRState.tracking_performance: must be finite, got {msg.tracking_performance}")
-    valid_sessions = [int(s) for s in SessionState]
-    if int(msg.session_state) not in valid_sessions:
-        raise MessageError(
-            f"LBRState.session_state: {msg.session_state} is not an FRI session state; valid: "
-            + ", ".join(f"{int(s)} {s.name}" for s in SessionState)
-        )
-    if int(msg.connection_quality) not in [int(c) for c in ConnectionQuality]:
-        raise MessageError(
-            f"LBRState.connection_quality: {msg.connection_quality} is not an FRI quality; valid: "
-            + ", ".join(f"{int(c)} {c.name}" for c in ConnectionQuality)
-        )
-    if int(msg.time_stamp_nano_sec) >= 1_000_000_000:
-        raise MessageError(f"LBRState.time_stamp_nano_sec: must be < 1e9 ns, got {msg.time_stamp_nano_sec}")
+    check_lbr_state_scalars(
+        float(msg.sample_time),
+        float(msg.tracking_performance),
+        int(msg.session_state),
+        int(msg.connection_quality),
+        int(msg.time_stamp_nano_sec),
+    )

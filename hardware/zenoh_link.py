@@ -123,25 +123,21 @@ class ZenohLink:
 
     def declare_publisher(self, key: str, **options: Any) -> zenoh.Publisher:
         """Declare a publisher on ``key`` (zenoh options passed on); released with the link."""
-        try:
-            pub = self.open().declare_publisher(key, **options)
-        except HardwareError:
-            raise
-        except Exception as e:  # zenoh.ZError
-            raise HardwareError(f"{self.owner}: declaring the publisher on {key!r} failed: {e}") from e
-        self._entities.append(pub)
+        pub: zenoh.Publisher = self._declare("publisher", key, lambda s: s.declare_publisher(key, **options))
         return pub
 
     def declare_subscriber(self, key: str, callback: Callable[[zenoh.Sample], None]) -> Any:
         """Subscribe ``callback`` to ``key``; released with the link. The callback must never block."""
+        return self._declare("subscriber", key, lambda s: s.declare_subscriber(key, callback))
+
+    def _declare(self, kind: str, key: str, declare: Callable[[zenoh.Session], Any]) -> Any:
+        session = self.open()
         try:
-            sub = self.open().declare_subscriber(key, callback)
-        except HardwareError:
-            raise
+            entity = declare(session)
         except Exception as e:  # zenoh.ZError
-            raise HardwareError(f"{self.owner}: declaring the subscriber on {key!r} failed: {e}") from e
-        self._entities.append(sub)
-        return sub
+            raise HardwareError(f"{self.owner}: declaring the {kind} on {key!r} failed: {e}") from e
+        self._entities.append(entity)
+        return entity
 
     def release(self) -> None:
         """Undeclare every entity, close the session if the link opened it. Never raises; idempotent."""

@@ -102,7 +102,7 @@ def test_property_fixed_length_payloads_agree(body: bytes) -> None:
 
 
 def test_other_layouts_are_left_to_the_generic_decoder() -> None:
-    good = encode(MsgType.LBR_STATE, decode(MsgType.LBR_STATE, _valid_state()))
+    good = _valid_state()
     assert arm_state_from_cdr(good, 0.0) is not None
     assert arm_state_from_cdr(b"\x00\x00\x00\x00" + good[4:], 0.0) is None  # big-endian encapsulation
     assert arm_state_from_cdr(good + b"\x00\x00\x00\x00", 0.0) is None  # trailing padding
