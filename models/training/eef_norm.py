@@ -25,6 +25,7 @@ import torch
 
 from models.errors import ModelError
 from models.networks import ActorCritic, RewardNet
+from models.training.latent_norm import fold_affine_input
 
 __all__ = ["EefNorm", "fold_reward_eef", "fold_policy_eef"]
 
@@ -67,15 +68,7 @@ class EefNorm:
 
 def _fold(linear: torch.nn.Linear, cols: slice, norm: EefNorm) -> None:
     """Fold ``(e − c)/h`` on the input columns ``cols`` (3 of them) of ``linear`` into it (in place)."""
-    c = torch.as_tensor(norm.centre, dtype=torch.float64)
-    h = torch.as_tensor(norm.half, dtype=torch.float64)
-    with torch.no_grad():
-        w = linear.weight.detach().to(torch.float64)
-        w_e = w[:, cols] / h
-        b = linear.bias.detach().to(torch.float64) - w_e @ c
-        w[:, cols] = w_e
-        linear.weight.copy_(w.to(linear.weight.dtype))
-        linear.bias.copy_(b.to(linear.bias.dtype))
+    fold_affine_input(linear, cols, norm.centre, norm.half)
 
 
 def fold_reward_eef(net: RewardNet, norm: EefNorm) -> RewardNet:

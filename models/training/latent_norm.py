@@ -21,7 +21,7 @@ import torch
 
 from models.networks import ActorCritic, RewardNet
 
-__all__ = ["SIGMA_FLOOR", "LatentNorm", "fold_reward", "fold_policy"]
+__all__ = ["SIGMA_FLOOR", "LatentNorm", "fold_affine_input", "fold_reward", "fold_policy"]
 
 SIGMA_FLOOR = 1e-6
 """Added to every latent dimension's std (dead dimensions: std 0)."""
@@ -50,17 +50,24 @@ class LatentNorm:
         return {"mean": self.mean.tolist(), "std": self.std.tolist()}
 
 
-def _fold(linear: torch.nn.Linear, cols: slice, norm: LatentNorm) -> None:
-    """Fold ``(z − μ)/σ`` on the input columns ``cols`` of ``linear`` into its weight and bias (in place)."""
-    mu = torch.as_tensor(norm.mean, dtype=torch.float64)
-    sd = torch.as_tensor(norm.std, dtype=torch.float64)
+def fold_affine_input(linear: torch.nn.Linear, cols: slice, offset: np.ndarray, scale: np.ndarray) -> None:
+    """Fold an input normalisation ``(x − offset)/scale`` on the input columns ``cols`` of ``linear`` into its
+    weight and bias (in place, in float64), so the layer takes raw ``x``. ``offset``/``scale``: one value per
+    column."""
+    mu = torch.as_tensor(offset, dtype=torch.float64)
+    sd = torch.as_tensor(scale, dtype=torch.float64)
     with torch.no_grad():
         w = linear.weight.detach().to(torch.float64)
-        w_lat = w[:, cols] / sd
-        b = linear.bias.detach().to(torch.float64) - w_lat @ mu
-        w[:, cols] = w_lat
+        w_in = w[:, cols] / sd
+        b = linear.bias.detach().to(torch.float64) - w_in @ mu
+        w[:, cols] = w_in
         linear.weight.copy_(w.to(linear.weight.dtype))
         linear.bias.copy_(b.to(linear.bias.dtype))
+
+
+def _fold(linear: torch.nn.Linear, cols: slice, norm: LatentNorm) -> None:
+    """Fold ``(z − μ)/σ`` on the input columns ``cols`` of ``linear`` into it (in place)."""
+    fold_affine_input(linear, cols, norm.mean, norm.std)
 
 
 def fold_reward(net: RewardNet, norm: LatentNorm) -> RewardNet:
