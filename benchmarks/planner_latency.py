@@ -264,23 +264,19 @@ CONFIGS: dict[str, tuple[str, int, bool]] = {
 def stack_for(stack_dir: Path, threads: int, spinning: bool) -> ModelStack:
     """The verified stack with ``threads`` intra-op threads; ``spinning=False`` rebuilds its sessions from the
     verified bytes with ``session.intra_op.allow_spinning = 0`` (SessionSettings has no such option yet)."""
-    import hashlib
-
     import onnxruntime as ort
 
     stack = load_stack(stack_dir, intra_op_threads=threads, inter_op_threads=1)
     if spinning:
         return stack
     sessions = {}
+    data = {}
     for role in StackRole:
-        spec = stack.manifest.files.get(role)
-        data = (stack_dir / spec.file).read_bytes()
-        if hashlib.sha256(data).hexdigest() != spec.sha256:
-            raise SystemExit(f"{spec.file}: sha256 mismatch")
+        data[role] = stack.model_bytes(role)  # the bytes load_stack verified
         so = stack.settings.options()
         so.add_session_config_entry("session.intra_op.allow_spinning", "0")
-        sessions[role] = ort.InferenceSession(data, so, providers=list(stack.settings.providers))
-    return ModelStack(stack.directory, stack.manifest, sessions, stack.settings)
+        sessions[role] = ort.InferenceSession(data[role], so, providers=list(stack.settings.providers))
+    return ModelStack(stack.directory, stack.manifest, sessions, stack.settings, data)
 
 
 def pct(xs: list[float]) -> tuple[float, float]:

@@ -4,9 +4,10 @@ Needs the ``train`` extra (torch). Graphs are exported with the TorchScript expo
 dynamo exporter needs ``onnxscript``, which is not a dependency), opset 17, batch axes symbolic (``B`` for
 clouds/latents, ``N`` for end-effector positions), float32, I/O exactly :func:`models.manifest.contract_io`.
 
-Every exported graph is run in onnxruntime on seeded inputs drawn from the task volume and compared with the
-torch module (:func:`check_parity`); the stack is refused if any output differs by more than
-``tol · max(1, |torch value|)`` (default tol 1e-5: absolute for |y| ≤ 1, relative above). The largest
+Every exported graph is run in onnxruntime on seeded inputs drawn from the task volume (latents from the
+stack's own when the caller passes them, ``StackNetworks.parity_latents``) and compared with the torch
+module (:func:`check_parity`); the stack is refused if any output differs by more than ``tol · max(1, |torch
+value|)`` (default tol 1e-5: absolute for |y| ≤ 1, relative above). The largest
 differences are recorded in the manifest's ``provenance.metrics`` (``parity_max_abs.<role>``). Finally the
 written folder is verified with :func:`models.verify.verify_stack` exactly as the runtime will.
 """
@@ -16,7 +17,7 @@ from __future__ import annotations
 import io
 import shutil
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +37,7 @@ from models.manifest import (
 )
 from models.networks import (
     ActorCritic,
+    LatentStandardisation,
     PointCloudAutoEncoder,
     PointCloudDecoder,
     PointCloudEncoder,
@@ -63,12 +65,23 @@ PARITY_TOL = 1e-5
 
 @dataclass(frozen=True)
 class StackNetworks:
-    """The four torch networks of a stack (eval mode is set on export)."""
+    """The four torch networks of a stack (eval mode is set on export).
+
+    ``parity_latents``: optional real latents of the stack's own encoder, shape (M, latent) float32, drawn
+    from for the parity check's latent inputs (:func:`parity_inputs`). Nets trained on standardised latents
+    (:mod:`models.training.latent_norm`) scale nearly constant latent dimensions by up to 1e6 once folded, so
+    on arbitrary latents their outputs are huge and a float32 graph cannot match torch to 1e-5 relative;
+    the stack's own latents are what the runtime feeds them.
+    """
 
     encoder: PointCloudEncoder
     decoder: PointCloudDecoder
     reward: RewardNet
     policy: ActorCritic
+    parity_latents: np.ndarray | None = field(default=None, compare=False, repr=False)
+    latent_norm: tuple[np.ndarray, np.ndarray] | None = field(default=None, compare=False, repr=False)
+    """(mean, std), shape (latent,) each: the reward and policy were trained on standardised latents; their
+    graphs standardise the raw latent first (:class:`models.networks.LatentStandardisation`)."""
 
     def __post_init__(self) -> None:
         kinds = {
@@ -85,6 +98,30 @@ class StackNetworks:
             raise ModelError(
                 f"all networks must share one latent size, got encoder {self.encoder.latent}, "
                 f"decoder {self.decoder.latent}, reward {self.reward.latent}, policy {self.policy.latent}"
+            )
+        ln = self.latent_norm
+        if ln is not None:
+            if not isinstance(ln, tuple) or len(ln) != 2:
+                raise ModelError(f"latent_norm must be a (mean, std) tuple, got {type(ln).__name__}")
+            for name, a in zip(("mean", "std"), ln, strict=True):
+                if not isinstance(a, np.ndarray) or a.shape != (self.encoder.latent,) or not np.all(np.isfinite(a)):
+                    raise ModelError(
+                        f"latent_norm {name} must be a finite array ({self.encoder.latent},), got "
+                        f"{getattr(a, 'shape', type(a).__name__)}"
+                    )
+            if not np.all(ln[1] > 0):
+                raise ModelError(f"latent_norm std must be > 0 in every dimension, min {float(ln[1].min())}")
+        pl = self.parity_latents
+        if pl is not None and (
+            not isinstance(pl, np.ndarray)
+            or pl.ndim != 2
+            or pl.shape[0] < 1
+            or pl.shape[1] != self.encoder.latent
+            or not np.all(np.isfinite(pl))
+        ):
+            raise ModelError(
+                f"parity_latents must be a finite array (M >= 1, {self.encoder.latent}), got "
+                f"{getattr(pl, 'shape', type(pl).__name__)}"
             )
 
     @classmethod
@@ -113,31 +150,43 @@ def graph_module(role: StackRole, nets: StackNetworks) -> nn.Module:
         return nets.encoder
     if role is StackRole.DECODER:
         return nets.decoder
+    norm = None
+    if nets.latent_norm is not None:
+        norm = LatentStandardisation(torch.as_tensor(nets.latent_norm[0]), torch.as_tensor(nets.latent_norm[1]))
     if role is StackRole.REWARD:
-        return RewardGraph(nets.reward)
-    return PolicyGraph(nets.policy)
+        return RewardGraph(nets.reward, norm)
+    return PolicyGraph(nets.policy, norm)
 
 
 def parity_inputs(
-    role: StackRole, spec: StackSpec, rng: np.random.Generator, batch: int = 3, n: int = 64
+    role: StackRole,
+    spec: StackSpec,
+    rng: np.random.Generator,
+    batch: int = 3,
+    n: int = 64,
+    latents: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
-    """Seeded float32 inputs for ``role``: clouds uniform in the perception crop box [m], latents in the
-    encoder's range (non-negative after ReLU/max-pool: |N(0,1)|), eef uniform in an enlarged action box [m].
+    """Seeded float32 inputs for ``role``: clouds uniform in the perception crop box [m]; latents drawn from
+    ``latents`` (M, latent) when given (the stack's own, :class:`StackNetworks`), else in the encoder's range
+    (non-negative after ReLU/max-pool: |N(0,1)|); eef uniform in an enlarged action box [m].
 
     Shapes: points (batch, points, 3); latent (batch, latent) or (1, latent); eef (n, 3).
     """
     lo, hi = np.asarray(spec.perception.crop_min), np.asarray(spec.perception.crop_max)
+
+    def latent(k: int) -> np.ndarray:
+        if latents is None:
+            return np.abs(rng.standard_normal((k, spec.latent))).astype(np.float32)
+        return np.asarray(latents, np.float32)[rng.integers(0, len(latents), k)]
+
     if role is StackRole.ENCODER:
         return {"points": (lo + (hi - lo) * rng.random((batch, spec.points, 3))).astype(np.float32)}
     if role is StackRole.DECODER:
-        return {"latent": np.abs(rng.standard_normal((batch, spec.latent))).astype(np.float32)}
+        return {"latent": latent(batch)}
     blo, bhi = np.asarray(spec.action_box.min), np.asarray(spec.action_box.max)
     pad = 0.5 * (bhi - blo)
     eef = (blo - pad) + (bhi - blo + 2 * pad) * rng.random((n, 3))
-    return {
-        "latent": np.abs(rng.standard_normal((1, spec.latent))).astype(np.float32),
-        "eef": eef.astype(np.float32),
-    }
+    return {"latent": latent(1), "eef": eef.astype(np.float32)}
 
 
 def export_graph(role: StackRole, nets: StackNetworks, spec: StackSpec, opset: int = OPSET) -> bytes:
@@ -146,7 +195,7 @@ def export_graph(role: StackRole, nets: StackNetworks, spec: StackSpec, opset: i
         raise ModelError(f"opset must be >= 17, got {opset}")
     module = graph_module(role, nets).eval()
     ins, outs = contract_io(role, spec.points, spec.latent)
-    example = parity_inputs(role, spec, np.random.default_rng(0))
+    example = parity_inputs(role, spec, np.random.default_rng(0), latents=nets.parity_latents)
     args = tuple(torch.from_numpy(example[t.name]) for t in ins)
     dynamic = {t.name: {i: d for i, d in enumerate(t.shape) if isinstance(d, str)} for t in (*ins, *outs)}
     dynamic = {k: v for k, v in dynamic.items() if v}
@@ -178,7 +227,7 @@ def check_parity(
     """Largest |onnx − torch| over ``role``'s outputs on seeded inputs; :class:`ExportParityError` if any
     element exceeds ``tol · max(1, |torch|)``."""
     module = graph_module(role, nets).eval()
-    feeds = parity_inputs(role, spec, np.random.default_rng(seed))
+    feeds = parity_inputs(role, spec, np.random.default_rng(seed), latents=nets.parity_latents)
     _, outs = contract_io(role, spec.points, spec.latent)
     session = create_session(onnx_bytes, SessionSettings())
     got = session.run([t.name for t in outs], feeds)

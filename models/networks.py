@@ -42,6 +42,7 @@ __all__ = [
     "PointCloudDecoder",
     "PointCloudAutoEncoder",
     "RewardNet",
+    "LatentStandardisation",
     "RewardGraph",
     "ActorCritic",
     "PolicyGraph",
@@ -182,6 +183,30 @@ class RewardNet(nn.Module):
         return self.forward(eef, latent).sum(dim=1)
 
 
+class LatentStandardisation(nn.Module):
+    """``(z − mean) / std`` per latent dimension (constants, shape (latent,) each): the input map of reward and
+    policy nets trained on standardised latents, kept as its own two graph ops instead of folded into the
+    first layer. Folding it multiplies the first layer's weights by 1/std (mean/std up to ≈ 400 on the
+    mock cell's latents), so in float32 the weight-times-latent products cancel against the folded bias and
+    lose ≈ 400× the rounding (measured: the exported policies then differ from torch by up to 1e-4 where
+    1e-5 is required); subtracting first keeps the precision."""
+
+    def __init__(self, mean: torch.Tensor, std: torch.Tensor) -> None:
+        super().__init__()
+        if mean.ndim != 1 or mean.shape != std.shape:
+            raise ModelInputError(f"latent mean and std must share one shape (latent,), got {mean.shape}, {std.shape}")
+        if not bool(torch.all(torch.isfinite(mean))) or not bool(torch.all(std > 0)):
+            raise ModelInputError("latent mean must be finite and latent std > 0 in every dimension")
+        self.register_buffer("mean", mean.detach().to(torch.float32).clone())
+        self.register_buffer("std", std.detach().to(torch.float32).clone())
+
+    def forward(self, latent: torch.Tensor) -> torch.Tensor:
+        """latent (..., latent) → standardised (..., latent)."""
+        mean: torch.Tensor = self.mean
+        std: torch.Tensor = self.std
+        return (latent - mean) / std
+
+
 class RewardGraph(nn.Module):
     """Export form of :class:`RewardNet`: latent (1, latent) + eef (N, 3) → reward (N,).
 
@@ -189,12 +214,15 @@ class RewardGraph(nn.Module):
     ``(eef, obj)``) run once per call and are broadcast over the N positions.
     """
 
-    def __init__(self, net: RewardNet) -> None:
+    def __init__(self, net: RewardNet, latent_norm: LatentStandardisation | None = None) -> None:
         super().__init__()
         self.net = net
+        self.latent_norm = latent_norm
 
     def forward(self, latent: torch.Tensor, eef: torch.Tensor) -> torch.Tensor:
         n = self.net
+        if self.latent_norm is not None:
+            latent = self.latent_norm(latent)
         w = n.fc1.weight
         obj_share = F.linear(n.object_features(latent), w[:, 128:], n.fc1.bias)  # (1, 128)
         eef_share = F.linear(n.eef_features(eef), w[:, :128])  # (N, 128)
@@ -300,12 +328,15 @@ class PolicyGraph(nn.Module):
     per call and broadcast; the rest of the actor is unchanged.
     """
 
-    def __init__(self, policy: ActorCritic) -> None:
+    def __init__(self, policy: ActorCritic, latent_norm: LatentStandardisation | None = None) -> None:
         super().__init__()
         self.policy = policy
+        self.latent_norm = latent_norm
 
     def forward(self, latent: torch.Tensor, eef: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         p = self.policy
+        if self.latent_norm is not None:
+            latent = self.latent_norm(latent)
         first = p.actor[0]
         assert isinstance(first, nn.Linear)
         w = first.weight

@@ -8,8 +8,8 @@ import pytest
 import torch
 
 from models.defaults import paper_stack_spec
-from models.errors import ExportParityError
-from models.export import StackNetworks, check_parity, export_graph
+from models.errors import ExportParityError, ModelError
+from models.export import StackNetworks, check_parity, export_graph, graph_module, parity_inputs
 from models.manifest import ObservationPart, StackRole
 from models.networks import ActorCritic, PointCloudAutoEncoder
 
@@ -120,3 +120,69 @@ def test_autoencoder_shares_bn3_like_the_authors() -> None:
     kinds = [type(m).__name__ for m in policy.actor]
     assert kinds == ["Linear", "SELU", "Linear", "SELU", "Linear", "SELU", "Linear"]
     assert [m.out_features for m in policy.actor if isinstance(m, torch.nn.Linear)] == [256, 128, 64, 3]
+
+
+def _latents(n: int = 200) -> np.ndarray:
+    """Latents like the mock cell's (mean ≈ 0.4, spread ≈ 0.004 per dimension: mean/std ≈ 100)."""
+    rng = np.random.default_rng(0)
+    mu = np.abs(rng.standard_normal(256)) * 0.4
+    return (mu + 0.004 * rng.standard_normal((n, 256))).astype(np.float32)
+
+
+def _standardised_nets(z: np.ndarray, fold: bool) -> StackNetworks:
+    """Random nets treated as trained on standardised latents of ``z``: the standardisation either exported
+    in front of the graphs (``latent_norm``) or folded into the first layers."""
+    from models.training.latent_norm import LatentNorm, fold_policy, fold_reward
+
+    base = StackNetworks.random(seed=4)
+    ln = LatentNorm.fit(z)
+    if fold:
+        return StackNetworks(
+            base.encoder, base.decoder, fold_reward(base.reward, ln), fold_policy(base.policy, ln), parity_latents=z
+        )
+    return StackNetworks(
+        base.encoder, base.decoder, base.reward, base.policy, parity_latents=z, latent_norm=(ln.mean, ln.std)
+    )
+
+
+def test_latent_standardisation_in_the_graph_keeps_float32_parity() -> None:
+    spec = paper_stack_spec(data="t", tool="t")
+    z = _latents()
+    nets = _standardised_nets(z, fold=False)
+    folded = _standardised_nets(z, fold=True)
+    for role in (StackRole.REWARD, StackRole.POLICY):
+        err = check_parity(role, export_graph(role, nets, spec), nets, spec)
+        # the folded form computes the same function with ≈ mean/std × the float32 rounding
+        feeds = parity_inputs(role, spec, np.random.default_rng(1), latents=z)
+        s_graph = ort.InferenceSession(export_graph(role, nets, spec))
+        s_fold = ort.InferenceSession(export_graph(role, folded, spec))
+        a, b = s_graph.run(None, feeds)[0], s_fold.run(None, feeds)[0]
+        ref = graph_module(role, nets).eval()(*(torch.from_numpy(v) for v in feeds.values()))
+        ref0 = (ref[0] if isinstance(ref, tuple) else ref).detach().double().numpy()
+        e_graph, e_fold = np.abs(a - ref0).max(), np.abs(b - ref0).max()
+        assert err <= 1e-5 * max(1.0, float(np.abs(ref0).max())), (role, err)
+        assert e_fold > 3 * e_graph, (role, e_fold, e_graph)
+
+
+def test_latent_norm_is_validated() -> None:
+    base = StackNetworks.random(seed=1)
+    ok = np.ones(256, np.float32)
+    for bad in ((ok, np.zeros(256, np.float32)), (ok[:5], ok[:5]), (np.full(256, np.nan, np.float32), ok)):
+        with pytest.raises(ModelError, match="latent_norm"):
+            StackNetworks(base.encoder, base.decoder, base.reward, base.policy, latent_norm=bad)
+
+
+def test_parity_inputs_draw_latents_from_the_stacks_own() -> None:
+    spec = paper_stack_spec(data="t", tool="t")
+    lat = np.arange(5 * 256, dtype=np.float32).reshape(5, 256)
+    for role in (StackRole.DECODER, StackRole.REWARD, StackRole.POLICY):
+        feeds = parity_inputs(role, spec, np.random.default_rng(0), latents=lat)
+        rows = feeds["latent"]
+        assert all(any(np.array_equal(r, row) for row in lat) for r in rows)
+
+
+def test_parity_latents_are_validated() -> None:
+    base = StackNetworks.random(seed=1)
+    for bad in (np.zeros((3, 5), np.float32), np.zeros((0, 256), np.float32), np.full((2, 256), np.nan)):
+        with pytest.raises(ModelError, match="parity_latents"):
+            StackNetworks(base.encoder, base.decoder, base.reward, base.policy, parity_latents=bad)

@@ -12,10 +12,10 @@ from models.defaults import PAPER_ACTION_BOX
 from models.errors import ModelError
 from models.manifest import ObservationPart
 from models.networks import ActorCritic, RewardGraph, RewardNet
-from models.training.eef_norm import EefNorm, fold_policy_eef, fold_reward_eef
+from models.training.eef_norm import BoxNorm, fold_policy_eef, fold_reward_eef
 from models.training.latent_norm import LatentNorm, fold_policy, fold_reward
 
-NORM = EefNorm.from_box(PAPER_ACTION_BOX.min, PAPER_ACTION_BOX.max)
+NORM = BoxNorm.from_box(PAPER_ACTION_BOX.min, PAPER_ACTION_BOX.max)
 
 
 def _eef(n: int) -> torch.Tensor:
@@ -32,7 +32,7 @@ def test_box_maps_onto_the_unit_cube() -> None:
 
 def test_rejects_a_degenerate_box() -> None:
     with pytest.raises(ModelError, match="half-sizes"):
-        EefNorm.from_box((0.0, 0.0, 0.0), (0.1, 0.0, 0.1))
+        BoxNorm.from_box((0.0, 0.0, 0.0), (0.1, 0.0, 0.1))
 
 
 def test_fold_reward_matches_the_scaled_net() -> None:

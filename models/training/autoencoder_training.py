@@ -6,7 +6,8 @@ batch — an unbiased estimate of the batch mean EMD. λ by the one-fifth rule (
 the freshly initialised network over the first batch, λ = ``one_fifth`` · CD₀ / EMD₀, so that λ·EMD₀ = CD₀/5.
 Adam (lr, halved every ``halve_every`` epochs). The decoder's output bias starts at the clouds' mean point
 (:func:`_centre_decoder`), before λ is measured. The state (networks, optimiser, epoch, λ, RNG) is saved after
-every epoch to ``checkpoint``; a re-run continues from there.
+every epoch to ``checkpoint``; a re-run continues from there. With ``input_norm`` (the crop box) the encoder
+trains on scaled clouds (:mod:`models.training.cloud_norm`; fold it with ``folded_encoder`` before export).
 """
 
 from __future__ import annotations
@@ -20,7 +21,9 @@ import torch
 
 from models.networks import PointCloudAutoEncoder
 from models.training.checkpoint import load_checkpoint, save_checkpoint
+from models.training.cloud_norm import NormalisedInputAutoEncoder
 from models.training.config import AutoencoderConfig
+from models.training.eef_norm import BoxNorm
 from models.training.losses import assignment_emd, chamfer_loss
 from models.training.progress import log, progress
 
@@ -83,14 +86,22 @@ def train_autoencoder(
     seed: int,
     checkpoint: str | Path | None,
     show_progress: bool = True,
+    input_norm: BoxNorm | None = None,
 ) -> AutoencoderResult:
-    """Train (or resume) the autoencoder on clouds (N, P, 3) [m]; validation clouds (V, P, 3)."""
+    """Train (or resume) the autoencoder on clouds (N, P, 3) [m]; validation clouds (V, P, 3).
+
+    ``input_norm``: the encoder sees ``(x − centre) / half`` (:class:`NormalisedInputAutoEncoder`); None is the
+    paper's encoder on metres."""
     x = torch.as_tensor(np.asarray(train_points, np.float32))
     xv = np.asarray(val_points, np.float32)
     n, p = x.shape[0], x.shape[1]
     ckpt_path = None if checkpoint is None else Path(checkpoint)
     torch.manual_seed(seed)
-    model = PointCloudAutoEncoder(n_points=p, latent=256)
+    model = (
+        PointCloudAutoEncoder(n_points=p, latent=256)
+        if input_norm is None
+        else NormalisedInputAutoEncoder(p, 256, input_norm)
+    )
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     sched = torch.optim.lr_scheduler.StepLR(opt, step_size=cfg.halve_every, gamma=0.5)
     gen = torch.Generator().manual_seed(seed)

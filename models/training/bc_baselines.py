@@ -19,7 +19,7 @@ import torch
 
 from models.networks import ActorCritic
 from models.training.config import BCConfig
-from models.training.eef_norm import EefNorm
+from models.training.eef_norm import BoxNorm
 from models.training.progress import progress
 
 __all__ = ["BC_KINDS", "bc_pair_trajectories", "bc_total_trajectories", "train_bc"]
@@ -54,7 +54,7 @@ def train_bc(
     seed: int,
     label: str,
     show_progress: bool = True,
-    eef_norm: EefNorm | None = None,
+    eef_norm: BoxNorm | None = None,
 ) -> ActorCritic:
     """Clone trajectories (n, T+1, 3) [m] whose scenes have latents (n, latent); returns the policy.
 

@@ -156,6 +156,12 @@ class AutoencoderConfig:
     halve_every: int = 8
     emd_subset: int = 16
     one_fifth: float = 0.2
+    scale_input: bool = True
+    """Train the encoder on clouds mapped from the perception crop box onto [−1, 1]³, folded into its first
+    convolution at export (:mod:`models.training.cloud_norm`). Measured, 100 held-out eval scenes: a ridge
+    probe of the attachment from the latent 70 % → 86–89 % within 5 mm; the full pipeline's learned-reward
+    planning success 0.69 → 0.75 and BC perfect 0.38 → 0.62 (reward held-out accuracy 0.89 → 0.90).
+    False: the paper's encoder on metres."""
 
 
 @dataclass(frozen=True)
@@ -175,6 +181,12 @@ class RewardConfig:
     """Optimiser steps of each sample-efficiency reward net (whatever its number of pairs)."""
     latent_noise: float = 0.0
     """Std of Gaussian noise on the standardised latent of each training pair (fresh per step; 0 = off)."""
+    branch_dropout: float = 0.3
+    """Dropout inside the object and end-effector branches while training (the authors': 0.3). Measured with
+    the scaled-input encoder (planning success, 100 eval scenes, one seed each, run-to-run spread ≈ ±0.05):
+    0.3 → 0.75, 0.1 → 0.73, 0.0 → 0.78 (train accuracy 0.997: it memorises). Within the spread, so the
+    authors' value is kept. Also tried: M = 56,000 pairs for the same number of steps (18 epochs) → 0.74
+    (held-out accuracy 0.89): the number of pairs is not the limit."""
 
 
 @dataclass(frozen=True)

@@ -27,12 +27,15 @@ from models.errors import ModelError
 from models.networks import ActorCritic, RewardNet
 from models.training.latent_norm import fold_affine_input
 
-__all__ = ["EefNorm", "fold_reward_eef", "fold_policy_eef"]
+__all__ = ["BoxNorm", "fold_reward_eef", "fold_policy_eef"]
 
 
 @dataclass(frozen=True, eq=False)
-class EefNorm:
-    """Per-axis centre and half-size, shape (3,) each [m]."""
+class BoxNorm:
+    """The affine map of a box onto [−1, 1]³: per-axis centre and half-size, shape (3,) each [m].
+
+    Used for the end-effector positions (the action box, here) and for the encoder's input clouds (the
+    perception crop box, :mod:`models.training.cloud_norm`)."""
 
     centre: npt.NDArray[np.float64]
     half: npt.NDArray[np.float64]
@@ -40,11 +43,11 @@ class EefNorm:
     def __post_init__(self) -> None:
         if self.centre.shape != (3,) or self.half.shape != (3,) or not np.all(self.half > 0.0):
             raise ModelError(
-                f"EefNorm needs centre (3,) and half-sizes (3,) > 0 m, got {self.centre!r}, {self.half!r}"
+                f"BoxNorm needs centre (3,) and half-sizes (3,) > 0 m, got {self.centre!r}, {self.half!r}"
             )
 
     @classmethod
-    def from_box(cls, box_min: npt.ArrayLike, box_max: npt.ArrayLike) -> EefNorm:
+    def from_box(cls, box_min: npt.ArrayLike, box_max: npt.ArrayLike) -> BoxNorm:
         """The map of the box [box_min, box_max] (3,) [m] onto [−1, 1]³."""
         lo, hi = np.asarray(box_min, np.float64), np.asarray(box_max, np.float64)
         return cls((lo + hi) / 2.0, (hi - lo) / 2.0)
@@ -66,19 +69,19 @@ class EefNorm:
         return {"centre": self.centre.tolist(), "half": self.half.tolist()}
 
 
-def _fold(linear: torch.nn.Linear, cols: slice, norm: EefNorm) -> None:
+def _fold(linear: torch.nn.Linear, cols: slice, norm: BoxNorm) -> None:
     """Fold ``(e − c)/h`` on the input columns ``cols`` (3 of them) of ``linear`` into it (in place)."""
     fold_affine_input(linear, cols, norm.centre, norm.half)
 
 
-def fold_reward_eef(net: RewardNet, norm: EefNorm) -> RewardNet:
+def fold_reward_eef(net: RewardNet, norm: BoxNorm) -> RewardNet:
     """A copy of ``net`` (trained on scaled positions) that takes positions in metres."""
     out = copy.deepcopy(net)
     _fold(out.eef_fc1, slice(0, 3), norm)
     return out
 
 
-def fold_policy_eef(policy: ActorCritic, norm: EefNorm) -> ActorCritic:
+def fold_policy_eef(policy: ActorCritic, norm: BoxNorm) -> ActorCritic:
     """A copy of ``policy`` (trained on scaled positions) that takes positions in metres (actor, critic)."""
     out = copy.deepcopy(policy)
     for seq in (out.actor, out.critic):

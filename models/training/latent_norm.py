@@ -5,9 +5,12 @@ per-dimension std has median ≈ 1e-6 and max ≈ 4e-3, and the attachment point
 directions. An MLP fed the raw latent cannot find them (measured: an MLP regressing the attachment from 3,200
 raw latents, median error 9.5 mm, 13 % within 5 mm; from standardised latents 2.8 mm, 85 % — a ridge
 regression 3.0 mm / 82 %). So the reward, policy and BC nets train on ``(z − μ) / σ`` (μ, σ over the
-autoencoder training clouds' latents, σ += 1e-6), and :func:`fold_reward` / :func:`fold_policy` fold that
-affine map into the first layer that sees the latent — the exported graphs take the raw latent, with the
-paper's architecture unchanged (W' = W / σ per column, b' = b − W (μ / σ)).
+autoencoder training clouds' latents, σ += 1e-6). The exported graphs take the raw latent and standardise it
+with two ops in front of the paper's layers (:class:`models.networks.LatentStandardisation`, via
+``StackNetworks.latent_norm``). :func:`fold_reward` / :func:`fold_policy` fold the map into the first layer
+instead (W' = W / σ per column, b' = b − W (μ / σ)): the same function, but with μ/σ up to ≈ 400 on the
+scaled-input encoder's latents float32 loses ≈ 400× the rounding in it (the export parity check, 1e-5, then
+failed by up to 1e-4), so the export no longer uses them; they stay for comparison and the tests.
 """
 
 from __future__ import annotations

@@ -12,9 +12,14 @@ creation time, metrics), ``training.json`` (config, data params, perception sett
 wall times: the data-free provenance; the data are re-created from it), and, unless smoke, the baseline
 policies for evaluation (``baselines.json``, ``baseline-<name>-policy.onnx``).
 
-Inputs: the reward, policy and BC nets train on standardised latents (:mod:`models.training.latent_norm`) and
-box-scaled positions (:mod:`models.training.eef_norm`); both affine maps are folded into the first layers
-at export, so the ONNX graphs keep the contract (raw latent, metres) and the paper's layers.
+Inputs: the encoder trains on clouds scaled from the perception crop box onto [−1, 1]³
+(:mod:`models.training.cloud_norm`); the reward, policy and BC nets on standardised latents
+(:mod:`models.training.latent_norm`) and box-scaled positions (:mod:`models.training.eef_norm`). The cloud
+and position maps are folded into the first layers at export; the latent standardisation is exported as two
+ops in front of the reward and policy graphs (folding it loses float32 precision:
+:class:`models.networks.LatentStandardisation`). So the ONNX graphs keep the contract (clouds and positions in
+metres, the raw latent) and the paper's layers. The export's parity check feeds the stack's own
+latents (held-out AE clouds).
 
 OOD threshold: ``ood_margin`` (1.5) × the 99th percentile of the decoder's Chamfer error over the held-out 5 %
 of the autoencoder clouds (in-distribution, never trained on). The manifest's ``ood.calibration`` records
@@ -48,6 +53,7 @@ from models.training.autoencoder_training import encode_clouds, train_autoencode
 from models.training.baseline_stacks import write_baseline_policies
 from models.training.bc_baselines import bc_pair_trajectories, bc_total_trajectories, train_bc
 from models.training.cloud_dataset import CloudSource, scene_clouds
+from models.training.cloud_norm import folded_encoder
 from models.training.config import (
     AE_SEED_BASE,
     DEMO_TEST_SEED_BASE,
@@ -57,8 +63,8 @@ from models.training.config import (
     TrainingConfig,
 )
 from models.training.demo_data import build_demos
-from models.training.eef_norm import EefNorm, fold_policy_eef, fold_reward_eef
-from models.training.latent_norm import LatentNorm, fold_policy, fold_reward
+from models.training.eef_norm import BoxNorm, fold_policy_eef, fold_reward_eef
+from models.training.latent_norm import LatentNorm
 from models.training.policy_training import gt_step_reward, learned_step_reward, train_policy
 from models.training.progress import log
 from models.training.reward_training import train_reward, trajectory_returns
@@ -80,6 +86,14 @@ class TrainResult:
     manifest: Manifest
     metrics: dict[str, float]
     timings: dict[str, float]
+
+
+def crop_norm() -> BoxNorm:
+    """The map of the runtime's default perception crop box onto [−1, 1]³ (the encoder's input scaling)."""
+    from runtime.perception import PerceptionSettings
+
+    crop = PerceptionSettings().crop
+    return BoxNorm.from_box(crop.min, crop.max)
 
 
 def perception_spec() -> tuple[PerceptionSpec, dict[str, object]]:
@@ -213,7 +227,10 @@ def train_stack(
         cfg.seed,
         run / f"autoencoder-{k_ae}.pt",
         show_progress,
+        input_norm=crop_norm() if cfg.autoencoder.scale_input else None,
     )
+    # the exported encoder takes metres: the input scaling folded into conv1 (models.training.cloud_norm)
+    encoder = folded_encoder(aer.model.encoder)
     metrics["autoencoder.lambda"] = aer.lam
     metrics["autoencoder.val_chamfer_mean"] = float(aer.val_chamfer.mean())
     metrics["autoencoder.val_chamfer_p99"] = float(np.percentile(aer.val_chamfer, 99))
@@ -226,7 +243,7 @@ def train_stack(
     lnorm = LatentNorm.fit(lat_ae)
     lat_train, lat_test, lat_ae = lnorm.apply(lat_train), lnorm.apply(lat_test), lnorm.apply(lat_ae)
     # and on box-scaled positions (models.training.eef_norm), folded in at export too
-    enorm = EefNorm.from_box(box_min, box_max)
+    enorm = BoxNorm.from_box(box_min, box_max)
     traj_train, traj_test = enorm.apply(demos.train.trajectories), enorm.apply(demos.test.trajectories)
     t = lap("autoencoder", t)
 
@@ -247,6 +264,7 @@ def train_stack(
         "reward",
         show_progress=show_progress,
         latent_noise=rc.latent_noise,
+        branch_dropout=rc.branch_dropout,
     )
     metrics["reward.train_accuracy"] = rr.train_accuracy
     metrics["reward.heldout_accuracy"] = rr.test_accuracy
@@ -273,6 +291,7 @@ def train_stack(
                 min_steps=steps,
                 show_progress=show_progress,
                 latent_noise=rc.latent_noise,
+                branch_dropout=rc.branch_dropout,
             )
             metrics[f"reward.sample_efficiency.{n}"] = se.test_accuracy
             log(f"sample efficiency: {n} pairs -> held-out accuracy {se.test_accuracy:.4f}")
@@ -387,12 +406,19 @@ def train_stack(
         metrics=metrics,
     )
     spec = spec.model_copy(update={"ood": OodSpec(threshold=threshold, calibration=calib)})
-    reward_raw = fold_reward(fold_reward_eef(rr.net, enorm), lnorm)
+    # eef scaling folded into the first layers; the latent standardisation stays two graph ops in front of
+    # them (models.networks.LatentStandardisation: folding it costs float32 precision)
+    reward_m = fold_reward_eef(rr.net, enorm)
+    latent_norm = (lnorm.mean.astype(np.float32), lnorm.std.astype(np.float32))
+    # the parity check feeds the stack's own latents (held-out AE clouds), as the runtime will
+    parity_latents = encode_clouds(aer.model, ae_val.points[:64])
     nets = StackNetworks(
-        encoder=aer.model.encoder,
+        encoder=encoder,
         decoder=aer.model.decoder,
-        reward=reward_raw,
-        policy=fold_policy(fold_policy_eef(learned.policy, enorm), lnorm),
+        reward=reward_m,
+        policy=fold_policy_eef(learned.policy, enorm),
+        parity_latents=parity_latents,
+        latent_norm=latent_norm,
     )
     out = Path(out_dir)
     manifest = export_stack(nets, spec, out, overwrite=True)
@@ -401,10 +427,12 @@ def train_stack(
             out,
             {
                 name: StackNetworks(
-                    encoder=aer.model.encoder,
+                    encoder=encoder,
                     decoder=aer.model.decoder,
-                    reward=reward_raw,
-                    policy=fold_policy(fold_policy_eef(pol, enorm), lnorm),
+                    reward=reward_m,
+                    policy=fold_policy_eef(pol, enorm),
+                    parity_latents=parity_latents,
+                    latent_norm=latent_norm,
                 )
                 for name, pol in baselines.items()
             },

@@ -33,7 +33,7 @@ from models.manifest import NoiseConvention
 from models.networks import ActorCritic, RewardNet
 from models.training.checkpoint import load_checkpoint, save_checkpoint
 from models.training.config import PolicyConfig
-from models.training.eef_norm import EefNorm
+from models.training.eef_norm import BoxNorm
 from models.training.progress import log, progress
 from models.training.suboptimal_demos import GT_EPSILON
 
@@ -49,11 +49,11 @@ def squash(raw: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor) -> torch.Tenso
 
 
 def learned_step_reward(
-    net: RewardNet, latents: npt.ArrayLike, eef_norm: EefNorm | None = None
+    net: RewardNet, latents: npt.ArrayLike, eef_norm: BoxNorm | None = None
 ) -> StepReward:
     """The learned per-step reward of scenes with latents (S, latent); the object branch computed once.
 
-    ``eef_norm``: the net was trained on scaled positions (:class:`EefNorm`); the reward still takes metres.
+    ``eef_norm``: the net was trained on scaled positions (:class:`BoxNorm`); the reward still takes metres.
     """
     net.eval()
     lat = torch.as_tensor(np.asarray(latents, np.float32))
@@ -121,7 +121,7 @@ def train_policy(
     label: str = "policy",
     attachments: npt.ArrayLike | None = None,
     show_progress: bool = True,
-    eef_norm: EefNorm | None = None,
+    eef_norm: BoxNorm | None = None,
 ) -> PolicyResult:
     """Train an :class:`ActorCritic` by PPO on ``reward`` over training scenes with latents (S, latent).
 

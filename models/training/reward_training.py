@@ -100,6 +100,7 @@ def train_reward(
     min_steps: int = 0,
     show_progress: bool = True,
     latent_noise: float = 0.0,
+    branch_dropout: float = 0.3,
 ) -> RewardResult:
     """Train a :class:`RewardNet` by T-REX on ``pairs`` (M, 4) of trajectories (K, C, T+1, 3) [m] and
     latents (K, L).
@@ -108,6 +109,7 @@ def train_reward(
     at least this many optimiser steps (more epochs on small pair sets: the sample-efficiency runs).
     ``latent_noise``: std of Gaussian noise added to each training pair's (standardised) latent, a fresh
     draw per pair and step (regularises the reward's use of the latent; 0 = off; never at evaluation).
+    ``branch_dropout``: dropout inside the two branches while training (the authors': 0.3).
     """
     traj = torch.as_tensor(np.asarray(trajectories, np.float32))
     lat = torch.as_tensor(np.asarray(latents, np.float32))
@@ -117,7 +119,7 @@ def train_reward(
     steps_per_epoch = (m + b - 1) // b
     epochs = max(epochs, (min_steps + steps_per_epoch - 1) // steps_per_epoch)
     torch.manual_seed(seed)
-    net = RewardNet(latent=lat.shape[1])
+    net = RewardNet(latent=lat.shape[1], branch_dropout=branch_dropout)
     opt = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=weight_decay)
     gen = torch.Generator().manual_seed(seed)
     start, history = 0, []

@@ -29,7 +29,7 @@ from models.training.config import (
     RewardConfig,
 )
 from models.training.demo_data import build_demos
-from models.training.eef_norm import EefNorm
+from models.training.eef_norm import BoxNorm
 from models.training.latent_norm import LatentNorm
 from models.training.progress import log
 from models.training.reward_training import train_reward
@@ -94,7 +94,7 @@ def sample_efficiency(
         norm = LatentNorm(np.asarray(ln["mean"], np.float32), np.asarray(ln["std"], np.float32))
         lat_train, lat_test = norm.apply(lat_train), norm.apply(lat_test)
     if isinstance(rec.get("eef_norm"), dict):
-        en = EefNorm.from_box(box.min, box.max)
+        en = BoxNorm.from_box(box.min, box.max)
         traj_train, traj_test = en.apply(traj_train), en.apply(traj_test)
     test = (traj_test, lat_test, demos.test_pairs)
     out: dict[str, float] = {}
@@ -116,6 +116,7 @@ def sample_efficiency(
             min_steps=rc.sample_efficiency_steps,
             show_progress=show_progress,
             latent_noise=rc.latent_noise,
+            branch_dropout=rc.branch_dropout,
         )
         out[str(n)] = res.test_accuracy
         log(f"sample efficiency: {n} pairs -> held-out accuracy {res.test_accuracy:.4f}")
