@@ -69,9 +69,9 @@ class StackNetworks:
 
     ``parity_latents``: optional real latents of the stack's own encoder, shape (M, latent) float32, drawn
     from for the parity check's latent inputs (:func:`parity_inputs`). Nets trained on standardised latents
-    (:mod:`models.training.latent_norm`) scale nearly constant latent dimensions by up to 1e6 once folded, so
-    on arbitrary latents their outputs are huge and a float32 graph cannot match torch to 1e-5 relative;
-    the stack's own latents are what the runtime feeds them.
+    (:mod:`models.training.latent_norm`) scale nearly constant latent dimensions by up to 1e6, so on
+    arbitrary latents their outputs are huge and a float32 graph cannot match torch to 1e-5 relative; the
+    stack's own latents are what the runtime feeds them.
     """
 
     encoder: PointCloudEncoder
@@ -79,9 +79,9 @@ class StackNetworks:
     reward: RewardNet
     policy: ActorCritic
     parity_latents: np.ndarray | None = field(default=None, compare=False, repr=False)
-    latent_norm: tuple[np.ndarray, np.ndarray] | None = field(default=None, compare=False, repr=False)
-    """(mean, std), shape (latent,) each: the reward and policy were trained on standardised latents; their
-    graphs standardise the raw latent first (:class:`models.networks.LatentStandardisation`)."""
+    latent_norm: LatentStandardisation | None = field(default=None, compare=False, repr=False)
+    """The reward and policy were trained on standardised latents: their graphs standardise the raw latent
+    with this first."""
 
     def __post_init__(self) -> None:
         kinds = {
@@ -100,17 +100,11 @@ class StackNetworks:
                 f"decoder {self.decoder.latent}, reward {self.reward.latent}, policy {self.policy.latent}"
             )
         ln = self.latent_norm
-        if ln is not None:
-            if not isinstance(ln, tuple) or len(ln) != 2:
-                raise ModelError(f"latent_norm must be a (mean, std) tuple, got {type(ln).__name__}")
-            for name, a in zip(("mean", "std"), ln, strict=True):
-                if not isinstance(a, np.ndarray) or a.shape != (self.encoder.latent,) or not np.all(np.isfinite(a)):
-                    raise ModelError(
-                        f"latent_norm {name} must be a finite array ({self.encoder.latent},), got "
-                        f"{getattr(a, 'shape', type(a).__name__)}"
-                    )
-            if not np.all(ln[1] > 0):
-                raise ModelError(f"latent_norm std must be > 0 in every dimension, min {float(ln[1].min())}")
+        if ln is not None and (not isinstance(ln, LatentStandardisation) or ln.mean.shape != (self.encoder.latent,)):
+            raise ModelError(
+                f"latent_norm must be a LatentStandardisation of {self.encoder.latent} dimensions, got "
+                f"{getattr(getattr(ln, 'mean', None), 'shape', type(ln).__name__)}"
+            )
         pl = self.parity_latents
         if pl is not None and (
             not isinstance(pl, np.ndarray)
@@ -150,12 +144,9 @@ def graph_module(role: StackRole, nets: StackNetworks) -> nn.Module:
         return nets.encoder
     if role is StackRole.DECODER:
         return nets.decoder
-    norm = None
-    if nets.latent_norm is not None:
-        norm = LatentStandardisation(torch.as_tensor(nets.latent_norm[0]), torch.as_tensor(nets.latent_norm[1]))
     if role is StackRole.REWARD:
-        return RewardGraph(nets.reward, norm)
-    return PolicyGraph(nets.policy, norm)
+        return RewardGraph(nets.reward, nets.latent_norm)
+    return PolicyGraph(nets.policy, nets.latent_norm)
 
 
 def parity_inputs(

@@ -194,9 +194,12 @@ class LatentStandardisation(nn.Module):
     def __init__(self, mean: torch.Tensor, std: torch.Tensor) -> None:
         super().__init__()
         if mean.ndim != 1 or mean.shape != std.shape:
-            raise ModelInputError(f"latent mean and std must share one shape (latent,), got {mean.shape}, {std.shape}")
-        if not bool(torch.all(torch.isfinite(mean))) or not bool(torch.all(std > 0)):
-            raise ModelInputError("latent mean must be finite and latent std > 0 in every dimension")
+            raise ModelInputError(
+                f"latent_norm: mean and std must share one shape (latent,), got {tuple(mean.shape)}, "
+                f"{tuple(std.shape)}"
+            )
+        if not bool(torch.all(torch.isfinite(mean))) or not bool(torch.all(torch.isfinite(std) & (std > 0))):
+            raise ModelInputError("latent_norm: mean must be finite and std finite and > 0 in every dimension")
         self.register_buffer("mean", mean.detach().to(torch.float32).clone())
         self.register_buffer("std", std.detach().to(torch.float32).clone())
 

@@ -11,7 +11,7 @@ from models.defaults import paper_stack_spec
 from models.errors import ExportParityError, ModelError
 from models.export import StackNetworks, check_parity, export_graph, graph_module, parity_inputs
 from models.manifest import ObservationPart, StackRole
-from models.networks import ActorCritic, PointCloudAutoEncoder
+from models.networks import ActorCritic, LatentStandardisation, PointCloudAutoEncoder
 
 TOL = 1e-5
 SPEC = paper_stack_spec(data="parity test", tool="tests")
@@ -141,7 +141,12 @@ def _standardised_nets(z: np.ndarray, fold: bool) -> StackNetworks:
             base.encoder, base.decoder, fold_reward(base.reward, ln), fold_policy(base.policy, ln), parity_latents=z
         )
     return StackNetworks(
-        base.encoder, base.decoder, base.reward, base.policy, parity_latents=z, latent_norm=(ln.mean, ln.std)
+        base.encoder,
+        base.decoder,
+        base.reward,
+        base.policy,
+        parity_latents=z,
+        latent_norm=LatentStandardisation(torch.as_tensor(ln.mean), torch.as_tensor(ln.std)),
     )
 
 
@@ -166,10 +171,14 @@ def test_latent_standardisation_in_the_graph_keeps_float32_parity() -> None:
 
 def test_latent_norm_is_validated() -> None:
     base = StackNetworks.random(seed=1)
-    ok = np.ones(256, np.float32)
-    for bad in ((ok, np.zeros(256, np.float32)), (ok[:5], ok[:5]), (np.full(256, np.nan, np.float32), ok)):
+    ok = torch.ones(256)
+    for mean, std in ((ok, torch.zeros(256)), (ok[:5], ok[:4]), (torch.full((256,), float("nan")), ok)):
         with pytest.raises(ModelError, match="latent_norm"):
-            StackNetworks(base.encoder, base.decoder, base.reward, base.policy, latent_norm=bad)
+            LatentStandardisation(mean, std)
+    with pytest.raises(ModelError, match="latent_norm"):  # a standardisation of the wrong size
+        StackNetworks(
+            base.encoder, base.decoder, base.reward, base.policy, latent_norm=LatentStandardisation(ok[:5], ok[:5])
+        )
 
 
 def test_parity_inputs_draw_latents_from_the_stacks_own() -> None:

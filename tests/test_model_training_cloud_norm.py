@@ -80,7 +80,7 @@ def test_folding_a_plain_encoder_copies_it() -> None:
 def test_fold_refuses_a_conv1_it_cannot_fold() -> None:
     enc = NormalisedInputEncoder(256, NORM)
     enc.conv1 = torch.nn.Conv1d(3, 64, kernel_size=1, bias=False)
-    with pytest.raises(ModelError, match="conv1"):
+    with pytest.raises(ModelError, match="kernel-1 Conv1d with a bias"):
         folded_encoder(enc)
 
 

@@ -12,7 +12,8 @@ from models.defaults import PAPER_ACTION_BOX
 from models.errors import ModelError
 from models.manifest import ObservationPart
 from models.networks import ActorCritic, RewardGraph, RewardNet
-from models.training.eef_norm import BoxNorm, fold_policy_eef, fold_reward_eef
+from models.training.box_norm import BoxNorm
+from models.training.eef_norm import fold_policy_eef, fold_reward_eef
 from models.training.latent_norm import LatentNorm, fold_policy, fold_reward
 
 NORM = BoxNorm.from_box(PAPER_ACTION_BOX.min, PAPER_ACTION_BOX.max)

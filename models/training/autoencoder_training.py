@@ -20,10 +20,10 @@ import numpy.typing as npt
 import torch
 
 from models.networks import PointCloudAutoEncoder
+from models.training.box_norm import BoxNorm
 from models.training.checkpoint import load_checkpoint, save_checkpoint
 from models.training.cloud_norm import NormalisedInputAutoEncoder
 from models.training.config import AutoencoderConfig
-from models.training.eef_norm import BoxNorm
 from models.training.losses import assignment_emd, chamfer_loss
 from models.training.progress import log, progress
 

@@ -18,8 +18,8 @@ import numpy.typing as npt
 import torch
 
 from models.networks import ActorCritic
+from models.training.box_norm import BoxNorm
 from models.training.config import BCConfig
-from models.training.eef_norm import BoxNorm
 from models.training.progress import progress
 
 __all__ = ["BC_KINDS", "bc_pair_trajectories", "bc_total_trajectories", "train_bc"]

@@ -20,11 +20,13 @@ So the autoencoder trains with :class:`NormalisedInputAutoEncoder` (the paper's 
 
 from __future__ import annotations
 
+import copy
+
 import torch
 
-from models.errors import ModelError
 from models.networks import PointCloudAutoEncoder, PointCloudEncoder
-from models.training.eef_norm import BoxNorm
+from models.training.box_norm import BoxNorm
+from models.training.latent_norm import fold_affine_input
 
 __all__ = ["NormalisedInputEncoder", "NormalisedInputAutoEncoder", "folded_encoder"]
 
@@ -60,21 +62,9 @@ class NormalisedInputAutoEncoder(PointCloudAutoEncoder):
 def folded_encoder(encoder: PointCloudEncoder) -> PointCloudEncoder:
     """A plain :class:`PointCloudEncoder` equal to ``encoder`` on clouds in metres: a
     :class:`NormalisedInputEncoder`'s map folded into ``conv1`` (in float64); a plain encoder is copied."""
-    conv0 = encoder.conv1
-    if conv0.kernel_size != (1,) or conv0.in_channels != 3 or conv0.bias is None:
-        raise ModelError(f"folded_encoder needs conv1 = Conv1d(3, C, kernel 1) with a bias, got {conv0}")
+    src = copy.deepcopy(encoder)
+    if isinstance(src, NormalisedInputEncoder):
+        fold_affine_input(src.conv1, slice(0, 3), src.norm.centre, src.norm.half)
     out = PointCloudEncoder(encoder.latent)
-    out.load_state_dict(encoder.state_dict())
-    if not isinstance(encoder, NormalisedInputEncoder):
-        return out
-    c = torch.as_tensor(encoder.norm.centre, dtype=torch.float64)
-    h = torch.as_tensor(encoder.norm.half, dtype=torch.float64)
-    conv = out.conv1
-    assert conv.bias is not None
-    with torch.no_grad():
-        w = conv.weight.detach().to(torch.float64)[:, :, 0]  # (C, 3)
-        w_in = w / h
-        b = conv.bias.detach().to(torch.float64) - w_in @ c
-        conv.weight.copy_(w_in[:, :, None].to(conv.weight.dtype))
-        conv.bias.copy_(b.to(conv.bias.dtype))
+    out.load_state_dict(src.state_dict())
     return out

@@ -22,9 +22,10 @@ import numpy as np
 import numpy.typing as npt
 import torch
 
+from models.errors import ModelError
 from models.networks import ActorCritic, RewardNet
 
-__all__ = ["SIGMA_FLOOR", "LatentNorm", "fold_affine_input", "fold_reward", "fold_policy"]
+__all__ = ["SIGMA_FLOOR", "LatentNorm", "fold_affine_input", "fold_policy_input", "fold_reward", "fold_policy"]
 
 SIGMA_FLOOR = 1e-6
 """Added to every latent dimension's std (dead dimensions: std 0)."""
@@ -53,38 +54,43 @@ class LatentNorm:
         return {"mean": self.mean.tolist(), "std": self.std.tolist()}
 
 
-def fold_affine_input(linear: torch.nn.Linear, cols: slice, offset: np.ndarray, scale: np.ndarray) -> None:
-    """Fold an input normalisation ``(x − offset)/scale`` on the input columns ``cols`` of ``linear`` into its
-    weight and bias (in place, in float64), so the layer takes raw ``x``. ``offset``/``scale``: one value per
-    column."""
+def fold_affine_input(
+    layer: torch.nn.Linear | torch.nn.Conv1d, cols: slice, offset: np.ndarray, scale: np.ndarray
+) -> None:
+    """Fold an input normalisation ``(x − offset)/scale`` on the input channels ``cols`` of ``layer`` (a
+    Linear, or a kernel-1 Conv1d) into its weight and bias (in place, in float64), so the layer takes raw
+    ``x``. ``offset``/``scale``: one value per channel. W' = W / scale per column, b' = b − W' · offset."""
+    if layer.bias is None or (isinstance(layer, torch.nn.Conv1d) and layer.kernel_size != (1,)):
+        raise ModelError(f"fold_affine_input needs a Linear or kernel-1 Conv1d with a bias, got {layer}")
     mu = torch.as_tensor(offset, dtype=torch.float64)
     sd = torch.as_tensor(scale, dtype=torch.float64)
     with torch.no_grad():
-        w = linear.weight.detach().to(torch.float64)
+        w = layer.weight.detach().to(torch.float64).reshape(layer.weight.shape[0], -1)  # (out, in)
         w_in = w[:, cols] / sd
-        b = linear.bias.detach().to(torch.float64) - w_in @ mu
+        b = layer.bias.detach().to(torch.float64) - w_in @ mu
         w[:, cols] = w_in
-        linear.weight.copy_(w.to(linear.weight.dtype))
-        linear.bias.copy_(b.to(linear.bias.dtype))
+        layer.weight.copy_(w.reshape(layer.weight.shape).to(layer.weight.dtype))
+        layer.bias.copy_(b.to(layer.bias.dtype))
 
 
-def _fold(linear: torch.nn.Linear, cols: slice, norm: LatentNorm) -> None:
-    """Fold ``(z − μ)/σ`` on the input columns ``cols`` of ``linear`` into it (in place)."""
-    fold_affine_input(linear, cols, norm.mean, norm.std)
+def fold_policy_input(policy: ActorCritic, cols: slice, offset: np.ndarray, scale: np.ndarray) -> ActorCritic:
+    """A copy of ``policy`` with ``(x − offset)/scale`` on the observation columns ``cols`` folded into the
+    first layer of its actor and its critic."""
+    out = copy.deepcopy(policy)
+    for seq in (out.actor, out.critic):
+        first = seq[0]
+        assert isinstance(first, torch.nn.Linear)
+        fold_affine_input(first, cols, offset, scale)
+    return out
 
 
 def fold_reward(net: RewardNet, norm: LatentNorm) -> RewardNet:
     """A copy of ``net`` (trained on standardised latents) that takes raw latents."""
     out = copy.deepcopy(net)
-    _fold(out.obj_fc1, slice(0, out.obj_fc1.in_features), norm)
+    fold_affine_input(out.obj_fc1, slice(0, out.obj_fc1.in_features), norm.mean, norm.std)
     return out
 
 
 def fold_policy(policy: ActorCritic, norm: LatentNorm) -> ActorCritic:
     """A copy of ``policy`` (trained on standardised latents) that takes raw latents (actor and critic)."""
-    out = copy.deepcopy(policy)
-    for seq in (out.actor, out.critic):
-        first = seq[0]
-        assert isinstance(first, torch.nn.Linear)
-        _fold(first, out.latent_slice(), norm)
-    return out
+    return fold_policy_input(policy, policy.latent_slice(), norm.mean, norm.std)

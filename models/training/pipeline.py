@@ -48,10 +48,11 @@ from models.manifest import (
     PerceptionSpec,
     ReturnNormalisation,
 )
-from models.networks import ActorCritic
+from models.networks import ActorCritic, LatentStandardisation
 from models.training.autoencoder_training import encode_clouds, train_autoencoder
 from models.training.baseline_stacks import write_baseline_policies
 from models.training.bc_baselines import bc_pair_trajectories, bc_total_trajectories, train_bc
+from models.training.box_norm import BoxNorm
 from models.training.cloud_dataset import CloudSource, scene_clouds
 from models.training.cloud_norm import folded_encoder
 from models.training.config import (
@@ -63,7 +64,7 @@ from models.training.config import (
     TrainingConfig,
 )
 from models.training.demo_data import build_demos
-from models.training.eef_norm import BoxNorm, fold_policy_eef, fold_reward_eef
+from models.training.eef_norm import fold_policy_eef, fold_reward_eef
 from models.training.latent_norm import LatentNorm
 from models.training.policy_training import gt_step_reward, learned_step_reward, train_policy
 from models.training.progress import log
@@ -409,7 +410,7 @@ def train_stack(
     # eef scaling folded into the first layers; the latent standardisation stays two graph ops in front of
     # them (models.networks.LatentStandardisation: folding it costs float32 precision)
     reward_m = fold_reward_eef(rr.net, enorm)
-    latent_norm = (lnorm.mean.astype(np.float32), lnorm.std.astype(np.float32))
+    latent_norm = LatentStandardisation(torch.as_tensor(lnorm.mean), torch.as_tensor(lnorm.std))
     # the parity check feeds the stack's own latents (held-out AE clouds), as the runtime will
     parity_latents = encode_clouds(aer.model, ae_val.points[:64])
     nets = StackNetworks(

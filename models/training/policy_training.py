@@ -31,9 +31,9 @@ import torch.nn.functional as F
 
 from models.manifest import NoiseConvention
 from models.networks import ActorCritic, RewardNet
+from models.training.box_norm import BoxNorm
 from models.training.checkpoint import load_checkpoint, save_checkpoint
 from models.training.config import PolicyConfig
-from models.training.eef_norm import BoxNorm
 from models.training.progress import log, progress
 from models.training.suboptimal_demos import GT_EPSILON
 

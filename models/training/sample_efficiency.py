@@ -19,6 +19,7 @@ import numpy as np
 
 from models.manifest import Manifest, load_manifest, write_manifest
 from models.stack import load_stack
+from models.training.box_norm import BoxNorm
 from models.training.cloud_dataset import scene_clouds
 from models.training.config import (
     DEMO_TEST_SEED_BASE,
@@ -29,7 +30,6 @@ from models.training.config import (
     RewardConfig,
 )
 from models.training.demo_data import build_demos
-from models.training.eef_norm import BoxNorm
 from models.training.latent_norm import LatentNorm
 from models.training.progress import log
 from models.training.reward_training import train_reward
