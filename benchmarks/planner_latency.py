@@ -26,6 +26,7 @@ Run: /work/venv/bin/python benchmarks/planner_latency.py [--plans 200] [--config
 from __future__ import annotations
 
 import argparse
+import functools
 import gc
 import json
 import logging
@@ -228,6 +229,7 @@ def torch_batched(
     std = _std_t(nets, m)
     p = nets.policy
     first = p.actor[0]
+    assert isinstance(first, torch.nn.Linear)
     rest = list(p.actor)[1:]
     for t in range(t_steps):
         cur = pos[:, t]
@@ -427,9 +429,9 @@ def run(args: argparse.Namespace, nets: StackNetworks, tmp: Path) -> None:
         rec: dict[str, list[float]] = defaultdict(list)
         for i in range(args.plans):
             t0 = time.perf_counter()
-            cloud = perception.perceive(frames[i % len(frames)])
+            perceived = perception.perceive(frames[i % len(frames)])
             t1 = time.perf_counter()
-            r = planner.plan(cloud.points, seed=i)
+            r = planner.plan(perceived.points, seed=i)
             t2 = time.perf_counter()
             rec["capture→decision"].append(t2 - t0)
             rec["perception"].append(t1 - t0)
@@ -513,16 +515,16 @@ def run(args: argparse.Namespace, nets: StackNetworks, tmp: Path) -> None:
         torch.set_num_threads(th)
         plan_once = Planner(stack_for(stack_dir, th, spinning)).plan
         rounds: dict[str, list[float]] = defaultdict(list)
-        for k in range(args.torch_plans):
-            o = timed(lambda p=plan_once: p(cloud, seed=0), 1)[0]
-            bt = timed(lambda: torch_batched(nets, m, cloud, eps, latent_share=False), 1)[0]
-            st = timed(lambda: torch_batched(nets, m, cloud, eps, latent_share=True), 1)[0]
+        for rnd in range(args.torch_plans):
+            o = timed(functools.partial(plan_once, cloud, seed=0), 1)[0]
+            bt_r = timed(lambda: torch_batched(nets, m, cloud, eps, latent_share=False), 1)[0]
+            st_r = timed(lambda: torch_batched(nets, m, cloud, eps, latent_share=True), 1)[0]
             g = matmul_gflops(reps=10)[0]
             rounds["ours"].append(o)
-            rounds["b"].append(bt / o)
-            rounds["s"].append(st / o)
+            rounds["b"].append(bt_r / o)
+            rounds["s"].append(st_r / o)
             rounds["floor"].append(o / (total_flops / (g * 1e9)))
-            if k < args.eager_plans:
+            if rnd < args.eager_plans:
                 rounds["a"].append(timed(lambda: torch_eager_authors(nets, m, cloud, eps), 1)[0] / o)
         med = {k: float(np.median(v)) for k, v in rounds.items()}
         print(

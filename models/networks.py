@@ -171,6 +171,19 @@ class RewardNet(nn.Module):
         out: torch.Tensor = self.fc3(x)
         return out.squeeze(-1)
 
+    def object_share(self, latent: torch.Tensor) -> torch.Tensor:
+        """The object branch's share of the fc1 pre-activation, bias included: latent (S, latent) → (S, 128).
+
+        fc1 sees ``cat(eef_features, object_features)`` (the authors' order), so its weight's columns 128:
+        belong to the object branch; with a constant latent this is computed once and broadcast."""
+        out: torch.Tensor = F.linear(self.object_features(latent), self.fc1.weight[:, 128:], self.fc1.bias)
+        return out
+
+    def reward_with_share(self, eef: torch.Tensor, share: torch.Tensor) -> torch.Tensor:
+        """Reward (N,) of eef (N, 3) [m] given :meth:`object_share` rows broadcastable to (N, 128)
+        (eval mode: fc1's joint dropout is the identity, so this equals :meth:`forward`)."""
+        return self.head(F.linear(self.eef_features(eef), self.fc1.weight[:, :128]) + share)
+
     def forward(self, eef: torch.Tensor, latent: torch.Tensor) -> torch.Tensor:
         """Layer-for-layer: eef (..., 3) [m], latent (..., latent) (same leading dims) → reward (...)."""
         x = self.dropout1(torch.cat((self.eef_features(eef), self.object_features(latent)), dim=-1))
@@ -205,8 +218,8 @@ class LatentStandardisation(nn.Module):
 
     def forward(self, latent: torch.Tensor) -> torch.Tensor:
         """latent (..., latent) → standardised (..., latent)."""
-        mean: torch.Tensor = self.mean
-        std: torch.Tensor = self.std
+        mean = self.get_buffer("mean")
+        std = self.get_buffer("std")
         return (latent - mean) / std
 
 
@@ -226,10 +239,7 @@ class RewardGraph(nn.Module):
         n = self.net
         if self.latent_norm is not None:
             latent = self.latent_norm(latent)
-        w = n.fc1.weight
-        obj_share = F.linear(n.object_features(latent), w[:, 128:], n.fc1.bias)  # (1, 128)
-        eef_share = F.linear(n.eef_features(eef), w[:, :128])  # (N, 128)
-        return n.head(eef_share + obj_share)
+        return n.reward_with_share(eef, n.object_share(latent))  # the object share (1, 128) broadcast
 
 
 def _activation(name: str) -> nn.Module:

@@ -232,7 +232,7 @@ def export_homing_stack(out: Path, target: tuple[float, float, float], sigma: fl
     """Export a real ONNX stack whose policy heads for ``target`` [m] (task frame) with raw-action std ``sigma``."""
     from models.defaults import paper_stack_spec
     from models.export import StackNetworks, export_stack
-    from tests.test_planner_stacks import logit_of_position, set_constant_policy
+    from tests.planner_stacks import logit_of_position, set_constant_policy
 
     nets = StackNetworks.random(0)
     set_constant_policy(nets, logit_of_position(list(target)), sigma)
@@ -251,7 +251,7 @@ def homing_stack(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """
     from models.defaults import paper_stack_spec
     from models.export import StackNetworks, export_stack
-    from tests.test_planner_stacks import logit_of_position, set_constant_policy
+    from tests.planner_stacks import logit_of_position, set_constant_policy
 
     nets = StackNetworks.random(0)
     set_constant_policy(nets, logit_of_position([0.0, -0.40, 0.035]), 0.05)

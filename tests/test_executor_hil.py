@@ -275,6 +275,21 @@ def test_reaches_a_set_of_waypoints_within_1mm(home: Cell, probe: WireProbe) -> 
     assert timing.cycles > 0 and timing.compute_p50 > 0.0
 
 
+@hil
+def test_the_cyclic_gc_is_off_while_the_loop_streams_a_motion(home: Cell, probe: WireProbe) -> None:
+    import gc
+
+    cycles: list[tuple[str, bool]] = []  # (running source's label, collector enabled) per cycle
+    with executor(home, on_cycle=lambda rec: cycles.append((rec.label, gc.isenabled()))) as ex:
+        assert gc.isenabled()
+        r = ex.move_to((0.02, -0.34, 0.06), Frame.TASK)
+        assert r.status is ExecutionStatus.DONE, why(r, probe)
+        assert gc.isenabled() and gc.get_freeze_count() == 0  # restored after the motion
+    moving = [on for label, on in cycles if label == Phase.MOVE.value]
+    assert len(moving) >= 0.9 * r.setpoints_sent > 0
+    assert not any(moving), f"{sum(moving)} motion cycles ran with the GC enabled (a pass could stall them)"
+
+
 # ----------------------------------------------------------------------------------------------- e-stop
 @hil
 def test_estop_mid_cut_cautery_off_within_one_cycle_and_arm_stops_within_its_stopping_distance(

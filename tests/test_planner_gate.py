@@ -27,7 +27,7 @@ from runtime.planner import (
     evaluate_gate,
     plot_plan,
 )
-from tests.test_planner_stacks import (
+from tests.planner_stacks import (
     export,
     logit_of_position,
     plane_grid,

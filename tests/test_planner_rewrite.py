@@ -28,7 +28,7 @@ from runtime.planner.checked_session import PARITY_TOLERANCE, checked_session, p
 from runtime.planner.errors import RewriteParityError
 from runtime.planner.onnx_wire import WireType, encode_varint, field_varint, parse_message
 from runtime.planner.ort_fast_path import probe_batches
-from tests.test_planner_stacks import export, plane_grid
+from tests.planner_stacks import export, plane_grid
 
 
 def _nets(seed: int, activation: str = "selu") -> StackNetworks:

@@ -25,7 +25,7 @@ from runtime.planner import (
     SeedPolicy,
     draw_noise,
 )
-from tests.test_planner_stacks import (
+from tests.planner_stacks import (
     HI,
     LO,
     export,

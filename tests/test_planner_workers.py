@@ -15,7 +15,7 @@ from models.manifest import StackRole
 from models.stack import ModelStack, load_stack
 from runtime.planner import OrtFastPath, Planner, PlannerModelError, PlannerSettings
 from runtime.planner.rollouts import row_blocks
-from tests.test_planner_stacks import export, plane_grid, with_replaced_graph
+from tests.planner_stacks import export, plane_grid, with_replaced_graph
 
 
 @pytest.fixture(scope="module")

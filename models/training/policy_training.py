@@ -57,14 +57,13 @@ def learned_step_reward(
     """
     net.eval()
     lat = torch.as_tensor(np.asarray(latents, np.float32))
-    w = net.fc1.weight
     with torch.no_grad():
-        obj_share = F.linear(net.object_features(lat), w[:, 128:], net.fc1.bias)  # (S, 128)
+        obj_share = net.object_share(lat)  # (S, 128)
 
     def reward(idx: torch.Tensor, eef: torch.Tensor) -> torch.Tensor:
         e = eef if eef_norm is None else eef_norm.apply_torch(eef)
         with torch.no_grad():
-            return net.head(F.linear(net.eef_features(e), w[:, :128]) + obj_share[idx])
+            return net.reward_with_share(e, obj_share[idx])
 
     return reward
 

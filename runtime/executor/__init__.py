@@ -14,6 +14,7 @@ from runtime.executor.cartesian_reference import (
     ReferenceTarget,
     TargetKind,
 )
+from runtime.executor.collector_pause import collector_paused
 from runtime.executor.cut_motion import CutMotion, retract_waypoint
 from runtime.executor.errors import ExecutorError
 from runtime.executor.executor import ExecutionResult, ExecutionStatus, Executor, Frame, Phase
@@ -44,6 +45,7 @@ __all__ = [
     "ReferenceLimits",
     "ReferenceTarget",
     "TargetKind",
+    "collector_paused",
     "CutMotion",
     "retract_waypoint",
     "ExecutorError",

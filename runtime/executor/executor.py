@@ -50,9 +50,11 @@ import pinocchio as pin
 
 from hardware.arm import Arm
 from hardware.cautery import CauteryUnit
+from hardware.errors import HardwareError
 from hardware.kinematics import RobotKinematics
 from runtime.cell_config import CellConfig
 from runtime.executor.cartesian_reference import CartesianReference, ReferenceLimits
+from runtime.executor.collector_pause import collector_paused
 from runtime.executor.cut_motion import CutMotion, retract_waypoint
 from runtime.executor.errors import ExecutorError
 from runtime.executor.frames import check_transform, transform_points
@@ -887,6 +889,12 @@ class Executor:
         return PreflightReport(True, cycles, t, (), phase, time.perf_counter() - t0)
 
     def _run(self, plan: _Plan, t_call: float, timeout: float | None) -> ExecutionResult:
+        # No cyclic-GC pass may stall the control loop mid-motion (collector_pause): collect now, keep the
+        # collector off until the motion has ended, then take a fresh arm state (the collection held the GIL).
+        with collector_paused():
+            return self._run_collector_paused(plan, t_call, timeout)
+
+    def _run_collector_paused(self, plan: _Plan, t_call: float, timeout: float | None) -> ExecutionResult:
         if self._closed:
             return self._refused("the executor is closed", t_call)
         if self.estop.is_triggered:
@@ -894,6 +902,10 @@ class Executor:
         if self.supervisor.mode is not SupervisorMode.RUNNING or self.loop.fault is not None:
             why = self.loop.fault.message if self.loop.fault is not None else self.supervisor.mode.value
             return self._refused(f"the supervisor is not running ({why}); reset it first", t_call)
+        try:
+            self.arm.wait_for_state(1.0)
+        except HardwareError as e:
+            return self._refused(f"no fresh arm state: {e}", t_call)
         q0, why = self._snapshot_ok()
         if q0 is None:
             return self._refused(why, t_call)

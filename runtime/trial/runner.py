@@ -11,7 +11,6 @@ written off the control thread and is closed on every path, so a refused or abor
 
 from __future__ import annotations
 
-import gc
 import json
 import queue
 import threading
@@ -502,19 +501,9 @@ class TrialRunner:
         self._enter(TrialState.APPROACH, f"{len(decision.waypoints)} waypoints")
         watcher = threading.Thread(target=self._watch_phases, name="trial-phases", daemon=True)
         watcher.start()
-        # No cyclic-GC pass may stall the control loop mid-motion (a full collection of this heap can take
-        # ~100 ms): collect and freeze now, keep the collector off until the motion has ended.
-        gc.collect()
-        gc.freeze()
-        gc_was_enabled = gc.isenabled()
-        gc.disable()
         try:
-            cell.arm.wait_for_state(1.0)  # the collection held the GIL: start from a fresh arm state
-            result = ex.execute(decision.waypoints)
+            result = ex.execute(decision.waypoints)  # the executor keeps the cyclic GC out of the motion
         finally:
-            if gc_was_enabled:
-                gc.enable()
-            gc.unfreeze()
             self._phases.put(None)
             watcher.join(timeout=2.0)
         self.operator.release_cautery_enable()
