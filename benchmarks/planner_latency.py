@@ -55,6 +55,8 @@ from runtime.planner import OrtFastPath, Planner, PlannerSettings, draw_noise
 from runtime.planner.activation_rewrite import rewrite_exp_activations
 
 MATMUL = (6000, 256, 128)
+ROUND_BURST = 5
+"""Back-to-back calls per measurement in each interleaved round (their median is the round's figure)."""
 
 
 # --------------------------------------------------------------------------------------------- the frames
@@ -505,7 +507,8 @@ def run(args: argparse.Namespace, nets: StackNetworks, tmp: Path) -> None:
     print(
         "\nratios from interleaved rounds (each round times ours, (b), (b'), the matmul throughput and, in"
         " the "
-        "first rounds, (a) back to back, so slow load changes hit all alike; median of per-round ratios; "
+        "first rounds, (a) back to back, so slow load changes hit all alike; ours, (b) and (b') each as the "
+        f"median of a burst of {ROUND_BURST} calls; median of per-round ratios; "
         "the torch references include their encoder call):"
     )
     for cfg in args.configs:
@@ -516,9 +519,15 @@ def run(args: argparse.Namespace, nets: StackNetworks, tmp: Path) -> None:
         plan_once = Planner(stack_for(stack_dir, th, spinning)).plan
         rounds: dict[str, list[float]] = defaultdict(list)
         for rnd in range(args.torch_plans):
-            o = timed(functools.partial(plan_once, cloud, seed=0), 1)[0]
-            bt_r = timed(lambda: torch_batched(nets, m, cloud, eps, latent_share=False), 1)[0]
-            st_r = timed(lambda: torch_batched(nets, m, cloud, eps, latent_share=True), 1)[0]
+            # each a short burst (the p50 of ROUND_BURST back-to-back calls, as in the timed runs above: a
+            # single call after another library's work measures its cold start, not its cost)
+            o = float(np.median(timed(functools.partial(plan_once, cloud, seed=0), ROUND_BURST)))
+            bt_r = float(
+                np.median(timed(lambda: torch_batched(nets, m, cloud, eps, latent_share=False), ROUND_BURST))
+            )
+            st_r = float(
+                np.median(timed(lambda: torch_batched(nets, m, cloud, eps, latent_share=True), ROUND_BURST))
+            )
             g = matmul_gflops(reps=10)[0]
             rounds["ours"].append(o)
             rounds["b"].append(bt_r / o)

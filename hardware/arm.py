@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from enum import IntEnum
 from typing import Protocol, runtime_checkable
@@ -12,6 +11,7 @@ import numpy.typing as npt
 
 from hardware.device import Device
 from hardware.errors import HardwareError
+from hardware.value_checks import enum_member, real, safe_repr
 
 __all__ = ["N_JOINTS", "SessionState", "ConnectionQuality", "ArmState", "Arm"]
 
@@ -39,7 +39,7 @@ class ConnectionQuality(IntEnum):
 
 @dataclass(frozen=True)
 class ArmState:
-    """One state sample of the arm.
+    """One state sample of the arm (validated at construction: ``HardwareError`` names the field).
 
     Attributes:
         q: measured joint positions [rad], shape (7,).
@@ -61,15 +61,31 @@ class ArmState:
 
     def __post_init__(self) -> None:
         for name in ("q", "q_commanded"):
-            v = np.asarray(getattr(self, name), dtype=np.float64)
+            try:
+                v = np.array(getattr(self, name), dtype=np.float64)
+            except Exception as e:  # TypeError, ValueError, OverflowError
+                raise HardwareError(
+                    f"arm state: {name} must be 7 numbers [rad], got {safe_repr(getattr(self, name))}"
+                ) from e
             if v.shape != (N_JOINTS,):
                 raise HardwareError(f"arm state: {name} must have shape (7,), got {v.shape}")
             if not np.all(np.isfinite(v)):
                 raise HardwareError(f"arm state: {name} must be finite, got {v.tolist()}")
             v.setflags(write=False)
             object.__setattr__(self, name, v)
-        if not (math.isfinite(self.sample_time) and self.sample_time > 0):
-            raise HardwareError(f"arm state: sample_time must be > 0 s, got {self.sample_time}")
+        object.__setattr__(
+            self, "session_state", enum_member("arm state: session_state", self.session_state, SessionState)
+        )
+        object.__setattr__(
+            self,
+            "connection_quality",
+            enum_member("arm state: connection_quality", self.connection_quality, ConnectionQuality),
+        )
+        st = real("arm state: sample_time", self.sample_time, "s", low=0.0, low_open=True)
+        object.__setattr__(self, "sample_time", st)
+        object.__setattr__(self, "stamp", real("arm state: stamp", self.stamp, "s"))
+        # a non-finite receive time would make every staleness check fail anyway: refuse it here
+        object.__setattr__(self, "received", real("arm state: received", self.received, "s"))
 
     @property
     def commandable(self) -> bool:

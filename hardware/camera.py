@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
@@ -11,6 +10,7 @@ import numpy.typing as npt
 
 from hardware.device import Device
 from hardware.errors import HardwareError
+from hardware.value_checks import integer, real, safe_repr
 
 __all__ = ["CameraIntrinsics", "DepthFrame", "Camera"]
 
@@ -24,7 +24,7 @@ class CameraIntrinsics:
         fx, fy: focal lengths [px].
         ppx, ppy: principal point [px].
         model: distortion model name (``"brown_conrady"``, ``"none"``, ...).
-        coeffs: the five distortion coefficients.
+        coeffs: the five distortion coefficients (numbers; stored as a tuple of floats).
     """
 
     width: int
@@ -37,18 +37,25 @@ class CameraIntrinsics:
     coeffs: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
-        if self.width <= 0 or self.height <= 0:
-            raise HardwareError(f"intrinsics: width/height must be > 0 px, got {self.width}x{self.height}")
+        for name in ("width", "height"):
+            object.__setattr__(self, name, integer(f"intrinsics: {name} [px]", getattr(self, name), low=1))
         for name in ("fx", "fy"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise HardwareError(f"intrinsics: {name} must be finite and > 0 px, got {v}")
+            object.__setattr__(
+                self, name, real(f"intrinsics: {name}", getattr(self, name), "px", low=0.0, low_open=True)
+            )
         for name, bound in (("ppx", self.width), ("ppy", self.height)):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and 0 <= v <= bound):
-                raise HardwareError(f"intrinsics: {name} must lie in [0, {bound}] px, got {v}")
-        if len(self.coeffs) != 5:
-            raise HardwareError(f"intrinsics: coeffs must have 5 entries, got {len(self.coeffs)}")
+            object.__setattr__(self, name, real(f"intrinsics: {name}", getattr(self, name), "px", low=0.0, high=bound))
+        if not isinstance(self.model, str):
+            raise HardwareError(f"intrinsics: model must be a distortion model name (str), got {safe_repr(self.model)}")
+        try:
+            coeffs = tuple(self.coeffs)
+        except TypeError as e:
+            raise HardwareError(f"intrinsics: coeffs must be 5 numbers, got {safe_repr(self.coeffs)}") from e
+        if len(coeffs) != 5:
+            raise HardwareError(f"intrinsics: coeffs must have 5 entries, got {len(coeffs)}")
+        # numbers; non-finite ones are left to the consumer to refuse (runtime.perception names them)
+        c = tuple(real(f"intrinsics: coeffs[{i}]", x, "", finite=False) for i, x in enumerate(coeffs))
+        object.__setattr__(self, "coeffs", (c[0], c[1], c[2], c[3], c[4]))
 
     def matrix(self) -> npt.NDArray[np.float64]:
         """The 3×3 camera matrix K [px], shape (3, 3)."""
@@ -77,17 +84,31 @@ class DepthFrame:
     meta: dict[str, float] = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
+        if not isinstance(self.depth, np.ndarray):
+            raise HardwareError(f"depth frame: depth must be a numpy uint16 image, got {type(self.depth).__name__}")
         if self.depth.dtype != np.uint16 or self.depth.ndim != 2:
             raise HardwareError(
                 f"depth frame: expected a 2-D uint16 image, got dtype {self.depth.dtype} ndim {self.depth.ndim}"
             )
+        if not isinstance(self.intrinsics, CameraIntrinsics):
+            raise HardwareError(
+                f"depth frame: intrinsics must be a CameraIntrinsics, got {type(self.intrinsics).__name__}"
+            )
         expected = (self.intrinsics.height, self.intrinsics.width)
         if self.depth.shape != expected:
             raise HardwareError(f"depth frame: shape {self.depth.shape} does not match intrinsics {expected}")
-        if not (math.isfinite(self.depth_scale) and 0 < self.depth_scale < 1):
-            raise HardwareError(f"depth frame: depth_scale must be in (0, 1) m/unit, got {self.depth_scale}")
-        if not math.isfinite(self.timestamp):
-            raise HardwareError(f"depth frame: timestamp must be finite, got {self.timestamp}")
+        scale = real(
+            "depth frame: depth_scale", self.depth_scale, "m/unit", low=0.0, high=1.0, low_open=True, high_open=True
+        )
+        object.__setattr__(self, "depth_scale", scale)
+        object.__setattr__(self, "timestamp", real("depth frame: timestamp", self.timestamp, "s"))
+        object.__setattr__(self, "frame_number", integer("depth frame: frame_number", self.frame_number, low=0))
+        if not isinstance(self.serial, str):
+            raise HardwareError(f"depth frame: serial must be a str, got {safe_repr(self.serial)}")
+        if not isinstance(self.meta, dict) or not all(isinstance(k, str) for k in self.meta):
+            raise HardwareError(f"depth frame: meta must be a dict with str keys, got {safe_repr(self.meta)}")
+        for k, v in self.meta.items():
+            real(f"depth frame: meta[{k!r}]", v, "", finite=False)
 
     def depth_m(self) -> npt.NDArray[np.float32]:
         """Depth in metres [m], shape (height, width); 0 where there is no data."""

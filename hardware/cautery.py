@@ -6,7 +6,11 @@ from dataclasses import dataclass
 from enum import Enum
 from typing import Protocol, runtime_checkable
 
+import numpy as np
+
 from hardware.device import Device
+from hardware.errors import HardwareError
+from hardware.value_checks import enum_member, real, safe_repr
 
 __all__ = ["CauteryMode", "CauteryState", "CauteryUnit"]
 
@@ -21,12 +25,13 @@ class CauteryMode(str, Enum):
 
 @dataclass(frozen=True)
 class CauteryState:
-    """State of the electrosurgical unit.
+    """State of the electrosurgical unit (validated at construction: ``HardwareError`` names the field).
 
     Attributes:
-        enabled: energy is being delivered.
-        mode: output mode.
-        stamp: local monotonic time of this state [s].
+        enabled: energy is being delivered (a bool).
+        mode: output mode (a :class:`CauteryMode` or its value); energy on with mode OFF is contradictory
+            and refused. Energy off with a mode selected is allowed (the unit's selected output).
+        stamp: local monotonic time of this state [s], finite.
         fault: a unit-side fault description, or "" when healthy.
     """
 
@@ -34,6 +39,20 @@ class CauteryState:
     mode: CauteryMode
     stamp: float
     fault: str = ""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.enabled, (bool, np.bool_)):
+            raise HardwareError(f"cautery state: enabled must be a bool, got {safe_repr(self.enabled)}")
+        object.__setattr__(self, "enabled", bool(self.enabled))
+        object.__setattr__(self, "mode", enum_member("cautery state: mode", self.mode, CauteryMode))
+        if self.enabled and self.mode is CauteryMode.OFF:
+            raise HardwareError(
+                "cautery state: enabled with mode 'off' is contradictory; an energised unit reports "
+                f"{[m.value for m in CauteryMode if m is not CauteryMode.OFF]}"
+            )
+        object.__setattr__(self, "stamp", real("cautery state: stamp", self.stamp, "s"))
+        if not isinstance(self.fault, str):
+            raise HardwareError(f"cautery state: fault must be a str, got {safe_repr(self.fault)}")
 
 
 @runtime_checkable

@@ -13,7 +13,6 @@ intrinsics and the depth scale from the processed frame itself (decimation chang
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from enum import Enum
 from typing import Any
@@ -23,6 +22,7 @@ import pyrealsense2 as rs
 
 from hardware.camera import CameraIntrinsics, DepthFrame
 from hardware.errors import HardwareError
+from hardware.value_checks import real
 
 __all__ = [
     "DepthFilterSettings",
@@ -80,10 +80,8 @@ class DepthFilterSettings:
             raise HardwareError(
                 f"depth filters: decimation must be an int in [1, 8], got {self.decimation!r}"
             )
-        if not (math.isfinite(self.spatial_alpha) and 0.25 <= self.spatial_alpha <= 1.0):
-            raise HardwareError(
-                f"depth filters: spatial_alpha must lie in [0.25, 1], got {self.spatial_alpha}"
-            )
+        alpha = real("depth filters: spatial_alpha", self.spatial_alpha, "", low=0.25, high=1.0)
+        object.__setattr__(self, "spatial_alpha", alpha)
         if (
             isinstance(self.spatial_delta, bool)
             or not isinstance(self.spatial_delta, int)
@@ -92,10 +90,13 @@ class DepthFilterSettings:
             raise HardwareError(
                 f"depth filters: spatial_delta must be an int in [1, 50], got {self.spatial_delta!r}"
             )
-        if not (math.isfinite(self.min_depth) and 0.0 <= self.min_depth <= 1.0):
-            raise HardwareError(f"depth filters: min_depth must lie in [0, 1] m, got {self.min_depth}")
-        if not (math.isfinite(self.max_depth) and 0.0 < self.max_depth <= 2.0):
-            raise HardwareError(f"depth filters: max_depth must lie in (0, 2] m, got {self.max_depth}")
+        object.__setattr__(self, "min_depth", real("depth filters: min_depth", self.min_depth, "m", low=0.0, high=1.0))
+        object.__setattr__(
+            self, "max_depth", real("depth filters: max_depth", self.max_depth, "m", low=0.0, high=2.0, low_open=True)
+        )
+        for name in ("disparity", "spatial", "temporal", "hole_filling"):
+            if not isinstance(getattr(self, name), bool):
+                raise HardwareError(f"depth filters: {name} must be a bool, got {getattr(self, name)!r}")
         if self.min_depth >= self.max_depth:
             raise HardwareError(
                 f"depth filters: min_depth {self.min_depth} m must be < max_depth {self.max_depth} m"

@@ -8,7 +8,6 @@ periods, the missed deadlines are skipped (no burst of catch-up cycles) and coun
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -16,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hardware.errors import HardwareError
+from hardware.value_checks import integer, real
 
 __all__ = ["CycleTiming", "PacerStats", "LoopPacer"]
 
@@ -113,19 +113,14 @@ class LoopPacer:
         clock: Callable[[], float] = time.perf_counter,
         sleep: Callable[[float], None] = time.sleep,
     ) -> None:
-        if not (math.isfinite(rate_hz) and 0.0 < rate_hz <= 10_000.0):
-            raise HardwareError(f"loop rate must lie in (0, 10000] Hz, got {rate_hz}")
-        self.rate_hz = float(rate_hz)
+        self.rate_hz = real("loop rate", rate_hz, "Hz", low=0.0, high=10_000.0, low_open=True)
         self.period = 1.0 / self.rate_hz
-        if not (math.isfinite(spin_s) and 0.0 <= spin_s <= self.period):
-            raise HardwareError(f"spin_s must lie in [0, {self.period}] s (one period), got {spin_s}")
-        self.spin_s = float(spin_s)
-        tol = 0.5 * self.period if miss_tolerance_s is None else float(miss_tolerance_s)
-        if not (math.isfinite(tol) and tol >= 0.0):
-            raise HardwareError(f"miss_tolerance_s must be finite and >= 0 s, got {miss_tolerance_s}")
-        self.miss_tolerance_s = tol
-        if history < 1:
-            raise HardwareError(f"history must be >= 1 cycle, got {history}")
+        self.spin_s = real("spin_s (at most one period)", spin_s, "s", low=0.0, high=self.period)
+        if miss_tolerance_s is None:
+            self.miss_tolerance_s = 0.5 * self.period
+        else:
+            self.miss_tolerance_s = real("miss_tolerance_s", miss_tolerance_s, "s", low=0.0)
+        history = integer("history [cycles]", history, low=1, high=100_000_000)
         self._clock = clock
         self._sleep = sleep
         self._history = int(history)

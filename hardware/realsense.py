@@ -21,6 +21,7 @@ from hardware.camera import CameraIntrinsics, DepthFrame
 from hardware.depth_filters import DepthFilterSettings, DepthFrameProcessor, intrinsics_from_rs
 from hardware.device import DeviceContext
 from hardware.errors import DeviceNotFoundError, DeviceTimeoutError, HardwareError, NotConnectedError
+from hardware.value_checks import integer, real
 
 __all__ = ["RealSenseCamera", "RecordingEndedError", "attached_serials"]
 
@@ -62,10 +63,10 @@ class RealSenseCamera(DeviceContext):
         fps: int = 30,
         filters: DepthFilterSettings | None = None,
     ) -> None:
-        if fps not in _VALID_FPS:
-            raise HardwareError(f"RealSense fps must be one of {_VALID_FPS}, got {fps}")
-        if width <= 0 or height <= 0:
-            raise HardwareError(f"RealSense width/height must be > 0 px, got {width}x{height}")
+        if isinstance(fps, bool) or fps not in _VALID_FPS:
+            raise HardwareError(f"RealSense fps must be one of {_VALID_FPS}, got {fps!r}")
+        width = integer("RealSense width [px]", width, low=1)
+        height = integer("RealSense height [px]", height, low=1)
         self._requested_serial = serial
         self._recording = Path(recording) if recording is not None else None
         if self._recording is not None and self._recording.suffix != ".db3":
@@ -186,8 +187,7 @@ class RealSenseCamera(DeviceContext):
             RecordingEndedError: playback has no more frames.
             DeviceTimeoutError: no frame within ``timeout_s`` [s].
         """
-        if not timeout_s > 0:
-            raise HardwareError(f"timeout_s must be > 0 s, got {timeout_s}")
+        timeout_s = real("RealSense read: timeout_s", timeout_s, "s", low=0.0, high=3600.0, low_open=True)
         pipeline, processor, playback = self._pipeline, self._processor, self._playback
         if pipeline is None or processor is None:
             raise NotConnectedError("RealSense camera: read() before connect()")

@@ -16,6 +16,7 @@ import numpy as np
 import numpy.typing as npt
 
 from hardware.errors import RobotDescriptionError
+from hardware.value_checks import safe_repr
 
 __all__ = [
     "ROBOT_MODELS",
@@ -137,12 +138,19 @@ def urdf(model: str, T_flange_tcp: npt.NDArray[np.float64] | None = None) -> str
             identity when None.
     """
     spec = robot_spec(model)
-    T = np.eye(4) if T_flange_tcp is None else np.asarray(T_flange_tcp, dtype=np.float64)
+    try:
+        T = np.eye(4) if T_flange_tcp is None else np.asarray(T_flange_tcp, dtype=np.float64)
+    except Exception as e:  # TypeError, ValueError, OverflowError
+        raise RobotDescriptionError(
+            f"T_flange_tcp must be a numeric 4x4 matrix [m], got {safe_repr(T_flange_tcp)}"
+        ) from e
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
         raise RobotDescriptionError(f"T_flange_tcp must be a finite 4x4 matrix, got shape {T.shape}")
     R = T[:3, :3]
-    if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
-        raise RobotDescriptionError("T_flange_tcp: rotation block is not a proper rotation matrix")
+    if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) <= 0:
+        raise RobotDescriptionError("T_flange_tcp: rotation block is not a proper rotation matrix (|R Rᵀ − I| ≤ 1e-6)")
+    if not np.allclose(T[3], (0.0, 0.0, 0.0, 1.0), rtol=0.0, atol=1e-12):
+        raise RobotDescriptionError(f"T_flange_tcp: last row must be [0, 0, 0, 1], got {T[3].tolist()}")
     link_mass = spec.mass / 8.0
     lines = ['<?xml version="1.0"?>', f'<robot name="lbr_{spec.name}">']
 

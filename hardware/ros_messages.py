@@ -274,10 +274,13 @@ def ros2msg_schema(msg_type: MsgType | str) -> str:
 
 def time_msg(t: float) -> Any:
     """``builtin_interfaces/msg/Time`` of ``t`` seconds since the epoch [s] (t >= 0, finite)."""
-    if not (math.isfinite(t) and 0.0 <= t < 2.0**31):
-        raise MessageError(f"time stamp must be finite within [0, 2^31) s, got {t}")
+    ok = isinstance(t, (int, float, np.integer, np.floating)) and not isinstance(t, (bool, np.bool_))
+    if not (ok and math.isfinite(t) and 0.0 <= t < 2.0**31):
+        raise MessageError(f"time stamp must be a finite number within [0, 2^31) s, got {t!r}")
     sec = math.floor(t)
-    nsec = min(round((t - sec) * 1e9), 999_999_999)
+    nsec = round((t - sec) * 1e9)
+    if nsec >= 1_000_000_000:  # rounds up to the next whole second (t = 5.9999999999 → 6 s, 0 ns) ...
+        sec, nsec = (sec + 1, 0) if sec + 1 < 2**31 else (sec, 999_999_999)  # ... inside int32 seconds
     return new("builtin_interfaces/msg/Time", sec=int(sec), nanosec=int(nsec))
 
 

@@ -28,7 +28,7 @@ __all__ = [
 ]
 
 DEFAULT_NAMESPACE = "lbr"
-_SEGMENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+_SEGMENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")  # used with fullmatch: "lbr\n" is refused
 
 
 class ProjectTopic(str, Enum):
@@ -67,7 +67,7 @@ def normalize_namespace(ns: str) -> str:
         raise HardwareError(f"namespace must be a string, got {type(ns).__name__}")
     stripped = ns.strip("/")
     segments = stripped.split("/")
-    if not stripped or not all(_SEGMENT.match(s) for s in segments):
+    if not stripped or not all(_SEGMENT.fullmatch(s) for s in segments):
         raise HardwareError(
             f"namespace {ns!r} is not valid: use '/'-separated segments of letters, digits and '_' "
             "not starting with a digit (e.g. 'lbr' or 'robots/left'), no wildcards or empty segments"

@@ -11,7 +11,6 @@ safety supervisor's state watchdog stops the trial.
 
 from __future__ import annotations
 
-import math
 import time
 from typing import Any
 
@@ -24,6 +23,7 @@ from hardware.device import DeviceContext
 from hardware.errors import DeviceTimeoutError, HardwareError, MessageError, NotConnectedError
 from hardware.lbr_codec import arm_state_from_cdr, encode_joint_position_command
 from hardware.ros_messages import MsgType, decode, validate_lbr_state
+from hardware.value_checks import real, safe_repr
 from hardware.wire_keys import DEFAULT_NAMESPACE, WireKeys
 from hardware.zenoh_link import LatestValue, ZenohLink
 from hardware.zenoh_session import ZenohEndpoints
@@ -67,10 +67,7 @@ class ZenohArm(DeviceContext):
         session: zenoh.Session | None = None,
         connect_timeout_s: float = 2.0,
     ) -> None:
-        if not (math.isfinite(connect_timeout_s) and connect_timeout_s >= 0.0):
-            raise HardwareError(
-                f"ZenohArm: connect_timeout_s must be finite and >= 0 s, got {connect_timeout_s}"
-            )
+        connect_timeout_s = real("ZenohArm: connect_timeout_s", connect_timeout_s, "s", low=0.0, high=3600.0)
         self._link = ZenohLink("ZenohArm", endpoints, session)
         self.keys = WireKeys(namespace)
         self.connect_timeout_s = float(connect_timeout_s)
@@ -123,7 +120,7 @@ class ZenohArm(DeviceContext):
             state = arm_state_from_cdr(payload, received)  # the fixed layout: a few µs
             if state is None:  # any other valid CDR encoding: the generic decoder
                 state = arm_state_from_lbr_state(decode(MsgType.LBR_STATE, payload), received)
-        except HardwareError as e:  # MessageError, or ArmState's own checks
+        except Exception as e:  # MessageError, ArmState's checks; nothing may escape into zenoh's thread
             self._latest.refuse(str(e))
             return
         self._latest.put(state)
@@ -167,7 +164,10 @@ class ZenohArm(DeviceContext):
         publisher = self._publisher
         if not self._connected or publisher is None:
             raise NotConnectedError("ZenohArm: send_joint_position before connect() or after disconnect()")
-        qa = np.asarray(q, dtype=np.float64)
+        try:
+            qa = np.asarray(q, dtype=np.float64)
+        except Exception as e:  # TypeError, ValueError, OverflowError
+            raise MessageError(f"joint position command must be 7 numbers [rad], got {safe_repr(q)}") from e
         if qa.shape != (N_JOINTS,):
             raise MessageError(f"joint position command must have shape (7,), got {qa.shape}")
         payload = encode_joint_position_command(qa)  # byte-identical to the generic encoder (tested)

@@ -14,16 +14,17 @@ electrode energised on its own: safety over convenience.
 
 from __future__ import annotations
 
-import math
 import threading
 import time
 
 import zenoh
 
 from hardware.cautery import CauteryMode, CauteryState
+from hardware.cautery_codec import cautery_state_from_status
 from hardware.device import DeviceContext
 from hardware.errors import DeviceTimeoutError, HardwareError, NotConnectedError
-from hardware.ros_messages import MsgType, decode, encode, header, new
+from hardware.ros_messages import MsgType, encode, header, new
+from hardware.value_checks import enum_member, real
 from hardware.wire_keys import DEFAULT_NAMESPACE, ProjectTopic, WireKeys
 from hardware.zenoh_link import LatestValue, ZenohLink
 from hardware.zenoh_session import ZenohEndpoints
@@ -41,6 +42,7 @@ class ZenohCautery(DeviceContext):
         prefix: prefix of the project keys (``lbr`` → ``lbr/cautery/command``, ``lbr/cautery/status``).
         session: an already open session to use (not closed on disconnect).
         keepalive_s: repeat period of the current request [s], in (0, 0.25].
+        lease_s: how long one ``enable()`` keeps the request on [s], in [keepalive_s, 1].
     """
 
     def __init__(
@@ -51,14 +53,10 @@ class ZenohCautery(DeviceContext):
         keepalive_s: float = 0.1,
         lease_s: float = 0.25,
     ) -> None:
-        if not (math.isfinite(keepalive_s) and 0.0 < keepalive_s <= 0.25):
-            raise HardwareError(f"ZenohCautery: keepalive_s must lie in (0, 0.25] s, got {keepalive_s}")
+        self.keepalive_s = real("ZenohCautery: keepalive_s", keepalive_s, "s", low=0.0, high=0.25, low_open=True)
+        self.lease_s = real("ZenohCautery: lease_s", lease_s, "s", low=self.keepalive_s, high=1.0)
         self._link = ZenohLink("ZenohCautery", endpoints, session)
         self.keys = WireKeys(prefix, prefix)
-        self.keepalive_s = float(keepalive_s)
-        if not (math.isfinite(lease_s) and keepalive_s <= lease_s <= 1.0):
-            raise HardwareError(f"ZenohCautery: lease_s must lie in [keepalive_s, 1] s, got {lease_s}")
-        self.lease_s = float(lease_s)
         self._lease_until = 0.0
         self._last_publish = 0.0
         self._publisher: zenoh.Publisher | None = None
@@ -93,19 +91,24 @@ class ZenohCautery(DeviceContext):
             raise
         with self._send_lock:
             self._want_enable, self._want_mode = False, CauteryMode.OFF
-        self._connected = True
+            self._connected = True
         self._stop.clear()
         self._thread = threading.Thread(target=self._keepalive, name="cautery-keepalive", daemon=True)
         self._thread.start()
         self._publish_current()
 
     def disconnect(self) -> None:
-        """Send disable, stop the keep-alive, release zenoh. Never raises."""
+        """Send disable, stop the keep-alive, release zenoh. Never raises.
+
+        The link is marked disconnected (under the send lock) before the off request goes out, so an
+        ``enable`` racing from another thread either lands before it (and is overridden by it) or is refused.
+        """
+        with self._send_lock:
+            self._connected = False
         try:
             self.disable()
         except Exception:  # noqa: S110 - disable never raises, but be sure
             pass
-        self._connected = False
         self._stop.set()
         thread = self._thread
         if thread is not None and thread is not threading.current_thread():
@@ -148,21 +151,22 @@ class ZenohCautery(DeviceContext):
                 continue
 
     def enable(self, mode: CauteryMode = CauteryMode.CUT) -> None:
-        """Request energy in ``mode`` (CUT or COAG) for ``lease_s``; call again to renew before it runs out."""
-        if not self._connected:
-            raise NotConnectedError("ZenohCautery: enable before connect() or after disconnect()")
-        try:
-            m = CauteryMode(mode)
-        except ValueError:
-            raise HardwareError(
-                f"cautery mode {mode!r} is not valid; valid: {[c.value for c in CauteryMode]}"
-            ) from None
+        """Request energy in ``mode`` (CUT or COAG) for ``lease_s``; call again to renew before it runs out.
+
+        Raises:
+            NotConnectedError: before :meth:`connect` or after (or during) :meth:`disconnect`.
+            HardwareError: ``mode`` is not CUT or COAG, or publishing failed (the output is then requested off).
+        """
+        m = enum_member("cautery mode", mode, CauteryMode)
         if m == CauteryMode.OFF:
             raise HardwareError(
                 f"enable needs an output mode, got {m.value!r}; valid: "
                 f"{[c.value for c in CauteryMode if c != CauteryMode.OFF]} (use disable() to switch off)"
             )
         with self._send_lock:
+            # checked under the lock that disconnect() takes: no enable can slip in after its off request
+            if not self._connected or self._publisher is None:
+                raise NotConnectedError("ZenohCautery: enable before connect() or after disconnect()")
             changed = not self._want_enable or self._want_mode != m
             self._want_enable, self._want_mode = True, m
             self._lease_until = time.monotonic() + self.lease_s
@@ -185,12 +189,11 @@ class ZenohCautery(DeviceContext):
 
     # -- status ----------------------------------------------------------------------------------------
     def _on_status(self, sample: zenoh.Sample) -> None:
+        """Zenoh callback: decode and store, nothing else (no zenoh call, no waiting beyond a short lock)."""
         received = time.monotonic()
         try:
-            msg = decode(MsgType.CAUTERY_STATUS, sample.payload.to_bytes())
-            mode = CauteryMode(str(msg.mode))
-            state = CauteryState(enabled=bool(msg.enabled), mode=mode, stamp=received, fault=str(msg.fault))
-        except (HardwareError, ValueError) as e:
+            state = cautery_state_from_status(sample.payload.to_bytes(), received)
+        except Exception as e:  # MessageError; anything else must not escape into zenoh's thread either
             fault = CauteryState(enabled=False, mode=CauteryMode.OFF, stamp=received, fault=f"invalid status: {e}")
             self._status.refuse(str(e), fault)
             return

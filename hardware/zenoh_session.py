@@ -18,10 +18,11 @@ from pathlib import Path
 import zenoh
 
 from hardware.errors import HardwareError
+from hardware.value_checks import enum_member, safe_repr
 
 __all__ = ["ZenohMode", "ZenohEndpoints", "zenoh_config", "open_session"]
 
-_ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|unixsock-stream)/.+$")
+_ENDPOINT = re.compile(r"(tcp|udp|tls|quic|unixsock-stream)/\S+")  # fullmatch: no spaces, no newline
 _SECURE = ("tls/", "quic/")
 
 
@@ -54,19 +55,19 @@ class ZenohEndpoints:
     tls_key: Path | None = None
 
     def __post_init__(self) -> None:
-        try:
-            object.__setattr__(self, "mode", ZenohMode(self.mode))
-        except ValueError:
-            raise HardwareError(
-                f"zenoh mode {self.mode!r} is not valid; valid: {[m.value for m in ZenohMode]}"
-            ) from None
+        object.__setattr__(self, "mode", enum_member("zenoh mode", self.mode, ZenohMode))
         for name in ("connect", "listen"):
             value = getattr(self, name)
-            if isinstance(value, str):
+            if isinstance(value, (str, bytes)):
                 raise HardwareError(f"zenoh {name} must be a tuple of endpoints, got the string {value!r}")
-            eps = tuple(value)
+            try:
+                eps = tuple(value)
+            except TypeError:
+                raise HardwareError(
+                    f"zenoh {name} must be a tuple of endpoint strings, got {safe_repr(value)}"
+                ) from None
             for ep in eps:
-                if not isinstance(ep, str) or not _ENDPOINT.match(ep):
+                if not isinstance(ep, str) or not _ENDPOINT.fullmatch(ep):
                     raise HardwareError(
                         f"zenoh {name} endpoint {ep!r} is not valid; expected <proto>/<address>, "
                         "proto one of tcp, udp, tls, quic, unixsock-stream (e.g. 'tcp/127.0.0.1:7447')"
@@ -87,6 +88,8 @@ class ZenohEndpoints:
             missing = sorted(set(tls) - set(given))
             raise HardwareError(f"mutual TLS needs root CA, certificate and key; missing {missing}")
         for k, v in given.items():
+            if not isinstance(v, (str, Path)):
+                raise HardwareError(f"zenoh {k} must be a path to a PEM file, got {safe_repr(v)}")
             p = Path(v)
             if not p.is_file():
                 raise HardwareError(f"zenoh {k}: file {str(p)!r} does not exist")

@@ -22,13 +22,15 @@ from models.errors import ModelError
 from models.stack import DEFAULT_STACK_DIR, load_stack
 from runtime.decision import Decision, DecisionPipeline
 from runtime.errors import CauteryRuntimeError
+from runtime.executor.errors import ExecutorError
+from runtime.executor.frames import check_transform
 from runtime.planner import ConvergenceSettings, PlannerSettings
 from runtime.trial.runner import FRAMES_ATTACHMENT
 from runtime.trial_log.plan_result import decision_differences
 from runtime.trial_log.reader import TrialLog
 from runtime.trial_log.topics import LogTopic
 
-__all__ = ["ReplayError", "ReplayReport", "replay_log", "executed_path_task"]
+__all__ = ["ReplayError", "ReplayReport", "replay_log", "executed_path_task", "frames_from_json"]
 
 
 class ReplayError(CauteryRuntimeError):
@@ -75,44 +77,100 @@ class ReplayReport:
         }
 
 
+_FRAME_KEYS = ("T_base_task", "T_base_camera", "T_flange_tcp")
+
+
+def frames_from_json(data: bytes, source: str = FRAMES_ATTACHMENT) -> dict[str, npt.NDArray[np.float64]]:
+    """Decode a ``frames.json`` attachment: ``{name: rigid transform [m], shape (4, 4), float64}``.
+
+    Raises:
+        ReplayError: not UTF-8 JSON, not an object, a transform missing, or one that is not a finite rigid
+            transform (the message names the key and what was found).
+    """
+    try:
+        d = json.loads(data)
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise ReplayError(f"{source}: not JSON: {e}") from e
+    if not isinstance(d, dict):
+        raise ReplayError(f"{source}: expected a JSON object with {list(_FRAME_KEYS)}, found {type(d).__name__}")
+    out: dict[str, npt.NDArray[np.float64]] = {}
+    for k in _FRAME_KEYS:
+        if k not in d:
+            raise ReplayError(f"{source}: no {k!r}; it holds {sorted(map(str, d))}, needs {list(_FRAME_KEYS)}")
+        try:
+            out[k] = check_transform(d[k], k)
+        except (ExecutorError, TypeError, ValueError) as e:
+            raise ReplayError(f"{source}: {k} is not a rigid transform (4 x 4, finite, [m]): {e}") from e
+    return out
+
+
 def _frames(log: TrialLog) -> dict[str, npt.NDArray[np.float64]]:
     att = log.attachment(FRAMES_ATTACHMENT)
     if att is None:
         raise ReplayError(f"{log.path}: no {FRAMES_ATTACHMENT} attachment (the frames the trial planned with)")
-    d = json.loads(att.data)
-    return {k: np.asarray(d[k], dtype=np.float64) for k in ("T_base_task", "T_base_camera", "T_flange_tcp")}
+    if att.recorded_sha256 is not None and not att.verified:
+        raise ReplayError(
+            f"{log.path}: {FRAMES_ATTACHMENT} has sha256 {att.sha256}, the writer recorded {att.recorded_sha256}"
+        )
+    return frames_from_json(att.data, f"{log.path}: {FRAMES_ATTACHMENT}")
+
+
+def _cell_config(log: TrialLog) -> dict[str, Any]:
+    """The logged cell config (``cell_config.yaml``) as a mapping; empty when absent."""
+    att = log.attachment("cell_config.yaml")
+    if att is None:
+        return {}
+    try:
+        cfg = yaml.safe_load(att.data)
+    except yaml.YAMLError as e:
+        raise ReplayError(f"{log.path}: cell_config.yaml is not valid YAML: {e}") from e
+    if cfg is None:
+        return {}
+    if not isinstance(cfg, dict):
+        raise ReplayError(f"{log.path}: cell_config.yaml is a {type(cfg).__name__}, expected a mapping")
+    return cfg
+
+
+def _section(cfg: dict[str, Any], name: str) -> dict[str, Any]:
+    v = cfg.get(name)
+    return v if isinstance(v, dict) else {}
 
 
 def _logged_stack_dir(log: TrialLog) -> Path:
     models = log.metadata("cautery.models") or {}
     if models.get("dir"):
         return Path(models["dir"])
-    att = log.attachment("cell_config.yaml")
-    if att is not None:
-        cfg = yaml.safe_load(att.data) or {}
-        stack = (cfg.get("models") or {}).get("stack")
-        if stack:
-            return Path(stack)
+    stack = _section(_cell_config(log), "models").get("stack")
+    if isinstance(stack, str) and stack:
+        return Path(stack)
     return DEFAULT_STACK_DIR
 
 
 def executed_path_task(log: TrialLog, every: int = 10) -> npt.NDArray[np.float64] | None:
-    """The measured tip path in the task frame [m], shape (M, 3), from the logged joint states (every n-th)."""
+    """The measured tip path in the task frame [m], shape (M, 3), from the logged joint states (every n-th).
+
+    Raises:
+        ReplayError: the frames or the cell config of the log are unusable, or its robot model is unknown.
+        LogReadError: a joint state does not decode.
+    """
+    from hardware.errors import HardwareError
     from hardware.kinematics import RobotKinematics
 
+    if every < 1:
+        raise ReplayError(f"every must be >= 1, got {every}")
     frames = _frames(log)
-    model = "med7"
-    att = log.attachment("cell_config.yaml")
-    if att is not None:
-        model = ((yaml.safe_load(att.data) or {}).get("robot") or {}).get("model", "med7")
-    kin = RobotKinematics(model, frames["T_flange_tcp"])
+    model = _section(_cell_config(log), "robot").get("model", "med7")
+    try:
+        kin = RobotKinematics(str(model), frames["T_flange_tcp"])
+    except (HardwareError, ValueError) as e:
+        raise ReplayError(f"{log.path}: cannot build the kinematics of robot {model!r}: {e}") from e
     T_task_base = np.linalg.inv(frames["T_base_task"])
     pts = []
     for i, lm in enumerate(log.messages([LogTopic.JOINT_STATES.value])):
         if i % every:
             continue
         q = np.asarray(lm.decoded().position, dtype=np.float64)
-        if q.shape == (7,):
+        if q.shape == (7,) and np.all(np.isfinite(q)):
             p = kin.tcp_position(q)
             pts.append(T_task_base[:3, :3] @ p + T_task_base[:3, 3])
     return np.array(pts) if pts else None
@@ -142,11 +200,16 @@ def replay_log(path: str | Path, models: str | Path | None = None, plan_id: str 
     logged_hashes = {k: v for k, v in dict(inputs.model_hashes).items() if k != "dir"}
     same_stack = dict(stack.hashes) == logged_hashes
     conv = (inputs.settings or {}).get("convergence") or {}
-    settings = PlannerSettings(
-        rollouts=int(logged.rollouts.shape[0]),
-        horizon=int(logged.rollouts.shape[1]) - 1,
-        convergence=ConvergenceSettings(**conv) if conv else ConvergenceSettings(),
-    )
+    try:
+        if not isinstance(conv, dict):
+            raise TypeError(f"expected an object, found {type(conv).__name__}")
+        settings = PlannerSettings(
+            rollouts=int(logged.rollouts.shape[0]),
+            horizon=int(logged.rollouts.shape[1]) - 1,
+            convergence=ConvergenceSettings(**conv) if conv else ConvergenceSettings(),
+        )
+    except (TypeError, ValueError, CauteryRuntimeError) as e:
+        raise ReplayError(f"{path}: the logged planner settings of plan {inputs.plan_id!r} are unusable: {e}") from e
     pipeline = DecisionPipeline(stack, T_task_camera, settings)
     seed = int(inputs.seed if inputs.seed is not None else logged.seed)
     decision = pipeline.decide(inputs.depth_frame, seed=seed)

@@ -9,6 +9,7 @@ from safety.arm_snapshot import ArmSnapshot
 from safety.braking import (
     BrakeEnvelope,
     JointBrake,
+    brake_bound,
     brake_envelope,
     brake_envelope_unchecked,
     brake_joint,
@@ -100,6 +101,7 @@ __all__ = [
     "JointBrake",
     "BrakeEnvelope",
     "brake_joint",
+    "brake_bound",
     "brake_envelope",
     "brake_envelope_unchecked",
     "stopping_distance",

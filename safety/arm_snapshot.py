@@ -8,6 +8,7 @@ import numpy as np
 import numpy.typing as npt
 
 from safety.errors import SafetyError
+from safety.numeric import as_float, safe_repr
 
 __all__ = ["ArmSnapshot"]
 
@@ -33,17 +34,18 @@ class ArmSnapshot:
     def __post_init__(self) -> None:
         try:
             q = np.array(self.q_measured, dtype=np.float64)
-        except (TypeError, ValueError) as e:
-            raise SafetyError(f"ArmSnapshot.q_measured must be numeric, got {self.q_measured!r}") from e
+        except Exception as e:  # TypeError, ValueError, OverflowError, or a hostile __array__
+            raise SafetyError(f"ArmSnapshot.q_measured must be numeric, got {safe_repr(self.q_measured)}") from e
         if q.ndim != 1 or q.size == 0:
             raise SafetyError(f"ArmSnapshot.q_measured must be a non-empty vector (n,), got shape {q.shape}")
         q.setflags(write=False)
         object.__setattr__(self, "q_measured", q)
         state = self.session_state
         if isinstance(state, bool) or not isinstance(state, (int, np.integer)):
-            raise SafetyError(f"ArmSnapshot.session_state must be an int wire value, got {state!r}")
+            raise SafetyError(f"ArmSnapshot.session_state must be an int wire value, got {safe_repr(state)}")
         object.__setattr__(self, "session_state", int(state))
-        try:
-            object.__setattr__(self, "received", float(self.received))
-        except (TypeError, ValueError) as e:
-            raise SafetyError(f"ArmSnapshot.received must be a time in seconds, got {self.received!r}") from e
+        received = self.received
+        if isinstance(received, bool) or not isinstance(received, (int, float, np.integer, np.floating)):
+            raise SafetyError(f"ArmSnapshot.received must be a real time in seconds, got {safe_repr(received)}")
+        # an int too large for a double becomes NaN: a NON_FINITE violation in the supervisor
+        object.__setattr__(self, "received", as_float(received))

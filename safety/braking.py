@@ -206,11 +206,14 @@ def brake_envelope(qd: npt.ArrayLike, qdd: npt.ArrayLike, a_max: npt.ArrayLike, 
         a_max: acceleration limits [rad/s²], shape (n,) or scalar.
         j_max: jerk limits [rad/s³], shape (n,) or scalar.
     """
-    v = np.asarray(qd, dtype=np.float64).ravel()
-    a = np.asarray(qdd, dtype=np.float64).ravel()
-    n = v.size
-    am = np.broadcast_to(np.asarray(a_max, dtype=np.float64), (n,))
-    jm = np.broadcast_to(np.asarray(j_max, dtype=np.float64), (n,))
+    try:
+        v = np.asarray(qd, dtype=np.float64).ravel()
+        a = np.asarray(qdd, dtype=np.float64).ravel()
+        n = v.size
+        am = np.broadcast_to(np.asarray(a_max, dtype=np.float64), (n,))
+        jm = np.broadcast_to(np.asarray(j_max, dtype=np.float64), (n,))
+    except Exception as e:  # not numeric, or limits whose shape does not fit (n,)
+        raise SafetyError(f"brake_envelope: qd, qdd must be numeric (n,), a_max, j_max scalars or (n,): {e}") from e
     if a.shape != (n,):
         raise SafetyError(f"brake_envelope: qd shape {v.shape} and qdd shape {a.shape} differ")
     if not (np.all(np.isfinite(v)) and np.all(np.isfinite(a))):

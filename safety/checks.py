@@ -17,6 +17,7 @@ import numpy.typing as npt
 
 from safety.braking import BrakeEnvelope
 from safety.limits import JointLimits, WorkspaceBox
+from safety.numeric import safe_repr
 from safety.violation import Violation, ViolationKind
 
 __all__ = [
@@ -72,8 +73,10 @@ def check_shape(name: str, x: npt.ArrayLike, shape: tuple[int, ...]) -> Violatio
     """``INVALID_INPUT`` when ``x`` is not numeric or does not have ``shape``."""
     try:
         arr = np.asarray(x, dtype=np.float64)
-    except (TypeError, ValueError):
-        return Violation(ViolationKind.INVALID_INPUT, math.nan, math.nan, None, f"{name} is not numeric: {x!r}")
+    except Exception:  # TypeError, ValueError, OverflowError, or a hostile __array__
+        return Violation(
+            ViolationKind.INVALID_INPUT, math.nan, math.nan, None, f"{name} is not numeric: {safe_repr(x)}"
+        )
     return _shape_mismatch(name, arr, shape)
 
 

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from enum import Enum
 
 from safety.errors import EStopError
+from safety.numeric import as_float, safe_repr
 from safety.violation import Violation, ViolationKind
 
 __all__ = ["EStopSource", "EStopRecord", "EStopLatch"]
@@ -56,6 +57,16 @@ class EStopRecord:
     reason: str
     time: float
 
+    def __post_init__(self) -> None:
+        if not isinstance(self.source, EStopSource):
+            raise EStopError(
+                f"EStopRecord.source must be one of {[s.value for s in EStopSource]}, got {safe_repr(self.source)}"
+            )
+        if not isinstance(self.reason, str):
+            raise EStopError(f"EStopRecord.reason must be a str, got {safe_repr(self.reason)}")
+        t = as_float(self.time)  # unknown (the clock failed): NaN
+        object.__setattr__(self, "time", t if math.isfinite(t) else math.nan)
+
 
 class EStopLatch:
     """A thread-safe e-stop latch.
@@ -67,7 +78,7 @@ class EStopLatch:
 
     def __init__(self, max_history: int = 100, clock: Callable[[], float] = time.monotonic) -> None:
         if isinstance(max_history, bool) or not isinstance(max_history, int) or max_history < 1:
-            raise EStopError(f"max_history must be an int >= 1, got {max_history!r}")
+            raise EStopError(f"max_history must be an int >= 1, got {safe_repr(max_history)}")
         self._clock = clock
         self._lock = threading.Lock()
         self._event = threading.Event()
@@ -88,8 +99,8 @@ class EStopLatch:
         except Exception:  # a hostile __repr__ must not prevent the trigger
             text = "<unprintable reason>"
         try:
-            t = float(self._clock())
-        except Exception:
+            t = as_float(self._clock())
+        except Exception:  # the clock itself failed
             t = math.nan
         rec = EStopRecord(src, text, t)
         with self._lock:
@@ -149,7 +160,7 @@ class EStopLatch:
     def add_listener(self, callback: Callable[[EStopRecord], None]) -> None:
         """Call ``callback(record)`` on every trigger (in the triggering thread; keep it cheap)."""
         if not callable(callback):
-            raise EStopError(f"listener must be callable, got {callback!r}")
+            raise EStopError(f"listener must be callable, got {safe_repr(callback)}")
         with self._lock:
             self._listeners.append(callback)
 
@@ -169,7 +180,9 @@ class EStopLatch:
             EStopError: the acknowledgement is missing or empty.
         """
         if not isinstance(operator_ack, str) or not operator_ack.strip():
-            raise EStopError(f"an e-stop reset needs a non-empty operator acknowledgement string, got {operator_ack!r}")
+            raise EStopError(
+                f"an e-stop reset needs a non-empty operator acknowledgement string, got {safe_repr(operator_ack)}"
+            )
         with self._lock:
             first = self._first
             if first is None:

@@ -16,6 +16,7 @@ from enum import Enum
 import numpy as np
 
 from safety.errors import SafetyError
+from safety.numeric import as_float, require_number
 
 __all__ = ["InterlockReason", "Decision", "cautery_allowed", "CauteryInterlock"]
 
@@ -98,11 +99,8 @@ def cautery_allowed(
     reasons: list[InterlockReason] = []
     if not _is_true(phase_is_cut):
         reasons.append(InterlockReason.NOT_CUT_PHASE)
-    try:
-        d = float(tip_to_target)
-        dmax = float(max_distance)
-    except (TypeError, ValueError):
-        d = dmax = math.nan
+    d = as_float(tip_to_target)  # anything that is not a real number is NaN: denied
+    dmax = as_float(max_distance)
     if not (math.isfinite(d) and d >= 0.0 and math.isfinite(dmax) and dmax > 0.0):
         reasons.append(InterlockReason.DISTANCE_UNKNOWN)
     elif not d <= dmax:
@@ -116,6 +114,17 @@ def cautery_allowed(
     return Decision(not reasons, tuple(reasons), d, dmax)
 
 
+class _Enable(Enum):
+    """What the interlock knows about the operator's enable."""
+
+    HELD = "held"
+    """Pressed, with a valid time (fresh or not is decided at evaluation)."""
+    RELEASED = "released"
+    """Explicitly released (``held`` exactly False): the only input that re-arms."""
+    UNKNOWN = "unknown"
+    """Neither: a non-bool ``held`` or a pressed enable without a valid time. Not held, and not a release."""
+
+
 class CauteryInterlock:
     """Stateful interlock: the pure rule plus a dead-man enable and re-arming after a cut-off.
 
@@ -123,53 +132,62 @@ class CauteryInterlock:
         max_distance: largest tip-to-target distance with energy on [m], finite and > 0.
         enable_timeout: the operator's enable counts as held only if refreshed within this time [s], > 0.
 
+    Re-arming: once energy has been allowed, any denial that is not caused by an explicit release of the
+    enable (``held`` exactly ``False``) requires a release and a new press before energy is allowed again.
+    An unclear enable input (not a bool, or a press without a finite time) counts as *not held* and is *not*
+    a release, so a glitching input can neither energise nor re-arm.
+
     Thread-safe: :meth:`set_operator_enable` may be called from the operator-input thread while
-    :meth:`evaluate` runs in the control loop.
+    :meth:`evaluate` runs in the control loop. No method raises for bad values.
     """
 
     def __init__(self, max_distance: float, enable_timeout: float = 0.2) -> None:
-        if not (math.isfinite(max_distance) and max_distance > 0.0):
-            raise SafetyError(f"max_distance must be finite and > 0 m, got {max_distance}")
-        if not (math.isfinite(enable_timeout) and enable_timeout > 0.0):
-            raise SafetyError(f"enable_timeout must be finite and > 0 s, got {enable_timeout}")
-        self.max_distance = float(max_distance)
-        self.enable_timeout = float(enable_timeout)
+        self.max_distance = require_number("max_distance", max_distance, "m", low=0.0, low_open=True)
+        self.enable_timeout = require_number("enable_timeout", enable_timeout, "s", low=0.0, low_open=True)
         self._lock = threading.Lock()
-        self._held = False
+        self._enable = _Enable.RELEASED
         self._held_time = -math.inf
         self._needs_rearm = False
         self._last = Decision(False, (InterlockReason.ENABLE_NOT_HELD,))
 
-    def set_operator_enable(self, held: bool, now: float) -> None:
+    def set_operator_enable(self, held: bool | None, now: float) -> None:
         """Record the operator's enable state at monotonic time ``now`` [s] (call on every refresh).
 
-        A release (``held`` not exactly True) clears the re-arm requirement.
+        ``held`` exactly True with a finite ``now`` is a press; exactly False is a release (which clears the
+        re-arm requirement); anything else (None, 1, NaN time, ...) is "unknown": not held, not a release.
         """
+        t = as_float(now)
         with self._lock:
-            if _is_true(held) and math.isfinite(now):
-                self._held = True
-                self._held_time = float(now)
-            else:
-                self._held = False
+            if _is_true(held) and math.isfinite(t):
+                self._enable = _Enable.HELD
+                self._held_time = t
+            elif _is_false(held):
+                self._enable = _Enable.RELEASED
                 self._needs_rearm = False
+            else:
+                self._enable = _Enable.UNKNOWN
 
     def evaluate(
         self, now: float, phase_is_cut: bool, tip_to_target: float, estop: bool, supervisor_ok: bool
     ) -> Decision:
-        """The decision at monotonic time ``now`` [s]; see :func:`cautery_allowed` for the arguments."""
+        """The decision at monotonic time ``now`` [s]; see :func:`cautery_allowed` for the arguments.
+
+        A ``now`` that is not a finite number denies (the enable cannot be judged fresh)."""
+        t = as_float(now)
         with self._lock:
-            age = now - self._held_time
-            fresh = self._held and (0.0 <= age <= self.enable_timeout)
+            held = self._enable is _Enable.HELD
+            age = t - self._held_time
+            fresh = held and (0.0 <= age <= self.enable_timeout)
             d = cautery_allowed(phase_is_cut, tip_to_target, self.max_distance, fresh, estop, supervisor_ok)
             extra: list[InterlockReason] = []
-            if self._held and not fresh:
+            if held and not fresh:
                 extra.append(InterlockReason.ENABLE_STALE)
             if self._needs_rearm:
                 extra.append(InterlockReason.REARM_REQUIRED)
             if extra:
                 d = Decision(False, d.reasons + tuple(extra), d.tip_to_target, d.max_distance)
-            if self._last.allowed and not d.allowed and self._held:
-                # Energy was cut while the enable is (still) held: require a release before the next cut.
+            if self._last.allowed and not d.allowed and self._enable is not _Enable.RELEASED:
+                # Energy was cut without an explicit release: require a release before the next cut.
                 self._needs_rearm = True
             self._last = d
             return d
@@ -186,7 +204,8 @@ class CauteryInterlock:
             return self._last
 
     def deny(self) -> None:
-        """Deny now; if the enable is held, keep denying until the operator releases and presses it again."""
+        """Deny now; unless the enable is released, keep denying until the operator releases and presses it
+        again."""
         with self._lock:
-            self._needs_rearm = self._held
+            self._needs_rearm = self._enable is not _Enable.RELEASED
             self._last = Decision(False, (InterlockReason.REARM_REQUIRED,))

@@ -16,6 +16,7 @@ import numpy.typing as npt
 import pinocchio as pin
 
 from safety.errors import LimitsError
+from safety.numeric import as_float, safe_repr
 
 __all__ = [
     "COMMANDING_ACTIVE",
@@ -43,13 +44,13 @@ def _vector(name: str, value: object, n: int | None = None) -> FloatArray:
     """``value`` as a read-only finite float64 vector; a scalar is broadcast to ``n`` entries."""
     try:
         arr = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError) as e:
-        raise LimitsError(f"{name} must be numeric, got {value!r}") from e
+    except Exception as e:  # TypeError, ValueError, OverflowError
+        raise LimitsError(f"{name} must be numeric, got {safe_repr(value)}") from e
     if arr.ndim == 0 and n is not None:
         arr = np.full(n, float(arr))
     if arr.ndim != 1 or arr.size == 0 or (n is not None and arr.shape != (n,)):
         want = "a non-empty vector" if n is None else f"shape ({n},) or a scalar"
-        raise LimitsError(f"{name} must be {want}, got shape {arr.shape}: {value!r}")
+        raise LimitsError(f"{name} must be {want}, got shape {arr.shape}: {safe_repr(value)}")
     bad = np.flatnonzero(~np.isfinite(arr))
     if bad.size:
         raise LimitsError(f"{name}[{bad[0]}] must be finite, got {arr[bad[0]]}")
@@ -64,13 +65,10 @@ def _positive(name: str, arr: FloatArray) -> None:
 
 
 def _positive_scalar(name: str, value: float, *, allow_zero: bool = False) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError) as e:
-        raise LimitsError(f"{name} must be a number, got {value!r}") from e
+    v = as_float(value)  # not a real number (a bool, a str, an int too large): NaN, refused below
     if not math.isfinite(v) or v < 0.0 or (v == 0.0 and not allow_zero):
         bound = ">= 0" if allow_zero else "> 0"
-        raise LimitsError(f"{name} must be finite and {bound}, got {value!r}")
+        raise LimitsError(f"{name} must be a finite number {bound}, got {safe_repr(value)}")
     return v
 
 
@@ -136,10 +134,10 @@ class JointLimits:
 def _rigid(name: str, value: object) -> FloatArray:
     try:
         T = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError) as e:
-        raise LimitsError(f"{name} must be a numeric 4x4 matrix, got {value!r}") from e
+    except Exception as e:  # TypeError, ValueError, OverflowError
+        raise LimitsError(f"{name} must be a numeric 4x4 matrix, got {safe_repr(value)}") from e
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-        raise LimitsError(f"{name} must be a finite 4x4 matrix, got shape {T.shape}: {value!r}")
+        raise LimitsError(f"{name} must be a finite 4x4 matrix, got shape {T.shape}: {safe_repr(value)}")
     R = T[:3, :3]
     err = float(np.max(np.abs(R @ R.T - np.eye(3))))
     if err > 1e-6 or np.linalg.det(R) <= 0.0:
@@ -250,10 +248,10 @@ class SafetyLimits:
         )
         states = self.commandable_states
         if isinstance(states, (str, bytes)) or not isinstance(states, Iterable):
-            raise LimitsError(f"commandable_states must be a set of ints, got {states!r}")
+            raise LimitsError(f"commandable_states must be a set of ints, got {safe_repr(states)}")
         items = tuple(states)
         if not items or not all(isinstance(s, int) and not isinstance(s, bool) for s in items):
-            raise LimitsError(f"commandable_states must be a non-empty set of ints, got {states!r}")
+            raise LimitsError(f"commandable_states must be a non-empty set of ints, got {safe_repr(states)}")
         object.__setattr__(self, "commandable_states", frozenset(items))
 
 

@@ -10,7 +10,6 @@ supervisor's exact acceleration check despite floating-point rounding.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,6 +19,7 @@ import ruckig
 from safety.braking import brake_envelope
 from safety.errors import StopPlanningError
 from safety.limits import JointLimits
+from safety.numeric import require_number, safe_repr
 
 __all__ = [
     "STOP_LIMIT_SHRINK",
@@ -62,13 +62,18 @@ class MotionState:
         for name in ("q", "qd", "qdd"):
             try:
                 arr = np.array(getattr(self, name), dtype=np.float64)
-            except (TypeError, ValueError) as e:
-                raise StopPlanningError(f"MotionState.{name} must be numeric, got {getattr(self, name)!r}") from e
+            except Exception as e:  # TypeError, ValueError, OverflowError
+                raise StopPlanningError(
+                    f"MotionState.{name} must be numeric, got {safe_repr(getattr(self, name))}"
+                ) from e
             arrays.append(arr)
         n = arrays[0].shape
         for name, arr in zip(("q", "qd", "qdd"), arrays, strict=True):
-            if arr.ndim != 1 or arr.shape != n:
-                raise StopPlanningError(f"MotionState.{name} must have shape {n}, got {arr.shape}")
+            if arr.ndim != 1 or arr.shape != n or arr.size == 0:
+                raise StopPlanningError(f"MotionState.{name} must be a non-empty vector of shape {n}, got {arr.shape}")
+            bad = np.flatnonzero(~np.isfinite(arr))
+            if bad.size:
+                raise StopPlanningError(f"MotionState.{name}[{bad[0]}] must be finite, got {arr[bad[0]]}")
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
 
@@ -98,8 +103,8 @@ class StopTrajectory:
 def _vec(name: str, x: npt.ArrayLike, n: int | None) -> FloatArray:
     try:
         arr = np.asarray(x, dtype=np.float64)
-    except (TypeError, ValueError) as e:
-        raise StopPlanningError(f"{name} must be numeric, got {x!r}") from e
+    except Exception as e:  # TypeError, ValueError, OverflowError
+        raise StopPlanningError(f"{name} must be numeric, got {safe_repr(x)}") from e
     if arr.ndim != 1 or (n is not None and arr.shape != (n,)):
         raise StopPlanningError(f"{name} must have shape ({n},), got {arr.shape}")
     if not np.all(np.isfinite(arr)):
@@ -131,8 +136,7 @@ def plan_joint_stop(
     q0 = _vec("q", q, n)
     v0 = _vec("qd", qd, n)
     a0 = _vec("qdd", qdd, n)
-    if not (math.isfinite(dt) and dt > 0.0):
-        raise StopPlanningError(f"dt must be finite and > 0 s, got {dt}")
+    dt = require_number("dt", dt, "s", low=0.0, low_open=True, error=StopPlanningError)
     a_stop = stop_acceleration(limits)
     inp = ruckig.InputParameter(n)
     out = ruckig.OutputParameter(n)

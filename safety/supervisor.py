@@ -80,6 +80,7 @@ from safety.estop import EStopLatch
 from safety.fused_check import FusedRunningCheck
 from safety.limits import SafetyLimits
 from safety.mode import SupervisorMode
+from safety.numeric import as_float, require_number, safe_repr
 from safety.stop import MotionState, stop_acceleration
 from safety.tool_kinematics import ToolKinematics
 from safety.violation import SafetyAction, SafetyEvent, Violation, ViolationKind
@@ -164,21 +165,16 @@ class SetpointSupervisor:
     ) -> None:
         if not isinstance(limits, SafetyLimits):
             raise SafetyError(f"limits must be a SafetyLimits, got {type(limits).__name__}")
-        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and _MIN_DT <= dt <= _MAX_DT):
-            raise SafetyError(f"dt must be within [{_MIN_DT}, {_MAX_DT}] s, got {dt!r}")
+        dt = require_number("dt", dt, "s", low=_MIN_DT, high=_MAX_DT)
         if isinstance(max_events, bool) or not isinstance(max_events, int) or max_events < 1:
-            raise SafetyError(f"max_events must be an int >= 1, got {max_events!r}")
-        for name, value, allow_zero in (
-            ("stop_grace", stop_grace, False),
-            ("position_tolerance", position_tolerance, True),
-            ("future_tolerance", future_tolerance, True),
-        ):
-            if not (math.isfinite(value) and (value > 0.0 or (allow_zero and value == 0.0))):
-                raise SafetyError(f"{name} must be finite and {'>=' if allow_zero else '>'} 0, got {value!r}")
+            raise SafetyError(f"max_events must be an int >= 1, got {safe_repr(max_events)}")
+        stop_grace = require_number("stop_grace", stop_grace, "s", low=0.0, low_open=True)
+        position_tolerance = require_number("position_tolerance", position_tolerance, "rad", low=0.0)
+        future_tolerance = require_number("future_tolerance", future_tolerance, "s", low=0.0)
         if estop is not None and not isinstance(estop, EStopLatch):
             raise SafetyError(f"estop must be an EStopLatch or None, got {type(estop).__name__}")
         if on_event is not None and not callable(on_event):
-            raise SafetyError(f"on_event must be callable or None, got {on_event!r}")
+            raise SafetyError(f"on_event must be callable or None, got {safe_repr(on_event)}")
         self._kin = ToolKinematics(urdf, tcp_frame)
         n = limits.joints.n
         if self._kin.nq != n:
@@ -279,7 +275,10 @@ class SetpointSupervisor:
     def tip(self, q: npt.ArrayLike) -> FloatArray:
         """Tool tip [m], shape (3,), base frame, at joints ``q`` [rad], shape (n,), by this supervisor's own
         kinematics (thread-safe: serialised with :meth:`check`)."""
-        qa = np.array(q, dtype=np.float64)
+        try:
+            qa = np.array(q, dtype=np.float64)
+        except Exception as e:  # not numeric
+            raise SafetyError(f"q must be numeric with shape ({self._n},) [rad], got {safe_repr(q)}") from e
         if qa.shape != self._shape:
             raise SafetyError(f"q must have shape ({self._n},) [rad], got {qa.shape}")
         with self._lock:
@@ -350,11 +349,15 @@ class SetpointSupervisor:
 
     def trip(self, violation: Violation, now: float) -> None:
         """Latch a fault found outside the supervisor (e-stop, deadline misses, interlock): RUNNING →
-        STOPPING; in STOPPING or HOLD it is only logged."""
+        STOPPING; in STOPPING or HOLD it is only logged. Never raises: a bad ``violation`` or ``now`` [s]
+        still latches (the time of the last check is used for a ``now`` that is not a finite number)."""
         if not isinstance(violation, Violation):
-            violation = Violation(ViolationKind.INVALID_INPUT, math.nan, math.nan, None, f"trip({violation!r})")
+            violation = Violation(
+                ViolationKind.INVALID_INPUT, math.nan, math.nan, None, f"trip({safe_repr(violation)})"
+            )
+        t_now = as_float(now)
         with self._lock:
-            t = now if math.isfinite(now) else (self._last_now if self._last_now is not None else math.nan)
+            t = t_now if math.isfinite(t_now) else (self._last_now if self._last_now is not None else math.nan)
             mode = self._mode
             if mode is SupervisorMode.RUNNING:
                 action = self._enter_stopping(t)
@@ -376,7 +379,9 @@ class SetpointSupervisor:
             SafetyError: no acknowledgement text, or the e-stop latch is still triggered.
         """
         if not isinstance(operator_ack, str) or not operator_ack.strip():
-            raise SafetyError(f"a supervisor reset needs a non-empty operator acknowledgement, got {operator_ack!r}")
+            raise SafetyError(
+                f"a supervisor reset needs a non-empty operator acknowledgement, got {safe_repr(operator_ack)}"
+            )
         if self._estop is not None and self._estop.is_triggered:
             raise SafetyError(f"cannot reset the supervisor while the e-stop is triggered ({self._estop.reason})")
         with self._lock:
@@ -436,7 +441,7 @@ class SetpointSupervisor:
         try:
             q = np.array(q_cmd, dtype=np.float64)
             t = float(now)
-        except (TypeError, ValueError):
+        except Exception:  # anything that is not numeric: the reference path reports it
             return None
         shape = self._shape
         if q.shape != shape:
@@ -500,7 +505,7 @@ class SetpointSupervisor:
         q: FloatArray | None
         try:
             q = np.array(q_cmd, dtype=np.float64)
-        except (TypeError, ValueError):
+        except Exception:  # TypeError, ValueError, OverflowError, or a hostile __float__ / __array__
             q = None
             blocking.append(
                 Violation(
@@ -508,7 +513,7 @@ class SetpointSupervisor:
                     math.nan,
                     math.nan,
                     None,
-                    f"setpoint is not numeric: {q_cmd!r}",
+                    f"setpoint is not numeric: {safe_repr(q_cmd)}",
                 )
             )
         if q is not None and q.shape != (n,):
@@ -528,10 +533,7 @@ class SetpointSupervisor:
             q = None
 
         # --- time
-        try:
-            t = float(now)
-        except (TypeError, ValueError):
-            t = math.nan
+        t = as_float(now)  # not a number → NaN → a NON_FINITE clock violation
         v = check_clock(t, self._last_now)
         if v is not None:
             arm_side.append(v)

@@ -10,8 +10,11 @@ import math
 from dataclasses import dataclass
 from enum import Enum
 
+import numpy as np
+
 from safety.errors import SafetyError
 from safety.mode import SupervisorMode
+from safety.numeric import as_float, safe_repr
 
 __all__ = ["ViolationKind", "Violation", "SafetyAction", "SafetyEvent"]
 
@@ -83,11 +86,21 @@ class Violation:
 
     def __post_init__(self) -> None:
         if not isinstance(self.kind, ViolationKind):
-            raise SafetyError(f"Violation.kind must be one of {[k.value for k in ViolationKind]}, got {self.kind!r}")
-        object.__setattr__(self, "value", float(self.value))
-        object.__setattr__(self, "bound", float(self.bound))
-        if self.index is not None and self.index < 0:
-            raise SafetyError(f"Violation.index must be >= 0 or None, got {self.index}")
+            raise SafetyError(
+                f"Violation.kind must be one of {[k.value for k in ViolationKind]}, got {safe_repr(self.kind)}"
+            )
+        for name in ("value", "bound"):
+            x = getattr(self, name)
+            if isinstance(x, bool) or not isinstance(x, (int, float, np.integer, np.floating)):
+                raise SafetyError(f"Violation.{name} must be a real number (NaN allowed), got {safe_repr(x)}")
+            object.__setattr__(self, name, as_float(x))  # an int too large for a double: NaN
+        index = self.index
+        if index is not None:
+            if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or index < 0:
+                raise SafetyError(f"Violation.index must be an int >= 0 or None, got {safe_repr(index)}")
+            object.__setattr__(self, "index", int(index))
+        if not isinstance(self.message, str):
+            raise SafetyError(f"Violation.message must be a str, got {safe_repr(self.message)}")
 
     def __str__(self) -> str:
         where = "" if self.index is None else f"[{self.index}]"
@@ -128,12 +141,16 @@ class SafetyEvent:
 
     def __post_init__(self) -> None:
         if not isinstance(self.violation, Violation):
-            raise SafetyError(f"SafetyEvent.violation must be a Violation, got {self.violation!r}")
+            raise SafetyError(f"SafetyEvent.violation must be a Violation, got {safe_repr(self.violation)}")
         if not isinstance(self.mode, SupervisorMode):
-            raise SafetyError(f"SafetyEvent.mode must be one of {[m.value for m in SupervisorMode]}, got {self.mode!r}")
+            raise SafetyError(
+                f"SafetyEvent.mode must be one of {[m.value for m in SupervisorMode]}, got {safe_repr(self.mode)}"
+            )
         if not isinstance(self.action, SafetyAction):
             raise SafetyError(
-                f"SafetyEvent.action must be one of {[a.value for a in SafetyAction]}, got {self.action!r}"
+                f"SafetyEvent.action must be one of {[a.value for a in SafetyAction]}, got {safe_repr(self.action)}"
             )
-        t = float(self.time)
+        if not isinstance(self.phase, str):
+            raise SafetyError(f"SafetyEvent.phase must be a str, got {safe_repr(self.phase)}")
+        t = as_float(self.time)  # not a finite number (unknown time): NaN
         object.__setattr__(self, "time", t if math.isfinite(t) else math.nan)

@@ -31,7 +31,8 @@ import numpy as np
 import numpy.typing as npt
 import zenoh
 
-from hardware.cautery import CauteryMode
+from hardware.cautery import CauteryMode, CauteryState
+from hardware.cautery_codec import encode_cautery_status
 from hardware.errors import HardwareError
 from hardware.kinematics import RobotKinematics
 from hardware.loop_pacer import LoopPacer
@@ -41,6 +42,7 @@ from hardware.zenoh_link import ZenohLink
 from sim_mock.cut_physics import CutState, CutTracker, DwellMode
 from sim_mock.errors import SimError
 from sim_mock.sim_wire import SimControlAction, SimEventKind, SimEventRecord
+from sim_mock.value_checks import real_in
 
 __all__ = ["MockEsuConfig", "EsuCore", "MockEsu", "pose_to_matrix"]
 
@@ -74,14 +76,13 @@ class MockEsuConfig:
         except HardwareError as e:
             raise SimError(str(e)) from e
         object.__setattr__(self, "prefix", keys.prefix)
-        if not (math.isfinite(self.rate_hz) and 10.0 <= self.rate_hz <= 500.0):
-            raise SimError(f"mock ESU rate_hz must lie in [10, 500] Hz, got {self.rate_hz}")
-        if not (math.isfinite(self.status_rate_hz) and 0.0 < self.status_rate_hz <= self.rate_hz):
-            raise SimError(
-                f"mock ESU status_rate_hz must lie in (0, {self.rate_hz}] Hz, got {self.status_rate_hz}"
-            )
-        if not (math.isfinite(self.command_timeout) and 0.05 <= self.command_timeout <= 5.0):
-            raise SimError(f"mock ESU command_timeout must lie in [0.05, 5] s, got {self.command_timeout}")
+        rate = real_in("mock ESU rate_hz", self.rate_hz, 10.0, 500.0, "Hz")
+        status = real_in("mock ESU status_rate_hz", self.status_rate_hz, 0.0, rate, "Hz")
+        if status == 0.0:
+            raise SimError(f"mock ESU status_rate_hz must lie in (0, {rate}] Hz, got {self.status_rate_hz}")
+        timeout = real_in("mock ESU command_timeout", self.command_timeout, 0.05, 5.0, "s")
+        for name, v in (("rate_hz", rate), ("status_rate_hz", status), ("command_timeout", timeout)):
+            object.__setattr__(self, name, v)
         try:
             object.__setattr__(self, "dwell_mode", DwellMode(self.dwell_mode))
         except ValueError:
@@ -96,13 +97,19 @@ class MockEsuConfig:
 
 def pose_to_matrix(position: npt.ArrayLike, quat_xyzw: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """Homogeneous matrix [m] (4, 4) of a position [m] (3,) and a unit quaternion (x, y, z, w), shape (4,)."""
-    p = np.asarray(position, dtype=np.float64)
-    qv = np.asarray(quat_xyzw, dtype=np.float64)
+    try:
+        p = np.asarray(position, dtype=np.float64)
+        qv = np.asarray(quat_xyzw, dtype=np.float64)
+    except Exception as e:  # TypeError, ValueError, OverflowError
+        raise SimError(
+            f"pose needs numbers: position (3,) [m], quaternion (4,), got {position!r}, {quat_xyzw!r}"
+        ) from e
     if p.shape != (3,) or qv.shape != (4,) or not (np.all(np.isfinite(p)) and np.all(np.isfinite(qv))):
         raise SimError(
             f"pose needs a finite position (3,) and quaternion (4,), got {p.tolist()}, {qv.tolist()}"
         )
-    n = float(np.linalg.norm(qv))
+    with np.errstate(over="ignore"):  # a huge component overflows to inf: refused just below
+        n = float(np.linalg.norm(qv))
     if abs(n - 1.0) > 1e-6:
         raise SimError(f"quaternion must have unit norm (tolerance 1e-6), got norm {n:.9f}")
     x, y, z, w = qv / n
@@ -331,6 +338,13 @@ class MockEsu:
         except BaseException as e:
             self.error = e
             self._stop.set()
+            # fail closed: a dead unit delivers no energy (and says so if it still can)
+            self.core.enabled, self.core.mode = False, CauteryMode.OFF
+            self.core.fault = f"mock ESU loop crashed: {type(e).__name__}"
+            try:
+                self._publish_status(time.time())
+            except Exception:  # noqa: S110 - best effort; the runtime's lease and the keys going quiet cover it
+                pass
 
     def _cycle(self, publish_periodic: bool) -> None:
         core = self.core
@@ -380,7 +394,7 @@ class MockEsu:
             try:
                 st = decode(MsgType.LBR_STATE, raw_state)
                 events += core.observe(now, np.asarray(st.measured_joint_position, dtype=np.float64))
-            except HardwareError:
+            except (HardwareError, SimError):  # undecodable, or joints the kinematics / tracker refuse (NaN)
                 self.decode_errors += 1
         wall = time.time()
         if publish_periodic or before != (core.enabled, core.mode, core.fault):
@@ -399,7 +413,4 @@ class MockEsu:
         if pub is None:
             return
         c = self.core
-        msg = new(
-            MsgType.CAUTERY_STATUS, header=header(wall), enabled=c.enabled, mode=c.mode.value, fault=c.fault
-        )
-        pub.put(encode(MsgType.CAUTERY_STATUS, msg))
+        pub.put(encode_cautery_status(CauteryState(c.enabled, c.mode, time.monotonic(), c.fault), wall))

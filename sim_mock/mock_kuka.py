@@ -57,6 +57,7 @@ from hardware.zenoh_session import ZenohEndpoints, open_session
 from sim_mock.errors import SimError
 from sim_mock.mock_esu import MockEsu, MockEsuConfig
 from sim_mock.sim_wire import SimControlAction, SimEventKind, SimEventRecord
+from sim_mock.value_checks import real_in
 
 __all__ = [
     "DEFAULT_HOME",
@@ -124,9 +125,12 @@ class MockKukaConfig:
         except HardwareError as e:
             raise SimError(str(e)) from e
         object.__setattr__(self, "prefix", keys.prefix)
-        home = tuple(float(x) for x in self.home)
+        try:
+            home = tuple(float(x) for x in self.home)
+        except Exception:  # not iterable, or not numbers
+            home = ()
         if len(home) != N_JOINTS or not all(math.isfinite(x) for x in home):
-            raise SimError(f"home must be 7 finite joint positions [rad], got {self.home}")
+            raise SimError(f"home must be 7 finite joint positions [rad], got {self.home!r}")
         for i, (x, lim) in enumerate(zip(home, spec.q_max, strict=True)):
             if abs(x) > lim:
                 raise SimError(f"home {JOINT_NAMES[i]} = {x:.4f} rad outside [{-lim:.4f}, {lim:.4f}] rad")
@@ -142,9 +146,9 @@ class MockKukaConfig:
             "spin_s": (0.0, 0.01),
         }
         for name, (lo, hi) in ranges.items():
-            v = float(getattr(self, name))
-            if not (math.isfinite(v) and lo <= v <= hi):
-                raise SimError(f"mock KUKA {name} must lie in [{lo}, {hi}], got {getattr(self, name)}")
+            object.__setattr__(self, name, real_in(f"mock KUKA {name}", getattr(self, name), lo, hi))
+        if not isinstance(self.commanding, bool):
+            raise SimError(f"mock KUKA commanding must be a bool, got {self.commanding!r}")
         if self.spin_s > 1.0 / self.rate_hz:
             raise SimError(f"spin_s {self.spin_s} s exceeds the period {1.0 / self.rate_hz} s")
 

@@ -33,6 +33,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from calibration import (
+    Calibration,
     CalibrationMalformed,
     CalibrationMismatch,
     CalibrationStale,
@@ -46,6 +47,8 @@ from calibration import (
 )
 from calibration.transform import rotation_angle
 from runtime.calibration_routines.accuracy import ISSUE_TARGETS, calibration_accuracy
+from runtime.calibration_routines.check_routine import run_check
+from runtime.calibration_routines.errors import OperatorAborted
 from runtime.calibration_routines.handeye_routine import (
     DEFAULT_FIDUCIAL,
     DEFAULT_HANDEYE_OFFSETS,
@@ -53,6 +56,7 @@ from runtime.calibration_routines.handeye_routine import (
     run_handeye,
 )
 from runtime.calibration_routines.runner import CellCalibration
+from runtime.calibration_routines.session import OperatorSession
 from runtime.calibration_routines.workbook import CalibrationWorkbook
 from runtime.cell import CellError, open_cell
 from runtime.cell_config import CellConfig
@@ -269,6 +273,24 @@ def test_too_few_poses_are_refused_before_anything_moves(session: dict[str, Any]
     assert run.mover.moves == moves
 
 
+@pytest.mark.parametrize("answer", ["", "y", "q"])
+def test_an_operator_who_does_not_type_move_moves_nothing(session: dict[str, Any], answer: str) -> None:
+    """On a real cell the hand-eye pose set and the check move the arm by themselves: Enter alone (or any
+    other answer than 'move') aborts before the first motion."""
+    run: CellCalibration = session["run"]
+    cal: Calibration = session["cal"]
+    moves = run.mover.moves
+    person = OperatorSession(lambda _q: answer, lambda _t: None)
+    with pytest.raises(OperatorAborted):
+        run_check(run.mover, cal.T_base_task.matrix, cal.T_flange_tcp.matrix, np.eye(3), session=person)
+    with pytest.raises(OperatorAborted):
+        run_handeye(
+            run.mover, run.cell.camera, run.prior.T_base_camera, run.rig.handeye_center(), Path("unused.npz"),
+            session=person,
+        )  # fmt: skip
+    assert run.mover.moves == moves
+
+
 def test_a_fiducial_missing_from_one_pose_is_named_by_its_index(session: dict[str, Any]) -> None:
     run: CellCalibration = session["run"]
     part = run.workbook.parts / "T_base_camera.json"
@@ -312,7 +334,7 @@ def test_cli_reads_intrinsics_and_refuses_a_missing_file(mock: MockKukaProcess, 
     assert doc["serial"] == "sim-d405" and doc["intrinsics"][0]["width"] == 848
     assert any("handeye" in m for m in doc["missing"])
     p = subprocess.run([CAUTERY, "calibrate", "check", *args], capture_output=True, text=True, timeout=120)
-    assert p.returncode == 1
+    assert p.returncode == 3  # ExitCode.REFUSED
     assert "CalibrationMissing" in p.stderr
 
 

@@ -7,7 +7,7 @@ import struct
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from mcap_ros2._dynamic import generate_dynamic
 
@@ -324,3 +324,32 @@ def test_decoder_on_corrupted_valid_messages(msg_type: MsgType, pos: int, byte: 
         decode(msg_type, data)
     except MessageError:
         pass
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.one_of(
+        st.floats(0.0, 2.0**31, exclude_max=True),
+        st.floats(allow_nan=True, allow_infinity=True),
+        st.integers(-(2**40), 2**40),
+        st.text(max_size=3),
+        st.none(),
+        st.booleans(),
+    )
+)
+@example(5.9999999999)  # before the review: 5.999999999 s (0.9 ns off) instead of 6 s
+@example(2.0**31 - 1e-7)
+@example(math.nextafter(2.0**31, 0.0))
+def test_property_time_stamp_round_trip(t: object) -> None:
+    """A valid stamp survives Time → CDR → Time within 1 ns; anything else is a MessageError (before the
+    review a str or None raised TypeError from ``math.isfinite``)."""
+    try:
+        msg = time_msg(t)  # type: ignore[arg-type]
+    except MessageError:
+        assert isinstance(t, bool) or not isinstance(t, (int, float)) or not (0.0 <= t < 2.0**31)
+        return
+    hdr = new("std_msgs/msg/Header", stamp=msg)
+    out = decode(MsgType.SIM_EVENT, encode(MsgType.SIM_EVENT, new(MsgType.SIM_EVENT, header=hdr)))
+    assert 0 <= out.header.stamp.nanosec < 1_000_000_000
+    tf = float(t)  # type: ignore[arg-type]
+    assert abs(stamp_seconds(out.header.stamp) - tf) <= 0.5e-9 + 4.0 * math.ulp(tf)  # nearest ns, then rounding

@@ -3,7 +3,8 @@
 - End to end with the shipped stack: the mock unit registers the cut, exit status 0, and the log holds the
   topics, counts and metadata DESIGN asks for.
 - SIGKILL during the approach: the log's messages up to the last second before the kill are readable.
-- SIGINT (Ctrl-C) during the approach: exit status 4, cautery never on, the log closed cleanly.
+- SIGINT (Ctrl-C, three times) during the approach: exit status 4, cautery never on, the log closed cleanly.
+- At the confirmation prompt: end of input declines (exit 3, nothing sent); SIGTERM aborts (exit 4).
 """
 
 from __future__ import annotations
@@ -51,9 +52,12 @@ def _cell_file(tmp_path: Path, endpoint: str) -> Path:
     return f
 
 
-def _start(args: list[str]) -> tuple[subprocess.Popen[str], queue.Queue[tuple[float, str]]]:
+def _start(
+    args: list[str], stdin: Any = subprocess.DEVNULL
+) -> tuple[subprocess.Popen[str], queue.Queue[tuple[float, str]]]:
     p = subprocess.Popen(
         [CAUTERY, "trial", *args],
+        stdin=stdin,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -213,7 +217,9 @@ def test_ctrl_c_during_approach_aborts_safely(mock_kuka, homing_stack: Path, tmp
     try:
         _wait_line(lines, "approach", 120)
         n_before = _wait_commands(tmp_path / "logs", 50, 60.0)  # the arm is moving: commands are streaming
-        p.send_signal(signal.SIGINT)
+        for _ in range(3):  # an operator hammering Ctrl-C: the later ones must not cut the safe stop short
+            p.send_signal(signal.SIGINT)
+            time.sleep(0.3)
         try:
             rc = p.wait(timeout=60)
         except subprocess.TimeoutExpired:
@@ -236,3 +242,42 @@ def test_ctrl_c_during_approach_aborts_safely(mock_kuka, homing_stack: Path, tmp
     states = [decode(MsgType.LBR_STATE, m.data) for m in log.messages([LogTopic.LBR_STATE.value], decode=False)]
     q_end = [np.asarray(st.measured_joint_position) for st in states[-20:]]
     assert max(float(np.max(np.abs(q - q_end[-1]))) for q in q_end) < 1e-4, "the arm was still moving at the end"
+
+
+def _no_motion(log_dir: Path, outcome: str) -> None:
+    (path,) = log_dir.glob("*.mcap")
+    log = TrialLog.open(path)
+    assert log.closed_cleanly and log.metadata("cautery.trial_end")["outcome"] == outcome
+    assert not list(log.messages([LogTopic.JOINT_COMMAND.value], decode=False)), "a command was sent"
+
+
+def test_end_of_input_at_the_prompt_declines(mock_kuka, homing_stack: Path, tmp_path: Path) -> None:
+    """No ``--yes`` and stdin at its end (Ctrl-D, a closed pipe): the plan is not confirmed — a refusal (3),
+    not the fault (5) an unhandled EOFError used to make of it."""
+    cell = _cell_file(tmp_path, mock_kuka.endpoint)
+    p = subprocess.run(
+        [CAUTERY, "trial", "--cell", str(cell), "--seed", "3", "--models", str(homing_stack)],
+        stdin=subprocess.DEVNULL,
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
+    assert p.returncode == 3, f"exit {p.returncode}\n{p.stderr[-3000:]}"
+    assert "end of input: declined" in p.stderr and "did not confirm the plan" in p.stderr
+    assert "Traceback" not in p.stderr
+    _no_motion(tmp_path / "logs", "refused")
+
+
+def test_sigterm_at_the_prompt_aborts(mock_kuka, homing_stack: Path, tmp_path: Path) -> None:
+    cell = _cell_file(tmp_path, mock_kuka.endpoint)
+    p, lines = _start(["--cell", str(cell), "--seed", "3", "--models", str(homing_stack)], stdin=subprocess.PIPE)
+    try:
+        _wait_line(lines, "waiting for the operator's confirmation", 120)
+        time.sleep(1.0)  # at the prompt
+        p.send_signal(signal.SIGTERM)
+        rc = p.wait(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert rc == 4, f"exit {rc}"
+    _no_motion(tmp_path / "logs", "aborted")

@@ -242,6 +242,40 @@ def test_pointcloud_round_trip_is_bit_exact(points: np.ndarray) -> None:
 
 
 @given(
+    offsets=st.tuples(st.integers(0, 40), st.integers(0, 40), st.integers(0, 40)),
+    step=st.integers(0, 40),
+    width=st.integers(0, 8),
+    height=st.integers(0, 3),
+    nbytes=st.integers(0, 400),
+    datatype=st.sampled_from([7, 7, 7, 8]),
+)
+@settings(max_examples=300, deadline=None)
+def test_any_pointcloud_layout_decodes_or_is_refused(
+    offsets: tuple[int, int, int], step: int, width: int, height: int, nbytes: int, datatype: int
+) -> None:
+    """A logged PointCloud2 of any layout (offsets, point_step, size, data length) decodes into (N, 3) float32
+    read from inside each point, or is refused with InvalidLogInput — never a numpy ValueError."""
+    from hardware.ros_messages import new
+
+    fields = [
+        new("sensor_msgs/msg/PointField", name=c, offset=o, datatype=datatype, count=1)
+        for c, o in zip("xyz", offsets, strict=True)
+    ]
+    data = np.arange(nbytes, dtype=np.uint8)
+    msg = new("sensor_msgs/msg/PointCloud2", height=height, width=width, fields=fields, point_step=step,
+              row_step=step * width, data=data, is_dense=True)  # fmt: skip
+    try:
+        pts = b.points_from_pointcloud(_cdr(msg))
+    except InvalidLogInput:
+        return
+    n = width * height
+    assert datatype == 7 and pts.shape == (n, 3) and pts.dtype == np.float32
+    for j, o in enumerate(offsets):  # each coordinate is the 4 bytes at its offset inside point i
+        for i in range(n):
+            assert o + 4 <= step and pts[i, j].tobytes() == data[i * step + o : i * step + o + 4].tobytes()
+
+
+@given(
     n=st.integers(1, 6),
     p=st.integers(2, 9),
     seed=st.integers(0, 2**64 - 1),

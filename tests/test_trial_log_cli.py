@@ -78,13 +78,13 @@ def test_info_text_and_a_truncated_log(trial_log: Path, tmp_path: Path) -> None:
     assert "source truncated" in rec.stdout
     fixed = TrialLog.open(out)
     assert fixed.complete and fixed.message_count == info["message_count"]
-    assert _cli("recover", str(cut), str(out)).returncode == 1  # never overwrites
+    assert _cli("recover", str(cut), str(out)).returncode == 2  # never overwrites
 
 
 def test_info_on_something_else_fails_with_a_reason(tmp_path: Path) -> None:
     junk = tmp_path / "junk.mcap"
     junk.write_text("not a log")
     r = _cli("info", str(junk))
-    assert r.returncode == 1 and "not an MCAP file" in r.stderr
+    assert r.returncode == 2 and "not an MCAP file" in r.stderr
     r = _cli("info", str(tmp_path / "absent.mcap"), "--json")
-    assert r.returncode == 1 and "cannot open" in r.stderr
+    assert r.returncode == 2 and "cannot open" in r.stderr

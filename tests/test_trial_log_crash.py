@@ -173,3 +173,36 @@ def test_not_an_mcap_file_is_refused(tmp_path: Path) -> None:
         TrialLog.open(p)
     with pytest.raises(LogReadError, match="cannot open"):
         TrialLog.open(tmp_path / "absent.mcap")
+
+
+@given(offset=st.integers(8, 10_000_000), value=st.integers(0, 255), cut=st.floats(0.0, 1.0))
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+def test_log_info_and_recover_survive_any_corrupt_or_cut_file(
+    small_chunked_log: tuple[Path, int], tmp_path: Path, offset: int, value: int, cut: float
+) -> None:
+    """What ``cautery log info`` and ``cautery log recover`` do with a damaged file: a summary / a complete
+    copy of the readable prefix, or a ``TrialLogError`` naming the file (exit status 2) — never a traceback."""
+    from runtime.trial_log import TrialLogError, log_info
+
+    full, total = small_chunked_log
+    buf = bytearray(full.read_bytes())
+    i = offset % len(buf)
+    buf[i] = value if value != buf[i] else (value + 1) % 256
+    p = tmp_path / "damaged.mcap"
+    p.write_bytes(bytes(buf[: max(1, int(cut * len(buf)))]))
+    try:
+        info = log_info(p)
+    except LogReadError as e:
+        assert str(p) in str(e)
+    else:
+        assert 0 <= info.message_count <= total and info.readable_bytes <= info.size_bytes
+        assert info.dropped >= -1
+    out = tmp_path / "recovered.mcap"
+    out.unlink(missing_ok=True)
+    try:
+        report = recover(p, out)
+    except TrialLogError:
+        assert not out.exists()  # no half-written recovery left behind
+        return
+    rec = TrialLog.open(out)
+    assert rec.complete and rec.message_count == report.messages <= total

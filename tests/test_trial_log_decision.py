@@ -9,6 +9,8 @@ from types import MappingProxyType
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from hardware.camera import CameraIntrinsics, DepthFrame
 from runtime.planner import (
@@ -197,5 +199,64 @@ def test_without_a_summary_the_latest_inputs_before_the_plan_are_used(tmp_path: 
     assert inp.depth_frame is not None and np.array_equal(inp.depth_frame.depth, frame.depth)
     with TrialLogWriter(tmp_path / "empty.mcap"):
         pass
-    with pytest.raises(LogReadError, match=r"no plan None.*plans: \[\]"):
+    with pytest.raises(LogReadError, match=r"no plan in the log \(/planner/rollouts is empty"):
         TrialLog.open(tmp_path / "empty.mcap").planner_inputs()
+    with pytest.raises(LogReadError, match=r"no plan 'other' on /planner/rollouts; plans: \['only'\]"):
+        TrialLog.open(path).planner_inputs("other")
+
+
+# ------------------------------------------------------------------------------------------- decoder
+_ROLLOUT_FIELDS = st.fixed_dictionaries(
+    {
+        "n_rollouts": st.integers(0, 4),
+        "n_points": st.integers(0, 4),
+        "n_positions": st.integers(0, 40),
+        "n_rewards": st.integers(0, 16),
+        "n_returns": st.integers(0, 5),
+        "n_mean": st.integers(0, 5),
+        "n_std": st.integers(0, 5),
+        "chosen": st.integers(0, 5),
+        "truncation_index": st.integers(-3, 5),
+    }
+)
+
+
+@given(f=_ROLLOUT_FIELDS)
+@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+def test_any_logged_rollouts_message_decodes_consistently_or_is_refused(tmp_path: Path, f: dict[str, int]) -> None:
+    """Whatever a (buggy or foreign) writer put in the fields, ``decisions()`` returns a decision whose arrays
+    fit N and T + 1 and whose chosen/truncation indices are inside them — or raises ``LogReadError``; never an
+    IndexError/ValueError deep in replay."""
+    from hardware.ros_messages import new
+
+    msg = new(
+        "cautery_msgs/msg/Rollouts",
+        plan_id="fuzz",
+        seed=1,
+        n_rollouts=f["n_rollouts"],
+        n_points=f["n_points"],
+        positions=np.zeros(f["n_positions"], np.float32),
+        step_rewards=np.zeros(f["n_rewards"], np.float32),
+        returns=np.zeros(f["n_returns"]),
+        chosen=f["chosen"],
+        truncation_index=f["truncation_index"],
+        mean_deltas=np.zeros(f["n_mean"]),
+        std_deltas=np.zeros(f["n_std"]),
+        status="planned",
+    )
+    path = tmp_path / "fuzz.mcap"
+    path.unlink(missing_ok=True)
+    with TrialLogWriter(path) as w:
+        w.log(LogTopic.ROLLOUTS, msg)
+    try:
+        (d,) = TrialLog.open(path).decisions()
+    except LogReadError as e:
+        assert "fuzz" in str(e)
+        return
+    n, p = f["n_rollouts"], f["n_points"]
+    assert n >= 1 and p >= 2 and d.rollouts.shape == (n, p, 3) and d.returns.shape == (n,)
+    assert d.mean_deltas.shape == d.std_deltas.shape == (p - 1,)
+    assert 0 <= d.chosen < n and d.chosen_trajectory.shape == (p, 3)
+    if d.truncation_index is not None:
+        assert 1 <= d.truncation_index <= p - 1
+        assert d.waypoints is not None and d.waypoints.shape == (d.truncation_index + 1, 3)

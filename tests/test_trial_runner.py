@@ -9,6 +9,7 @@ the trained stack's end-to-end success is tested in ``test_trial_e2e.py``.
 from __future__ import annotations
 
 import shutil
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -141,6 +142,15 @@ def test_refused_when_log_dir_unwritable(homing_stack: Path, tmp_path: Path) -> 
     assert r.outcome is TrialOutcome.REFUSED and PreflightCheck.LOG_DIR.value in r.reason and r.log_path is None
 
 
+def test_refused_when_the_log_file_cannot_be_created(homing_stack: Path, tmp_path: Path) -> None:
+    cfg = _cfg("tcp/127.0.0.1:9", tmp_path / "logs")
+    runner = TrialRunner(cfg, TrialOptions(seed=1, models=homing_stack), PreapprovedOperator())
+    (tmp_path / "logs" / f"{runner.trial_id}.mcap").mkdir(parents=True)  # the log's name is taken by a folder
+    r = runner.run()
+    assert r.outcome is TrialOutcome.REFUSED and r.log_path is None
+    assert "cannot be written" in r.reason and runner.trial_id in r.reason
+
+
 def test_refused_when_too_little_disk_space(homing_stack: Path, tmp_path: Path) -> None:
     cfg = _cfg("tcp/127.0.0.1:9", tmp_path / "logs").with_overrides(log={"min_free_mb": 1e12})
     r = TrialRunner(cfg, TrialOptions(seed=1, models=homing_stack), PreapprovedOperator()).run()
@@ -171,6 +181,17 @@ def test_operator_declining_refuses_without_motion(mock_kuka, homing_stack: Path
 
 
 # ------------------------------------------------------------------------------------------- aborts
+def _abort_once_moving(runner: TrialRunner, at: TrialState, setpoints: int = 100, timeout: float = 20.0) -> None:
+    """Abort ``runner`` once its executor has streamed ``setpoints`` setpoints (mid-motion), or at the timeout."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        ex = runner._executor
+        if ex is not None and ex.loop.sent >= setpoints:
+            break
+        time.sleep(0.002)
+    runner.abort(f"test abort at {at.value}")
+
+
 @pytest.mark.parametrize(
     "at", [TrialState.PREFLIGHT, TrialState.CAPTURE, TrialState.PLAN, TrialState.REVIEW, TrialState.APPROACH]
 )
@@ -181,7 +202,10 @@ def test_abort_at_each_state_stops_safely(mock_kuka, homing_stack: Path, tmp_pat
     def progress(state: TrialState, detail: str) -> None:
         if state is at and not t_abort:
             t_abort.append(time.time())
-            box["runner"].abort(f"test abort at {at.value}")
+            if at is TrialState.APPROACH:  # entered before the first setpoint: abort mid-motion instead
+                threading.Thread(target=_abort_once_moving, args=(box["runner"], at), daemon=True).start()
+            else:
+                box["runner"].abort(f"test abort at {at.value}")
 
     runner = TrialRunner(
         _cfg(mock_kuka.endpoint, tmp_path / "logs"),
@@ -202,6 +226,7 @@ def test_abort_at_each_state_stops_safely(mock_kuka, homing_stack: Path, tmp_pat
     if at is not TrialState.APPROACH:
         assert _commands_in(r.log_path) == 0  # aborted before any motion
     else:
+        assert _commands_in(r.log_path) >= 90, "the abort must have come mid-approach, with the arm moving"
         # the arm came to rest: the last 100 ms of measured joints move less than 0.1 mrad
         q = [
             (m.log_time_ns, np.array(decode(MsgType.LBR_STATE, m.data).measured_joint_position))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 import zenoh
-from hypothesis import given
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from hardware.errors import HardwareError
@@ -57,3 +57,19 @@ def test_valid_namespaces_give_canonical_keys(segments: list[str]) -> None:
     ns = "/".join(segments)
     assert normalize_namespace("/" + ns + "/") == ns
     assert str(zenoh.KeyExpr(state_key(ns))) == f"{ns}/state"
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.one_of(st.text(alphabet="ab_/1*$?# \n", max_size=12), st.text(max_size=8), st.none(), st.integers()))
+@example("lbr\n")  # accepted before the review: keys "lbr\n/state" that nobody publishes on
+def test_property_namespace_validator_on_arbitrary_input(ns: object) -> None:
+    """Any input: a canonical namespace (idempotent, wildcard-free, no empty segment) or HardwareError."""
+    try:
+        out = normalize_namespace(ns)  # type: ignore[arg-type]
+    except HardwareError:
+        return
+    assert normalize_namespace(out) == out
+    assert out and not out.startswith("/") and not out.endswith("/") and "//" not in out
+    assert set(out) <= set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_/")  # "lbr\n": refused
+    keys = WireKeys(out)
+    assert keys.state == f"{out}/state" and all(k.startswith(out + "/") for k in keys.all_keys())

@@ -9,6 +9,8 @@ import time
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from hardware.errors import HardwareError
 from hardware.zenoh_session import ZenohEndpoints, ZenohMode, open_session, zenoh_config
@@ -171,3 +173,42 @@ def test_mutual_tls(tmp_path: Path) -> None:
     )
     with pytest.raises(HardwareError, match="not tls/ or quic/"):
         ep("runtime", "cell_ca", connect=("tcp/127.0.0.1:1",))
+
+
+endpoint_like = st.one_of(
+    st.builds(
+        lambda proto, host, port: f"{proto}/{host}:{port}",
+        st.sampled_from(["tcp", "udp", "tls", "quic", "ws", "TCP"]),
+        st.sampled_from(["127.0.0.1", "[::1]", "localhost", "", " a"]),
+        st.integers(0, 70000),
+    ),
+    st.text(max_size=12),
+    st.integers(),
+    st.none(),
+)
+endpoint_lists = st.one_of(st.lists(endpoint_like, max_size=3).map(tuple), endpoint_like)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    mode=st.one_of(st.sampled_from(["peer", "client", "router", ""]), st.sampled_from(list(ZenohMode)), st.none()),
+    connect=endpoint_lists,
+    listen=endpoint_lists,
+    multicast=st.one_of(st.booleans(), st.integers(0, 1), st.none()),
+)
+def test_property_endpoints_validator(mode: object, connect: object, listen: object, multicast: object) -> None:
+    """Arbitrary values: a valid ZenohEndpoints whose config carries exactly those endpoints, or
+    HardwareError (before the review ``connect=None`` or ``connect=5`` raised TypeError)."""
+    try:
+        ep = ZenohEndpoints(mode=mode, connect=connect, listen=listen, multicast_scouting=multicast)  # type: ignore[arg-type]
+    except HardwareError:
+        return
+    assert isinstance(ep.mode, ZenohMode) and isinstance(ep.connect, tuple) and isinstance(ep.listen, tuple)
+    assert all(isinstance(e, str) and " " not in e and "\n" not in e for e in ep.connect + ep.listen)
+    try:
+        cfg = zenoh_config(ep)
+    except HardwareError:
+        return  # zenoh itself refused an endpoint it cannot parse: still the package error
+    assert json.loads(cfg.get_json("connect/endpoints")) == list(ep.connect)
+    assert json.loads(cfg.get_json("listen/endpoints")) == list(ep.listen)
+    assert json.loads(cfg.get_json("scouting/multicast/enabled")) is ep.multicast_scouting

@@ -122,6 +122,7 @@ def run_check(
     if pts.shape[0] < 1:
         raise CalibrationRoutineError("the check needs at least one point")
     ses.guide(Step.CHECK)
+    ses.confirm_motion(Step.CHECK, f"the arm will now move the tip to {pts.shape[0]} check points")
     out: list[CheckPoint] = []
     for p in pts:
         p_base = T_task[:3, :3] @ p + T_task[:3, 3]

@@ -242,7 +242,7 @@ def run_handeye(
     T_camera_base = np.linalg.inv(prior)
     o_nominal = np.asarray(s.fiducial.offset_flange, dtype=np.float64)
     ses.guide(Step.HANDEYE)
-    ses.confirm(Step.HANDEYE, f"the arm will now move through {K} poses around the current one")
+    ses.confirm_motion(Step.HANDEYE, f"the arm will now move through {K} poses around the current one")
     clouds: list[FloatArray] = []
     poses: list[FloatArray] = []
     joints: list[FloatArray] = []

@@ -21,7 +21,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 import numpy.typing as npt
 
-from calibration import Calibration, CalibrationMismatch, CameraCalibration, TransformName, load_calibration
+from calibration import (
+    Calibration,
+    CalibrationError,
+    CalibrationMismatch,
+    CameraCalibration,
+    TransformName,
+    load_calibration,
+)
 from hardware.kinematics import RobotKinematics
 from runtime.calibration_routines.check_routine import CheckReport, run_check
 from runtime.calibration_routines.errors import CalibrationIncomplete
@@ -98,7 +105,10 @@ class CellCalibration:
         mine = {"seed": sim.seed, "perturb_frames": sim.perturb_frames}
         path = self.workbook.parts / "sim.json"
         if path.is_file():
-            held = json.loads(path.read_text())
+            try:
+                held = json.loads(path.read_text())
+            except ValueError as e:  # JSON or UTF-8
+                raise CalibrationError(f"calibration part {str(path)!r} is malformed: {e}; redo it") from e
             if held != mine:
                 raise CalibrationMismatch("sim truth (seed, perturbation)", mine, held)
             return

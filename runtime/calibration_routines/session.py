@@ -3,6 +3,8 @@
 On a real cell the CLI passes ``typer.prompt``/``typer.echo``; in the sim cell and in tests
 :meth:`OperatorSession.auto` answers every prompt with "go" and keeps the transcript. Every prompt accepts
 ``q`` (or ``n``, ``no``, ``quit``, ``abort``) to abort: :class:`OperatorAborted`, nothing more is moved or saved.
+Before the arm moves by itself (hand-eye pose set, check points) the operator types ``move``
+(:meth:`OperatorSession.confirm_motion`): Enter alone is not enough.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ from enum import Enum
 
 from runtime.calibration_routines.errors import OperatorAborted
 
-__all__ = ["Step", "GUIDE", "ABORT_ANSWERS", "OperatorSession"]
+__all__ = ["Step", "GUIDE", "ABORT_ANSWERS", "MOTION_WORD", "OperatorSession"]
 
 
 class Step(str, Enum):
@@ -59,6 +61,9 @@ GUIDE: dict[Step, str] = {
 ABORT_ANSWERS = frozenset({"q", "n", "no", "quit", "abort"})
 """Answers that abort the calibration at any prompt."""
 
+MOTION_WORD = "move"
+"""The word the operator types before the arm moves by itself (a keypress is too easy to give by accident)."""
+
 
 class OperatorSession:
     """Guides an operator step by step.
@@ -102,6 +107,13 @@ class OperatorSession:
     def confirm(self, step: Step, text: str) -> None:
         """Ask the operator to do ``text`` and press Enter; :class:`OperatorAborted` on an abort answer."""
         self._ask(step, f"{text} [Enter: done/go, q: abort]")
+
+    def confirm_motion(self, step: Step, text: str) -> None:
+        """Before the arm moves by itself: the operator must type :data:`MOTION_WORD`; any other answer (Enter
+        included) raises :class:`OperatorAborted` and nothing moves. The automatic (sim) session confirms."""
+        answer = self._ask(step, f"{text} — type '{MOTION_WORD}' to let the arm move [anything else: abort]")
+        if not self.automatic and answer.strip().lower() != MOTION_WORD:
+            raise OperatorAborted(step.value, answer)
 
     def ask_mm(self, step: Step, text: str) -> float | None:
         """Ask for a length in millimetres; returns metres [m], or None when skipped (empty answer).

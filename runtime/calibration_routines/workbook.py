@@ -135,6 +135,8 @@ class CalibrationWorkbook:
             return None
         try:
             d = json.loads(p.read_text())
+            if not isinstance(d, dict):
+                raise TypeError(f"expected a JSON object, found {type(d).__name__}")
             return CameraCalibration(
                 serial=str(d["serial"]),
                 depth_scale=float(d["depth_scale"]),
@@ -152,7 +154,7 @@ class CalibrationWorkbook:
                     for i in d["intrinsics"]
                 ),
             )
-        except (KeyError, TypeError, ValueError) as e:
+        except (KeyError, TypeError, ValueError, CalibrationError) as e:  # a value a part may not hold, too
             raise CalibrationError(f"calibration part {str(p)!r} is malformed: {e}; redo it") from e
 
     # -------------------------------------------------------------------------------------- transforms
@@ -182,6 +184,8 @@ class CalibrationWorkbook:
             return None
         try:
             d = json.loads(p.read_text())
+            if not isinstance(d, dict) or not isinstance(d.get("residuals"), dict):
+                raise TypeError("expected a JSON object with a 'residuals' object")
             r = d["residuals"]
             return CalibratedTransform(
                 name=TransformName(d["name"]),
@@ -193,12 +197,18 @@ class CalibrationWorkbook:
                 data_path=self.data / str(d["data"]),
                 data_sha256=str(d["data_sha256"]),
             )
-        except (KeyError, TypeError, ValueError) as e:
+        except (KeyError, TypeError, ValueError, CalibrationError) as e:  # a value a part may not hold, too
             raise CalibrationError(f"calibration part {str(p)!r} is malformed: {e}; redo it") from e
 
     def _task_tool_sha(self) -> str | None:
         p = self._part(TransformName.T_BASE_TASK.value)
-        return str(json.loads(p.read_text()).get("tool_part_sha256")) if p.is_file() else None
+        if not p.is_file():
+            return None
+        try:
+            d = json.loads(p.read_text())
+            return str(d["tool_part_sha256"]) if isinstance(d, dict) and "tool_part_sha256" in d else "None"
+        except (UnicodeDecodeError, ValueError) as e:
+            raise CalibrationError(f"calibration part {str(p)!r} is malformed: {e}; redo it") from e
 
     # ------------------------------------------------------------------------------------------- file
     def missing(self) -> list[str]:

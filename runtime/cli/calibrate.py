@@ -10,7 +10,12 @@ Calibration captures use unsmoothed depth (the spatial filter is switched off fo
 fiducial sphere by ~0.6 mm). To use a sim calibration afterwards, give a sim cell file with the same
 ``sim.seed``, ``sim.perturb_frames: true`` and ``calibration.file``.
 
-Exit codes: 0 done, 1 refused or failed (the message says which step and why), 2 bad configuration.
+Exit codes (``runtime.cli.exit_codes.ExitCode``, as for ``cautery trial``): 0 done; 2 bad command line or
+configuration; 3 refused (the cell could not be opened, a fit or file was refused, a motion was refused before
+it was sent, the check missed its tolerance — the message says which step and why); 4 aborted (the operator
+answered ``q``, Ctrl-C, SIGTERM, end of input: the arm stopped, nothing more saved); 5 fault (a calibration
+motion was stopped by the supervisor or the e-stop: the arm holds). Before the arm moves by itself (hand-eye
+pose set, check) the operator types ``move``.
 """
 
 from __future__ import annotations
@@ -28,10 +33,13 @@ from calibration import CalibratedTransform, Calibration, CalibrationError
 from calibration.transform import to_xyz_quat
 from runtime.calibration_routines.accuracy import calibration_accuracy
 from runtime.calibration_routines.check_routine import CheckReport
+from runtime.calibration_routines.errors import MotionFault, OperatorAborted
 from runtime.calibration_routines.runner import CellCalibration
 from runtime.calibration_routines.session import OperatorSession
 from runtime.cell import open_cell
 from runtime.cell_config import CellConfig, CellKind, load_cell_config
+from runtime.cli.exit_codes import ExitCode
+from runtime.cli.interrupts import InterruptGuard
 from runtime.errors import CauteryRuntimeError, ConfigError
 
 __all__ = ["app", "calibration_config", "intrinsics", "handeye", "pivot", "task", "check", "all_steps"]
@@ -74,9 +82,26 @@ def _out_path(cfg: CellConfig, out: Path | None) -> Path:
     return Path(f"{cfg.name}-calibration.json")
 
 
-def _fail(message: str, code: int = 1) -> typer.Exit:
+def _fail(message: str, code: int = ExitCode.REFUSED) -> typer.Exit:
     typer.echo(f"error: {message}", err=True)
     return typer.Exit(code=code)
+
+
+def _exit_code(e: BaseException) -> ExitCode:
+    """The exit status a calibration ends with for ``e`` (see the module docstring)."""
+    if isinstance(e, (OperatorAborted, KeyboardInterrupt)):
+        return ExitCode.ABORTED
+    if isinstance(e, MotionFault):
+        return ExitCode.FAULT
+    return ExitCode.REFUSED
+
+
+def _prompt(question: str) -> str:
+    """One operator prompt; Ctrl-C or end of input there is the abort answer (``q``): nothing more moves."""
+    try:
+        return str(typer.prompt(question, default="", show_default=False))
+    except typer.Abort:  # typer.prompt turns Ctrl-C and EOF at a prompt into Abort
+        return "q"
 
 
 @contextmanager
@@ -85,31 +110,46 @@ def _session(cell: str, seed: int | None, nominal: bool, out: Path | None, as_js
         base = load_cell_config(cell)
         cfg = calibration_config(cell, seed, nominal)
     except ConfigError as e:
-        raise _fail(str(e), 2) from e
+        raise _fail(str(e), ExitCode.USAGE) from e
     path = _out_path(base, out)
+    if path.suffix != ".json" or path.is_dir():
+        what = "--out" if out is not None else f"cell {base.name!r}: calibration.file"
+        raise _fail(f"{what} must be a calibration file ending in .json, got {str(path)!r}", ExitCode.USAGE)
     say: Callable[[str], None] = (lambda t: typer.echo(t, err=True)) if as_json else typer.echo
-    try:
-        opened = open_cell(cfg)
-    except CauteryRuntimeError as e:
-        hint = ""
-        if cfg.kind is CellKind.REAL and "calibration" in str(e):
-            hint = " (a real cell cannot be opened for its first calibration yet: see the calibrate module notes)"
-        raise _fail(f"cannot open cell {cfg.name!r}: {e}{hint}") from e
-    with opened as c:
+    # The first Ctrl-C (SIGTERM, SIGHUP) interrupts wherever the session is — a prompt, a capture, a motion —
+    # and the clean-up below stops the arm the safe way; further ones are ignored until that has finished.
+    with InterruptGuard(lambda t: typer.echo(t, err=True)) as guard:
         try:
-            if c.is_sim:
-                run = CellCalibration.for_sim(c, path, OperatorSession.auto(say))
-            else:
-                ses = OperatorSession(lambda q: str(typer.prompt(q, default="", show_default=False)), say)
-                run = CellCalibration(c, path, ses)
-        except (CalibrationError, CauteryRuntimeError) as e:
-            raise _fail(f"{type(e).__name__}: {e}") from e
-        try:
-            yield run
-        except (CalibrationError, CauteryRuntimeError) as e:
-            raise _fail(f"{type(e).__name__}: {e}") from e
-        finally:
-            run.close()
+            opened = open_cell(cfg)
+        except KeyboardInterrupt:
+            raise _fail(f"{guard.reason or 'interrupted'} while opening cell {cfg.name!r}", ExitCode.ABORTED) from None
+        except CauteryRuntimeError as e:
+            hint = ""
+            if cfg.kind is CellKind.REAL and "calibration" in str(e):
+                hint = " (a real cell cannot be opened for its first calibration yet: see the calibrate module notes)"
+            raise _fail(f"cannot open cell {cfg.name!r}: {e}{hint}") from e
+        with opened as c:
+            try:
+                if c.is_sim:
+                    run = CellCalibration.for_sim(c, path, OperatorSession.auto(say))
+                else:
+                    run = CellCalibration(c, path, OperatorSession(_prompt, say))
+            except (CalibrationError, CauteryRuntimeError) as e:
+                raise _fail(f"{type(e).__name__}: {e}", _exit_code(e)) from e
+            except KeyboardInterrupt:
+                raise _fail(guard.reason or "interrupted", ExitCode.ABORTED) from None
+            try:
+                yield run
+            except (CalibrationError, CauteryRuntimeError) as e:
+                raise _fail(f"{type(e).__name__}: {e}", _exit_code(e)) from e
+            except KeyboardInterrupt:
+                raise _fail(
+                    f"{guard.reason or 'interrupted'}: calibration aborted — the arm was stopped and holds; "
+                    "nothing more was saved",
+                    ExitCode.ABORTED,
+                ) from None
+            finally:
+                run.close()
 
 
 def _transform_doc(t: CalibratedTransform) -> dict[str, Any]:

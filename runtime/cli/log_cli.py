@@ -1,7 +1,8 @@
 """``cautery log …``: inspect trial logs (``info``) and rescue a killed trial's log (``recover``).
 
-Exit status: 0 the log was read (a truncated log too: it is flagged in the output), 1 the file is not a
-readable MCAP log (or the recovery could not be written).
+Exit status (``runtime.cli.exit_codes.ExitCode``): 0 the log was read (a truncated log too: it is flagged in
+the output), 2 the file is not a readable MCAP log or the recovery could not be written (the message names the
+file and what is wrong) — as ``cautery replay`` does for an unusable log.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from typing import Annotated
 
 import typer
 
+from runtime.cli.exit_codes import ExitCode
 from runtime.trial_log.errors import TrialLogError
 from runtime.trial_log.recover import recover as recover_log
 from runtime.trial_log.summary import log_info
@@ -23,7 +25,7 @@ app = typer.Typer(help="Trial logs (MCAP): summarise, recover.", no_args_is_help
 
 def _fail(message: str) -> typer.Exit:
     typer.echo(f"error: {message}", err=True)
-    return typer.Exit(code=1)
+    return typer.Exit(code=ExitCode.USAGE)
 
 
 @app.command("info")
@@ -46,7 +48,7 @@ def info(
 @app.command("recover")
 def recover(
     log: Annotated[Path, typer.Argument(help="the (truncated) trial log")],
-    out: Annotated[Path, typer.Argument(help="the complete log to write (must not exist)")],
+    out: Annotated[Path, typer.Argument(help="the complete log to write (.mcap; must not exist)")],
 ) -> None:
     """Rewrite everything readable of a killed trial's log as a complete MCAP file (indexes, summary)."""
     try:

@@ -94,7 +94,7 @@ def import_stack(
         ObservationOrder, typer.Option(help="observation order the policy was trained with (authors' order)")
     ] = ObservationOrder.EEF_LATENT,
     ood_threshold: Annotated[
-        float | None, typer.Option(help="OOD Chamfer threshold [m²] (default: an uncalibrated placeholder)")
+        float | None, typer.Option(help="OOD Chamfer threshold in m² (default: an uncalibrated placeholder)")
     ] = None,
     force: Annotated[bool, typer.Option(help="replace a non-empty OUT folder")] = False,
 ) -> None:
@@ -199,6 +199,10 @@ def evaluate(
     ] = False,
 ) -> None:
     """Held-out figures of a stack: AE Chamfer, reward pair accuracy, sample efficiency, planning success."""
+    if png is not None:  # before minutes of evaluation, not after
+        from runtime.cli.output_paths import check_output_file
+
+        check_output_file(png, "--png", (".png",))
     try:
         from models.training.evaluation import evaluate_stack
         from models.training.pipeline import DEFAULT_WORKDIR

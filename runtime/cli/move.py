@@ -4,12 +4,14 @@ Opens the cell (the sim cell spawns the mock KUKA when none answers), waits unti
 moves the tip to the target with the tool orientation held, through the executor and its safety supervisor
 (dry run first: a target that would violate a limit is refused before anything is sent). Prints the final
 error, measured from the arm's state at rest, in millimetres. The cautery is never energised by this command.
-Ctrl-C stops the arm the safe way (jerk-limited stop, hold).
+On a real cell the operator confirms the motion by typing ``move`` at a terminal. Ctrl-C (or SIGTERM, SIGHUP)
+stops the arm the safe way (jerk-limited stop, hold); further ones are ignored until the stop has finished.
 
 Exit codes (``runtime.cli.exit_codes.ExitCode``, as for ``cautery trial``): 0 reached within the reach
 tolerance (1 mm); 2 invalid command line or configuration; 3 refused before anything was sent (the dry run
-found a violation, the arm is not commandable, the cell could not be opened); 4 aborted (Ctrl-C, e-stop: the
-arm stopped); 5 fault (the supervisor stopped the arm, the motion did not complete or missed the target).
+found a violation, the arm is not commandable, the cell could not be opened, the operator did not confirm);
+4 aborted (Ctrl-C, SIGTERM, e-stop: the arm stopped); 5 fault (the supervisor stopped the arm, the motion did
+not complete or missed the target).
 """
 
 from __future__ import annotations
@@ -22,8 +24,11 @@ from typing import Any
 import typer
 
 from runtime.cli.exit_codes import ExitCode
+from runtime.cli.interrupts import InterruptGuard
+from runtime.cli.motion_gate import stdin_is_terminal, typed_confirmation
 from runtime.errors import CauteryRuntimeError, ConfigError
 from runtime.executor.executor import ExecutionResult, ExecutionStatus, Executor, Frame
+from runtime.trial.operator_console import CONFIRM_WORD
 
 __all__ = ["exit_code", "move", "result_summary"]
 
@@ -88,7 +93,7 @@ def move(
 ) -> None:
     """Move the tool tip to X Y Z (orientation held) and report the final error in mm."""
     from runtime.cell import open_cell, wait_commandable
-    from runtime.cell_config import load_cell_config
+    from runtime.cell_config import CellKind, load_cell_config
 
     try:
         cfg = load_cell_config(None if cell == "sim" else Path(cell))
@@ -98,18 +103,43 @@ def move(
     if not (math.isfinite(timeout) and timeout >= 0.0):
         typer.echo(f"--timeout must be finite and >= 0 s, got {timeout}", err=True)
         raise typer.Exit(code=ExitCode.USAGE)
+    if not all(math.isfinite(v) for v in to):
+        typer.echo(f"--to must be 3 finite numbers [m], got {list(to)}", err=True)
+        raise typer.Exit(code=ExitCode.USAGE)
     target = (float(to[0]), float(to[1]), float(to[2]))
-    try:
-        with open_cell(cfg) as c:
-            wait_commandable(c.arm)
-            with Executor.from_cell(c) as ex:
-                result = ex.move_to(target, frame, timeout=timeout or None)
-    except CauteryRuntimeError as e:
-        typer.echo(f"move refused: {e}", err=True)
-        raise typer.Exit(code=ExitCode.REFUSED) from e
-    except KeyboardInterrupt:
-        typer.echo("interrupted before the motion started; nothing was sent", err=True)
-        raise typer.Exit(code=ExitCode.ABORTED) from None
+    if cfg.kind is not CellKind.SIM:  # a real arm moves only on a word typed by the operator at a terminal
+        if not stdin_is_terminal():
+            typer.echo("a real cell needs the operator at a terminal to confirm the motion (no motion)", err=True)
+            raise typer.Exit(code=ExitCode.USAGE)
+        prompt = (
+            f"Move the tool tip of cell {cfg.name!r} to {list(target)} m ({frame.value} frame)? "
+            f"Type '{CONFIRM_WORD}' to move (anything else cancels): "
+        )
+        try:
+            confirmed = typed_confirmation(input, prompt, CONFIRM_WORD)
+        except KeyboardInterrupt:
+            typer.echo("\nCtrl-C at the confirmation: nothing was sent", err=True)
+            raise typer.Exit(code=ExitCode.ABORTED) from None
+        if not confirmed:
+            typer.echo("not confirmed: nothing was sent", err=True)
+            raise typer.Exit(code=ExitCode.REFUSED)
+    guard = InterruptGuard(lambda t: typer.echo(t, err=True))
+    with guard:  # the first Ctrl-C stops the motion (the executor's safe stop); later ones cannot cut it short
+        try:
+            with open_cell(cfg) as c:
+                wait_commandable(c.arm)
+                with Executor.from_cell(c) as ex:
+                    result = ex.move_to(target, frame, timeout=timeout or None)
+        except CauteryRuntimeError as e:
+            typer.echo(f"move refused: {e}", err=True)
+            raise typer.Exit(code=ExitCode.REFUSED) from e
+        except KeyboardInterrupt:
+            typer.echo(
+                f"{guard.reason or 'interrupted'}: stopped outside the motion (before it, or after it had ended); "
+                "the arm holds",
+                err=True,
+            )
+            raise typer.Exit(code=ExitCode.ABORTED) from None
     summary = result_summary(result, target, frame)
     if json_out:
         typer.echo(json.dumps(summary, indent=2))

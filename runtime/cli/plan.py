@@ -18,6 +18,7 @@ import numpy as np
 import typer
 
 from runtime.cli.exit_codes import ExitCode
+from runtime.cli.output_paths import check_output_file
 
 __all__ = ["plan", "decision_summary"]
 
@@ -83,7 +84,9 @@ def plan(
     plan_seed: int | None = typer.Option(None, "--plan-seed", min=0, help="planner seed (default: --seed)"),
     models: Path | None = typer.Option(None, "--models", help="model stack folder (default: the cell's)"),
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
-    png: Path | None = typer.Option(None, "--png", help="draw rollouts, chosen trajectory, convergence"),
+    png: Path | None = typer.Option(
+        None, "--png", help="PNG file: rollouts, chosen trajectory (task frame, m), convergence curves"
+    ),
 ) -> None:
     """Capture a frame and plan, without moving anything."""
     from models.errors import ModelError
@@ -93,6 +96,8 @@ def plan(
     from runtime.decision import DecisionPipeline, DecisionStatus
     from runtime.errors import ConfigError
 
+    if png is not None:
+        check_output_file(png, "--png", (".png",))
     try:
         cfg = load_cell_config(None if cell == "sim" else Path(cell))
         if cfg.kind is CellKind.SIM:

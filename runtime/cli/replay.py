@@ -12,6 +12,7 @@ from pathlib import Path
 import typer
 
 from runtime.cli.exit_codes import ExitCode
+from runtime.cli.output_paths import check_output_file
 
 __all__ = ["replay"]
 
@@ -20,24 +21,39 @@ def replay(
     log: Path = typer.Argument(..., exists=True, dir_okay=False, help="the trial's .mcap file"),
     models: Path | None = typer.Option(None, "--models", help="replay with this stack instead of the logged one"),
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
-    png: Path | None = typer.Option(None, "--png", help="draw rollouts, chosen, executed path, convergence"),
+    png: Path | None = typer.Option(
+        None, "--png", help="PNG file: rollouts, chosen, measured tip path (task frame, m), convergence"
+    ),
 ) -> None:
     """Re-run perception and planning from LOG with the logged seed; report whether the decision reproduces."""
     from runtime.errors import CauteryRuntimeError
     from runtime.replay import executed_path_task, replay_log
     from runtime.trial_log.reader import TrialLog
 
+    if png is not None:
+        check_output_file(png, "--png", (".png",))
     try:
         report = replay_log(log, models=models)
     except CauteryRuntimeError as e:
         typer.echo(f"replay failed: {e}", err=True)
         raise typer.Exit(ExitCode.USAGE) from e
     d = report.to_dict()
-    if png is not None and report.decision.plan is not None:
-        from runtime.replay_plot import plot_replay
+    if png is not None:
+        if report.decision.plan is None:
+            typer.echo(f"no picture written to {png}: the replay made no plan ({report.replayed})", err=True)
+        else:
+            from runtime.replay_plot import plot_replay
 
-        plot_replay(report, executed_path_task(TrialLog.open(log)), png)
-        d["png"] = str(png)
+            try:
+                executed = executed_path_task(TrialLog.open(log))
+                plot_replay(report, executed, png)
+            except CauteryRuntimeError as e:
+                typer.echo(f"replay: cannot draw {png}: {e}", err=True)
+                raise typer.Exit(ExitCode.USAGE) from e
+            except OSError as e:
+                typer.echo(f"replay: cannot write {png}: {e.strerror or e}", err=True)
+                raise typer.Exit(ExitCode.USAGE) from e
+            d["png"] = str(png)
     if as_json:
         print(json.dumps(d, indent=2))
     else:

@@ -19,6 +19,7 @@ from hardware.camera import CameraIntrinsics, DepthFrame
 from hardware.depth_filters import DepthFilterSettings
 from hardware.errors import HardwareError
 from runtime.cell_config import CellKind, load_cell_config
+from runtime.cli.output_paths import check_output_file
 from runtime.errors import CauteryRuntimeError
 from sim_mock.cell_geometry import NOMINAL_INTRINSICS, NOMINAL_T_TASK_CAMERA
 from sim_mock.errors import SimError
@@ -95,14 +96,19 @@ def render(
     png: Path | None = typer.Option(None, "--png", help="also draw depth image, top view and side profile"),
     cell: str = typer.Option("sim", "--cell", help="'sim' or a sim cell YAML file"),
     attachment: tuple[float, float] | None = typer.Option(
-        None, "--attachment", help="attachment override X Y [m], task frame"
+        None, "--attachment", help="attachment override X Y in metres, task frame"
     ),
-    lift_height: float | None = typer.Option(None, "--lift-height", help="far-edge lift [m]"),
-    stiffness: float | None = typer.Option(None, "--stiffness", help="relative tissue stiffness [-]"),
-    noise: float | None = typer.Option(None, "--noise", help="depth noise sigma at 0.3 m [m]"),
+    lift_height: float | None = typer.Option(None, "--lift-height", help="far-edge lift in metres, 0..0.2"),
+    stiffness: float | None = typer.Option(None, "--stiffness", help="relative tissue stiffness (dimensionless)"),
+    noise: float | None = typer.Option(None, "--noise", help="depth noise sigma at 0.3 m, in metres, 0..0.02"),
     record: Path | None = typer.Option(None, "--record", help="also record the raw frame to this .db3"),
 ) -> None:
     """Render a mock-cell scene through the virtual D405 to a task-frame point cloud."""
+    check_output_file(out, "--out", (".ply",))
+    if png is not None:
+        check_output_file(png, "--png", (".png",))
+    if record is not None:
+        check_output_file(record, "--record", (".db3",))
     try:
         cfg = load_cell_config(cell)
     except CauteryRuntimeError as e:

@@ -1,21 +1,26 @@
 """``cautery trial``: one whole trial, with progress, the plan review, the operator's confirmation.
 
-Exit status (``runtime.cli.exit_codes.ExitCode``): 0 success, 3 refused (no motion after the refusal),
-4 aborted (Ctrl-C / e-stop: cautery off, arm stopped), 5 fault (safety violation or device fault: cautery off,
-arm stopped), 2 bad command line or config. Ctrl-C at any point aborts; during motion it is a safe stop.
+Exit status (``runtime.cli.exit_codes.ExitCode``): 0 success, 3 refused (no motion after the refusal; end of
+input at a prompt declines), 4 aborted (Ctrl-C, SIGTERM, SIGHUP, e-stop: cautery off, arm stopped), 5 fault
+(safety violation or device fault: cautery off, arm stopped), 2 bad command line or config. The first Ctrl-C
+aborts (during motion it is the executor's safe stop); further ones are ignored so that the stop and the log's
+close finish. On a real cell the confirmations must be typed at a terminal (stdin a TTY); ``--yes`` is only
+for the mock cell with loopback zenoh endpoints.
 """
 
 from __future__ import annotations
 
 import json
-import signal
 import sys
+import threading
 from pathlib import Path
 from typing import Any
 
 import typer
 
 from runtime.cli.exit_codes import ExitCode
+from runtime.cli.interrupts import InterruptGuard
+from runtime.cli.motion_gate import non_loopback_endpoints, stdin_is_terminal
 
 __all__ = ["trial"]
 
@@ -47,8 +52,14 @@ def _show_plan(console: Any, plan: dict[str, Any]) -> None:
 def trial(
     cell: str = typer.Option("sim", "--cell", help="cell config: 'sim' or a YAML file"),
     seed: int = typer.Option(0, "--seed", min=0, help="planner seed; in the sim cell also the scene seed"),
-    yes: bool = typer.Option(False, "--yes", help="mock cell and tests only: confirm and hold the enable"),
-    models: Path | None = typer.Option(None, "--models", help="model stack folder"),
+    yes: bool = typer.Option(
+        False,
+        "--yes",
+        help="mock cell on loopback only (refused on a real cell): confirm the plan and hold the enable unasked",
+    ),
+    models: Path | None = typer.Option(
+        None, "--models", help="model stack folder (default: the cell's models.stack, else the shipped stack)"
+    ),
     log_dir: Path | None = typer.Option(None, "--log-dir", help="override the cell's log directory"),
     as_json: bool = typer.Option(False, "--json", help="print the result as one JSON object on stdout"),
 ) -> None:
@@ -74,40 +85,66 @@ def trial(
             "[red]--yes is refused on a real cell: the operator must confirm the plan and hold the cautery enable[/red]"
         )
         raise typer.Exit(ExitCode.USAGE)
+    if yes and (remote := non_loopback_endpoints((*cfg.zenoh.connect, *cfg.zenoh.listen))):
+        console.print(
+            f"[red]--yes is refused: cell {cfg.name!r} has zenoh endpoints that leave this machine {remote}; "
+            "the mock cell runs on loopback, anything else may be a real arm — confirm by typing instead[/red]"
+        )
+        raise typer.Exit(ExitCode.USAGE)
+    if cfg.kind is not CellKind.SIM and not stdin_is_terminal():
+        console.print(
+            "[red]a real cell needs the operator at a terminal: stdin is not one, so the plan could not be "
+            "confirmed by a person (no motion)[/red]"
+        )
+        raise typer.Exit(ExitCode.USAGE)
     runner_box: dict[str, Any] = {}
+    prompting = threading.Event()
 
     def progress(state: TrialState, detail: str) -> None:
         style = {"refused": "yellow", "aborted": "yellow", "fault": "red", "done": "green"}.get(state.value, "cyan")
         console.print(f"[{style}]● {state.value:<9}[/{style}] {detail}")
         if state is TrialState.REVIEW and "runner" in runner_box:
-            _show_plan(console, runner_box["runner"]._plan_summary)
+            _show_plan(console, runner_box["runner"].plan_summary)
 
     if yes:
         operator: Any = PreapprovedOperator()
     else:
 
         def ask(prompt: str) -> str:
-            return console.input(f"[bold]{prompt}[/bold]")
+            r = runner_box.get("runner")
+            prompting.set()
+            try:
+                if r is not None and r.abort_requested:  # an abort that landed just before the prompt
+                    raise KeyboardInterrupt("operator abort")
+                return str(console.input(f"[bold]{prompt}[/bold]"))
+            finally:
+                prompting.clear()
 
-        operator = TerminalOperator(ask=ask)
+        operator = TerminalOperator(ask=ask, show=lambda t: console.print(t))
     try:
         runner = TrialRunner(cfg, TrialOptions(seed=seed, models=models), operator, progress)
     except CauteryRuntimeError as e:
         console.print(f"[red]{e}[/red]")
         raise typer.Exit(ExitCode.USAGE) from e
     runner_box["runner"] = runner
+    # Ctrl-C / SIGTERM / SIGHUP: the first one aborts (during motion: the executor's safe stop); it interrupts
+    # only a prompt (every other state checks the abort itself); any further one is ignored, so the stop, the
+    # cell's close and the log's close run to the end (see runtime.cli.interrupts).
+    guard = InterruptGuard(lambda t: console.print(f"[yellow]{t}[/yellow]"), runner.abort, prompting.is_set)
+    with guard:
+        try:
+            result = runner.run()
+        except KeyboardInterrupt:  # only from a prompt outside the runner's own handling: nothing moved
+            console.print("[bold yellow]trial ABORTED[/bold yellow] — before any motion")
+            raise typer.Exit(ExitCode.ABORTED) from None
+        except Exception as e:  # noqa: BLE001 - the runner reports every ending; this is a bug, said plainly
+            console.print(f"[bold red]trial FAULT[/bold red] — internal error: {type(e).__name__}: {e}")
+            raise typer.Exit(ExitCode.FAULT) from e
+        _report(console, result, as_json)
+        raise typer.Exit(_EXIT[result.outcome.value])
 
-    def on_sigint(signum: int, frame: Any) -> None:
-        console.print("[yellow]Ctrl-C: aborting — cautery off, stopping the arm[/yellow]")
-        runner.abort("operator abort (Ctrl-C)")
-        if not runner.in_motion:
-            raise KeyboardInterrupt
 
-    previous = signal.signal(signal.SIGINT, on_sigint)
-    try:
-        result = runner.run()
-    finally:
-        signal.signal(signal.SIGINT, previous)
+def _report(console: Any, result: Any, as_json: bool) -> None:
     d = result.to_dict()
     if as_json:
         print(json.dumps(d, indent=2))
@@ -129,9 +166,11 @@ def trial(
             )
         console.print(f"  sim: mock unit registered the cut: {'yes' if s.get('cut_registered') else 'no'}")
     t = result.timings
-    console.print("  timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in t.items()))
-    console.print(f"  log: {result.log_path}")
+    if t:
+        console.print("  timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in t.items()))
+    console.print(
+        f"  log: {result.log_path}" if result.log_path is not None else "  log: none (the log directory was refused)"
+    )
     for line in result.safety_events[:10]:
         console.print(f"  safety event: {line}")
     sys.stdout.flush()
-    raise typer.Exit(_EXIT[result.outcome.value])

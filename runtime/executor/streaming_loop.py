@@ -91,6 +91,7 @@ __all__ = [
     "LoopTiming",
     "LoopSettings",
     "StreamingLoop",
+    "read_operator_enable",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -345,6 +346,22 @@ def _same_tip(
 
 
 # ------------------------------------------------------------------------------------------------ the loop
+
+
+def read_operator_enable(callback: Callable[[], object]) -> bool | None:
+    """The operator's enable as the cautery interlock takes it: exactly True or False, else None ("unknown").
+
+    Anything but a bool, or a callback that raises, is *unknown* — which the interlock treats as not held AND
+    not a release, so a glitching enable input cannot re-arm energy after a cut (only an explicit False
+    followed by a new True does).
+    """
+    try:
+        v = callback()
+    except Exception:
+        return None
+    return v if isinstance(v, bool) else None
+
+
 class StreamingLoop:
     """The control loop thread (see the module docstring).
 
@@ -815,10 +832,7 @@ class StreamingLoop:
         q_meas: FloatArray | None,
         verdict: Verdict,
     ) -> None:
-        try:
-            held = self._operator_enable() is True
-        except Exception:
-            held = False
+        held = read_operator_enable(self._operator_enable)
         il = self.interlock
         il.set_operator_enable(held, now)
         target = step.target

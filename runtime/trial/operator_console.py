@@ -12,7 +12,7 @@ import threading
 from collections.abc import Callable
 from typing import Any, Protocol
 
-__all__ = ["OperatorConsole", "TerminalOperator", "PreapprovedOperator", "CONFIRM_WORD", "ENABLE_WORD"]
+__all__ = ["OperatorConsole", "TerminalOperator", "PreapprovedOperator", "CONFIRM_WORD", "ENABLE_WORD", "is_word"]
 
 CONFIRM_WORD = "move"
 ENABLE_WORD = "cut"
@@ -38,6 +38,11 @@ class OperatorConsole(Protocol):
         ...
 
 
+def is_word(answer: str, word: str) -> bool:
+    """True only when ``answer`` is ``word`` typed out (case and surrounding white space ignored)."""
+    return answer.strip().lower() == word
+
+
 class _EnableFlag:
     def __init__(self) -> None:
         self._held = threading.Event()
@@ -53,6 +58,7 @@ class TerminalOperator(_EnableFlag):
     """Asks on the terminal. The plan must be confirmed by typing ``move``; the cautery enable by ``cut``.
 
     The enable stays held until the cut ends or the trial stops (Ctrl-C at any time releases it and aborts).
+    End of input (Ctrl-D, a closed stdin) declines, as any other answer does: no motion.
     """
 
     def __init__(self, ask: Callable[[str], str] = input, show: Callable[[str], None] | None = None) -> None:
@@ -60,13 +66,23 @@ class TerminalOperator(_EnableFlag):
         self._ask = ask
         self._show = show or (lambda s: print(s, file=sys.stderr))
 
+    def _answer(self, prompt: str) -> str:
+        """The operator's answer; end of input (Ctrl-D, a closed stdin) is no answer: it declines."""
+        try:
+            return str(self._ask(prompt))
+        except EOFError:
+            self._show("(end of input: declined)")
+            return ""
+
     def confirm_motion(self, summary: dict[str, Any]) -> bool:
-        answer = self._ask(f"Type '{CONFIRM_WORD}' to approach the planned point (anything else cancels): ")
-        return answer.strip().lower() == CONFIRM_WORD
+        answer = self._answer(f"Type '{CONFIRM_WORD}' to approach the planned point (anything else cancels): ")
+        return is_word(answer, CONFIRM_WORD)
 
     def arm_cautery_enable(self) -> bool:
-        answer = self._ask(f"Type '{ENABLE_WORD}' to hold the cautery enable for the cut (anything else: no cut): ")
-        if answer.strip().lower() == ENABLE_WORD:
+        answer = self._answer(
+            f"Type '{ENABLE_WORD}' to hold the cautery enable for the cut (anything else: no cut): "
+        )
+        if is_word(answer, ENABLE_WORD):
             self._held.set()
             return True
         return False

@@ -180,7 +180,7 @@ class TrialRunner:
         self.trial_id = f"trial-{now:%Y%m%dT%H%M%S}-{config.name}-s{options.seed}-{uuid.uuid4().hex[:6]}"
         self._abort = threading.Event()
         self._abort_reason = ""
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()  # abort() may run while this thread holds it (a signal handler)
         self._executor: Any = None
         self._cell: Any = None
         self._writer: Any = None
@@ -207,6 +207,11 @@ class TrialRunner:
         self.operator.release_cautery_enable()
         if ex is not None:
             ex.abort(reason)
+
+    @property
+    def plan_summary(self) -> dict[str, Any]:
+        """The plan summary shown for review (empty before the plan; a copy)."""
+        return dict(self._plan_summary)
 
     @property
     def in_motion(self) -> bool:
@@ -314,23 +319,28 @@ class TrialRunner:
             self._progress(TrialState.REFUSED, e.reason)
             return self._result(TrialOutcome.REFUSED, TrialState.REFUSED, str(e), None)
         log_path = log_dir / f"{self.trial_id}.mcap"
-        self._writer = TrialLogWriter(
-            log_path,
-            metadata={
-                "trial_id": self.trial_id,
-                "cell": cfg.name,
-                "cell_kind": cfg.kind.value,
-                "seed": str(self.options.seed),
-                "started": datetime.now(timezone.utc).isoformat(),
-            },
-        )
-        self._writer.attach(
-            "cell_config.yaml", yaml.safe_dump(cfg.model_dump(mode="json")).encode(), "application/yaml"
-        )
+        try:
+            self._writer = TrialLogWriter(
+                log_path,
+                metadata={
+                    "trial_id": self.trial_id,
+                    "cell": cfg.name,
+                    "cell_kind": cfg.kind.value,
+                    "seed": str(self.options.seed),
+                    "started": datetime.now(timezone.utc).isoformat(),
+                },
+            )
+        except Exception as e:  # noqa: BLE001 - no log, no trial: refuse before anything is opened
+            why = f"the trial log {log_path} cannot be written: {type(e).__name__}: {e}"
+            self._progress(TrialState.REFUSED, why)
+            return self._result(TrialOutcome.REFUSED, TrialState.REFUSED, why, None)
         outcome, state, reason = TrialOutcome.FAULT, TrialState.FAULT, "internal error"
         plan_summary: dict[str, Any] = {}
         execution: dict[str, Any] = {}
         try:
+            self._writer.attach(
+                "cell_config.yaml", yaml.safe_dump(cfg.model_dump(mode="json")).encode(), "application/yaml"
+            )
             try:
                 plan_summary, execution = self._run_states()
                 outcome, state, reason = self._judge(execution)
@@ -349,12 +359,12 @@ class TrialRunner:
         finally:
             self._shutdown()
             sim = self._sim_summary(plan_summary)
-            try:
+            try:  # BaseException: a second Ctrl-C here must not leave the log unclosed
                 self._writer.close(
                     outcome.value,
                     {"reason": reason[:500], "state": state.value, "cut_registered": str(sim.get("cut_registered"))},
                 )
-            except Exception:  # noqa: BLE001, S110 - the result still reports; the file may be recoverable
+            except BaseException:  # noqa: BLE001, S110 - the result still reports; the file may be recoverable
                 pass
         return self._result(outcome, state, reason, log_path, plan_summary, execution, sim)
 
@@ -526,27 +536,35 @@ class TrialRunner:
         return summary, execution
 
     def _shutdown(self) -> None:
-        """Cautery off, executor closed (its close stops and holds), cell closed. Never raises."""
+        """Cautery off, executor closed (its close stops and holds), cell closed. Never raises: every step runs
+        even if an earlier one failed or a second Ctrl-C arrives (``BaseException`` is caught on purpose: a
+        shutdown cut short could leave the arm streaming or the cell open)."""
         try:
             self.operator.release_cautery_enable()
-        except Exception:  # noqa: BLE001, S110
+        except BaseException:  # noqa: BLE001, S110
             pass
         ex, self._executor = self._executor, None
         if ex is not None:
             try:
                 if self._abort.is_set():
                     ex.abort(self._abort_reason or "abort")
+            except BaseException:  # noqa: BLE001, S110
+                pass
+            try:
                 ex.close()
-            except Exception:  # noqa: BLE001, S110
+            except BaseException:  # noqa: BLE001, S110
                 pass
         cell, self._cell = self._cell, None
         if cell is not None:
             if self._abort.is_set():
                 try:
                     cell.trigger_estop(EStopSource.CLI, self._abort_reason or "operator abort")
-                except Exception:  # noqa: BLE001, S110
+                except BaseException:  # noqa: BLE001, S110
                     pass
-            cell.close()
+            try:
+                cell.close()
+            except BaseException:  # noqa: BLE001, S110
+                pass
 
     def _sim_summary(self, plan_summary: dict[str, Any]) -> dict[str, Any]:
         if self.config.kind is not CellKind.SIM:

@@ -254,6 +254,12 @@ def depth_frame_from_msgs(image: Any, info: Any, frame_info: Any) -> DepthFrame:
         )
     depth = raw.view("<u2").reshape(h, w).astype(np.uint16)
     intr = intrinsics_from_camera_info(info, model=str(frame_info.intrinsics_model))
+    if len(frame_info.meta_keys) != len(frame_info.meta_values):
+        raise InvalidLogInput(
+            "frame_info.meta",
+            f"{len(frame_info.meta_keys)} keys, {len(frame_info.meta_values)} values",
+            "one value per key",
+        )
     meta = {str(k): float(v) for k, v in zip(frame_info.meta_keys, frame_info.meta_values, strict=True)}
     try:
         return DepthFrame(
@@ -310,6 +316,16 @@ def points_from_pointcloud(msg: Any) -> F32:
         raise InvalidLogInput("PointCloud2", "big endian", "little endian")
     n = int(msg.width) * int(msg.height)
     step = int(msg.point_step)
+    for c in "xyz":
+        if not 0 <= offsets[c] <= step - 4:
+            raise InvalidLogInput(
+                f"PointCloud2 field {c}",
+                f"offset {offsets[c]} with point_step {step}",
+                "a 4-byte field inside the point",
+            )
+    o = sorted(offsets.values())
+    if o[1] - o[0] < 4 or o[2] - o[1] < 4:
+        raise InvalidLogInput("PointCloud2 fields", f"offsets {offsets}", "x, y, z in 4-byte fields, not overlapping")
     raw = np.asarray(msg.data, dtype=np.uint8)
     if raw.size < n * step:
         raise InvalidLogInput("PointCloud2 data", f"{raw.size} bytes", f"{n * step} bytes ({n} points)")

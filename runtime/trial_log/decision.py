@@ -201,6 +201,16 @@ def _summary(m: Any) -> LoggedPlanSummary:
         raise LogReadError(
             LogTopic.PLAN_SUMMARY.value, f"plan {m.plan_id!r}: settings_json is not JSON: {e}"
         ) from e
+    if len(m.model_roles) != len(m.model_sha256):
+        raise LogReadError(
+            LogTopic.PLAN_SUMMARY.value,
+            f"plan {m.plan_id!r}: {len(m.model_roles)} model roles but {len(m.model_sha256)} hashes",
+        )
+    if not isinstance(settings, dict):
+        raise LogReadError(
+            LogTopic.PLAN_SUMMARY.value,
+            f"plan {m.plan_id!r}: settings_json is a {type(settings).__name__}, not an object",
+        )
     ep = m.end_point
     return LoggedPlanSummary(
         plan_id=str(m.plan_id),
@@ -221,24 +231,44 @@ def _summary(m: Any) -> LoggedPlanSummary:
 
 
 def _rollouts(m: Any) -> dict[str, Any]:
+    """The arrays of a ``Rollouts`` message, checked against the invariants :func:`rollouts_msg` enforces.
+
+    Raises:
+        LogReadError: sizes that do not fit N and T + 1 (N >= 1, T + 1 >= 2), a chosen index outside [0, N),
+            a truncation index outside {-1} ∪ [1, T].
+    """
+    pid = str(m.plan_id)
     n, p = int(m.n_rollouts), int(m.n_points)
+    if n < 1 or p < 2:
+        raise LogReadError(LogTopic.ROLLOUTS.value, f"plan {pid!r}: N={n}, T+1={p}; need N >= 1 and T+1 >= 2")
     pos = np.asarray(m.positions, dtype=np.float32)
     if pos.size != n * p * 3:
         raise LogReadError(
             LogTopic.ROLLOUTS.value,
-            f"plan {m.plan_id!r}: {pos.size} positions for N={n}, T+1={p} (need {n * p * 3})",
+            f"plan {pid!r}: {pos.size} positions for N={n}, T+1={p} (need {n * p * 3})",
         )
     rew = np.asarray(m.step_rewards, dtype=np.float32)
     if rew.size not in (0, n * p):
+        raise LogReadError(LogTopic.ROLLOUTS.value, f"plan {pid!r}: {rew.size} step rewards, need {n * p}")
+    ret = np.array(m.returns, dtype=np.float64)
+    dm = np.array(m.mean_deltas, dtype=np.float64)
+    ds = np.array(m.std_deltas, dtype=np.float64)
+    for name, a, need in (("returns", ret, n), ("mean_deltas", dm, p - 1), ("std_deltas", ds, p - 1)):
+        if a.shape != (need,):
+            raise LogReadError(LogTopic.ROLLOUTS.value, f"plan {pid!r}: {a.size} {name}, need {need}")
+    chosen, k = int(m.chosen), int(m.truncation_index)
+    if not 0 <= chosen < n:
+        raise LogReadError(LogTopic.ROLLOUTS.value, f"plan {pid!r}: chosen index {chosen} outside [0, {n})")
+    if k != -1 and not 1 <= k <= p - 1:
         raise LogReadError(
-            LogTopic.ROLLOUTS.value, f"plan {m.plan_id!r}: {rew.size} step rewards, need {n * p}"
+            LogTopic.ROLLOUTS.value, f"plan {pid!r}: truncation index {k} outside [1, {p - 1}] (or -1: none)"
         )
     return {
         "rollouts": _ro(pos.reshape(n, p, 3).copy()),
         "step_rewards": _ro(rew.reshape(n, p).copy()) if rew.size else None,
-        "returns": _ro(np.array(m.returns, dtype=np.float64)),
-        "mean_deltas": _ro(np.array(m.mean_deltas, dtype=np.float64)),
-        "std_deltas": _ro(np.array(m.std_deltas, dtype=np.float64)),
+        "returns": _ro(ret),
+        "mean_deltas": _ro(dm),
+        "std_deltas": _ro(ds),
     }
 
 
@@ -326,9 +356,13 @@ def planner_inputs(log: TrialLog, plan_id: str | None = None) -> PlannerInputs:
             m = lm.decoded()
             seen[lm.topic].append((lm.log_time_ns, stamp_ns(m.header.stamp), m))
     if target is None:
-        raise LogReadError(
-            str(log.path), f"no plan {plan_id!r} on {LogTopic.ROLLOUTS.value}; plans: {plan_ids}"
-        )
+        if not plan_ids:
+            raise LogReadError(
+                str(log.path),
+                f"no plan in the log ({LogTopic.ROLLOUTS.value} is empty: the trial ended before planning, "
+                "or the log was cut before the plan; see 'cautery log info')",
+            )
+        raise LogReadError(str(log.path), f"no plan {plan_id!r} on {LogTopic.ROLLOUTS.value}; plans: {plan_ids}")
     summary = summaries.get(str(target.plan_id))
     stamp: int | None = summary.input_stamp_ns if summary is not None else None
 

@@ -99,6 +99,10 @@ def recover(
                             r,
                         )
                 elif isinstance(r, Message):
+                    if r.channel_id not in channels:  # a message before its channel: the file is corrupt here
+                        status.truncated = True
+                        status.reason = f"message on unknown channel {r.channel_id} (no channel record before it)"
+                        break
                     cid = channels[r.channel_id][0]
                     w.add_message(cid, r.log_time, r.data, r.publish_time, r.sequence)
                     counts[r.channel_id] = counts.get(r.channel_id, 0) + 1

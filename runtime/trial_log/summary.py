@@ -126,6 +126,15 @@ class LogInfo:
         return "\n".join(lines)
 
 
+def _count(text: str | None) -> int:
+    """A non-negative count recorded as text; -1 ("unknown") when absent or not a count."""
+    try:
+        v = int(str(text))
+    except ValueError:
+        return -1
+    return v if v >= 0 else -1
+
+
 def log_info(path: str | Path) -> LogInfo:
     """Summarise the trial log at ``path`` (truncated logs too); ``LogReadError`` for a non-MCAP file."""
     log = TrialLog.open(path)
@@ -149,7 +158,7 @@ def log_info(path: str | Path) -> LogInfo:
             )
         )
     end = log.trial_end
-    dropped = int(end.get("dropped", "-1")) if end is not None else -1
+    dropped = _count(end.get("dropped")) if end is not None else -1
     metadata = tuple(
         (n, {"serialized_metadata": "<rosbag2 metadata.yaml>"} if n == "rosbag2" else m)
         for n, m in log.metadata_records

@@ -1,0 +1,63 @@
+"""Who may let the arm move from the command line: a person at a terminal, typing a word — or the mock cell.
+
+- :func:`stdin_is_terminal`: a real cell's confirmations must come from a terminal, not a pipe or a script
+  (``echo move | cautery trial`` would confirm a plan no one has seen).
+- :func:`non_loopback_endpoints`: ``--yes`` (no confirmation) is for the mock cell, which runs on this
+  machine; a "sim" cell file whose zenoh endpoints leave the machine could reach a real arm's bridge, so
+  ``--yes`` is refused for it.
+- :func:`typed_confirmation`: True only when the answer is the word typed out; end of input declines.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import sys
+from collections.abc import Callable, Iterable
+
+from runtime.trial.operator_console import is_word
+
+__all__ = ["stdin_is_terminal", "is_loopback_endpoint", "non_loopback_endpoints", "typed_confirmation"]
+
+
+def stdin_is_terminal() -> bool:
+    """True when standard input is an interactive terminal (False for a pipe, a file, a closed stdin)."""
+    try:
+        return sys.stdin is not None and sys.stdin.isatty()
+    except (ValueError, OSError):  # closed or detached stdin
+        return False
+
+
+def is_loopback_endpoint(endpoint: str) -> bool:
+    """True when a zenoh endpoint (``tcp/127.0.0.1:7447``, ``tcp/[::1]:7447``, ``unixsock-stream//tmp/s``)
+    stays on this machine. Host names other than ``localhost`` count as leaving it (fail closed)."""
+    proto, sep, rest = endpoint.partition("/")
+    if not sep:
+        return False
+    if proto.startswith("unixsock"):
+        return True
+    address = rest.split("#", 1)[0].split("?", 1)[0]
+    host = address.rsplit(":", 1)[0] if ":" in address else address
+    host = host.strip("[]")
+    if host.lower() == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def non_loopback_endpoints(endpoints: Iterable[str]) -> list[str]:
+    """The endpoints of ``endpoints`` that leave this machine (see :func:`is_loopback_endpoint`)."""
+    return [e for e in endpoints if not is_loopback_endpoint(e)]
+
+
+def typed_confirmation(ask: Callable[[str], str], prompt: str, word: str) -> bool:
+    """Ask ``prompt``; True only when the answer is ``word`` (case and surrounding space ignored).
+
+    End of input (Ctrl-D, a closed stdin) declines. ``KeyboardInterrupt`` passes through (the caller aborts).
+    """
+    try:
+        answer = ask(prompt)
+    except EOFError:
+        return False
+    return is_word(str(answer), word.lower())

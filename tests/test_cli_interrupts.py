@@ -1,0 +1,105 @@
+"""``runtime.cli.interrupts.InterruptGuard`` with real signals delivered to this process.
+
+The first Ctrl-C/SIGTERM/SIGHUP runs the abort and interrupts (when the command says it may); every later one
+is ignored, so a safe stop in progress is never cut short; an abort that needs a lock the main thread holds
+when the signal lands does not deadlock; after a signal the signals stay ignored while the process ends.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+import time
+from collections.abc import Iterator
+
+import pytest
+
+from runtime.cli.interrupts import GUARDED_SIGNALS, InterruptGuard
+
+
+@pytest.fixture(autouse=True)
+def _restore_handlers() -> Iterator[None]:
+    saved = {s: signal.getsignal(s) for s in GUARDED_SIGNALS}
+    yield
+    for s, h in saved.items():
+        signal.signal(s, h)
+
+
+def _deliver(sig: signal.Signals) -> None:
+    """Send ``sig`` to this process and give the interpreter a few bytecodes to run its handler."""
+    os.kill(os.getpid(), sig)
+    for _ in range(100):
+        time.sleep(0.001)
+
+
+@pytest.mark.parametrize("sig", GUARDED_SIGNALS)
+def test_first_signal_aborts_and_interrupts_later_ones_are_ignored(sig: signal.Signals) -> None:
+    said: list[str] = []
+    aborts: list[str] = []
+    with InterruptGuard(said.append, aborts.append) as guard:
+        with pytest.raises(KeyboardInterrupt):
+            _deliver(sig)
+        _deliver(sig)  # a second one must not raise: the stop goes on
+        _deliver(signal.SIGINT)
+    assert guard.count == 3
+    assert aborts == [guard.reason] and guard.reason.startswith("operator abort (")
+    assert any("aborting" in s for s in said) and sum("already stopping" in s for s in said) == 2
+    # the command is ending: a late signal during its teardown is ignored, not a death by signal
+    assert all(signal.getsignal(s) == signal.SIG_IGN for s in GUARDED_SIGNALS)
+
+
+def test_not_interruptible_only_aborts() -> None:
+    aborts: list[str] = []
+    with InterruptGuard(lambda _t: None, aborts.append, interruptible=lambda: False) as guard:
+        _deliver(signal.SIGINT)  # no KeyboardInterrupt: the runner's own abort handles the state
+    assert aborts == ["operator abort (Ctrl-C)"] and guard.first == "Ctrl-C"
+
+
+def test_handlers_are_restored_when_no_signal_came() -> None:
+    before = {s: signal.getsignal(s) for s in GUARDED_SIGNALS}
+    with InterruptGuard(lambda _t: None):
+        assert all(signal.getsignal(s) != before[s] for s in GUARDED_SIGNALS)
+    assert {s: signal.getsignal(s) for s in GUARDED_SIGNALS} == before
+
+
+def test_abort_needing_a_lock_the_main_thread_holds_does_not_deadlock() -> None:
+    """The trial runner's abort takes a (non-reentrant) lock the main thread also takes: a handler calling it
+    directly while the main thread holds it would hang forever."""
+    lock = threading.Lock()
+    done = threading.Event()
+
+    def abort(_reason: str) -> None:
+        with lock:
+            done.set()
+
+    t0 = time.monotonic()
+    with InterruptGuard(lambda _t: None, abort, interruptible=lambda: False):
+        with lock:
+            _deliver(signal.SIGINT)
+            assert not done.is_set()  # it waits for the lock, in its own thread
+        assert done.wait(5.0)
+    assert time.monotonic() - t0 < 5.0
+
+
+def test_a_failing_abort_is_reported_not_raised() -> None:
+    said: list[str] = []
+
+    def abort(_reason: str) -> None:
+        raise RuntimeError("executor gone")
+
+    with InterruptGuard(said.append, abort, interruptible=lambda: False):
+        _deliver(signal.SIGINT)
+    assert any("abort request failed: RuntimeError: executor gone" in s for s in said)
+
+
+def test_a_broken_terminal_does_not_stop_the_abort() -> None:
+    aborts: list[str] = []
+
+    def say(_t: str) -> None:
+        raise OSError(5, "Input/output error")  # SIGHUP: the terminal is gone
+
+    with InterruptGuard(say, aborts.append, interruptible=lambda: False):
+        _deliver(signal.SIGHUP)
+        _deliver(signal.SIGHUP)
+    assert aborts == ["operator abort (SIGHUP)"]
