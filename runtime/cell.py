@@ -314,11 +314,47 @@ def _sim_truth(config: CellConfig, T_flange_tcp: npt.NDArray[np.float64]) -> Sim
     return SimTruth(scene=scene, attachment_task=a_task, attachment_base=frames.task_to_base(a_task), frames=frames)
 
 
-def _publish_truth(session: Any, keys: WireKeys, truth: SimTruth, seed: int) -> None:
-    from sim_mock.sim_wire import sim_truth_msg
+MOCK_ACK_TIMEOUT_S = 3.0
+"""A sim cell waits this long for the mock cell to acknowledge its truth [s] before it refuses to open."""
 
-    msg = sim_truth_msg(time.time(), truth.attachment_base, truth.frames.T_flange_tcp, CUT_RADIUS, CUT_DWELL, seed)
-    session.put(keys.project(ProjectTopic.SIM_TRUTH), encode(MsgType.SIM_TRUTH, msg))
+
+def _publish_truth(session: Any, keys: WireKeys, truth: SimTruth, seed: int, endpoint: str) -> None:
+    """Publish the sim truth and wait until the mock cell acknowledges it (its ``truth`` sim event).
+
+    This is also the check that the arm answering on a sim cell's endpoint IS the mock: a sim cell confirms
+    its plans with ``--yes``, so a sim cell file pointed at a real arm's bridge must not drive it. A real
+    bridge never sends the acknowledgement, and the cell refuses to open (fail closed).
+
+    Raises:
+        CellError: no acknowledgement within :data:`MOCK_ACK_TIMEOUT_S`.
+    """
+    from sim_mock.sim_wire import SimEventKind, sim_truth_msg
+
+    acked = threading.Event()
+
+    def on_event(sample: Any) -> None:
+        try:
+            m = decode(MsgType.SIM_EVENT, bytes(sample.payload.to_bytes()))
+        except Exception:  # noqa: BLE001 - a malformed event acknowledges nothing
+            return
+        if m.kind == SimEventKind.TRUTH.value and not m.detail.startswith("sim truth refused"):
+            acked.set()
+
+    sub = session.declare_subscriber(keys.project(ProjectTopic.SIM_EVENTS), on_event)
+    try:
+        msg = sim_truth_msg(time.time(), truth.attachment_base, truth.frames.T_flange_tcp, CUT_RADIUS, CUT_DWELL, seed)
+        data = encode(MsgType.SIM_TRUTH, msg)
+        deadline = time.monotonic() + MOCK_ACK_TIMEOUT_S
+        while not acked.is_set() and time.monotonic() < deadline:
+            session.put(keys.project(ProjectTopic.SIM_TRUTH), data)  # idempotent: re-sent until acknowledged
+            acked.wait(0.25)
+    finally:
+        sub.undeclare()
+    if not acked.is_set():
+        raise CellError(
+            f"the arm answering on {endpoint} is not the mock cell: it did not acknowledge the sim truth within "
+            f"{MOCK_ACK_TIMEOUT_S} s (a sim cell, whose plans --yes may confirm, drives only the mock KUKA)"
+        )
 
 
 def _real_frames(config: CellConfig, serial: str) -> CellFrames:
@@ -477,7 +513,8 @@ def open_cell(
         camera, frames, _ = open_camera(config, truth=truth)
         opened.append(camera.disconnect)
         if truth is not None and config.sim is not None:
-            _publish_truth(session, keys, truth, config.sim.seed)
+            ep = runtime_endpoints(config.zenoh)
+            _publish_truth(session, keys, truth, config.sim.seed, ", ".join(ep.connect or ep.listen) or "(none)")
         kin = RobotKinematics(config.robot.model, frames.T_flange_tcp)
         return Cell(
             config=config,

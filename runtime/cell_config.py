@@ -316,12 +316,16 @@ def load_cell_config(cell: str | Path | None = None) -> CellConfig:
         path, builtin = SIM_CELL_PATH, True
     else:
         path, builtin = Path(cell), False
+    if path.is_dir():
+        raise ConfigError(f"cell config {str(path)!r} is a directory; expected 'sim' or a YAML file path")
     if not path.is_file():
         raise ConfigError(f"cell config file {str(path)!r} does not exist (use 'sim' or a YAML file path)")
     try:
         data = yaml.safe_load(path.read_text())
     except yaml.YAMLError as e:
         raise ConfigError(f"cell config {str(path)!r} is not valid YAML: {e}") from e
+    except (OSError, UnicodeDecodeError) as e:
+        raise ConfigError(f"cell config {str(path)!r} cannot be read as a text file: {e}") from e
     cfg = cell_config_from_dict(data, source=repr(str(path)))
     if builtin:
         return cfg

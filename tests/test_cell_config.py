@@ -68,6 +68,12 @@ def test_file_relative_paths_resolve_against_file(tmp_path: Path) -> None:
 def test_missing_and_malformed_files(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="does not exist"):
         load_cell_config(tmp_path / "nope.yaml")
+    with pytest.raises(ConfigError, match="is a directory"):
+        load_cell_config(tmp_path)
+    binary = tmp_path / "cell.yaml"
+    binary.write_bytes(b"\xff\xfe\x00garbage")
+    with pytest.raises(ConfigError, match="cannot be read as a text file|not valid YAML"):
+        load_cell_config(binary)
     bad = tmp_path / "bad.yaml"
     bad.write_text("name: [unclosed")
     with pytest.raises(ConfigError, match="not valid YAML"):

@@ -115,6 +115,17 @@ def test_refused_when_arm_not_commandable(mock_kuka, homing_stack: Path, tmp_pat
     assert _commands_in(r.log_path) == 0
 
 
+@pytest.mark.parametrize("mock_kuka", [("--no-esu",)], indirect=True)
+def test_a_sim_cell_refuses_an_arm_that_is_not_the_mock_cell(mock_kuka, homing_stack: Path, tmp_path: Path) -> None:
+    """An arm answers on the sim cell's endpoint but no mock unit acknowledges the sim truth — as a real arm's
+    bridge would: the sim cell (whose plans --yes confirms) must not drive it."""
+    cfg = _cfg(mock_kuka.endpoint, tmp_path / "logs")
+    r = TrialRunner(cfg, TrialOptions(seed=1, models=homing_stack, spawn_mock=False), PreapprovedOperator()).run()
+    assert r.outcome is TrialOutcome.REFUSED, r
+    assert "not the mock cell" in r.reason and mock_kuka.endpoint in r.reason
+    assert _commands_in(r.log_path) == 0
+
+
 def test_refused_when_camera_missing(mock_kuka, homing_stack: Path, tmp_path: Path) -> None:
     data = load_cell_config("sim").model_dump(mode="json")
     data.update(kind="real", sim=None, name="bench")
