@@ -182,6 +182,11 @@ class LoopbackArm:
         self.link_cpu.append(time.thread_time_ns() - t0)
         return state
 
+    def wait_for_state(self, timeout_s: float = 1.0) -> ArmState:
+        """The next state: this arm tracks perfectly and answers at once (a fresh sample at the same joints)."""
+        self._state = self._make(np.array(self._state.q, dtype=np.float64))
+        return self._state
+
     def send_joint_position(self, q: np.ndarray) -> None:
         t0 = time.thread_time_ns()
         encode(MsgType.LBR_JOINT_POSITION_COMMAND, joint_position_command(q))

@@ -30,3 +30,10 @@ def test_planner_latency_runs_to_its_ratios() -> None:
     )
     # config 2 rebuilds the sessions from the verified bytes (the path that once broke)
     assert "ratios from interleaved rounds" in out and "vs (a)" in out and "ours / floor" in out
+
+
+def test_executor_loop_runs_to_its_targets() -> None:
+    out = _run("executor_loop.py", "--seconds", "3", "--inproc-seconds", "2", "--bare-calls", "200")
+    # the wire loop against the mock process and the in-process loop (its loopback arm is an Arm too)
+    assert "executor loop at 1000 Hz" in out and "targets:" in out and "in-process loop at 1000 Hz" in out
+    assert "byte-identical on every call: True" in out
