@@ -98,6 +98,8 @@ def main() -> int:
     ap.add_argument("--seed-list", type=int, nargs="*", default=None, help="explicit seeds (overrides --first/--seeds)")
     ap.add_argument("--out-dir", type=Path, default=None)
     a = ap.parse_args()
+    if a.seeds < 1 and not a.seed_list:
+        ap.error(f"--seeds must be >= 1 (got {a.seeds})")
     out_dir = a.out_dir if a.out_dir is not None else Path(tempfile.mkdtemp(prefix="calib-bench-"))
     seeds = list(a.seed_list) if a.seed_list else list(range(a.first, a.first + a.seeds))
     # loaded machine: half-speed moves too (a starved mock lags its commands in proportion to their speed)

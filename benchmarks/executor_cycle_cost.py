@@ -53,6 +53,10 @@ def main() -> None:
     ap.add_argument("--rate", type=float, default=1000.0, help="control rate [Hz] (sets dt)")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
+    if args.cycles < 1:
+        ap.error(f"--cycles must be >= 1 (got {args.cycles})")
+    if not args.rate > 0.0:
+        ap.error(f"--rate must be > 0 Hz (got {args.rate})")
 
     cell = load_cell_config("sim")
     dt = 1.0 / args.rate

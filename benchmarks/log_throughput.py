@@ -157,6 +157,10 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=20000, help="log() calls per caller-cost case")
     ap.add_argument("--seconds", type=float, default=3.0, help="duration of each throughput / loop case [s]")
     args = ap.parse_args()
+    if args.n < 1:
+        ap.error(f"--n must be >= 1 (got {args.n})")
+    if not args.seconds >= 0.05:
+        ap.error(f"--seconds must be >= 0.05 s (ten 200 Hz periods; got {args.seconds})")
     with tempfile.TemporaryDirectory(prefix="log_bench_") as tmp:
         d = Path(tmp)
         caller_cost(d, args.n)

@@ -68,6 +68,8 @@ def main() -> None:
     ap.add_argument("--stream-hz", type=float, default=0.0, help="also stream commands from a second process")
     ap.add_argument("--client", default="", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if not args.seconds > 0.0:
+        ap.error(f"--seconds must be > 0 s (got {args.seconds}; 0 would run the mock until interrupted)")
     if args.client:
         client(args.client, args.seconds, args.stream_hz)
         return
@@ -104,12 +106,16 @@ def main() -> None:
         duration_s=args.seconds,
         on_ready=ready,
     )
+    client_rc = 0
     if child is not None:
-        child.wait(timeout=30)
+        try:
+            client_rc = child.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            child.kill()
+            client_rc = child.wait(timeout=5)
     s = report.pacer
     if s is None:
-        print("no cycles ran")
-        return
+        raise SystemExit("no cycles ran")
     ms = 1e3
     print(f"cycles                 {s.cycles} in {report.duration:.1f} s (nominal {s.rate_hz:g} Hz)")
     print(
@@ -127,6 +133,9 @@ def main() -> None:
         f"commands               accepted {report.accepted}, rejected {report.rejected}, "
         f"ignored {report.ignored}, undecodable {report.decode_errors}"
     )
+    if client_rc != 0:
+        # the mock's figures stand, but the command stream they were meant to include did not run
+        raise SystemExit(f"the command-stream client exited {client_rc} (expected 0): see its output above")
 
 
 if __name__ == "__main__":

@@ -83,6 +83,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=200)
     args = ap.parse_args()
+    if args.frames < 1:
+        ap.error(f"--frames must be >= 1 (got {args.frames})")
     rng = np.random.default_rng(0)
     T = look_at([0.0, -0.20, 0.25], [0.0, -0.45, 0.03])
     frames = [render(T, 0.0005, rng) for _ in range(8)]

@@ -214,6 +214,22 @@ def torch_eager_authors(
     return np.stack(rollouts), ret, int(np.argmax(ret))
 
 
+def eager_one_thread(
+    nets: StackNetworks, m: Manifest, cloud: npt.NDArray[np.float32], eps: npt.NDArray[np.float64]
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float64], int]:
+    """:func:`torch_eager_authors` on ONE torch thread, whatever the run's setting (restored after).
+
+    Its ops are single rows (3 → 259 → 256 …), which a second thread cannot speed up; measured on this
+    machine, 2 threads took 1.1 s per plan quiet but 3–59 s under load (OpenMP's per-op synchronisation),
+    which would make the reference's figure, and a run's length, the load's rather than the method's."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        return torch_eager_authors(nets, m, cloud, eps)
+    finally:
+        torch.set_num_threads(before)
+
+
 @torch.inference_mode()
 def torch_batched(
     nets: StackNetworks,
@@ -479,15 +495,15 @@ def run(args: argparse.Namespace, nets: StackNetworks, tmp: Path) -> None:
     print("\nreferences (same weights, same noise), ms per plan:")
     for th in sorted({CONFIGS[c][1] for c in args.configs}):
         torch.set_num_threads(th)
-        ea_pos, _, ea_idx = torch_eager_authors(nets, m, cloud, eps)
-        ea = timed(lambda: torch_eager_authors(nets, m, cloud, eps), args.eager_plans)
+        ea_pos, _, ea_idx = eager_one_thread(nets, m, cloud, eps)
+        ea = timed(lambda: eager_one_thread(nets, m, cloud, eps), args.eager_plans)
         b_pos, _, b_idx = torch_batched(nets, m, cloud, eps, latent_share=False)
         bt = timed(lambda: torch_batched(nets, m, cloud, eps, latent_share=False), args.torch_plans)
         s_pos, _, s_idx = torch_batched(nets, m, cloud, eps, latent_share=True)
         st = timed(lambda: torch_batched(nets, m, cloud, eps, latent_share=True), args.torch_plans)
         refs[f"a{th}"], refs[f"b{th}"], refs[f"s{th}"] = pct(ea), pct(bt), pct(st)
         for name, pos, idx, ts in (
-            ("(a) torch eager, authors' style", ea_pos, ea_idx, ea),
+            ("(a) torch eager, authors' style (1 thread)", ea_pos, ea_idx, ea),
             ("(b) torch batched, layer for layer", b_pos, b_idx, bt),
             ("(b') torch batched, latent share once", s_pos, s_idx, st),
         ):
@@ -499,7 +515,7 @@ def run(args: argparse.Namespace, nets: StackNetworks, tmp: Path) -> None:
             )
             dmax = float(np.abs(pos - ours_plan.rollouts).max())
             print(
-                f"  torch threads {th}: {name:40s} p50 {p50:9.2f}  p99 {p99:9.2f}  "
+                f"  torch threads {th}: {name:44s} p50 {p50:9.2f}  p99 {p99:9.2f}  "
                 f"(n={len(ts)}; max |Δpos| vs ours {dmax:.1e} m, {same})"
             )
 
@@ -534,7 +550,7 @@ def run(args: argparse.Namespace, nets: StackNetworks, tmp: Path) -> None:
             rounds["s"].append(st_r / o)
             rounds["floor"].append(o / (total_flops / (g * 1e9)))
             if rnd < args.eager_plans:
-                rounds["a"].append(timed(lambda: torch_eager_authors(nets, m, cloud, eps), 1)[0] / o)
+                rounds["a"].append(timed(lambda: eager_one_thread(nets, m, cloud, eps), 1)[0] / o)
         med = {k: float(np.median(v)) for k, v in rounds.items()}
         print(
             f"  {label} (torch {th} thread(s)), {args.torch_plans} rounds: "

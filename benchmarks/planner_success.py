@@ -33,6 +33,8 @@ def main() -> None:
     ap.add_argument("--cell-seed", type=int, default=None, help="sim.seed of the perturbed cell calibrated")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args()
+    if args.scenes < 1:
+        ap.error(f"--scenes must be >= 1 (got {args.scenes})")
 
     from models.stack import DEFAULT_STACK_DIR, load_stack
     from runtime.decision import DecisionPipeline, DecisionStatus

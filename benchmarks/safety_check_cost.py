@@ -46,6 +46,8 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=20000, help="setpoints in RUNNING")
     ap.add_argument("--dt", type=float, default=0.001, help="setpoint period [s]")
     args = ap.parse_args()
+    if args.n < 1:
+        ap.error(f"--n must be >= 1 (got {args.n})")
     T = np.eye(4)
     T[2, 3] = 0.15
     text = urdf("med7", T)

@@ -32,6 +32,9 @@ def main() -> None:
     ap.add_argument("--scenes", type=int, default=100)
     ap.add_argument("--frames", type=int, default=20)
     args = ap.parse_args()
+    for name in ("scenes", "frames"):
+        if getattr(args, name) < 1:
+            ap.error(f"--{name} must be >= 1 (got {getattr(args, name)})")
 
     generate_scene(SceneParams(seed=0))  # warm the topology cache and imports
     t_scene, iters = [], []

@@ -52,6 +52,8 @@ def main() -> None:
     for line in mock.stdout:
         if "mock-kuka ready" in line:
             break
+    else:  # its stdout closed before the ready line: the mock exited (its stderr is discarded)
+        raise SystemExit(f"the mock KUKA exited {mock.wait(timeout=10)} before it was ready (expected a running mock)")
     from hardware.ros_messages import MsgType, encode, header, new
     from hardware.wire_keys import ProjectTopic, WireKeys
     from hardware.zenoh_session import ZenohEndpoints, open_session

@@ -4,6 +4,7 @@ by running the benchmarks themselves), only that they run to the end and print t
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -37,3 +38,67 @@ def test_executor_loop_runs_to_its_targets() -> None:
     # the wire loop against the mock process and the in-process loop (its loopback arm is an Arm too)
     assert "executor loop at 1000 Hz" in out and "targets:" in out and "in-process loop at 1000 Hz" in out
     assert "byte-identical on every call: True" in out
+
+
+def test_executor_cycle_cost_runs_to_its_ratio() -> None:
+    out = _run("executor_cycle_cost.py", "--cycles", "2000")
+    assert "executor cycle cost: 2000 cycles" in out and "bare pinocchio FK+J+6x6 DLS" in out
+    assert "ratio executor / bare:" in out and "target p99.9 <= 300 µs:" in out
+
+
+def test_log_throughput_runs_through_its_three_parts() -> None:
+    out = _run("log_throughput.py", "--n", "200", "--seconds", "0.2")
+    assert "1. caller side of log()" in out and "2. sustained writer throughput" in out
+    assert "Image 848x480 16UC1" in out and "3. a 200 Hz control-like loop" in out
+    assert "200 Hz loop lateness, logging=False" in out and "200 Hz loop lateness, logging=True" in out
+
+
+def test_mock_kuka_period_runs_with_a_command_stream() -> None:
+    # the client process streams for max(seconds - 3, 1) s; its exit status is the benchmark's too
+    out = _run("mock_kuka_period.py", "--seconds", "4", "--stream-hz", "100")
+    assert "client: sent" in out and "deadline misses" in out and "commands               accepted" in out
+
+
+def test_model_stack_cost_runs_both_thread_counts() -> None:
+    out = _run("model_stack_cost.py", "--scale", "0.02")
+    assert "intra_op_threads=1" in out and "intra_op_threads=2" in out
+    assert out.count("planning pass (encode, decode, 30 x policy, reward)") == 2
+
+
+def test_perception_cost_runs_every_setting_and_the_sampling() -> None:
+    out = _run("perception_cost.py", "--frames", "2")
+    for label in ("default (voxel 2 mm", "statistical outliers", "voxel 3 mm", "no voxel"):
+        assert f"\n{label}" in out
+    assert "new transform every frame" in out and "20000 -> 256:" in out
+
+
+def test_planner_success_runs_to_its_rates() -> None:
+    out = _run("planner_success.py", "--scenes", "1")
+    assert "planning success (end point within 5 mm): " in out and "gate accept rate in distribution" in out
+    assert "gate reject rate on perturbed scenes" in out and "missing_tissue" in out and "total " in out
+
+
+def test_safety_check_cost_runs_to_the_stop() -> None:
+    out = _run("safety_check_cost.py", "--n", "200")
+    assert "check() RUNNING, reference path" in out and "check() STOPPING" in out
+    assert "plan_joint_stop (ruckig," in out
+
+
+def test_sim_scene_cost_runs_to_the_playback() -> None:
+    out = _run("sim_scene_cost.py", "--scenes", "2", "--frames", "2")
+    assert "generate_scene" in out and "VirtualD405.read, new scene each frame" in out
+    assert "RealSenseCamera playback read" in out
+
+
+def test_trial_success_runs_a_trial_and_its_replay(tmp_path: Path) -> None:
+    out = _run(
+        "trial_success.py", "--trials", "1", "--log-dir", str(tmp_path / "logs"), "--json", str(tmp_path / "t.json")
+    )
+    assert "seed 1000: " in out and "mock-cell trials: " in out and "replays reproduced bit for bit: " in out
+    rows = json.loads((tmp_path / "t.json").read_text())
+    assert rows["n"] == 1 and len(rows["trials"]) == 1 and list((tmp_path / "logs").glob("*.mcap"))
+
+
+def test_latent_probe_runs_to_its_probes() -> None:
+    out = _run("latent_probe.py", "--fit-clouds", "60", "--scenes", "8", "--features", "100")
+    assert "ridge (linear)" in out and "RBF features (100)" in out and "within 5 mm" in out
