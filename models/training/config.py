@@ -61,28 +61,30 @@ class DataParams:
     Attributes:
         ae_clouds: autoencoder clouds (paper: 10,000), scene seeds ``AE_SEED_BASE + i``; 5 % held out (AE
             validation and OOD-threshold calibration).
-        demo_scenes: K demonstration scenes (paper: 60; here 2,000 — a measured departure: with K = 60 the
+        demo_scenes: K demonstration scenes (paper: 60; here 5,000 — a measured departure: with K = 60 the
             learned reward's peak generalises to held-out scenes only as far as 60 scenes can pin down the
             latent → attachment map (reward proxy, 100 eval scenes: peak 4.9 mm median, 51 % within 5 mm,
             though 2.5 mm / 93 % on the 60 training scenes; a ridge probe fitted on 60 latents: 4.7 mm,
             59 %); K = 600: 3.7 mm / 73 % (proxy, AE scenes), full pipeline 4.6 mm / 57 %, planning 0.61;
             K = 2,000: 4.2 mm / 65 %, planning 0.66 (a ridge probe on 9,500 latents: 3.9 mm, 70 %). C and
             M unchanged, so ≈ 7 pairs per scene instead of 233; rendering 2,000 clouds costs ≈ 4 min.
+            K = 5,000 with M = 56,000 and no branch dropout (:class:`RewardConfig`): planning 0.83 (session 4).
         demo_test_scenes: held-out demonstration scenes for the reward test pairs.
         trajectories: C suboptimal trajectories per scene (paper: 30).
         horizon: steps per trajectory (30; 31 positions with the fixed start).
-        train_pairs: M ranked pairs sampled with replacement within a scene (paper: 14,000).
+        train_pairs: M ranked pairs sampled with replacement within a scene (paper: 14,000; here 56,000,
+            ≈ 11 per scene of the K = 5,000 — with the paper's 14,000 there are < 3 per scene).
         test_pairs: held-out pairs (from the held-out scenes).
         noise_std: virtual D405 depth noise σ at 0.3 m [m].
         seed: seed of the demonstrations and pair sampling.
     """
 
     ae_clouds: int = 10_000
-    demo_scenes: int = 2000
+    demo_scenes: int = 5000
     demo_test_scenes: int = 20
     trajectories: int = 30
     horizon: int = 30
-    train_pairs: int = 14_000
+    train_pairs: int = 56_000
     test_pairs: int = 2_000
     noise_std: float = 0.0005
     seed: int = 0
@@ -171,9 +173,10 @@ class RewardConfig:
     1,008 steps peak 4.6 mm / 57 % within 5 mm, planning 0.61; 2,016 steps 4.1 mm / 61 %, planning 0.60).
     Session 1 shipped 168 steps × 1000 (peak 14.8 mm from b, no latent use). Tried:
     Gaussian noise 0.5 on the standardised latent (K = 60): peak 5.6 mm / 43 % within 5 mm vs 4.9 mm / 51 %
-    without — not used."""
+    without — not used. Session 4 (K = 5,000, M = 56,000, no branch dropout): 36 epochs × 112 batches =
+    4,032 steps, planning 0.83 (vs 0.74 for the session-3 stack: K = 2,000, M = 14,000, dropout 0.3)."""
 
-    epochs: int = 72
+    epochs: int = 36
     batch: int = 500
     lr: float = 1.5e-3
     weight_decay: float = 1e-5
@@ -181,12 +184,13 @@ class RewardConfig:
     """Optimiser steps of each sample-efficiency reward net (whatever its number of pairs)."""
     latent_noise: float = 0.0
     """Std of Gaussian noise on the standardised latent of each training pair (fresh per step; 0 = off)."""
-    branch_dropout: float = 0.3
-    """Dropout inside the object and end-effector branches while training (the authors': 0.3). Measured with
-    the scaled-input encoder (planning success, 100 eval scenes, one seed each, run-to-run spread ≈ ±0.05):
-    0.3 → 0.75, 0.1 → 0.73, 0.0 → 0.78 (train accuracy 0.997: it memorises). Within the spread, so the
-    authors' value is kept. Also tried: M = 56,000 pairs for the same number of steps (18 epochs) → 0.74
-    (held-out accuracy 0.89): the number of pairs is not the limit."""
+    branch_dropout: float = 0.0
+    """Dropout inside the object and end-effector branches while training (the authors': 0.3; a measured
+    departure). With the scaled-input encoder (planning success, 100 eval scenes, one seed each, run-to-run
+    spread ≈ ±0.05), K = 2,000, M = 14,000: 0.3 → 0.75, 0.1 → 0.73, 0.0 → 0.78 (train accuracy 0.997: it
+    memorises); M = 56,000 for the same steps with 0.3 → 0.74; K = 5,000 with 0.3 → 0.75. Together —
+    K = 5,000, M = 56,000, 0.0, 4,032 steps — 0.83 with train accuracy 0.96 (no longer memorising): the
+    authors' dropout had been holding the reward back once the data covered enough scenes."""
 
 
 @dataclass(frozen=True)
