@@ -110,6 +110,23 @@ def _spawn(args: tuple[str, ...], workdir: Path, ready_timeout_s: float) -> Mock
             return mk
 
 
+_OPERATOR_SIGNALS = tuple(
+    s for s in (signal.SIGINT, getattr(signal, "SIGTERM", None), getattr(signal, "SIGHUP", None)) if s is not None
+)
+
+
+@pytest.fixture(autouse=True)
+def _restore_signal_handlers() -> Iterator[None]:
+    """Every test leaves Ctrl-C / SIGTERM / SIGHUP handling as it found it. A test of an in-process command
+    that took a signal leaves them ignored (``InterruptGuard``, by design for a command that is ending); the
+    processes later tests spawn would inherit that and could not be interrupted."""
+    before = {s: signal.getsignal(s) for s in _OPERATOR_SIGNALS}
+    yield
+    for s, h in before.items():
+        if signal.getsignal(s) is not h and h is not None:
+            signal.signal(s, h)
+
+
 @pytest.fixture
 def start_mock_kuka(tmp_path: Path) -> Iterator[Callable[..., MockKukaProcess]]:
     """Factory: ``start_mock_kuka("--no-esu", "--rate", "500")`` → a ready :class:`MockKukaProcess`."""

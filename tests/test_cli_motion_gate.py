@@ -134,11 +134,16 @@ def test_move_refuses_a_non_finite_target_before_opening_the_cell(tmp_path: Path
     assert r.exit_code == ExitCode.USAGE and "--to must be 3 finite numbers [m]" in r.output
 
 
+PROMPT_END = b"to move (anything else cancels): "
+"""The end of ``cautery move``'s confirmation prompt."""
+
+
 def _on_a_terminal(args: list[str], typed: bytes | None, interrupt: bool = False) -> tuple[int, str]:
     """Run ``cautery ARGS`` with its stdin on a pseudo-terminal (a person at a keyboard), type ``typed`` (None:
     end of input, Ctrl-D) once the prompt is up, or press Ctrl-C; return (exit status, stderr)."""
     import os
     import pty
+    import select
     import signal
     import subprocess
     import sys
@@ -146,15 +151,35 @@ def _on_a_terminal(args: list[str], typed: bytes | None, interrupt: bool = False
 
     master, slave = pty.openpty()
     cautery = str(Path(sys.executable).with_name("cautery"))
-    p = subprocess.Popen([cautery, *args], stdin=slave, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+    def default_signals() -> None:  # the child starts with default Ctrl-C handling, whatever this process has
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+            signal.signal(sig, signal.SIG_DFL)
+
+    p = subprocess.Popen(
+        [cautery, *args],
+        stdin=slave,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        preexec_fn=default_signals,
+    )
     os.close(slave)
     try:
-        time.sleep(3.0)  # the prompt is up (the command imports, loads the cell, then asks)
+        # wait for the prompt itself (input() flushes it to stdout), not a guessed delay: under load the
+        # command may still be importing after seconds, and a Ctrl-C there is not "at the confirmation"
+        assert p.stdout is not None
+        seen = b""
+        deadline = time.monotonic() + 60.0
+        while PROMPT_END not in seen:
+            assert time.monotonic() < deadline and p.poll() is None, f"no prompt; stdout so far: {seen!r}"
+            if select.select([p.stdout], [], [], 0.5)[0]:
+                seen += os.read(p.stdout.fileno(), 256)
         if interrupt:
             p.send_signal(signal.SIGINT)
         else:
             os.write(master, typed if typed is not None else b"\x04")
-        _, err = p.communicate(timeout=60)
+        _, err_b = p.communicate(timeout=60)
+        err = err_b.decode(errors="replace")
     finally:
         os.close(master)
         if p.poll() is None:
