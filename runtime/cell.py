@@ -337,7 +337,7 @@ def _publish_truth(session: Any, keys: WireKeys, truth: SimTruth, seed: int, end
             m = decode(MsgType.SIM_EVENT, bytes(sample.payload.to_bytes()))
         except Exception:  # noqa: BLE001 - a malformed event acknowledges nothing
             return
-        if m.kind == SimEventKind.TRUTH.value and not m.detail.startswith("sim truth refused"):
+        if m.kind == SimEventKind.TRUTH.value:
             acked.set()
 
     sub = session.declare_subscriber(keys.project(ProjectTopic.SIM_EVENTS), on_event)

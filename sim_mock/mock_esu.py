@@ -372,7 +372,7 @@ class MockEsu:
                 events += core.set_truth([a.x, a.y, a.z], T, float(m.cut_radius), float(m.cut_dwell))
             except (HardwareError, SimError) as e:
                 self.decode_errors += 1
-                events.append(SimEventRecord(SimEventKind.TRUTH, f"sim truth refused: {e}"))
+                events.append(SimEventRecord(SimEventKind.TRUTH_REFUSED, f"sim truth refused: {e}"))
         while True:
             try:
                 t_cmd, raw_cmd = self._commands.get_nowait()

@@ -39,6 +39,9 @@ class SimEventKind(str, Enum):
     ESU_WATCHDOG = "esu_watchdog"
     ESU_COMMAND_REFUSED = "esu_command_refused"
     TRUTH = "truth"
+    """The mock unit took a sim truth (the acknowledgement a sim cell waits for before it opens)."""
+    TRUTH_REFUSED = "truth_refused"
+    """A sim truth message the mock unit could not use (detail: why); it keeps the previous truth."""
     CUT_REGISTERED = "cut_registered"
 
 

@@ -46,7 +46,6 @@ only enqueue (exceptions are counted and swallowed).
 
 from __future__ import annotations
 
-import gc
 import math
 import sys
 import threading
@@ -286,8 +285,6 @@ class LoopSettings:
         hold_settle: after a stop has reached HOLD, time before the fault is reported complete [s] (lets the
             arm come to rest behind its command), >= 0.
         history: cycles kept for the timing percentiles, >= 1.
-        freeze_gc: call ``gc.freeze()`` when the thread starts (start-up objects leave the collector's
-            generations: shorter collector pauses in the loop).
         switch_interval: while the loop runs, the interpreter's thread switch interval is lowered to this
             [s] (``sys.setswitchinterval``, process-wide, restored on close): a thread that computes
             without releasing the GIL (a dry run, a decode) then delays a cycle by at most this much instead
@@ -299,7 +296,6 @@ class LoopSettings:
     spin_s: float = 2e-4
     hold_settle: float = 0.2
     history: int = 200_000
-    freeze_gc: bool = True
     switch_interval: float | None = 1e-4
 
     def __post_init__(self) -> None:
@@ -641,8 +637,6 @@ class StreamingLoop:
         self._thread.start()
 
     def _run(self) -> None:
-        if self.settings.freeze_gc:
-            gc.freeze()
         si = self.settings.switch_interval
         previous_si = sys.getswitchinterval()
         if si is not None and si < previous_si:
