@@ -326,18 +326,23 @@ def _publish_truth(session: Any, keys: WireKeys, truth: SimTruth, seed: int, end
     bridge never sends the acknowledgement, and the cell refuses to open (fail closed).
 
     Raises:
-        CellError: no acknowledgement within :data:`MOCK_ACK_TIMEOUT_S`.
+        CellError: the mock refused the truth (its ``truth_refused`` event, with its reason), or no
+            acknowledgement within :data:`MOCK_ACK_TIMEOUT_S`.
     """
     from sim_mock.sim_wire import SimEventKind, sim_truth_msg
 
     acked = threading.Event()
+    refusals: list[str] = []
 
     def on_event(sample: Any) -> None:
         try:
             m = decode(MsgType.SIM_EVENT, bytes(sample.payload.to_bytes()))
         except Exception:  # noqa: BLE001 - a malformed event acknowledges nothing
             return
-        if m.kind == SimEventKind.TRUTH.value:
+        if m.kind == SimEventKind.TRUTH_REFUSED.value:
+            refusals.append(str(m.detail))  # the mock answered, but no: say why, now (not after the timeout)
+            acked.set()
+        elif m.kind == SimEventKind.TRUTH.value:
             acked.set()
 
     sub = session.declare_subscriber(keys.project(ProjectTopic.SIM_EVENTS), on_event)
@@ -350,6 +355,8 @@ def _publish_truth(session: Any, keys: WireKeys, truth: SimTruth, seed: int, end
             acked.wait(0.25)
     finally:
         sub.undeclare()
+    if refusals:
+        raise CellError(f"the mock cell on {endpoint} refused the sim truth: {refusals[0]}")
     if not acked.is_set():
         raise CellError(
             f"the arm answering on {endpoint} is not the mock cell: it did not acknowledge the sim truth within "

@@ -332,3 +332,25 @@ def test_no_commanding_option_waits_for_rearm(mock_kuka: MockKukaProcess, wire: 
         assert status.empty()  # --no-esu: nobody publishes cautery status
     finally:
         arm.disconnect()
+
+
+def test_a_refused_sim_truth_fails_the_cell_at_once_with_the_mocks_reason(
+    mock_kuka: MockKukaProcess, wire: WireProbe
+) -> None:
+    """The mock unit answers a truth it cannot use with ``truth_refused``: the sim cell must not open, and must
+    say the mock's reason at once — not wait out the timeout and blame a missing mock."""
+    from types import SimpleNamespace
+
+    from runtime.cell import MOCK_ACK_TIMEOUT_S, CellError, _publish_truth
+
+    bad = SimpleNamespace(
+        attachment_base=np.array([math.nan, 0.0, 0.3]), frames=SimpleNamespace(T_flange_tcp=T_FLANGE_TCP)
+    )
+    t0 = time.monotonic()
+    with pytest.raises(CellError, match="refused the sim truth") as e:
+        _publish_truth(wire.session, wire.keys, bad, 7, mock_kuka.endpoint)
+    assert time.monotonic() - t0 < MOCK_ACK_TIMEOUT_S  # answered, not timed out
+    assert "attachment" in str(e.value) and "finite" in str(e.value)
+    # and a good truth is still acknowledged afterwards (the mock kept running)
+    good = SimpleNamespace(attachment_base=np.array([0.5, 0.0, 0.3]), frames=SimpleNamespace(T_flange_tcp=T_FLANGE_TCP))
+    _publish_truth(wire.session, wire.keys, good, 7, mock_kuka.endpoint)

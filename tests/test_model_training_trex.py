@@ -116,3 +116,37 @@ def test_latent_noise_is_applied_in_training_only() -> None:
         assert pair_accuracy(res.net, *held) == pytest.approx(accs[noise])
     assert accs[0.0] > 0.8
     assert accs[30.0] < accs[0.0] - 0.05
+
+
+def test_weight_averaging_returns_the_mean_of_the_sampled_iterates(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """``average_from``: the returned net is the running mean of the parameters sampled every AVERAGE_EVERY
+    steps of the averaged epochs — not the last iterate — and it survives a resume."""
+    from models.errors import ModelError
+    from models.training.checkpoint import load_checkpoint
+    from models.training.reward_training import AVERAGE_EVERY
+
+    rng = np.random.default_rng(2)
+    k = 12
+    lat = rng.standard_normal((k, 256)).astype(np.float32)
+    traj = rng.standard_normal((k, 6, 31, 3)).astype(np.float32)
+    pairs = np.stack(
+        [rng.integers(0, k, 600), rng.integers(0, 6, 600), rng.integers(0, 6, 600), rng.integers(0, 2, 600)], 1
+    )
+    kw = dict(epochs=4, batch=10, lr=3e-3, weight_decay=1e-5, seed=0, show_progress=False, branch_dropout=0.0)
+    # 4 epochs of 60 steps; epochs 2 and 3 averaged, sampled every AVERAGE_EVERY steps
+    last = train_reward(traj, lat, pairs, None, checkpoint=tmp_path / "last.pt", **kw)  # type: ignore[arg-type]
+    avg = train_reward(traj, lat, pairs, None, checkpoint=tmp_path / "avg.pt", average_from=0.5, **kw)  # type: ignore[arg-type]
+    state = load_checkpoint(tmp_path / "avg.pt")
+    assert state is not None and state["n_average"] == 2 * (60 // AVERAGE_EVERY)
+    same_last = [torch.equal(a, b) for a, b in zip(state["net"].values(), last.net.state_dict().values(), strict=True)]
+    assert all(same_last)  # the optimiser path is the same; only what is returned differs
+    pairs_of = zip(avg.net.state_dict().values(), last.net.state_dict().values(), strict=True)
+    diffs = [float((a - b).abs().max()) for a, b in pairs_of]
+    assert max(diffs) > 1e-4
+    for a, b in zip(avg.net.state_dict().values(), state["average"].values(), strict=True):
+        assert torch.equal(a, b)
+    again = train_reward(traj, lat, pairs, None, checkpoint=tmp_path / "avg.pt", average_from=0.5, **kw)  # type: ignore[arg-type]
+    for a, b in zip(again.net.state_dict().values(), avg.net.state_dict().values(), strict=True):
+        assert torch.equal(a, b)
+    with pytest.raises(ModelError, match="average_from"):
+        train_reward(traj, lat, pairs, None, checkpoint=None, average_from=1.0, **kw)  # type: ignore[arg-type]

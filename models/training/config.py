@@ -191,6 +191,21 @@ class RewardConfig:
     memorises); M = 56,000 for the same steps with 0.3 → 0.74; K = 5,000 with 0.3 → 0.75. Together —
     K = 5,000, M = 56,000, 0.0, 4,032 steps — 0.83 with train accuracy 0.96 (no longer memorising): the
     authors' dropout had been holding the reward back once the data covered enough scenes."""
+    average_from: float | None = None
+    """Stochastic weight averaging (ours; off by default, as the authors): with a fraction in [0, 1) the
+    trained reward is the running mean of the parameters sampled every 20 steps from that fraction of the
+    epochs on. Measured in session 5 on the session-4 data: in side runs (3 seeds, peak within 5 mm on the
+    100 eval scenes) the average scored 0.87 / 0.83 / 0.85 vs 0.85 / 0.78 / 0.87 for the last iterate; the
+    full stack retrained with 0.5 planned 0.86 on the eval scenes (shipped stack 0.83) but 84/100 on the
+    sim-cell benchmark's scenes (shipped 87/100) — no gain over the 200 scenes together, so the shipped
+    stack keeps the last iterate. An ensemble of three last-iterate seeds reached 0.87–0.89 (peak) at three
+    times the reward's training cost — not used either."""
+
+    def __post_init__(self) -> None:
+        if self.average_from is not None and not (
+            isinstance(self.average_from, float) and 0.0 <= self.average_from < 1.0
+        ):
+            raise ModelError(f"reward average_from must be None or a float in [0, 1), got {self.average_from!r}")
 
 
 @dataclass(frozen=True)

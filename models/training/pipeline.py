@@ -168,7 +168,9 @@ def train_stack(
     clouds_root = work / "clouds"
     # checkpoints are keyed by what determines each stage, so changing a later stage's budget keeps the
     # earlier stages' checkpoints (e.g. a longer PPO reuses the autoencoder and the reward)
-    run = work / f"run-{_key(cfg.data, cfg.seed)}{'-smoke' if cfg.is_smoke else ''}"
+    # the perception settings render the clouds every stage trains on: part of the run's key
+    _, perception_dict = perception_spec()
+    run = work / f"run-{_key(cfg.data, cfg.seed, perception_dict)}{'-smoke' if cfg.is_smoke else ''}"
     k_ae = _key(cfg.autoencoder)
     k_rw = _key(cfg.autoencoder, cfg.reward, _LATENT)
     run.mkdir(parents=True, exist_ok=True)
@@ -266,6 +268,7 @@ def train_stack(
         show_progress=show_progress,
         latent_noise=rc.latent_noise,
         branch_dropout=rc.branch_dropout,
+        average_from=rc.average_from,
     )
     metrics["reward.train_accuracy"] = rr.train_accuracy
     metrics["reward.heldout_accuracy"] = rr.test_accuracy
@@ -293,6 +296,7 @@ def train_stack(
                 show_progress=show_progress,
                 latent_noise=rc.latent_noise,
                 branch_dropout=rc.branch_dropout,
+                average_from=rc.average_from,
             )
             metrics[f"reward.sample_efficiency.{n}"] = se.test_accuracy
             log(f"sample efficiency: {n} pairs -> held-out accuracy {se.test_accuracy:.4f}")

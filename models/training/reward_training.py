@@ -5,6 +5,11 @@ the loss of a pair (τ_i, τ_j) with label y (1 when τ_j is preferred) is the c
 softmax(J(τ_i), J(τ_j)) against y — :func:`trex_loss`. Adam (lr 1.5e-3, weight decay 1e-5 as the authors),
 dropout in the branches during training; seeded; the state is saved after every epoch (resumable).
 
+Weight averaging (``average_from``, ours: stochastic weight averaging, Izmailov et al. 2018): from that fraction
+of the epochs on, every :data:`AVERAGE_EVERY` optimiser steps the parameters are added into a running mean,
+and the running mean is the trained net (off by default: measured, it did not raise planning success —
+:class:`models.training.config.RewardConfig`).
+
 The scene latent enters through the object branch once per trajectory (broadcast over its positions; the
 branch's dropout mask is therefore shared by the positions of one trajectory), and its share of fc1 too.
 """
@@ -19,11 +24,22 @@ import numpy.typing as npt
 import torch
 import torch.nn.functional as F
 
+from models.errors import ModelError
 from models.networks import RewardNet
 from models.training.checkpoint import load_checkpoint, save_checkpoint
 from models.training.progress import log, progress
 
-__all__ = ["RewardResult", "trajectory_returns", "trex_loss", "pair_accuracy", "train_reward"]
+__all__ = [
+    "AVERAGE_EVERY",
+    "RewardResult",
+    "trajectory_returns",
+    "trex_loss",
+    "pair_accuracy",
+    "train_reward",
+]
+
+AVERAGE_EVERY = 20
+"""Optimiser steps between two samples of the weight average (the step index within the epoch)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -101,6 +117,7 @@ def train_reward(
     show_progress: bool = True,
     latent_noise: float = 0.0,
     branch_dropout: float = 0.3,
+    average_from: float | None = None,
 ) -> RewardResult:
     """Train a :class:`RewardNet` by T-REX on ``pairs`` (M, 4) of trajectories (K, C, T+1, 3) [m] and
     latents (K, L).
@@ -110,7 +127,11 @@ def train_reward(
     ``latent_noise``: std of Gaussian noise added to each training pair's (standardised) latent, a fresh
     draw per pair and step (regularises the reward's use of the latent; 0 = off; never at evaluation).
     ``branch_dropout``: dropout inside the two branches while training (the authors': 0.3).
+    ``average_from``: in [0, 1): the returned net is the mean of the parameters sampled every
+    :data:`AVERAGE_EVERY` steps from epoch ``int(average_from · epochs)`` on (None: the last iterate).
     """
+    if average_from is not None and not 0.0 <= average_from < 1.0:
+        raise ModelError(f"average_from must be None or within [0, 1), got {average_from!r}")
     traj = torch.as_tensor(np.asarray(trajectories, np.float32))
     lat = torch.as_tensor(np.asarray(latents, np.float32))
     pr = torch.as_tensor(np.asarray(pairs, np.int64))
@@ -122,6 +143,10 @@ def train_reward(
     net = RewardNet(latent=lat.shape[1], branch_dropout=branch_dropout)
     opt = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=weight_decay)
     gen = torch.Generator().manual_seed(seed)
+    avg = RewardNet(latent=lat.shape[1], branch_dropout=branch_dropout)
+    avg.load_state_dict(net.state_dict())
+    n_avg = 0
+    avg_start = epochs if average_from is None else int(average_from * epochs)
     start, history = 0, []
     state = load_checkpoint(checkpoint) if checkpoint is not None else None
     if state is not None:
@@ -129,6 +154,9 @@ def train_reward(
         opt.load_state_dict(state["optimizer"])
         gen.set_state(state["generator"])
         start, history = int(state["epoch"]), list(state["history"])
+        if "average" in state:
+            avg.load_state_dict(state["average"])
+            n_avg = int(state["n_average"])
         log(f"{label}: resuming at epoch {start}/{epochs}")
     with progress(label, (epochs - start) * steps_per_epoch, show_progress) as advance:
         for epoch in range(start, epochs):
@@ -143,12 +171,17 @@ def train_reward(
                 opt.zero_grad()
                 loss.backward()  # type: ignore[no-untyped-call]
                 opt.step()
+                if epoch >= avg_start and s % AVERAGE_EVERY == 0:
+                    n_avg += 1
+                    with torch.no_grad():
+                        for pa, pn in zip(avg.parameters(), net.parameters(), strict=True):
+                            pa.mul_((n_avg - 1) / n_avg).add_(pn, alpha=1.0 / n_avg)
                 total += loss.item()
                 advance(1, epoch=epoch + 1, loss=loss.item())
             rec = {"epoch": float(epoch + 1), "loss": total / steps_per_epoch}
             last = epoch + 1 == epochs
             if test is not None and (last or (epoch + 1) % 10 == 0):
-                rec["test_accuracy"] = pair_accuracy(net, *test)
+                rec["test_accuracy"] = pair_accuracy(avg if n_avg else net, *test)
                 log(
                     f"{label} epoch {epoch + 1}/{epochs}: loss {rec['loss']:.4f} "
                     f"test acc {rec['test_accuracy']:.4f}"
@@ -163,8 +196,12 @@ def train_reward(
                         "generator": gen.get_state(),
                         "epoch": epoch + 1,
                         "history": history,
+                        "average": avg.state_dict(),
+                        "n_average": n_avg,
                     },
                 )
+    if n_avg:
+        net = avg
     net.eval()
     train_acc = pair_accuracy(net, traj.numpy(), lat.numpy(), pr.numpy())
     test_acc = pair_accuracy(net, *test) if test is not None else float("nan")

@@ -117,6 +117,7 @@ def sample_efficiency(
             show_progress=show_progress,
             latent_noise=rc.latent_noise,
             branch_dropout=rc.branch_dropout,
+            average_from=rc.average_from,
         )
         out[str(n)] = res.test_accuracy
         log(f"sample efficiency: {n} pairs -> held-out accuracy {res.test_accuracy:.4f}")

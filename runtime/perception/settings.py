@@ -24,7 +24,15 @@ from runtime.perception.outliers import (
 __all__ = ["PerceptionSettings", "DEFAULT_CROP"]
 
 DEFAULT_CROP = CropBox(min=(-0.12, -0.57, 0.027), max=(0.12, -0.33, 0.15))
-"""Mock cell: the 20 × 20 cm tissue centred at (0, −0.45) plus 2 cm, from 2 mm above the table (0.025) up."""
+"""Mock cell: the 20 × 20 cm tissue centred at (0, −0.45) plus 2 cm, from 2 mm above the table (0.025) up.
+
+Tried in session 5: the near part only (y from −0.49), so the 256 points sit denser around the attachment
+rectangle. A linear probe of the cloud's height map located the attachment better (within 5 mm 0.895 →
+0.95, y error RMS 2.87 → 2.34 mm; 2,000 training / 200 held-out scenes), and a whole stack retrained on it
+had its reward peak within 5 mm of the attachment in 0.87 of the eval scenes (shipped 0.83). But planning
+did not follow: eval 0.83 (shipped 0.83), and 78/100 in the sim-cell benchmark (shipped 87/100), whose
+frames carry per-seed calibration error — a crop face that cuts through the lifted tissue turns a small
+pose error into a different set of points. Not used: the crop's faces stay off the tissue."""
 
 _MAX_DEPTH_M = 10.0
 _MAX_VOXEL_M = 0.05
