@@ -1,7 +1,7 @@
 """How well a stack's encoder latent locates the attachment: the ceiling any reward on that latent can reach.
 
 The learned reward R(latent, eef) can only peak where the latent says the attachment is. This script fits
-probes from the stack's latent (its ``encoder.onnx``, through onnxruntime, as the runtime runs it) to the true
+probes from the stack's latent (its verified ``encoder.onnx``, through onnxruntime, as the runtime runs it) to the true
 attachment (x, y) [m] on the autoencoder's training clouds, and scores them on the held-out evaluation scenes
 that ``cautery models eval`` plans on (scene seeds ``EVAL_SEED_BASE + i``, the full virtual D405 path):
 
@@ -27,11 +27,9 @@ from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
-import onnxruntime as ort
 
 from models.errors import ModelError
-from models.manifest import StackRole, load_manifest
-from models.stack import DEFAULT_STACK_DIR
+from models.stack import DEFAULT_STACK_DIR, ModelStack, load_stack
 from models.training.cloud_dataset import CloudSource, scene_clouds
 from models.training.config import AE_SEED_BASE, DataParams
 from models.training.evaluation import SUCCESS_TOLERANCE, eval_clouds
@@ -39,13 +37,9 @@ from models.training.evaluation import SUCCESS_TOLERANCE, eval_clouds
 F64 = npt.NDArray[np.float64]
 
 
-def encode(stack_dir: Path, points: npt.NDArray[np.float32], batch: int = 200) -> F64:
-    """Latents, shape (N, latent), of clouds (N, 256, 3) [m] through the stack's ``encoder.onnx``."""
-    m = load_manifest(stack_dir)
-    spec = m.files.get(StackRole.ENCODER)
-    sess = ort.InferenceSession(str(stack_dir / spec.file), providers=["CPUExecutionProvider"])
-    name = sess.get_inputs()[0].name
-    out = [sess.run(None, {name: points[i : i + batch].astype(np.float32)})[0] for i in range(0, len(points), batch)]
+def encode(stack: ModelStack, points: npt.NDArray[np.float32], batch: int = 200) -> F64:
+    """Latents, shape (N, latent), of clouds (N, 256, 3) [m] through the verified stack's encoder."""
+    out = [stack.encode(points[i : i + batch]) for i in range(0, len(points), batch)]
     return np.concatenate(out).astype(np.float64)
 
 
@@ -99,8 +93,9 @@ def main() -> None:
         held = {dp.noise_std: eval_clouds(args.scenes, root, dp.noise_std, 2, False)}
         for s in args.noise:
             held[s] = eval_clouds(args.scenes, root, s, 2, False)
-        z_fit = encode(args.stack, fit.points)
-        z_held = {s: encode(args.stack, c.points) for s, c in held.items()}
+        stack = load_stack(args.stack)
+        z_fit = encode(stack, fit.points)
+        z_held = {s: encode(stack, c.points) for s, c in held.items()}
     except ModelError as e:
         sys.exit(f"latent probe: {e}")
     mu, sd = z_fit.mean(0), z_fit.std(0) + 1e-6

@@ -118,7 +118,7 @@ def test_latent_noise_is_applied_in_training_only() -> None:
     assert accs[30.0] < accs[0.0] - 0.05
 
 
-def test_weight_averaging_returns_the_mean_of_the_sampled_iterates(tmp_path) -> None:  # type: ignore[no-untyped-def]
+def test_weight_averaging_returns_the_average_not_the_last_iterate_and_resumes_it(tmp_path) -> None:  # type: ignore[no-untyped-def]
     """``average_from``: the returned net is the running mean of the parameters sampled every AVERAGE_EVERY
     steps of the averaged epochs — not the last iterate — and it survives a resume."""
     from models.errors import ModelError
@@ -137,14 +137,16 @@ def test_weight_averaging_returns_the_mean_of_the_sampled_iterates(tmp_path) -> 
     last = train_reward(traj, lat, pairs, None, checkpoint=tmp_path / "last.pt", **kw)  # type: ignore[arg-type]
     avg = train_reward(traj, lat, pairs, None, checkpoint=tmp_path / "avg.pt", average_from=0.5, **kw)  # type: ignore[arg-type]
     state = load_checkpoint(tmp_path / "avg.pt")
-    assert state is not None and state["n_average"] == 2 * (60 // AVERAGE_EVERY)
+    assert state is not None and int(state["average"]["n_averaged"]) == 2 * (60 // AVERAGE_EVERY)
+    assert "average" not in (load_checkpoint(tmp_path / "last.pt") or {})  # off: no average kept
     same_last = [torch.equal(a, b) for a, b in zip(state["net"].values(), last.net.state_dict().values(), strict=True)]
     assert all(same_last)  # the optimiser path is the same; only what is returned differs
     pairs_of = zip(avg.net.state_dict().values(), last.net.state_dict().values(), strict=True)
     diffs = [float((a - b).abs().max()) for a, b in pairs_of]
     assert max(diffs) > 1e-4
-    for a, b in zip(avg.net.state_dict().values(), state["average"].values(), strict=True):
-        assert torch.equal(a, b)
+    saved = {n.removeprefix("module."): v for n, v in state["average"].items() if n.startswith("module.")}
+    for name, v in avg.net.state_dict().items():
+        assert torch.equal(v, saved[name])
     again = train_reward(traj, lat, pairs, None, checkpoint=tmp_path / "avg.pt", average_from=0.5, **kw)  # type: ignore[arg-type]
     for a, b in zip(again.net.state_dict().values(), avg.net.state_dict().values(), strict=True):
         assert torch.equal(a, b)

@@ -23,6 +23,7 @@ import numpy as np
 import numpy.typing as npt
 import torch
 import torch.nn.functional as F
+from torch.optim.swa_utils import AveragedModel
 
 from models.errors import ModelError
 from models.networks import RewardNet
@@ -101,6 +102,14 @@ def pair_accuracy(
     return correct / max(1, pr.shape[0])
 
 
+def _result(net: RewardNet, avg: AveragedModel | None) -> RewardNet:
+    """The net a run returns: the weight average once it holds a sample, else the last iterate."""
+    if avg is None or int(avg.n_averaged) == 0:
+        return net
+    module: RewardNet = avg.module
+    return module
+
+
 def train_reward(
     trajectories: npt.ArrayLike,
     latents: npt.ArrayLike,
@@ -143,9 +152,8 @@ def train_reward(
     net = RewardNet(latent=lat.shape[1], branch_dropout=branch_dropout)
     opt = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=weight_decay)
     gen = torch.Generator().manual_seed(seed)
-    avg = RewardNet(latent=lat.shape[1], branch_dropout=branch_dropout)
-    avg.load_state_dict(net.state_dict())
-    n_avg = 0
+    # the running mean of the parameters (torch's SWA helper); None: the last iterate is the result
+    avg = AveragedModel(net) if average_from is not None else None
     avg_start = epochs if average_from is None else int(average_from * epochs)
     start, history = 0, []
     state = load_checkpoint(checkpoint) if checkpoint is not None else None
@@ -154,9 +162,8 @@ def train_reward(
         opt.load_state_dict(state["optimizer"])
         gen.set_state(state["generator"])
         start, history = int(state["epoch"]), list(state["history"])
-        if "average" in state:
+        if avg is not None and "average" in state:
             avg.load_state_dict(state["average"])
-            n_avg = int(state["n_average"])
         log(f"{label}: resuming at epoch {start}/{epochs}")
     with progress(label, (epochs - start) * steps_per_epoch, show_progress) as advance:
         for epoch in range(start, epochs):
@@ -171,17 +178,14 @@ def train_reward(
                 opt.zero_grad()
                 loss.backward()  # type: ignore[no-untyped-call]
                 opt.step()
-                if epoch >= avg_start and s % AVERAGE_EVERY == 0:
-                    n_avg += 1
-                    with torch.no_grad():
-                        for pa, pn in zip(avg.parameters(), net.parameters(), strict=True):
-                            pa.mul_((n_avg - 1) / n_avg).add_(pn, alpha=1.0 / n_avg)
+                if avg is not None and epoch >= avg_start and s % AVERAGE_EVERY == 0:
+                    avg.update_parameters(net)
                 total += loss.item()
                 advance(1, epoch=epoch + 1, loss=loss.item())
             rec = {"epoch": float(epoch + 1), "loss": total / steps_per_epoch}
             last = epoch + 1 == epochs
             if test is not None and (last or (epoch + 1) % 10 == 0):
-                rec["test_accuracy"] = pair_accuracy(avg if n_avg else net, *test)
+                rec["test_accuracy"] = pair_accuracy(_result(net, avg), *test)
                 log(
                     f"{label} epoch {epoch + 1}/{epochs}: loss {rec['loss']:.4f} "
                     f"test acc {rec['test_accuracy']:.4f}"
@@ -196,12 +200,10 @@ def train_reward(
                         "generator": gen.get_state(),
                         "epoch": epoch + 1,
                         "history": history,
-                        "average": avg.state_dict(),
-                        "n_average": n_avg,
+                        **({"average": avg.state_dict()} if avg is not None else {}),
                     },
                 )
-    if n_avg:
-        net = avg
+    net = _result(net, avg)
     net.eval()
     train_acc = pair_accuracy(net, traj.numpy(), lat.numpy(), pr.numpy())
     test_acc = pair_accuracy(net, *test) if test is not None else float("nan")
