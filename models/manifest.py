@@ -350,6 +350,13 @@ class PerceptionSpec(_Strict):
         default=0.002, gt=0.0, le=0.05, description="[m]; None = no pre-downsample"
     )
     outlier: OutlierSpec = OutlierSpec()
+    sampling_grid: float | None = Field(
+        default=None,
+        gt=0.0,
+        le=0.05,
+        description="[m] edge of the centroid grid farthest-point sampling chooses among; None (and absent, "
+        "as in stacks made before it existed) = sample the filtered points",
+    )
     n_points: int = Field(default=256, ge=1, le=100_000)
     min_points: int = Field(default=512, ge=1, le=10_000_000)
 
@@ -364,6 +371,8 @@ class PerceptionSpec(_Strict):
                 )
         if not self.depth_min < self.depth_max:
             raise ValueError(f"depth_min {self.depth_min} must be < depth_max {self.depth_max} [m]")
+        if self.sampling_grid is not None and self.voxel_size is not None and self.sampling_grid < self.voxel_size:
+            raise ValueError(f"sampling_grid {self.sampling_grid} must be >= voxel_size {self.voxel_size} [m]")
         if self.min_points < self.n_points:
             raise ValueError(f"min_points {self.min_points} must be >= n_points {self.n_points}")
         return self

@@ -21,6 +21,7 @@ from models.training.pipeline import train_stack
 from models.verify import verify_stack
 from runtime.cli.main import app
 from runtime.perception import PerceptionSettings
+from runtime.perception.manifest_bridge import perception_settings_from_manifest
 from runtime.planner import Planner, PlannerSettings, PlanStatus
 
 
@@ -49,7 +50,10 @@ def test_smoke_stack_verifies_and_carries_its_provenance(smoke: tuple[Path, Path
     assert cal is not None and m.ood.threshold == pytest.approx(1.5 * cal.p99)
     s = PerceptionSettings()
     assert m.perception.crop_min == s.crop.min and m.perception.voxel_size == s.voxel_size
-    assert m.perception.outlier.method is OutlierMethod.RADIUS  # the grid filter's nearest expressible spec
+    # the runtime builds its perception from the manifest: exactly the settings the clouds were made with
+    assert perception_settings_from_manifest(m.perception) == s
+    assert m.perception.outlier.method is OutlierMethod.GRID and m.perception.sampling_grid == s.sampling_grid
+    assert "camera path virtual_d405" in m.provenance.data
     record = json.loads((out / TRAINING_RECORD).read_text())
     assert record["perception_settings"] == s.to_dict()
     assert record["data"]["ae_clouds"] == 60 and "evaluation" in record

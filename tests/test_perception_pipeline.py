@@ -231,7 +231,7 @@ def test_refuses_an_empty_crop_with_the_count_and_the_box() -> None:
     ("settings", "stage"),
     [
         (PerceptionSettings(crop=CropBox(min=(-0.005, -0.405, 0.0), max=(0.005, -0.395, 0.1))), "crop"),
-        (PerceptionSettings(voxel_size=0.02), "voxel"),
+        (PerceptionSettings(voxel_size=0.02, sampling_grid=None), "voxel"),
         (PerceptionSettings(outliers=GridOutlierFilter(cell_size=0.001, min_neighbours=200)), "outliers"),
     ],
 )
@@ -270,3 +270,33 @@ def test_refuses_bad_calibration_and_bad_inputs() -> None:
     )
     with pytest.raises(UnsupportedDistortion, match="inverse_brown_conrady"):
         Perception(s, T_NOMINAL).perceive(fisheye)
+
+
+def test_the_sampling_grid_gives_cell_centroids_of_the_filtered_points() -> None:
+    """With a sampling grid, every output point is the mean of the filtered points in one grid cell (so
+    farthest-point sampling chooses among ≈ cell-spaced, denoised surface points), and the count is reported."""
+    s = PerceptionSettings()
+    g = s.sampling_grid
+    assert g is not None
+    cloud = Perception(s, T_NOMINAL).perceive(FRAME)
+    c = cloud.counts
+    assert c.after_outliers > c.after_grid > c.sampled == 256
+    # reference: the filtered points (no grid, every point kept), averaged per cell by hand
+    everything = dataclasses.replace(s, sampling_grid=None, n_points=c.after_outliers, min_points=c.after_outliers)
+    pts = Perception(everything, T_NOMINAL).perceive(FRAME).points.astype(np.float64)
+    cell = np.floor((pts - np.asarray(s.crop.min)) / g).astype(np.int64)
+    keys, inverse = np.unique(cell, axis=0, return_inverse=True)
+    sums = np.zeros((len(keys), 3))
+    np.add.at(sums, inverse.ravel(), pts)
+    centroids = sums / np.bincount(inverse.ravel())[:, None]
+    assert len(keys) == c.after_grid
+    d, _ = cKDTree(centroids).query(cloud.points.astype(np.float64))
+    assert d.max() < 1e-5  # float32 rounding
+    assert residual(cloud.points).max() < 3.5e-3
+
+
+def test_too_few_grid_cells_is_a_refusal_at_the_grid_stage() -> None:
+    with pytest.raises(TooFewPoints) as e:
+        Perception(PerceptionSettings(sampling_grid=0.05), T_NOMINAL).perceive(FRAME)
+    assert e.value.stage is PerceptionStage.GRID and e.value.minimum == 256 and 0 < e.value.count < 256
+    assert f"'grid': {e.value.count} < minimum 256" in str(e.value)

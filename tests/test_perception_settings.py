@@ -50,11 +50,13 @@ def valid_settings(draw: st.DrawFn) -> PerceptionSettings:
     outliers = draw(outlier_filters)
     n_points = draw(st.integers(1, 4096))
     need = max(n_points, outliers.min_input_points if outliers is not None else 0)
+    voxel = draw(st.one_of(st.none(), st.floats(1e-4, 0.05)))
     return PerceptionSettings(
         crop=draw(crop_boxes()),
         depth_range=(d_min, d_max),
-        voxel_size=draw(st.one_of(st.none(), st.floats(1e-4, 0.05))),
+        voxel_size=voxel,
         outliers=outliers,
+        sampling_grid=draw(st.one_of(st.none(), st.floats(1e-4 if voxel is None else voxel, 0.05))),
         n_points=n_points,
         min_points=need + draw(st.integers(0, 10000)),
     )
@@ -75,7 +77,7 @@ def test_defaults_match_the_mock_cell() -> None:
     assert s.crop.min[2] > 0.025  # the table plane is cropped away
 
 
-KEYS = ["crop", "depth_range", "voxel_size", "outliers", "n_points", "min_points"]
+KEYS = ["crop", "depth_range", "voxel_size", "outliers", "sampling_grid", "n_points", "min_points"]
 
 
 @FAST
@@ -93,11 +95,11 @@ def test_from_dict_refuses_missing_and_unknown_keys(s: PerceptionSettings, key: 
 
 
 @FAST
-@given(bad_number, st.sampled_from(["voxel_size", "n_points", "min_points"]))
+@given(bad_number, st.sampled_from(["voxel_size", "sampling_grid", "n_points", "min_points"]))
 def test_refuses_bad_scalars(value: object, key: str) -> None:
     d = PerceptionSettings().to_dict()
-    if key == "voxel_size" and value is None:
-        return  # None is valid there (no pre-downsample)
+    if key in ("voxel_size", "sampling_grid") and value is None:
+        return  # None is valid there (no pre-downsample, no sampling grid)
     d[key] = value
     with pytest.raises(InvalidPerceptionSettings) as e:
         PerceptionSettings.from_dict(d)
@@ -134,6 +136,18 @@ def test_min_points_at_least_n_points(n: int, m: int) -> None:
     else:
         with pytest.raises(InvalidPerceptionSettings, match="min_points"):
             PerceptionSettings(n_points=n, min_points=m)
+
+
+@FAST
+@given(st.one_of(st.none(), st.floats(1e-4, 0.05)), st.floats(-0.1, 0.1))
+def test_sampling_grid_is_no_finer_than_the_voxel_grid(voxel: float | None, grid: float) -> None:
+    ok = 0.0 < grid <= 0.05 and (voxel is None or grid >= voxel)
+    if ok:
+        assert PerceptionSettings(voxel_size=voxel, sampling_grid=grid).sampling_grid == grid
+    else:
+        with pytest.raises(InvalidPerceptionSettings) as e:
+            PerceptionSettings(voxel_size=voxel, sampling_grid=grid)
+        assert e.value.field == "sampling_grid" and str(voxel if voxel is not None else 0.0) in str(e.value)
 
 
 def test_outlier_dicts() -> None:

@@ -3,11 +3,14 @@
 One cloud: ``generate_scene(SceneParams(seed))`` (nominal tissue, attachment drawn from the seed) → the
 virtual D405's depth render with its noise model (:class:`sim_mock.virtual_d405.DepthRenderer`) at the
 nominal ``T_task_camera`` → ``DepthFrame`` → :class:`runtime.perception.Perception` (the runtime's pipeline,
-default settings) → 256 task-frame points. Training uses the renderer directly (cheaper); the evaluation
-scenes go through the full :class:`~sim_mock.virtual_d405.VirtualD405` (``rs.software_device`` + the real
-driver's post-processing filters: exactly what the sim cell's runtime perceives), so the evaluation also
-measures that train/deploy gap. The ground-truth attachment ``scene.attachment_task`` is kept beside it
-(training labels for demos/oracle and evaluation only; never a network input).
+default settings, or a stack's own for its evaluation) → 256 task-frame points. The evaluation scenes, and
+since session 6 the training scenes too (``DataParams.camera``), go through the full
+:class:`~sim_mock.virtual_d405.VirtualD405` (``rs.software_device`` + the real driver's post-processing
+filters: exactly what the sim cell's runtime perceives) at about the renderer's cost (≈ 20 clouds/s on two
+workers). Training on the renderer alone left a train/deploy gap: its clouds differ from the driver's by
+1.3 mm mean nearest-neighbour distance, and the reward's peak sat 2 mm off in y on held-out scenes only.
+The ground-truth attachment ``scene.attachment_task`` is kept beside it (training labels for demos/oracle
+and evaluation only; never a network input).
 
 Caching: the seeds are split into chunks of ``CHUNK`` clouds, each written as ``chunk_NNNNN.npz`` into
 ``<cache_root>/<label>-<key>/`` where ``key`` hashes the seeds, noise, camera pose, intrinsics, filter and
@@ -27,12 +30,16 @@ from dataclasses import asdict, dataclass
 from enum import Enum
 from multiprocessing import get_context
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 
 from models.errors import ModelError
 from models.training.progress import log, progress
+
+if TYPE_CHECKING:
+    from runtime.perception import PerceptionSettings
 
 __all__ = ["CHUNK", "CloudSet", "CloudSource", "cloud_settings_key", "render_scene_clouds", "scene_clouds"]
 
@@ -72,7 +79,7 @@ class CloudSet:
         return CloudSet(self.points[i], self.attachments[i], self.seeds[i])
 
 
-def _camera_setup() -> dict[str, object]:
+def _camera_setup(perception: PerceptionSettings | None = None) -> dict[str, object]:
     from hardware.depth_filters import DepthFilterSettings
     from runtime.perception import PerceptionSettings
     from sim_mock.cell_geometry import NOMINAL_INTRINSICS, NOMINAL_T_TASK_CAMERA
@@ -81,17 +88,19 @@ def _camera_setup() -> dict[str, object]:
         "T_task_camera": np.round(np.asarray(NOMINAL_T_TASK_CAMERA), 12).tolist(),
         "intrinsics": asdict(NOMINAL_INTRINSICS),
         "filters": asdict(DepthFilterSettings()),
-        "perception": PerceptionSettings().to_dict(),
+        "perception": (PerceptionSettings() if perception is None else perception).to_dict(),
     }
 
 
-def cloud_settings_key(seeds: Sequence[int], noise_std: float, source: CloudSource) -> str:
-    """12-hex-digit hash of what determines the clouds of ``seeds``."""
+def cloud_settings_key(
+    seeds: Sequence[int], noise_std: float, source: CloudSource, perception: PerceptionSettings | None = None
+) -> str:
+    """12-hex-digit hash of what determines the clouds of ``seeds`` (``perception``: default settings if None)."""
     blob = json.dumps(
         {
             "seeds": [int(s) for s in seeds],
             "noise_std": float(noise_std),
-            "setup": _camera_setup(),
+            "setup": _camera_setup(perception),
             "source": source.value,
             "v": 2,
         },
@@ -112,7 +121,10 @@ class CloudSource(str, Enum):
 
 
 def render_scene_clouds(
-    seeds: Sequence[int], noise_std: float, camera: CloudSource | None = None
+    seeds: Sequence[int],
+    noise_std: float,
+    camera: CloudSource | None = None,
+    perception: PerceptionSettings | None = None,
 ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float64]]:
     """Clouds (n, 256, 3) float32 [m] and attachments (n, 3) [m] of the scenes ``seeds``, in this process.
 
@@ -120,7 +132,9 @@ def render_scene_clouds(
     :class:`~sim_mock.virtual_d405.DepthRenderer` (noise seeded by the scene seed) and wraps the image in a
     ``DepthFrame``; :attr:`CloudSource.VIRTUAL_D405` reads a :class:`~sim_mock.virtual_d405.VirtualD405`
     (librealsense software device + the driver's filters: what the sim cell's runtime sees; noise seeded by
-    ``seeds[0]``). One :class:`~runtime.perception.Perception` per process (its crop footprint cached).
+    ``seeds[0]``). ``perception``: the settings (default ``PerceptionSettings()``; evaluation passes a stack's
+    own, from its manifest). One :class:`~runtime.perception.Perception` per process and settings (its crop
+    footprint cached).
     Raises :class:`ModelError` naming the seed if perception refuses a cloud.
     """
     from hardware.camera import DepthFrame
@@ -131,9 +145,10 @@ def render_scene_clouds(
     from sim_mock.virtual_d405 import DepthRenderer, VirtualD405
 
     source = CloudSource.RENDERER if camera is None else camera
+    settings = PerceptionSettings() if perception is None else perception
     per = _WORKER.get("perception")
-    if per is None:
-        per = Perception(PerceptionSettings(), NOMINAL_T_TASK_CAMERA)
+    if not isinstance(per, Perception) or per.settings != settings:
+        per = Perception(settings, NOMINAL_T_TASK_CAMERA)
         _WORKER["perception"] = per
     assert isinstance(per, Perception)
     seeds = [int(s) for s in seeds]
@@ -180,9 +195,12 @@ def render_scene_clouds(
     return pts, att
 
 
-def _chunk_job(args: tuple[list[int], float, str, str]) -> str:
-    seeds, noise_std, path, source = args
-    pts, att = render_scene_clouds(seeds, noise_std, CloudSource(source))
+def _chunk_job(args: tuple[list[int], float, str, str, dict[str, object] | None]) -> str:
+    from runtime.perception import PerceptionSettings
+
+    seeds, noise_std, path, source, perception = args
+    settings = None if perception is None else PerceptionSettings.from_dict(perception)
+    pts, att = render_scene_clouds(seeds, noise_std, CloudSource(source), settings)
     tmp = path + ".tmp.npz"
     np.savez(tmp, points=pts, attachments=att, seeds=np.asarray(seeds, np.int64))
     os.replace(tmp, path)
@@ -220,17 +238,21 @@ def scene_clouds(
     workers: int = 2,
     show_progress: bool = True,
     source: CloudSource = CloudSource.RENDERER,
+    perception: PerceptionSettings | None = None,
 ) -> CloudSet:
-    """The clouds of scenes ``seeds`` (in order): rendered by ``workers`` processes or read from the cache."""
+    """The clouds of scenes ``seeds`` (in order): rendered by ``workers`` processes or read from the cache.
+
+    ``perception``: the settings the depth frames are processed with (default ``PerceptionSettings()``).
+    """
     seeds = [int(s) for s in seeds]
     if not seeds:
         raise ModelError(f"{label}: no scene seeds given")
-    folder = Path(cache_root) / f"{label}-{cloud_settings_key(seeds, noise_std, source)}"
+    folder = Path(cache_root) / f"{label}-{cloud_settings_key(seeds, noise_std, source, perception)}"
     folder.mkdir(parents=True, exist_ok=True)
     chunks = [seeds[i : i + CHUNK] for i in range(0, len(seeds), CHUNK)]
     paths = [folder / f"chunk_{i:05d}.npz" for i in range(len(chunks))]
     todo = [
-        (c, float(noise_std), str(p), source.value)
+        (c, float(noise_std), str(p), source.value, None if perception is None else perception.to_dict())
         for c, p in zip(chunks, paths, strict=True)
         if not p.exists()
     ]

@@ -20,6 +20,7 @@ from models.errors import ModelError
 
 __all__ = [
     "AE_SEED_BASE",
+    "CAMERA_PATHS",
     "DEMO_TRAIN_SEED_BASE",
     "DEMO_TEST_SEED_BASE",
     "EVAL_SEED_BASE",
@@ -77,6 +78,14 @@ class DataParams:
         test_pairs: held-out pairs (from the held-out scenes).
         noise_std: virtual D405 depth noise σ at 0.3 m [m].
         seed: seed of the demonstrations and pair sampling.
+        camera: the camera path the training clouds (AE and demos) are rendered through, a
+            :class:`~models.training.cloud_dataset.CloudSource` value: ``"virtual_d405"`` (default since
+            session 6: ``rs.software_device`` + the driver's filters, what the runtime perceives) or
+            ``"renderer"`` (the depth render alone, as before). Measured on 40 scenes, the two paths'
+            clouds differ by 1.3 mm mean nearest-neighbour distance and −0.57 mm in mean height; a stack
+            trained on renderer clouds placed its reward peak within 5 mm of the attachment on 97 % of
+            (renderer) training scenes but 79 % of (virtual D405) held-out scenes, 1 mm further off in y.
+            Records without the key (before session 6) mean ``"renderer"``.
     """
 
     ae_clouds: int = 10_000
@@ -96,6 +105,8 @@ class DataParams:
     (and box-scaled positions, :mod:`models.training.eef_norm`) the pairs rank dwell points by their
     distance to b: K = 60, peak 4.9 mm median (accuracy 0.87); K = 600, 3.7 mm (0.89)."""
 
+    camera: str = "virtual_d405"
+
     def __post_init__(self) -> None:
         for name in ("ae_clouds", "demo_scenes", "demo_test_scenes", "horizon", "train_pairs", "test_pairs"):
             _positive(name, getattr(self, name))
@@ -107,6 +118,8 @@ class DataParams:
             raise ModelError(f"trajectories must be an int >= 2 (pairs need two), got {self.trajectories!r}")
         if not 0.0 <= self.noise_std <= 0.02:
             raise ModelError(f"noise_std must lie in [0, 0.02] m, got {self.noise_std}")
+        if self.camera not in CAMERA_PATHS:
+            raise ModelError(f"camera must be one of {', '.join(CAMERA_PATHS)}, got {self.camera!r}")
 
     def to_dict(self) -> dict[str, object]:
         return asdict(self)
@@ -117,6 +130,8 @@ class DataParams:
         unknown = sorted(set(d) - known)
         if unknown:
             raise ModelError(f"data params: unknown keys {unknown}; valid: {sorted(known)}")
+        if "camera" not in d:  # a record from before the camera path was recorded: the renderer
+            d = {**d, "camera": "renderer"}
         return cls(**d)  # type: ignore[arg-type]
 
     def key(self, *extra: object) -> str:
@@ -128,7 +143,8 @@ class DataParams:
         """One line for the manifest's provenance ``data`` field."""
         return (
             f"mock cell (sim_mock nominal tissue, random attachment; virtual D405 noise "
-            f"{self.noise_std} m at 0.3 m, nominal T_task_camera; runtime.perception): "
+            f"{self.noise_std} m at 0.3 m, nominal T_task_camera, camera path {self.camera}; "
+            f"runtime.perception): "
             f"AE {self.ae_clouds} clouds (seeds "
             f"{AE_SEED_BASE}+i); demos K={self.demo_scenes} scenes (seeds {DEMO_TRAIN_SEED_BASE}+k) x "
             f"C={self.trajectories} suboptimal trajectories of {self.horizon} steps (aim noise <= "
@@ -136,6 +152,10 @@ class DataParams:
             f"pairs; held-out {self.demo_test_scenes} scenes (seeds {DEMO_TEST_SEED_BASE}+k), "
             f"{self.test_pairs} pairs; demo seed {self.seed}"
         )
+
+
+CAMERA_PATHS = ("virtual_d405", "renderer")
+"""The values of :attr:`DataParams.camera` (``models.training.cloud_dataset.CloudSource``'s)."""
 
 
 def _jsonable(x: object) -> object:
@@ -196,9 +216,10 @@ class RewardConfig:
     trained reward is the running mean of the parameters sampled every 20 steps from that fraction of the
     epochs on. Measured in session 5 on the session-4 data: in side runs (3 seeds, peak within 5 mm on the
     100 eval scenes) the average scored 0.87 / 0.83 / 0.85 vs 0.85 / 0.78 / 0.87 for the last iterate; the
-    full stack retrained with 0.5 planned 0.86 on the eval scenes (shipped stack 0.83) but 84/100 on the
-    sim-cell benchmark's scenes (shipped 87/100) — no gain over the 200 scenes together, so the shipped
-    stack keeps the last iterate. An ensemble of three last-iterate seeds reached 0.87–0.89 (peak) at three
+    full stack retrained with 0.5 planned 0.86 on the eval scenes (session-4 stack 0.83) but 84/100 on the
+    sim-cell benchmark's scenes (session-4 stack 87/100) — no gain over the 200 scenes together, so the
+    default stays the last iterate (the session-6 stack, on other clouds, is the last iterate too). An
+    ensemble of three last-iterate seeds reached 0.87–0.89 (peak) at three
     times the reward's training cost — not used either."""
 
     def __post_init__(self) -> None:

@@ -43,6 +43,8 @@ from models.training.config import (
 )
 from models.training.demo_data import build_demos
 from models.training.progress import log, progress
+from runtime.perception import PerceptionSettings
+from runtime.perception.manifest_bridge import perception_settings_from_manifest
 
 __all__ = [
     "SUCCESS_TOLERANCE",
@@ -135,12 +137,18 @@ def _record(stack_dir: Path) -> dict[str, object]:
 
 
 def eval_clouds(
-    scenes: int, cache_root: str | Path, noise_std: float, workers: int = 2, show_progress: bool = True
+    scenes: int,
+    cache_root: str | Path,
+    noise_std: float,
+    workers: int = 2,
+    show_progress: bool = True,
+    perception: PerceptionSettings | None = None,
 ) -> CloudSet:
-    """The held-out evaluation clouds (full virtual D405 path), scene seeds ``EVAL_SEED_BASE + i``."""
+    """The held-out evaluation clouds (full virtual D405 path), scene seeds ``EVAL_SEED_BASE + i``, processed
+    with ``perception`` (default ``PerceptionSettings()``)."""
     seeds = range(EVAL_SEED_BASE, EVAL_SEED_BASE + scenes)
     return scene_clouds(
-        seeds, cache_root, "eval", noise_std, workers, show_progress, CloudSource.VIRTUAL_D405
+        seeds, cache_root, "eval", noise_std, workers, show_progress, CloudSource.VIRTUAL_D405, perception
     )
 
 
@@ -166,7 +174,9 @@ def evaluate_stack(
         data = record.get("data")
         params = DataParams.from_dict(dict(data)) if isinstance(data, dict) else DataParams()
     out: dict[str, object] = {"stack": str(d), "hashes": manifest.hashes(), "scenes": scenes}
-    ev = eval_clouds(scenes, cache_root, params.noise_std, workers, show_progress)
+    # the stack's own perception (its manifest), as the runtime would process the clouds
+    perception = perception_settings_from_manifest(manifest.perception)
+    ev = eval_clouds(scenes, cache_root, params.noise_std, workers, show_progress, perception)
     rec = np.array([stack.reconstruction_error(p) for p in ev.points])
     out["autoencoder"] = {
         "heldout_chamfer_mean_m2": float(rec.mean()),
@@ -184,6 +194,8 @@ def evaluate_stack(
         params.noise_std,
         workers,
         show_progress,
+        CloudSource(params.camera),
+        perception,
     )
     train_c = scene_clouds(
         range(DEMO_TRAIN_SEED_BASE, DEMO_TRAIN_SEED_BASE + params.demo_scenes),
@@ -192,6 +204,8 @@ def evaluate_stack(
         params.noise_std,
         workers,
         show_progress,
+        CloudSource(params.camera),
+        perception,
     )
     box = manifest.action_box
     demos = build_demos(params, train_c.attachments, test_c.attachments, box.min, box.max, manifest.start)

@@ -43,8 +43,6 @@ from models.manifest import (
     Manifest,
     OodCalibration,
     OodSpec,
-    OutlierMethod,
-    OutlierSpec,
     PerceptionSpec,
     ReturnNormalisation,
 )
@@ -99,51 +97,18 @@ def crop_norm() -> BoxNorm:
 
 def perception_spec() -> tuple[PerceptionSpec, dict[str, object]]:
     """The manifest's :class:`PerceptionSpec` for the runtime's default perception settings, and their exact
-    ``PerceptionSettings.to_dict()``.
+    ``PerceptionSettings.to_dict()`` (recorded in ``training.json``).
 
-    The two schemas differ (reported): ``PerceptionSettings`` has ``crop{min,max}``, ``depth_range`` and a
-    ``grid`` outlier filter (``cell_size``, ``min_neighbours``) that ``OutlierSpec`` cannot express; the grid
-    filter is recorded as the nearest expressible one, ``radius`` with radius = cell size and the same
-    ``min_neighbours``, and the exact dict goes into ``training.json``.
+    The spec is the runtime bridge's exact image of the settings, so the runtime, which builds its perception
+    from the manifest, processes clouds as training did. (Before session 6 this mapped the grid outlier
+    filter to the nearest ``radius`` filter, so a deployed stack filtered with another filter than it was
+    trained with.)
     """
     from runtime.perception import PerceptionSettings
+    from runtime.perception.manifest_bridge import manifest_perception_from_settings
 
     s = PerceptionSettings()
-    d = s.to_dict()
-    out = d["outliers"]
-    assert isinstance(out, dict)
-    method = out["method"]
-    if method == "grid":
-        outlier = OutlierSpec(
-            method=OutlierMethod.RADIUS,
-            radius=float(out["cell_size"]),
-            min_neighbours=int(out["min_neighbours"]),
-        )
-    elif method == "none":
-        outlier = OutlierSpec(method=OutlierMethod.NONE)
-    elif method == "statistical":
-        outlier = OutlierSpec(
-            method=OutlierMethod.STATISTICAL,
-            neighbours=int(out["neighbours"]),
-            std_ratio=float(out["std_ratio"]),
-        )
-    else:
-        outlier = OutlierSpec(
-            method=OutlierMethod.RADIUS,
-            radius=float(out["radius"]),
-            min_neighbours=int(out["min_neighbours"]),
-        )
-    spec = PerceptionSpec(
-        crop_min=tuple(float(v) for v in s.crop.min),  # type: ignore[arg-type]
-        crop_max=tuple(float(v) for v in s.crop.max),  # type: ignore[arg-type]
-        depth_min=float(s.depth_range[0]),
-        depth_max=float(s.depth_range[1]),
-        voxel_size=s.voxel_size,
-        outlier=outlier,
-        n_points=s.n_points,
-        min_points=s.min_points,
-    )
-    return spec, d
+    return manifest_perception_from_settings(s), s.to_dict()
 
 
 def _key(*parts: object) -> str:
@@ -194,7 +159,7 @@ def train_stack(
         dp.noise_std,
         cfg.workers,
         show_progress,
-        CloudSource.RENDERER,
+        CloudSource(dp.camera),
     )
     demo_train = scene_clouds(
         range(DEMO_TRAIN_SEED_BASE, DEMO_TRAIN_SEED_BASE + dp.demo_scenes),
@@ -203,6 +168,7 @@ def train_stack(
         dp.noise_std,
         cfg.workers,
         show_progress,
+        CloudSource(dp.camera),
     )
     demo_test = scene_clouds(
         range(DEMO_TEST_SEED_BASE, DEMO_TEST_SEED_BASE + dp.demo_test_scenes),
@@ -211,6 +177,7 @@ def train_stack(
         dp.noise_std,
         cfg.workers,
         show_progress,
+        CloudSource(dp.camera),
     )
     demos = build_demos(dp, demo_train.attachments, demo_test.attachments, box_min, box_max, start)
     frac_pref = float(demos.train_pairs[:, 3].mean())

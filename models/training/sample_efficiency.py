@@ -20,7 +20,7 @@ import numpy as np
 from models.manifest import Manifest, load_manifest, write_manifest
 from models.stack import load_stack
 from models.training.box_norm import BoxNorm
-from models.training.cloud_dataset import scene_clouds
+from models.training.cloud_dataset import CloudSource, scene_clouds
 from models.training.config import (
     DEMO_TEST_SEED_BASE,
     DEMO_TRAIN_SEED_BASE,
@@ -33,6 +33,7 @@ from models.training.demo_data import build_demos
 from models.training.latent_norm import LatentNorm
 from models.training.progress import log
 from models.training.reward_training import train_reward
+from runtime.perception.manifest_bridge import perception_settings_from_manifest
 
 __all__ = ["sample_efficiency", "record_metrics"]
 
@@ -68,6 +69,7 @@ def sample_efficiency(
     rec = json.loads(rec_path.read_text(encoding="utf-8")) if rec_path.exists() else {}
     params = DataParams.from_dict(rec["data"]) if "data" in rec else DataParams()
     rc = RewardConfig(**rec["config"]["reward"]) if "config" in rec else RewardConfig()
+    perception = perception_settings_from_manifest(manifest.perception)  # the clouds the stack was trained on
     train_c = scene_clouds(
         range(DEMO_TRAIN_SEED_BASE, DEMO_TRAIN_SEED_BASE + params.demo_scenes),
         cache_root,
@@ -75,6 +77,8 @@ def sample_efficiency(
         params.noise_std,
         workers,
         show_progress,
+        CloudSource(params.camera),
+        perception,
     )
     test_c = scene_clouds(
         range(DEMO_TEST_SEED_BASE, DEMO_TEST_SEED_BASE + params.demo_test_scenes),
@@ -83,6 +87,8 @@ def sample_efficiency(
         params.noise_std,
         workers,
         show_progress,
+        CloudSource(params.camera),
+        perception,
     )
     box = manifest.action_box
     demos = build_demos(params, train_c.attachments, test_c.attachments, box.min, box.max, manifest.start)

@@ -22,6 +22,7 @@ class PerceptionCounts:
         in_crop: of those, points inside the task-frame crop box.
         after_voxel: voxel centroids (equals ``in_crop`` without a voxel pre-downsample).
         after_outliers: points kept by the outlier filter (equals ``after_voxel`` without one).
+        after_grid: sampling-grid cell centroids (equals ``after_outliers`` without a sampling grid).
         sampled: points in the output cloud.
     """
 
@@ -29,10 +30,18 @@ class PerceptionCounts:
     in_crop: int
     after_voxel: int
     after_outliers: int
+    after_grid: int
     sampled: int
 
     def __post_init__(self) -> None:
-        chain = (self.valid_pixels, self.in_crop, self.after_voxel, self.after_outliers, self.sampled)
+        chain = (
+            self.valid_pixels,
+            self.in_crop,
+            self.after_voxel,
+            self.after_outliers,
+            self.after_grid,
+            self.sampled,
+        )
         if any(c < 0 for c in chain) or any(b > a for a, b in zip(chain[:-1], chain[1:], strict=True)):
             raise PerceptionError(f"perception counts must be >= 0 and non-increasing, got {chain}")
 

@@ -33,6 +33,7 @@ def perception_settings_from_manifest(spec: PerceptionSpec) -> PerceptionSetting
         depth_range=(spec.depth_min, spec.depth_max),
         voxel_size=spec.voxel_size,
         outliers=outliers,
+        sampling_grid=spec.sampling_grid,
         n_points=spec.n_points,
         min_points=spec.min_points,
     )
@@ -56,6 +57,7 @@ def manifest_perception_from_settings(s: PerceptionSettings) -> PerceptionSpec:
         depth_max=float(s.depth_range[1]),
         voxel_size=None if s.voxel_size is None else float(s.voxel_size),
         outlier=outlier,
+        sampling_grid=None if s.sampling_grid is None else float(s.sampling_grid),
         n_points=int(s.n_points),
         min_points=int(s.min_points),
     )

@@ -1,4 +1,4 @@
-"""The perception pipeline: depth frame → task frame → crop → voxel → outliers → exactly n points (FPS).
+"""The perception pipeline: depth frame → task frame → crop → voxel → outliers → grid → exactly n points (FPS).
 
 One ``Perception`` per cell: it holds the settings and ``T_task_camera`` (from calibration) and caches, per
 camera intrinsics, the crop box's image footprint, so a frame costs only the pixels that can see the box
@@ -182,7 +182,7 @@ class Perception:
         timestamp: float,
         frame_number: int,
     ) -> PerceivedCloud:
-        """Voxel, outliers and sampling of the in-crop points ``cols``, shape (3, N) float32 [m] (task)."""
+        """Voxel, outliers, sampling grid and FPS of the in-crop points ``cols``, shape (3, N) float32 [m] (task)."""
         s = self._settings
         n_crop = int(cols.shape[1])
         if n_crop == 0:
@@ -201,6 +201,11 @@ class Perception:
         if n_out < s.min_points:
             raise TooFewPoints(PerceptionStage.OUTLIERS, n_out, s.min_points)
         t4 = time.perf_counter()
+        if s.sampling_grid is not None:
+            cols = voxel_downsample_columns(cols, s.sampling_grid, s.crop.min)
+        n_grid = int(cols.shape[1])
+        if n_grid < s.n_points:
+            raise TooFewPoints(PerceptionStage.GRID, n_grid, s.n_points)
         idx = farthest_point_sampling(cols.T, s.n_points)
         out = np.ascontiguousarray(cols.T[idx])
         out.setflags(write=False)
@@ -210,6 +215,7 @@ class Perception:
             in_crop=n_crop,
             after_voxel=n_vox,
             after_outliers=n_out,
+            after_grid=n_grid,
             sampled=int(idx.size),
         )
         timings = PerceptionTimings(

@@ -29,15 +29,16 @@ DEFAULT_CROP = CropBox(min=(-0.12, -0.57, 0.027), max=(0.12, -0.33, 0.15))
 Tried in session 5: the near part only (y from −0.49), so the 256 points sit denser around the attachment
 rectangle. A linear probe of the cloud's height map located the attachment better (within 5 mm 0.895 →
 0.95, y error RMS 2.87 → 2.34 mm; 2,000 training / 200 held-out scenes), and a whole stack retrained on it
-had its reward peak within 5 mm of the attachment in 0.87 of the eval scenes (shipped 0.83). But planning
-did not follow: eval 0.83 (shipped 0.83), and 78/100 in the sim-cell benchmark (shipped 87/100), whose
+had its reward peak within 5 mm of the attachment in 0.87 of the eval scenes (session-4 stack 0.83). But planning
+did not follow: eval 0.83 (0.83), and 78/100 in the sim-cell benchmark (87/100), whose
 frames carry per-seed calibration error — a crop face that cuts through the lifted tissue turns a small
-pose error into a different set of points. Not used: the crop's faces stay off the tissue."""
+pose error into a different set of points. Not used: the crop's faces stay off the tissue. What did give
+the points more to say (session 6) is the sampling grid (``PerceptionSettings.sampling_grid``)."""
 
 _MAX_DEPTH_M = 10.0
 _MAX_VOXEL_M = 0.05
 _MAX_POINTS = 1 << 16
-_KEYS = ("crop", "depth_range", "voxel_size", "outliers", "n_points", "min_points")
+_KEYS = ("crop", "depth_range", "voxel_size", "outliers", "sampling_grid", "n_points", "min_points")
 
 
 @dataclass(frozen=True)
@@ -51,6 +52,13 @@ class PerceptionSettings:
         voxel_size: edge of the pre-downsample voxel grid [m] in (0, 0.05], anchored at ``crop.min``; None
             skips the pre-downsample.
         outliers: grid, statistical or radius outlier filter, or None for none.
+        sampling_grid: edge of the grid [m] in (0, 0.05] (anchored at ``crop.min``, no finer than
+            ``voxel_size``) whose cell centroids farthest-point sampling chooses among, after the outlier
+            filter; None samples the filtered points themselves. Default 14 mm (≈ 320–340 cells on the
+            nominal tissue): each of the 256 points is then the mean of ≈ 50 surface points, so the cloud is a
+            near-regular, denoised height field. Measured in session 6 with a kernel height-map ridge probe
+            (4,000 training / 200 held-out scenes): the attachment's y error 1.94 → 1.27 mm RMS, x 1.48 →
+            1.13 mm. Fewer than ``n_points`` cells is a ``TooFewPoints`` refusal at stage ``grid``.
         n_points: points in the output cloud (the models take 256), in [1, 65536].
         min_points: fewest points any stage may leave before sampling, >= n_points (and more than the outlier
             filter needs); fewer is a ``TooFewPoints`` refusal.
@@ -60,6 +68,7 @@ class PerceptionSettings:
     depth_range: tuple[float, float] = (0.07, 0.5)
     voxel_size: float | None = 0.002
     outliers: OutlierFilter | None = field(default_factory=GridOutlierFilter)
+    sampling_grid: float | None = 0.014
     n_points: int = 256
     min_points: int = 512
 
@@ -85,6 +94,12 @@ class PerceptionSettings:
                 self.outliers,
                 "GridOutlierFilter, StatisticalOutlierFilter, RadiusOutlierFilter or None",
             )
+        if self.sampling_grid is not None:
+            if self.voxel_size is None:
+                g = as_float("sampling_grid", self.sampling_grid, 0.0, _MAX_VOXEL_M, lo_open=True)
+            else:  # no finer than the pre-downsample (voxel_size)
+                g = as_float("sampling_grid", self.sampling_grid, self.voxel_size, _MAX_VOXEL_M)
+            object.__setattr__(self, "sampling_grid", g)
         as_int("n_points", self.n_points, 1, _MAX_POINTS)
         floor = self.n_points
         if self.outliers is not None:
@@ -98,6 +113,7 @@ class PerceptionSettings:
             "depth_range": list(self.depth_range),
             "voxel_size": self.voxel_size,
             "outliers": outlier_filter_to_dict(self.outliers),
+            "sampling_grid": self.sampling_grid,
             "n_points": self.n_points,
             "min_points": self.min_points,
         }
@@ -120,6 +136,7 @@ class PerceptionSettings:
             depth_range=tuple(dr),  # validated in __post_init__
             voxel_size=m["voxel_size"],  # type: ignore[arg-type]
             outliers=outlier_filter_from_dict(outliers),
+            sampling_grid=m["sampling_grid"],  # type: ignore[arg-type]
             n_points=m["n_points"],  # type: ignore[arg-type]
             min_points=m["min_points"],  # type: ignore[arg-type]
         )

@@ -22,5 +22,7 @@ class PerceptionStage(str, Enum):
     """Voxel centroids after the optional pre-downsample."""
     OUTLIERS = "outliers"
     """Points kept by the outlier filter."""
+    GRID = "grid"
+    """Cell centroids of the optional sampling grid (what farthest-point sampling chooses among)."""
     SAMPLING = "sampling"
     """Distinct points available to farthest-point sampling."""
