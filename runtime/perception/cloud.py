@@ -48,7 +48,8 @@ class PerceptionCounts:
 
 @dataclass(frozen=True)
 class PerceptionTimings:
-    """Wall time of each stage [s] (``time.perf_counter``); ``total`` covers the whole call."""
+    """Wall time of each stage [s] (``time.perf_counter``); ``total`` covers the whole call; ``sampling``
+    covers the sampling grid and farthest-point sampling."""
 
     deproject: float
     crop: float
