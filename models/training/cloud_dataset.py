@@ -150,7 +150,6 @@ def render_scene_clouds(
     if not isinstance(per, Perception) or per.settings != settings:
         per = Perception(settings, NOMINAL_T_TASK_CAMERA)
         _WORKER["perception"] = per
-    assert isinstance(per, Perception)
     seeds = [int(s) for s in seeds]
     pts = np.empty((len(seeds), per.settings.n_points, 3), np.float32)
     att = np.empty((len(seeds), 3))
@@ -195,12 +194,9 @@ def render_scene_clouds(
     return pts, att
 
 
-def _chunk_job(args: tuple[list[int], float, str, str, dict[str, object] | None]) -> str:
-    from runtime.perception import PerceptionSettings
-
+def _chunk_job(args: tuple[list[int], float, str, str, PerceptionSettings | None]) -> str:
     seeds, noise_std, path, source, perception = args
-    settings = None if perception is None else PerceptionSettings.from_dict(perception)
-    pts, att = render_scene_clouds(seeds, noise_std, CloudSource(source), settings)
+    pts, att = render_scene_clouds(seeds, noise_std, CloudSource(source), perception)
     tmp = path + ".tmp.npz"
     np.savez(tmp, points=pts, attachments=att, seeds=np.asarray(seeds, np.int64))
     os.replace(tmp, path)
@@ -252,7 +248,7 @@ def scene_clouds(
     chunks = [seeds[i : i + CHUNK] for i in range(0, len(seeds), CHUNK)]
     paths = [folder / f"chunk_{i:05d}.npz" for i in range(len(chunks))]
     todo = [
-        (c, float(noise_std), str(p), source.value, None if perception is None else perception.to_dict())
+        (c, float(noise_std), str(p), source.value, perception)
         for c, p in zip(chunks, paths, strict=True)
         if not p.exists()
     ]

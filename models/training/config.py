@@ -17,6 +17,7 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 
 from models.errors import ModelError
+from models.training.cloud_dataset import CloudSource
 
 __all__ = [
     "AE_SEED_BASE",
@@ -154,8 +155,8 @@ class DataParams:
         )
 
 
-CAMERA_PATHS = ("virtual_d405", "renderer")
-"""The values of :attr:`DataParams.camera` (``models.training.cloud_dataset.CloudSource``'s)."""
+CAMERA_PATHS = tuple(source.value for source in CloudSource)
+"""The values of :attr:`DataParams.camera`: :class:`~models.training.cloud_dataset.CloudSource`'s."""
 
 
 def _jsonable(x: object) -> object:

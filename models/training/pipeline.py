@@ -134,8 +134,8 @@ def train_stack(
     # checkpoints are keyed by what determines each stage, so changing a later stage's budget keeps the
     # earlier stages' checkpoints (e.g. a longer PPO reuses the autoencoder and the reward)
     # the perception settings render the clouds every stage trains on: part of the run's key
-    _, perception_dict = perception_spec()
-    run = work / f"run-{_key(cfg.data, cfg.seed, perception_dict)}{'-smoke' if cfg.is_smoke else ''}"
+    pspec, pdict = perception_spec()
+    run = work / f"run-{_key(cfg.data, cfg.seed, pdict)}{'-smoke' if cfg.is_smoke else ''}"
     k_ae = _key(cfg.autoencoder)
     k_rw = _key(cfg.autoencoder, cfg.reward, _LATENT)
     run.mkdir(parents=True, exist_ok=True)
@@ -362,12 +362,6 @@ def train_stack(
     calib = OodCalibration(
         n_clouds=int(v.size), mean=float(v.mean()), std=float(v.std()), p95=p95, p99=p99, max=float(v.max())
     )
-    pspec, pdict = perception_spec()
-    for k_, val in pdict.items():
-        if k_ == "outliers" and isinstance(val, dict):
-            for kk, vv in val.items():
-                if isinstance(vv, (int, float)):
-                    metrics[f"perception.outliers.{kk}"] = float(vv)
     spec = paper_stack_spec(
         data=dp.describe(),
         tool="models.training.pipeline" + (" (smoke)" if cfg.is_smoke else ""),
