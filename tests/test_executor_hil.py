@@ -365,11 +365,19 @@ def test_estop_mid_cut_cautery_off_within_one_cycle_and_arm_stops_within_its_sto
 def test_abort_from_another_thread_stops_safely_and_a_reset_resumes(home: Cell, probe: WireProbe) -> None:
     cell = home
     kin = tip_kinematics(cell)
+    cmd_q = probe.subscribe_raw(probe.keys.command)
     with executor(cell) as ex:
-        timer = threading.Timer(0.5, ex.abort, args=("operator pressed Ctrl-C",))
-        timer.start()
+
+        def abort_mid_motion() -> None:
+            # 300 setpoints (≈ 0.3 s) into the motion, however long the set-up took on a loaded machine
+            for _ in range(300):
+                cmd_q.get(timeout=30.0)
+            ex.abort("operator pressed Ctrl-C")
+
+        aborter = threading.Thread(target=abort_mid_motion, daemon=True)
+        aborter.start()
         r = ex.move_to((0.05, -0.42, 0.06), Frame.TASK)
-        timer.join()
+        aborter.join(timeout=5.0)
         assert r.status is ExecutionStatus.ABORTED, why(r, probe)
         assert r.fault is not None and r.fault.kind is FaultKind.ABORT and "Ctrl-C" in r.fault.message
         assert r.stop is not None and np.max(np.abs(r.stop.qd_start)) > 1e-3  # stopped from motion
