@@ -17,7 +17,9 @@ Printed in the same run:
 All references use the same standard normals as the planner and are checked to choose the same rollout.
 Figures are wall time on a shared 2-core machine: noisy; compare ratios measured in the same run.
 
-Also printed: the policy call through the stack's verified session vs the planner's load-time rewritten one
+Also printed: the rollout stage with the load-time unrolled rollout graph (``runtime.planner.rollout_graph``:
+one onnxruntime call per block of rollouts) vs T per-step policy calls, interleaved, per thread setting; and
+the policy call through the stack's verified session vs the planner's load-time rewritten one
 (``runtime.planner.activation_rewrite``: Selu → vectorised elementwise nodes), interleaved, 1 thread.
 
 Run: /work/venv/bin/python benchmarks/planner_latency.py [--plans 200] [--configs 1 2spin 2] [--profile]
@@ -299,6 +301,30 @@ def stack_for(stack_dir: Path, threads: int, spinning: bool) -> ModelStack:
     return ModelStack(stack.directory, stack.manifest, sessions, stack.settings, data)
 
 
+SETTLE_S = 0.15
+"""Time before each measurement of the interleaved rounds [s], spent busy-waiting on the calling thread.
+numpy's OpenBLAS worker threads busy-wait ≈ 0.1 s after a matrix product (measured on this machine: 0.10–0.11 s
+of CPU on the other core in the 0.3 s after one call; torch's ≈ 0.01 s, onnxruntime's none with spinning off),
+which on 2 cores would run on the core the next measurement's second thread needs. The wait is busy, not a
+sleep: after an idle pause of 0.05–0.2 s this machine ran the next ≈ 5 plans 15–20 % slower (measured: 16.8 vs
+14.0 ms p50 with a sleep, 14.4 vs 13.9 ms with a busy wait), which would time a clocked-down core."""
+
+
+def settle() -> None:
+    """Let other libraries' idle-spinning threads go to sleep before a measurement (see :data:`SETTLE_S`)."""
+    end = time.perf_counter() + SETTLE_S
+    while time.perf_counter() < end:
+        pass
+
+
+def burst(f: Callable[[], object]) -> float:
+    """Median wall time [s] of ROUND_BURST back-to-back calls of ``f``, after :func:`settle` and one untimed
+    call (the first call after an idle pause runs on cold caches and a clocked-down core)."""
+    settle()
+    f()
+    return float(np.median(timed(f, ROUND_BURST)))
+
+
 def pct(xs: list[float]) -> tuple[float, float]:
     a = np.asarray(xs) * 1e3
     return float(np.percentile(a, 50)), float(np.percentile(a, 99))
@@ -342,6 +368,33 @@ def ort_profile(stack_dir: Path, cloud: npt.NDArray[np.float32], threads: int) -
         print(f"    {role.value} ({rows} rows): {total:.0f} µs of kernels")
         for k, v in sorted(agg.items(), key=lambda kv: -kv[1])[:6]:
             print(f"      {v:8.0f} µs  {k}")
+
+
+# ------------------------------------------------------------ the unrolled rollout graph vs per-step calls
+
+
+def unroll_ab(stack_dir: Path, cloud: npt.NDArray[np.float32], configs: list[str], reps: int) -> None:
+    """The plan's rollout stage with the load-time unrolled rollout graph (one onnxruntime call per block of
+    rollouts) vs the per-step path (T policy calls with numpy between them), interleaved plan by plan, for
+    each thread setting; and the largest position difference between the two."""
+    print("\nrollout stage (200 × 30), unrolled graph vs per-step calls, interleaved plans, p50:")
+    for cfg in configs:
+        label, th, spinning = CONFIGS[cfg]
+        if spinning and th > 1:
+            continue
+        stack = stack_for(stack_dir, th, spinning)
+        unrolled, stepwise = Planner(stack), Planner(stack)
+        stepwise._fast = OrtFastPath(stack, horizon=stepwise.horizon, unroll=False)
+        assert unrolled._fast.unrolled and not stepwise._fast.unrolled
+        ts: dict[str, list[float]] = defaultdict(list)
+        for i in range(reps):
+            ts["unrolled"].append(unrolled.plan(cloud, seed=i).timings.rollouts)
+            ts["stepwise"].append(stepwise.plan(cloud, seed=i).timings.rollouts)
+        d = float(np.abs(unrolled.plan(cloud, seed=0).rollouts - stepwise.plan(cloud, seed=0).rollouts).max())
+        u, s_ = (float(np.median(ts[k])) * 1e3 for k in ("unrolled", "stepwise"))
+        print(f"  {label}: unrolled {u:.2f} ms, per-step {s_:.2f} ms ({s_ / u:.2f}×); max |Δpos| {d:.1e} m")
+        del unrolled, stepwise
+        gc.collect()
 
 
 # ------------------------------------------------------------ the load-time Selu rewrite, policy call A/B
@@ -535,21 +588,21 @@ def run(args: argparse.Namespace, nets: StackNetworks, tmp: Path) -> None:
         plan_once = Planner(stack_for(stack_dir, th, spinning)).plan
         rounds: dict[str, list[float]] = defaultdict(list)
         for rnd in range(args.torch_plans):
-            # each a short burst (the p50 of ROUND_BURST back-to-back calls, as in the timed runs above: a
-            # single call after another library's work measures its cold start, not its cost)
-            o = float(np.median(timed(functools.partial(plan_once, cloud, seed=0), ROUND_BURST)))
-            bt_r = float(
-                np.median(timed(lambda: torch_batched(nets, m, cloud, eps, latent_share=False), ROUND_BURST))
-            )
-            st_r = float(
-                np.median(timed(lambda: torch_batched(nets, m, cloud, eps, latent_share=True), ROUND_BURST))
-            )
+            # each a short burst (burst(): the p50 of ROUND_BURST back-to-back calls after one untimed call,
+            # as in the timed runs above: a single call after another library's work measures its cold start,
+            # not its cost), each started on an idle machine (settle(): another library's idle threads may still
+            # be spinning on a core)
+            o = burst(functools.partial(plan_once, cloud, seed=0))
+            bt_r = burst(lambda: torch_batched(nets, m, cloud, eps, latent_share=False))
+            st_r = burst(lambda: torch_batched(nets, m, cloud, eps, latent_share=True))
+            settle()
             g = matmul_gflops(reps=10)[0]
             rounds["ours"].append(o)
             rounds["b"].append(bt_r / o)
             rounds["s"].append(st_r / o)
             rounds["floor"].append(o / (total_flops / (g * 1e9)))
             if rnd < args.eager_plans:
+                settle()
                 rounds["a"].append(timed(lambda: eager_one_thread(nets, m, cloud, eps), 1)[0] / o)
         med = {k: float(np.median(v)) for k, v in rounds.items()}
         print(
@@ -557,12 +610,18 @@ def run(args: argparse.Namespace, nets: StackNetworks, tmp: Path) -> None:
             f"ours p50 {med['ours'] * 1e3:.2f} ms | "
             f"vs (a) {med['a']:5.1f}× (≥ 10) | vs (b) {med['b']:4.2f}× (≥ 2) | vs (b') {med['s']:4.2f}× | "
             f"ours / floor {med['floor']:4.2f} (≤ 3; floor at numpy's default threads)"
+            + (
+                f" | ours / 1-thread floor {med['ours'] * 1e3 / floor1_ms:4.2f} (like for like)"
+                if th == 1 and (os.cpu_count() or 1) > 1
+                else ""
+            )
         )
         del plan_once
         gc.collect()
     print("load average at the end: " + " ".join(f"{x:.2f}" for x in os.getloadavg()))
     if args.profile:
         ort_profile(stack_dir, cloud, 1)
+    unroll_ab(stack_dir, clouds[0].astype(np.float32), args.configs, reps=min(100, args.plans))
     rewrite_ab(stack_dir, clouds[0].astype(np.float32), reps=200)
 
 

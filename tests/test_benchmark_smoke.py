@@ -5,6 +5,7 @@ by running the benchmarks themselves), only that they run to the end and print t
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -31,6 +32,9 @@ def test_planner_latency_runs_to_its_ratios() -> None:
     )
     # config 2 rebuilds the sessions from the verified bytes (the path that once broke)
     assert "ratios from interleaved rounds" in out and "vs (a)" in out and "ours / floor" in out
+    assert "unrolled graph vs per-step calls" in out
+    deltas = [float(d) for d in re.findall(r"max \|Δpos\| ([0-9.e+-]+) m$", out, flags=re.M)]
+    assert len(deltas) == 2 and max(deltas) < 1e-6  # both thread settings: the unrolled plan is the same plan
 
 
 def test_executor_loop_runs_to_its_targets() -> None:

@@ -87,6 +87,14 @@ def plan(
     png: Path | None = typer.Option(
         None, "--png", help="PNG file: rollouts, chosen trajectory (task frame, m), convergence curves"
     ),
+    threads: int = typer.Option(
+        1,
+        "--threads",
+        min=1,
+        max=64,
+        help="onnxruntime threads; k > 1 plans the rollouts in k concurrent blocks (same plan to 1e-6 m, "
+        "repeatable for a given k). A trial always plans on 1, leaving a core to the control loop",
+    ),
 ) -> None:
     """Capture a frame and plan, without moving anything."""
     from models.errors import ModelError
@@ -107,7 +115,7 @@ def plan(
         raise typer.Exit(ExitCode.USAGE) from e
     stack_dir = models or cfg.models.stack or DEFAULT_STACK_DIR
     try:
-        stack = load_stack(stack_dir)
+        stack = load_stack(stack_dir, intra_op_threads=threads)
     except ModelError as e:
         print(f"model stack refused: {e}", file=sys.stderr)
         raise typer.Exit(ExitCode.REFUSED) from e
@@ -125,6 +133,7 @@ def plan(
     pipeline = DecisionPipeline(stack, frames.T_task_camera)
     decision = pipeline.decide(frame, seed=seed if plan_seed is None else plan_seed)
     summary = decision_summary(decision, None if truth is None else truth.attachment_task, capture_s)
+    summary["threads"] = threads
     if png is not None and decision.plan is not None:
         from runtime.planner import plot_plan
 

@@ -25,7 +25,6 @@ with an unexpected attribute is left unchanged. The bytes are edited at the prot
 
 from __future__ import annotations
 
-import struct
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import Enum
@@ -37,19 +36,22 @@ from runtime.planner.errors import PlannerModelError
 from runtime.planner.onnx_wire import (
     ATTRIBUTE_TYPE_FLOAT,
     ATTRIBUTE_TYPE_TENSOR,
-    TENSOR_FLOAT,
     AttributeField,
     GraphField,
     ModelField,
     NodeField,
-    OpsetField,
     WireField,
     WireType,
+    default_opset,
     field_bytes,
     field_message,
     field_string,
     field_varint,
+    graph_names,
+    node_field,
     parse_message,
+    tensor_proto,
+    unique_prefix,
 )
 
 __all__ = [
@@ -104,51 +106,12 @@ class ActivationRewrite:
     def __post_init__(self) -> None:
         bad = {k: v for k, v in self.replaced.items() if v < 1 or k not in {o.value for o in RewrittenOp}}
         if bad:
-            raise PlannerModelError(
-                "load", f"rewrite counts {bad}: op types must be in {list(RewrittenOp)}, ≥ 1"
-            )
+            raise PlannerModelError("load", f"rewrite counts {bad}: op types must be in {list(RewrittenOp)}, ≥ 1")
 
     @property
     def changed(self) -> bool:
         """True when at least one node was replaced."""
         return bool(self.replaced)
-
-
-def _default_opset(model: list[WireField]) -> int | None:
-    for f in model:
-        if f.number == ModelField.OPSET_IMPORT and f.wire_type is WireType.LEN:
-            domain, version = "", None
-            for g in parse_message(f.payload):
-                if g.number == OpsetField.DOMAIN and g.wire_type is WireType.LEN:
-                    domain = g.text
-                elif g.number == OpsetField.VERSION and g.wire_type is WireType.VARINT:
-                    version = g.varint
-            if domain in _DEFAULT_DOMAINS:
-                return version
-    return None
-
-
-def _names(graph: list[WireField]) -> set[str]:
-    """Every tensor and node name the graph uses (so generated names cannot collide)."""
-    names: set[str] = set()
-    for f in graph:
-        if f.wire_type is not WireType.LEN:
-            continue
-        if f.number == GraphField.NODE:
-            for g in parse_message(f.payload):
-                if (
-                    g.number in (NodeField.INPUT, NodeField.OUTPUT, NodeField.NAME)
-                    and g.wire_type is WireType.LEN
-                ):
-                    names.add(g.text)
-        elif f.number in (GraphField.INITIALIZER, GraphField.INPUT, GraphField.OUTPUT):
-            name_field = (
-                8 if f.number == GraphField.INITIALIZER else 1
-            )  # TensorProto.name / ValueInfoProto.name
-            for g in parse_message(f.payload):
-                if g.number == name_field and g.wire_type is WireType.LEN:
-                    names.add(g.text)
-    return names
 
 
 @dataclass(frozen=True)
@@ -184,24 +147,18 @@ def _as_activation(node: list[WireField]) -> _Activation | str | None:
         return f"{op_type} node with inputs {inputs}, outputs {outputs} (expected one each)"
     values = dict(_ATTRIBUTES[op])
     for attr in attrs:
-        name = next(
-            (g.text for g in attr if g.number == AttributeField.NAME and g.wire_type is WireType.LEN), ""
-        )
-        kind = next(
-            (g.varint for g in attr if g.number == AttributeField.TYPE and g.wire_type is WireType.VARINT), 0
-        )
+        name = next((g.text for g in attr if g.number == AttributeField.NAME and g.wire_type is WireType.LEN), "")
+        kind = next((g.varint for g in attr if g.number == AttributeField.TYPE and g.wire_type is WireType.VARINT), 0)
         f_ = [g for g in attr if g.number == AttributeField.F and g.wire_type is WireType.FIXED32]
         if name not in values or kind != ATTRIBUTE_TYPE_FLOAT or len(f_) != 1:
-            return (
-                f"{op_type} node {outputs[0]!r}: attribute {name!r} not understood (valid: {sorted(values)})"
-            )
+            return f"{op_type} node {outputs[0]!r}: attribute {name!r} not understood (valid: {sorted(values)})"
         values[name] = f_[0].float32
     return _Activation(op, inputs[0], outputs[0], values["alpha"], values.get("gamma", 1.0))
 
 
 def _scalar(value: float) -> bytes:
     """AttributeProto ``value`` holding a float32 scalar TensorProto."""
-    tensor = [field_varint(2, TENSOR_FLOAT), field_bytes(9, struct.pack("<f", value))]  # data_type, raw_data
+    tensor = tensor_proto("", value, np.float32)
     return field_message(
         NodeField.ATTRIBUTE,
         [
@@ -212,40 +169,24 @@ def _scalar(value: float) -> bytes:
     )
 
 
-def _node(op: str, inputs: list[str], output: str, name: str, attribute: bytes = b"") -> bytes:
-    parts = [field_string(NodeField.INPUT, i) for i in inputs]
-    parts += [field_string(NodeField.OUTPUT, output), field_string(NodeField.NAME, name)]
-    parts.append(field_string(NodeField.OP_TYPE, op))
-    if attribute:
-        parts.append(attribute)
-    return field_message(GraphField.NODE, parts)
-
-
 def _replacement(a: _Activation, prefix: str) -> list[bytes]:
     """Nodes computing ``y = γ·(x − m) + γα·(eᵐ − 1)`` with m = min(x, 0) (constants as float32)."""
     gamma = float(np.float32(a.gamma))
     ga = float(np.float32(np.float64(a.gamma) * np.float64(a.alpha)))
     n = {k: prefix + k for k in ("zero", "one", "gamma", "ga", "m", "pos", "e", "em1", "pos_s", "neg")}
     return [
-        _node("Constant", [], n["zero"], n["zero"], _scalar(0.0)),
-        _node("Constant", [], n["one"], n["one"], _scalar(1.0)),
-        _node("Constant", [], n["gamma"], n["gamma"], _scalar(gamma)),
-        _node("Constant", [], n["ga"], n["ga"], _scalar(ga)),
-        _node("Min", [a.x, n["zero"]], n["m"], n["m"]),
-        _node("Sub", [a.x, n["m"]], n["pos"], n["pos"]),
-        _node("Exp", [n["m"]], n["e"], n["e"]),
-        _node("Sub", [n["e"], n["one"]], n["em1"], n["em1"]),
-        _node("Mul", [n["pos"], n["gamma"]], n["pos_s"], n["pos_s"]),
-        _node("Mul", [n["em1"], n["ga"]], n["neg"], n["neg"]),
-        _node("Add", [n["pos_s"], n["neg"]], a.y, prefix + "out"),
+        node_field("Constant", [], [n["zero"]], n["zero"], _scalar(0.0)),
+        node_field("Constant", [], [n["one"]], n["one"], _scalar(1.0)),
+        node_field("Constant", [], [n["gamma"]], n["gamma"], _scalar(gamma)),
+        node_field("Constant", [], [n["ga"]], n["ga"], _scalar(ga)),
+        node_field("Min", [a.x, n["zero"]], [n["m"]], n["m"]),
+        node_field("Sub", [a.x, n["m"]], [n["pos"]], n["pos"]),
+        node_field("Exp", [n["m"]], [n["e"]], n["e"]),
+        node_field("Sub", [n["e"], n["one"]], [n["em1"]], n["em1"]),
+        node_field("Mul", [n["pos"], n["gamma"]], [n["pos_s"]], n["pos_s"]),
+        node_field("Mul", [n["em1"], n["ga"]], [n["neg"]], n["neg"]),
+        node_field("Add", [n["pos_s"], n["neg"]], [a.y], prefix + "out"),
     ]
-
-
-def _prefix_base(names: set[str]) -> str:
-    base = "planner_rewrite_"
-    while any(n.startswith(base) for n in names):
-        base = "_" + base
-    return base
 
 
 def rewrite_exp_activations(model: bytes) -> ActivationRewrite:
@@ -262,7 +203,7 @@ def rewrite_exp_activations(model: bytes) -> ActivationRewrite:
     graphs = [f for f in top if f.number == ModelField.GRAPH and f.wire_type is WireType.LEN]
     if len(graphs) != 1:
         return ActivationRewrite(model, skipped=(f"{len(graphs)} graph fields (expected 1)",))
-    opset = _default_opset(top)
+    opset = default_opset(top)
     graph = parse_message(graphs[0].payload)
     nodes = [(f, parse_message(f.payload)) for f in graph if f.number == GraphField.NODE]
     found = [_as_activation(n) for _, n in nodes]
@@ -270,7 +211,7 @@ def rewrite_exp_activations(model: bytes) -> ActivationRewrite:
         return ActivationRewrite(model)
     if opset is None or opset < MIN_OPSET:
         return ActivationRewrite(model, skipped=(f"default-domain opset {opset} < {MIN_OPSET}",))
-    prefix = _prefix_base(_names(graph))
+    prefix = unique_prefix(graph_names(graph), "planner_rewrite_")
     replacements = dict(zip((id(f) for f, _ in nodes), found, strict=True))
     out_graph: list[bytes] = []
     counts: dict[str, int] = {}

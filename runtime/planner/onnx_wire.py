@@ -13,8 +13,12 @@ Only the field numbers of ``onnx.proto`` that the rewrite reads or writes are na
 from __future__ import annotations
 
 import struct
+from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import IntEnum
+
+import numpy as np
+import numpy.typing as npt
 
 from runtime.planner.errors import PlannerModelError
 
@@ -33,9 +37,20 @@ __all__ = [
     "AttributeField",
     "TensorField",
     "OpsetField",
+    "ValueInfoField",
     "ATTRIBUTE_TYPE_FLOAT",
+    "ATTRIBUTE_TYPE_INT",
     "ATTRIBUTE_TYPE_TENSOR",
     "TENSOR_FLOAT",
+    "TENSOR_INT64",
+    "TENSOR_DOUBLE",
+    "default_opset",
+    "unique_prefix",
+    "graph_names",
+    "node_field",
+    "int_attribute",
+    "tensor_proto",
+    "value_info",
 ]
 
 _MAX_VARINT_BYTES = 10
@@ -61,9 +76,12 @@ class GraphField(IntEnum):
     """``GraphProto`` field numbers."""
 
     NODE = 1
+    NAME = 2
     INITIALIZER = 5
     INPUT = 11
     OUTPUT = 12
+    VALUE_INFO = 13
+    SPARSE_INITIALIZER = 15
 
 
 class NodeField(IntEnum):
@@ -82,13 +100,17 @@ class AttributeField(IntEnum):
 
     NAME = 1
     F = 2
+    I = 3  # noqa: E741 (onnx.proto's name)
     T = 5
+    G = 6
+    GRAPHS = 11
     TYPE = 20
 
 
 class TensorField(IntEnum):
     """``TensorProto`` field numbers."""
 
+    DIMS = 1
     DATA_TYPE = 2
     NAME = 8
     RAW_DATA = 9
@@ -101,9 +123,26 @@ class OpsetField(IntEnum):
     VERSION = 2
 
 
+class ValueInfoField(IntEnum):
+    """``ValueInfoProto`` field numbers (and, nested below its ``type``, those of ``TypeProto``,
+    ``TypeProto.Tensor``, ``TensorShapeProto`` and ``TensorShapeProto.Dimension``, used by :func:`value_info`)."""
+
+    NAME = 1
+    TYPE = 2
+
+
 ATTRIBUTE_TYPE_FLOAT = 1
+ATTRIBUTE_TYPE_INT = 2
 ATTRIBUTE_TYPE_TENSOR = 4
 TENSOR_FLOAT = 1
+TENSOR_INT64 = 7
+TENSOR_DOUBLE = 11
+
+_TENSOR_TYPES = {
+    np.dtype(np.float32): TENSOR_FLOAT,
+    np.dtype(np.int64): TENSOR_INT64,
+    np.dtype(np.float64): TENSOR_DOUBLE,
+}
 
 
 @dataclass(frozen=True)
@@ -137,9 +176,7 @@ class WireField:
     def varint(self) -> int:
         """The integer of a varint field."""
         if not isinstance(self.value, int):
-            raise PlannerModelError(
-                "load", f"protobuf field {self.number} is {self.wire_type.name}, not a varint"
-            )
+            raise PlannerModelError("load", f"protobuf field {self.number} is {self.wire_type.name}, not a varint")
         return self.value
 
     @property
@@ -154,9 +191,7 @@ class WireField:
     def float32(self) -> float:
         """A fixed32 field read as a little-endian float32."""
         if self.wire_type is not WireType.FIXED32:
-            raise PlannerModelError(
-                "load", f"protobuf field {self.number} is {self.wire_type.name}, not FIXED32"
-            )
+            raise PlannerModelError("load", f"protobuf field {self.number} is {self.wire_type.name}, not FIXED32")
         return float(struct.unpack("<f", self.payload)[0])
 
 
@@ -245,3 +280,95 @@ def field_varint(number: int, v: int) -> bytes:
 def field_message(number: int, parts: list[bytes]) -> bytes:
     """A sub-message field made of already encoded fields."""
     return field_bytes(number, b"".join(parts))
+
+
+def graph_names(graph: list[WireField]) -> set[str]:
+    """Every tensor and node name a parsed ``GraphProto`` uses (so generated names cannot collide)."""
+    names: set[str] = set()
+    for f in graph:
+        if f.wire_type is not WireType.LEN:
+            continue
+        if f.number == GraphField.NODE:
+            for g in parse_message(f.payload):
+                if g.number in (NodeField.INPUT, NodeField.OUTPUT, NodeField.NAME) and g.wire_type is WireType.LEN:
+                    names.add(g.text)
+        elif f.number in (GraphField.INITIALIZER, GraphField.INPUT, GraphField.OUTPUT):
+            name_field = TensorField.NAME if f.number == GraphField.INITIALIZER else ValueInfoField.NAME
+            for g in parse_message(f.payload):
+                if g.number == name_field and g.wire_type is WireType.LEN:
+                    names.add(g.text)
+    return names
+
+
+def node_field(op: str, inputs: Sequence[str], outputs: Sequence[str], name: str, *attributes: bytes) -> bytes:
+    """A ``GraphProto.node`` field: a default-domain ``NodeProto`` with already encoded attribute fields."""
+    parts = [field_string(NodeField.INPUT, i) for i in inputs]
+    parts += [field_string(NodeField.OUTPUT, o) for o in outputs]
+    parts += [field_string(NodeField.NAME, name), field_string(NodeField.OP_TYPE, op), *attributes]
+    return field_message(GraphField.NODE, parts)
+
+
+def _int64(v: int) -> int:
+    """An int64 as protobuf encodes it in a varint (two's complement, 64 bits)."""
+    if not -(2**63) <= v < 2**63:
+        raise PlannerModelError("load", f"int64 {v} out of range")
+    return v & (2**64 - 1)
+
+
+def int_attribute(name: str, value: int) -> bytes:
+    """A ``NodeProto.attribute`` field holding an INT attribute."""
+    return field_message(
+        NodeField.ATTRIBUTE,
+        [
+            field_string(AttributeField.NAME, name),
+            field_varint(AttributeField.I, _int64(value)),
+            field_varint(AttributeField.TYPE, ATTRIBUTE_TYPE_INT),
+        ],
+    )
+
+
+def tensor_proto(name: str, value: npt.ArrayLike, dtype: npt.DTypeLike) -> list[bytes]:
+    """The fields of a ``TensorProto`` holding ``value`` as ``dtype`` (float32, float64 or int64), little-endian
+    raw data, dims of its shape (none for a scalar)."""
+    a = np.array(value, dtype=dtype, order="C")  # not ascontiguousarray: it turns a scalar into shape (1,)
+    if a.dtype not in _TENSOR_TYPES:
+        raise PlannerModelError("load", f"tensor {name!r}: dtype {a.dtype} not one of {list(_TENSOR_TYPES)}")
+    parts = [field_varint(TensorField.DIMS, _int64(d)) for d in a.shape]
+    parts.append(field_varint(TensorField.DATA_TYPE, _TENSOR_TYPES[a.dtype]))
+    if name:
+        parts.append(field_string(TensorField.NAME, name))
+    parts.append(field_bytes(TensorField.RAW_DATA, a.astype(a.dtype.newbyteorder("<"), copy=False).tobytes()))
+    return parts
+
+
+def value_info(name: str, elem_type: int, dims: Sequence[int | str]) -> list[bytes]:
+    """The fields of a ``ValueInfoProto``: a tensor of ``elem_type`` (``TENSOR_*``) and shape ``dims`` (an int
+    is a fixed size, a str a named symbolic one)."""
+    dim_fields = [
+        field_message(1, [field_varint(1, _int64(d)) if isinstance(d, int) else field_string(2, d)]) for d in dims
+    ]  # TensorShapeProto.dim = 1; Dimension.dim_value = 1, dim_param = 2
+    tensor = [field_varint(1, elem_type), field_message(2, dim_fields)]  # TypeProto.Tensor elem_type, shape
+    return [field_string(ValueInfoField.NAME, name), field_message(ValueInfoField.TYPE, [field_message(1, tensor)])]
+
+
+def default_opset(model: list[WireField]) -> int | None:
+    """The default-domain (``""`` or ``"ai.onnx"``) opset version of a parsed ``ModelProto``; None if absent."""
+    for f in model:
+        if f.number == ModelField.OPSET_IMPORT and f.wire_type is WireType.LEN:
+            domain, version = "", None
+            for g in parse_message(f.payload):
+                if g.number == OpsetField.DOMAIN and g.wire_type is WireType.LEN:
+                    domain = g.text
+                elif g.number == OpsetField.VERSION and g.wire_type is WireType.VARINT:
+                    version = g.varint
+            if domain in ("", "ai.onnx"):
+                return version
+    return None
+
+
+def unique_prefix(names: set[str], base: str) -> str:
+    """``base``, with underscores prepended until no name in ``names`` starts with it (generated names
+    ``prefix + anything`` then cannot collide with the graph's)."""
+    while any(n.startswith(base) for n in names):
+        base = "_" + base
+    return base

@@ -37,13 +37,16 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+import onnxruntime as ort
 
 from models.errors import ModelError
 from models.manifest import Manifest, StackRole
 from models.stack import ModelStack
 from runtime.planner.activation_rewrite import rewrite_exp_activations
-from runtime.planner.checked_session import checked_session
-from runtime.planner.errors import PlannerModelError
+from runtime.planner.checked_session import PARITY_TOLERANCE, checked_session, parity_deviation
+from runtime.planner.errors import PlannerModelError, RewriteParityError
+from runtime.planner.rollout_graph import ROLLOUT_OUTPUTS, build_rollout_graph
+from runtime.planner.rollouts import RAW_CLIP, inner_f32_bounds, sample_block_stepwise
 
 __all__ = ["PROBE_ROWS", "probe_batches", "OrtFastPath"]
 
@@ -92,9 +95,10 @@ def _workers(verified: Any) -> int:
 
 def _fast_session(
     stack: ModelStack, role: StackRole, verified: Any, workers: int
-) -> tuple[Any, Mapping[str, int]]:
+) -> tuple[Any, Mapping[str, int], bytes]:
     """The verified session of ``role`` with its exp-activations rewritten and, for ``workers`` > 1, one
-    intra-op thread (checked against the verified session); the verified session itself if neither applies."""
+    intra-op thread (checked against the verified session); the verified session itself if neither applies.
+    Also the replaced op counts and the model bytes the session runs."""
     spec = stack.manifest.files.get(role)
     try:
         data = stack.model_bytes(role)  # the very bytes load_stack hashed and loaded: no second read
@@ -102,11 +106,18 @@ def _fast_session(
         raise PlannerModelError("load", f"{spec.file}: {e}") from e
     rewrite = rewrite_exp_activations(data)
     if not rewrite.changed and workers == 1:
-        return verified, rewrite.replaced
+        return verified, rewrite.replaced, data
     options = verified.get_session_options()
     options.intra_op_num_threads = 1
     session = checked_session(verified, rewrite.model, spec.file, probe_batches(stack.manifest), options)
-    return session, rewrite.replaced
+    return session, rewrite.replaced, rewrite.model
+
+
+def _expected_shapes(t: int, n: int) -> npt.NDArray[np.int64]:
+    """The unrolled graph's ``shapes`` output of a correct policy: mean (1, 3) then (n, 3); log_std (3,)."""
+    out = np.tile(np.asarray([n, 3, 3], dtype=np.int64), t)
+    out[0] = 1
+    return out
 
 
 class OrtFastPath:
@@ -120,18 +131,144 @@ class OrtFastPath:
         RewriteParityError: a rewritten graph does not reproduce the verified one (fail closed: no planner).
     """
 
-    def __init__(self, stack: ModelStack) -> None:
+    def __init__(self, stack: ModelStack, horizon: int | None = None, unroll: bool = True) -> None:
         sessions = _sessions(stack)
+        m = stack.manifest
+        self._horizon = m.horizon if horizon is None else horizon
+        if isinstance(self._horizon, bool) or not isinstance(self._horizon, int) or self._horizon < 1:
+            raise PlannerModelError("load", f"horizon {self._horizon!r}; expected an int ≥ 1")
         self._workers = _workers(sessions[StackRole.POLICY])
         w = self._workers
-        self._policy, policy_rw = _fast_session(stack, StackRole.POLICY, sessions[StackRole.POLICY], w)
-        self._reward, reward_rw = _fast_session(stack, StackRole.REWARD, sessions[StackRole.REWARD], w)
+        self._policy, policy_rw, policy_bytes = _fast_session(stack, StackRole.POLICY, sessions[StackRole.POLICY], w)
+        self._reward, reward_rw, _ = _fast_session(stack, StackRole.REWARD, sessions[StackRole.REWARD], w)
         self._rewrites: Mapping[str, Mapping[str, int]] = MappingProxyType(
             {StackRole.POLICY.value: policy_rw, StackRole.REWARD.value: reward_rw}
         )
-        self._policy_file = stack.manifest.files.policy.file
-        self._reward_file = stack.manifest.files.reward.file
-        self._latent = stack.manifest.latent
+        self._policy_file = m.files.policy.file
+        self._reward_file = m.files.reward.file
+        self._latent = m.latent
+        self._rollouts: Any = None
+        if not unroll:
+            self._unroll_skipped = "unrolling not asked for"
+            return
+        graph = build_rollout_graph(
+            policy_bytes, self._horizon, m.action_box, m.noise, RAW_CLIP, inner_f32_bounds(m.action_box)
+        )
+        self._unroll_skipped = graph.skipped
+        if graph.model is not None:
+            self._rollouts = self._checked_rollouts(stack, graph.model)
+
+    def _checked_rollouts(self, stack: ModelStack, model: bytes) -> Any:
+        """The unrolled rollout session, handed out only if it reproduces the per-step path on probe batches:
+        the probe latents of :func:`probe_batches` with standard normals (and, for the first, normals × 30,
+        which saturate the squash), starting from the manifest's start; the NaN-latent probe must be refused
+        by both paths.
+
+        Raises:
+            PlannerModelError: onnxruntime refused the graph or a probe failed to run.
+            RewriteParityError: the positions deviate beyond the parity tolerance, or one path refuses a probe
+                the other accepts.
+        """
+        m = stack.manifest
+        file = f"{self._policy_file} (unrolled over {self._horizon} steps)"
+        try:
+            session = ort.InferenceSession(
+                model, sess_options=self._policy.get_session_options(), providers=self._policy.get_providers()
+            )
+        except Exception as e:  # onnxruntime raises its own pybind exception types
+            raise PlannerModelError(
+                "load", f"{file}: onnxruntime refused the unrolled graph: {type(e).__name__}: {e}"
+            ) from e
+        rng = np.random.Generator(np.random.PCG64(20240612))
+        s = np.asarray(m.start, dtype=np.float32).reshape(1, 3)
+        probes = probe_batches(m)
+        cases = [(0, 1.0), (0, 30.0), (1, 1.0), (2, 1.0)]
+        for k, (i, scale) in enumerate(cases):
+            latent = probes[i]["latent"]
+            eps = scale * rng.standard_normal((self._horizon, PROBE_ROWS, 3))
+            steps = np.empty((self._horizon + 1, PROBE_ROWS, 3), dtype=np.float32)
+            steps[0] = s
+            ref: F32 | None = steps
+            try:
+                sample_block_stepwise(self, latent, s, m.action_box, m.noise, eps, steps)
+            except PlannerModelError:
+                ref = None  # the per-step path refuses this probe: the unrolled one must refuse it too
+            got: F32 | None
+            try:
+                got = self._run_rollouts(session, latent, s, eps)
+            except PlannerModelError:
+                got = None
+            if ref is None or got is None:
+                if (ref is None) != (got is None):
+                    raise RewriteParityError(file, k, "positions", float("inf"), PARITY_TOLERANCE)
+                continue
+            d = parity_deviation(ref[1:], got)
+            if not d <= PARITY_TOLERANCE:
+                raise RewriteParityError(file, k, "positions", d, PARITY_TOLERANCE)
+        return session
+
+    def _run_rollouts(self, session: Any, latent: F32, start: F32, eps: npt.NDArray[np.float64]) -> F32:
+        t, n, _ = eps.shape
+        try:
+            positions, finite, shapes = session.run(
+                list(ROLLOUT_OUTPUTS), {"latent": latent, "start": start, "eps": eps}
+            )
+        except Exception as e:  # onnxruntime raises its own pybind exception types
+            raise PlannerModelError(
+                "rollouts", f"{self._policy_file} (unrolled) failed: {type(e).__name__}: {e}"
+            ) from e
+        expected = _expected_shapes(t, n)
+        if shapes.shape != expected.shape or not np.array_equal(shapes, expected):
+            bad = next((i // 3 for i in range(min(shapes.size, expected.size)) if shapes[i] != expected[i]), 0)
+            got = shapes.reshape(-1)[3 * bad : 3 * bad + 3].tolist()
+            raise PlannerModelError(
+                "rollouts",
+                f"{self._policy_file} returned mean ({', '.join(map(str, got[:2]))}), log_std ({got[2:]}) at "
+                f"step {bad}; expected ({expected[3 * bad]}, 3), (3,)",
+            )
+        if not np.isfinite(finite).all():
+            bad = int(np.flatnonzero(~np.isfinite(finite))[0])
+            raise PlannerModelError(
+                "rollouts", f"{self._policy_file} returned a non-finite mean or log_std at step {bad}"
+            )
+        if positions.shape != (t, n, 3):
+            raise PlannerModelError(
+                "rollouts", f"the unrolled graph returned positions {positions.shape}; expected ({t}, {n}, 3)"
+            )
+        out: F32 = positions
+        return out
+
+    @property
+    def horizon(self) -> int:
+        """T, the steps the unrolled rollout graph was built for."""
+        return self._horizon
+
+    @property
+    def unrolled(self) -> bool:
+        """True when :meth:`rollouts` runs the checked unrolled graph (else the planner steps one call at a
+        time; :attr:`unroll_skipped` says why)."""
+        return self._rollouts is not None
+
+    @property
+    def unroll_skipped(self) -> str:
+        """Why the policy was not unrolled ("" when it was)."""
+        return self._unroll_skipped
+
+    def rollouts(self, latent: F32, start: F32, eps: npt.NDArray[np.float64]) -> F32:
+        """Positions p_1..p_T (T, n, 3) float32 [m] of n rollouts from ``start`` (1, 3) float32 [m], with the
+        standard normals ``eps`` (T, n, 3) C-contiguous float64; latent (1, latent). One onnxruntime call.
+
+        Raises:
+            PlannerModelError: there is no unrolled graph, T differs from :attr:`horizon`, onnxruntime
+                failed, or the policy returned a non-finite value or a wrong shape at some step.
+        """
+        if self._rollouts is None:
+            raise PlannerModelError("rollouts", f"no unrolled rollout graph ({self._unroll_skipped})")
+        if eps.ndim != 3 or eps.shape[0] != self._horizon or eps.shape[2] != 3:
+            raise PlannerModelError(
+                "rollouts", f"noise of shape {eps.shape}; expected ({self._horizon}, n, 3) (the unrolled T)"
+            )
+        return self._run_rollouts(self._rollouts, latent, start, eps)
 
     @property
     def workers(self) -> int:
@@ -157,8 +294,7 @@ class OrtFastPath:
         if mean.shape != (n, 3) or log_std.shape != (3,):
             raise PlannerModelError(
                 "rollouts",
-                f"{self._policy_file} returned mean {mean.shape}, log_std {log_std.shape}; "
-                f"expected ({n}, 3), (3,)",
+                f"{self._policy_file} returned mean {mean.shape}, log_std {log_std.shape}; expected ({n}, 3), (3,)",
             )
         # log_std: the sum of 3 float32 as Python floats is finite iff all are (cheaper than a ufunc here)
         if not (np.isfinite(mean).all() and math.isfinite(sum(log_std.tolist()))):

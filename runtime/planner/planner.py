@@ -157,7 +157,8 @@ class Planner:
         if not isinstance(self._settings, PlannerSettings):
             raise InvalidPlannerSettings("settings", self._settings, "a PlannerSettings")
         self._stack = stack
-        self._fast = OrtFastPath(stack)
+        self._n, self._t = self._settings.resolve(stack.manifest)
+        self._fast = OrtFastPath(stack, horizon=self._t)  # the policy unrolled over the plan's T steps
         # the stack's intra-op threads become concurrent rollout blocks (see OrtFastPath); idle threads of a
         # dropped planner exit when the executor is garbage collected
         self._executor = (
@@ -165,7 +166,6 @@ class Planner:
             if self._fast.workers > 1
             else None
         )
-        self._n, self._t = self._settings.resolve(stack.manifest)
         m = stack.manifest
         self._start = np.asarray(m.start, dtype=np.float64)
         self._hashes: Mapping[str, str] = MappingProxyType(dict(stack.hashes))
@@ -218,13 +218,9 @@ class Planner:
         if seed is None:
             if self._settings.seed_policy is SeedPolicy.ENTROPY:
                 return secrets.randbits(64)
-            raise InvalidPlannerInput(
-                "seed", "None", "an int within [0, 2**64 - 1] (seed_policy is 'required')"
-            )
+            raise InvalidPlannerInput("seed", "None", "an int within [0, 2**64 - 1] (seed_policy is 'required')")
         if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
-            raise InvalidPlannerInput(
-                "seed", f"{seed!r} ({type(seed).__name__})", "an int within [0, 2**64 - 1]"
-            )
+            raise InvalidPlannerInput("seed", f"{seed!r} ({type(seed).__name__})", "an int within [0, 2**64 - 1]")
         s = int(seed)
         if not 0 <= s <= SEED_MAX:
             raise InvalidPlannerInput("seed", str(s), "an int within [0, 2**64 - 1]")
@@ -292,9 +288,7 @@ class Planner:
             gate=gate,
             seed=s,
             model_hashes=self._hashes,
-            timings=PlanTimings(
-                encode=t1 - t0, gate=t2 - t1, rollouts=t3 - t2, reward=t4 - t3, total=t5 - t0
-            ),
+            timings=PlanTimings(encode=t1 - t0, gate=t2 - t1, rollouts=t3 - t2, reward=t4 - t3, total=t5 - t0),
             settings=self._settings,
             waypoints=waypoints,
         )

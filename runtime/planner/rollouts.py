@@ -16,9 +16,15 @@ Sampling (:func:`sample_rollouts`), for N rollouts of T steps from the manifest'
    to the box's float32 bounds rounded inward (a saturated sample such as y = −0.35 would otherwise round to
    the float32 −0.34999999, 6 nm outside the box; clipping changes nothing else). At t = 0
    every rollout sits at s, so the policy is evaluated once on s and broadcast (same values, 1/N the work).
-4. With k = ``fast.workers`` > 1 (a stack loaded with k intra-op threads) the N rollouts are split into k
+4. The T steps of a block run in ONE onnxruntime call of the load-time unrolled rollout graph
+   (:mod:`runtime.planner.rollout_graph`; ``fast.unrolled``), which performs exactly the operations above —
+   the same float64 squash in the same order, checked at load against this per-step path
+   (:func:`sample_block_stepwise`) on probe batches. A policy graph that cannot be unrolled, or a horizon
+   other than the one the graph was built for, runs the per-step path: T calls with numpy between them.
+5. With k = ``fast.workers`` > 1 (a stack loaded with k intra-op threads) the N rollouts are split into k
    contiguous blocks (:func:`row_blocks`) whose T-step loops run concurrently, each on its rows of the same
-   ``eps`` and position arrays: rollouts never interact, so this is the same computation.
+   ``eps`` and position arrays: rollouts never interact, so this is the same computation. A block's unrolled
+   call releases the GIL for all its T steps, so the blocks really run in parallel.
 
 Scoring (:func:`score_rollouts`): the start once (it is the same point in every rollout), then the N·T
 sampled positions in chunks of :data:`REWARD_CHUNK_ROWS` (a batch the size of a core's L2 cache); each
@@ -31,12 +37,15 @@ from __future__ import annotations
 
 from concurrent.futures import Executor
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 
 from models.manifest import Box3, NoiseSpec, ReturnNormalisation
-from runtime.planner.ort_fast_path import OrtFastPath
+
+if TYPE_CHECKING:  # ort_fast_path imports this module (its load-time check runs the per-step path)
+    from runtime.planner.ort_fast_path import OrtFastPath
 
 __all__ = [
     "RAW_CLIP",
@@ -44,6 +53,7 @@ __all__ = [
     "inner_f32_bounds",
     "row_blocks",
     "draw_noise",
+    "sample_block_stepwise",
     "sample_rollouts",
     "RolloutScores",
     "score_rollouts",
@@ -87,7 +97,7 @@ def _squash_into(neg_raw: F64, lo: F64, width: F64, out: F32, lo32: F32, hi32: F
     np.clip(out, lo32, hi32, out=out)
 
 
-def _sample_block(
+def sample_block_stepwise(
     fast: OrtFastPath,
     latent: F32,
     s: F32,
@@ -96,8 +106,20 @@ def _sample_block(
     eps: F64,
     steps: F32,
 ) -> None:
-    """The T-step loop for one block of rollouts: ``eps`` (T, n, 3) and ``steps`` (T + 1, n, 3) are views of
-    the plan's arrays for these rollouts; ``steps[0]`` is already the start."""
+    """The per-step T-step loop for one block of rollouts: T policy calls, the squash in numpy between them.
+
+    Args:
+        fast: the stack's policy session.
+        latent: the scene's latent, shape (1, latent) float32.
+        s: the start [m], shape (1, 3) float32.
+        box: the action box [m].
+        noise: the manifest's noise convention.
+        eps: this block's standard normals, shape (T, n, 3) float64 (may be a view).
+        steps: this block's positions [m], shape (T + 1, n, 3) float32 (may be a view), written in place;
+            ``steps[0]`` must already hold the start.
+    Raises:
+        PlannerModelError: the policy failed or returned a non-finite value or a wrong shape.
+    """
     t_steps, n, _ = eps.shape
     lo = np.asarray(box.min, dtype=np.float64)
     width = np.asarray(box.max, dtype=np.float64) - lo
@@ -134,7 +156,7 @@ def sample_rollouts(
     """Sample N open-loop rollouts of T steps from the policy.
 
     Args:
-        fast: the stack's policy session.
+        fast: the stack's policy session (its unrolled rollout graph when it has one for T steps).
         latent: the scene's latent, shape (1, latent) float32.
         start: start position s [m], shape (3,), task frame (the manifest's ``start``).
         box: the action box (task frame) the actions are squashed into.
@@ -153,10 +175,14 @@ def sample_rollouts(
     s = np.asarray(start, dtype=np.float32).reshape(1, 3)
     steps[0] = s
     blocks = row_blocks(n, fast.workers if executor is not None else 1)
+    unrolled = fast.unrolled and fast.horizon == t_steps
 
     def run(block: tuple[int, int]) -> None:
         a, b = block
-        _sample_block(fast, latent, s, box, noise, eps[:, a:b], steps[:, a:b])
+        if unrolled:
+            steps[1:, a:b] = fast.rollouts(latent, s, np.ascontiguousarray(eps[:, a:b]))
+        else:
+            sample_block_stepwise(fast, latent, s, box, noise, eps[:, a:b], steps[:, a:b])
 
     if len(blocks) == 1 or executor is None:
         for block in blocks:
