@@ -25,6 +25,13 @@ concurrently (a session run releases the GIL), and the reward chunks likewise. o
 synchronise its threads on each of the ≈ 15 small kernels of each of the T steps, which measured slower
 than one thread on this machine (26 vs 19 ms per plan). Rows are independent in these graphs, so the split
 does not change the values (checked on this machine; the guarantee stays "for a fixed thread count").
+
+Unrolled rollouts: the (rewritten) policy is also unrolled over the plan's T steps into one graph
+(:mod:`runtime.planner.rollout_graph`), so a block of rollouts is ONE ``run`` (:meth:`OrtFastPath.rollouts`)
+and two blocks run in parallel without the GIL between steps (measured: the rollout stage 8.9 → 7.1 ms p50 on
+2 threads, unchanged on 1). It is handed out only after it reproduced the per-step path on probe batches (any
+deviation above the parity tolerance refuses the stack); a policy graph it cannot unroll keeps the per-step
+path (:attr:`OrtFastPath.unroll_skipped` says why).
 """
 
 from __future__ import annotations

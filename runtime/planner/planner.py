@@ -159,6 +159,8 @@ class Planner:
         self._stack = stack
         self._n, self._t = self._settings.resolve(stack.manifest)
         self._fast = OrtFastPath(stack, horizon=self._t)  # the policy unrolled over the plan's T steps
+        if not self._fast.unrolled:
+            _log.info("policy not unrolled (%s): the rollouts run one policy call per step", self._fast.unroll_skipped)
         # the stack's intra-op threads become concurrent rollout blocks (see OrtFastPath); idle threads of a
         # dropped planner exit when the executor is garbage collected
         self._executor = (
