@@ -179,12 +179,15 @@ def test_horizon_validated(stack: ModelStack) -> None:
 # ------------------------------------------------------------------ graphs left to the per-step path
 
 
-def _tiny_policy(opset: int = 17, extra_node: onnx.NodeProto | None = None, out_name: str = "mean") -> bytes:
-    """A hand-made policy: mean = eef + latent[:, :3]·0 (shapes (n, 3)), log_std an initializer."""
+def _tiny_policy(
+    opset: int = 17, extra_node: onnx.NodeProto | None = None, out_name: str = "mean", names: str = "lat"
+) -> bytes:
+    """A hand-made policy: mean = eef + latent[:, :3]·0 (shapes (n, 3)), log_std an initializer; its two
+    intermediate tensors are named ``names`` and ``names + "0"``."""
     nodes = [
-        oh.make_node("Slice", ["latent", "s0", "s3", "ax1"], ["lat3"]),
-        oh.make_node("Mul", ["lat3", "zero"], ["lat0"]),
-        oh.make_node("Add", ["eef", "lat0"], [out_name]),
+        oh.make_node("Slice", ["latent", "s0", "s3", "ax1"], [names]),
+        oh.make_node("Mul", [names, "zero"], [names + "0"]),
+        oh.make_node("Add", ["eef", names + "0"], [out_name]),
         oh.make_node("Identity", ["ls"], ["log_std"]),
     ]
     if extra_node is not None:
@@ -217,10 +220,11 @@ def _build(policy: bytes, stack: ModelStack, horizon: int = 3) -> RolloutGraph:
     return build_rollout_graph(policy, horizon, m.action_box, m.noise, RAW_CLIP, inner_f32_bounds(m.action_box))
 
 
-def test_a_tiny_hand_made_policy_unrolls_and_runs(stack: ModelStack) -> None:
+@pytest.mark.parametrize("names", ["lat", "e", "p", "neg_raw"])  # the last three: the squash's own names
+def test_a_tiny_hand_made_policy_unrolls_and_runs(stack: ModelStack, names: str) -> None:
     import onnxruntime as ort
 
-    g = _build(_tiny_policy(), stack)
+    g = _build(_tiny_policy(names=names), stack)
     assert g.model is not None
     sess = ort.InferenceSession(g.model, providers=["CPUExecutionProvider"])
     eps = np.zeros((3, 4, 3))

@@ -248,7 +248,8 @@ def build_rollout_graph(
     for t in range(horizon):
         p = f"{base}{t}_"
         rename = {"latent": "latent", "eef": position}
-        body += [_policy_node(node, i, rename, p) for i, node in enumerate(nodes)]
+        # the policy's own names get a sub-prefix none of the squash's names below starts with
+        body += [_policy_node(node, i, rename, p + "net_") for i, node in enumerate(nodes)]
         mean, log_std = rename.get("mean", "mean"), rename.get("log_std", "log_std")
 
         def n(op: str, ins: list[str], out: str, *attrs: bytes, p: str = p) -> bytes:
