@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 from onnx import numpy_helper
 
 from models.export import StackNetworks
-from models.manifest import Box3, NoiseConvention, StackRole
+from models.manifest import Box3, NoiseConvention, NoiseSpec, StackRole
 from models.stack import ModelStack, load_stack
 from runtime.planner import OrtFastPath, Planner, PlannerModelError, PlannerSettings, draw_noise
 from runtime.planner import ort_fast_path as fast_module
@@ -145,6 +145,24 @@ def test_wrong_horizon_noise_is_refused_and_sample_rollouts_steps_instead(stack:
     a = _positions(fast, stack, 2, 5, 6)  # T = 6 ≠ 4: the per-step path
     b = _positions(OrtFastPath(stack, horizon=6), stack, 2, 5, 6)
     np.testing.assert_allclose(a, b, rtol=0, atol=1e-6)
+
+
+def test_another_box_or_noise_than_the_graphs_steps_instead(stack: ModelStack) -> None:
+    """The graph has the manifest's box and noise convention baked in: a caller asking for others must get
+    them, through the per-step path, not the graph's silently."""
+    fast = OrtFastPath(stack, horizon=5)
+    m = stack.manifest
+    narrow = Box3(min=m.action_box.min, max=(m.action_box.max[0] - 0.05, *m.action_box.max[1:]))
+    squared = NoiseSpec(convention=NoiseConvention.STD_SQUARED)
+    assert fast.unrolls(m.action_box, m.noise, 5)
+    assert not fast.unrolls(narrow, m.noise, 5) and not fast.unrolls(m.action_box, squared, 5)
+    assert not fast.unrolls(m.action_box, m.noise, 6)
+    latent = stack.encode(plane_grid()[None].astype(np.float32))
+    eps = draw_noise(1, 30, 5)
+    got = sample_rollouts(fast, latent, m.start, narrow, m.noise, eps)
+    ref = sample_rollouts(OrtFastPath(stack, horizon=5, unroll=False), latent, m.start, narrow, m.noise, eps)
+    np.testing.assert_array_equal(got, ref)
+    assert (got[1:, :, 0] <= narrow.max[0] + 1e-7).all()
 
 
 def test_planner_builds_the_graph_for_its_own_horizon(stack: ModelStack) -> None:

@@ -47,7 +47,7 @@ import numpy.typing as npt
 import onnxruntime as ort
 
 from models.errors import ModelError
-from models.manifest import Manifest, StackRole
+from models.manifest import Box3, Manifest, NoiseSpec, StackRole
 from models.stack import ModelStack
 from runtime.planner.activation_rewrite import rewrite_exp_activations
 from runtime.planner.checked_session import PARITY_TOLERANCE, checked_session, parity_deviation
@@ -155,6 +155,7 @@ class OrtFastPath:
         self._reward_file = m.files.reward.file
         self._latent = m.latent
         self._rollouts: Any = None
+        self._box, self._noise = m.action_box, m.noise
         if not unroll:
             self._unroll_skipped = "unrolling not asked for"
             return
@@ -255,6 +256,11 @@ class OrtFastPath:
         """True when :meth:`rollouts` runs the checked unrolled graph (else the planner steps one call at a
         time; :attr:`unroll_skipped` says why)."""
         return self._rollouts is not None
+
+    def unrolls(self, box: Box3, noise: NoiseSpec, horizon: int) -> bool:
+        """True when :meth:`rollouts` computes rollouts of ``horizon`` steps squashed into ``box`` with
+        ``noise``: the graph has these baked in (the manifest's box and noise convention, the planner's T)."""
+        return self.unrolled and horizon == self._horizon and box == self._box and noise == self._noise
 
     @property
     def unroll_skipped(self) -> str:

@@ -19,8 +19,9 @@ Sampling (:func:`sample_rollouts`), for N rollouts of T steps from the manifest'
 4. The T steps of a block run in ONE onnxruntime call of the load-time unrolled rollout graph
    (:mod:`runtime.planner.rollout_graph`; ``fast.unrolled``), which performs exactly the operations above —
    the same float64 squash in the same order, checked at load against this per-step path
-   (:func:`sample_block_stepwise`) on probe batches. A policy graph that cannot be unrolled, or a horizon
-   other than the one the graph was built for, runs the per-step path: T calls with numpy between them.
+   (:func:`sample_block_stepwise`) on probe batches. A policy graph that cannot be unrolled, or a horizon,
+   box or noise convention other than the ones the graph was built for, runs the per-step path: T calls with
+   numpy between them.
 5. With k = ``fast.workers`` > 1 (a stack loaded with k intra-op threads) the N rollouts are split into k
    contiguous blocks (:func:`row_blocks`) whose T-step loops run concurrently, each on its rows of the same
    ``eps`` and position arrays: rollouts never interact, so this is the same computation. A block's unrolled
@@ -175,7 +176,7 @@ def sample_rollouts(
     s = np.asarray(start, dtype=np.float32).reshape(1, 3)
     steps[0] = s
     blocks = row_blocks(n, fast.workers if executor is not None else 1)
-    unrolled = fast.unrolled and fast.horizon == t_steps
+    unrolled = fast.unrolls(box, noise, t_steps)  # else (another box, noise or T than the graph's): step
 
     def run(block: tuple[int, int]) -> None:
         a, b = block
