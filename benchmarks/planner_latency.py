@@ -388,8 +388,9 @@ def unroll_ab(stack_dir: Path, cloud: npt.NDArray[np.float32], configs: list[str
         assert unrolled._fast.unrolled and not stepwise._fast.unrolled
         ts: dict[str, list[float]] = defaultdict(list)
         for i in range(reps):
-            ts["unrolled"].append(unrolled.plan(cloud, seed=i).timings.rollouts)
-            ts["stepwise"].append(stepwise.plan(cloud, seed=i).timings.rollouts)
+            pair = (("unrolled", unrolled), ("stepwise", stepwise))
+            for name, planner in pair if i % 2 == 0 else pair[::-1]:  # alternate who goes first
+                ts[name].append(planner.plan(cloud, seed=i).timings.rollouts)
         d = float(np.abs(unrolled.plan(cloud, seed=0).rollouts - stepwise.plan(cloud, seed=0).rollouts).max())
         u, s_ = (float(np.median(ts[k])) * 1e3 for k in ("unrolled", "stepwise"))
         print(f"  {label}: unrolled {u:.2f} ms, per-step {s_:.2f} ms ({s_ / u:.2f}×); max |Δpos| {d:.1e} m")
@@ -603,6 +604,7 @@ def run(args: argparse.Namespace, nets: StackNetworks, tmp: Path) -> None:
             rounds["floor"].append(o / (total_flops / (g * 1e9)))
             if rnd < args.eager_plans:
                 settle()
+                eager_one_thread(nets, m, cloud, eps)  # one untimed call, as burst() gives the others
                 rounds["a"].append(timed(lambda: eager_one_thread(nets, m, cloud, eps), 1)[0] / o)
         med = {k: float(np.median(v)) for k, v in rounds.items()}
         print(

@@ -22,6 +22,7 @@ from runtime.planner import OrtFastPath, Planner, PlannerModelError, PlannerSett
 from runtime.planner import ort_fast_path as fast_module
 from runtime.planner.errors import RewriteParityError
 from runtime.planner.onnx_wire import TENSOR_DOUBLE, TENSOR_FLOAT, TENSOR_INT64, tensor_proto, value_info
+from runtime.planner.ort_fast_path import check_rollout_outputs
 from runtime.planner.rollout_graph import (
     MIN_OPSET,
     ROLLOUT_INPUTS,
@@ -115,14 +116,16 @@ def test_std_squared_convention_unrolled(tmp_path: Path) -> None:
     assert np.abs(a - c).max() > 1e-4  # the convention reaches the graph (σ differs)
 
 
-def test_a_non_finite_policy_is_refused_with_its_step(stack_dir: Path, tmp_path: Path) -> None:
+def test_a_policy_the_per_step_path_refuses_is_not_unrolled(stack_dir: Path, tmp_path: Path) -> None:
+    """An inf log_std: both paths refuse every probe, so nothing could check the graph — it is not used, and
+    the plan is refused by the per-step path (before: a graph accepted without one comparison)."""
     nets = StackNetworks.random(7)
     with torch.no_grad():
         nets.policy.log_std[1] = float("inf")
     bad = with_replaced_graph(stack_dir, tmp_path / "bad", StackRole.POLICY, nets)
     fast = OrtFastPath(bad, horizon=5)
-    assert fast.unrolled  # both paths refuse every probe alike: the graph itself is accepted
-    with pytest.raises(PlannerModelError, match=r"non-finite mean or log_std at step 0") as info:
+    assert not fast.unrolled and "refuses probe batch 0" in fast.unroll_skipped
+    with pytest.raises(PlannerModelError, match=r"non-finite mean or log_std") as info:
         _positions(fast, bad, 0, 10, 5)
     assert info.value.stage == "rollouts"
 
@@ -132,7 +135,7 @@ def test_a_nan_latent_is_refused_not_squashed(stack: ModelStack) -> None:
     latent = stack.encode(plane_grid()[None].astype(np.float32)).copy()
     latent[0, 3] = np.nan
     s = np.asarray(stack.manifest.start, dtype=np.float32).reshape(1, 3)
-    with pytest.raises(PlannerModelError, match="non-finite"):
+    with pytest.raises(PlannerModelError, match="non-finite mean or log_std at step 0"):
         fast.rollouts(latent, s, draw_noise(0, 5, 4))
 
 
@@ -198,24 +201,39 @@ def test_horizon_validated(stack: ModelStack) -> None:
 
 
 def _tiny_policy(
-    opset: int = 17, extra_node: onnx.NodeProto | None = None, out_name: str = "mean", names: str = "lat"
+    opset: int = 17,
+    extra_node: onnx.NodeProto | None = None,
+    out_name: str = "mean",
+    names: str = "lat",
+    reversed_nodes: bool = False,
+    flat_mean: bool = False,
 ) -> bytes:
     """A hand-made policy: mean = eef + latent[:, :3]·0 (shapes (n, 3)), log_std an initializer; its two
-    intermediate tensors are named ``names`` and ``names + "0"``."""
+    intermediate tensors are named ``names`` and ``names + "0"``. ``flat_mean``: mean (n,) = Σ over eef's
+    axis 1 and log_std (3, 3) — wrong shapes whose dims, listed flat, equal a right policy's for n = 3."""
+    mean_nodes = [oh.make_node("Add", ["eef", names + "0"], [out_name])]
+    if flat_mean:
+        mean_nodes = [
+            oh.make_node("Add", ["eef", names + "0"], ["wide"]),
+            oh.make_node("ReduceSum", ["wide", "ax1"], [out_name], keepdims=0),
+        ]
     nodes = [
         oh.make_node("Slice", ["latent", "s0", "s3", "ax1"], [names]),
         oh.make_node("Mul", [names, "zero"], [names + "0"]),
-        oh.make_node("Add", ["eef", names + "0"], [out_name]),
+        *mean_nodes,
         oh.make_node("Identity", ["ls"], ["log_std"]),
     ]
+    if reversed_nodes:
+        nodes.reverse()  # onnxruntime sorts them; a copy renamed in file order would not
     if extra_node is not None:
         nodes.append(extra_node)
+    ls = np.full((3, 3) if flat_mean else 3, -2.0, np.float32)
     inits = [
         numpy_helper.from_array(np.array([0], np.int64), "s0"),
         numpy_helper.from_array(np.array([3], np.int64), "s3"),
         numpy_helper.from_array(np.array([1], np.int64), "ax1"),
         numpy_helper.from_array(np.float32(0.0), "zero"),
-        numpy_helper.from_array(np.full(3, -2.0, np.float32), "ls"),
+        numpy_helper.from_array(ls, "ls"),
     ]
     graph = oh.make_graph(
         nodes,
@@ -225,8 +243,8 @@ def _tiny_policy(
             oh.make_tensor_value_info("eef", onnx.TensorProto.FLOAT, ["n", 3]),
         ],
         [
-            oh.make_tensor_value_info(out_name, onnx.TensorProto.FLOAT, ["n", 3]),
-            oh.make_tensor_value_info("log_std", onnx.TensorProto.FLOAT, [3]),
+            oh.make_tensor_value_info(out_name, onnx.TensorProto.FLOAT, ["n"] if flat_mean else ["n", 3]),
+            oh.make_tensor_value_info("log_std", onnx.TensorProto.FLOAT, [3, 3] if flat_mean else [3]),
         ],
         initializer=inits,
     )
@@ -254,7 +272,38 @@ def test_a_tiny_hand_made_policy_unrolls_and_runs(stack: ModelStack, names: str)
     expect = np.asarray(box.squash(s.astype(np.float64)[0]), dtype=np.float32)  # mean = position: one squash
     np.testing.assert_allclose(pos[0], np.broadcast_to(expect, (4, 3)), atol=1e-6)
     assert finite.tolist() == [0.0, 0.0, 0.0]
-    assert shapes.tolist() == [1, 3, 3, 4, 3, 3, 4, 3, 3]
+    assert shapes.tolist() == [2, 1, 3, 1, 3] + [2, 4, 3, 1, 3] * 2
+    check_rollout_outputs("tiny.onnx", 3, 4, pos, finite, shapes)  # passes
+
+
+def test_wrong_shapes_are_refused_even_when_their_dims_line_up() -> None:
+    """mean (n,) and log_std (3, 3) with n = 3 list the same dims as mean (3, 3), log_std (3,): the ranks
+    tell them apart (before: the flat dims were compared, and this policy's mixed-up rows were accepted)."""
+    import onnxruntime as ort
+
+    from models.defaults import PAPER_ACTION_BOX, PAPER_START
+    from models.manifest import NoiseSpec as Noise
+
+    box = PAPER_ACTION_BOX
+    g = build_rollout_graph(_tiny_policy(flat_mean=True), 3, box, Noise(), RAW_CLIP, inner_f32_bounds(box))
+    assert g.model is not None
+    sess = ort.InferenceSession(g.model, providers=["CPUExecutionProvider"])
+    s = np.asarray(PAPER_START, dtype=np.float32).reshape(1, 3)
+    outs = sess.run(
+        list(ROLLOUT_OUTPUTS), {"latent": np.ones((1, 8), np.float32), "start": s, "eps": np.zeros((3, 3, 3))}
+    )
+    assert outs[0].shape == (3, 3, 3)  # the graph runs: only the shape check can catch it
+    with pytest.raises(PlannerModelError, match=r"returned mean \(1,\), log_std \(3, 3\) at step 0"):
+        check_rollout_outputs("flat.onnx", 3, 3, *outs)
+
+
+def test_nodes_out_of_order_are_left_to_the_per_step_path(stack: ModelStack) -> None:
+    import onnxruntime as ort
+
+    policy = _tiny_policy(reversed_nodes=True)
+    ort.InferenceSession(policy, providers=["CPUExecutionProvider"])  # onnxruntime itself accepts it
+    g = _build(policy, stack)
+    assert g.model is None and "topological order" in g.skipped
 
 
 def test_low_opset_is_left_to_the_per_step_path(stack: ModelStack) -> None:

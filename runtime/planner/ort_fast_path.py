@@ -55,7 +55,7 @@ from runtime.planner.errors import PlannerModelError, RewriteParityError
 from runtime.planner.rollout_graph import ROLLOUT_OUTPUTS, build_rollout_graph
 from runtime.planner.rollouts import RAW_CLIP, inner_f32_bounds, sample_block_stepwise
 
-__all__ = ["PROBE_ROWS", "probe_batches", "OrtFastPath"]
+__all__ = ["PROBE_ROWS", "probe_batches", "check_rollout_outputs", "OrtFastPath"]
 
 PROBE_ROWS = 257
 """Rows of each probe batch of the parity check (odd, so no kernel sees only its aligned fast path)."""
@@ -121,10 +121,58 @@ def _fast_session(
 
 
 def _expected_shapes(t: int, n: int) -> npt.NDArray[np.int64]:
-    """The unrolled graph's ``shapes`` output of a correct policy: mean (1, 3) then (n, 3); log_std (3,)."""
-    out = np.tile(np.asarray([n, 3, 3], dtype=np.int64), t)
-    out[0] = 1
+    """The unrolled graph's ``shapes`` output of a correct policy, (5T,): per step [rank 2, rows, 3, rank 1,
+    3] — mean (1, 3) at step 0 and (n, 3) after, log_std (3,)."""
+    out = np.tile(np.asarray([2, n, 3, 1, 3], dtype=np.int64), t)
+    out[1] = 1
     return out
+
+
+def _parse_shapes(shapes: npt.NDArray[np.int64]) -> list[tuple[tuple[int, ...], tuple[int, ...]]]:
+    """The ``shapes`` output as ``[(mean shape, log_std shape)]`` per step (each rank precedes its dims)."""
+    vals, out, i = [int(v) for v in shapes.reshape(-1)], [], 0
+    while i < len(vals):
+        pair = []
+        for _ in range(2):
+            r = vals[i] if i < len(vals) else 0
+            pair.append(tuple(vals[i + 1 : i + 1 + r]))
+            i += 1 + r
+        out.append((pair[0], pair[1]))
+    return out
+
+
+def check_rollout_outputs(
+    file: str,
+    t: int,
+    n: int,
+    positions: npt.NDArray[Any],
+    finite: npt.NDArray[Any],
+    shapes: npt.NDArray[Any],
+) -> None:
+    """The per-step path's checks on the unrolled graph's outputs for T = ``t`` steps of ``n`` rows: every
+    step's mean is (1, 3) at step 0 and (n, 3) after and its log_std (3,); every value finite; positions
+    (t, n, 3).
+
+    Raises:
+        PlannerModelError: names the first bad step and what it returned (``file``: the policy file).
+    """
+    expected = _expected_shapes(t, n)
+    if shapes.shape != expected.shape or not np.array_equal(shapes, expected):
+        got = _parse_shapes(shapes)
+        want = [((1 if k == 0 else n, 3), (3,)) for k in range(t)]
+        bad = next((k for k, (g, w) in enumerate(zip(got, want, strict=False)) if g != w), min(len(got), t - 1))
+        g = got[bad] if bad < len(got) else ("missing", "missing")
+        raise PlannerModelError(
+            "rollouts",
+            f"{file} returned mean {g[0]}, log_std {g[1]} at step {bad}; expected {want[bad][0]}, (3,)",
+        )
+    if not np.isfinite(finite).all():
+        bad = int(np.flatnonzero(~np.isfinite(finite))[0])
+        raise PlannerModelError("rollouts", f"{file} returned a non-finite mean or log_std at step {bad}")
+    if positions.shape != (t, n, 3):
+        raise PlannerModelError(
+            "rollouts", f"the unrolled graph returned positions {positions.shape}; expected ({t}, {n}, 3)"
+        )
 
 
 class OrtFastPath:
@@ -164,13 +212,14 @@ class OrtFastPath:
         )
         self._unroll_skipped = graph.skipped
         if graph.model is not None:
-            self._rollouts = self._checked_rollouts(stack, graph.model)
+            self._rollouts = self._checked_rollouts(stack, graph.model)  # None: not checkable, steps instead
 
     def _checked_rollouts(self, stack: ModelStack, model: bytes) -> Any:
         """The unrolled rollout session, handed out only if it reproduces the per-step path on probe batches:
         the probe latents of :func:`probe_batches` with standard normals (and, for the first, normals × 30,
         which saturate the squash), starting from the manifest's start; the NaN-latent probe must be refused
-        by both paths.
+        by both paths. None (and :attr:`unroll_skipped` set) when the per-step path itself refuses an in-range
+        probe: the graph cannot be checked, so the planner steps (and refuses the same way).
 
         Raises:
             PlannerModelError: onnxruntime refused the graph or a probe failed to run.
@@ -209,6 +258,9 @@ class OrtFastPath:
             if ref is None or got is None:
                 if (ref is None) != (got is None):
                     raise RewriteParityError(file, k, "positions", float("inf"), PARITY_TOLERANCE)
+                if i != 2:  # an in-range probe the per-step path refuses: nothing to compare the graph with
+                    self._unroll_skipped = f"the per-step path refuses probe batch {k}: no parity check possible"
+                    return None
                 continue
             d = parity_deviation(ref[1:], got)
             if not d <= PARITY_TOLERANCE:
@@ -225,24 +277,7 @@ class OrtFastPath:
             raise PlannerModelError(
                 "rollouts", f"{self._policy_file} (unrolled) failed: {type(e).__name__}: {e}"
             ) from e
-        expected = _expected_shapes(t, n)
-        if shapes.shape != expected.shape or not np.array_equal(shapes, expected):
-            bad = next((i // 3 for i in range(min(shapes.size, expected.size)) if shapes[i] != expected[i]), 0)
-            got = shapes.reshape(-1)[3 * bad : 3 * bad + 3].tolist()
-            raise PlannerModelError(
-                "rollouts",
-                f"{self._policy_file} returned mean ({', '.join(map(str, got[:2]))}), log_std ({got[2:]}) at "
-                f"step {bad}; expected ({expected[3 * bad]}, 3), (3,)",
-            )
-        if not np.isfinite(finite).all():
-            bad = int(np.flatnonzero(~np.isfinite(finite))[0])
-            raise PlannerModelError(
-                "rollouts", f"{self._policy_file} returned a non-finite mean or log_std at step {bad}"
-            )
-        if positions.shape != (t, n, 3):
-            raise PlannerModelError(
-                "rollouts", f"the unrolled graph returned positions {positions.shape}; expected ({t}, {n}, 3)"
-            )
+        check_rollout_outputs(self._policy_file, t, n, positions, finite, shapes)
         out: F32 = positions
         return out
 

@@ -16,21 +16,24 @@ once and broadcast, as in the per-step path):
     neg_raw = eps[t] · (−exp(factor · f64(log_std_t))) − f64(mean_t)      (factor 2 for ``std_squared``)
     p_{t+1} = min(max(f32(lo + w / (1 + exp(clip(neg_raw, ±RAW_CLIP)))), lo32), hi32)
 
-— the same float64 operations in the same order as the per-step numpy path, so the positions agree bit for
-bit on this machine (checked at load by :class:`~runtime.planner.ort_fast_path.OrtFastPath` against the
-per-step path on probe batches; any deviation above the parity tolerance refuses the stack). Outputs:
+— the same float64 operations in the same order as the per-step numpy path. The positions agreed bit for bit
+in every case measured here (onnxruntime's float64 ``Exp`` differs from numpy's in the last bit for ≈ 15 % of
+inputs, but the rounding to float32 hid every such difference in a sample of 10⁶); they are checked at load
+by :class:`~runtime.planner.ort_fast_path.OrtFastPath` against the per-step path on probe batches, and any
+deviation above the parity tolerance refuses the stack. Outputs:
 
 - ``positions`` (T, n, 3) float32: p_1..p_T;
 - ``finite`` (T,) float32: Σ(0·mean_t) + Σ(0·log_std_t), 0 iff every value of step t is finite, NaN
   otherwise (0·x is NaN exactly for x = ±inf or NaN) — the per-step path's finiteness check;
-- ``shapes`` (3T,) int64: the shapes of mean_t (2 values) and log_std_t (1 value) of every step — the
-  per-step path's shape check ((1, 3) at step 0, (n, 3) after; (3,)).
+- ``shapes`` (5T,) int64 for a correct policy: per step the rank of mean_t, its dims, the rank of log_std_t,
+  its dims — ``[2, 1, 3, 1, 3]`` at step 0, ``[2, n, 3, 1, 3]`` after; each rank before its dims, so the
+  sequence parses one way only — the per-step path's shape check.
 
 The graph is built at the protobuf wire level (:mod:`runtime.planner.onnx_wire`): the runtime needs
 onnxruntime only. A policy graph it cannot unroll safely — a default opset below :data:`MIN_OPSET`, inputs
-or outputs other than the contract's, a node with a subgraph attribute, sparse initializers, a name
-collision — is reported in :attr:`RolloutGraph.skipped` and the planner keeps the per-step path (correct,
-merely slower).
+or outputs other than the contract's, nodes out of topological order, a node with a subgraph attribute,
+sparse initializers, a name collision — is reported in :attr:`RolloutGraph.skipped`, and the planner keeps
+the per-step path (correct, merely slower).
 """
 
 from __future__ import annotations
@@ -218,6 +221,17 @@ def build_rollout_graph(
             if isinstance(node, str):
                 return RolloutGraph(None, horizon, node)
             nodes.append(node)
+    known = set(initializers) | set(POLICY_INPUTS) | {""}
+    for node in nodes:
+        missing = [i for i in node.inputs if i not in known]
+        if missing:
+            return RolloutGraph(
+                None,
+                horizon,
+                f"node {node.name or node.outputs!r} reads {missing} before any node makes them "
+                "(nodes not in topological order, or an undefined input)",
+            )
+        known.update(node.outputs)
     names = graph_names(graph)
     clash = sorted(names & (set(ROLLOUT_INPUTS) | set(ROLLOUT_OUTPUTS)) - {"latent"})
     if clash:
@@ -281,12 +295,14 @@ def build_rollout_graph(
             n("Add", [p + "mean0_s", p + "log_std0_s"], "finite"),
             n("Unsqueeze", [p + "finite", c("axis0")], "finite_u"),
             n("Shape", [mean], "mean_shape"),
+            n("Shape", [p + "mean_shape"], "mean_rank"),
             n("Shape", [log_std], "log_std_shape"),
+            n("Shape", [p + "log_std_shape"], "log_std_rank"),
         ]
         position = p + "p"
         steps.append(p + "p_u")
         checks.append(p + "finite_u")
-        shapes += [p + "mean_shape", p + "log_std_shape"]
+        shapes += [p + "mean_rank", p + "mean_shape", p + "log_std_rank", p + "log_std_shape"]
     body += [
         node_field("Concat", steps, ["positions"], c("positions"), int_attribute("axis", 0)),
         node_field("Concat", checks, ["finite"], c("finite"), int_attribute("axis", 0)),
@@ -299,7 +315,7 @@ def build_rollout_graph(
         (GraphField.INPUT, value_info("eps", TENSOR_DOUBLE, [horizon, "n", 3])),
         (GraphField.OUTPUT, value_info("positions", TENSOR_FLOAT, [horizon, "n", 3])),
         (GraphField.OUTPUT, value_info("finite", TENSOR_FLOAT, [horizon])),
-        (GraphField.OUTPUT, value_info("shapes", TENSOR_INT64, [3 * horizon])),
+        (GraphField.OUTPUT, value_info("shapes", TENSOR_INT64, ["shape_values"])),
     ]
     body.append(field_string(GraphField.NAME, "planner_rollouts"))
     body += [field_message(number, parts) for number, parts in io]
