@@ -67,3 +67,34 @@ def test_failing_policy_in_a_worker_fails_the_plan(stack_dir: Path, tmp_path: Pa
     with pytest.raises(PlannerModelError, match="non-finite") as info:
         planner.plan(plane_grid(), seed=0)
     assert info.value.stage == "rollouts"
+
+
+def test_run_here_and_there_runs_every_item_and_waits_before_raising() -> None:
+    import threading
+    import time
+    from concurrent.futures import ThreadPoolExecutor
+
+    from runtime.planner.rollouts import run_here_and_there
+
+    seen: dict[int, str] = {}
+    with ThreadPoolExecutor(max_workers=2) as ex:
+        run_here_and_there(ex, lambda i: seen.__setitem__(i, threading.current_thread().name), [0, 1, 2])
+        assert sorted(seen) == [0, 1, 2] and seen[0] == threading.current_thread().name
+        done = threading.Event()
+
+        def f(i: int) -> None:
+            if i == 0:
+                raise RuntimeError("inline block failed")
+            time.sleep(0.2)
+            done.set()
+
+        with pytest.raises(RuntimeError, match="inline"):
+            run_here_and_there(ex, f, [0, 1])
+        assert done.is_set()  # the other block had finished before the error left (its arrays still alive)
+
+        def g(i: int) -> None:
+            if i == 1:
+                raise ValueError("worker block failed")
+
+        with pytest.raises(ValueError, match="worker"):
+            run_here_and_there(ex, g, [0, 1])

@@ -28,17 +28,19 @@ Sampling (:func:`sample_rollouts`), for N rollouts of T steps from the manifest'
    call releases the GIL for all its T steps, so the blocks really run in parallel.
 
 Scoring (:func:`score_rollouts`): the start once (it is the same point in every rollout), then the N·T
-sampled positions in chunks of :data:`REWARD_CHUNK_ROWS` (a batch the size of a core's L2 cache); each
-rollout's return is the sum over its T + 1
+sampled positions in chunks of :data:`REWARD_CHUNK_ROWS` (a batch the size of a core's L2 cache; with k
+workers, k chunks of N·T/k rows, one per worker, which measured faster); each rollout's return is the sum
+over its T + 1
 positions (start included, 31 in the paper), summed in float64, then normalised as the manifest says
 (``(R − offset·(T+1)) / scale``, monotone). :func:`choose_rollout`: the argmax, ties to the lowest index.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from concurrent.futures import Executor
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -53,6 +55,7 @@ __all__ = [
     "REWARD_CHUNK_ROWS",
     "inner_f32_bounds",
     "row_blocks",
+    "run_here_and_there",
     "draw_noise",
     "sample_block_stepwise",
     "sample_rollouts",
@@ -63,6 +66,7 @@ __all__ = [
 
 F32 = npt.NDArray[np.float32]
 F64 = npt.NDArray[np.float64]
+T_ = TypeVar("T_")
 
 
 def inner_f32_bounds(box: Box3) -> tuple[F32, F32]:
@@ -138,6 +142,20 @@ def sample_block_stepwise(
         _squash_into(neg_raw, lo, width, steps[t + 1], lo32, hi32)
 
 
+def run_here_and_there(executor: Executor, f: Callable[[T_], None], items: Sequence[T_]) -> None:
+    """``f`` on every item: the first on the calling thread, the others on ``executor`` meanwhile (one thread
+    hand-off fewer than mapping them all); waits for all and re-raises the first exception."""
+    futures = [executor.submit(f, x) for x in items[1:]]
+    try:
+        if items:
+            f(items[0])
+    finally:
+        for fut in futures:
+            fut.exception()  # wait for every block before the arrays they write are used or freed
+    for fut in futures:
+        fut.result()
+
+
 def row_blocks(n: int, k: int) -> list[tuple[int, int]]:
     """``min(k, n)`` contiguous, near-equal blocks ``[a, b)`` covering rows 0..n−1 in order."""
     k = max(1, min(k, n))
@@ -189,7 +207,7 @@ def sample_rollouts(
         for block in blocks:
             run(block)
     else:
-        list(executor.map(run, blocks))  # re-raises a block's exception here
+        run_here_and_there(executor, run, blocks)
     return steps
 
 
@@ -228,16 +246,16 @@ def score_rollouts(
     r = np.empty(1 + flat.shape[0], dtype=np.float32)
     r[:1] = fast.reward(latent, np.ascontiguousarray(steps[0, :1]))
 
-    def run(i: int) -> None:
-        chunk = flat[i : i + REWARD_CHUNK_ROWS]
+    def run(i: int, rows: int) -> None:
+        chunk = flat[i : i + rows]
         r[1 + i : 1 + i + chunk.shape[0]] = fast.reward(latent, chunk)
 
-    starts = range(0, flat.shape[0], REWARD_CHUNK_ROWS)
     if executor is None or fast.workers == 1:
-        for i in starts:
-            run(i)
-    else:
-        list(executor.map(run, starts))
+        for i in range(0, flat.shape[0], REWARD_CHUNK_ROWS):
+            run(i, REWARD_CHUNK_ROWS)
+    else:  # one chunk per worker (measured: 2.8 vs 3.0 ms for 2 × 3000 rows vs 6 × 1024 on this machine)
+        rows = max(REWARD_CHUNK_ROWS, -(-flat.shape[0] // fast.workers))
+        run_here_and_there(executor, lambda i: run(i, rows), list(range(0, flat.shape[0], rows)))
     step = np.empty((n, t1), dtype=np.float32)
     step[:, 0] = r[0]
     step[:, 1:] = r[1:].reshape(t1 - 1, n).T
