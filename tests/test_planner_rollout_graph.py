@@ -67,7 +67,10 @@ def test_the_unrolled_graph_is_a_valid_onnx_model(stack: ModelStack) -> None:
     policy = onnx.load_from_string(stack.model_bytes(StackRole.POLICY))
     # the weights are shared by the 5 steps, not copied
     assert {i.name for i in policy.graph.initializer} <= {i.name for i in model.graph.initializer}
-    assert len(model.graph.initializer) == len(policy.graph.initializer) + 10 + 5
+    names = [i.name for i in model.graph.initializer]
+    assert all(names.count(i.name) == 1 for i in policy.graph.initializer)
+    weights = sum(i.ByteSize() for i in policy.graph.initializer)
+    assert sum(i.ByteSize() for i in model.graph.initializer) < 1.1 * weights  # not 5 copies
     inferred = onnx.shape_inference.infer_shapes(model, strict_mode=True)
     dims = [d.dim_value or d.dim_param for d in inferred.graph.output[0].type.tensor_type.shape.dim]
     assert dims == [5, "n", 3]

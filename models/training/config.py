@@ -122,6 +122,11 @@ class DataParams:
         if self.camera not in CAMERA_PATHS:
             raise ModelError(f"camera must be one of {', '.join(CAMERA_PATHS)}, got {self.camera!r}")
 
+    @property
+    def source(self) -> CloudSource:
+        """:attr:`camera` as the :class:`~models.training.cloud_dataset.CloudSource` it names."""
+        return CloudSource(self.camera)
+
     def to_dict(self) -> dict[str, object]:
         return asdict(self)
 

@@ -194,7 +194,7 @@ def evaluate_stack(
         params.noise_std,
         workers,
         show_progress,
-        CloudSource(params.camera),
+        params.source,
         perception,
     )
     train_c = scene_clouds(
@@ -204,7 +204,7 @@ def evaluate_stack(
         params.noise_std,
         workers,
         show_progress,
-        CloudSource(params.camera),
+        params.source,
         perception,
     )
     box = manifest.action_box

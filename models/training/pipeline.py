@@ -51,7 +51,7 @@ from models.training.autoencoder_training import encode_clouds, train_autoencode
 from models.training.baseline_stacks import write_baseline_policies
 from models.training.bc_baselines import bc_pair_trajectories, bc_total_trajectories, train_bc
 from models.training.box_norm import BoxNorm
-from models.training.cloud_dataset import CloudSource, scene_clouds
+from models.training.cloud_dataset import scene_clouds
 from models.training.cloud_norm import folded_encoder
 from models.training.config import (
     AE_SEED_BASE,
@@ -159,7 +159,7 @@ def train_stack(
         dp.noise_std,
         cfg.workers,
         show_progress,
-        CloudSource(dp.camera),
+        dp.source,
     )
     demo_train = scene_clouds(
         range(DEMO_TRAIN_SEED_BASE, DEMO_TRAIN_SEED_BASE + dp.demo_scenes),
@@ -168,7 +168,7 @@ def train_stack(
         dp.noise_std,
         cfg.workers,
         show_progress,
-        CloudSource(dp.camera),
+        dp.source,
     )
     demo_test = scene_clouds(
         range(DEMO_TEST_SEED_BASE, DEMO_TEST_SEED_BASE + dp.demo_test_scenes),
@@ -177,7 +177,7 @@ def train_stack(
         dp.noise_std,
         cfg.workers,
         show_progress,
-        CloudSource(dp.camera),
+        dp.source,
     )
     demos = build_demos(dp, demo_train.attachments, demo_test.attachments, box_min, box_max, start)
     frac_pref = float(demos.train_pairs[:, 3].mean())

@@ -20,7 +20,7 @@ import numpy as np
 from models.manifest import Manifest, load_manifest, write_manifest
 from models.stack import load_stack
 from models.training.box_norm import BoxNorm
-from models.training.cloud_dataset import CloudSource, scene_clouds
+from models.training.cloud_dataset import scene_clouds
 from models.training.config import (
     DEMO_TEST_SEED_BASE,
     DEMO_TRAIN_SEED_BASE,
@@ -77,7 +77,7 @@ def sample_efficiency(
         params.noise_std,
         workers,
         show_progress,
-        CloudSource(params.camera),
+        params.source,
         perception,
     )
     test_c = scene_clouds(
@@ -87,7 +87,7 @@ def sample_efficiency(
         params.noise_std,
         workers,
         show_progress,
-        CloudSource(params.camera),
+        params.source,
         perception,
     )
     box = manifest.action_box

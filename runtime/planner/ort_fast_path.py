@@ -157,7 +157,7 @@ def check_rollout_outputs(
         PlannerModelError: names the first bad step and what it returned (``file``: the policy file).
     """
     expected = _expected_shapes(t, n)
-    if shapes.shape != expected.shape or not np.array_equal(shapes, expected):
+    if not np.array_equal(shapes, expected):
         got = _parse_shapes(shapes)
         want = [((1 if k == 0 else n, 3), (3,)) for k in range(t)]
         bad = next((k for k, (g, w) in enumerate(zip(got, want, strict=False)) if g != w), min(len(got), t - 1))
@@ -253,10 +253,12 @@ class OrtFastPath:
             got: F32 | None
             try:
                 got = self._run_rollouts(session, latent, s, eps)
-            except PlannerModelError:
+            except PlannerModelError as e:
+                if ref is not None:  # the per-step path accepts what the graph refuses
+                    raise RewriteParityError(file, k, "positions", float("inf"), PARITY_TOLERANCE) from e
                 got = None
             if ref is None or got is None:
-                if (ref is None) != (got is None):
+                if got is not None:  # the graph accepts what the per-step path refuses
                     raise RewriteParityError(file, k, "positions", float("inf"), PARITY_TOLERANCE)
                 if i != 2:  # an in-range probe the per-step path refuses: nothing to compare the graph with
                     self._unroll_skipped = f"the per-step path refuses probe batch {k}: no parity check possible"

@@ -41,6 +41,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from models.manifest import Box3, NoiseConvention, NoiseSpec
 from runtime.planner.errors import PlannerModelError
@@ -163,12 +164,17 @@ def _policy_node(node: _Node, index: int, rename: dict[str, str], prefix: str) -
     return field_message(GraphField.NODE, [*parts, *node.rest])
 
 
-def _initializer(name: str, value: object, dtype: type) -> bytes:
-    return field_message(GraphField.INITIALIZER, tensor_proto(name, np.asarray(value), dtype))
+def _initializer(name: str, value: npt.ArrayLike, dtype: type) -> bytes:
+    return field_message(GraphField.INITIALIZER, tensor_proto(name, value, dtype))
 
 
 def build_rollout_graph(
-    policy: bytes, horizon: int, box: Box3, noise: NoiseSpec, raw_clip: float, bounds32: tuple[object, object]
+    policy: bytes,
+    horizon: int,
+    box: Box3,
+    noise: NoiseSpec,
+    raw_clip: float,
+    bounds32: tuple[npt.ArrayLike, npt.ArrayLike],
 ) -> RolloutGraph:
     """Unroll the policy graph ``policy`` over ``horizon`` steps with the squash into ``box``.
 
