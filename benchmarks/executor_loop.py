@@ -49,6 +49,7 @@ from scipy.linalg import lapack
 
 from hardware.arm import ArmState, ConnectionQuality, SessionState
 from hardware.cautery import CauteryMode, CauteryState
+from hardware.lbr_codec import encode_joint_position_command
 from hardware.ros_messages import MsgType, encode, joint_position_command
 from runtime.cell import open_cell, wait_commandable
 from runtime.cell_config import load_cell_config
@@ -147,7 +148,7 @@ def part_costs(ex: Executor, n: int, gap_s: float = 0.0, label: str = "") -> dic
         t1 = clock()
         v = sup.check(s.q_next, t, snap)
         t2 = clock()
-        encode(MsgType.LBR_JOINT_POSITION_COMMAND, joint_position_command(v.q))
+        encode_joint_position_command(v.q)  # what ZenohArm.send_joint_position encodes with
         t3 = clock()
         a[k], b[k], c[k] = t1 - t0, t2 - t1, t3 - t2
         q = np.array(v.q)
@@ -156,9 +157,10 @@ def part_costs(ex: Executor, n: int, gap_s: float = 0.0, label: str = "") -> dic
 
 
 class LoopbackArm:
-    """An in-process arm for the benchmark: tracks perfectly; each command is CDR-encoded (rosbags, as
-    ``ZenohArm.send_joint_position`` does) and becomes the next state; nothing is published. The thread CPU
-    time spent in the link (``latest_state`` + ``send_joint_position``) is recorded per cycle."""
+    """An in-process arm for the benchmark: tracks perfectly; each command is CDR-encoded (with
+    ``hardware.lbr_codec``, as ``ZenohArm.send_joint_position`` does) and becomes the next state; nothing is
+    published. The thread CPU time spent in the link (``latest_state`` + ``send_joint_position``) is recorded
+    per cycle."""
 
     def __init__(self, q0: np.ndarray) -> None:
         self._state = self._make(np.array(q0, dtype=np.float64))
@@ -189,10 +191,32 @@ class LoopbackArm:
 
     def send_joint_position(self, q: np.ndarray) -> None:
         t0 = time.thread_time_ns()
-        encode(MsgType.LBR_JOINT_POSITION_COMMAND, joint_position_command(q))
+        encode_joint_position_command(np.asarray(q, dtype=np.float64))
         self._state = self._make(np.array(q, dtype=np.float64))
         if self.link_cpu:
             self.link_cpu[-1] += time.thread_time_ns() - t0
+
+
+class TimedArm:
+    """The cell's arm link, unchanged, with the loop thread's CPU time in ``send_joint_position`` (the CDR
+    encode and the zenoh put) recorded per call [ns]; everything else is delegated."""
+
+    def __init__(self, arm) -> None:
+        self._arm = arm
+        self.send_cpu: list[int] = []
+
+    def __getattr__(self, name: str):
+        return getattr(self._arm, name)
+
+    def latest_state(self) -> ArmState | None:
+        return self._arm.latest_state()
+
+    def send_joint_position(self, q: np.ndarray) -> None:
+        t0 = time.thread_time_ns()
+        try:
+            self._arm.send_joint_position(q)
+        finally:
+            self.send_cpu.append(time.thread_time_ns() - t0)
 
 
 class NullCautery:
@@ -326,6 +350,8 @@ def main() -> None:
     misses = skipped = over = 0
     latest_wake = 0.0
     parts: dict[str, np.ndarray] = {}
+    sends: list[np.ndarray] = []
+    natives: list[str] = []
     load_wire = os.getloadavg()
     with open_cell(cfg, spawn_mock=True) as cell:
         if cell.mock_process is None:
@@ -336,7 +362,21 @@ def main() -> None:
         t_end = time.monotonic() + (0.0 if args.skip_wire else args.seconds)
         while time.monotonic() < t_end:
             # one executor until a safeguard stops it; then a fresh one (after re-arming the mock)
-            with Executor.from_cell(cell, preflight=False) as ex:
+            timed = TimedArm(cell.arm)
+            ex = Executor(
+                timed,  # type: ignore[arg-type]
+                cell.cautery,
+                cell.kinematics,
+                cell.urdf,
+                cell.frames.T_base_task,
+                cell.config,
+                estop=cell.estop,
+                preflight=False,
+            )
+            with ex:
+                if not natives:
+                    rate = "yes" if ex._drive.native else "NO: " + ex._drive.native_refused
+                    natives.append(f"rate kernel {rate}; supervisor kernel {getattr(ex.supervisor, 'native', '?')}")
                 if not parts:
                     parts = part_costs(ex, min(args.bare_calls, 5000), 0.0, ", back to back")
                     parts.update(part_costs(ex, min(args.bare_calls, 2000), 7e-4, ", 0.7 ms sleep before"))
@@ -349,7 +389,10 @@ def main() -> None:
                         break
             tm = ex.loop.timing()
             computes.append(ex.loop.compute_times())
-            cpus.append(ex.loop.cpu_times())
+            cpu_ex = ex.loop.cpu_times()
+            cpus.append(cpu_ex)
+            m = min(cpu_ex.size, len(timed.send_cpu))
+            sends.append(np.array(timed.send_cpu[-m:], dtype=np.float64) * 1e-9 if m else np.zeros(0))
             periods.append(ex.loop.period_times())
             misses, skipped, over = misses + tm.missed, skipped + tm.skipped, over + tm.over_budget
             latest_wake = max(latest_wake, tm.lateness_max)
@@ -386,8 +429,15 @@ def main() -> None:
         for line in stops[:8]:
             print(f"    {line[:160]}")
         print("  loop (every cycle, wake → end of work):")
+        print(f"  compiled kernels: {natives[0] if natives else '?'}")
         lp50, lp999 = _line("compute (wall time)", compute)
         cp50, cp999 = _line("compute (loop thread CPU time)", cpu)
+        send = np.concatenate(sends) if sends else np.zeros(0)
+        if send.size:
+            _line("  of which send (CDR encode + zenoh put), CPU", send)
+            m = min(send.size, cpu.size)
+            own = cpu[-m:] - send[-m:]
+            op50, op999 = _line("  the loop without the send, CPU", own)
         jit = np.abs(period - 1.0 / args.rate)
         print(
             f"  period p50 {np.percentile(period, 50) * ms:.3f} ms   p99 "
@@ -417,7 +467,12 @@ def main() -> None:
             f"    no cycle later than 2 ms: {'met' if late <= 2e-3 else 'NOT met'} "
             f"(longest period {late * ms:.3f} ms)"
         )
-        print(f"    overhead <= 2x (p50): {'met' if lp50 <= 2 * (r50 + q50) else 'NOT met'}")
+        print(f"    overhead <= 2x (p50): {'met' if lp50 <= 2 * (r50 + q50) else 'NOT met'} (wall, send included)")
+        if send.size:
+            print(
+                f"    without the zenoh send (CPU): p50 {op50 / (r50 + q50):.2f}x the bare calls, p99.9 "
+                f"{op999 / 1e3:.3f} ms"
+            )
     if inproc:
         print(
             f"in-process loop at {args.rate:g} Hz for {args.inproc_seconds:g} s (loopback arm, no zenoh, no mock "

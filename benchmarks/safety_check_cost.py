@@ -4,6 +4,8 @@ Prints µs per check (p50, p99, p99.9, max) for a smooth motion in RUNNING — w
 default) and with the reference path only (``fast_path=False``, the pure checks of ``safety.checks``), the
 same setpoints, interleaved so that both see the same machine load — and for a jerk-limited stop in
 STOPPING, plus the cost of planning that stop with ruckig. The executor's whole budget at 1 kHz is ≈ 0.3 ms.
+Says whether the compiled kernel ``safety._check_kernel`` runs the fast path and the tool kinematics (else
+the Python fallback, ``FusedRunningCheck`` and Pinocchio's bindings, is what is timed).
 Timed with ``time.perf_counter`` (wall) and ``time.thread_time`` (CPU of this thread).
 
     /work/venv/bin/python benchmarks/safety_check_cost.py [--n 20000] [--dt 0.001]
@@ -83,6 +85,8 @@ def main() -> None:
             raise SystemExit(f"setpoint {k} rejected: {v.violations} / {vr.violations}")
         meas = q
         now += dt
+    kernel = "safety._check_kernel (compiled)" if sup._kin.native else "Python fallback (kernel not built?)"
+    print(f"fast path and tool kinematics: {kernel}")
     _stats("check() RUNNING, fast path", us)
     _stats("check() RUNNING, fast path (CPU)", us_cpu)
     _stats("check() RUNNING, reference path", us_ref)

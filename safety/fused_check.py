@@ -22,16 +22,26 @@ provided that whenever it says yes the reference says yes too. It is written to 
 
 The equality of both paths on random streams (violations, NaNs, stale states, wrong session states, values
 placed on the bounds) is a Hypothesis property test (``tests/test_supervisor_fast_path.py``).
+
+Compiled form: :meth:`FusedRunningCheck.native` builds ``safety._check_kernel.FusedCheck``, the same pass
+(the same expressions in IEEE double, built without fused multiply-add, on the very bounds packed here) plus
+the tip and manipulability in one call; the supervisor uses it whenever its
+:class:`~safety.tool_kinematics.ToolKinematics` runs on the kernel. This class stays the reference the kernel
+is tested against (``tests/test_safety_check_kernel.py``) and the fallback when the kernel is not built.
 """
 
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 
 from safety.limits import SafetyLimits
+
+if TYPE_CHECKING:
+    from safety import _check_kernel
 
 __all__ = [
     "WORKSPACE_MARGIN",
@@ -100,6 +110,32 @@ class FusedRunningCheck:
         self._box_half: list[float] = [h - WORKSPACE_MARGIN for h in box.half_extents.tolist()]
         self._speed_bound = float(limits.max_tool_speed) * (1.0 - SPEED_MARGIN)
         self._w_min = float(limits.min_manipulability)
+
+    def packed(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """The bounds of this pass, as the kernel takes them (the very floats the Python pass compares with).
+
+        Returns:
+            ``joint_bounds`` shape (n, 12) (per joint: lower, upper [rad], v_max [rad/s], a_max [rad/s²],
+            max_step [rad], a_stop [rad/s²], 2·j [rad/s³], 2·a_stop [rad/s²], j [rad/s³], v_bound [rad/s],
+            lower_slack, upper_slack [rad]); ``timing`` shape (4,) (dt [s], dt·dt [s²], 0.5·dt [s],
+            max_tracking [rad]); ``cartesian`` shape (17,) (R_box_base (9, row-major), t_base_box [m] (3),
+            half extents − margin [m] (3), tool speed bound [m/s], w_min [-]).
+        """
+        joint_bounds = np.array(self._joint_bounds, dtype=np.float64).reshape(self.n, 12)
+        timing = np.array([self._dt, self._dt2, self._hdt, self._max_tracking], dtype=np.float64)
+        cartesian = np.array(
+            [*(x for row in self._box_rows for x in row), *self._box_t, *self._box_half, self._speed_bound,
+             self._w_min],
+            dtype=np.float64,
+        )  # fmt: skip
+        return joint_bounds, timing, cartesian
+
+    def native(self, kinematics: _check_kernel.Kinematics) -> _check_kernel.FusedCheck:
+        """This pass compiled (``safety._check_kernel.FusedCheck``), computing the tip with ``kinematics``
+        (which must be the reference path's own, see :attr:`ToolKinematics.native_kinematics`)."""
+        from safety import _check_kernel  # importable: the kinematics object came from it
+
+        return _check_kernel.FusedCheck(kinematics, *self.packed())
 
     def joints(
         self,

@@ -32,13 +32,16 @@ HOLD
 
 Back to RUNNING only through :meth:`SetpointSupervisor.reset` with an operator acknowledgement.
 
-Fast path: in RUNNING, :class:`~safety.fused_check.FusedRunningCheck` first tries to prove, in one pass over
-the joints (Python floats, the reference's own expressions) and one Pinocchio call, that the setpoint passes
-every check with nothing to report; only then is it accepted directly. Whenever it cannot (any violation, any
-NaN, a tip within 1e-9 of the workspace or tool-speed bound, a stop the cheap bound cannot prove, STOPPING,
-HOLD, no history yet) the reference path below — the pure checks of :mod:`safety.checks` — decides and
-describes. Both give the same verdict and the same state (a
-property test compares them on random streams); ``fast_path=False`` runs the reference path only.
+Fast path: in RUNNING, the fused pass first tries to prove, in one pass over the joints (the reference's own
+expressions) and one tip / manipulability computation, that the setpoint passes every check with nothing to
+report; only then is it accepted directly. It runs compiled (``safety._check_kernel.FusedCheck``: joints,
+kinematics and Cartesian tests in one call, sharing its kinematics object with the reference path) when the
+supervisor's :class:`~safety.tool_kinematics.ToolKinematics` is native, else as
+:class:`~safety.fused_check.FusedRunningCheck` (Python floats), the reference the kernel is tested against.
+Whenever it cannot (any violation, any NaN, a tip within 1e-9 of the workspace or tool-speed bound, a stop the
+cheap bound cannot prove, STOPPING, HOLD, no history yet) the reference path below — the pure checks of
+:mod:`safety.checks` — decides and describes. Both give the same verdict and the same state (a property test
+compares them on random streams); ``fast_path=False`` runs the reference path only.
 
 Events: every violation becomes a :class:`~safety.violation.SafetyEvent` (value and bound included) in a
 bounded log and is passed to the optional ``on_event`` callback, called after the check has released its
@@ -53,6 +56,7 @@ import threading
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
@@ -84,6 +88,9 @@ from safety.numeric import as_float, require_number, safe_repr
 from safety.stop import MotionState, stop_acceleration
 from safety.tool_kinematics import ToolKinematics
 from safety.violation import SafetyAction, SafetyEvent, Violation, ViolationKind
+
+if TYPE_CHECKING:
+    from safety import _check_kernel
 
 __all__ = ["Verdict", "SetpointSupervisor"]
 
@@ -201,12 +208,15 @@ class SetpointSupervisor:
         self._fused = FusedRunningCheck(
             limits, self._dt, self._a_stop, self._v_bound, self._lower_slack, self._upper_slack
         )
+        native_kin = self._kin.native_kinematics
+        # the compiled pass when the kinematics is the kernel's (the same tip / w function as the reference)
+        self._native: _check_kernel.FusedCheck | None = None if native_kin is None else self._fused.native(native_kin)
         self._shape = (n,)
         self._state_timeout = float(limits.state_timeout)
         self._states = limits.commandable_states
         self._fast_accepts = 0
-        # (q1, q2, p1, q1.tolist(), q2.tolist(), p1.tolist()): the history as floats for the fused pass,
-        # valid while the arrays are the very objects held in _q1, _q2, _p1 (never modified in place)
+        # (q1, q2, p1, q1.tolist(), q2.tolist(), p1.tolist()): the history as floats for the Python fused pass
+        # (no kernel), valid while the arrays are the very objects held in _q1, _q2, _p1 (never modified in place)
         self._lists: _HistoryLists | None = None
         self._lock = threading.Lock()
         self._events: deque[SafetyEvent] = deque(maxlen=max_events)
@@ -288,6 +298,12 @@ class SetpointSupervisor:
     def accepted_count(self) -> int:
         """Setpoints accepted since construction."""
         return self._accepted
+
+    @property
+    def native(self) -> bool:
+        """True when the fused pass runs compiled (``safety._check_kernel``), sharing the reference path's
+        kinematics; False when it runs in Python (the kernel absent, or refused by :class:`ToolKinematics`)."""
+        return self._native is not None
 
     @property
     def fast_accepts(self) -> int:
@@ -460,6 +476,29 @@ class SetpointSupervisor:
         qm = arm.q_measured
         if qm.shape != shape:
             return None
+        native = self._native
+        if native is None:
+            return self._check_fast_python(q, t, qm, q1, q2, p1)
+        commanded = self._commanded
+        # finiteness of the measured joints: with the tracking check the kernel refuses a NaN / inf itself
+        if not commanded and not np.isfinite(qm).all():
+            return None
+        n = self._n
+        v_est = np.empty(n)
+        a_fd = np.empty(n)
+        p = np.empty(3)
+        try:
+            w = native.running(q, q1, q2, qm if commanded else None, p1, v_est, a_fd, p)
+        except (TypeError, ValueError):  # an array the kernel does not take (not ours): the reference decides
+            return None
+        if w is None:
+            return None
+        return self._accept_fast(t, q, q1, v_est, a_fd, p)
+
+    def _check_fast_python(
+        self, q: FloatArray, t: float, qm: FloatArray, q1: FloatArray, q2: FloatArray, p1: FloatArray
+    ) -> Verdict | None:
+        """The fused pass in Python (:class:`FusedRunningCheck`, no kernel): the rest of :meth:`_check_fast`."""
         qm_list: list[float] = qm.tolist()
         if not math.isfinite(sum(qm_list)):  # NaN / inf (or an overflowing sum: the reference decides)
             return None
@@ -475,19 +514,25 @@ class SetpointSupervisor:
         p_list: list[float] = p.tolist()
         if not fused.cartesian(p_list, lists[5], w):
             return None
-        # accepted: exactly the reference's "ok in RUNNING" update
+        verdict = self._accept_fast(t, q, q1, np.array(motion[0]), np.array(motion[1]), p)
+        self._lists = (q, q1, p, q_list, lists[3], p_list)
+        return verdict
+
+    def _accept_fast(
+        self, t: float, q: FloatArray, q1: FloatArray, v_est: FloatArray, a_fd: FloatArray, p: FloatArray
+    ) -> Verdict:
+        """Accepted by the fused pass: exactly the reference's "ok in RUNNING" state update."""
         self._last_now = t
         q.setflags(write=False)
         self._q2 = q1
         self._q1 = q
-        self._v1 = np.array(motion[0])
-        self._a1 = np.array(motion[1])
+        self._v1 = v_est
+        self._a1 = a_fd
         self._p1 = p
         self._commanded = True
         self._accepted += 1
         self._fast_accepts += 1
         self._active = frozenset()
-        self._lists = (q, q1, p, q_list, lists[3], p_list)
         return Verdict(True, q, (), SupervisorMode.RUNNING)
 
     def _check_locked(self, q_cmd: npt.ArrayLike, now: float, arm: ArmSnapshot) -> tuple[Verdict, list[SafetyEvent]]:

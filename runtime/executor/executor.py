@@ -36,6 +36,7 @@ with an operator acknowledgement.
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -53,11 +54,13 @@ from hardware.cautery import CauteryUnit
 from hardware.errors import HardwareError
 from hardware.kinematics import RobotKinematics
 from runtime.cell_config import CellConfig
+from runtime.executor.acceleration_governor import JointAccelerationGovernor
 from runtime.executor.cartesian_reference import CartesianReference, ReferenceLimits
 from runtime.executor.collector_pause import collector_paused
 from runtime.executor.cut_motion import CutMotion, retract_waypoint
 from runtime.executor.errors import ExecutorError
 from runtime.executor.frames import check_transform, transform_points
+from runtime.executor.rate_kernel import NativeRateStep, native_rate_step
 from runtime.executor.resolved_rate import RateGains, ResolvedRateController, joint_speed_bound
 from runtime.executor.safety_limits import safety_limits_from_config
 from runtime.executor.streaming_loop import (
@@ -103,6 +106,7 @@ __all__ = [
 ]
 
 FloatArray = npt.NDArray[np.float64]
+_log = logging.getLogger(__name__)
 
 _CMD_CONVERGED = 1e-5  # [m] commanded tip within this of the final point: the controller has converged
 
@@ -246,61 +250,6 @@ class TipKinematics:
         return np.array(M.translation), np.array(M.rotation)
 
 
-class JointAccelerationGovernor:
-    """Bounds the joint acceleration between consecutive setpoints of the executor's sources.
-
-    The resolved-rate controller limits joint *speed* by uniform scaling but not acceleration; where the
-    scaling switches on or off — close to a singularity, where the joint speed a Cartesian motion needs grows
-    — the commanded joint velocity can change by more than the supervisor's acceleration limit allows in one
-    cycle, and the supervisor would stop the arm. The governor scales the change of joint velocity uniformly
-    so that no joint accelerates faster than ``a_max``: ``v = v_prev + s·(v_des − v_prev)``, ``s ≤ 1``; the
-    tip then lags its reference briefly and the controller's feedback catches up.
-
-    With ``a_max`` well below the supervisor's limit and the controller's speed bound at 90 % of the
-    supervisor's, the supervisor's stoppability bound ``|v| + a²/(2·j) < v_limit`` also holds.
-
-    Args:
-        a_max: joint acceleration bound [rad/s²], shape (7,) or scalar, > 0.
-        dt: control period [s].
-    """
-
-    def __init__(self, a_max: npt.ArrayLike, dt: float) -> None:
-        a = np.broadcast_to(np.asarray(a_max, dtype=np.float64), (7,)).copy()
-        if not (np.all(np.isfinite(a)) and np.all(a > 0.0)):
-            raise ExecutorError(f"governor a_max must be finite and > 0 rad/s², got {a.tolist()}")
-        self._inv_dv = 1.0 / (a * dt)
-        self.dt = float(dt)
-        self._q_out: FloatArray | None = None
-        self._q_out_list: list[float] | None = None  # _q_out.tolist(): the "is q_cmd my output" test
-        self._v = np.zeros(7)
-        self._zero = np.zeros(7)
-        self._zero.setflags(write=False)
-
-    def __call__(self, q_cmd: FloatArray, q_next: FloatArray) -> FloatArray:
-        """The governed setpoint [rad], shape (7,), from the last commanded ``q_cmd`` and the wanted one.
-
-        The previous velocity is the governor's own last output when ``q_cmd`` is that output, else zero
-        (a motion starting from rest).
-        """
-        dt = self.dt
-        last = self._q_out_list
-        # np.array_equal semantics (NaN never equal) for a fraction of its cost
-        v_prev = self._v if last is not None and last == q_cmd.tolist() else self._zero
-        v_des = (q_next - q_cmd) / dt
-        dv = v_des - v_prev
-        r = max(map(abs, (dv * self._inv_dv).tolist()))
-        if r > 1.0:
-            v = v_prev + dv / r
-            out: FloatArray = q_cmd + v * dt
-        else:
-            v = v_des
-            out = q_next
-        self._q_out = out
-        self._q_out_list = out.tolist()
-        self._v = v
-        return out
-
-
 class Drive:
     """Controller + acceleration governor + tip kinematics, used from one thread (the loop, or a dry run).
 
@@ -308,23 +257,53 @@ class Drive:
         controller: the resolved-rate controller.
         governor: the joint acceleration governor.
         tip: tip kinematics (a private Pinocchio ``Data``).
+        native: step through the compiled kernel (:mod:`runtime.executor.rate_kernel`) when it is built and
+            reproduces ``controller`` + ``governor``; False keeps the Python path. When the kernel is asked for
+            but not usable, the Python path is kept and :attr:`native_refused` says why (logged once).
     """
 
     def __init__(
-        self, controller: ResolvedRateController, governor: JointAccelerationGovernor, tip: TipKinematics
+        self,
+        controller: ResolvedRateController,
+        governor: JointAccelerationGovernor,
+        tip: TipKinematics,
+        native: bool = True,
     ) -> None:
         self.controller = controller
         self.governor = governor
         self.tip = tip
         self.dt = controller.dt
+        self._native: NativeRateStep | None = None
+        self.native_refused = "not asked for"
+        if native:
+            self._native, self.native_refused = native_rate_step(controller, governor)
+            if self._native is None:
+                _warn_once(f"the executor steps in Python: {self.native_refused}")
+
+    @property
+    def native(self) -> bool:
+        """True when the steps run in the compiled kernel."""
+        return self._native is not None
 
     def step(
         self, q_cmd: FloatArray, p_ref: FloatArray, v_ref: FloatArray, R_ref: FloatArray
     ) -> tuple[FloatArray, float]:
         """(governed setpoint [rad] shape (7,), position error [m]) for the reference ``p_ref`` [m],
-        ``v_ref`` [m/s] (each shape (3,)) and orientation ``R_ref`` (3, 3)."""
+        ``v_ref`` [m/s] (each float64 shape (3,)) and orientation ``R_ref`` (C-contiguous float64 (3, 3))."""
+        native = self._native
+        if native is not None:
+            return native.step(q_cmd, p_ref, v_ref, R_ref)
         cmd = self.controller.step(q_cmd, p_ref, v_ref, R_ref)
         return self.governor(q_cmd, cmd.q_next), cmd.position_error
+
+
+_warned: set[str] = set()
+
+
+def _warn_once(message: str) -> None:
+    if message not in _warned:
+        _warned.add(message)
+        _log.warning(message)
 
 
 @dataclass
@@ -382,7 +361,7 @@ class CartesianSource:
         self.phase = phase
         self._drive = drive
         self._tip = drive.tip
-        self._R = R_ref
+        self._R = np.ascontiguousarray(R_ref, dtype=np.float64)  # the kernel reads it row-major
         self.reference = CartesianReference(drive.tip(q_start), waypoints, T_base_frame, limits, drive.dt)
         self._final = self.reference.final_position
         self._zero = np.zeros(3)
@@ -441,7 +420,7 @@ class CutSource:
         self.phase = Phase.CUT
         self._drive = drive
         self._tip = drive.tip
-        self._R = R_ref
+        self._R = np.ascontiguousarray(R_ref, dtype=np.float64)  # the kernel reads it row-major
         self.cut = cut
         self.center = cut.center_base
         p0 = drive.tip(q_start)
