@@ -1,4 +1,6 @@
-"""Per-cycle compute cost of the executor: ``reference.step()`` + ``controller.step()``.
+"""Per-cycle compute cost of the executor: ``reference.step()`` + ``controller.step()`` (Python), and
+``reference.step()`` + the compiled kernel's step (``runtime.executor.rate_kernel``: the controller and the
+acceleration governor in one call), which is what the streaming loop runs.
 
 Printed beside the bare calls they are built on, measured interleaved in the same run (same machine load):
   * bare Ruckig: one 3-DoF ``update`` + ``pass_to_input`` on its own online motion;
@@ -28,6 +30,8 @@ from scipy.linalg import lapack
 from hardware.kinematics import RobotKinematics
 from runtime.cell_config import load_cell_config
 from runtime.executor import CartesianReference, ReferenceLimits, ResolvedRateController
+from runtime.executor.acceleration_governor import JointAccelerationGovernor
+from runtime.executor.rate_kernel import native_rate_step
 
 BOX_LO = np.array([-0.1, -0.45, 0.03])
 BOX_HI = np.array([0.1, -0.35, 0.1])
@@ -70,12 +74,19 @@ def main() -> None:
     q = np.array(cell.robot.home_joints)
     R0 = kin.tcp_pose(q)[:3, :3]
     ctl = ResolvedRateController(kin, dt)
+    governor = JointAccelerationGovernor(0.4 * cell.safety.joint_acceleration, dt)  # the Executor's default
+    native, why = native_rate_step(ctl, governor)
+    if native is None:
+        raise SystemExit(f"the compiled rate kernel is not usable: {why}")
+    R0c = np.ascontiguousarray(R0)
+    q_n = q.copy()
 
     def new_reference(start: np.ndarray) -> CartesianReference:
         wp = rng.uniform(BOX_LO, BOX_HI, size=(int(rng.integers(2, 6)), 3))
         return CartesianReference(start, wp, T_bt, limits, dt)
 
     ref = new_reference(kin.tcp_position(q))
+    ref_n = new_reference(kin.tcp_position(q))
 
     # bare Ruckig: its own online motion between random points, same limits as the executor's
     otg = ruckig.Ruckig(3, dt)
@@ -96,6 +107,7 @@ def main() -> None:
     t_exec = np.empty(n, dtype=np.int64)
     t_ruck = np.empty(n, dtype=np.int64)
     t_pin = np.empty(n, dtype=np.int64)
+    t_nat = np.empty(n, dtype=np.int64)
     restarts = 0
     clock = time.perf_counter_ns
     gc.collect()
@@ -126,15 +138,24 @@ def main() -> None:
             _ = J.T @ y
             t5 = clock()
 
-            t_exec[k], t_ruck[k], t_pin[k] = t1 - t0, t3 - t2, t5 - t4
+            t6 = clock()
+            sp_n = ref_n.step()
+            q_n, _ = native.step(q_n, sp_n.p, sp_n.v, R0c)
+            t7 = clock()
+            if sp_n.finished:
+                ref_n = new_reference(sp_n.p)
+
+            t_exec[k], t_ruck[k], t_pin[k], t_nat[k] = t1 - t0, t3 - t2, t5 - t4, t7 - t6
     finally:
         gc.enable()
 
     print(f"executor cycle cost: {n} cycles at dt = {dt * 1e3:.3f} ms ({restarts} new motions), GC off")
     e50, e999 = _stats("reference.step + controller.step", t_exec)
+    n50, n999 = _stats("reference.step + kernel step", t_nat)
     r50, r999 = _stats("bare ruckig update (3 DoF)", t_ruck)
     p50, p999 = _stats("bare pinocchio FK+J+6x6 DLS", t_pin)
     print(f"  ratio executor / bare: p50 {e50 / (r50 + p50):.2f}x   p99.9 {e999 / (r999 + p999):.2f}x")
+    print(f"  ratio with the kernel / bare: p50 {n50 / (r50 + p50):.2f}x   p99.9 {n999 / (r999 + p999):.2f}x")
     print(f"  target p99.9 <= 300 µs: {'met' if e999 <= 300.0 else 'NOT met'} (noisy shared machine)")
 
 

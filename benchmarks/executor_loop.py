@@ -39,6 +39,8 @@ import argparse
 import os
 import socket
 import struct
+import subprocess
+import sys
 import time
 from collections.abc import Callable
 
@@ -304,6 +306,50 @@ def encoding_costs(n: int, rng: np.random.Generator) -> tuple[str, np.ndarray, n
     return name, t_r, t_s, same
 
 
+_SAMPLER = """
+import sys, time
+period, seconds = float(sys.argv[1]), float(sys.argv[2])
+late = []
+t0 = time.monotonic(); k = 0
+while True:
+    k += 1
+    deadline = t0 + k * period
+    now = time.monotonic()
+    if now - t0 > seconds:
+        break
+    if deadline > now:
+        time.sleep(deadline - now)
+    wake = time.monotonic()
+    late.append(wake - deadline)
+    if wake - deadline > period:  # skip to the grid point after the stall
+        k = int((wake - t0) // period)
+late.sort()
+n = len(late)
+print(n, late[n // 2], late[min(n - 1, int(n * 0.999))], late[-1], sum(x > 2e-3 for x in late))
+"""
+
+
+def start_sampler(seconds: float, period: float = 1e-3) -> subprocess.Popen[str]:
+    """An independent process that only sleeps to a 1 ms grid and records how late it wakes: a stall it sees
+    too is the machine's (the VM, the host), not the loop's."""
+    return subprocess.Popen(
+        [sys.executable, "-c", _SAMPLER, str(period), str(seconds)], stdout=subprocess.PIPE, text=True
+    )
+
+
+def sampler_line(proc: subprocess.Popen[str]) -> str:
+    out, _ = proc.communicate(timeout=60)
+    try:
+        n, p50, p999, mx, over = out.split()
+    except ValueError:
+        return f"independent sampler: no result ({out!r})"
+    return (
+        f"independent sampler (own process, sleeps to a 1 ms grid, nothing else): {n} wake-ups, late p50 "
+        f"{float(p50) * 1e3:.3f} ms, p99.9 {float(p999) * 1e3:.3f} ms, max {float(mx) * 1e3:.3f} ms; "
+        f"{over} wake-ups later than 2 ms"
+    )
+
+
 def rearm(cell) -> None:
     """Re-arm the mock KUKA (its own command watchdog ends the commanding session when this process stalls
     for longer than 0.1 s) and wait until it commands again."""
@@ -360,6 +406,7 @@ def main() -> None:
         cell_parts = (cell.kinematics, cell.urdf, cell.frames.T_base_task, cell.config)
         r1, s1, p1 = bare_costs(cell.kinematics, args.bare_calls, rng)
         t_end = time.monotonic() + (0.0 if args.skip_wire else args.seconds)
+        sampler = None if args.skip_wire else start_sampler(args.seconds)
         while time.monotonic() < t_end:
             # one executor until a safeguard stops it; then a fresh one (after re-arming the mock)
             timed = TimedArm(cell.arm)
@@ -399,6 +446,7 @@ def main() -> None:
             if time.monotonic() < t_end:
                 rearm(cell)
         load_wire = os.getloadavg()
+        sampled = "" if sampler is None else sampler_line(sampler)
         r2, s2, p2 = bare_costs(cell.kinematics, args.bare_calls, rng)
     inproc: dict[str, np.ndarray] = {}
     if args.inproc_seconds > 0.0:
@@ -449,6 +497,7 @@ def main() -> None:
             f"  cycles {len(compute)}; deadline misses {misses} (late > half a period), skipped deadlines "
             f"{skipped}; work over one period {over}; latest wake {latest_wake * ms:.3f} ms"
         )
+        print(f"  {sampled}")
         print("  the loop's parts in isolation (no zenoh, no threads; wall time):")
         for name, x in parts.items():
             _line(name, x)

@@ -42,6 +42,10 @@ def test_executor_loop_runs_to_its_targets() -> None:
     # the wire loop against the mock process and the in-process loop (its loopback arm is an Arm too)
     assert "executor loop at 1000 Hz" in out and "targets:" in out and "in-process loop at 1000 Hz" in out
     assert "byte-identical on every call: True" in out
+    # the loop ran on both compiled kernels, and the machine's own stalls were sampled beside it
+    assert "compiled kernels: rate kernel yes; supervisor kernel True" in out
+    assert "independent sampler (own process" in out and "wake-ups later than 2 ms" in out
+    assert "of which send (CDR encode + zenoh put)" in out
 
 
 def test_executor_cycle_cost_runs_to_its_ratio() -> None:

@@ -40,6 +40,7 @@ from safety import (
 from safety import _check_kernel as kernel
 from safety.fused_check import FusedRunningCheck
 from safety.tool_kinematics import chain_description
+from tests.setpoint_triples import setpoint_triple
 
 N = 7
 T_FLANGE_TCP = np.eye(4)
@@ -237,14 +238,8 @@ def test_fused_call_gives_the_python_pass_answers(
     jl = JL_STEP if binding_step else JL
     if snap is not None:
         scale = min(scale, 0.2)
+    q, q1, q2, qm = setpoint_triple(rng, jl, scale, dt)
     mid = 0.5 * (jl.lower + jl.upper)
-    base = mid + rng.uniform(-0.5, 0.5, N) * (jl.upper - jl.lower) * min(scale, 0.6)
-    v = rng.uniform(-1.0, 1.0, N) * jl.v_max * scale
-    acc = rng.uniform(-1.0, 1.0, N) * jl.a_max * scale
-    q2 = base
-    q1 = q2 + v * dt
-    q = 2.0 * q1 - q2 + acc * dt * dt
-    qm = q1 + rng.uniform(-1.0, 1.0, N) * 0.02 * scale
     if snap is not None:
         j, which, beyond, negative = snap
         sign = -1.0 if negative else 1.0

@@ -1,0 +1,26 @@
+"""Random setpoint triples for the supervisor's fused-pass tests (shared by the Python pass's and the
+kernel's property tests)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from safety import JointLimits
+
+
+def setpoint_triple(
+    rng: np.random.Generator, jl: JointLimits, scale: float, dt: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(q, q1, q2, q_meas) [rad], each shape (n,): q2 within the joint ranges about their middle, then the
+    velocity ±v_max·scale and acceleration ±a_max·scale drawn per joint [rad/s, rad/s²] over the period
+    ``dt`` [s], and a measured position within ±0.02·scale rad of q1."""
+    n = jl.n
+    mid = 0.5 * (jl.lower + jl.upper)
+    base = mid + rng.uniform(-0.5, 0.5, n) * (jl.upper - jl.lower) * min(scale, 0.6)
+    v = rng.uniform(-1.0, 1.0, n) * jl.v_max * scale
+    acc = rng.uniform(-1.0, 1.0, n) * jl.a_max * scale
+    q2 = base
+    q1 = q2 + v * dt
+    q = 2.0 * q1 - q2 + acc * dt * dt
+    qm = q1 + rng.uniform(-1.0, 1.0, n) * 0.02 * scale
+    return q, q1, q2, qm
