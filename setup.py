@@ -1,7 +1,8 @@
 """Build of the compiled per-cycle kernels (everything else is in pyproject.toml).
 
-Two CPython extension modules, each owned by its package and independent of the other (the safety
-supervisor shares no code with the executor, in C++ as in Python):
+Two CPython extension modules, each owned by its package, with no C++ in common (the supervisor uses
+nothing of the executor's; the executor's kernel is described through ``safety.tool_kinematics.chain_description``
+and, like the supervisor's, checked against its own Pinocchio model before use):
 
 * ``runtime.executor._rate_kernel`` (``runtime/executor/rate_kernel.cpp``): the resolved-rate step and the
   joint acceleration governor on Pinocchio's C++ templates;
@@ -9,9 +10,13 @@ supervisor shares no code with the executor, in C++ as in Python):
   no-violation pass.
 
 They include Pinocchio's headers from the ``pin`` wheel (its cmeel prefix, with Boost) and Eigen's from
-``cmeel-eigen``, both in ``[build-system] requires``; header-only use: no Pinocchio library is linked. The
-Python code falls back to its own (reference) implementation when a kernel is absent and says so; the tests
-require the kernels (``tests/test_executor_rate_kernel.py``, ``tests/test_safety_check_kernel.py``).
+``cmeel-eigen``, both in ``[build-system] requires``; header-only use: no Pinocchio library is linked.
+
+The kernels are optional: a machine without a C++17 compiler (or the headers) still installs, with a build
+warning, and the Python code then runs its own reference implementation of the same law, slower, and says
+so in a log warning (``Drive.native_refused``, ``ToolKinematics.native``). Speed, not safety, depends on
+them: every check the kernels make, the Python path makes too. The tests require the kernels
+(``tests/test_executor_rate_kernel.py``, ``tests/test_safety_check_kernel.py``).
 """
 
 from __future__ import annotations
@@ -23,15 +28,18 @@ from setuptools import Extension, setup
 
 
 def _cmeel_include() -> list[str]:
-    """The cmeel prefix's include dirs (Pinocchio, Boost; Eigen under ``eigen3``), found on ``sys.path``."""
+    """The cmeel prefix's include dirs (Pinocchio, Boost; Eigen under ``eigen3``), found on ``sys.path``;
+    none (with a warning: the optional kernels then fail to compile and are skipped) when absent."""
     for entry in sys.path:
         inc = Path(entry) / "cmeel.prefix" / "include"
         if (inc / "pinocchio").is_dir() and (inc / "eigen3" / "Eigen").is_dir():
             return [str(inc), str(inc / "eigen3")]
-    raise RuntimeError(
-        "building the kernels needs Pinocchio's and Eigen's headers (the 'pin' and 'cmeel-eigen' wheels: "
-        f"<site-packages>/cmeel.prefix/include/{{pinocchio,eigen3}}); not found on sys.path={sys.path}"
+    print(
+        "warning: the compiled kernels need Pinocchio's and Eigen's headers (the 'pin' and 'cmeel-eigen' "
+        f"wheels: <site-packages>/cmeel.prefix/include/{{pinocchio,eigen3}}); not found on sys.path={sys.path}",
+        file=sys.stderr,
     )
+    return []
 
 
 _ARGS = [
@@ -56,6 +64,7 @@ def _kernel(name: str, source: str) -> Extension:
         extra_compile_args=_ARGS,
         extra_link_args=["-s"],  # stripped
         language="c++",
+        optional=True,  # a failed build leaves the Python path (see the module docstring)
     )
 
 

@@ -11,6 +11,7 @@ the same law, only slower; the tests require the kernel).
 
 from __future__ import annotations
 
+import importlib.util
 import logging
 import math
 from dataclasses import dataclass
@@ -37,7 +38,11 @@ try:  # the compiled module is built by `pip install` (setup.py); absent in a so
     from runtime.executor import _rate_kernel
 except ImportError as e:  # pragma: no cover - exercised only without a build
     _rate_kernel = None
-    _IMPORT_ERROR: str = f"{type(e).__name__}: {e}"
+    _IMPORT_ERROR: str = (
+        "no compiled module runtime/executor/_rate_kernel*.so next to rate_kernel.py"
+        if importlib.util.find_spec("runtime.executor._rate_kernel") is None
+        else f"{type(e).__name__}: {e}"
+    )
 else:
     _IMPORT_ERROR = ""
 
