@@ -2,7 +2,9 @@
 (Pinocchio) to joint position setpoints, and the heuristic cut and retract.
 
 Per control cycle the streaming loop calls :meth:`CartesianReference.step` (or samples
-:meth:`CutMotion.cut_path`) and then :meth:`ResolvedRateController.step`.
+:meth:`CutMotion.cut_path`) and then the drive's step: :meth:`ResolvedRateController.step` followed by the
+:class:`~runtime.executor.acceleration_governor.JointAccelerationGovernor`, in one call of the compiled kernel
+(:mod:`runtime.executor.rate_kernel`) when it is built and reproduces them, else in Python.
 """
 
 from runtime.executor.cartesian_reference import (
