@@ -410,19 +410,10 @@ def main() -> None:
         while time.monotonic() < t_end:
             # one executor until a safeguard stops it; then a fresh one (after re-arming the mock)
             timed = TimedArm(cell.arm)
-            ex = Executor(
-                timed,  # type: ignore[arg-type]
-                cell.cautery,
-                cell.kinematics,
-                cell.urdf,
-                cell.frames.T_base_task,
-                cell.config,
-                estop=cell.estop,
-                preflight=False,
-            )
+            ex = Executor.from_cell(cell, arm=timed, preflight=False)  # type: ignore[arg-type]
             with ex:
                 if not natives:
-                    rate = "yes" if ex._drive.native else "NO: " + ex._drive.native_refused
+                    rate = "yes" if ex.native else "NO (the log warning says why)"
                     natives.append(f"rate kernel {rate}; supervisor kernel {getattr(ex.supervisor, 'native', '?')}")
                 if not parts:
                     parts = part_costs(ex, min(args.bare_calls, 5000), 0.0, ", back to back")

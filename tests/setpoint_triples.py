@@ -1,11 +1,25 @@
-"""Random setpoint triples for the supervisor's fused-pass tests (shared by the Python pass's and the
-kernel's property tests)."""
+"""The arm, its limits and random setpoint triples for the supervisor's fused-pass tests (shared by the
+Python pass's and the kernel's property tests)."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from safety import JointLimits
+from hardware.robot_description import urdf
+from safety import JointLimits, ToolKinematics, joint_limits_from_urdf
+
+N = 7
+T_FLANGE_TCP = np.eye(4)
+T_FLANGE_TCP[:3, 3] = [0.0, 0.0, 0.15]
+URDF = urdf("med7", T_FLANGE_TCP)
+KIN = ToolKinematics(URDF)
+HOME = np.array([0.0, 0.7034, 0.0, -1.7907, 0.0, 0.6475, 0.0])
+JL = joint_limits_from_urdf(URDF, margin=math.radians(5.0), velocity_scale=0.5, a_max=5.0, max_step=0.005)
+# the step limit binding (max_step < v_max·dt at dt = 5 ms), so that it is not hidden behind the velocity limit
+JL_STEP = joint_limits_from_urdf(URDF, margin=math.radians(5.0), velocity_scale=0.5, a_max=5.0, max_step=0.001)
+SLACK = 1e-9
 
 
 def setpoint_triple(

@@ -34,24 +34,14 @@ from safety import (
     SetpointSupervisor,
     ToolKinematics,
     WorkspaceBox,
-    joint_limits_from_urdf,
     stop_acceleration,
 )
 from safety import _check_kernel as kernel
 from safety.fused_check import FusedRunningCheck
 from safety.tool_kinematics import chain_description
-from tests.setpoint_triples import setpoint_triple
+from tests.setpoint_triples import HOME, JL, JL_STEP, KIN, SLACK, T_FLANGE_TCP, URDF, N, setpoint_triple
 
-N = 7
-T_FLANGE_TCP = np.eye(4)
-T_FLANGE_TCP[:3, 3] = [0.0, 0.0, 0.15]
 URDFS = {arm: urdf(arm, T_FLANGE_TCP) for arm in ("med7", "med14")}
-URDF = URDFS["med7"]
-KIN = ToolKinematics(URDF)
-HOME = np.array([0.0, 0.7034, 0.0, -1.7907, 0.0, 0.6475, 0.0])
-JL = joint_limits_from_urdf(URDF, margin=math.radians(5.0), velocity_scale=0.5, a_max=5.0, max_step=0.005)
-JL_STEP = joint_limits_from_urdf(URDF, margin=math.radians(5.0), velocity_scale=0.5, a_max=5.0, max_step=0.001)
-SLACK = 1e-9
 EPS = float(np.finfo(np.float64).eps)
 
 

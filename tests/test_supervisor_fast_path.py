@@ -19,7 +19,6 @@ import numpy as np
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-from hardware.robot_description import urdf
 from safety import (
     COMMANDING_ACTIVE,
     ArmSnapshot,
@@ -30,7 +29,6 @@ from safety import (
     SafetyLimits,
     SetpointSupervisor,
     SupervisorMode,
-    ToolKinematics,
     Violation,
     ViolationKind,
     WorkspaceBox,
@@ -42,26 +40,13 @@ from safety import (
     check_tool_speed,
     check_tracking,
     check_workspace,
-    joint_limits_from_urdf,
     plan_joint_stop,
     stop_acceleration,
 )
 from safety.braking import brake_bound
 from safety.fused_check import SPEED_MARGIN, WORKSPACE_MARGIN, FusedRunningCheck
-from tests.setpoint_triples import setpoint_triple
+from tests.setpoint_triples import HOME, JL, JL_STEP, KIN, SLACK, URDF, N, setpoint_triple
 
-N = 7
-T_FLANGE_TCP = np.eye(4)
-T_FLANGE_TCP[:3, 3] = [0.0, 0.0, 0.15]
-URDF = urdf("med7", T_FLANGE_TCP)
-KIN = ToolKinematics(URDF)
-HOME = np.array([0.0, 0.7034, 0.0, -1.7907, 0.0, 0.6475, 0.0])
-JL = joint_limits_from_urdf(URDF, margin=math.radians(5.0), velocity_scale=0.5, a_max=5.0, max_step=0.005)
-# the step limit binding (max_step < v_max·dt at dt = 5 ms), so that it is not hidden behind the velocity limit
-JL_STEP = joint_limits_from_urdf(
-    URDF, margin=math.radians(5.0), velocity_scale=0.5, a_max=5.0, max_step=0.001
-)
-SLACK = 1e-9
 STARTS = {
     "home": HOME,
     "near A2 upper limit": np.r_[0.0, JL.upper[1] - 0.02, 0.0, -1.0, 0.0, 0.5, 0.0],

@@ -38,12 +38,19 @@ class JointAccelerationGovernor:
         self.a_max = a
         """[rad/s²] per joint, shape (7,)."""
         self._inv_dv = 1.0 / (a * dt)
+        self._inv_dv.setflags(write=False)
         self.dt = float(dt)
         self._q_out: FloatArray | None = None
         self._q_out_list: list[float] | None = None  # _q_out.tolist(): the "is q_cmd my output" test
         self._v = np.zeros(7)
         self._zero = np.zeros(7)
         self._zero.setflags(write=False)
+
+    @property
+    def inverse_step(self) -> FloatArray:
+        """1 / (a_max·dt) [s/rad] per joint, shape (7,): the bound's scale on a change of joint velocity (what
+        :meth:`__call__` multiplies by; read-only)."""
+        return self._inv_dv
 
     def __call__(self, q_cmd: FloatArray, q_next: FloatArray) -> FloatArray:
         """The governed setpoint [rad], shape (7,), from the last commanded ``q_cmd`` and the wanted one.

@@ -570,10 +570,12 @@ class Executor:
         self._closed = False
 
     @classmethod
-    def from_cell(cls, cell: Any, **kwargs: Any) -> Executor:
-        """An executor on an opened :class:`runtime.cell.Cell` (arm, cautery, kinematics, frames, e-stop)."""
+    def from_cell(cls, cell: Any, arm: Arm | None = None, **kwargs: Any) -> Executor:
+        """An executor on an opened :class:`runtime.cell.Cell` (arm, cautery, kinematics, frames, e-stop);
+        ``arm`` stands in for the cell's arm when given (a wrapper around it, e.g. a benchmark's timing
+        proxy)."""
         return cls(
-            cell.arm,
+            cell.arm if arm is None else arm,
             cell.cautery,
             cell.kinematics,
             cell.urdf,
@@ -582,6 +584,11 @@ class Executor:
             estop=cell.estop,
             **kwargs,
         )
+
+    @property
+    def native(self) -> bool:
+        """True when the loop's drive steps through the compiled rate kernel (see :class:`Drive`)."""
+        return self._drive.native
 
     def new_drive(self) -> Drive:
         """A fresh controller + governor + tip kinematics with this executor's settings (one per thread)."""

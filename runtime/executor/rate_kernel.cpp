@@ -65,6 +65,8 @@ struct Kernel {
     std::vector<double> q_mid, inv_half, band_lo, band_hi, inv_qdot_max, inv_dv;
     // governor state: its last output and the velocity it implied
     std::vector<double> last_out, v;
+    // per-step scratch (allocated once): the controller's setpoint, the governor's terms and result
+    std::vector<double> q_next, v_prev, dv, v_new, q_out;
     bool has_last = false;
     Eigen::MatrixXd J;
     Eigen::VectorXd q, z, qdot;
@@ -231,6 +233,7 @@ int kernel_init(RateKernelObject* self, PyObject* args, PyObject* kwds) {
         k->null_gain = ng;
         k->last_out.assign(n, 0.0);
         k->v.assign(n, 0.0);
+        for (auto* scratch : {&k->q_next, &k->v_prev, &k->dv, &k->v_new, &k->q_out}) scratch->assign(n, 0.0);
         k->J = Eigen::MatrixXd::Zero(6, n);
         k->q = Eigen::VectorXd::Zero(n);
         k->z = Eigen::VectorXd::Zero(n);
@@ -336,33 +339,27 @@ PyObject* kernel_step(RateKernelObject* self, PyObject* const* args, Py_ssize_t 
     bool same = k->has_last;
     for (int i = 0; same && i < n; ++i) same = k->last_out[i] == qc[i];
     double rg = 0.0;
-    double dv[64];
-    double vprev[64];
-    if (n > 64) return PyFloat_FromDouble(-1.0);
     for (int i = 0; i < n; ++i) {
-        const double q_next = qc[i] + k->qdot[i] * dt;
-        vprev[i] = same ? k->v[i] : 0.0;
-        const double v_des = (q_next - qc[i]) / dt;
-        dv[i] = v_des - vprev[i];
-        rg = std::max(rg, std::abs(dv[i] * k->inv_dv[i]));
+        k->q_next[i] = qc[i] + k->qdot[i] * dt;
+        k->v_prev[i] = same ? k->v[i] : 0.0;
+        k->dv[i] = (k->q_next[i] - qc[i]) / dt - k->v_prev[i];  // v_des - v_prev
+        rg = std::max(rg, std::abs(k->dv[i] * k->inv_dv[i]));
     }
-    double res[64];
-    double vnew[64];
     for (int i = 0; i < n; ++i) {
-        const double q_next = qc[i] + k->qdot[i] * dt;
         if (rg > 1.0) {
-            vnew[i] = vprev[i] + dv[i] / rg;
-            res[i] = qc[i] + vnew[i] * dt;
+            k->v_new[i] = k->v_prev[i] + k->dv[i] / rg;
+            k->q_out[i] = qc[i] + k->v_new[i] * dt;
         } else {
-            vnew[i] = (q_next - qc[i]) / dt;
-            res[i] = q_next;
+            k->v_new[i] = (k->q_next[i] - qc[i]) / dt;
+            k->q_out[i] = k->q_next[i];
         }
-        if (!std::isfinite(res[i]) || !std::isfinite(vnew[i])) return PyFloat_FromDouble(-1.0);
+        if (!std::isfinite(k->q_out[i]) || !std::isfinite(k->v_new[i])) return PyFloat_FromDouble(-1.0);
     }
+    // commit only a wholly finite result: out and the governor's memory change together
     for (int i = 0; i < n; ++i) {
-        out[i] = res[i];
-        k->last_out[i] = res[i];
-        k->v[i] = vnew[i];
+        out[i] = k->q_out[i];
+        k->last_out[i] = k->q_out[i];
+        k->v[i] = k->v_new[i];
     }
     k->has_last = true;
     return PyFloat_FromDouble(std::sqrt(ex * ex + ey * ey + ez * ez));

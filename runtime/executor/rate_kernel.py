@@ -12,8 +12,6 @@ the same law, only slower; the tests require the kernel).
 from __future__ import annotations
 
 import importlib.util
-import logging
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,7 +27,6 @@ from safety.tool_kinematics import chain_description
 __all__ = ["PARITY_TOLERANCE", "NativeRateStep", "native_rate_step"]
 
 FloatArray = npt.NDArray[np.float64]
-_log = logging.getLogger(__name__)
 
 PARITY_TOLERANCE = 1e-12
 """[rad] the kernel's setpoints must equal the Python reference's within this on every probe step."""
@@ -76,35 +73,13 @@ class NativeRateStep:
             joints, frame = chain_description(kin.model, kin.tcp_id)
         except KinematicsError as e:
             raise ExecutorError(f"the rate kernel cannot represent the arm: {e}") from e
-        g = controller.gains
-        lo, hi = kin.q_lower, kin.q_upper
-        mid = 0.5 * (lo + hi)
-        inv_half = 2.0 / (hi - lo)
-        half = 1.0 / inv_half
-        rho = g.null_activation
-        try:
+        try:  # the controller's and the governor's own numbers, not a second derivation of them
             self._k = _rate_kernel.RateKernel(
-                joints,
-                frame,
-                controller.dt,
-                float(g.kp),
-                float(g.kr),
-                g.lambda_floor**2,
-                g.lambda_max**2,
-                g.w0,
-                rho,
-                -g.k_null / (1.0 - rho),
-                mid,
-                inv_half,
-                mid - rho * half,
-                mid + rho * half,
-                1.0 / controller.qdot_max,
-                1.0 / (governor.a_max * governor.dt),
+                joints, frame, **controller.law_parameters(), inv_dv=governor.inverse_step
             )
         except (TypeError, ValueError) as e:
             raise ExecutorError(f"the rate kernel refused the controller's model: {e}") from e
         self.controller = controller
-        self.dt = controller.dt
         self._n = int(kin.model.nq)
 
     def reset(self) -> None:
@@ -162,25 +137,32 @@ def native_rate_step(
     reference_gov = JointAccelerationGovernor(governor.a_max, governor.dt)
     tip_data = controller.kinematics.model.createData()
     model, tcp = controller.kinematics.model, controller.kinematics.tcp_id
-    worst = 0.0
-    for probe in _probes(controller):
-        q_ref = np.array(probe.q)
-        q_nat = q_ref.copy()
-        pin.framesForwardKinematics(model, tip_data, q_ref)
-        M = tip_data.oMf[tcp]
-        R = np.ascontiguousarray(M.rotation, dtype=np.float64)
-        p = np.array(M.translation) + np.array(probe.dp)
-        v = np.array(probe.v)
-        for _ in range(3):
-            cmd = controller.step(q_ref, p, v, R)
-            q_ref_next = reference_gov(q_ref, cmd.q_next)
-            q_nat_next, e = native.step(q_nat, p, v, R)
-            worst = max(worst, float(np.abs(q_ref_next - q_nat_next).max()))
-            if not math.isfinite(worst) or abs(e - cmd.position_error) > PARITY_TOLERANCE:
-                worst = math.inf
-            q_ref, q_nat = q_ref_next, q_nat_next
-            p = p + v * controller.dt
+    worst = 0.0  # [rad] setpoints
+    worst_e = 0.0  # [m] commanded position errors
+    try:
+        for probe in _probes(controller):
+            q_ref = np.array(probe.q)
+            q_nat = q_ref.copy()
+            pin.framesForwardKinematics(model, tip_data, q_ref)
+            M = tip_data.oMf[tcp]
+            R = np.ascontiguousarray(M.rotation, dtype=np.float64)
+            p = np.array(M.translation) + np.array(probe.dp)
+            v = np.array(probe.v)
+            for _ in range(3):
+                cmd = controller.step(q_ref, p, v, R)
+                q_ref_next = reference_gov(q_ref, cmd.q_next)
+                q_nat_next, e = native.step(q_nat, p, v, R)
+                # np.maximum, not max(): a NaN difference must survive to the comparison below
+                worst = float(np.maximum(worst, np.abs(q_ref_next - q_nat_next).max()))
+                worst_e = float(np.maximum(worst_e, abs(e - cmd.position_error)))
+                q_ref, q_nat = q_ref_next, q_nat_next
+                p = p + v * controller.dt
+    except ExecutorError as err:  # either side refused a probe: the two do not agree
+        return None, f"the rate kernel could not be compared on its probes: {err}"
     native.reset()
-    if not worst <= PARITY_TOLERANCE:
-        return None, f"the rate kernel differs from the Python controller by {worst:.3g} rad > {PARITY_TOLERANCE}"
+    if not (worst <= PARITY_TOLERANCE and worst_e <= PARITY_TOLERANCE):  # NaN fails too
+        return None, (
+            f"the rate kernel differs from the Python controller by {worst:.3g} rad in the setpoint and "
+            f"{worst_e:.3g} m in the position error (tolerance {PARITY_TOLERANCE} each)"
+        )
     return native, ""

@@ -225,6 +225,28 @@ class ResolvedRateController:
             zip((self._q_mid - self._rho * half).tolist(), (self._q_mid + self._rho * half).tolist(), strict=True)
         )
 
+    def law_parameters(self) -> dict[str, float | npt.NDArray[np.float64]]:
+        """The very numbers :meth:`step` computes with, named as the compiled kernel takes them: ``dt`` [s],
+        ``kp``, ``kr`` [1/s], ``lambda_floor2``, ``lambda_max2``, ``w0``, ``rho`` [-], ``null_gain`` [rad/s],
+        and per joint, shape (n,): ``q_mid`` [rad], ``inv_half`` [1/rad], ``band_lo``, ``band_hi`` [rad] (the
+        null-space activation band), ``inv_qdot_max`` [s/rad]."""
+        lo, hi = zip(*self._band, strict=True)
+        return {
+            "dt": self.dt,
+            "kp": self._kp,
+            "kr": self._kr,
+            "lambda_floor2": self._lam_floor2,
+            "lambda_max2": self._lam_max2,
+            "w0": self._w0,
+            "rho": self._rho,
+            "null_gain": self._null_gain,
+            "q_mid": self._q_mid,
+            "inv_half": self._inv_half,
+            "band_lo": np.array(lo),
+            "band_hi": np.array(hi),
+            "inv_qdot_max": self._inv_qdot_max,
+        }
+
     def _check_q(self, q: npt.ArrayLike) -> npt.NDArray[np.float64]:
         qa = np.asarray(q, dtype=np.float64)
         if qa.shape != (self.nq,) or not math.isfinite(float(qa.sum())):

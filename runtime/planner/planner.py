@@ -220,13 +220,9 @@ class Planner:
         if seed is None:
             if self._settings.seed_policy is SeedPolicy.ENTROPY:
                 return secrets.randbits(64)
-            raise InvalidPlannerInput(
-                "seed", "None", "an int within [0, 2**64 - 1] (seed_policy is 'required')"
-            )
+            raise InvalidPlannerInput("seed", "None", "an int within [0, 2**64 - 1] (seed_policy is 'required')")
         if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
-            raise InvalidPlannerInput(
-                "seed", f"{seed!r} ({type(seed).__name__})", "an int within [0, 2**64 - 1]"
-            )
+            raise InvalidPlannerInput("seed", f"{seed!r} ({type(seed).__name__})", "an int within [0, 2**64 - 1]")
         s = int(seed)
         if not 0 <= s <= SEED_MAX:
             raise InvalidPlannerInput("seed", str(s), "an int within [0, 2**64 - 1]")
@@ -294,9 +290,7 @@ class Planner:
             gate=gate,
             seed=s,
             model_hashes=self._hashes,
-            timings=PlanTimings(
-                encode=t1 - t0, gate=t2 - t1, rollouts=t3 - t2, reward=t4 - t3, total=t5 - t0
-            ),
+            timings=PlanTimings(encode=t1 - t0, gate=t2 - t1, rollouts=t3 - t2, reward=t4 - t3, total=t5 - t0),
             settings=self._settings,
             waypoints=waypoints,
         )
