@@ -4,6 +4,7 @@ Python pass's and the kernel's property tests)."""
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -38,3 +39,19 @@ def setpoint_triple(
     q = 2.0 * q1 - q2 + acc * dt * dt
     qm = q1 + rng.uniform(-1.0, 1.0, n) * 0.02 * scale
     return q, q1, q2, qm
+
+
+def on_edge(g: Callable[[float], float], x: float, bound: float, beyond: bool, direction: float) -> float:
+    """The last float x (moving along ``direction``) with g(x) <= bound, or the first one past it (``beyond``);
+    g must grow along ``direction`` and x start within a few ulp of the edge (at most 10 000 ulp are walked)."""
+    toward = math.inf if direction > 0 else -math.inf
+    for _ in range(10_000):
+        if g(x) <= bound:
+            break
+        x = float(np.nextafter(x, -toward))
+    for _ in range(10_000):
+        nxt = float(np.nextafter(x, toward))
+        if not g(nxt) <= bound:
+            break
+        x = nxt
+    return float(np.nextafter(x, toward)) if beyond else x

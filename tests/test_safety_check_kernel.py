@@ -39,7 +39,7 @@ from safety import (
 from safety import _check_kernel as kernel
 from safety.fused_check import FusedRunningCheck
 from safety.tool_kinematics import chain_description
-from tests.setpoint_triples import HOME, JL, JL_STEP, KIN, SLACK, T_FLANGE_TCP, URDF, N, setpoint_triple
+from tests.setpoint_triples import HOME, JL, JL_STEP, KIN, SLACK, T_FLANGE_TCP, URDF, N, on_edge, setpoint_triple
 
 URDFS = {arm: urdf(arm, T_FLANGE_TCP) for arm in ("med7", "med14")}
 EPS = float(np.finfo(np.float64).eps)
@@ -169,22 +169,6 @@ FACE_OFFSETS = [-1e-6, -2e-9, 0.0, 5e-10, 1e-9, 1.0000001e-9, 2e-9, 1e-6, 1e-2]
 SPEED_FACTORS = [0.0, 0.5, 1.0 - 2e-9, 1.0 - 1e-9, 1.0, 1.0 + 1e-9, 2.0]
 
 
-def edge(g: object, x: float, bound: float, beyond: bool, direction: float) -> float:
-    """The last float x (moving along ``direction``) with g(x) <= bound, or the first one past it."""
-    assert callable(g)
-    toward = math.inf if direction > 0 else -math.inf
-    for _ in range(10_000):
-        if g(x) <= bound:
-            break
-        x = float(np.nextafter(x, -toward))
-    for _ in range(10_000):
-        nxt = float(np.nextafter(x, toward))
-        if not g(nxt) <= bound:
-            break
-        x = nxt
-    return float(np.nextafter(x, toward)) if beyond else x
-
-
 @settings(max_examples=1000, deadline=None)
 @given(
     binding_step=st.booleans(),
@@ -260,12 +244,12 @@ def test_fused_call_gives_the_python_pass_answers(
             c1 = float(mid[j]) + sign * (step + 0.4 * float(jl.j_max[j]) * dt**3)
             q2[j], q1[j] = mid[j], c1
             if which == "step":
-                q[j] = edge(lambda x: abs(x - c1), c1 + sign * step, float(jl.max_step[j]), beyond, sign)
+                q[j] = on_edge(lambda x: abs(x - c1), c1 + sign * step, float(jl.max_step[j]), beyond, sign)
             else:
-                q[j] = edge(lambda x: abs((x - c1) / dt), c1 + sign * step, float(jl.v_max[j]), beyond, sign)
+                q[j] = on_edge(lambda x: abs((x - c1) / dt), c1 + sign * step, float(jl.v_max[j]), beyond, sign)
         else:
             c1 = float(q1[j])
-            qm[j] = edge(lambda x: abs(c1 - x), c1 + sign * 0.02, 0.02, beyond, sign)
+            qm[j] = on_edge(lambda x: abs(c1 - x), c1 + sign * 0.02, 0.02, beyond, sign)
             tracked = True
         event(f"on the {which} bound, {'beyond' if beyond else 'inside'}")
     if special is not None:

@@ -13,7 +13,6 @@ position, last tip) — bit for bit. Plus the fused joint / Cartesian passes alo
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 
 import numpy as np
 from hypothesis import HealthCheck, event, given, settings
@@ -45,7 +44,7 @@ from safety import (
 )
 from safety.braking import brake_bound
 from safety.fused_check import SPEED_MARGIN, WORKSPACE_MARGIN, FusedRunningCheck
-from tests.setpoint_triples import HOME, JL, JL_STEP, KIN, SLACK, URDF, N, setpoint_triple
+from tests.setpoint_triples import HOME, JL, JL_STEP, KIN, SLACK, URDF, N, on_edge, setpoint_triple
 
 STARTS = {
     "home": HOME,
@@ -321,17 +320,6 @@ SPECIAL = st.sampled_from([math.nan, math.inf, -math.inf])
 
 
 BOUNDS = ["lo", "hi", "step", "velocity", "tracking"]
-
-
-def on_edge(g: Callable[[float], float], x: float, bound: float, beyond: bool, direction: float) -> float:
-    """The last float x (moving along ``direction``) with g(x) <= bound, or the first one past it (``beyond``);
-    g must grow along ``direction`` and x start within a few ulp of the edge."""
-    toward = math.inf if direction > 0 else -math.inf
-    while not g(x) <= bound:
-        x = float(np.nextafter(x, -toward))
-    while g(float(np.nextafter(x, toward))) <= bound:
-        x = float(np.nextafter(x, toward))
-    return float(np.nextafter(x, toward)) if beyond else x
 
 
 @settings(max_examples=600, deadline=None)
