@@ -7,7 +7,7 @@ fiducial and the tool, the virtual D405 films through librealsense), writes the 
 it with the truth: ``T_base_camera`` (mm, deg), tool tip offset (mm), ``T_base_task`` (mm, deg); targets
 1 mm / 0.2°, 0.5 mm, 1 mm / 0.2°. A short check (two points, truth-measured) is run too.
 
-    /work/venv/bin/python benchmarks/calibration_accuracy.py [--seeds 10] [--first 0] [--noise 0.0005]
+    .venv/bin/python benchmarks/calibration_accuracy.py [--seeds 10] [--first 0] [--noise 0.0005]
         [--loaded-machine] [--out-dir DIR]
 
 ``--loaded-machine`` relaxes the arm-state staleness limit to 0.5 s, the tracking error to 0.1 rad, the

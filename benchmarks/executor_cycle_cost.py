@@ -13,7 +13,7 @@ The motion: the sim cell (Med 7, tool 0.15 m), tip through seeded random waypoin
 a new set started from the current tip whenever the previous one finishes (so trajectory recalculations at
 target switches are included). The garbage collector is disabled while timing (as the streaming loop will).
 
-Usage: ``/work/venv/bin/python benchmarks/executor_cycle_cost.py [--cycles 60000] [--rate 1000]``
+Usage: ``.venv/bin/python benchmarks/executor_cycle_cost.py [--cycles 60000] [--rate 1000]``
 """
 
 from __future__ import annotations

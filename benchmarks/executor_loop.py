@@ -30,7 +30,7 @@ checked byte for byte against it.
 Targets (issue 5): compute p99.9 ≤ 0.3 ms, no cycle later than 2 ms, overhead ≤ 2×. The machine this runs on
 may be shared: the figures say what they measured, nothing more.
 
-Usage: ``/work/venv/bin/python benchmarks/executor_loop.py [--seconds 60] [--rate 1000] [--seed 0]``
+Usage: ``.venv/bin/python benchmarks/executor_loop.py [--seconds 60] [--rate 1000] [--seed 0]``
 """
 
 from __future__ import annotations
@@ -307,8 +307,15 @@ def encoding_costs(n: int, rng: np.random.Generator) -> tuple[str, np.ndarray, n
 
 
 _SAMPLER = """
-import sys, time
-period, seconds = float(sys.argv[1]), float(sys.argv[2])
+import os, sys, time
+period, seconds, fifo = float(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3])
+policy = "default policy"
+if fifo:
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(fifo))
+        policy = f"SCHED_FIFO {fifo}"
+    except OSError as e:
+        policy = f"default policy (SCHED_FIFO {fifo} refused: {e})"
 late = []
 t0 = time.monotonic(); k = 0
 while True:
@@ -326,25 +333,30 @@ while True:
 late.sort()
 n = len(late)
 print(n, late[n // 2], late[min(n - 1, int(n * 0.999))], late[-1], sum(x > 2e-3 for x in late))
+print(policy)
 """
 
 
-def start_sampler(seconds: float, period: float = 1e-3) -> subprocess.Popen[str]:
+def start_sampler(seconds: float, fifo_priority: int | None = None, period: float = 1e-3) -> subprocess.Popen[str]:
     """An independent process that only sleeps to a 1 ms grid and records how late it wakes: a stall it sees
-    too is the machine's (the VM, the host), not the loop's."""
+    too is the machine's (the VM, the host), not the loop's. With ``fifo_priority`` it runs at SCHED_FIFO
+    (the policy the control thread asks for): what is left then is what no priority can remove."""
     return subprocess.Popen(
-        [sys.executable, "-c", _SAMPLER, str(period), str(seconds)], stdout=subprocess.PIPE, text=True
+        [sys.executable, "-c", _SAMPLER, str(period), str(seconds), str(fifo_priority or 0)],
+        stdout=subprocess.PIPE,
+        text=True,
     )
 
 
 def sampler_line(proc: subprocess.Popen[str]) -> str:
     out, _ = proc.communicate(timeout=60)
     try:
-        n, p50, p999, mx, over = out.split()
+        first, policy = out.strip().split("\n", 1)
+        n, p50, p999, mx, over = first.split()
     except ValueError:
         return f"independent sampler: no result ({out!r})"
     return (
-        f"independent sampler (own process, sleeps to a 1 ms grid, nothing else): {n} wake-ups, late p50 "
+        f"independent sampler (own process, {policy}, sleeps to a 1 ms grid): {n} wake-ups, late p50 "
         f"{float(p50) * 1e3:.3f} ms, p99.9 {float(p999) * 1e3:.3f} ms, max {float(mx) * 1e3:.3f} ms; "
         f"{over} wake-ups later than 2 ms"
     )
@@ -378,15 +390,23 @@ def main() -> None:
     ap.add_argument(
         "--skip-wire", action="store_true", help="skip the loop against the mock (in-process only)"
     )
+    ap.add_argument(
+        "--realtime-priority",
+        default="config",
+        help="SCHED_FIFO priority of the control thread: 'config' (the cell's control.realtime_priority), "
+        "an int 1..99, or 'none' (default policy)",
+    )
     args = ap.parse_args()
 
     rng = np.random.default_rng(args.seed)
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
         port = int(s.getsockname()[1])
-    cfg = load_cell_config("sim").with_overrides(
-        zenoh={"connect": [f"tcp/127.0.0.1:{port}"]}, control={"rate_hz": args.rate}
-    )
+    control: dict[str, object] = {"rate_hz": args.rate}
+    if args.realtime_priority != "config":
+        control["realtime_priority"] = None if args.realtime_priority == "none" else int(args.realtime_priority)
+    cfg = load_cell_config("sim").with_overrides(zenoh={"connect": [f"tcp/127.0.0.1:{port}"]}, control=control)
+    rt_priority = cfg.control.realtime_priority
     moves = 0
     statuses: dict[str, int] = {}
     stops: list[str] = []
@@ -398,6 +418,7 @@ def main() -> None:
     parts: dict[str, np.ndarray] = {}
     sends: list[np.ndarray] = []
     natives: list[str] = []
+    scheduling: list[str] = []
     load_wire = os.getloadavg()
     with open_cell(cfg, spawn_mock=True) as cell:
         if cell.mock_process is None:
@@ -407,6 +428,7 @@ def main() -> None:
         r1, s1, p1 = bare_costs(cell.kinematics, args.bare_calls, rng)
         t_end = time.monotonic() + (0.0 if args.skip_wire else args.seconds)
         sampler = None if args.skip_wire else start_sampler(args.seconds)
+        rt_sampler = None if args.skip_wire or rt_priority is None else start_sampler(args.seconds, rt_priority)
         while time.monotonic() < t_end:
             # one executor until a safeguard stops it; then a fresh one (after re-arming the mock)
             timed = TimedArm(cell.arm)
@@ -426,6 +448,7 @@ def main() -> None:
                         stops.append(f"motion {moves}: {res.status.value}: {res.message}")
                         break
             tm = ex.loop.timing()
+            scheduling.append(tm.scheduling)
             computes.append(ex.loop.compute_times())
             cpu_ex = ex.loop.cpu_times()
             cpus.append(cpu_ex)
@@ -438,6 +461,7 @@ def main() -> None:
                 rearm(cell)
         load_wire = os.getloadavg()
         sampled = "" if sampler is None else sampler_line(sampler)
+        rt_sampled = "" if rt_sampler is None else sampler_line(rt_sampler)
         r2, s2, p2 = bare_costs(cell.kinematics, args.bare_calls, rng)
     inproc: dict[str, np.ndarray] = {}
     if args.inproc_seconds > 0.0:
@@ -469,6 +493,7 @@ def main() -> None:
             print(f"    {line[:160]}")
         print("  loop (every cycle, wake → end of work):")
         print(f"  compiled kernels: {natives[0] if natives else '?'}")
+        print(f"  control thread scheduling: {'; '.join(sorted(set(scheduling))) or '?'}")
         lp50, lp999 = _line("compute (wall time)", compute)
         cp50, cp999 = _line("compute (loop thread CPU time)", cpu)
         send = np.concatenate(sends) if sends else np.zeros(0)
@@ -489,6 +514,8 @@ def main() -> None:
             f"{skipped}; work over one period {over}; latest wake {latest_wake * ms:.3f} ms"
         )
         print(f"  {sampled}")
+        if rt_sampled:
+            print(f"  {rt_sampled}")
         print("  the loop's parts in isolation (no zenoh, no threads; wall time):")
         for name, x in parts.items():
             _line(name, x)

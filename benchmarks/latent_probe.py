@@ -13,7 +13,7 @@ tolerance (``models.training.evaluation.SUCCESS_TOLERANCE``) — and, with ``--n
 rendered at other depth-noise levels (is the sensor noise the limit?). A planning success rate above the best
 probe's "within 5 mm" would need a reward that reads more from the latent than these probes do.
 
-Run: /work/venv/bin/python benchmarks/latent_probe.py [--stack DIR] [--fit-clouds 10000] [--scenes 100]
+Run: .venv/bin/python benchmarks/latent_probe.py [--stack DIR] [--fit-clouds 10000] [--scenes 100]
      [--noise 0 0.00025]
 Clouds come from (and are cached in) ``--workdir`` (default data/training); a fresh machine renders them.
 """

@@ -12,7 +12,7 @@ Prints:
 Timings on the shared 2-core machine are noisy (check ``uptime``: with other work running, even the loop
 without logging is late by milliseconds).
 
-    /work/venv/bin/python benchmarks/log_throughput.py [--n 20000] [--seconds 3]
+    .venv/bin/python benchmarks/log_throughput.py [--n 20000] [--seconds 3]
 """
 
 from __future__ import annotations

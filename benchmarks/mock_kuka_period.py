@@ -8,7 +8,7 @@ whole run, so the mock also decodes and guards commands, as in a trial.
 
 Figures on the shared 2-core machine are noisy: run it when the machine is quiet, and read p99/max with care.
 
-Usage: ``/work/venv/bin/python benchmarks/mock_kuka_period.py [--seconds 30] [--rate 1000] [--no-esu]
+Usage: ``.venv/bin/python benchmarks/mock_kuka_period.py [--seconds 30] [--rate 1000] [--no-esu]
 [--stream-hz 200]``
 """
 

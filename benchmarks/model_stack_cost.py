@@ -2,7 +2,7 @@
 
 One planning pass of the paper: encode 1 cloud, decode it (OOD gate), 30 policy calls on N=200 positions, one
 reward call on 200 × 31 = 6200 positions. Prints p50/p99 [ms] per call for 1 and 2 intra-op threads.
-Needs torch (to export the random stack). Run: ``/work/venv/bin/python benchmarks/model_stack_cost.py
+Needs torch (to export the random stack). Run: ``.venv/bin/python benchmarks/model_stack_cost.py
 [--scale 1.0]`` (``--scale`` multiplies every call's repeat count, e.g. 0.05 for a smoke run).
 """
 

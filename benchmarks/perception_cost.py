@@ -4,7 +4,7 @@ The frame is rendered analytically: the mock cell's table (z = 0.025), a 20 × 2
 its far half tilted up to z ≈ 0.09) and a spherical bump, seen by a D405-like camera ~0.33 m away, with
 depth-dependent Gaussian noise quantised to 1e-4 m. Figures are wall time on this (shared, noisy) machine.
 
-Run: /work/venv/bin/python benchmarks/perception_cost.py [--frames 200]
+Run: .venv/bin/python benchmarks/perception_cost.py [--frames 200]
 """
 
 from __future__ import annotations

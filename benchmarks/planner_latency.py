@@ -22,7 +22,7 @@ one onnxruntime call per block of rollouts) vs T per-step policy calls, interlea
 the policy call through the stack's verified session vs the planner's load-time rewritten one
 (``runtime.planner.activation_rewrite``: Selu → vectorised elementwise nodes), interleaved, 1 thread.
 
-Run: /work/venv/bin/python benchmarks/planner_latency.py [--plans 200] [--configs 1 2spin 2] [--profile]
+Run: .venv/bin/python benchmarks/planner_latency.py [--plans 200] [--configs 1 2spin 2] [--profile]
 """
 
 from __future__ import annotations

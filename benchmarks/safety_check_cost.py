@@ -8,7 +8,7 @@ Says whether the compiled kernel ``safety._check_kernel`` runs the fast path and
 the Python fallback, ``FusedRunningCheck`` and Pinocchio's bindings, is what is timed).
 Timed with ``time.perf_counter`` (wall) and ``time.thread_time`` (CPU of this thread).
 
-    /work/venv/bin/python benchmarks/safety_check_cost.py [--n 20000] [--dt 0.001]
+    .venv/bin/python benchmarks/safety_check_cost.py [--n 20000] [--dt 0.001]
 """
 
 from __future__ import annotations

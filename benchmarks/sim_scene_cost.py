@@ -2,7 +2,7 @@
 
 Figures are wall time (p50 / p90 / max) on this shared 2-core machine: noisy; compare runs, not digits.
 
-Run: /work/venv/bin/python benchmarks/sim_scene_cost.py [--scenes 100] [--frames 20]
+Run: .venv/bin/python benchmarks/sim_scene_cost.py [--scenes 100] [--frames 20]
 """
 
 from __future__ import annotations

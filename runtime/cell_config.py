@@ -169,6 +169,13 @@ class ZenohConfig(_Strict):
 class ControlConfig(_Strict):
     rate_hz: float = Field(200.0, ge=10.0, le=1000.0, description="setpoint rate; lbr_fri_ros2_stack default")
     max_deadline_misses: int = Field(10, ge=0, le=1000, description="consecutive misses before a fault")
+    realtime_priority: int | None = Field(
+        50,
+        ge=1,
+        le=99,
+        description="SCHED_FIFO priority of the control thread (lbr_fri_ros2_stack's controller manager: 50); "
+        "null keeps the default policy; refused by the OS -> default policy and a warning",
+    )
     tool_speed: float = Field(0.05, gt=0.0, le=0.25, description="Cartesian tip speed limit [m/s]")
     tool_speed_near_tissue: float = Field(
         0.01, gt=0.0, le=0.05, description="[m/s] within near_tissue_radius of the target"

@@ -6,7 +6,7 @@ import gc
 
 import pytest
 
-from runtime.executor import collector_paused
+from runtime.executor import collector_paused, release_frozen
 
 
 def test_collector_is_off_and_frozen_inside_and_restored_after() -> None:
@@ -35,3 +35,41 @@ def test_a_disabled_collector_stays_disabled() -> None:
         assert not gc.isenabled()
     finally:
         gc.enable()
+
+
+def _collections(generation: int) -> tuple[list[int], object]:
+    seen: list[int] = []
+
+    def cb(phase: str, info: dict[str, int]) -> None:
+        if phase == "start" and info["generation"] == generation:
+            seen.append(generation)
+
+    gc.callbacks.append(cb)
+    return seen, cb
+
+
+def test_collect_false_runs_no_full_collection_and_still_freezes() -> None:
+    seen, cb = _collections(2)
+    try:
+        junk = [[i] for i in range(1000)]
+        with collector_paused(collect=False):
+            assert not gc.isenabled()
+            assert gc.get_freeze_count() >= len(junk)
+        assert seen == []
+        with collector_paused():  # the default collects: the callback sees it (the probe can fail)
+            pass
+        assert seen == [2]
+    finally:
+        gc.callbacks.remove(cb)
+
+
+def test_unfreeze_false_keeps_objects_frozen_until_released() -> None:
+    junk = [[i] for i in range(1000)]
+    try:
+        with collector_paused(unfreeze=False):
+            pass
+        assert gc.isenabled()
+        assert gc.get_freeze_count() >= len(junk)
+    finally:
+        release_frozen()
+    assert gc.get_freeze_count() == 0

@@ -284,10 +284,49 @@ def test_the_cyclic_gc_is_off_while_the_loop_streams_a_motion(home: Cell, probe:
         assert gc.isenabled()
         r = ex.move_to((0.02, -0.34, 0.06), Frame.TASK)
         assert r.status is ExecutionStatus.DONE, why(r, probe)
-        assert gc.isenabled() and gc.get_freeze_count() == 0  # restored after the motion
+        assert gc.isenabled()  # restored after the motion
+        assert gc.get_freeze_count() > 0  # the heap stays frozen while the thread streams the hold
+        full: list[float] = []  # a full collection now would stall the hold stream
+
+        def on_gc(phase: str, info: dict[str, int]) -> None:
+            if phase == "start" and info["generation"] == 2:
+                full.append(time.monotonic())
+
+        gc.callbacks.append(on_gc)
+        try:
+            r2 = ex.move_to((-0.02, -0.36, 0.06), Frame.TASK)  # a second motion: the thread streams already
+        finally:
+            gc.callbacks.remove(on_gc)
+        assert r2.status is ExecutionStatus.DONE, why(r2, probe)
+        assert full == [], f"{len(full)} full collections ran while the control thread streamed"
+    assert gc.get_freeze_count() == 0  # released once the thread has ended
     moving = [on for label, on in cycles if label == Phase.MOVE.value]
-    assert len(moving) >= 0.9 * r.setpoints_sent > 0
+    assert len(moving) >= 0.9 * (r.setpoints_sent + r2.setpoints_sent) > 0
     assert not any(moving), f"{sum(moving)} motion cycles ran with the GC enabled (a pass could stall them)"
+
+
+@hil
+def test_the_control_thread_alone_runs_at_the_configured_realtime_priority(home: Cell, probe: WireProbe) -> None:
+    from hardware.realtime import RealtimeStatus
+
+    policies: list[tuple[int, int]] = []  # (policy, priority) the kernel reports for the loop thread, per cycle
+    main_before = os.sched_getscheduler(0)
+
+    def on_cycle(rec: CycleRecord) -> None:
+        policies.append((os.sched_getscheduler(0), os.sched_getparam(0).sched_priority))
+
+    with executor(home, config(probe, control={"realtime_priority": 45}), on_cycle=on_cycle) as ex:
+        r = ex.move_to((0.01, -0.31, 0.05), Frame.TASK)
+        assert r.status is ExecutionStatus.DONE, why(r, probe)
+        sched = ex.loop.scheduling
+        assert r.timing.scheduling == sched.summary()
+    assert policies
+    if sched.status is RealtimeStatus.APPLIED:
+        assert set(policies) == {(os.SCHED_FIFO, 45)}
+    else:  # refused by this machine: the loop ran anyway, at the default policy, and says why
+        assert sched.status is RealtimeStatus.NOT_PERMITTED and sched.detail
+        assert {p for p, _ in policies} == {main_before}
+    assert os.sched_getscheduler(0) == main_before  # only the control thread is raised
 
 
 # ----------------------------------------------------------------------------------------------- e-stop

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import re
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +14,7 @@ from hardware.realsense import RealSenseCamera
 from sim_mock.scene import generate_scene
 from sim_mock.scene_params import SceneParams
 
-CAUTERY = "/work/venv/bin/cautery"
+CAUTERY = str(Path(sys.executable).with_name("cautery"))  # the venv the tests run in
 
 
 def run(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:

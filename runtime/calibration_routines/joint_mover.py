@@ -111,7 +111,11 @@ class JointMover:
             cautery,
             self.supervisor,
             kinematics,
-            LoopSettings(rate_hz=rate, max_deadline_misses=config.control.max_deadline_misses),
+            LoopSettings(
+                rate_hz=rate,
+                max_deadline_misses=config.control.max_deadline_misses,
+                realtime_priority=config.control.realtime_priority,
+            ),
             estop=estop,
             interlock=CauteryInterlock(config.safety.cautery_max_distance),
             operator_enable=lambda: False,

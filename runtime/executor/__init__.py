@@ -16,7 +16,7 @@ from runtime.executor.cartesian_reference import (
     ReferenceTarget,
     TargetKind,
 )
-from runtime.executor.collector_pause import collector_paused
+from runtime.executor.collector_pause import collector_paused, release_frozen
 from runtime.executor.cut_motion import CutMotion, retract_waypoint
 from runtime.executor.errors import ExecutorError
 from runtime.executor.executor import ExecutionResult, ExecutionStatus, Executor, Frame, Phase
@@ -48,6 +48,7 @@ __all__ = [
     "ReferenceTarget",
     "TargetKind",
     "collector_paused",
+    "release_frozen",
     "CutMotion",
     "retract_waypoint",
     "ExecutorError",

@@ -56,7 +56,7 @@ from hardware.kinematics import RobotKinematics
 from runtime.cell_config import CellConfig
 from runtime.executor.acceleration_governor import JointAccelerationGovernor
 from runtime.executor.cartesian_reference import CartesianReference, ReferenceLimits
-from runtime.executor.collector_pause import collector_paused
+from runtime.executor.collector_pause import collector_paused, release_frozen
 from runtime.executor.cut_motion import CutMotion, retract_waypoint
 from runtime.executor.errors import ExecutorError
 from runtime.executor.frames import check_transform, transform_points
@@ -515,7 +515,11 @@ class Executor:
         governor_acceleration: float | None = None,
     ) -> None:
         rate = float(config.control.rate_hz if rate_hz is None else rate_hz)
-        self.settings = LoopSettings(rate_hz=rate, max_deadline_misses=config.control.max_deadline_misses)
+        self.settings = LoopSettings(
+            rate_hz=rate,
+            max_deadline_misses=config.control.max_deadline_misses,
+            realtime_priority=config.control.realtime_priority,
+        )
         for name, value, high in (
             ("reach_tolerance [m]", reach_tolerance, 0.05),
             ("settle_tolerance [m]", settle_tolerance, 0.01),
@@ -568,6 +572,7 @@ class Executor:
             on_cycle=on_cycle,
         )
         self._closed = False
+        self._frozen = False  # this executor froze the collector (collector_pause); released at close
 
     @classmethod
     def from_cell(cls, cell: Any, arm: Arm | None = None, **kwargs: Any) -> Executor:
@@ -611,6 +616,8 @@ class Executor:
             return
         self._closed = True
         self.loop.close()
+        if self._frozen and not self.loop.running:
+            release_frozen()  # the thread has ended: a full collection stalls nothing now
 
     def abort(self, reason: str = "abort requested") -> None:
         """Stop now, from any thread: cautery off, jerk-limited stop, hold (the run returns ABORTED)."""
@@ -875,9 +882,12 @@ class Executor:
         return PreflightReport(True, cycles, t, (), phase, time.perf_counter() - t0)
 
     def _run(self, plan: _Plan, t_call: float, timeout: float | None) -> ExecutionResult:
-        # No cyclic-GC pass may stall the control loop mid-motion (collector_pause): collect now, keep the
-        # collector off until the motion has ended, then take a fresh arm state (the collection held the GIL).
-        with collector_paused():
+        # No full cyclic-GC pass may stall the control thread (collector_pause): it streams from the first
+        # motion until close, between motions too. So: collect only before it starts, freeze, keep the
+        # collector off for the motion and the objects frozen until close; then a fresh arm state is taken.
+        streaming = self.loop.running
+        self._frozen = True
+        with collector_paused(collect=not streaming, unfreeze=False):
             return self._run_collector_paused(plan, t_call, timeout)
 
     def _run_collector_paused(self, plan: _Plan, t_call: float, timeout: float | None) -> ExecutionResult:

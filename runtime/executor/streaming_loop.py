@@ -46,6 +46,7 @@ only enqueue (exceptions are counted and swallowed).
 
 from __future__ import annotations
 
+import logging
 import math
 import sys
 import threading
@@ -64,6 +65,7 @@ from hardware.arm import Arm
 from hardware.cautery import CauteryMode, CauteryUnit
 from hardware.kinematics import RobotKinematics
 from hardware.loop_pacer import CycleTiming, LoopPacer
+from hardware.realtime import RealtimeResult, RealtimeStatus, fifo_priority_range, make_thread_realtime
 from runtime.executor.errors import ExecutorError
 from safety import (
     ArmSnapshot,
@@ -95,6 +97,7 @@ __all__ = [
 
 FloatArray = npt.NDArray[np.float64]
 
+_log = logging.getLogger(__name__)
 _RUNNING = SupervisorMode.RUNNING
 _STOPPING = SupervisorMode.STOPPING
 _HOLD = SupervisorMode.HOLD
@@ -244,6 +247,7 @@ class LoopTiming:
         lateness_max: largest wake delay after a deadline [s].
         missed: cycles flagged late by the pacer; skipped: whole deadlines skipped.
         over_budget: cycles whose work took longer than one period.
+        scheduling: the loop thread's scheduling (``RealtimeResult.summary``: "SCHED_FIFO 50", or why not).
     """
 
     rate_hz: float
@@ -261,6 +265,7 @@ class LoopTiming:
     missed: int
     skipped: int
     over_budget: int
+    scheduling: str = ""
 
     def summary(self) -> str:
         """One line in milliseconds."""
@@ -270,7 +275,7 @@ class LoopTiming:
             f"{self.compute_p999 * ms:.3f} ms, max {self.compute_max * ms:.3f} ms; period p99 "
             f"{self.period_p99 * ms:.3f} ms, max {self.period_max * ms:.3f} ms; jitter p99 "
             f"{self.jitter_p99 * ms:.3f} ms, max {self.jitter_max * ms:.3f} ms; missed {self.missed}, "
-            f"skipped {self.skipped}, over budget {self.over_budget}"
+            f"skipped {self.skipped}, over budget {self.over_budget}; {self.scheduling or 'scheduling unknown'}"
         )
 
 
@@ -289,6 +294,10 @@ class LoopSettings:
             [s] (``sys.setswitchinterval``, process-wide, restored on close): a thread that computes
             without releasing the GIL (a dry run, a decode) then delays a cycle by at most this much instead
             of the default 5 ms. None leaves it alone.
+        realtime_priority: the loop thread asks for ``SCHED_FIFO`` at this priority (1..99) when it starts
+            (:func:`hardware.realtime.make_thread_realtime`); None keeps the default policy. A refusal is not
+            an error: the thread runs at the default policy, :attr:`StreamingLoop.scheduling` and
+            ``LoopTiming.scheduling`` say why, and the deadline counter still guards every cycle.
     """
 
     rate_hz: float
@@ -297,6 +306,7 @@ class LoopSettings:
     hold_settle: float = 0.2
     history: int = 200_000
     switch_interval: float | None = 1e-4
+    realtime_priority: int | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.rate_hz) and 10.0 <= self.rate_hz <= 1000.0):
@@ -313,6 +323,10 @@ class LoopSettings:
         si = self.switch_interval
         if si is not None and not (math.isfinite(si) and 1e-6 <= si <= 0.005):
             raise ExecutorError(f"switch_interval must be None or within [1e-6, 0.005] s, got {si!r}")
+        rp = self.realtime_priority
+        lo, hi = fifo_priority_range()
+        if rp is not None and (isinstance(rp, bool) or not isinstance(rp, int) or not lo <= rp <= hi):
+            raise ExecutorError(f"realtime_priority must be None or an int within [{lo}, {hi}], got {rp!r}")
 
 
 def _distance(p: FloatArray, target: FloatArray) -> float:
@@ -425,6 +439,7 @@ class StreamingLoop:
         self._done.set()
         self._closing = threading.Event()
         self._thread: threading.Thread | None = None
+        self._scheduling = RealtimeResult(RealtimeStatus.NOT_REQUESTED, None)
         self._abort_reason: str | None = None
         self._reset_request: str | None = None
         self._reset_done = threading.Event()
@@ -456,6 +471,12 @@ class StreamingLoop:
     def running(self) -> bool:
         """True while the loop thread is alive."""
         return self._thread is not None and self._thread.is_alive()
+
+    @property
+    def scheduling(self) -> RealtimeResult:
+        """The loop thread's scheduling as it started (NOT_REQUESTED before the thread starts or when no
+        real-time priority is configured)."""
+        return self._scheduling
 
     @property
     def fault(self) -> LoopFault | None:
@@ -606,7 +627,9 @@ class StreamingLoop:
         n = min(self._cycle_index, self.settings.history)
         if n == 0:
             z = 0.0
-            return LoopTiming(self.settings.rate_hz, 0, z, z, z, z, z, z, z, z, z, z, 0, 0, 0)
+            return LoopTiming(
+                self.settings.rate_hz, 0, z, z, z, z, z, z, z, z, z, z, 0, 0, 0, self.scheduling.summary()
+            )
         c = self._compute[:n]
         p50, p99, p999 = (float(x) for x in np.percentile(c, [50.0, 99.0, 99.9]))
         st = self._pacer.stats()
@@ -627,6 +650,7 @@ class StreamingLoop:
             missed=st.missed,
             skipped=st.skipped,
             over_budget=self._over_budget,
+            scheduling=self.scheduling.summary(),
         )
 
     # ---------------------------------------------------------------------------------------- thread
@@ -637,6 +661,9 @@ class StreamingLoop:
         self._thread.start()
 
     def _run(self) -> None:
+        self._scheduling = make_thread_realtime(self.settings.realtime_priority)  # this thread only
+        if self._scheduling.status in (RealtimeStatus.NOT_PERMITTED, RealtimeStatus.UNSUPPORTED):
+            _log.warning("control loop: %s; the deadline counter still guards every cycle", self._scheduling.summary())
         si = self.settings.switch_interval
         previous_si = sys.getswitchinterval()
         if si is not None and si < previous_si:
