@@ -6,7 +6,8 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+import ruckig
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from runtime.cell_config import load_cell_config
@@ -15,6 +16,7 @@ from runtime.executor import (
     ExecutorError,
     ReferenceLimits,
     TargetKind,
+    cartesian_reference,
     transform_points,
 )
 
@@ -199,6 +201,16 @@ def test_random_waypoint_sets_hold_the_limits(seed: int) -> None:
     radius=st.floats(0.0, 0.05),
     blend=st.floats(0.0, 0.01),
 )
+# found by CI: a radius of ~1e-45 put the sphere-entry stop 5.6e-16 m from the final target; Ruckig raised
+@example(
+    seed=2**31 - 1,
+    n=7,
+    speed=0.042027991319247,
+    acc=0.21281824317709602,
+    jerk=21.41041554511508,
+    radius=1.401298464324817e-45,
+    blend=0.0005,
+)
 def test_property_random_limits_and_waypoints(
     seed: int, n: int, speed: float, acc: float, jerk: float, radius: float, blend: float
 ) -> None:
@@ -206,9 +218,59 @@ def test_property_random_limits_and_waypoints(
     lim = ReferenceLimits(speed, 0.3 * speed, acc, jerk, radius, blend_radius=blend)
     wp = _random_waypoints(rng, n)
     ref = CartesianReference(START_BASE, wp, T_BT, lim, dt=0.01)
+    _check_target_shape(ref, lim)
     out = _run(ref, max_time=120.0)
     _check_norm_limits(ref, out, lim)
     np.testing.assert_allclose(out["p"][-1], transform_points(T_BT, wp[-1]), atol=1e-12)
+
+
+def _check_target_shape(ref: CartesianReference, lim: ReferenceLimits) -> None:
+    """No two consecutive targets (nor the start and the first) closer than the spacing floor; a slower
+    segment is always entered from a STOP (from rest), never from a blend."""
+    floor = max(lim.min_spacing, 1e-9)
+    pts = [ref.start] + [t.position for t in ref.targets]
+    if len(ref.targets) > 1:  # a lone final target may lie at the start (a move to where the tip is)
+        gaps = [float(np.linalg.norm(b - a)) for a, b in zip(pts, pts[1:], strict=False)]
+        assert all(g >= floor for g in gaps), (gaps, floor)
+    for before, after in zip(ref.targets, ref.targets[1:], strict=False):
+        if after.speed < before.speed:
+            assert before.kind is TargetKind.STOP, (before, after)
+
+
+@pytest.mark.parametrize("radius", [1.401298464324817e-45, 1e-12, 0.5e-3])
+def test_a_near_zero_radius_or_an_entry_on_the_final_target_stops_at_the_waypoint_before(radius: float) -> None:
+    """The sphere entry within min_spacing of the final target: no second target at (almost) the same point
+    (Ruckig raised on such a segment); the waypoint before becomes the stop, the last segment runs slow."""
+    lim = ReferenceLimits(0.05, 0.01, 0.5, 5.0, radius)
+    wp = np.array([[0.0, -0.36, 0.06], [0.02, -0.40, 0.05]])
+    ref = CartesianReference(START_BASE, wp, T_BT, lim, dt=0.001)
+    assert [t.kind for t in ref.targets] == [TargetKind.STOP, TargetKind.FINAL]
+    assert [t.speed for t in ref.targets] == [0.05, 0.01]
+    _check_target_shape(ref, lim)
+    out = _run(ref)
+    np.testing.assert_allclose(out["p"][-1], transform_points(T_BT, wp[-1]), atol=1e-12)
+    _check_norm_limits(ref, out, lim)
+
+
+def test_waypoints_a_rounding_error_apart_are_one_even_with_min_spacing_zero() -> None:
+    lim = ReferenceLimits(0.05, 0.01, 0.5, 5.0, 0.0, min_spacing=0.0)
+    p = np.array([0.0, -0.40, 0.05])
+    ref = CartesianReference(START_BASE, [p, p + 4e-16, p + 2e-3], T_BT, lim, dt=0.001)
+    assert len(ref.targets) == 2
+    _check_target_shape(ref, lim)
+    _run(ref)
+
+
+def test_an_exception_raised_by_ruckig_becomes_an_executor_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    class Raising(ruckig.Ruckig):  # type: ignore[misc]
+        def update(self, inp: object, out: object) -> object:
+            raise ruckig.RuckigError("[ruckig] error in step 2 in dof: 2")
+
+    monkeypatch.setattr(cartesian_reference.ruckig, "Ruckig", Raising)
+    ref = CartesianReference(START_BASE, [[0.0, -0.40, 0.05]], T_BT, LIMITS, dt=0.001)
+    with pytest.raises(ExecutorError, match=r"ruckig raised heading for target 0 .*step 2") as info:
+        ref.step()
+    assert isinstance(info.value.__cause__, ruckig.RuckigError)
 
 
 def test_plan_duration_estimates_the_executed_duration() -> None:

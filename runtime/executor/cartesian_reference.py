@@ -22,10 +22,14 @@ How the motion is shaped (all decided here, documented for review):
   the final target form the slow group. The point where the path enters that sphere is inserted as a stop:
   the tip comes to rest there (fast limits), then proceeds through the slow group with the speed limit
   ``tool_speed_near_tissue`` (same acceleration and jerk limits). If the motion starts inside the sphere the
-  whole motion is slow.
-* **Near-duplicates dropped.** A waypoint closer than ``min_spacing`` (default 1 mm) to the previously kept
-  one (or to the start) is dropped; the last waypoint is always kept (an intermediate one too close to it is
-  dropped instead).
+  whole motion is slow. If the entry point falls within ``min_spacing`` of the waypoint before it or of the
+  one after it (a waypoint on the sphere, a radius of ~0), the waypoint before becomes the stop instead: the
+  slow segment always starts from rest, never with a brake that carries fast motion into the sphere.
+* **Near-duplicates dropped.** A waypoint closer than ``min_spacing`` (default 1 mm; never less than 1 nm,
+  as a segment of rounding error makes Ruckig raise) to the previously kept one (or to the start) is dropped;
+  the last waypoint is always kept (an intermediate one too close to it is dropped instead).
+* **Ruckig's own exceptions** (it raises on some numerical failures instead of returning an error code)
+  become :class:`ExecutorError` naming the target and the state, like its error codes: the loop stops.
 
 Per cycle :meth:`CartesianReference.step` costs one Ruckig update (a new trajectory calculation only when the
 target changes) and a few small array copies; nothing is allocated in proportion to the waypoint count.
@@ -62,6 +66,7 @@ DEFAULT_MIN_SPACING = 0.001
 
 _SQRT3 = math.sqrt(3.0)
 _DOFS = 3
+_COINCIDENT = 1e-9  # [m] targets closer than this are one point (floor under min_spacing)
 
 
 def _positive(name: str, value: float, upper: float = math.inf, allow_zero: bool = False) -> None:
@@ -180,8 +185,7 @@ class CartesianSetpoint:
         # Cheap on purpose (per-cycle path): shapes, and one finiteness test over the 9 numbers.
         if self.p.shape != (3,) or self.v.shape != (3,) or self.a.shape != (3,):
             raise ExecutorError(
-                f"setpoint arrays must have shape (3,), got p {self.p.shape}, v {self.v.shape}, "
-                f"a {self.a.shape}"
+                f"setpoint arrays must have shape (3,), got p {self.p.shape}, v {self.v.shape}, a {self.a.shape}"
             )
         if not math.isfinite(sum(self.p.tolist()) + sum(self.v.tolist()) + sum(self.a.tolist())):
             raise ExecutorError(f"setpoint must be finite, got p={self.p}, v={self.v}, a={self.a}")
@@ -232,13 +236,16 @@ def _build_targets(
 ) -> list[ReferenceTarget]:
     """Drop near-duplicates, find the slow group, insert its entry stop. Positions in base [m]."""
     n = wp.shape[0]
+    # Two targets closer than _COINCIDENT (whatever min_spacing says, 0 included) make a segment of rounding
+    # error that Ruckig cannot time (it raises in its step 2), so the floor applies to every spacing below.
+    spacing = max(lim.min_spacing, _COINCIDENT)
     kept: list[int] = []
     prev = start
     for i in range(n - 1):
-        if float(np.linalg.norm(wp[i] - prev)) >= lim.min_spacing:
+        if float(np.linalg.norm(wp[i] - prev)) >= spacing:
             kept.append(i)
             prev = wp[i]
-    if kept and float(np.linalg.norm(wp[n - 1] - wp[kept[-1]])) < lim.min_spacing:
+    if kept and float(np.linalg.norm(wp[n - 1] - wp[kept[-1]])) < spacing:
         kept.pop()
     kept.append(n - 1)
 
@@ -255,9 +262,11 @@ def _build_targets(
     for m, i in enumerate(kept):
         if m == j and not start_inside and r > 0.0:
             entry = _sphere_entry(before, wp[i], final, r)
-            if float(np.linalg.norm(entry - before)) >= lim.min_spacing:
+            on_entry = float(np.linalg.norm(wp[i] - entry)) < spacing  # wp[i] on the sphere, or r ~ 0
+            if not on_entry and float(np.linalg.norm(entry - before)) >= spacing:
                 targets.append(ReferenceTarget(entry, lim.tool_speed, TargetKind.STOP, i))
-            elif targets:  # the previous waypoint already sits on the sphere: stop there instead
+            elif targets:  # the previous waypoint already sits on the sphere, or wp[i] does: stop at the previous
+                # one, so that the slow segment starts from rest (never a brake that runs into the sphere)
                 t = targets[-1]
                 targets[-1] = ReferenceTarget(t.position, t.speed, TargetKind.STOP, t.source_index)
         slow = m >= j and r > 0.0
@@ -307,12 +316,8 @@ class CartesianReference:
         self.waypoints_task = _as_waypoints(waypoints)
         self.waypoints_base = transform_points(self.T_base_task, self.waypoints_task)
         v0 = np.zeros(3) if start_velocity is None else _as_point(start_velocity, "start_velocity")
-        a0 = (
-            np.zeros(3) if start_acceleration is None else _as_point(start_acceleration, "start_acceleration")
-        )
-        self.targets: tuple[ReferenceTarget, ...] = tuple(
-            _build_targets(self.start, self.waypoints_base, limits)
-        )
+        a0 = np.zeros(3) if start_acceleration is None else _as_point(start_acceleration, "start_acceleration")
+        self.targets: tuple[ReferenceTarget, ...] = tuple(_build_targets(self.start, self.waypoints_base, limits))
 
         self._otg = ruckig.Ruckig(_DOFS, self.dt)
         self._inp = ruckig.InputParameter(_DOFS)
@@ -363,7 +368,14 @@ class CartesianReference:
         last = self._last
         if last is not None and last.finished:
             return last
-        res = self._otg.update(self._inp, self._out)
+        try:
+            res = self._otg.update(self._inp, self._out)
+        except (ruckig.RuckigError, RuntimeError) as e:  # a numerical failure ruckig raises instead of returns
+            raise ExecutorError(
+                f"ruckig raised heading for target {self._k} at {self._target_xyz} from "
+                f"p={self._inp.current_position}, v={self._inp.current_velocity}, "
+                f"a={self._inp.current_acceleration}: {e}"
+            ) from e
         if res != ruckig.Result.Working and res != ruckig.Result.Finished:
             raise ExecutorError(
                 f"ruckig failed with {res} heading for target {self._k} at {self._target_xyz} from "
@@ -414,7 +426,10 @@ class CartesianReference:
             inp.max_jerk = self._jerk_axis
             inp.synchronization = ruckig.Synchronization.Phase
             traj = ruckig.Trajectory(_DOFS)
-            res = otg.calculate(inp, traj)
+            try:
+                res = otg.calculate(inp, traj)
+            except (ruckig.RuckigError, RuntimeError) as e:
+                raise ExecutorError(f"ruckig could not estimate the segment to {t.position.tolist()}: {e}") from e
             if res != ruckig.Result.Working and res != ruckig.Result.Finished:
                 raise ExecutorError(f"ruckig could not estimate the segment to {t.position.tolist()}: {res}")
             total += float(traj.duration)
