@@ -45,6 +45,7 @@ from hardware.zenoh_cautery import ZenohCautery
 from hardware.zenoh_session import ZenohEndpoints, ZenohMode, open_session
 from runtime.cell_config import CellConfig, CellKind, ZenohConfig
 from runtime.errors import CauteryRuntimeError
+from runtime.exit_guard import watch_cell
 from safety.estop import EStopLatch, EStopSource
 
 __all__ = [
@@ -196,6 +197,11 @@ class Cell:
     @property
     def is_sim(self) -> bool:
         return self.config.kind is CellKind.SIM
+
+    @property
+    def is_closed(self) -> bool:
+        """True once :meth:`close` has run."""
+        return self._closed
 
     def trigger_estop(self, source: EStopSource, reason: str) -> None:
         """Latch the e-stop locally and announce it on the wire (so every node sees it)."""
@@ -523,7 +529,7 @@ def open_cell(
             ep = runtime_endpoints(config.zenoh)
             _publish_truth(session, keys, truth, config.sim.seed, ", ".join(ep.connect or ep.listen) or "(none)")
         kin = RobotKinematics(config.robot.model, frames.T_flange_tcp)
-        return Cell(
+        cell = Cell(
             config=config,
             frames=frames,
             kinematics=kin,
@@ -538,6 +544,8 @@ def open_cell(
             mock_process=mock,
             _subscribers=subscribers,
         )
+        watch_cell(cell)  # closed at interpreter exit if its owner never closes it (runtime.exit_guard)
+        return cell
     except BaseException:
         for close in opened:
             try:

@@ -211,6 +211,8 @@ def test_random_waypoint_sets_hold_the_limits(seed: int) -> None:
     radius=1.401298464324817e-45,
     blend=0.0005,
 )
+@example(seed=0, n=6, speed=0.010000000000000002, acc=1.0, jerk=1.0, radius=0.03125, blend=0.0)  # 124 s long
+@example(seed=639, n=7, speed=0.01, acc=1.0, jerk=0.5, radius=0.0, blend=0.00390625)  # ends 7.6e-9 m off
 def test_property_random_limits_and_waypoints(
     seed: int, n: int, speed: float, acc: float, jerk: float, radius: float, blend: float
 ) -> None:
@@ -219,9 +221,12 @@ def test_property_random_limits_and_waypoints(
     wp = _random_waypoints(rng, n)
     ref = CartesianReference(START_BASE, wp, T_BT, lim, dt=0.01)
     _check_target_shape(ref, lim)
-    out = _run(ref, max_time=120.0)
+    # the slowest limits make long motions (124 s for one case CI found): bound it by the plan's own estimate
+    out = _run(ref, max_time=1.2 * ref.plan_duration() + 5.0)
     _check_norm_limits(ref, out, lim)
-    np.testing.assert_allclose(out["p"][-1], transform_points(T_BT, wp[-1]), atol=1e-12)
+    # Ruckig ends within its own position precision, not exactly: 7.6e-9 m seen after a 90 s motion at the
+    # lowest jerk (seed 639 below); the nominal limits of the tests above end within 1e-12 m
+    np.testing.assert_allclose(out["p"][-1], transform_points(T_BT, wp[-1]), atol=1e-7)
 
 
 def _check_target_shape(ref: CartesianReference, lim: ReferenceLimits) -> None:

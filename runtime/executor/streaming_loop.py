@@ -67,6 +67,7 @@ from hardware.kinematics import RobotKinematics
 from hardware.loop_pacer import CycleTiming, LoopPacer
 from hardware.realtime import RealtimeResult, RealtimeStatus, fifo_priority_range, make_thread_realtime
 from runtime.executor.errors import ExecutorError
+from runtime.exit_guard import watch_loop
 from safety import (
     ArmSnapshot,
     CauteryInterlock,
@@ -657,7 +658,9 @@ class StreamingLoop:
     def _start_thread(self) -> None:
         if self._thread is not None:
             return
+        # A daemon, so that an exit never waits on it; runtime.exit_guard still closes it the orderly way.
         self._thread = threading.Thread(target=self._run, name="cautery-control-loop", daemon=True)
+        watch_loop(self)
         self._thread.start()
 
     def _run(self) -> None:
