@@ -307,15 +307,10 @@ def encoding_costs(n: int, rng: np.random.Generator) -> tuple[str, np.ndarray, n
 
 
 _SAMPLER = """
-import os, sys, time
+import sys, time
+from hardware.realtime import make_thread_realtime  # what the control thread uses
 period, seconds, fifo = float(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3])
-policy = "default policy"
-if fifo:
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(fifo))
-        policy = f"SCHED_FIFO {fifo}"
-    except OSError as e:
-        policy = f"default policy (SCHED_FIFO {fifo} refused: {e})"
+policy = make_thread_realtime(fifo or None).summary()
 late = []
 t0 = time.monotonic(); k = 0
 while True:

@@ -32,6 +32,23 @@ from hardware.zenoh_session import ZenohEndpoints, open_session
 CAUTERY = str(Path(sys.executable).with_name("cautery"))
 
 
+def sim_cell_file(tmp_path: Path, endpoint: str, **sections: dict[str, Any]) -> Path:
+    """The built-in sim cell written to ``tmp_path/cell.yaml`` for a subprocess (``--cell FILE``): connected
+    to ``endpoint``, the arm-state watchdog relaxed to 0.3 s (a shared 2-core CI machine; the watchdogs have
+    their own tests), and ``sections`` replacing whole top-level sections (e.g. ``log={...}``)."""
+    import yaml
+
+    from runtime.cell_config import load_cell_config
+
+    data = load_cell_config("sim").model_dump(mode="json")
+    data["zenoh"]["connect"] = [endpoint]
+    data["safety"]["state_timeout"] = 0.3
+    data.update(sections)
+    f = tmp_path / "cell.yaml"
+    f.write_text(yaml.safe_dump(data))
+    return f
+
+
 def free_port() -> int:
     """A TCP port on 127.0.0.1 that was free a moment ago."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:

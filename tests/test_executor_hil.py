@@ -37,6 +37,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hardware.kinematics import RobotKinematics
+from hardware.realtime import RealtimeStatus
 from hardware.ros_messages import MsgType, decode, header, new
 from hardware.wire_keys import ProjectTopic
 from hardware.zenoh_session import ZenohEndpoints
@@ -307,8 +308,6 @@ def test_the_cyclic_gc_is_off_while_the_loop_streams_a_motion(home: Cell, probe:
 
 @hil
 def test_the_control_thread_alone_runs_at_the_configured_realtime_priority(home: Cell, probe: WireProbe) -> None:
-    from hardware.realtime import RealtimeStatus
-
     policies: list[tuple[int, int]] = []  # (policy, priority) the kernel reports for the loop thread, per cycle
     main_before = os.sched_getscheduler(0)
 

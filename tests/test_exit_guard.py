@@ -8,15 +8,16 @@ runs after the guard) reports what the guard left.
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
 from typing import Any
 
 import pytest
-import yaml
 
-from runtime.cell_config import load_cell_config
+from runtime import exit_guard
+from tests.conftest import sim_cell_file
 
 pytestmark = pytest.mark.hil
 
@@ -45,20 +46,11 @@ print(f"MOVED {r.status.value} running={ex.loop.running}", flush=True)
 """
 
 
-def _cell_file(tmp_path: Path, endpoint: str) -> Path:
-    data = load_cell_config("sim").model_dump(mode="json")
-    data["zenoh"]["connect"] = [endpoint]
-    data["safety"]["state_timeout"] = 0.3  # a shared 2-core CI machine; the watchdogs have their own tests
-    f = tmp_path / "cell.yaml"
-    f.write_text(yaml.safe_dump(data))
-    return f
-
-
 def test_a_script_that_closes_nothing_exits_with_the_loop_held_and_the_cell_closed(
     start_mock_kuka: Any, tmp_path: Path
 ) -> None:
     mk = start_mock_kuka("--command-timeout", "0.5")
-    cell = _cell_file(tmp_path, mk.endpoint)
+    cell = sim_cell_file(tmp_path, mk.endpoint)
     try:
         p = subprocess.run(
             [sys.executable, "-c", SCRIPT, str(cell)], capture_output=True, text=True, timeout=90, cwd=tmp_path
@@ -75,10 +67,6 @@ def test_a_script_that_closes_nothing_exits_with_the_loop_held_and_the_cell_clos
 def test_a_forked_child_does_not_close_what_its_parent_opened() -> None:
     """The child inherits the hook and the tables (the fork copies them) but not the threads or the session:
     it must leave the parent's cell alone, while the parent's own hook still acts."""
-    import os
-
-    from runtime import exit_guard
-
     class Probe:
         closes = 0
         is_closed = False

@@ -12,7 +12,7 @@ import threading
 from typing import Any
 
 import pytest
-from hypothesis import given
+from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from hardware.errors import HardwareError
@@ -81,8 +81,7 @@ def test_a_refusal_by_the_kernel_is_reported_not_raised(monkeypatch: pytest.Monk
 def test_only_an_integer_priority_in_range_is_taken(value: object) -> None:
     lo, hi = fifo_priority_range()
     valid = value is None or (isinstance(value, int) and not isinstance(value, bool) and lo <= value <= hi)
-    if valid:
-        return  # applying it here would change this test thread's policy; the valid path is tested above
+    assume(not valid)  # applying a valid one here would change this test thread's policy: tested above
     with pytest.raises(HardwareError, match="priority") as e:
         make_thread_realtime(value)  # type: ignore[arg-type]
     assert str(lo) in str(e.value) or "integer" in str(e.value)

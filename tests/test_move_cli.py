@@ -13,23 +13,13 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-import yaml
 
-from runtime.cell_config import load_cell_config
 from runtime.cli.exit_codes import ExitCode
+from tests.conftest import sim_cell_file
 
 pytestmark = pytest.mark.hil
 
 CAUTERY = str(Path(sys.executable).with_name("cautery"))
-
-
-def _cell_file(tmp_path: Path, endpoint: str) -> Path:
-    data = load_cell_config("sim").model_dump(mode="json")
-    data["zenoh"]["connect"] = [endpoint]
-    data["safety"]["state_timeout"] = 0.3  # a shared 2-core CI machine; the watchdogs have their own tests
-    f = tmp_path / "cell.yaml"
-    f.write_text(yaml.safe_dump(data))
-    return f
 
 
 def _move(cell: Path, *args: str) -> tuple[int, dict[str, Any] | None, str]:
@@ -52,7 +42,7 @@ def mock_kuka(start_mock_kuka: Any) -> Any:
 
 
 def test_move_reaches_the_target_and_exits_0(mock_kuka: Any, tmp_path: Path) -> None:
-    cell = _cell_file(tmp_path, mock_kuka.endpoint)
+    cell = sim_cell_file(tmp_path, mock_kuka.endpoint)
     rc, out, err = _move(cell, "--to", "0.02", "-0.40", "0.07")
     assert rc == ExitCode.OK, f"exit {rc}: {out} {err}"
     assert out is not None and out["status"] == "done" and out["reached"] is True
@@ -61,7 +51,7 @@ def test_move_reaches_the_target_and_exits_0(mock_kuka: Any, tmp_path: Path) -> 
 
 
 def test_move_outside_the_workspace_is_refused_with_exit_3_and_nothing_sent(mock_kuka: Any, tmp_path: Path) -> None:
-    cell = _cell_file(tmp_path, mock_kuka.endpoint)
+    cell = sim_cell_file(tmp_path, mock_kuka.endpoint)
     rc, out, err = _move(cell, "--to", "0.0", "-0.30", "0.30")
     assert rc == ExitCode.REFUSED, f"exit {rc}: {out} {err}"
     assert out is not None and out["status"] == "refused" and out["setpoints_sent"] == 0

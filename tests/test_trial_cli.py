@@ -24,9 +24,9 @@ import pytest
 import yaml
 
 from hardware.ros_messages import MsgType, decode
-from runtime.cell_config import load_cell_config
 from runtime.trial_log.reader import TrialLog
 from runtime.trial_log.topics import LogTopic
+from tests.conftest import sim_cell_file
 
 pytestmark = pytest.mark.hil
 
@@ -43,13 +43,8 @@ CAUTERY = str(Path(sys.executable).with_name("cautery"))
 
 
 def _cell_file(tmp_path: Path, endpoint: str) -> Path:
-    data = load_cell_config("sim").model_dump(mode="json")
-    data["zenoh"]["connect"] = [endpoint]
-    data["log"] = {"dir": str(tmp_path / "logs"), "min_free_mb": 10}
-    data["safety"]["state_timeout"] = 0.3  # see the mock_kuka fixture above
-    f = tmp_path / "cell.yaml"
-    f.write_text(yaml.safe_dump(data))
-    return f
+    """The sim cell for a subprocess trial, logging into ``tmp_path/logs``."""
+    return sim_cell_file(tmp_path, endpoint, log={"dir": str(tmp_path / "logs"), "min_free_mb": 10})
 
 
 def _start(

@@ -63,9 +63,11 @@ import pinocchio as pin
 
 from hardware.arm import Arm
 from hardware.cautery import CauteryMode, CauteryUnit
+from hardware.errors import HardwareError
 from hardware.kinematics import RobotKinematics
 from hardware.loop_pacer import CycleTiming, LoopPacer
 from hardware.realtime import RealtimeResult, RealtimeStatus, fifo_priority_range, make_thread_realtime
+from hardware.value_checks import integer
 from runtime.executor.errors import ExecutorError
 from runtime.exit_guard import watch_loop
 from safety import (
@@ -324,10 +326,13 @@ class LoopSettings:
         si = self.switch_interval
         if si is not None and not (math.isfinite(si) and 1e-6 <= si <= 0.005):
             raise ExecutorError(f"switch_interval must be None or within [1e-6, 0.005] s, got {si!r}")
-        rp = self.realtime_priority
-        lo, hi = fifo_priority_range()
-        if rp is not None and (isinstance(rp, bool) or not isinstance(rp, int) or not lo <= rp <= hi):
-            raise ExecutorError(f"realtime_priority must be None or an int within [{lo}, {hi}], got {rp!r}")
+        if self.realtime_priority is not None:
+            lo, hi = fifo_priority_range()
+            try:
+                rp = integer("realtime_priority", self.realtime_priority, low=lo, high=hi)
+            except HardwareError as e:
+                raise ExecutorError(f"{e} (or None for the default policy)") from e
+            object.__setattr__(self, "realtime_priority", rp)
 
 
 def _distance(p: FloatArray, target: FloatArray) -> float:
