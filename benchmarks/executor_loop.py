@@ -15,8 +15,14 @@ Beside it, in the same process and run (before and after the loop, so under the 
     computes a trajectory (FACTS: ≈ 20 µs); the sampling-only update of an unchanged target is printed too;
   * bare Pinocchio: ``computeJointJacobians`` + ``updateFramePlacements`` + ``getFrameJacobian`` and the 6×6
     damped least-squares solve (FACTS: ≈ 17 µs);
+  * the same two bare calls paced like the loop: one of each per control period, in a thread paced by the
+    loop's own ``LoopPacer`` at the loop's scheduling (SCHED_FIFO), half before and half after the loop,
+    with the mock running. Between periods the thread sleeps as the control thread does, so every call
+    starts from the caches the other work left: on this 2-core VM that costs the same calls ~3x their
+    back-to-back time (≈ 47-63 µs against ≈ 18 µs), and it is the cost the loop's own calls pay;
   * the loop's own parts, in isolation (no zenoh, no threads): source step, supervisor check, CDR encode.
-Overhead ratio = loop compute / (bare Ruckig + bare Pinocchio), at p50 and p99.9.
+Overhead ratio = loop compute / (bare Ruckig + bare Pinocchio), at p50 and p99.9, printed against both
+baselines: back to back (the figure the issue's "≤ 2×" was first measured against) and paced like the loop.
 
 Then, after the cell is closed, the same executor code in-process for ``--inproc-seconds``: the loop thread at
 ``--rate`` against a loopback arm (perfect tracking; it CDR-encodes each command with the rosbags encoder as
@@ -52,6 +58,7 @@ from scipy.linalg import lapack
 from hardware.arm import ArmState, ConnectionQuality, SessionState
 from hardware.cautery import CauteryMode, CauteryState
 from hardware.lbr_codec import encode_joint_position_command
+from hardware.realtime import make_thread_realtime
 from hardware.ros_messages import MsgType, encode, joint_position_command
 from runtime.cell import open_cell, wait_commandable
 from runtime.cell_config import load_cell_config
@@ -116,6 +123,70 @@ def bare_costs(kin, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.nd
         t3 = clock()
         t_r[k], t_s[k], t_p[k] = t1 - t0, t2 - t1, t3 - t2
     return t_r, t_s, t_p
+
+
+def paced_bare_costs(
+    kin, seconds: float, rate: float, priority: int | None, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
+    """The bare calls as the loop runs them: one Ruckig 7-DoF update with a new target, then one Pinocchio
+    FK + Jacobian + 6×6 DLS, once per control period, in a thread paced by the loop's own
+    :class:`hardware.loop_pacer.LoopPacer` at the loop's scheduling (SCHED_FIFO ``priority``).
+
+    Between cycles the thread sleeps, as the control thread does, so each call starts with the caches and
+    branch predictors the other threads and processes left (back to back, the same calls run hot and cost
+    several times less). Returns (ruckig wall [s], pinocchio wall [s], both CPU time [s], scheduling)."""
+    import threading
+
+    from hardware.loop_pacer import LoopPacer
+
+    n = max(int(seconds * rate), 1)
+    dt = 1.0 / rate
+    res: dict[str, object] = {}
+
+    def run() -> None:
+        res["sched"] = make_thread_realtime(priority).summary()
+        otg = ruckig.Ruckig(7, dt)
+        inp, out = ruckig.InputParameter(7), ruckig.OutputParameter(7)
+        inp.current_position = [0.0] * 7
+        inp.max_velocity = [1.0] * 7
+        inp.max_acceleration = [5.0] * 7
+        inp.max_jerk = [50.0] * 7
+        model, data = kin.model, kin.model.createData()
+        lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        eye6 = np.eye(6)
+        twist = np.array([0.01, -0.01, 0.005, 0.0, 0.0, 0.0])
+        q = np.array([0.0, 0.7034, 0.0, -1.7907, 0.0, 0.6475, 0.0])
+        targets = rng.uniform(-1.0, 1.0, (64, 7)).tolist()
+        t_r, t_p, t_c = np.empty(n), np.empty(n), np.empty(n)
+        clock, cpu_clock = time.perf_counter, time.thread_time
+        pacer = LoopPacer(rate, spin_s=2e-4, clock=time.monotonic)
+        pacer.start()
+        for k in range(n):
+            pacer.wait()
+            inp.target_position = targets[k % 64]
+            c0 = cpu_clock()
+            t0 = clock()
+            if otg.update(inp, out) == ruckig.Result.Finished:
+                inp.current_position = [0.0] * 7
+                inp.current_velocity = [0.0] * 7
+                inp.current_acceleration = [0.0] * 7
+            else:
+                out.pass_to_input(inp)
+            t1 = clock()
+            pin.computeJointJacobians(model, data, q)
+            pin.updateFramePlacements(model, data)
+            J = pin.getFrameJacobian(model, data, kin.tcp_id, lwa)
+            _, y, _ = lapack.dposv(J @ J.T + 1e-4 * eye6, twist)
+            _ = J.T @ y
+            t2 = clock()
+            t_c[k] = cpu_clock() - c0
+            t_r[k], t_p[k] = t1 - t0, t2 - t1
+        res["r"], res["p"], res["c"] = t_r, t_p, t_c
+
+    th = threading.Thread(target=run, name="bare-calls-paced")
+    th.start()
+    th.join()
+    return res["r"], res["p"], res["c"], str(res["sched"])  # type: ignore[return-value]
 
 
 def part_costs(ex: Executor, n: int, gap_s: float = 0.0, label: str = "") -> dict[str, np.ndarray]:
@@ -201,23 +272,33 @@ class LoopbackArm:
 
 class TimedArm:
     """The cell's arm link, unchanged, with the loop thread's CPU time in ``send_joint_position`` (the CDR
-    encode and the zenoh put) recorded per call [ns]; everything else is delegated."""
+    encode and the zenoh put) recorded per call [ns], and the wall time of that call and of
+    ``latest_state`` (to tell a stall inside the link from one elsewhere in the cycle); everything else is
+    delegated."""
 
     def __init__(self, arm) -> None:
         self._arm = arm
         self.send_cpu: list[int] = []
+        self.send_wall: list[int] = []
+        self.read_wall: list[int] = []
 
     def __getattr__(self, name: str):
         return getattr(self._arm, name)
 
     def latest_state(self) -> ArmState | None:
-        return self._arm.latest_state()
+        w0 = time.perf_counter_ns()
+        try:
+            return self._arm.latest_state()
+        finally:
+            self.read_wall.append(time.perf_counter_ns() - w0)
 
     def send_joint_position(self, q: np.ndarray) -> None:
         t0 = time.thread_time_ns()
+        w0 = time.perf_counter_ns()
         try:
             self._arm.send_joint_position(q)
         finally:
+            self.send_wall.append(time.perf_counter_ns() - w0)
             self.send_cpu.append(time.thread_time_ns() - t0)
 
 
@@ -380,6 +461,12 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--bare-calls", type=int, default=20000, help="calls of each bare function per pass")
     ap.add_argument(
+        "--paced-seconds",
+        type=float,
+        default=10.0,
+        help="the bare calls paced at --rate, half before and half after the loop [s]",
+    )
+    ap.add_argument(
         "--inproc-seconds", type=float, default=10.0, help="in-process loop duration [s] (0: skip)"
     )
     ap.add_argument(
@@ -412,6 +499,8 @@ def main() -> None:
     latest_wake = 0.0
     parts: dict[str, np.ndarray] = {}
     sends: list[np.ndarray] = []
+    send_walls: list[np.ndarray] = []
+    read_walls: list[np.ndarray] = []
     natives: list[str] = []
     scheduling: list[str] = []
     load_wire = os.getloadavg()
@@ -421,6 +510,7 @@ def main() -> None:
         wait_commandable(cell.arm)
         cell_parts = (cell.kinematics, cell.urdf, cell.frames.T_base_task, cell.config)
         r1, s1, p1 = bare_costs(cell.kinematics, args.bare_calls, rng)
+        paced = [paced_bare_costs(cell.kinematics, args.paced_seconds / 2, args.rate, rt_priority, rng)]
         t_end = time.monotonic() + (0.0 if args.skip_wire else args.seconds)
         sampler = None if args.skip_wire else start_sampler(args.seconds)
         rt_sampler = None if args.skip_wire or rt_priority is None else start_sampler(args.seconds, rt_priority)
@@ -449,6 +539,8 @@ def main() -> None:
             cpus.append(cpu_ex)
             m = min(cpu_ex.size, len(timed.send_cpu))
             sends.append(np.array(timed.send_cpu[-m:], dtype=np.float64) * 1e-9 if m else np.zeros(0))
+            send_walls.append(np.array(timed.send_wall, dtype=np.float64) * 1e-9)
+            read_walls.append(np.array(timed.read_wall, dtype=np.float64) * 1e-9)
             periods.append(ex.loop.period_times())
             misses, skipped, over = misses + tm.missed, skipped + tm.skipped, over + tm.over_budget
             latest_wake = max(latest_wake, tm.lateness_max)
@@ -458,6 +550,7 @@ def main() -> None:
         sampled = "" if sampler is None else sampler_line(sampler)
         rt_sampled = "" if rt_sampler is None else sampler_line(rt_sampler)
         r2, s2, p2 = bare_costs(cell.kinematics, args.bare_calls, rng)
+        paced.append(paced_bare_costs(cell.kinematics, args.paced_seconds / 2, args.rate, rt_priority, rng))
     inproc: dict[str, np.ndarray] = {}
     if args.inproc_seconds > 0.0:
         inproc = inprocess_loop(cell_parts, args.inproc_seconds, args.rate, rng)
@@ -478,6 +571,17 @@ def main() -> None:
     _line("ruckig 7-DoF update, sampling only", np.concatenate([s1, s2]))
     _line("pinocchio FK + J + 6x6 DLS (before)", p1)
     _line("pinocchio FK + J + 6x6 DLS (after)", p2)
+    pr = np.concatenate([x[0] for x in paced])
+    pq = np.concatenate([x[1] for x in paced])
+    pc = np.concatenate([x[2] for x in paced])
+    print(
+        f"bare calls paced like the loop (one ruckig + one pinocchio per {1e3 / args.rate:g} ms period, "
+        f"{pr.size} periods, {paced[0][3]}, mock running):"
+    )
+    _line("ruckig 7-DoF update, new target, paced", pr)
+    _line("pinocchio FK + J + 6x6 DLS, paced", pq)
+    pw50, pw999 = _line("both (wall), paced", pr + pq)
+    pc50, pc999 = _line("both (thread CPU time), paced", pc)
     if computes:
         compute = np.concatenate(computes)
         cpu = np.concatenate(cpus)
@@ -497,6 +601,19 @@ def main() -> None:
             m = min(send.size, cpu.size)
             own = cpu[-m:] - send[-m:]
             op50, op999 = _line("  the loop without the send, CPU", own)
+        if send_walls:
+            sw = np.concatenate(send_walls)
+            rw = np.concatenate(read_walls)
+            _line("  send, wall time", sw)
+            _line("  state read (latest_state), wall time", rw)
+            slow_c = int(np.count_nonzero(compute > 1.0 / args.rate))
+            waited = int(np.count_nonzero(compute - cpu > 0.5 / args.rate))
+            print(
+                f"    cycles whose work took over one period (wall): {slow_c}; of them explained by the link: "
+                f"send over half a period {int(np.count_nonzero(sw > 0.5 / args.rate))}, state read over half "
+                f"a period {int(np.count_nonzero(rw > 0.5 / args.rate))}; cycles with wall − CPU over half a "
+                f"period (waiting: GIL, a lock, or off the CPU) {waited}"
+            )
         jit = np.abs(period - 1.0 / args.rate)
         print(
             f"  period p50 {np.percentile(period, 50) * ms:.3f} ms   p99 "
@@ -529,7 +646,15 @@ def main() -> None:
             f"    no cycle later than 2 ms: {'met' if late <= 2e-3 else 'NOT met'} "
             f"(longest period {late * ms:.3f} ms)"
         )
-        print(f"    overhead <= 2x (p50): {'met' if lp50 <= 2 * (r50 + q50) else 'NOT met'} (wall, send included)")
+        print(
+            f"    overhead <= 2x (p50), against the bare calls back to back: "
+            f"{'met' if lp50 <= 2 * (r50 + q50) else 'NOT met'} (wall {lp50 / (r50 + q50):.2f}x, send included)"
+        )
+        print(
+            f"    overhead <= 2x (p50), against the bare calls paced like the loop: "
+            f"{'met' if lp50 <= 2 * pw50 else 'NOT met'} (wall {lp50 / pw50:.2f}x, CPU {cp50 / pc50:.2f}x; "
+            f"send included; p99.9 wall {lp999 / pw999:.2f}x)"
+        )
         if send.size:
             print(
                 f"    without the zenoh send (CPU): p50 {op50 / (r50 + q50):.2f}x the bare calls, p99.9 "

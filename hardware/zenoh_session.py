@@ -5,6 +5,21 @@ config is built from an empty ``zenoh.Config`` by inserting, key by key: ``mode`
 ``listen/endpoints`` (an explicit empty list disables the default ``tcp/[::]:0`` listener of a peer),
 ``scouting/multicast/enabled``, and, with TLS, ``transport/link/tls/*`` with ``enable_mtls`` true, so that
 both sides authenticate with certificates signed by the cell's CA. The mock listens; the runtime connects.
+
+Two transmission settings are set on every session, for the 1 kHz control loop (whose thread calls ``put``):
+
+* ``transport/link/tx/queue/size/real_time`` = :data:`TX_QUEUE_REAL_TIME` (zenoh's default: 2). Zenoh hands
+  each message to its one ``tx`` thread, at the default scheduling; when that thread is not run for a while
+  (a loaded machine), the real-time queue fills and the next ``put`` waits. With 8 entries an express
+  1 kHz stream rides out an 8 ms stall of that thread without the control thread waiting at all.
+* ``transport/link/tx/queue/congestion_control/drop/wait_before_drop`` = :data:`DROP_WAIT_US` [µs] (zenoh's
+  default: 1000). A ``DROP`` publisher (the joint commands, the arm state) whose queue is full waits this
+  long, then drops the message. The default 1 ms is a whole control period: measured on the 2-core CI
+  machine, the command ``put`` took up to 1.03 ms in every 30 s run, a late cycle each time. A command
+  dropped after 100 µs is one the arm never sees: it holds the last one it got (lbr_fri_ros2_stack's
+  position controller re-applies it), and the next cycle's follows; the arm-side command watchdog and the
+  loop's state watchdog stop the arm when that lasts. Messages that must not be dropped (e-stop, cautery
+  commands) are ``BLOCK`` publishers, which this setting does not touch.
 """
 
 from __future__ import annotations
@@ -20,7 +35,21 @@ import zenoh
 from hardware.errors import HardwareError
 from hardware.value_checks import enum_member, safe_repr
 
-__all__ = ["ZenohMode", "ZenohEndpoints", "zenoh_config", "open_session"]
+__all__ = [
+    "DROP_WAIT_US",
+    "TX_QUEUE_REAL_TIME",
+    "ZenohMode",
+    "ZenohEndpoints",
+    "zenoh_config",
+    "open_session",
+    "put_blocking",
+]
+
+TX_QUEUE_REAL_TIME = 8
+"""Entries of each link's real-time transmission queue (zenoh's default 2; see the module docstring)."""
+
+DROP_WAIT_US = 100
+"""[µs] a full queue holds a ``DROP`` publisher's ``put`` this long before dropping (zenoh's default 1000)."""
 
 _ENDPOINT = re.compile(r"(tcp|udp|tls|quic|unixsock-stream)/\S+")  # fullmatch: no spaces, no newline
 _SECURE = ("tls/", "quic/")
@@ -119,6 +148,8 @@ def zenoh_config(ep: ZenohEndpoints) -> zenoh.Config:
         ("connect/endpoints", list(ep.connect)),
         ("listen/endpoints", list(ep.listen)),
         ("scouting/multicast/enabled", ep.multicast_scouting),
+        ("transport/link/tx/queue/size/real_time", TX_QUEUE_REAL_TIME),
+        ("transport/link/tx/queue/congestion_control/drop/wait_before_drop", DROP_WAIT_US),
     ]
     if ep.tls:
         ca, cert, key = str(ep.tls_root_ca), str(ep.tls_cert), str(ep.tls_key)
@@ -155,3 +186,24 @@ def open_session(ep: ZenohEndpoints) -> zenoh.Session:
             f"zenoh session ({ep.mode.value}, connect={list(ep.connect)}, listen={list(ep.listen)}) "
             f"failed to open: {e}"
         ) from e
+
+
+def put_blocking(session: zenoh.Session, key: str, payload: bytes) -> None:
+    """One ``put`` that a congested link never drops: ``BLOCK`` congestion control (it waits for room in
+    the queue instead of giving up after :data:`DROP_WAIT_US`), real-time priority, express (not batched).
+
+    For rare messages that must arrive (the e-stop); never for a stream sent from the control loop.
+
+    Raises:
+        HardwareError: zenoh refused the put (naming the key).
+    """
+    try:
+        session.put(
+            key,
+            payload,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+            priority=zenoh.Priority.REAL_TIME,
+            express=True,
+        )
+    except Exception as e:  # zenoh.ZError
+        raise HardwareError(f"zenoh put on {key!r} failed: {e}") from e

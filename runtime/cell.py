@@ -42,7 +42,7 @@ from hardware.ros_messages import MsgType, decode, encode, header, new
 from hardware.wire_keys import ProjectTopic, WireKeys
 from hardware.zenoh_arm import ZenohArm
 from hardware.zenoh_cautery import ZenohCautery
-from hardware.zenoh_session import ZenohEndpoints, ZenohMode, open_session
+from hardware.zenoh_session import ZenohEndpoints, ZenohMode, open_session, put_blocking
 from runtime.cell_config import CellConfig, CellKind, ZenohConfig
 from runtime.errors import CauteryRuntimeError
 from runtime.exit_guard import watch_cell
@@ -208,7 +208,8 @@ class Cell:
         self.estop.trigger(source, reason)
         try:
             msg = new(MsgType.ESTOP, header=header(time.time()), source=EStopSource(source).value, reason=reason)
-            self.session.put(self.keys.project(ProjectTopic.ESTOP), encode(MsgType.ESTOP, msg))
+            # an e-stop is never dropped by a congested link (a DROP put gives up after DROP_WAIT_US)
+            put_blocking(self.session, self.keys.project(ProjectTopic.ESTOP), encode(MsgType.ESTOP, msg))
         except Exception:  # noqa: BLE001 - the local latch already holds; the wire is best effort
             pass
 

@@ -278,6 +278,49 @@ def test_an_exception_raised_by_ruckig_becomes_an_executor_error(monkeypatch: py
     assert isinstance(info.value.__cause__, ruckig.RuckigError)
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_advance_samples_exactly_what_step_samples_and_finishes_on_the_same_cycle(seed: int) -> None:
+    rng = np.random.default_rng(100 + seed)
+    wp = _random_waypoints(rng, int(rng.integers(1, 6)))
+    a = CartesianReference(START_BASE, wp, T_BT, LIMITS, dt=0.001)
+    b = CartesianReference(START_BASE, wp, T_BT, LIMITS, dt=0.001)
+    buffers: set[int] = set()
+    cycles = 0
+    while not a.finished:
+        sp = a.step()
+        p, v = b.advance()
+        buffers.update((id(p), id(v)))
+        assert p.tolist() == sp.p.tolist() and v.tolist() == sp.v.tolist()  # bit for bit
+        assert b.finished == sp.finished == a.finished
+        assert (b.target.kind, b.target.source_index) == (a.target.kind, a.target.source_index)
+        cycles += 1
+        assert cycles < 60_000
+    assert b.finished and cycles > 10
+    assert len(buffers) == 2  # the same two arrays every cycle: nothing allocated per cycle
+    # finished: both keep returning the final sample; step() after advance() says finished
+    p_end, v_end = b.advance()
+    a_last = a.step()
+    assert p_end.tolist() == a_last.p.tolist() and v_end.tolist() == a_last.v.tolist()
+    assert float(np.abs(v_end).max()) < 1e-12  # at rest (Ruckig leaves rounding error: 8.7e-18 m/s seen)
+    last = b.step()
+    assert last.finished and last.p.tolist() == p_end.tolist() and b.step() is last
+    np.testing.assert_allclose(p_end, transform_points(T_BT, wp[-1]), atol=1e-12)
+
+
+def test_a_ruckig_sample_that_is_not_finite_is_refused_before_it_is_used(monkeypatch: pytest.MonkeyPatch) -> None:
+    class NaNOutput(ruckig.OutputParameter):  # type: ignore[misc]
+        @property
+        def new_position(self) -> list[float]:
+            return [math.nan, 0.0, 0.0]
+
+    monkeypatch.setattr(cartesian_reference.ruckig, "OutputParameter", NaNOutput)
+    for call in ("step", "advance"):
+        ref = CartesianReference(START_BASE, [[0.0, -0.40, 0.05]], T_BT, LIMITS, dt=0.001)
+        with pytest.raises(ExecutorError, match=r"not finite: p=\[nan"):
+            getattr(ref, call)()
+        assert not ref.finished
+
+
 def test_plan_duration_estimates_the_executed_duration() -> None:
     rng = np.random.default_rng(7)
     for _ in range(3):

@@ -9,11 +9,20 @@ import time
 from pathlib import Path
 
 import pytest
+import zenoh
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hardware.errors import HardwareError
-from hardware.zenoh_session import ZenohEndpoints, ZenohMode, open_session, zenoh_config
+from hardware.zenoh_session import (
+    DROP_WAIT_US,
+    TX_QUEUE_REAL_TIME,
+    ZenohEndpoints,
+    ZenohMode,
+    open_session,
+    put_blocking,
+    zenoh_config,
+)
 from tests.conftest import free_port
 
 
@@ -41,6 +50,51 @@ def test_config_is_explicit() -> None:
     assert json.loads(cfg.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7447"]
     assert json.loads(cfg.get_json("listen/endpoints")) == []  # not zenoh's default tcp/[::]:0
     assert json.loads(cfg.get_json("scouting/multicast/enabled")) is False
+
+
+def test_the_control_streams_queue_and_drop_wait_are_set_on_every_session() -> None:
+    # zenoh's defaults (2 entries, 1000 µs) made the loop's command put wait a whole 1 ms period
+    assert TX_QUEUE_REAL_TIME == 8 and DROP_WAIT_US == 100
+    for ep in (ZenohEndpoints(connect=("tcp/127.0.0.1:7447",)), ZenohEndpoints(listen=("tcp/127.0.0.1:7447",))):
+        cfg = zenoh_config(ep)
+        assert json.loads(cfg.get_json("transport/link/tx/queue/size/real_time")) == TX_QUEUE_REAL_TIME
+        wait = cfg.get_json("transport/link/tx/queue/congestion_control/drop/wait_before_drop")
+        assert json.loads(wait) == DROP_WAIT_US
+        assert json.loads(cfg.get_json("transport/link/tx/queue/size/data")) == 2  # the rest left at zenoh's
+
+
+def test_a_blocking_put_arrives_with_block_congestion_control_and_real_time_priority() -> None:
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    a = open_session(ZenohEndpoints(listen=(ep,)))
+    b = open_session(ZenohEndpoints(mode=ZenohMode.CLIENT, connect=(ep,)))
+    got: queue.Queue[tuple[bytes, object, object]] = queue.Queue()
+    try:
+        a.declare_subscriber(
+            "test/estop", lambda s: got.put((s.payload.to_bytes(), s.congestion_control, s.priority))
+        )
+        deadline = time.monotonic() + 3.0
+        item = None
+        while item is None and time.monotonic() < deadline:
+            put_blocking(b, "test/estop", b"stop")
+            try:
+                item = got.get(timeout=0.1)
+            except queue.Empty:
+                continue
+        assert item is not None
+        payload, congestion, priority = item
+        assert payload == b"stop"
+        assert congestion == zenoh.CongestionControl.BLOCK and priority == zenoh.Priority.REAL_TIME
+    finally:
+        b.close()
+        a.close()
+
+
+def test_put_blocking_on_a_closed_session_raises_a_hardware_error_naming_the_key() -> None:
+    s = open_session(ZenohEndpoints(listen=(f"tcp/127.0.0.1:{free_port()}",)))
+    s.close()
+    with pytest.raises(HardwareError, match=r"put on 'test/estop' failed") as info:
+        put_blocking(s, "test/estop", b"stop")
+    assert info.value.__cause__ is not None
 
 
 def _pubsub(listener: ZenohEndpoints, dialer: ZenohEndpoints, timeout_s: float = 3.0) -> bytes | None:

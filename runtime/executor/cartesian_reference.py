@@ -294,7 +294,8 @@ class CartesianReference:
         ExecutorError: a waypoint that is not finite or has the wrong shape (naming its index and value), an
             invalid transform, start or period.
 
-    Not thread-safe; one instance per motion. Call :meth:`step` once per control cycle.
+    Not thread-safe; one instance per motion. Call :meth:`step` (or :meth:`advance`, its allocation-free
+    form) once per control cycle.
     """
 
     def __init__(
@@ -332,6 +333,10 @@ class CartesianReference:
         self._steps = 0
         self._blend2 = limits.blend_radius**2
         self._last: CartesianSetpoint | None = None
+        self._finished = False
+        self._sample_target = self.targets[0].source_index
+        self._p_buf = self.start.copy()
+        self._v_buf = v0.copy()
         self._aim(0)
 
     @property
@@ -346,7 +351,8 @@ class CartesianReference:
 
     @property
     def finished(self) -> bool:
-        return self._last is not None and self._last.finished
+        """True once the last waypoint is reached exactly, at rest (the last sample was the final one)."""
+        return self._finished
 
     def _aim(self, k: int) -> None:
         t = self.targets[k]
@@ -363,11 +369,49 @@ class CartesianReference:
         """Advance one control period and return the reference at the new time (t + dt).
 
         Raises:
-            ExecutorError: Ruckig reported an error (the message carries its result code and the state).
+            ExecutorError: Ruckig reported an error (the message carries its result code and the state), or
+                it produced a value that is not finite.
         """
-        last = self._last
-        if last is not None and last.finished:
-            return last
+        if self._finished:
+            if self._last is None:  # finished through advance(): the final sample, as a setpoint
+                self._last = self._setpoint()
+            return self._last
+        self._update()
+        sp = self._setpoint()
+        self._last = sp
+        return sp
+
+    def advance(self) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        """:meth:`step` without the :class:`CartesianSetpoint` (the control loop's per-cycle path).
+
+        Returns:
+            (position [m], velocity [m/s]) at the new time, base frame, each shape (3,): two arrays owned
+            by this reference and overwritten by the next call (copy them to keep them). Once finished, the
+            final sample again.
+
+        Raises:
+            ExecutorError: as :meth:`step`.
+        """
+        if not self._finished:
+            self._update()
+            self._last = None
+            self._p_buf[:] = self._out.new_position
+            self._v_buf[:] = self._out.new_velocity
+        return self._p_buf, self._v_buf
+
+    def _setpoint(self) -> CartesianSetpoint:
+        out = self._out
+        return CartesianSetpoint(
+            p=np.array(out.new_position),
+            v=np.array(out.new_velocity),
+            a=np.array(out.new_acceleration),
+            time=self._steps * self.dt,
+            target_index=self._sample_target,
+            finished=self._finished,
+        )
+
+    def _update(self) -> None:
+        """One Ruckig update: the new sample is in ``self._out``; the target advances as shaped."""
         try:
             res = self._otg.update(self._inp, self._out)
         except (ruckig.RuckigError, RuntimeError) as e:  # a numerical failure ruckig raises instead of returns
@@ -383,20 +427,18 @@ class CartesianReference:
                 f"a={self._inp.current_acceleration}; valid results: Working, Finished"
             )
         out = self._out
-        out.pass_to_input(self._inp)
         pos = out.new_position
+        vel = out.new_velocity
+        acc = out.new_acceleration
+        # Cheap on purpose (per-cycle path): one finiteness test over the 9 numbers (as CartesianSetpoint's)
+        if not math.isfinite(sum(pos) + sum(vel) + sum(acc)):
+            raise ExecutorError(f"ruckig produced a setpoint that is not finite: p={pos}, v={vel}, a={acc}")
+        out.pass_to_input(self._inp)
         self._steps += 1
         target = self.targets[self._k]
+        self._sample_target = target.source_index
         done = res == ruckig.Result.Finished
-        finished = done and target.kind is TargetKind.FINAL
-        sp = CartesianSetpoint(
-            p=np.array(pos),
-            v=np.array(out.new_velocity),
-            a=np.array(out.new_acceleration),
-            time=self._steps * self.dt,
-            target_index=target.source_index,
-            finished=finished,
-        )
+        self._finished = done and target.kind is TargetKind.FINAL
         if target.kind is TargetKind.BLEND:
             tx, ty, tz = self._target_xyz
             d2 = (pos[0] - tx) ** 2 + (pos[1] - ty) ** 2 + (pos[2] - tz) ** 2
@@ -404,8 +446,6 @@ class CartesianReference:
                 self._aim(self._k + 1)
         elif target.kind is TargetKind.STOP and done:
             self._aim(self._k + 1)
-        self._last = sp
-        return sp
 
     def plan_duration(self) -> float:
         """Estimated duration of the whole motion [s].

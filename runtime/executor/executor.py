@@ -376,8 +376,8 @@ class CartesianSource:
         out = self.outcome
         out.cycles += 1
         if not ref.finished:
-            sp = ref.step()
-            q_next, _ = self._drive.step(q_cmd, sp.p, sp.v, self._R)
+            p, v = ref.advance()  # buffers the reference reuses: the drive copies them at once
+            q_next, _ = self._drive.step(q_cmd, p, v, self._R)
             return MotionStep(q_next)
         q_next, e_cmd = self._drive.step(q_cmd, self._final, self._zero, self._R)
         self._settling += 1
@@ -438,8 +438,8 @@ class CutSource:
         out.cycles += 1
         lead = self._lead_in
         if lead is not None and not lead.finished:
-            sp = lead.step()
-            q_next, _ = self._drive.step(q_cmd, sp.p, sp.v, self._R)
+            p, v = lead.advance()
+            q_next, _ = self._drive.step(q_cmd, p, v, self._R)
             return MotionStep(q_next, energize=True, target=self.center)
         self._k += 1
         t = self._k * self._dt
