@@ -19,7 +19,8 @@ Beside it, in the same process and run (before and after the loop, so under the 
     loop's own ``LoopPacer`` at the loop's scheduling (SCHED_FIFO), half before and half after the loop,
     with the mock running. Between periods the thread sleeps as the control thread does, so every call
     starts from the caches the other work left: on this 2-core VM that costs the same calls ~3x their
-    back-to-back time (≈ 47-63 µs against ≈ 18 µs), and it is the cost the loop's own calls pay;
+    back-to-back time (≈ 46-63 µs against ≈ 18 µs). A proxy for the conditions the loop's calls run in,
+    not the loop's own calls (those are a 3-DoF Cartesian Ruckig, mostly sampling, and the compiled kernel);
   * the loop's own parts, in isolation (no zenoh, no threads): source step, supervisor check, CDR encode.
 Overhead ratio = loop compute / (bare Ruckig + bare Pinocchio), at p50 and p99.9, printed against both
 baselines: back to back (the figure the issue's "≤ 2×" was first measured against) and paced like the loop.

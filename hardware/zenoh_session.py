@@ -18,8 +18,10 @@ Two transmission settings are set on every session, for the 1 kHz control loop (
   machine, the command ``put`` took up to 1.03 ms in every 30 s run, a late cycle each time. A command
   dropped after 100 µs is one the arm never sees: it holds the last one it got (lbr_fri_ros2_stack's
   position controller re-applies it), and the next cycle's follows; the arm-side command watchdog and the
-  loop's state watchdog stop the arm when that lasts. Messages that must not be dropped (e-stop, cautery
-  commands) are ``BLOCK`` publishers, which this setting does not touch.
+  loop's state watchdog stop the arm when that lasts. Messages that must not be dropped at the sender
+  (e-stop, cautery commands) are sent with ``BLOCK``, which this setting does not touch: they wait for room
+  in the queue (zenoh closes the link after ``block/wait_before_close``, 5 s by default). ``BLOCK`` is about
+  the local queue only; it does not confirm delivery.
 """
 
 from __future__ import annotations
@@ -189,8 +191,9 @@ def open_session(ep: ZenohEndpoints) -> zenoh.Session:
 
 
 def put_blocking(session: zenoh.Session, key: str, payload: bytes) -> None:
-    """One ``put`` that a congested link never drops: ``BLOCK`` congestion control (it waits for room in
-    the queue instead of giving up after :data:`DROP_WAIT_US`), real-time priority, express (not batched).
+    """One ``put`` that a congested link does not drop at the sender: ``BLOCK`` congestion control (it waits
+    for room in the queue instead of giving up after :data:`DROP_WAIT_US`), real-time priority, express (not
+    batched). Not a delivery confirmation.
 
     For rare messages that must arrive (the e-stop); never for a stream sent from the control loop.
 

@@ -208,7 +208,7 @@ class Cell:
         self.estop.trigger(source, reason)
         try:
             msg = new(MsgType.ESTOP, header=header(time.time()), source=EStopSource(source).value, reason=reason)
-            # an e-stop is never dropped by a congested link (a DROP put gives up after DROP_WAIT_US)
+            # BLOCK: a congested link makes it wait for room instead of dropping it after DROP_WAIT_US
             put_blocking(self.session, self.keys.project(ProjectTopic.ESTOP), encode(MsgType.ESTOP, msg))
         except Exception:  # noqa: BLE001 - the local latch already holds; the wire is best effort
             pass

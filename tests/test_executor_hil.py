@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+import zenoh
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -48,6 +49,7 @@ from runtime.executor.executor import ExecutionStatus, Executor, Frame, JointAcc
 from runtime.executor.safety_limits import safety_limits_from_config
 from runtime.executor.streaming_loop import CycleRecord, FaultKind
 from safety import MotionState, ViolationKind, predicted_stop_distance
+from safety.estop import EStopSource
 from tests.conftest import MockKukaProcess, WireProbe, _spawn, free_port
 
 hil = pytest.mark.hil
@@ -648,3 +650,24 @@ def test_no_energy_without_the_operator_enable(home: Cell, probe: WireProbe) -> 
     caut = [decode(MsgType.CAUTERY_COMMAND, b) for _, b in drain(caut_q)]
     assert caut and not any(m.enable for m in caut)
     assert r.cautery_on_time == 0.0
+
+
+def test_the_cells_estop_latches_first_and_goes_out_with_block_congestion_control(home: Cell) -> None:
+    """trigger_estop: the local latch, then the wire message with BLOCK (a congested link waits instead of
+    dropping it after DROP_WAIT_US) and real-time priority — what the cell's own subscriber and every other
+    node receive."""
+    got: queue.Queue[tuple[Any, Any, Any]] = queue.Queue()
+    sub = home.session.declare_subscriber(
+        home.keys.project(ProjectTopic.ESTOP),
+        lambda s: got.put((decode(MsgType.ESTOP, bytes(s.payload.to_bytes())), s.congestion_control, s.priority)),
+    )
+    try:
+        home.trigger_estop(EStopSource.CLI, "test: wire e-stop")
+        assert home.estop.is_triggered
+        msg, congestion, priority = got.get(timeout=3.0)
+        assert msg.reason == "test: wire e-stop" and msg.source == EStopSource.CLI.value
+        assert congestion == zenoh.CongestionControl.BLOCK and priority == zenoh.Priority.REAL_TIME
+    finally:
+        sub.undeclare()
+        time.sleep(0.05)
+        home.estop.reset("test teardown")

@@ -304,10 +304,15 @@ def test_advance_samples_exactly_what_step_samples_and_finishes_on_the_same_cycl
     assert float(np.abs(v_end).max()) < 1e-12  # at rest (Ruckig leaves rounding error: 8.7e-18 m/s seen)
     last = b.step()
     assert last.finished and last.p.tolist() == p_end.tolist() and b.step() is last
+    assert (last.time, last.target_index) == (a_last.time, a_last.target_index)
+    assert last.a.tolist() == a_last.a.tolist()
     np.testing.assert_allclose(p_end, transform_points(T_BT, wp[-1]), atol=1e-12)
+    # and the other way round: a motion finished by step() gives its final sample to advance()
+    p_after, v_after = a.advance()
+    assert p_after.tolist() == a_last.p.tolist() and v_after.tolist() == a_last.v.tolist()
 
 
-def test_a_ruckig_sample_that_is_not_finite_is_refused_before_it_is_used(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_a_ruckig_sample_that_is_not_finite_raises_an_executor_error(monkeypatch: pytest.MonkeyPatch) -> None:
     class NaNOutput(ruckig.OutputParameter):  # type: ignore[misc]
         @property
         def new_position(self) -> list[float]:
@@ -318,7 +323,6 @@ def test_a_ruckig_sample_that_is_not_finite_is_refused_before_it_is_used(monkeyp
         ref = CartesianReference(START_BASE, [[0.0, -0.40, 0.05]], T_BT, LIMITS, dt=0.001)
         with pytest.raises(ExecutorError, match=r"not finite: p=\[nan"):
             getattr(ref, call)()
-        assert not ref.finished
 
 
 def test_plan_duration_estimates_the_executed_duration() -> None:

@@ -54,7 +54,10 @@ def test_config_is_explicit() -> None:
 
 def test_the_control_streams_queue_and_drop_wait_are_set_on_every_session() -> None:
     # zenoh's defaults (2 entries, 1000 µs) made the loop's command put wait a whole 1 ms period
-    assert TX_QUEUE_REAL_TIME == 8 and DROP_WAIT_US == 100
+    defaults = zenoh.Config()
+    assert json.loads(defaults.get_json("transport/link/tx/queue/size/real_time")) < TX_QUEUE_REAL_TIME
+    wait0 = defaults.get_json("transport/link/tx/queue/congestion_control/drop/wait_before_drop")
+    assert json.loads(wait0) > DROP_WAIT_US
     for ep in (ZenohEndpoints(connect=("tcp/127.0.0.1:7447",)), ZenohEndpoints(listen=("tcp/127.0.0.1:7447",))):
         cfg = zenoh_config(ep)
         assert json.loads(cfg.get_json("transport/link/tx/queue/size/real_time")) == TX_QUEUE_REAL_TIME

@@ -395,8 +395,9 @@ class CartesianReference:
         if not self._finished:
             self._update()
             self._last = None
-            self._p_buf[:] = self._out.new_position
-            self._v_buf[:] = self._out.new_velocity
+        out = self._out  # the newest sample, whichever of step() and advance() took it
+        self._p_buf[:] = out.new_position
+        self._v_buf[:] = out.new_velocity
         return self._p_buf, self._v_buf
 
     def _setpoint(self) -> CartesianSetpoint:

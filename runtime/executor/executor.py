@@ -376,7 +376,7 @@ class CartesianSource:
         out = self.outcome
         out.cycles += 1
         if not ref.finished:
-            p, v = ref.advance()  # buffers the reference reuses: the drive copies them at once
+            p, v = ref.advance()  # arrays the reference reuses: the drive reads them at once, keeps none
             q_next, _ = self._drive.step(q_cmd, p, v, self._R)
             return MotionStep(q_next)
         q_next, e_cmd = self._drive.step(q_cmd, self._final, self._zero, self._R)
