@@ -23,9 +23,8 @@ import gc
 import time
 
 import numpy as np
-import pinocchio as pin
 import ruckig
-from scipy.linalg import lapack
+from bare_calls import BarePinocchio  # benchmarks/ (the script's own directory)
 
 from hardware.kinematics import RobotKinematics
 from runtime.cell_config import load_cell_config
@@ -97,11 +96,8 @@ def main() -> None:
     inp.max_jerk = [limits.tool_jerk / 3**0.5] * 3
     inp.target_position = (T_bt[:3, :3] @ rng.uniform(BOX_LO, BOX_HI) + T_bt[:3, 3]).tolist()
 
-    # bare Pinocchio
-    model, data = kin.model, kin.model.createData()
-    lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-    eye6 = np.eye(6)
-    twist = np.array([0.01, -0.01, 0.005, 0.0, 0.0, 0.0])
+    # bare Pinocchio (the same calls executor_loop.py times)
+    dls = BarePinocchio(kin.model, kin.tcp_id, damping=1e-8)
 
     n = args.cycles
     t_exec = np.empty(n, dtype=np.int64)
@@ -131,11 +127,7 @@ def main() -> None:
                 inp.target_position = (T_bt[:3, :3] @ rng.uniform(BOX_LO, BOX_HI) + T_bt[:3, 3]).tolist()
 
             t4 = clock()
-            pin.computeJointJacobians(model, data, q)
-            pin.updateFramePlacements(model, data)
-            J = pin.getFrameJacobian(model, data, kin.tcp_id, lwa)
-            _, y, _ = lapack.dposv(J @ J.T + 1e-8 * eye6, twist)
-            _ = J.T @ y
+            dls(q)
             t5 = clock()
 
             t6 = clock()

@@ -48,17 +48,17 @@ import socket
 import struct
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable
 
 import numpy as np
-import pinocchio as pin
-import ruckig
-from scipy.linalg import lapack
+from bare_calls import BarePinocchio, BareRuckig7  # benchmarks/ (the script's own directory)
 
 from hardware.arm import ArmState, ConnectionQuality, SessionState
 from hardware.cautery import CauteryMode, CauteryState
 from hardware.lbr_codec import encode_joint_position_command
+from hardware.loop_pacer import LoopPacer
 from hardware.realtime import make_thread_realtime
 from hardware.ros_messages import MsgType, encode, joint_position_command
 from runtime.cell import open_cell, wait_commandable
@@ -82,45 +82,26 @@ def _line(name: str, seconds: np.ndarray) -> tuple[float, float]:
     return p50, p999
 
 
+_Q_BARE = np.array([0.0, 0.7034, 0.0, -1.7907, 0.0, 0.6475, 0.0])  # [rad] where the bare Pinocchio calls run
+
+
 def bare_costs(kin, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(7-DoF ruckig update with a trajectory calculation [s], sampling-only update [s], FK + Jacobian + 6×6
-    DLS [s]) per call, ``n`` calls each, interleaved."""
-    dt = 1e-3
-    otg = ruckig.Ruckig(7, dt)
-    inp, out = ruckig.InputParameter(7), ruckig.OutputParameter(7)
-    inp.current_position = [0.0] * 7
-    inp.max_velocity = [1.0] * 7
-    inp.max_acceleration = [5.0] * 7
-    inp.max_jerk = [50.0] * 7
-    inp.target_position = rng.uniform(-1.0, 1.0, 7).tolist()
-    model, data = kin.model, kin.model.createData()
-    lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-    eye6 = np.eye(6)
-    twist = np.array([0.01, -0.01, 0.005, 0.0, 0.0, 0.0])
-    q = np.array([0.0, 0.7034, 0.0, -1.7907, 0.0, 0.6475, 0.0])
-    targets = rng.uniform(-1.0, 1.0, (64, 7)).tolist()
+    DLS [s]) per call, ``n`` calls each, interleaved (:mod:`bare_calls`)."""
+    otg = BareRuckig7(1e-3, rng)
+    dls = BarePinocchio(kin.model, kin.tcp_id)
     t_r = np.empty(n)
     t_s = np.empty(n)
     t_p = np.empty(n)
     clock = time.perf_counter
     for k in range(n):
-        inp.target_position = targets[k % 64]
         t0 = clock()
-        otg.update(inp, out)  # a new target: computes a trajectory
-        out.pass_to_input(inp)
+        otg.new_target(k)  # a new target: computes a trajectory
         t1 = clock()
-        res = otg.update(inp, out)  # same target: samples the trajectory
-        out.pass_to_input(inp)
+        res = otg.sample()  # same target: samples the trajectory
         t2 = clock()
-        if res == ruckig.Result.Finished:
-            inp.current_position = [0.0] * 7
-            inp.current_velocity = [0.0] * 7
-            inp.current_acceleration = [0.0] * 7
-        pin.computeJointJacobians(model, data, q)
-        pin.updateFramePlacements(model, data)
-        J = pin.getFrameJacobian(model, data, kin.tcp_id, lwa)
-        _, y, _ = lapack.dposv(J @ J.T + 1e-4 * eye6, twist)
-        _ = J.T @ y
+        otg.restart_if_finished(res)
+        dls(_Q_BARE)
         t3 = clock()
         t_r[k], t_s[k], t_p[k] = t1 - t0, t2 - t1, t3 - t2
     return t_r, t_s, t_p
@@ -129,56 +110,31 @@ def bare_costs(kin, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.nd
 def paced_bare_costs(
     kin, seconds: float, rate: float, priority: int | None, rng: np.random.Generator
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
-    """The bare calls as the loop runs them: one Ruckig 7-DoF update with a new target, then one Pinocchio
-    FK + Jacobian + 6×6 DLS, once per control period, in a thread paced by the loop's own
-    :class:`hardware.loop_pacer.LoopPacer` at the loop's scheduling (SCHED_FIFO ``priority``).
+    """The bare calls of :func:`bare_costs` as the loop runs its own: one Ruckig 7-DoF update with a new
+    target, then one Pinocchio FK + Jacobian + 6×6 DLS, once per control period, in a thread paced by the
+    loop's own :class:`hardware.loop_pacer.LoopPacer` at the loop's scheduling (SCHED_FIFO ``priority``).
 
     Between cycles the thread sleeps, as the control thread does, so each call starts with the caches and
     branch predictors the other threads and processes left (back to back, the same calls run hot and cost
     several times less). Returns (ruckig wall [s], pinocchio wall [s], both CPU time [s], scheduling)."""
-    import threading
-
-    from hardware.loop_pacer import LoopPacer
-
     n = max(int(seconds * rate), 1)
-    dt = 1.0 / rate
     res: dict[str, object] = {}
 
     def run() -> None:
         res["sched"] = make_thread_realtime(priority).summary()
-        otg = ruckig.Ruckig(7, dt)
-        inp, out = ruckig.InputParameter(7), ruckig.OutputParameter(7)
-        inp.current_position = [0.0] * 7
-        inp.max_velocity = [1.0] * 7
-        inp.max_acceleration = [5.0] * 7
-        inp.max_jerk = [50.0] * 7
-        model, data = kin.model, kin.model.createData()
-        lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-        eye6 = np.eye(6)
-        twist = np.array([0.01, -0.01, 0.005, 0.0, 0.0, 0.0])
-        q = np.array([0.0, 0.7034, 0.0, -1.7907, 0.0, 0.6475, 0.0])
-        targets = rng.uniform(-1.0, 1.0, (64, 7)).tolist()
+        otg = BareRuckig7(1.0 / rate, rng)
+        dls = BarePinocchio(kin.model, kin.tcp_id)
         t_r, t_p, t_c = np.empty(n), np.empty(n), np.empty(n)
         clock, cpu_clock = time.perf_counter, time.thread_time
         pacer = LoopPacer(rate, spin_s=2e-4, clock=time.monotonic)
         pacer.start()
         for k in range(n):
             pacer.wait()
-            inp.target_position = targets[k % 64]
             c0 = cpu_clock()
             t0 = clock()
-            if otg.update(inp, out) == ruckig.Result.Finished:
-                inp.current_position = [0.0] * 7
-                inp.current_velocity = [0.0] * 7
-                inp.current_acceleration = [0.0] * 7
-            else:
-                out.pass_to_input(inp)
+            otg.restart_if_finished(otg.new_target(k))
             t1 = clock()
-            pin.computeJointJacobians(model, data, q)
-            pin.updateFramePlacements(model, data)
-            J = pin.getFrameJacobian(model, data, kin.tcp_id, lwa)
-            _, y, _ = lapack.dposv(J @ J.T + 1e-4 * eye6, twist)
-            _ = J.T @ y
+            dls(_Q_BARE)
             t2 = clock()
             t_c[k] = cpu_clock() - c0
             t_r[k], t_p[k] = t1 - t0, t2 - t1
@@ -610,10 +566,10 @@ def main() -> None:
             slow_c = int(np.count_nonzero(compute > 1.0 / args.rate))
             waited = int(np.count_nonzero(compute - cpu > 0.5 / args.rate))
             print(
-                f"    cycles whose work took over one period (wall): {slow_c}; of them explained by the link: "
-                f"send over half a period {int(np.count_nonzero(sw > 0.5 / args.rate))}, state read over half "
-                f"a period {int(np.count_nonzero(rw > 0.5 / args.rate))}; cycles with wall − CPU over half a "
-                f"period (waiting: GIL, a lock, or off the CPU) {waited}"
+                f"    cycles whose work took over one period (wall): {slow_c}; sends over half a period (wall): "
+                f"{int(np.count_nonzero(sw > 0.5 / args.rate))}; state reads over half a period (wall): "
+                f"{int(np.count_nonzero(rw > 0.5 / args.rate))}; cycles with wall − CPU over half a period "
+                f"(waiting: GIL, a lock, or off the CPU): {waited}"
             )
         jit = np.abs(period - 1.0 / args.rate)
         print(

@@ -15,7 +15,7 @@ Two transmission settings are set on every session, for the 1 kHz control loop (
 * ``transport/link/tx/queue/congestion_control/drop/wait_before_drop`` = :data:`DROP_WAIT_US` [µs] (zenoh's
   default: 1000). A ``DROP`` publisher (the joint commands, the arm state) whose queue is full waits this
   long, then drops the message. The default 1 ms is a whole control period: measured on the 2-core CI
-  machine, the command ``put`` took up to 1.03 ms in every 30 s run, a late cycle each time. A command
+  machine, the command ``put`` took up to 1.03–1.05 ms in 5 of 7 runs of 30 s, a late cycle each time. A command
   dropped after 100 µs is one the arm never sees: it holds the last one it got (lbr_fri_ros2_stack's
   position controller re-applies it), and the next cycle's follows; the arm-side command watchdog and the
   loop's state watchdog stop the arm when that lasts. Messages that must not be dropped at the sender

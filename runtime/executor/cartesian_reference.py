@@ -32,7 +32,8 @@ How the motion is shaped (all decided here, documented for review):
   become :class:`ExecutorError` naming the target and the state, like its error codes: the loop stops.
 
 Per cycle :meth:`CartesianReference.step` costs one Ruckig update (a new trajectory calculation only when the
-target changes) and a few small array copies; nothing is allocated in proportion to the waypoint count.
+target changes) and a few small array copies; nothing is allocated in proportion to the waypoint count. The
+control loop calls :meth:`CartesianReference.advance`, the same update written into two reused arrays.
 """
 
 from __future__ import annotations
