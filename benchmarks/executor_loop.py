@@ -21,7 +21,15 @@ Beside it, in the same process and run (before and after the loop, so under the 
     starts from the caches the other work left: on this 2-core VM that costs the same calls ~3x their
     back-to-back time (≈ 46-63 µs against ≈ 18 µs). A proxy for the conditions the loop's calls run in,
     not the loop's own calls (those are a 3-DoF Cartesian Ruckig, mostly sampling, and the compiled kernel);
-  * the loop's own parts, in isolation (no zenoh, no threads): source step, supervisor check, CDR encode.
+  * the loop's own parts, in isolation (no zenoh, no threads): source step, supervisor check, CDR encode;
+  * the machine, while the loop runs: independent processes that only sleep to a 1 ms grid — one at the
+    default policy, one at the loop's SCHED_FIFO, and a *witness* pinned to each CPU one priority above the
+    loop (nothing in the VM but the kernel delays it, and a hypervisor that stops one virtual CPU stops only
+    what runs on it). Every loop period over 2 ms is matched against the witnesses' stalls on the
+    system-wide CLOCK_MONOTONIC: the ones that overlap one were the machine's; for the others the benchmark
+    prints where the time went (the previous cycle's work, wall and CPU, or the wake after it) and the
+    cyclic collections of this process that overlapped them (``gc.callbacks``). Beside it, the steal time
+    the kernel accounted over the run (``/proc/stat``).
 Overhead ratio = loop compute / (bare Ruckig + bare Pinocchio), at p50 and p99.9, printed against both
 baselines: back to back (the figure the issue's "≤ 2×" was first measured against) and paced like the loop.
 
@@ -43,6 +51,7 @@ Usage: ``.venv/bin/python benchmarks/executor_loop.py [--seconds 60] [--rate 100
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import socket
 import struct
@@ -344,55 +353,128 @@ def encoding_costs(n: int, rng: np.random.Generator) -> tuple[str, np.ndarray, n
     return name, t_r, t_s, same
 
 
+STALL_S = 2e-4
+"""[s] a sampler's wake-up later than this is a stall. A machine stall longer than a period plus this delays
+at least one wake-up of a 1 ms grid by more than this, so every loop period over 2 ms that the machine
+caused overlaps a stall of the witness on the loop's CPU; the witnesses' own p99.9 lateness is ≈ 0.05-0.1 ms."""
+
 _SAMPLER = """
-import sys, time
+import os, signal, sys, time
 from hardware.realtime import make_thread_realtime  # what the control thread uses
-period, seconds, fifo = float(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3])
+period, seconds, fifo, cpu = float(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
+stall = float(sys.argv[5])
 policy = make_thread_realtime(fifo or None).summary()
+if cpu >= 0:
+    os.sched_setaffinity(0, {cpu})
+    policy += f", pinned to CPU {cpu}"
+stop = []
+signal.signal(signal.SIGTERM, lambda *_: stop.append(1))  # the benchmark's loop has ended: report
 late = []
+stalls = []  # (deadline, wake) of every wake-up later than `stall`, on the system-wide CLOCK_MONOTONIC
 t0 = time.monotonic(); k = 0
 while True:
     k += 1
     deadline = t0 + k * period
     now = time.monotonic()
-    if now - t0 > seconds:
+    if now - t0 > seconds or stop:
         break
     if deadline > now:
         time.sleep(deadline - now)
     wake = time.monotonic()
     late.append(wake - deadline)
+    if wake - deadline > stall and len(stalls) < 20000:
+        stalls.append(f"{deadline!r}:{wake!r}")
     if wake - deadline > period:  # skip to the grid point after the stall
         k = int((wake - t0) // period)
 late.sort()
 n = len(late)
 print(n, late[n // 2], late[min(n - 1, int(n * 0.999))], late[-1], sum(x > 2e-3 for x in late))
 print(policy)
+print(" ".join(stalls))
 """
 
 
-def start_sampler(seconds: float, fifo_priority: int | None = None, period: float = 1e-3) -> subprocess.Popen[str]:
+def start_sampler(
+    seconds: float, fifo_priority: int | None = None, period: float = 1e-3, cpu: int | None = None
+) -> subprocess.Popen[str]:
     """An independent process that only sleeps to a 1 ms grid and records how late it wakes: a stall it sees
     too is the machine's (the VM, the host), not the loop's. With ``fifo_priority`` it runs at SCHED_FIFO
-    (the policy the control thread asks for): what is left then is what no priority can remove."""
+    (the policy the control thread asks for): what is left then is what no priority can remove. With ``cpu``
+    it runs on that CPU only: a hypervisor that stops one virtual CPU stops only what runs on it, so only a
+    witness on each CPU sees every such stall."""
     return subprocess.Popen(
-        [sys.executable, "-c", _SAMPLER, str(period), str(seconds), str(fifo_priority or 0)],
+        [sys.executable, "-c", _SAMPLER, str(period), str(seconds), str(fifo_priority or 0)]
+        + [str(-1 if cpu is None else cpu), repr(STALL_S)],
         stdout=subprocess.PIPE,
         text=True,
     )
 
 
-def sampler_line(proc: subprocess.Popen[str]) -> str:
+def sampler_line(proc: subprocess.Popen[str]) -> tuple[str, np.ndarray]:
+    """Ends the sampler (SIGTERM: it reports and exits) and returns (its summary line, its stalls: (deadline,
+    wake) [s, CLOCK_MONOTONIC] of every wake-up later than :data:`STALL_S`, shape (N, 2))."""
+    proc.terminate()
     out, _ = proc.communicate(timeout=60)
+    none = np.zeros((0, 2))
     try:
-        first, policy = out.strip().split("\n", 1)
+        first, policy, stalls = (out.rstrip("\n") + "\n").split("\n", 2)
         n, p50, p999, mx, over = first.split()
+        pairs = [tuple(map(float, x.split(":"))) for x in stalls.split()]
     except ValueError:
-        return f"independent sampler: no result ({out!r})"
+        return f"independent sampler: no result ({out!r})", none
     return (
         f"independent sampler (own process, {policy}, sleeps to a 1 ms grid): {n} wake-ups, late p50 "
         f"{float(p50) * 1e3:.3f} ms, p99.9 {float(p999) * 1e3:.3f} ms, max {float(mx) * 1e3:.3f} ms; "
-        f"{over} wake-ups later than 2 ms"
+        f"{over} wake-ups later than 2 ms",
+        np.array(pairs, dtype=np.float64).reshape(-1, 2),
     )
+
+
+def steal_seconds() -> float:
+    """Time the hypervisor ran something else while this VM's CPUs had work, summed over the CPUs, since
+    boot [s] (``/proc/stat``, 'cpu' line, 8th value; 0 where the kernel does not account it)."""
+    try:
+        with open("/proc/stat") as f:
+            fields = f.readline().split()
+        return float(fields[8]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return 0.0
+
+
+def long_periods_vs_stalls(
+    wakes: np.ndarray, periods: np.ndarray, stalls: np.ndarray, bound: float
+) -> tuple[int, int, np.ndarray]:
+    """Which of the loop's periods longer than ``bound`` [s] overlap a stall of an independent sampler.
+
+    A period k spans (wake_k − period_k, wake_k]; a sampler stall spans (deadline, late wake]; both on the
+    system-wide CLOCK_MONOTONIC [s]. Args: ``wakes``, ``periods`` shape (N,); ``stalls`` shape (M, 2).
+    Returns (long periods, of them overlapping a stall, the indices of those overlapping none, shape (K,)).
+    """
+    long_ = np.flatnonzero(periods > bound)
+    shared = 0
+    own: list[int] = []
+    for k in long_:
+        a, b = wakes[k] - periods[k], wakes[k]
+        if stalls.size and bool(np.any((stalls[:, 0] < b) & (stalls[:, 1] > a))):
+            shared += 1
+        else:
+            own.append(int(k))
+    return int(long_.size), shared, np.array(own, dtype=np.int64)
+
+
+class CollectionTimes:
+    """The cyclic collector's runs in this process, (start, end) [s, CLOCK_MONOTONIC] (``gc.callbacks``): a
+    collection holds the interpreter lock throughout, so a loop cycle that wants it waits."""
+
+    def __init__(self) -> None:
+        self.spans: list[tuple[float, float, int]] = []
+        self._start = 0.0
+
+    def __call__(self, phase: str, info: dict[str, int]) -> None:
+        if phase == "start":
+            self._start = time.monotonic()
+        else:
+            self.spans.append((self._start, time.monotonic(), int(info.get("generation", -1))))
 
 
 def rearm(cell) -> None:
@@ -452,6 +534,7 @@ def main() -> None:
     computes: list[np.ndarray] = []
     cpus: list[np.ndarray] = []
     periods: list[np.ndarray] = []
+    wakes: list[np.ndarray] = []
     misses = skipped = over = 0
     latest_wake = 0.0
     parts: dict[str, np.ndarray] = {}
@@ -461,6 +544,8 @@ def main() -> None:
     natives: list[str] = []
     scheduling: list[str] = []
     load_wire = os.getloadavg()
+    collections = CollectionTimes()
+    gc.callbacks.append(collections)
     with open_cell(cfg, spawn_mock=True) as cell:
         if cell.mock_process is None:
             raise SystemExit(f"something else answers on port {port}: refusing to benchmark against it")
@@ -469,8 +554,14 @@ def main() -> None:
         r1, s1, p1 = bare_costs(cell.kinematics, args.bare_calls, rng)
         paced = [paced_bare_costs(cell.kinematics, args.paced_seconds / 2, args.rate, rt_priority, rng)]
         t_end = time.monotonic() + (0.0 if args.skip_wire else args.seconds)
-        sampler = None if args.skip_wire else start_sampler(args.seconds)
-        rt_sampler = None if args.skip_wire or rt_priority is None else start_sampler(args.seconds, rt_priority)
+        sampler = None if args.skip_wire else start_sampler(args.seconds + 60.0)
+        rt_sampler = None if args.skip_wire or rt_priority is None else start_sampler(args.seconds + 60.0, rt_priority)
+        # one witness per CPU, above the loop's priority: nothing in this VM but the kernel delays it, so a
+        # stall it sees is the machine's (a stopped virtual CPU, the host), on that CPU
+        w_priority = min((rt_priority or 0) + 1, 99)
+        cpus_here = sorted(os.sched_getaffinity(0))
+        witnesses = [] if args.skip_wire else [start_sampler(args.seconds + 60.0, w_priority, cpu=c) for c in cpus_here]
+        steal0 = steal_seconds()
         while time.monotonic() < t_end:
             # one executor until a safeguard stops it; then a fresh one (after re-arming the mock)
             timed = TimedArm(cell.arm)
@@ -499,13 +590,16 @@ def main() -> None:
             send_walls.append(np.array(timed.send_wall, dtype=np.float64) * 1e-9)
             read_walls.append(np.array(timed.read_wall, dtype=np.float64) * 1e-9)
             periods.append(ex.loop.period_times())
+            wakes.append(ex.loop.wake_times())
             misses, skipped, over = misses + tm.missed, skipped + tm.skipped, over + tm.over_budget
             latest_wake = max(latest_wake, tm.lateness_max)
             if time.monotonic() < t_end:
                 rearm(cell)
         load_wire = os.getloadavg()
-        sampled = "" if sampler is None else sampler_line(sampler)
-        rt_sampled = "" if rt_sampler is None else sampler_line(rt_sampler)
+        stolen = steal_seconds() - steal0
+        sampled, stalls = ("", np.zeros((0, 2))) if sampler is None else sampler_line(sampler)
+        rt_sampled, rt_stalls = ("", np.zeros((0, 2))) if rt_sampler is None else sampler_line(rt_sampler)
+        witnessed = [sampler_line(w) for w in witnesses]
         r2, s2, p2 = bare_costs(cell.kinematics, args.bare_calls, rng)
         paced.append(paced_bare_costs(cell.kinematics, args.paced_seconds / 2, args.rate, rt_priority, rng))
     inproc: dict[str, np.ndarray] = {}
@@ -585,6 +679,30 @@ def main() -> None:
         print(f"  {sampled}")
         if rt_sampled:
             print(f"  {rt_sampled}")
+        print(f"  steal time (the hypervisor ran other guests) during the loop, both CPUs: {stolen * ms:.0f} ms")
+        for line, _ in witnessed:
+            print(f"  witness: {line}")
+        w_stalls = np.concatenate([x for _, x in witnessed]) if witnessed else np.zeros((0, 2))
+        n_long, n_shared, own = long_periods_vs_stalls(np.concatenate(wakes), period, w_stalls, 2.0 / args.rate)
+        own_max = float(period[own].max()) if own.size else 0.0
+        print(
+            f"  periods over {2e3 / args.rate:g} ms: {n_long}; of them while a per-CPU witness (SCHED_FIFO "
+            f"{w_priority}) was stalled too (woke > {STALL_S * ms:g} ms late; {len(w_stalls)} such stalls in the run): "
+            f"{n_shared}; longest period with no witness stalled: {own_max * ms:.3f} ms"
+        )
+        all_wakes = np.concatenate(wakes)
+        for k in own[:6]:  # where such a period went: the previous cycle's work, or the wake after it
+            prev = k - 1 if k > 0 else k
+            a_, b_ = all_wakes[k] - period[k], all_wakes[k]
+            gcs = [f"gen {g} {(e - s) * ms:.2f} ms" for s, e, g in collections.spans if s < b_ and e > a_]
+            print(
+                f"    period {period[k] * ms:.3f} ms (cycle {k}): the cycle before worked {compute[prev] * ms:.3f} ms "
+                f"wall / {cpu[prev] * ms:.3f} ms CPU; its end to this wake {(period[k] - compute[prev]) * ms:.3f} ms; "
+                f"collections in this process during it: {', '.join(gcs) or 'none'}"
+            )
+        n_gc = len(collections.spans)
+        gc_max = max((e - s for s, e, _ in collections.spans), default=0.0)
+        print(f"  cyclic collections in this process during the run: {n_gc}, longest {gc_max * ms:.2f} ms")
         print("  the loop's parts in isolation (no zenoh, no threads; wall time):")
         for name, x in parts.items():
             _line(name, x)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from types import TracebackType
-from typing import Protocol, runtime_checkable
+from typing import Protocol, Self, runtime_checkable
 
 __all__ = ["Device", "DeviceContext"]
 
@@ -24,7 +24,7 @@ class Device(Protocol):
     @property
     def is_connected(self) -> bool: ...
 
-    def __enter__(self) -> Device: ...
+    def __enter__(self) -> Self: ...
 
     def __exit__(
         self,
@@ -43,7 +43,7 @@ class DeviceContext:
     def disconnect(self) -> None:  # pragma: no cover - overridden
         raise NotImplementedError
 
-    def __enter__(self) -> DeviceContext:
+    def __enter__(self) -> Self:
         self.connect()
         return self
 

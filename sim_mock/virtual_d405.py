@@ -158,7 +158,7 @@ class DepthRenderer:
         zh = z[hit]
         if noise_std > 0.0:
             sigma = np.float32(noise_std / NOISE_REFERENCE_DEPTH**2) * zh * zh
-            zh = zh + sigma * rng.standard_normal(zh.size, dtype=np.float32)
+            zh = (zh + sigma * rng.standard_normal(zh.size, dtype=np.float32)).astype(np.float32, copy=False)
         keep = (zh >= min_range) & (zh <= max_range)
         if dropout > 0.0:
             keep &= rng.random(zh.size, dtype=np.float32) >= dropout

@@ -45,6 +45,9 @@ def test_executor_loop_runs_to_its_targets() -> None:
     # the loop ran on both compiled kernels, and the machine's own stalls were sampled beside it
     assert "compiled kernels: rate kernel yes; supervisor kernel True" in out
     assert "independent sampler (own process" in out and "wake-ups later than 2 ms" in out
+    # one witness per CPU, and the long periods matched against their stalls
+    assert "witness: independent sampler" in out and "pinned to CPU 0" in out
+    assert "steal time (the hypervisor ran other guests)" in out and "longest period with no witness stalled" in out
     assert "of which send (CDR encode + zenoh put)" in out
 
 
@@ -110,3 +113,23 @@ def test_trial_success_runs_a_trial_and_its_replay(tmp_path: Path) -> None:
 def test_latent_probe_runs_to_its_probes() -> None:
     out = _run("latent_probe.py", "--fit-clouds", "60", "--scenes", "8", "--features", "100")
     assert "ridge (linear)" in out and "RBF features (100)" in out and "within 5 mm" in out
+
+
+def test_long_periods_are_matched_against_the_witness_stalls_that_overlap_them() -> None:
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        import executor_loop
+    finally:
+        sys.path.remove(str(ROOT / "benchmarks"))
+    np = executor_loop.np
+    # periods ending at their wakes: 1 ms, then 3 ms over (10.000, 10.003], then 2.5 ms over (10.003, 10.0055]
+    wakes = np.array([10.0, 10.003, 10.0055, 10.0065])
+    periods = np.array([1e-3, 3e-3, 2.5e-3, 1e-3])
+    stall = np.array([[10.0010, 10.0022]])  # inside the first long period only
+    n, shared, own = executor_loop.long_periods_vs_stalls(wakes, periods, stall, 2e-3)
+    assert (n, shared) == (2, 1) and own.tolist() == [2]
+    # a stall that ends exactly where a period begins does not overlap it
+    n, shared, own = executor_loop.long_periods_vs_stalls(wakes, periods, np.array([[9.9, 10.0]]), 2e-3)
+    assert (n, shared) == (2, 0) and own.tolist() == [1, 2]
+    n, shared, own = executor_loop.long_periods_vs_stalls(wakes, periods, np.zeros((0, 2)), 5e-3)
+    assert (n, shared, own.size) == (0, 0, 0)

@@ -273,9 +273,15 @@ def test_reaches_a_set_of_waypoints_within_1mm(home: Cell, probe: WireProbe) -> 
         sent += r.setpoints_sent
         assert not ex.events, ex.events
         timing = ex.loop.timing()
+        wakes, periods = ex.loop.wake_times(), ex.loop.period_times()
     t, qs = commands(cmd_q)
     assert len(qs) >= 0.98 * sent > 0  # they went over the wire (DROP congestion control may lose a few)
     assert timing.cycles > 0 and timing.compute_p50 > 0.0
+    # each cycle's wake on the system-wide monotonic clock, its period ending there (the benchmark matches
+    # them against another process's stalls)
+    assert wakes.size == periods.size == min(timing.cycles, ex.loop.settings.history)
+    assert np.all(np.diff(wakes) > 0.0) and wakes[-1] <= time.monotonic()
+    np.testing.assert_allclose(np.diff(wakes), periods[1:], rtol=0.0, atol=1e-9)
 
 
 @hil

@@ -44,8 +44,8 @@ class NormalisedInputEncoder(PointCloudEncoder):
 
     def forward_channels_first(self, x: torch.Tensor) -> torch.Tensor:
         """x shape (B, 3, N) [m] → latent (B, latent)."""
-        centre: torch.Tensor = self.in_centre
-        half: torch.Tensor = self.in_half
+        centre = self.get_buffer("in_centre")
+        half = self.get_buffer("in_half")
         return super().forward_channels_first((x - centre) / half)
 
 

@@ -106,7 +106,9 @@ def _result(net: RewardNet, avg: AveragedModel | None) -> RewardNet:
     """The net a run returns: the weight average once it holds a sample, else the last iterate."""
     if avg is None or int(avg.n_averaged) == 0:
         return net
-    module: RewardNet = avg.module
+    module = avg.module
+    if not isinstance(module, RewardNet):
+        raise TypeError(f"the weight average holds a {type(module).__name__}, expected a RewardNet")
     return module
 
 

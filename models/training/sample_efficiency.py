@@ -14,8 +14,10 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from models.manifest import Manifest, load_manifest, write_manifest
 from models.stack import load_stack
@@ -94,7 +96,9 @@ def sample_efficiency(
     demos = build_demos(params, train_c.attachments, test_c.attachments, box.min, box.max, manifest.start)
     stack = load_stack(d)
     lat_train, lat_test = stack.encode(train_c.points), stack.encode(test_c.points)
-    traj_train, traj_test = demos.train.trajectories, demos.test.trajectories
+    # [m] or, box-normalised below, dimensionless float32
+    traj_train: npt.NDArray[np.floating[Any]] = demos.train.trajectories
+    traj_test: npt.NDArray[np.floating[Any]] = demos.test.trajectories
     ln = rec.get("latent_norm")
     if isinstance(ln, dict):
         norm = LatentNorm(np.asarray(ln["mean"], np.float32), np.asarray(ln["std"], np.float32))

@@ -139,7 +139,7 @@ def plan(
 
         m = stack.manifest
         plot_plan(decision.plan, png, truth=None if truth is None else truth.attachment_task,
-                  box=(tuple(m.action_box.min), tuple(m.action_box.max)))
+                  box=(m.action_box.min, m.action_box.max))
         summary["png"] = str(png)
     if as_json:
         print(json.dumps(summary, indent=2))

@@ -34,7 +34,7 @@ PARITY_TOLERANCE = 1e-12
 try:  # the compiled module is built by `pip install` (setup.py); absent in a source tree that was not built
     from runtime.executor import _rate_kernel
 except ImportError as e:  # pragma: no cover - exercised only without a build
-    _rate_kernel = None
+    _rate_kernel = None  # type: ignore[assignment]  # checked before every use (NativeRateStep)
     _IMPORT_ERROR: str = (
         "no compiled module runtime/executor/_rate_kernel*.so next to rate_kernel.py"
         if importlib.util.find_spec("runtime.executor._rate_kernel") is None
@@ -151,10 +151,10 @@ def native_rate_step(
             for _ in range(3):
                 cmd = controller.step(q_ref, p, v, R)
                 q_ref_next = reference_gov(q_ref, cmd.q_next)
-                q_nat_next, e = native.step(q_nat, p, v, R)
+                q_nat_next, e_nat = native.step(q_nat, p, v, R)
                 # np.maximum, not max(): a NaN difference must survive to the comparison below
                 worst = float(np.maximum(worst, np.abs(q_ref_next - q_nat_next).max()))
-                worst_e = float(np.maximum(worst_e, abs(e - cmd.position_error)))
+                worst_e = float(np.maximum(worst_e, abs(e_nat - cmd.position_error)))
                 q_ref, q_nat = q_ref_next, q_nat_next
                 p = p + v * controller.dt
     except ExecutorError as err:  # either side refused a probe: the two do not agree

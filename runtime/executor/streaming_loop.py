@@ -469,6 +469,7 @@ class StreamingLoop:
         self._compute = np.zeros(settings.history)
         self._cpu = np.zeros(settings.history)
         self._periods = np.zeros(settings.history)
+        self._wakes = np.zeros(settings.history)
         self._over_budget = 0
         self._completed: list[tuple[str, int, float]] = []
 
@@ -628,6 +629,11 @@ class StreamingLoop:
         """Achieved period of each recorded cycle [s], shape (min(cycles, history),) (ring order)."""
         return self._periods[: min(self._cycle_index, self.settings.history)].copy()
 
+    def wake_times(self) -> FloatArray:
+        """When each recorded cycle woke, on ``time.monotonic`` (system-wide: comparable with other processes'
+        CLOCK_MONOTONIC) [s], shape (min(cycles, history),) (ring order); cycle k's period ended at its wake."""
+        return self._wakes[: min(self._cycle_index, self.settings.history)].copy()
+
     def timing(self) -> LoopTiming:
         """Timing statistics of the cycles so far (zeros before the first cycle)."""
         n = min(self._cycle_index, self.settings.history)
@@ -682,6 +688,7 @@ class StreamingLoop:
         cpu = self._cpu
         cpu_clock = time.thread_time
         periods = self._periods
+        wakes = self._wakes
         hist = self.settings.history
         period = self.dt
         pacer.start()
@@ -695,6 +702,7 @@ class StreamingLoop:
             cpu[i] = cpu_clock() - c0
             compute[i] = work
             periods[i] = timing.period
+            wakes[i] = timing.wake
             if work > period:
                 self._over_budget += 1
             if self._on_cycle is not None:

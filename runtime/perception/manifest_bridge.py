@@ -29,7 +29,7 @@ def perception_settings_from_manifest(spec: PerceptionSpec) -> PerceptionSetting
     else:
         outliers = RadiusOutlierFilter(radius=o.radius, min_neighbours=o.min_neighbours)
     return PerceptionSettings(
-        crop=CropBox(min=tuple(spec.crop_min), max=tuple(spec.crop_max)),
+        crop=CropBox(min=spec.crop_min, max=spec.crop_max),
         depth_range=(spec.depth_min, spec.depth_max),
         voxel_size=spec.voxel_size,
         outliers=outliers,
@@ -51,8 +51,8 @@ def manifest_perception_from_settings(s: PerceptionSettings) -> PerceptionSpec:
     else:
         outlier = OutlierSpec(method=ManifestOutlierMethod.RADIUS, radius=f.radius, min_neighbours=f.min_neighbours)
     return PerceptionSpec(
-        crop_min=tuple(float(v) for v in s.crop.min),
-        crop_max=tuple(float(v) for v in s.crop.max),
+        crop_min=s.crop.min,  # three floats (CropBox validates them)
+        crop_max=s.crop.max,
         depth_min=float(s.depth_range[0]),
         depth_max=float(s.depth_range[1]),
         voxel_size=None if s.voxel_size is None else float(s.voxel_size),

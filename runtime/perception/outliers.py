@@ -217,7 +217,8 @@ class RadiusOutlierFilter:
             return np.zeros(0, dtype=bool)
         tree = cKDTree(np.asarray(points, dtype=np.float64))
         counts = tree.query_ball_point(tree.data, r=self.radius, return_length=True, workers=1)
-        return np.asarray(counts) - 1 >= self.min_neighbours
+        keep: npt.NDArray[np.bool_] = np.asarray(counts) - 1 >= self.min_neighbours
+        return keep
 
     def to_dict(self) -> dict[str, object]:
         return {"method": self.method.value, "radius": self.radius, "min_neighbours": self.min_neighbours}

@@ -464,7 +464,10 @@ class TrialRunner:
         decision = pipeline.decide(frame, seed=opts.seed)
         if decision.cloud is not None:
             writer.log(LogTopic.CLOUD, pointcloud_msg(decision.cloud.points, frame.timestamp))
-        q_now = cell.arm.latest_state().q
+        state = cell.arm.latest_state()
+        if state is None:  # preflight saw one; never None after that, but refuse rather than guess
+            raise _Refuse(TrialState.PLAN, "no arm state received: the tool tip is unknown (no motion)")
+        q_now = state.q
         tip_task = f.base_to_task(cell.kinematics.tcp_position(q_now))
         end = decision.attachment
         distance = None if end is None else float(np.linalg.norm(end - tip_task))
@@ -484,6 +487,9 @@ class TrialRunner:
         self._plan_summary = summary
         if decision.status is not DecisionStatus.PLANNED:
             raise _Refuse(TrialState.PLAN, decision.refusal)
+        waypoints = decision.waypoints
+        if waypoints is None:  # a PLANNED decision always carries them; refuse rather than guess
+            raise _Refuse(TrialState.PLAN, "the decision is PLANNED but carries no waypoints (no motion)")
         self._check_abort()
         # ---- REVIEW
         self._enter(TrialState.REVIEW, "waiting for the operator's confirmation")
@@ -508,11 +514,11 @@ class TrialRunner:
             aborted = self._abort.is_set()
         if aborted:
             raise _Abort(self._abort_reason)
-        self._enter(TrialState.APPROACH, f"{len(decision.waypoints)} waypoints")
+        self._enter(TrialState.APPROACH, f"{len(waypoints)} waypoints")
         watcher = threading.Thread(target=self._watch_phases, name="trial-phases", daemon=True)
         watcher.start()
         try:
-            result = ex.execute(decision.waypoints)  # the executor keeps the cyclic GC out of the motion
+            result = ex.execute(waypoints)  # the executor keeps the cyclic GC out of the motion
         finally:
             self._phases.put(None)
             watcher.join(timeout=2.0)
