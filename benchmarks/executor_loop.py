@@ -359,7 +359,10 @@ at least one wake-up of a 1 ms grid by more than this, so every loop period over
 caused overlaps a stall of the witness on the loop's CPU; the witnesses' own p99.9 lateness is ≈ 0.05-0.1 ms."""
 
 _SAMPLER = """
-import os, signal, sys, time
+import signal
+stop = []
+signal.signal(signal.SIGTERM, lambda *_: stop.append(1))  # the benchmark's loop has ended: report (set first)
+import os, sys, time
 from hardware.realtime import make_thread_realtime  # what the control thread uses
 period, seconds, fifo, cpu = float(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
 stall = float(sys.argv[5])
@@ -367,8 +370,6 @@ policy = make_thread_realtime(fifo or None).summary()
 if cpu >= 0:
     os.sched_setaffinity(0, {cpu})
     policy += f", pinned to CPU {cpu}"
-stop = []
-signal.signal(signal.SIGTERM, lambda *_: stop.append(1))  # the benchmark's loop has ended: report
 late = []
 stalls = []  # (deadline, wake) of every wake-up later than `stall`, on the system-wide CLOCK_MONOTONIC
 t0 = time.monotonic(); k = 0
@@ -382,7 +383,7 @@ while True:
         time.sleep(deadline - now)
     wake = time.monotonic()
     late.append(wake - deadline)
-    if wake - deadline > stall and len(stalls) < 20000:
+    if wake - deadline > stall and len(stalls) < 20000:  # (a minute's run had at most ~60 per witness)
         stalls.append(f"{deadline!r}:{wake!r}")
     if wake - deadline > period:  # skip to the grid point after the stall
         k = int((wake - t0) // period)
@@ -679,19 +680,33 @@ def main() -> None:
         print(f"  {sampled}")
         if rt_sampled:
             print(f"  {rt_sampled}")
-        print(f"  steal time (the hypervisor ran other guests) during the loop, both CPUs: {stolen * ms:.0f} ms")
+        print(
+            f"  steal time (the hypervisor ran other guests) during the loop, all {os.cpu_count()} CPUs: "
+            f"{stolen * ms:.0f} ms"
+        )
         for line, _ in witnessed:
             print(f"  witness: {line}")
         w_stalls = np.concatenate([x for _, x in witnessed]) if witnessed else np.zeros((0, 2))
-        n_long, n_shared, own = long_periods_vs_stalls(np.concatenate(wakes), period, w_stalls, 2.0 / args.rate)
+        all_wakes = np.concatenate(wakes)
+        bound = 2.0 / args.rate
+        n_long, n_shared, own = long_periods_vs_stalls(all_wakes, period, w_stalls, bound)
         own_max = float(period[own].max()) if own.size else 0.0
+        # the loop's CPU is not recorded: a stall of the witness on the other CPU overlaps a loop period by
+        # chance at about this rate (each pair whose intervals could meet, over the run's span)
+        long_len = period[period > bound]
+        span = float(all_wakes.max() - all_wakes.min()) if all_wakes.size else 0.0
+        stall_len = w_stalls[:, 1] - w_stalls[:, 0] if w_stalls.size else np.zeros(0)
+        chance = (len(stall_len) * long_len.sum() + long_len.size * stall_len.sum()) / span if span > 0 else 0.0
+        per_cpu = [long_periods_vs_stalls(all_wakes, period, x, bound)[1] for _, x in witnessed]
         print(
             f"  periods over {2e3 / args.rate:g} ms: {n_long}; of them while a per-CPU witness (SCHED_FIFO "
             f"{w_priority}) was stalled too (woke > {STALL_S * ms:g} ms late; {len(w_stalls)} such stalls in the run): "
-            f"{n_shared}; longest period with no witness stalled: {own_max * ms:.3f} ms"
+            f"{n_shared} (by CPU: {per_cpu}; ≈ {chance:.2f} such overlaps expected by chance); longest period with "
+            f"no witness stalled: {own_max * ms:.3f} ms"
         )
-        all_wakes = np.concatenate(wakes)
-        for k in own[:6]:  # where such a period went: the previous cycle's work, or the wake after it
+        if own.size > 20:
+            print(f"    (the first 20 of {own.size} shown)")
+        for k in own[:20]:  # where such a period went: the previous cycle's work, or the wake after it
             prev = k - 1 if k > 0 else k
             a_, b_ = all_wakes[k] - period[k], all_wakes[k]
             gcs = [f"gen {g} {(e - s) * ms:.2f} ms" for s, e, g in collections.spans if s < b_ and e > a_]

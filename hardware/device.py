@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 from types import TracebackType
-from typing import Protocol, Self, runtime_checkable
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
+
+if TYPE_CHECKING:  # typing.Self is 3.11+; the annotations are never evaluated (postponed)
+    from typing_extensions import Self
 
 __all__ = ["Device", "DeviceContext"]
 

@@ -45,7 +45,14 @@ from hardware.zenoh_session import ZenohEndpoints
 from runtime.cell import Cell, open_cell, wait_commandable
 from runtime.cell_config import CellConfig, load_cell_config
 from runtime.executor import ExecutorError, joint_speed_bound
-from runtime.executor.executor import ExecutionStatus, Executor, Frame, JointAccelerationGovernor, Phase
+from runtime.executor.executor import (
+    ExecutionResult,
+    ExecutionStatus,
+    Executor,
+    Frame,
+    JointAccelerationGovernor,
+    Phase,
+)
 from runtime.executor.safety_limits import safety_limits_from_config
 from runtime.executor.streaming_loop import CycleRecord, FaultKind
 from safety import MotionState, ViolationKind, predicted_stop_distance
@@ -256,9 +263,12 @@ def test_reaches_a_set_of_waypoints_within_1mm(home: Cell, probe: WireProbe) -> 
     targets = [(0.03, -0.33, 0.07), (-0.04, -0.37, 0.045), (0.01, -0.34, 0.06)]
     sent = 0
     with executor(cell) as ex:
-        for p in targets:
+        for i, p in enumerate(targets):
             r = ex.move_to(p, Frame.TASK)
             assert r.status is ExecutionStatus.DONE, why(r, probe)
+            # the first motion is built by the loop (it was not streaming yet); the next ones before submit,
+            # from the setpoint the loop holds, and the loop runs them as built (it still held that setpoint)
+            assert ex.prebuilt_taken is (None if i == 0 else True)
             target_base = cell.frames.task_to_base(np.array(p))
             err = float(np.linalg.norm(measured_tip(cell, kin) - target_base))
             assert err < 1e-3, f"task target {p}: measured tip {err * 1e3:.3f} mm away"
@@ -282,6 +292,28 @@ def test_reaches_a_set_of_waypoints_within_1mm(home: Cell, probe: WireProbe) -> 
     assert wakes.size == periods.size == min(timing.cycles, ex.loop.settings.history)
     assert np.all(np.diff(wakes) > 0.0) and wakes[-1] <= time.monotonic()
     np.testing.assert_allclose(np.diff(wakes), periods[1:], rtol=0.0, atol=1e-9)
+
+
+@hil
+def test_a_second_motion_call_while_one_runs_is_refused_and_the_first_completes(home: Cell, probe: WireProbe) -> None:
+    # the first source of a chain is built on the executor's drive in the caller's thread: two callers at once
+    # would share it with the loop, so the second is refused before anything is built or sent
+    with executor(home) as ex:
+        assert ex.move_to((0.0, -0.35, 0.06), Frame.TASK).status is ExecutionStatus.DONE  # the loop streams
+        results: list[ExecutionResult] = []
+        t = threading.Thread(target=lambda: results.append(ex.move_to((0.03, -0.36, 0.06), Frame.TASK)))
+        t.start()
+        deadline = time.monotonic() + 5.0
+        while not ex.loop.busy and time.monotonic() < deadline:  # the first call's chain is running
+            time.sleep(0.001)
+        assert ex.loop.busy
+        sent = ex.loop.sent
+        second = ex.move_to((-0.03, -0.36, 0.06), Frame.TASK)
+        assert second.status is ExecutionStatus.REFUSED and "another motion call" in second.message
+        assert second.setpoints_sent == 0
+        t.join(timeout=30.0)
+        assert results and results[0].status is ExecutionStatus.DONE, why(results[0], probe)
+        assert ex.loop.sent > sent and ex.prebuilt_taken is True
 
 
 @hil

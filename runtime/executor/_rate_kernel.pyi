@@ -1,10 +1,10 @@
 """Type stub of the compiled kernel ``runtime.executor._rate_kernel`` (source ``runtime/executor/rate_kernel.cpp``).
 
-Every array argument is a buffer (typed here as a float64 numpy array): float64, C-contiguous, of exactly the
-stated shape (TypeError for a non-buffer or another dtype, ValueError for another shape, a non-contiguous or —
-outputs — a read-only one). The Python reference is :mod:`runtime.executor.resolved_rate` +
-:mod:`runtime.executor.acceleration_governor`; :func:`runtime.executor.rate_kernel.native_rate_step` checks the
-two agree before the kernel is used.
+Every array argument is a buffer (typed here as a float64 numpy array): C-contiguous and, for outputs,
+writable (else TypeError); float64 with exactly the stated number of values (else ValueError) — the count is
+checked, not the shape: a (9,) ``R_ref`` is read row-major as (3, 3). The Python reference is
+:mod:`runtime.executor.resolved_rate` + :mod:`runtime.executor.acceleration_governor`;
+:func:`runtime.executor.rate_kernel.native_rate_step` checks the two agree before the kernel is used.
 """
 
 import numpy as np
@@ -26,7 +26,7 @@ class RateKernel:
         inv_dv: the governor's inverse velocity step per joint [s/rad], shape (n,).
     """
 
-    def __init__(self, joints: _F64, frame: _F64, **law: float | _F64) -> None: ...
+    def __init__(self, joints: _F64, frame: _F64, **law: float | _F64) -> None: ...  # also positional, in order
     @property
     def nq(self) -> int:
         """Number of joints n."""
@@ -34,6 +34,6 @@ class RateKernel:
         """The governed setpoint [rad] into ``out`` (n,) from the commanded joints ``q_cmd`` [rad] (n,), the
         reference position ``p_ref`` [m] (3,), velocity ``v_ref`` [m/s] (3,) and orientation ``R_ref`` (3, 3);
         returns the commanded position error [m] (>= 0), -1.0 for a non-finite input or result, -2.0 for a
-        singular damped system."""
+        singular damped system (a NaN that reaches the factorisation can also give -2.0)."""
     def reset(self) -> None:
         """Forget the governor's last output (the next step starts from rest)."""

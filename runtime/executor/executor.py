@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import logging
 import math
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -251,7 +252,8 @@ class TipKinematics:
 
 
 class Drive:
-    """Controller + acceleration governor + tip kinematics, used from one thread (the loop, or a dry run).
+    """Controller + acceleration governor + tip kinematics, used from one thread at a time (the loop, a dry run,
+    or the caller building a chain's first source while the loop runs none).
 
     Args:
         controller: the resolved-rate controller.
@@ -554,7 +556,10 @@ class Executor:
         self.gains = gains if gains is not None else RateGains()
         self._qdot_max = joint_speed_bound(kinematics, self.dt, config.safety)
         self.governor_acceleration = governor_acceleration
-        self._drive = self.new_drive()  # loop thread only
+        # one thread at a time: the loop while a chain runs; the caller's, holding _run_lock, to build a chain's
+        # first source while none runs (_run_collector_paused)
+        self._drive = self.new_drive()
+        self._run_lock = threading.Lock()
         self._tip_caller = TipKinematics(kinematics)  # caller thread only
         self.supervisor = SetpointSupervisor(
             urdf, self.limits, "tcp", self.dt, estop=estop, on_event=self._on_event
@@ -573,6 +578,11 @@ class Executor:
         )
         self._closed = False
         self._frozen = False  # this executor froze the collector (collector_pause); released at close
+        self.prebuilt_taken: bool | None = None
+        """For the last motion call: True when the control loop ran its first motion from the source built
+        before submit, False when it built its own (its setpoint had changed); None when the loop never
+        decided — no source was built ahead (the loop was not yet streaming, or busy), the call was refused,
+        or the chain ended before its first motion started."""
 
     @classmethod
     def from_cell(cls, cell: Any, arm: Arm | None = None, **kwargs: Any) -> Executor:
@@ -885,12 +895,20 @@ class Executor:
         # No full cyclic-GC pass may stall the control thread (collector_pause): it streams from the first
         # motion until close, between motions too. So: collect only before it starts, freeze, keep the
         # collector off for the motion and the objects frozen until close; then a fresh arm state is taken.
-        streaming = self.loop.running
-        self._frozen = True
-        with collector_paused(collect=not streaming, unfreeze=False):
-            return self._run_collector_paused(plan, t_call, timeout)
+        # One motion call at a time on an executor: a second caller would build its first source on the drive
+        # the loop is stepping (and submit would refuse it anyway). Refused, not queued: nothing is sent.
+        if not self._run_lock.acquire(blocking=False):
+            return self._refused("another motion call on this executor is still running", t_call)
+        try:
+            streaming = self.loop.running
+            self._frozen = True
+            with collector_paused(collect=not streaming, unfreeze=False):
+                return self._run_collector_paused(plan, t_call, timeout)
+        finally:
+            self._run_lock.release()
 
     def _run_collector_paused(self, plan: _Plan, t_call: float, timeout: float | None) -> ExecutionResult:
+        self.prebuilt_taken = None
         if self._closed:
             return self._refused("the executor is closed", t_call)
         if self.estop.is_triggered:
@@ -926,17 +944,45 @@ class Executor:
         sent0 = self.loop.sent
         on0 = self.loop.cautery_on_time
         started: list[Phase] = []
+        # The first motion's source is built here, in the caller's thread, when the loop holds a known setpoint
+        # and runs no chain (so nothing uses the drive meanwhile, and only this thread submits): building one
+        # (its Ruckig reference, the checks of its waypoints and frames, the start tip) costs 0.4-0.8 ms of
+        # CPU, which in the control thread made the first cycle of every motion overrun its period. The loop
+        # takes it only if its own last setpoint is still exactly the one it was built from; otherwise it
+        # builds the source from its own setpoint, as it always did. A source that cannot be built is
+        # refused here, before anything is sent. While this runs the loop's hold cycles may wait for the GIL
+        # for up to one C call of it (a Ruckig calculation) beyond the switch interval.
+        prebuilt: MotionSource | None = None
+        before = [o.started for o in plan.outcomes]
+        built = before
+        if q_ref is not None and not self.loop.busy:
+            try:
+                prebuilt = plan.factories[0](self._drive, q_ref, R)
+            except Exception as e:  # in the loop this would have been a fault: here nothing was sent yet
+                return self._refused(f"the first motion cannot be built: {type(e).__name__}: {e}", t_call)
+            finally:  # a motion counts as started when the loop takes it, not when it is built
+                built = [o.started for o in plan.outcomes]
+                for o, flag in zip(plan.outcomes, before, strict=True):
+                    o.started = flag
 
-        def bind(f: _SourceFactory) -> MotionFactory:
+        def bind(f: _SourceFactory, pre: MotionSource | None) -> MotionFactory:
             def factory(q: FloatArray) -> MotionSource:
-                src = f(self._drive, q, R)
+                take = pre is not None and q_ref is not None and np.array_equal(q, q_ref)
+                if take and pre is not None:
+                    src = pre
+                    for o, flag in zip(plan.outcomes, built, strict=True):
+                        o.started = o.started or flag
+                else:
+                    src = f(self._drive, q, R)
+                if pre is not None:
+                    self.prebuilt_taken = take
                 started.append(Phase(src.label))
                 return src
 
             return factory
 
         try:
-            self.loop.submit([bind(f) for f in plan.factories])
+            self.loop.submit([bind(f, prebuilt if i == 0 else None) for i, f in enumerate(plan.factories)])
         except ExecutorError as e:
             return self._refused(str(e), t_call)
         timed_out = self._wait(timeout)

@@ -126,7 +126,7 @@ class MotionStep:
 
 
 class MotionSource(Protocol):
-    """Produces one joint setpoint per cycle (created in the loop thread by a :data:`MotionFactory`).
+    """Produces one joint setpoint per cycle (returned to the loop thread by a :data:`MotionFactory`).
 
     Attributes:
         label: the phase label stamped on safety events while this source runs (e.g. ``"approach"``).
@@ -143,8 +143,9 @@ class MotionSource(Protocol):
 
 
 MotionFactory = Callable[[FloatArray], MotionSource]
-"""Builds a source in the loop thread from the last commanded joints [rad], shape (7,), at hand-over time, so
-consecutive motions join without a gap and each starts exactly where the previous one left the arm."""
+"""Called in the loop thread with the last commanded joints [rad], shape (7,), at hand-over time, so consecutive
+motions join without a gap and each starts exactly where the previous one left the arm. It returns a source
+starting there: built then, or one built before from exactly those joints (the executor's first motion)."""
 
 
 class FaultKind(str, Enum):
