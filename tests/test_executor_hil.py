@@ -690,6 +690,7 @@ def test_no_energy_without_the_operator_enable(home: Cell, probe: WireProbe) -> 
     assert r.cautery_on_time == 0.0
 
 
+@hil
 def test_the_cells_estop_latches_first_and_goes_out_with_block_congestion_control(home: Cell) -> None:
     """trigger_estop: the local latch, then the wire message with BLOCK (a congested link waits instead of
     dropping it after DROP_WAIT_US) and real-time priority — what the cell's own subscriber and every other

@@ -63,7 +63,8 @@ def test_the_control_streams_queue_and_drop_wait_are_set_on_every_session() -> N
         assert json.loads(cfg.get_json("transport/link/tx/queue/size/real_time")) == TX_QUEUE_REAL_TIME
         wait = cfg.get_json("transport/link/tx/queue/congestion_control/drop/wait_before_drop")
         assert json.loads(wait) == DROP_WAIT_US
-        assert json.loads(cfg.get_json("transport/link/tx/queue/size/data")) == 2  # the rest left at zenoh's
+        data_q = "transport/link/tx/queue/size/data"  # the rest left at zenoh's
+        assert cfg.get_json(data_q) == defaults.get_json(data_q)
 
 
 def test_a_blocking_put_arrives_with_block_congestion_control_and_real_time_priority() -> None:

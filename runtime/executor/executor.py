@@ -317,15 +317,20 @@ class MotionOutcome:
         target_base: its final target, base frame [m], shape (3,).
         final_tip_error: measured tip to target when it ended [m] (NaN until measured).
         cycles: cycles stepped.
-        started, finished: lifecycle flags.
+        finished: set by the source when it has finished.
     """
 
     phase: Phase
     target_base: FloatArray
     final_tip_error: float = math.nan
     cycles: int = 0
-    started: bool = False
     finished: bool = False
+
+    @property
+    def started(self) -> bool:
+        """The loop has run the source: it steps a source in the cycle it takes it, so this is cycles > 0
+        (a source built but never run — ahead of submit, or by a chain that ended first — has not started)."""
+        return self.cycles > 0
 
 
 class CartesianSource:
@@ -371,7 +376,6 @@ class CartesianSource:
         self._settle_max = settle_cycles
         self._settling = 0
         self.outcome = outcome
-        outcome.started = True
 
     def step(self, q_cmd: FloatArray, q_measured: FloatArray | None) -> MotionStep:
         ref = self.reference
@@ -433,7 +437,6 @@ class CutSource:
         self._k = 0
         self._end = cut.duration + tail
         self.outcome = outcome
-        outcome.started = True
 
     def step(self, q_cmd: FloatArray, q_measured: FloatArray | None) -> MotionStep:
         out = self.outcome
@@ -579,10 +582,10 @@ class Executor:
         self._closed = False
         self._frozen = False  # this executor froze the collector (collector_pause); released at close
         self.prebuilt_taken: bool | None = None
-        """For the last motion call: True when the control loop ran its first motion from the source built
-        before submit, False when it built its own (its setpoint had changed); None when the loop never
-        decided — no source was built ahead (the loop was not yet streaming, or busy), the call was refused,
-        or the chain ended before its first motion started."""
+        """For the last motion call that ran (one refused because another was running leaves it): True when
+        the control loop ran its first motion from the source built before submit, False when it built its own
+        (its setpoint had changed); None when the loop never decided — no source was built ahead (the loop
+        was not yet streaming, or busy), the call was refused, or the chain ended before its first motion."""
 
     @classmethod
     def from_cell(cls, cell: Any, arm: Arm | None = None, **kwargs: Any) -> Executor:
@@ -853,7 +856,7 @@ class Executor:
         cycles = 0
         phase = Phase.IDLE
         # the factories write into the plan's outcomes: run them on copies so the real run starts clean
-        saved = [(o.final_tip_error, o.cycles, o.started, o.finished) for o in plan.outcomes]
+        saved = [(o.final_tip_error, o.cycles, o.finished) for o in plan.outcomes]
         max_cycles = int(600.0 / self.dt)
         try:
             for factory in plan.factories:
@@ -887,16 +890,17 @@ class Executor:
             v = Violation(ViolationKind.INVALID_INPUT, math.nan, math.nan, None, f"{phase.value}: {e}")
             return PreflightReport(False, cycles, t, (v,), phase, time.perf_counter() - t0)
         finally:
-            for o, (err, cyc, started, finished) in zip(plan.outcomes, saved, strict=True):
-                o.final_tip_error, o.cycles, o.started, o.finished = err, cyc, started, finished
+            for o, (err, cyc, finished) in zip(plan.outcomes, saved, strict=True):
+                o.final_tip_error, o.cycles, o.finished = err, cyc, finished
         return PreflightReport(True, cycles, t, (), phase, time.perf_counter() - t0)
 
     def _run(self, plan: _Plan, t_call: float, timeout: float | None) -> ExecutionResult:
         # No full cyclic-GC pass may stall the control thread (collector_pause): it streams from the first
         # motion until close, between motions too. So: collect only before it starts, freeze, keep the
         # collector off for the motion and the objects frozen until close; then a fresh arm state is taken.
-        # One motion call at a time on an executor: a second caller would build its first source on the drive
-        # the loop is stepping (and submit would refuse it anyway). Refused, not queued: nothing is sent.
+        # One motion call at a time on an executor: the first source of a chain is built on the loop's drive in
+        # the caller's thread, which is safe only while no other caller builds or submits. A second call is
+        # refused, not queued: nothing is built or sent for it.
         if not self._run_lock.acquire(blocking=False):
             return self._refused("another motion call on this executor is still running", t_call)
         try:
@@ -952,30 +956,20 @@ class Executor:
         # builds the source from its own setpoint, as it always did. A source that cannot be built is
         # refused here, before anything is sent. While this runs the loop's hold cycles may wait for the GIL
         # for up to one C call of it (a Ruckig calculation) beyond the switch interval.
-        prebuilt: MotionSource | None = None
-        before = [o.started for o in plan.outcomes]
-        built = before
+        prebuilt: tuple[MotionSource, FloatArray] | None = None  # (the source, the setpoint it starts from)
         if q_ref is not None and not self.loop.busy:
             try:
-                prebuilt = plan.factories[0](self._drive, q_ref, R)
+                prebuilt = (plan.factories[0](self._drive, q_ref, R), q_ref)
             except Exception as e:  # in the loop this would have been a fault: here nothing was sent yet
                 return self._refused(f"the first motion cannot be built: {type(e).__name__}: {e}", t_call)
-            finally:  # a motion counts as started when the loop takes it, not when it is built
-                built = [o.started for o in plan.outcomes]
-                for o, flag in zip(plan.outcomes, before, strict=True):
-                    o.started = flag
 
-        def bind(f: _SourceFactory, pre: MotionSource | None) -> MotionFactory:
+        def bind(f: _SourceFactory, pre: tuple[MotionSource, FloatArray] | None) -> MotionFactory:
             def factory(q: FloatArray) -> MotionSource:
-                take = pre is not None and q_ref is not None and np.array_equal(q, q_ref)
-                if take and pre is not None:
-                    src = pre
-                    for o, flag in zip(plan.outcomes, built, strict=True):
-                        o.started = o.started or flag
-                else:
+                if pre is None:
                     src = f(self._drive, q, R)
-                if pre is not None:
-                    self.prebuilt_taken = take
+                else:
+                    self.prebuilt_taken = bool(np.array_equal(q, pre[1]))
+                    src = pre[0] if self.prebuilt_taken else f(self._drive, q, R)
                 started.append(Phase(src.label))
                 return src
 
