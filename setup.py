@@ -1,6 +1,9 @@
 """Build of the compiled per-cycle kernels (everything else is in pyproject.toml).
 
-Two CPython extension modules, each owned by its package, with no C++ in common (the supervisor uses
+Three CPython extension modules, each owned by its package. ``hardware._precise_sleep``
+(``hardware/precise_sleep.c``, plain C, no headers beyond Python's) is the loop pacer's sleep: it reports when
+the kernel woke the thread apart from when it had the interpreter lock back (``hardware.loop_pacer``). The two
+kernels, with no C++ in common (the supervisor uses
 nothing of the executor's; the executor's kernel is described through ``safety.tool_kinematics.chain_description``
 and, like the supervisor's, checked against its own Pinocchio model before use):
 
@@ -70,6 +73,13 @@ def _kernel(name: str, source: str) -> Extension:
 
 setup(
     ext_modules=[
+        Extension(
+            "hardware._precise_sleep",
+            ["hardware/precise_sleep.c"],
+            extra_compile_args=["-O2", "-std=c11", "-D_POSIX_C_SOURCE=200809L", "-Wall", "-Werror"],
+            extra_link_args=["-s"],
+            optional=True,  # without it the pacer sleeps with time.sleep and reports no GIL wait (NaN)
+        ),
         _kernel("runtime.executor._rate_kernel", "runtime/executor/rate_kernel.cpp"),
         _kernel("safety._check_kernel", "safety/check_kernel.cpp"),
     ]

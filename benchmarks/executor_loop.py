@@ -68,7 +68,7 @@ from hardware.arm import ArmState, ConnectionQuality, SessionState
 from hardware.cautery import CauteryMode, CauteryState
 from hardware.lbr_codec import encode_joint_position_command
 from hardware.loop_pacer import LoopPacer
-from hardware.realtime import make_thread_realtime
+from hardware.realtime import make_thread_realtime, zenoh_threads
 from hardware.ros_messages import MsgType, encode, joint_position_command
 from runtime.cell import open_cell, wait_commandable
 from runtime.cell_config import load_cell_config
@@ -442,6 +442,19 @@ def steal_seconds() -> float:
         return 0.0
 
 
+def thread_cpu_seconds() -> dict[int, tuple[str, float]]:
+    """{thread id: (name, time on a CPU since it started [s])} for this process's zenoh threads (the ones the
+    loop raises: ``hardware.realtime.zenoh_threads``), from ``/proc/self/task/<tid>/schedstat``."""
+    out: dict[int, tuple[str, float]] = {}
+    for tid, name in zenoh_threads().items():
+        try:
+            with open(f"/proc/self/task/{tid}/schedstat") as f:
+                out[tid] = (name, int(f.read().split()[0]) * 1e-9)
+        except (OSError, IndexError, ValueError):
+            pass
+    return out
+
+
 def long_periods_vs_stalls(
     wakes: np.ndarray, periods: np.ndarray, stalls: np.ndarray, bound: float
 ) -> tuple[int, int, np.ndarray]:
@@ -518,6 +531,12 @@ def main() -> None:
         help="SCHED_FIFO priority of the control thread: 'config' (the cell's control.realtime_priority), "
         "an int 1..99, or 'none' (default policy)",
     )
+    ap.add_argument(
+        "--io-thread-priority",
+        default="config",
+        help="SCHED_FIFO priority of the process's zenoh threads while the loop runs: 'config' (the cell's "
+        "control.io_thread_priority), an int below the control thread's, or 'none' (left at their own policy)",
+    )
     args = ap.parse_args()
 
     rng = np.random.default_rng(args.seed)
@@ -527,6 +546,8 @@ def main() -> None:
     control: dict[str, object] = {"rate_hz": args.rate}
     if args.realtime_priority != "config":
         control["realtime_priority"] = None if args.realtime_priority == "none" else int(args.realtime_priority)
+    if args.io_thread_priority != "config":
+        control["io_thread_priority"] = None if args.io_thread_priority == "none" else int(args.io_thread_priority)
     cfg = load_cell_config("sim").with_overrides(zenoh={"connect": [f"tcp/127.0.0.1:{port}"]}, control=control)
     rt_priority = cfg.control.realtime_priority
     moves = 0
@@ -538,12 +559,14 @@ def main() -> None:
     wakes: list[np.ndarray] = []
     misses = skipped = over = 0
     latest_wake = 0.0
+    gil_waits: list[np.ndarray] = []
     parts: dict[str, np.ndarray] = {}
     sends: list[np.ndarray] = []
     send_walls: list[np.ndarray] = []
     read_walls: list[np.ndarray] = []
     natives: list[str] = []
     scheduling: list[str] = []
+    io_scheduling: list[str] = []
     load_wire = os.getloadavg()
     collections = CollectionTimes()
     gc.callbacks.append(collections)
@@ -563,6 +586,7 @@ def main() -> None:
         cpus_here = sorted(os.sched_getaffinity(0))
         witnesses = [] if args.skip_wire else [start_sampler(args.seconds + 60.0, w_priority, cpu=c) for c in cpus_here]
         steal0 = steal_seconds()
+        io_cpu0, io_t0 = thread_cpu_seconds(), time.monotonic()
         while time.monotonic() < t_end:
             # one executor until a safeguard stops it; then a fresh one (after re-arming the mock)
             timed = TimedArm(cell.arm)
@@ -583,6 +607,7 @@ def main() -> None:
                         break
             tm = ex.loop.timing()
             scheduling.append(tm.scheduling)
+            io_scheduling.append(tm.io_scheduling)
             computes.append(ex.loop.compute_times())
             cpu_ex = ex.loop.cpu_times()
             cpus.append(cpu_ex)
@@ -592,12 +617,14 @@ def main() -> None:
             read_walls.append(np.array(timed.read_wall, dtype=np.float64) * 1e-9)
             periods.append(ex.loop.period_times())
             wakes.append(ex.loop.wake_times())
+            gil_waits.append(ex.loop.gil_wait_times())
             misses, skipped, over = misses + tm.missed, skipped + tm.skipped, over + tm.over_budget
             latest_wake = max(latest_wake, tm.lateness_max)
             if time.monotonic() < t_end:
                 rearm(cell)
         load_wire = os.getloadavg()
         stolen = steal_seconds() - steal0
+        io_cpu1, io_span = thread_cpu_seconds(), time.monotonic() - io_t0
         sampled, stalls = ("", np.zeros((0, 2))) if sampler is None else sampler_line(sampler)
         rt_sampled, rt_stalls = ("", np.zeros((0, 2))) if rt_sampler is None else sampler_line(rt_sampler)
         witnessed = [sampler_line(w) for w in witnesses]
@@ -645,6 +672,15 @@ def main() -> None:
         print("  loop (every cycle, wake → end of work):")
         print(f"  compiled kernels: {natives[0] if natives else '?'}")
         print(f"  control thread scheduling: {'; '.join(sorted(set(scheduling))) or '?'}")
+        print(f"  zenoh threads while it ran: {'; '.join(sorted(set(io_scheduling))) or '?'}")
+        io_used = sorted(
+            ((v[1] - io_cpu0.get(t, (v[0], 0.0))[1], v[0]) for t, v in io_cpu1.items()), reverse=True
+        )
+        if io_used and io_span > 0:
+            print(
+                f"    their CPU time over the {io_span:.0f} s: {sum(u for u, _ in io_used) / io_span * 100:.1f} % of "
+                f"one CPU in all, the busiest {', '.join(f'{n} {u / io_span * 100:.1f} %' for u, n in io_used[:3])}"
+            )
         lp50, lp999 = _line("compute (wall time)", compute)
         cp50, cp999 = _line("compute (loop thread CPU time)", cpu)
         send = np.concatenate(sends) if sends else np.zeros(0)
@@ -677,6 +713,17 @@ def main() -> None:
             f"  cycles {len(compute)}; deadline misses {misses} (late > half a period), skipped deadlines "
             f"{skipped}; work over one period {over}; latest wake {latest_wake * ms:.3f} ms"
         )
+        gw = np.concatenate(gil_waits) if gil_waits else np.zeros(0)
+        gw = gw[~np.isnan(gw)]
+        if gw.size:
+            g50, g999 = (float(x) * 1e6 for x in np.percentile(gw, [50.0, 99.9]))
+            print(
+                f"  GIL wait after the kernel woke the loop (hardware._precise_sleep): p50 {g50:.1f} µs   p99.9 "
+                f"{g999:.1f} µs   max {gw.max() * 1e6:.1f} µs; over 0.2 ms: {int(np.count_nonzero(gw > 2e-4))}, "
+                f"over 0.5 ms: {int(np.count_nonzero(gw > 5e-4))} of {gw.size} cycles"
+            )
+        else:
+            print("  GIL wait after the kernel woke the loop: not measured (hardware._precise_sleep not built)")
         print(f"  {sampled}")
         if rt_sampled:
             print(f"  {rt_sampled}")

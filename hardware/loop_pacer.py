@@ -4,10 +4,19 @@
 ``spin_s`` before the deadline, then spins on the clock (Linux ``time.sleep`` overshoots by ~0.1 ms, more on a
 loaded machine). Deadlines are absolute, so the loop does not drift. When a cycle overran by one or more whole
 periods, the missed deadlines are skipped (no burst of catch-up cycles) and counted; the grid stays the same.
+
+The sleep releases the interpreter lock (GIL); when the kernel wakes the thread, the thread must take the lock
+back before it can run a line of Python, and another thread of the process that holds it — or that the kernel
+preempted while holding it — makes the wake late whatever the thread's own priority. With the compiled
+``hardware._precise_sleep`` (built with the package) and a ``CLOCK_MONOTONIC`` clock, the pacer sleeps to the
+absolute deadline and reports, per cycle, that wait apart from the kernel's own lateness
+(:attr:`CycleTiming.gil_wait`); without it (or with an injected clock or sleep) it uses ``time.sleep`` and the
+wait is unknown (NaN).
 """
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -17,7 +26,27 @@ import numpy as np
 from hardware.errors import HardwareError
 from hardware.value_checks import integer, real
 
-__all__ = ["CycleTiming", "PacerStats", "LoopPacer"]
+try:
+    from hardware import _precise_sleep
+except ImportError:  # built optionally (setup.py): the pacer then falls back to time.sleep
+    _precise_sleep = None  # type: ignore[assignment]
+
+__all__ = ["CycleTiming", "PacerStats", "LoopPacer", "precise_sleep_available"]
+
+_MONOTONIC = "clock_gettime(CLOCK_MONOTONIC)"
+
+
+def precise_sleep_available() -> bool:
+    """True when the compiled absolute-deadline sleep (``hardware._precise_sleep``) is built and importable."""
+    return _precise_sleep is not None
+
+
+def _is_monotonic(clock: Callable[[], float]) -> bool:
+    """True when ``clock`` is ``time.monotonic`` or ``time.perf_counter`` and reads ``CLOCK_MONOTONIC``."""
+    for name in ("monotonic", "perf_counter"):
+        if clock is getattr(time, name):
+            return time.get_clock_info(name).implementation == _MONOTONIC
+    return False
 
 
 @dataclass(frozen=True)
@@ -32,6 +61,9 @@ class CycleTiming:
         lateness: ``wake - deadline`` [s], >= 0.
         missed: the cycle woke later than the pacer's miss tolerance after its deadline.
         skipped: deadlines skipped before this one because the previous cycle overran (>= 0).
+        gil_wait: time from the kernel waking the thread to the thread holding the interpreter lock again [s],
+            >= 0; 0.0 when the wait did not sleep (the lock was never released); NaN when unknown (the pacer
+            sleeps with ``time.sleep``: see :attr:`LoopPacer.measures_gil_wait`).
     """
 
     index: int
@@ -41,6 +73,7 @@ class CycleTiming:
     lateness: float
     missed: bool
     skipped: int
+    gil_wait: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -56,6 +89,8 @@ class PacerStats:
         jitter_std: standard deviation of the period [s].
         jitter_max: largest |period − nominal| [s].
         lateness_p99, lateness_max: lateness after the deadline [s].
+        gil_wait_p99, gil_wait_max: :attr:`CycleTiming.gil_wait` over the recorded cycles [s]; NaN when the
+            pacer does not measure it.
     """
 
     rate_hz: float
@@ -70,6 +105,8 @@ class PacerStats:
     jitter_max: float
     lateness_p99: float
     lateness_max: float
+    gil_wait_p99: float = math.nan
+    gil_wait_max: float = math.nan
 
     def summary(self) -> str:
         """One line in milliseconds."""
@@ -79,7 +116,12 @@ class PacerStats:
             f"p99 {self.period_p99 * ms:.3f} ms, max {self.period_max * ms:.3f} ms, min "
             f"{self.period_min * ms:.3f} ms; jitter std {self.jitter_std * ms:.3f} ms, max "
             f"{self.jitter_max * ms:.3f} ms; lateness p99 {self.lateness_p99 * ms:.3f} ms, max "
-            f"{self.lateness_max * ms:.3f} ms; missed {self.missed}, skipped deadlines {self.skipped}"
+            f"{self.lateness_max * ms:.3f} ms; missed {self.missed}, skipped deadlines {self.skipped}; "
+            + (
+                "GIL wait after wake not measured"
+                if math.isnan(self.gil_wait_max)
+                else f"GIL wait after wake p99 {self.gil_wait_p99 * ms:.3f} ms, max {self.gil_wait_max * ms:.3f} ms"
+            )
         )
 
 
@@ -92,8 +134,10 @@ class LoopPacer:
             (cheap, ~0.1 ms late); 2e-4 suits a 1 kHz loop.
         miss_tolerance_s: lateness above which a cycle counts as missed [s]; default half a period.
         history: number of cycles kept for percentiles.
-        clock, sleep: time source [s] and sleep function (injectable for tests); defaults
-            ``time.perf_counter`` and ``time.sleep``.
+        clock, sleep: time source [s] and relative sleep function [s] (injectable for tests); default
+            ``time.perf_counter`` and, when ``sleep`` is None, the compiled absolute-deadline sleep if it is built
+            and ``clock`` reads ``CLOCK_MONOTONIC`` (``time.monotonic``, or ``time.perf_counter`` on Linux), else
+            ``time.sleep``. Only the compiled sleep measures :attr:`CycleTiming.gil_wait`.
 
     Usage::
 
@@ -111,7 +155,7 @@ class LoopPacer:
         miss_tolerance_s: float | None = None,
         history: int = 100_000,
         clock: Callable[[], float] = time.perf_counter,
-        sleep: Callable[[float], None] = time.sleep,
+        sleep: Callable[[float], None] | None = None,
     ) -> None:
         self.rate_hz = real("loop rate", rate_hz, "Hz", low=0.0, high=10_000.0, low_open=True)
         self.period = 1.0 / self.rate_hz
@@ -122,10 +166,13 @@ class LoopPacer:
             self.miss_tolerance_s = real("miss_tolerance_s", miss_tolerance_s, "s", low=0.0)
         history = integer("history [cycles]", history, low=1, high=100_000_000)
         self._clock = clock
-        self._sleep = sleep
+        precise = sleep is None and _precise_sleep is not None and _is_monotonic(clock)
+        self._sleep_until = _precise_sleep.sleep_until if precise else None
+        self._sleep = time.sleep if sleep is None else sleep
         self._history = int(history)
         self._periods = np.zeros(self._history)
         self._lateness = np.zeros(self._history)
+        self._gil_waits = np.full(self._history, math.nan)
         self._t0 = 0.0
         self._k = 0
         self._last_wake: float | None = None
@@ -146,6 +193,11 @@ class LoopPacer:
     def cycles(self) -> int:
         return self._cycles
 
+    @property
+    def measures_gil_wait(self) -> bool:
+        """True when the pacer sleeps with the compiled sleep and so reports :attr:`CycleTiming.gil_wait`."""
+        return self._sleep_until is not None
+
     def wait(self) -> CycleTiming:
         """Block until the next deadline and report the cycle (starts the pacer on first use)."""
         if not self._started:
@@ -160,8 +212,13 @@ class LoopPacer:
             k += skipped
             deadline = self._t0 + k * self.period
         remaining = deadline - now
+        gil_wait = 0.0 if self._sleep_until is not None else math.nan
         if remaining > self.spin_s:
-            self._sleep(remaining - self.spin_s)
+            if self._sleep_until is not None:
+                os_wake, resumed = self._sleep_until(deadline - self.spin_s)
+                gil_wait = max(0.0, resumed - os_wake)
+            else:
+                self._sleep(remaining - self.spin_s)
         wake = self._clock()
         while wake < deadline:
             wake = self._clock()
@@ -173,11 +230,12 @@ class LoopPacer:
         i = self._cycles % self._history
         self._periods[i] = period
         self._lateness[i] = lateness
+        self._gil_waits[i] = gil_wait
         index = k - 1
         self._cycles += 1
         self._missed += int(missed)
         self._skipped += skipped
-        return CycleTiming(index, deadline, wake, period, lateness, missed, skipped)
+        return CycleTiming(index, deadline, wake, period, lateness, missed, skipped, gil_wait)
 
     def stats(self) -> PacerStats:
         """Statistics of the cycles so far (percentiles over the last ``history`` cycles)."""
@@ -186,6 +244,8 @@ class LoopPacer:
             raise HardwareError("loop pacer: no cycles recorded yet (call wait() first)")
         p = self._periods[:n]
         late = self._lateness[:n]
+        gil = self._gil_waits[:n]
+        known = gil[~np.isnan(gil)]
         return PacerStats(
             rate_hz=self.rate_hz,
             cycles=self._cycles,
@@ -199,4 +259,6 @@ class LoopPacer:
             jitter_max=float(np.abs(p - self.period).max()),
             lateness_p99=float(np.percentile(late, 99)),
             lateness_max=float(late.max()),
+            gil_wait_p99=float(np.percentile(known, 99)) if known.size else math.nan,
+            gil_wait_max=float(known.max()) if known.size else math.nan,
         )

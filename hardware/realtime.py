@@ -14,19 +14,45 @@ availability over timing, not over safety — the loop's deadline counter and th
 watchdog stop the arm on late cycles whatever the policy. A ``SCHED_FIFO`` thread that never slept would
 starve its core; the control loop sleeps between cycles, and the kernel's real-time throttling
 (``/proc/sys/kernel/sched_rt_runtime_us``, 95 % by default) bounds it regardless.
+
+A real-time loop in Python is still held up by the interpreter lock (GIL): after the kernel wakes it, it
+waits for whichever thread of the process holds the lock, and a default-policy thread that the kernel
+preempted while holding it (for the mock KUKA, the camera, anything else runnable) keeps it for as long as it
+stays off the CPU — a priority inversion that no priority of the loop's own removes (measured:
+``hardware.loop_pacer.CycleTiming.gil_wait``). :func:`raise_threads` puts *other* threads at ``SCHED_FIFO``
+below the loop and :func:`zenoh_threads` names the ones that take the lock all the time while a cell streams:
+zenoh's runtime threads and zenoh-python's callback threads, each woken by a message, each short. The control
+loop raises them while it runs and puts them back when it ends (``LoopSettings.io_thread_priority``).
 """
 
 from __future__ import annotations
 
 import os
+import threading
+from collections.abc import Mapping
 from dataclasses import dataclass
 from enum import Enum
 
 from hardware.value_checks import integer
 
-__all__ = ["RealtimeStatus", "RealtimeResult", "fifo_priority_range", "make_thread_realtime"]
+__all__ = [
+    "RealtimeStatus",
+    "RealtimeResult",
+    "RaisedThreads",
+    "fifo_priority_range",
+    "make_thread_realtime",
+    "raise_threads",
+    "zenoh_threads",
+    "ZENOH_RUNTIME_THREADS",
+    "ZENOH_CALLBACK_THREAD",
+]
 
 _LINUX_FIFO_RANGE = (1, 99)
+# zenoh's runtime threads, by the name the kernel shows (/proc/self/task/*/comm): its tokio runtimes "app",
+# "net", "rx", "tx", "acc" with a worker index (zenoh 1.x: zenoh-runtime's ZRuntime names)
+ZENOH_RUNTIME_THREADS = ("app-", "net-", "rx-", "tx-", "acc-")
+# zenoh-python runs each Python callback on a thread of its own, a Python thread named after its target
+ZENOH_CALLBACK_THREAD = "(pyo3-closure)"
 
 
 class RealtimeStatus(str, Enum):
@@ -99,3 +125,101 @@ def make_thread_realtime(priority: int | None) -> RealtimeResult:
     except OSError as e:  # EINVAL from a kernel without the policy; anything else the kernel says
         return RealtimeResult(RealtimeStatus.UNSUPPORTED, p, str(e))
     return RealtimeResult(RealtimeStatus.APPLIED, p)
+
+
+def _is_own_thread(tid: int) -> bool:
+    """True when ``tid`` is a live thread of this process (a thread id is system-wide and is reused)."""
+    return os.path.isdir(f"/proc/self/task/{tid}")
+
+
+def _thread_name(tid: int) -> str:
+    try:
+        with open(f"/proc/self/task/{tid}/comm", encoding="utf-8") as f:
+            return f.read().strip()
+    except OSError:  # the thread ended
+        return ""
+
+
+def zenoh_threads() -> dict[int, str]:
+    """The zenoh threads of this process now: its runtime threads (by kernel name) and zenoh-python's callback
+    threads (by Python name), as {thread id: name}; {} where ``/proc/self/task`` does not exist (not Linux)."""
+    if not os.path.isdir("/proc/self/task"):
+        return {}
+    found = {
+        t.native_id: t.name
+        for t in threading.enumerate()
+        if t.native_id is not None and t.name.endswith(ZENOH_CALLBACK_THREAD)
+    }
+    for entry in os.listdir("/proc/self/task"):
+        tid = int(entry)
+        name = _thread_name(tid)
+        if tid not in found and name.startswith(ZENOH_RUNTIME_THREADS):
+            found[tid] = name
+    return found
+
+
+@dataclass(frozen=True)
+class RaisedThreads:
+    """What :func:`raise_threads` did: the threads it put at ``SCHED_FIFO`` (to be put back) and the outcome.
+
+    Attributes:
+        priority: the ``SCHED_FIFO`` priority asked for.
+        raised: {thread id: name} of the threads now at that priority.
+        refused: {thread id: the kernel's refusal} of the threads left as they were (ended, or not permitted).
+        previous: {thread id: (policy, priority)} of each raised thread before, which :meth:`restore` puts back.
+    """
+
+    priority: int
+    raised: Mapping[int, str]
+    refused: Mapping[int, str]
+    previous: Mapping[int, tuple[int, int]]
+
+    def summary(self) -> str:
+        """One line for the log: '9 zenoh threads at SCHED_FIFO 49' (and the refusals)."""
+        line = f"{len(self.raised)} I/O threads at SCHED_FIFO {self.priority}"
+        if self.refused:
+            line += f", {len(self.refused)} refused ({'; '.join(sorted(set(self.refused.values())))})"
+        return line
+
+    def restore(self) -> None:
+        """Put every raised thread back at the policy and priority it had; a thread that has ended is skipped.
+        Never raises (it runs on the loop's way out)."""
+        for tid, (policy, prio) in self.previous.items():
+            if not _is_own_thread(tid):  # ended: its id may be another process's thread by now
+                continue
+            try:
+                os.sched_setscheduler(tid, policy, os.sched_param(prio))
+            except OSError:
+                pass
+
+
+def raise_threads(threads: Mapping[int, str], priority: int) -> RaisedThreads:
+    """Put each of ``threads`` ({thread id: name}) at ``SCHED_FIFO`` ``priority``; never raises for a refusal.
+
+    Args:
+        threads: the threads, e.g. :func:`zenoh_threads`; ids of threads of this process.
+        priority: ``SCHED_FIFO`` priority within :func:`fifo_priority_range`.
+
+    Raises:
+        HardwareError: ``priority`` is not an integer within the range.
+    """
+    lo, hi = fifo_priority_range()
+    p = integer("real-time (SCHED_FIFO) priority of the I/O threads", priority, low=lo, high=hi)
+    raised: dict[int, str] = {}
+    refused: dict[int, str] = {}
+    previous: dict[int, tuple[int, int]] = {}
+    if not (hasattr(os, "sched_setscheduler") and hasattr(os, "SCHED_FIFO")):
+        return RaisedThreads(p, {}, {t: "os.sched_setscheduler/SCHED_FIFO not available" for t in threads}, {})
+    for tid, name in threads.items():
+        if not _is_own_thread(tid):
+            refused[tid] = f"{name}: not a live thread of this process"
+            continue
+        try:
+            before = (os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority)
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(p))
+        except OSError as e:  # ProcessLookupError: ended; PermissionError: not permitted
+            refused[tid] = f"{name}: {e.strerror or e}"
+        else:
+            raised[tid] = name
+            previous[tid] = before
+    return RaisedThreads(p, raised, refused, previous)

@@ -176,6 +176,14 @@ class ControlConfig(_Strict):
         description="SCHED_FIFO priority of the control thread (lbr_fri_ros2_stack's controller manager: 50); "
         "null keeps the default policy; refused by the OS -> default policy and a warning",
     )
+    io_thread_priority: int | None = Field(
+        49,
+        ge=1,
+        le=99,
+        description="SCHED_FIFO priority of the process's zenoh threads (runtime and callback threads) while "
+        "the control loop runs real-time, below realtime_priority: a default-policy thread preempted while "
+        "holding the interpreter lock delays the loop's wake; null leaves them at their own policy",
+    )
     tool_speed: float = Field(0.05, gt=0.0, le=0.25, description="Cartesian tip speed limit [m/s]")
     tool_speed_near_tissue: float = Field(
         0.01, gt=0.0, le=0.05, description="[m/s] within near_tissue_radius of the target"
@@ -184,6 +192,16 @@ class ControlConfig(_Strict):
     tool_acceleration: float = Field(0.25, gt=0.0, le=2.0, description="[m/s^2]")
     tool_jerk: float = Field(2.0, gt=0.0, le=50.0, description="[m/s^3]")
     retract_height: float = Field(0.08, ge=0.02, le=0.3, description="[m] above the cut point, task frame z")
+
+    @model_validator(mode="after")
+    def _io_below_loop(self) -> ControlConfig:
+        rp, ip = self.realtime_priority, self.io_thread_priority
+        if rp is not None and ip is not None and ip >= rp:
+            raise ValueError(
+                f"io_thread_priority ({ip}) must be below realtime_priority ({rp}): the I/O threads must never "
+                "preempt the control loop (or null to leave them alone)"
+            )
+        return self
 
 
 class SafetyLimitsConfig(_Strict):

@@ -38,7 +38,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hardware.kinematics import RobotKinematics
-from hardware.realtime import RealtimeStatus
+from hardware.realtime import ZENOH_CALLBACK_THREAD, RealtimeStatus, zenoh_threads
 from hardware.ros_messages import MsgType, decode, header, new
 from hardware.wire_keys import ProjectTopic
 from hardware.zenoh_session import ZenohEndpoints
@@ -285,7 +285,8 @@ def test_reaches_a_set_of_waypoints_within_1mm(home: Cell, probe: WireProbe) -> 
         timing = ex.loop.timing()
         wakes, periods = ex.loop.wake_times(), ex.loop.period_times()
     t, qs = commands(cmd_q)
-    assert len(qs) >= 0.98 * sent > 0  # they went over the wire (DROP congestion control may lose a few)
+    # they went over the wire (DROP congestion control may lose a few)
+    assert len(qs) >= 0.98 * sent > 0, f"{len(qs)} of {sent} setpoints seen on the wire; {timing.summary()}"
     assert timing.cycles > 0 and timing.compute_p50 > 0.0
     # each cycle's wake on the system-wide monotonic clock, its period ending there (the benchmark matches
     # them against another process's stalls)
@@ -354,18 +355,45 @@ def test_the_control_thread_alone_runs_at_the_configured_realtime_priority(home:
     def on_cycle(rec: CycleRecord) -> None:
         policies.append((os.sched_getscheduler(0), os.sched_getparam(0).sched_priority))
 
-    with executor(home, config(probe, control={"realtime_priority": 45}), on_cycle=on_cycle) as ex:
+    def kernel_says(tid: int) -> tuple[int, int]:
+        return os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority
+
+    control = {"realtime_priority": 45, "io_thread_priority": 44}
+    zenoh_before = {tid: kernel_says(tid) for tid in zenoh_threads()}
+    with executor(home, config(probe, control=control), on_cycle=on_cycle) as ex:
         r = ex.move_to((0.01, -0.31, 0.05), Frame.TASK)
         assert r.status is ExecutionStatus.DONE, why(r, probe)
         sched = ex.loop.scheduling
         assert r.timing.scheduling == sched.summary()
+        io = ex.loop.io_threads
+        while_streaming = {} if io is None else {tid: kernel_says(tid) for tid in io.raised}
+        io_line = r.timing.io_scheduling
     assert policies
     if sched.status is RealtimeStatus.APPLIED:
         assert set(policies) == {(os.SCHED_FIFO, 45)}
+        # the cell's zenoh threads (the arm state's callback thread among them) ran at 44 while it streamed
+        assert io is not None and not io.refused, io
+        assert io_line == io.summary()
+        names = set(io.raised.values())
+        assert any(n.endswith(ZENOH_CALLBACK_THREAD) for n in names) and any(n.startswith("rx-") for n in names)
+        assert set(while_streaming.values()) == {(os.SCHED_FIFO, 44)}
+        for tid, was in io.previous.items():  # and are back at their own policy once the loop has ended
+            assert kernel_says(tid) == was == zenoh_before.get(tid, was)
     else:  # refused by this machine: the loop ran anyway, at the default policy, and says why
         assert sched.status is RealtimeStatus.NOT_PERMITTED and sched.detail
         assert {p for p, _ in policies} == {main_before}
-    assert os.sched_getscheduler(0) == main_before  # only the control thread is raised
+        assert io is None  # never I/O threads above a default-policy loop
+    assert os.sched_getscheduler(0) == main_before  # only the control thread and the zenoh threads are raised
+
+
+@hil
+def test_a_loop_without_realtime_priority_leaves_the_zenoh_threads_alone(home: Cell, probe: WireProbe) -> None:
+    with executor(home, config(probe, control={"realtime_priority": None})) as ex:
+        r = ex.move_to((0.01, -0.31, 0.05), Frame.TASK)
+        assert r.status is ExecutionStatus.DONE, why(r, probe)
+        during = {tid: os.sched_getscheduler(tid) for tid in zenoh_threads()}
+        assert ex.loop.io_threads is None and "not real-time" in r.timing.io_scheduling
+    assert during and set(during.values()) == {os.SCHED_OTHER}
 
 
 # ----------------------------------------------------------------------------------------------- e-stop

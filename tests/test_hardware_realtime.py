@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import threading
+import time
 from typing import Any
 
 import pytest
@@ -16,11 +17,22 @@ from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from hardware.errors import HardwareError
-from hardware.realtime import RealtimeResult, RealtimeStatus, fifo_priority_range, make_thread_realtime
+from hardware.realtime import (
+    ZENOH_CALLBACK_THREAD,
+    ZENOH_RUNTIME_THREADS,
+    RealtimeResult,
+    RealtimeStatus,
+    fifo_priority_range,
+    make_thread_realtime,
+    raise_threads,
+    zenoh_threads,
+)
+from hardware.zenoh_session import ZenohEndpoints, open_session
 from runtime.cell_config import load_cell_config
 from runtime.errors import ConfigError
 from runtime.executor.errors import ExecutorError
 from runtime.executor.streaming_loop import LoopSettings
+from tests.conftest import free_port
 
 pytestmark = pytest.mark.skipif(not hasattr(os, "SCHED_FIFO"), reason="SCHED_FIFO is Linux-only")
 
@@ -105,3 +117,88 @@ def test_the_cell_config_asks_for_the_controller_managers_priority_and_checks_it
     for bad in (0, 100, "high"):
         with pytest.raises(ConfigError, match="realtime_priority"):
             load_cell_config("sim").with_overrides(control={"realtime_priority": bad})
+
+
+# ------------------------------------------------------------------ other threads: raise_threads, zenoh_threads
+def _waiting_thread(name: str = "waiter") -> tuple[threading.Thread, threading.Event, int]:
+    go = threading.Event()
+    t = threading.Thread(target=go.wait, name=name, daemon=True)
+    t.start()
+    assert t.native_id is not None
+    return t, go, t.native_id
+
+
+def test_raise_threads_raises_each_named_thread_and_restore_puts_it_back() -> None:
+    t, go, tid = _waiting_thread()
+    before = (os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority)
+    me = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
+    try:
+        raised = raise_threads({tid: "waiter"}, 23)
+        if raised.raised:  # permitted here: the kernel reports the policy for that thread, and no other
+            assert dict(raised.raised) == {tid: "waiter"} and not raised.refused
+            assert (os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority) == (os.SCHED_FIFO, 23)
+            assert raised.summary() == "1 I/O threads at SCHED_FIFO 23"
+        else:  # refused: reported with the reason, the thread left as it was
+            assert tid in raised.refused and "waiter" in raised.refused[tid] and "refused" in raised.summary()
+        assert (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority) == me
+        raised.restore()
+        assert (os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority) == before
+    finally:
+        go.set()
+        t.join(5.0)
+
+
+def test_a_thread_that_has_ended_is_refused_not_raised_and_restore_skips_it() -> None:
+    t, go, tid = _waiting_thread()
+    go.set()
+    t.join(5.0)
+    time.sleep(0.05)  # the kernel has reaped the thread id
+    raised = raise_threads({tid: "gone"}, 23)
+    assert not raised.raised and tid in raised.refused and "gone" in raised.refused[tid]
+    raised.restore()  # nothing to put back, no error
+
+
+@pytest.mark.parametrize("bad", [0, 100, 2.5, True, "49", None])
+def test_raise_threads_validates_the_priority(bad: object) -> None:
+    with pytest.raises(HardwareError, match="priority of the I/O threads"):
+        raise_threads({}, bad)  # type: ignore[arg-type]
+
+
+def test_zenoh_threads_are_zenohs_runtime_and_callback_threads_and_nothing_else() -> None:
+    t, go, tid = _waiting_thread("not-zenoh")
+    port = free_port()
+    session = open_session(ZenohEndpoints(listen=(f"tcp/127.0.0.1:{port}",)))
+    try:
+        got = threading.Event()
+        sub = session.declare_subscriber("test/realtime/zenoh_threads", lambda _s: got.set())
+        session.put("test/realtime/zenoh_threads", b"x")
+        assert got.wait(5.0)
+        found = zenoh_threads()
+        names = set(found.values())
+        assert any(n.endswith(ZENOH_CALLBACK_THREAD) for n in names), names
+        assert any(n.startswith(ZENOH_RUNTIME_THREADS) for n in names), names
+        assert threading.get_native_id() not in found and tid not in found  # ours are never picked
+        assert all(n.endswith(ZENOH_CALLBACK_THREAD) or n.startswith(ZENOH_RUNTIME_THREADS) for n in names)
+        sub.undeclare()
+    finally:
+        session.close()  # type: ignore[no-untyped-call]
+        go.set()
+        t.join(5.0)
+
+
+def test_the_io_thread_priority_must_be_below_the_loops() -> None:
+    assert LoopSettings(rate_hz=200.0, realtime_priority=50, io_thread_priority=49).io_thread_priority == 49
+    assert LoopSettings(rate_hz=200.0, realtime_priority=None, io_thread_priority=49).io_thread_priority == 49
+    for bad in (50, 60):
+        with pytest.raises(ExecutorError, match="io_thread_priority must be below realtime_priority"):
+            LoopSettings(rate_hz=200.0, realtime_priority=50, io_thread_priority=bad)
+    for bad in (0, 100, 1.5, True):
+        with pytest.raises(ExecutorError, match="io_thread_priority"):
+            LoopSettings(rate_hz=200.0, io_thread_priority=bad)  # type: ignore[arg-type]
+    cfg = load_cell_config("sim")
+    assert cfg.control.io_thread_priority == 49 < cfg.control.realtime_priority  # type: ignore[operator]
+    with pytest.raises(ConfigError, match="io_thread_priority .* must be below realtime_priority"):
+        cfg.with_overrides(control={"realtime_priority": 45})
+    lower = cfg.with_overrides(control={"realtime_priority": 45, "io_thread_priority": 44})
+    assert lower.control.io_thread_priority == 44
+    assert cfg.with_overrides(control={"io_thread_priority": None}).control.io_thread_priority is None

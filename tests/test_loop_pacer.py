@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+import math
+import sys
+import threading
 import time
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from hardware import _precise_sleep
 from hardware.errors import HardwareError
-from hardware.loop_pacer import LoopPacer
+from hardware.loop_pacer import LoopPacer, precise_sleep_available
 
 
 class FakeTime:
@@ -137,3 +141,72 @@ def test_real_clock_sanity() -> None:
     elapsed = time.perf_counter() - t0
     assert 0.199 <= elapsed < 0.6
     assert pacer.stats().period_p50 == pytest.approx(5e-3, abs=1e-3)
+
+
+# ------------------------------------------------------------------ the compiled sleep and the GIL wait it reports
+def _gil_holder(seconds: float, started: threading.Event) -> None:
+    """Pure Python for ``seconds``: holds the interpreter lock except when the switch interval forces a drop."""
+    started.set()
+    end = time.monotonic() + seconds
+    x = 0
+    while time.monotonic() < end:
+        x += 1
+
+
+def test_precise_sleep_is_built_and_used_by_default() -> None:
+    assert precise_sleep_available(), "hardware/_precise_sleep*.so is not built (setup.py build_ext --inplace)"
+    assert LoopPacer(1000.0, clock=time.monotonic).measures_gil_wait
+    assert LoopPacer(1000.0).measures_gil_wait == (
+        time.get_clock_info("perf_counter").implementation == "clock_gettime(CLOCK_MONOTONIC)"
+    )
+    # an injected clock or sleep: not the kernel's CLOCK_MONOTONIC deadline, so nothing measured (NaN)
+    pacer, _ = make(1000.0)
+    assert not pacer.measures_gil_wait
+    pacer.start()
+    assert math.isnan(pacer.wait().gil_wait)
+    assert math.isnan(pacer.stats().gil_wait_max) and "not measured" in pacer.stats().summary()
+    assert not LoopPacer(1000.0, clock=time.monotonic, sleep=time.sleep).measures_gil_wait
+
+
+def test_sleep_until_wakes_at_the_absolute_deadline() -> None:
+    deadline = time.monotonic() + 0.02
+    os_wake, resumed = _precise_sleep.sleep_until(deadline)
+    after = time.monotonic()
+    assert deadline <= os_wake <= resumed <= after
+    before = time.monotonic()
+    os_wake, resumed = _precise_sleep.sleep_until(before - 1.0)  # a deadline already gone: returns at once
+    assert before <= os_wake <= resumed < before + 0.5
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -1.0, "soon"])
+def test_sleep_until_rejects_a_bad_deadline(bad: object) -> None:
+    with pytest.raises((ValueError, TypeError), match="sleep_until: deadline must be"):
+        _precise_sleep.sleep_until(bad)  # type: ignore[arg-type]
+
+
+def test_gil_wait_is_told_apart_from_the_kernels_lateness() -> None:
+    """A thread that holds the lock when the sleeper wakes: the sleeper's wait for it is reported as gil_wait
+    (about the switch interval, 20 ms here); time.sleep would have shown it only as lateness."""
+    previous = sys.getswitchinterval()
+    sys.setswitchinterval(0.02)
+    try:
+        pacer = LoopPacer(50.0, spin_s=0.0, clock=time.monotonic)
+        started = threading.Event()
+        holder = threading.Thread(target=_gil_holder, args=(0.5, started))
+        holder.start()
+        started.wait()
+        pacer.start()
+        timing = pacer.wait()  # 20 ms period: wakes while the holder runs
+        holder.join()
+    finally:
+        sys.setswitchinterval(previous)
+    assert timing.gil_wait > 5e-3, timing
+    assert timing.lateness >= timing.gil_wait - 1e-4  # the wait is part of the cycle's lateness
+    assert pacer.stats().gil_wait_max == timing.gil_wait
+
+
+def test_no_sleep_no_gil_wait() -> None:
+    """A wait that only spins never released the lock: its gil_wait is 0.0, not NaN."""
+    pacer = LoopPacer(1000.0, spin_s=1e-3, clock=time.monotonic)
+    pacer.start()
+    assert pacer.wait().gil_wait == 0.0

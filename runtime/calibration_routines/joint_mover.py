@@ -115,6 +115,7 @@ class JointMover:
                 rate_hz=rate,
                 max_deadline_misses=config.control.max_deadline_misses,
                 realtime_priority=config.control.realtime_priority,
+                io_thread_priority=config.control.io_thread_priority,
             ),
             estop=estop,
             interlock=CauteryInterlock(config.safety.cautery_max_distance),

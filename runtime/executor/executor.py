@@ -524,6 +524,7 @@ class Executor:
             rate_hz=rate,
             max_deadline_misses=config.control.max_deadline_misses,
             realtime_priority=config.control.realtime_priority,
+            io_thread_priority=config.control.io_thread_priority,
         )
         for name, value, high in (
             ("reach_tolerance [m]", reach_tolerance, 0.05),

@@ -66,7 +66,15 @@ from hardware.cautery import CauteryMode, CauteryUnit
 from hardware.errors import HardwareError
 from hardware.kinematics import RobotKinematics
 from hardware.loop_pacer import CycleTiming, LoopPacer
-from hardware.realtime import RealtimeResult, RealtimeStatus, fifo_priority_range, make_thread_realtime
+from hardware.realtime import (
+    RaisedThreads,
+    RealtimeResult,
+    RealtimeStatus,
+    fifo_priority_range,
+    make_thread_realtime,
+    raise_threads,
+    zenoh_threads,
+)
 from hardware.value_checks import integer
 from runtime.executor.errors import ExecutorError
 from runtime.exit_guard import watch_loop
@@ -252,6 +260,10 @@ class LoopTiming:
         missed: cycles flagged late by the pacer; skipped: whole deadlines skipped.
         over_budget: cycles whose work took longer than one period.
         scheduling: the loop thread's scheduling (``RealtimeResult.summary``: "SCHED_FIFO 50", or why not).
+        io_scheduling: the process's zenoh threads while the loop ran (``RaisedThreads.summary``), or why
+            they were left alone.
+        gil_wait_p999, gil_wait_max: the wait for the interpreter lock after the kernel woke the loop thread
+            (:attr:`hardware.loop_pacer.CycleTiming.gil_wait`) [s]; NaN when the pacer does not measure it.
     """
 
     rate_hz: float
@@ -270,16 +282,25 @@ class LoopTiming:
     skipped: int
     over_budget: int
     scheduling: str = ""
+    io_scheduling: str = ""
+    gil_wait_p999: float = math.nan
+    gil_wait_max: float = math.nan
 
     def summary(self) -> str:
         """One line in milliseconds."""
         ms = 1e3
+        gil = (
+            "GIL wait after wake not measured"
+            if math.isnan(self.gil_wait_max)
+            else f"GIL wait after wake p99.9 {self.gil_wait_p999 * ms:.3f} ms, max {self.gil_wait_max * ms:.3f} ms"
+        )
         return (
             f"{self.cycles} cycles at {self.rate_hz:g} Hz: compute p50 {self.compute_p50 * ms:.3f} ms, p99.9 "
             f"{self.compute_p999 * ms:.3f} ms, max {self.compute_max * ms:.3f} ms; period p99 "
             f"{self.period_p99 * ms:.3f} ms, max {self.period_max * ms:.3f} ms; jitter p99 "
             f"{self.jitter_p99 * ms:.3f} ms, max {self.jitter_max * ms:.3f} ms; missed {self.missed}, "
-            f"skipped {self.skipped}, over budget {self.over_budget}; {self.scheduling or 'scheduling unknown'}"
+            f"skipped {self.skipped}, over budget {self.over_budget}; {gil}; "
+            f"{self.scheduling or 'scheduling unknown'}" + (f"; {self.io_scheduling}" if self.io_scheduling else "")
         )
 
 
@@ -302,6 +323,13 @@ class LoopSettings:
             (:func:`hardware.realtime.make_thread_realtime`); None keeps the default policy. A refusal is not
             an error: the thread runs at the default policy, :attr:`StreamingLoop.scheduling` and
             ``LoopTiming.scheduling`` say why, and the deadline counter still guards every cycle.
+        io_thread_priority: while the loop runs at ``realtime_priority``, the process's zenoh threads
+            (:func:`hardware.realtime.zenoh_threads`: zenoh's runtime threads and zenoh-python's callback
+            threads, the arm state's among them) run at ``SCHED_FIFO`` at this priority, which must be below
+            ``realtime_priority``; they are put back when the loop ends. Why: they take the interpreter lock at
+            every message, and one preempted at the default policy while holding it keeps the loop waiting
+            after its wake (:attr:`StreamingLoop.gil_wait_times`). None leaves them alone; so does a loop that
+            did not get its own real-time priority (the I/O threads must never run above the loop).
     """
 
     rate_hz: float
@@ -311,6 +339,7 @@ class LoopSettings:
     history: int = 200_000
     switch_interval: float | None = 1e-4
     realtime_priority: int | None = None
+    io_thread_priority: int | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.rate_hz) and 10.0 <= self.rate_hz <= 1000.0):
@@ -334,6 +363,18 @@ class LoopSettings:
             except HardwareError as e:
                 raise ExecutorError(f"{e} (or None for the default policy)") from e
             object.__setattr__(self, "realtime_priority", rp)
+        if self.io_thread_priority is not None:
+            lo, hi = fifo_priority_range()
+            try:
+                ip = integer("io_thread_priority", self.io_thread_priority, low=lo, high=hi)
+            except HardwareError as e:
+                raise ExecutorError(f"{e} (or None to leave the I/O threads alone)") from e
+            if self.realtime_priority is not None and ip >= self.realtime_priority:
+                raise ExecutorError(
+                    f"io_thread_priority must be below realtime_priority ({self.realtime_priority}): the I/O "
+                    f"threads must never preempt the control loop; got {ip} (or None to leave them alone)"
+                )
+            object.__setattr__(self, "io_thread_priority", ip)
 
 
 def _distance(p: FloatArray, target: FloatArray) -> float:
@@ -447,6 +488,8 @@ class StreamingLoop:
         self._closing = threading.Event()
         self._thread: threading.Thread | None = None
         self._scheduling = RealtimeResult(RealtimeStatus.NOT_REQUESTED, None)
+        self._io_threads: RaisedThreads | None = None
+        self._io_scheduling = ""
         self._abort_reason: str | None = None
         self._reset_request: str | None = None
         self._reset_done = threading.Event()
@@ -471,6 +514,7 @@ class StreamingLoop:
         self._cpu = np.zeros(settings.history)
         self._periods = np.zeros(settings.history)
         self._wakes = np.zeros(settings.history)
+        self._gil_waits = np.full(settings.history, math.nan)
         self._over_budget = 0
         self._completed: list[tuple[str, int, float]] = []
 
@@ -485,6 +529,12 @@ class StreamingLoop:
         """The loop thread's scheduling as it started (NOT_REQUESTED before the thread starts or when no
         real-time priority is configured)."""
         return self._scheduling
+
+    @property
+    def io_threads(self) -> RaisedThreads | None:
+        """The zenoh threads raised while the loop runs (``LoopSettings.io_thread_priority``), None when none
+        were (not asked for, the loop itself not real-time, or before the thread starts); put back at close."""
+        return self._io_threads
 
     @property
     def fault(self) -> LoopFault | None:
@@ -635,18 +685,31 @@ class StreamingLoop:
         CLOCK_MONOTONIC) [s], shape (min(cycles, history),) (ring order); cycle k's period ended at its wake."""
         return self._wakes[: min(self._cycle_index, self.settings.history)].copy()
 
+    def gil_wait_times(self) -> FloatArray:
+        """How long each recorded cycle waited for the interpreter lock after the kernel woke the loop thread
+        [s] (:attr:`hardware.loop_pacer.CycleTiming.gil_wait`: 0.0 for a wait that did not sleep, NaN when the
+        pacer cannot tell), shape (min(cycles, history),) (ring order)."""
+        return self._gil_waits[: min(self._cycle_index, self.settings.history)].copy()
+
     def timing(self) -> LoopTiming:
         """Timing statistics of the cycles so far (zeros before the first cycle)."""
         n = min(self._cycle_index, self.settings.history)
         if n == 0:
             z = 0.0
             return LoopTiming(
-                self.settings.rate_hz, 0, z, z, z, z, z, z, z, z, z, z, 0, 0, 0, self.scheduling.summary()
+                self.settings.rate_hz,
+                0,
+                z, z, z, z, z, z, z, z, z, z,
+                0, 0, 0,
+                self.scheduling.summary(),
+                self._io_scheduling,
             )
         c = self._compute[:n]
         p50, p99, p999 = (float(x) for x in np.percentile(c, [50.0, 99.0, 99.9]))
         st = self._pacer.stats()
         jit = np.abs(self._periods[:n] - self.dt)
+        gil = self._gil_waits[:n]
+        gil = gil[~np.isnan(gil)]
         return LoopTiming(
             rate_hz=self.settings.rate_hz,
             cycles=self._cycle_index,
@@ -664,6 +727,9 @@ class StreamingLoop:
             skipped=st.skipped,
             over_budget=self._over_budget,
             scheduling=self.scheduling.summary(),
+            io_scheduling=self._io_scheduling,
+            gil_wait_p999=float(np.percentile(gil, 99.9)) if gil.size else math.nan,
+            gil_wait_max=float(gil.max()) if gil.size else math.nan,
         )
 
     # ---------------------------------------------------------------------------------------- thread
@@ -679,6 +745,24 @@ class StreamingLoop:
         self._scheduling = make_thread_realtime(self.settings.realtime_priority)  # this thread only
         if self._scheduling.status in (RealtimeStatus.NOT_PERMITTED, RealtimeStatus.UNSUPPORTED):
             _log.warning("control loop: %s; the deadline counter still guards every cycle", self._scheduling.summary())
+        io_priority = self.settings.io_thread_priority
+        if io_priority is None:
+            self._io_scheduling = "zenoh threads at their own policy (no I/O thread priority requested)"
+        elif not self._scheduling.applied:  # never put the I/O threads above a default-policy loop
+            self._io_scheduling = "zenoh threads at their own policy (the control loop is not real-time)"
+        else:
+            self._io_threads = raise_threads(zenoh_threads(), io_priority)
+            self._io_scheduling = self._io_threads.summary()
+            if self._io_threads.refused:
+                _log.warning("control loop: %s", self._io_scheduling)
+        try:
+            self._loop()
+        finally:
+            if self._io_threads is not None:
+                self._io_threads.restore()
+            self._done.set()
+
+    def _loop(self) -> None:
         si = self.settings.switch_interval
         previous_si = sys.getswitchinterval()
         if si is not None and si < previous_si:
@@ -690,6 +774,7 @@ class StreamingLoop:
         cpu_clock = time.thread_time
         periods = self._periods
         wakes = self._wakes
+        gil_waits = self._gil_waits
         hist = self.settings.history
         period = self.dt
         pacer.start()
@@ -704,6 +789,7 @@ class StreamingLoop:
             compute[i] = work
             periods[i] = timing.period
             wakes[i] = timing.wake
+            gil_waits[i] = timing.gil_wait
             if work > period:
                 self._over_budget += 1
             if self._on_cycle is not None:
@@ -713,7 +799,6 @@ class StreamingLoop:
                 break
         if si is not None and sys.getswitchinterval() == si:
             sys.setswitchinterval(previous_si)
-        self._done.set()
 
     def _emit(
         self,
