@@ -61,9 +61,11 @@ class CycleTiming:
         lateness: ``wake - deadline`` [s], >= 0.
         missed: the cycle woke later than the pacer's miss tolerance after its deadline.
         skipped: deadlines skipped before this one because the previous cycle overran (>= 0).
-        gil_wait: time from the kernel waking the thread to the thread holding the interpreter lock again [s],
-            >= 0; 0.0 when the wait did not sleep (the lock was never released); NaN when unknown (the pacer
-            sleeps with ``time.sleep``: see :attr:`LoopPacer.measures_gil_wait`).
+        gil_wait: time from the kernel waking the thread out of the sleep to the thread holding the
+            interpreter lock again [s], >= 0; 0.0 when the wait did not sleep (only spun); NaN when unknown (the
+            pacer sleeps with ``time.sleep``: see :attr:`LoopPacer.measures_gil_wait`). Not included: the lock
+            lost and retaken during the spin after the sleep (another thread can take it there when the
+            interpreter's switch interval is shorter than ``spin_s``); that shows in ``lateness`` only.
     """
 
     index: int

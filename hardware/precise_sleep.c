@@ -9,8 +9,10 @@
  * thread holding the lock (or preempted while holding it) cost the caller. time.sleep cannot tell the two apart.
  *
  * A deadline in the past returns at once (still releasing and retaking the lock). EINTR (a signal) resumes the
- * sleep to the same absolute deadline, after running Python's signal handlers (an exception from one is raised).
- * A deadline that is not a real number raises TypeError, a non-finite or negative one ValueError, naming it.
+ * sleep to the same absolute deadline; in the main thread Python's signal handlers run first (an exception
+ * from one is raised), in any other thread PyErr_CheckSignals does nothing and the sleep just resumes.
+ * A deadline that is not a real number raises TypeError; a non-finite one, one below 0 or above 1e12 s
+ * (about 31 700 years of uptime) ValueError, naming it.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -19,9 +21,12 @@
 #include <math.h>
 #include <time.h>
 
+/* CLOCK_MONOTONIC [s]; NaN if the clock cannot be read (it always can on Linux: the caller then reports NaN). */
 static double now_monotonic(void) {
     struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
+    if (clock_gettime(CLOCK_MONOTONIC, &ts) != 0) {
+        return NAN;
+    }
     return (double)ts.tv_sec + (double)ts.tv_nsec * 1e-9;
 }
 
@@ -29,13 +34,16 @@ static PyObject *sleep_until(PyObject *self, PyObject *arg) {
     (void)self;
     double deadline = PyFloat_AsDouble(arg);
     if (deadline == -1.0 && PyErr_Occurred()) {
+        if (!PyErr_ExceptionMatches(PyExc_TypeError)) {
+            return NULL; /* MemoryError, an error raised by the argument's __float__: as it is */
+        }
         PyErr_Clear();
         PyErr_Format(PyExc_TypeError, "sleep_until: deadline must be a real number [s], got %R", arg);
         return NULL;
     }
-    if (!isfinite(deadline) || deadline < 0.0) {
+    if (!isfinite(deadline) || deadline < 0.0 || deadline > 1e12) {
         PyErr_Format(PyExc_ValueError,
-                     "sleep_until: deadline must be a finite CLOCK_MONOTONIC time >= 0 [s], got %R", arg);
+                     "sleep_until: deadline must be a finite CLOCK_MONOTONIC time in [0, 1e12] [s], got %R", arg);
         return NULL;
     }
     struct timespec ts;

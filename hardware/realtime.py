@@ -28,9 +28,10 @@ loop raises them while it runs and puts them back when it ends (``LoopSettings.i
 from __future__ import annotations
 
 import os
+import re
 import threading
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import Enum
 
 from hardware.value_checks import integer
@@ -49,8 +50,9 @@ __all__ = [
 
 _LINUX_FIFO_RANGE = (1, 99)
 # zenoh's runtime threads, by the name the kernel shows (/proc/self/task/*/comm): its tokio runtimes "app",
-# "net", "rx", "tx", "acc" with a worker index (zenoh 1.x: zenoh-runtime's ZRuntime names)
-ZENOH_RUNTIME_THREADS = ("app-", "net-", "rx-", "tx-", "acc-")
+# "net", "rx", "tx", "acc", each thread named "<runtime>-<index>" (zenoh 1.x: zenoh-runtime's ZRuntime names)
+ZENOH_RUNTIME_THREADS = ("app", "net", "rx", "tx", "acc")
+_ZENOH_RUNTIME_NAME = re.compile(rf"(?:{'|'.join(ZENOH_RUNTIME_THREADS)})-\d+")
 # zenoh-python runs each Python callback on a thread of its own, a Python thread named after its target
 ZENOH_CALLBACK_THREAD = "(pyo3-closure)"
 
@@ -127,9 +129,16 @@ def make_thread_realtime(priority: int | None) -> RealtimeResult:
     return RealtimeResult(RealtimeStatus.APPLIED, p)
 
 
-def _is_own_thread(tid: int) -> bool:
-    """True when ``tid`` is a live thread of this process (a thread id is system-wide and is reused)."""
-    return os.path.isdir(f"/proc/self/task/{tid}")
+def _start_time(tid: int) -> int | None:
+    """When thread ``tid`` of this process started [clock ticks since boot] (``/proc/self/task/<tid>/stat``,
+    field 22), or None when it is not a live thread of this process. A thread id is reused once its thread
+    has ended; (id, start time) names one thread."""
+    try:
+        with open(f"/proc/self/task/{tid}/stat", encoding="utf-8") as f:
+            stat = f.read()
+        return int(stat[stat.rindex(")") + 2 :].split()[19])  # fields from 3 on follow the "(comm) "
+    except (OSError, ValueError, IndexError):
+        return None
 
 
 def _thread_name(tid: int) -> str:
@@ -141,8 +150,10 @@ def _thread_name(tid: int) -> str:
 
 
 def zenoh_threads() -> dict[int, str]:
-    """The zenoh threads of this process now: its runtime threads (by kernel name) and zenoh-python's callback
-    threads (by Python name), as {thread id: name}; {} where ``/proc/self/task`` does not exist (not Linux)."""
+    """The zenoh threads of this process now: its runtime threads (kernel name ``<runtime>-<index>``, runtime
+    one of :data:`ZENOH_RUNTIME_THREADS`) and zenoh-python's callback threads (Python name ending
+    :data:`ZENOH_CALLBACK_THREAD`), as {thread id: name}; {} where ``/proc/self/task`` does not exist (not
+    Linux). The set is read now: threads started later are not in it."""
     if not os.path.isdir("/proc/self/task"):
         return {}
     found = {
@@ -153,9 +164,24 @@ def zenoh_threads() -> dict[int, str]:
     for entry in os.listdir("/proc/self/task"):
         tid = int(entry)
         name = _thread_name(tid)
-        if tid not in found and name.startswith(ZENOH_RUNTIME_THREADS):
+        if tid not in found and _ZENOH_RUNTIME_NAME.fullmatch(name):
             found[tid] = name
     return found
+
+
+@dataclass
+class _Held:
+    """One thread raised by one or more :func:`raise_threads` calls not yet restored."""
+
+    start: int
+    original: tuple[int, int]
+    holders: int
+
+
+# Every thread raised and not yet put back, process-wide: two loops that overlap (one closing while the next
+# starts) must not record each other's SCHED_FIFO as the policy to put back.
+_held: dict[int, _Held] = {}
+_held_lock = threading.Lock()
 
 
 @dataclass(frozen=True)
@@ -166,35 +192,57 @@ class RaisedThreads:
         priority: the ``SCHED_FIFO`` priority asked for.
         raised: {thread id: name} of the threads now at that priority.
         refused: {thread id: the kernel's refusal} of the threads left as they were (ended, or not permitted).
-        previous: {thread id: (policy, priority)} of each raised thread before, which :meth:`restore` puts back.
+        previous: {thread id: (policy, priority)} each raised thread had before any raise, which
+            :meth:`restore` puts back once no other raise holds it.
+        starts: {thread id: start time} of each raised thread (tells a reused thread id apart).
     """
 
     priority: int
     raised: Mapping[int, str]
     refused: Mapping[int, str]
     previous: Mapping[int, tuple[int, int]]
+    starts: Mapping[int, int]
+    _restored: list[bool] = field(default_factory=list, repr=False, compare=False)
 
     def summary(self) -> str:
-        """One line for the log: '9 zenoh threads at SCHED_FIFO 49' (and the refusals)."""
+        """One line for the log: '9 I/O threads at SCHED_FIFO 49' (and the refusals)."""
         line = f"{len(self.raised)} I/O threads at SCHED_FIFO {self.priority}"
         if self.refused:
             line += f", {len(self.refused)} refused ({'; '.join(sorted(set(self.refused.values())))})"
         return line
 
     def restore(self) -> None:
-        """Put every raised thread back at the policy and priority it had; a thread that has ended is skipped.
-        Never raises (it runs on the loop's way out)."""
-        for tid, (policy, prio) in self.previous.items():
-            if not _is_own_thread(tid):  # ended: its id may be another process's thread by now
-                continue
-            try:
-                os.sched_setscheduler(tid, policy, os.sched_param(prio))
-            except OSError:
-                pass
+        """Put every raised thread back at the policy and priority it had, once no other :func:`raise_threads`
+        holds it; a thread that has ended (or whose id is now another thread's) is skipped. Idempotent; never
+        raises (it runs on the loop's way out)."""
+        with _held_lock:
+            if self._restored:
+                return
+            self._restored.append(True)
+            for tid, start in self.starts.items():
+                held = _held.get(tid)
+                if held is None or held.start != start:
+                    continue
+                held.holders -= 1
+                if held.holders > 0:
+                    continue
+                del _held[tid]
+                if _start_time(tid) != start:  # ended; the id may be another thread's now
+                    continue
+                try:
+                    os.sched_setscheduler(tid, held.original[0], os.sched_param(held.original[1]))
+                except OSError:
+                    pass
 
 
 def raise_threads(threads: Mapping[int, str], priority: int) -> RaisedThreads:
     """Put each of ``threads`` ({thread id: name}) at ``SCHED_FIFO`` ``priority``; never raises for a refusal.
+
+    With ``SCHED_RESET_ON_FORK``: a thread one of them starts runs at the default policy, not inherited real
+    time that no :meth:`RaisedThreads.restore` would put back. A thread already raised by another call not yet
+    restored is held by both and put back by the last restore. A thread is named by its id and start time, so
+    an id reused after its thread ended is never touched (the check and the call are not atomic: a thread
+    ending and its id being reused in between, within microseconds, is not excluded).
 
     Args:
         threads: the threads, e.g. :func:`zenoh_threads`; ids of threads of this process.
@@ -208,18 +256,30 @@ def raise_threads(threads: Mapping[int, str], priority: int) -> RaisedThreads:
     raised: dict[int, str] = {}
     refused: dict[int, str] = {}
     previous: dict[int, tuple[int, int]] = {}
+    starts: dict[int, int] = {}
     if not (hasattr(os, "sched_setscheduler") and hasattr(os, "SCHED_FIFO")):
-        return RaisedThreads(p, {}, {t: "os.sched_setscheduler/SCHED_FIFO not available" for t in threads}, {})
-    for tid, name in threads.items():
-        if not _is_own_thread(tid):
-            refused[tid] = f"{name}: not a live thread of this process"
-            continue
-        try:
-            before = (os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority)
-            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(p))
-        except OSError as e:  # ProcessLookupError: ended; PermissionError: not permitted
-            refused[tid] = f"{name}: {e.strerror or e}"
-        else:
+        return RaisedThreads(p, {}, {t: "os.sched_setscheduler/SCHED_FIFO not available" for t in threads}, {}, {})
+    policy = os.SCHED_FIFO | getattr(os, "SCHED_RESET_ON_FORK", 0)
+    with _held_lock:
+        for tid, name in threads.items():
+            start = _start_time(tid)
+            if start is None:
+                refused[tid] = f"{name}: not a live thread of this process"
+                continue
+            held = _held.get(tid)
+            if held is not None and held.start != start:  # a thread that ended unrestored: its id is reused
+                del _held[tid]
+                held = None
+            try:
+                before = (os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority)
+                os.sched_setscheduler(tid, policy, os.sched_param(p))
+            except OSError as e:  # ProcessLookupError: ended; PermissionError: not permitted
+                refused[tid] = f"{name}: {e.strerror or e}"
+                continue
+            if held is None:
+                held = _held[tid] = _Held(start, before, 0)
+            held.holders += 1
             raised[tid] = name
-            previous[tid] = before
-    return RaisedThreads(p, raised, refused, previous)
+            previous[tid] = held.original
+            starts[tid] = start
+    return RaisedThreads(p, raised, refused, previous, starts)

@@ -355,8 +355,13 @@ def test_the_control_thread_alone_runs_at_the_configured_realtime_priority(home:
     def on_cycle(rec: CycleRecord) -> None:
         policies.append((os.sched_getscheduler(0), os.sched_getparam(0).sched_priority))
 
-    def kernel_says(tid: int) -> tuple[int, int]:
-        return os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority
+    def kernel_says(tid: int) -> tuple[int, int] | None:
+        """(policy without the reset-on-fork flag, priority) of thread ``tid``; None once it has ended."""
+        try:
+            policy = os.sched_getscheduler(tid) & ~getattr(os, "SCHED_RESET_ON_FORK", 0)
+            return policy, os.sched_getparam(tid).sched_priority
+        except ProcessLookupError:
+            return None
 
     control = {"realtime_priority": 45, "io_thread_priority": 44}
     zenoh_before = {tid: kernel_says(tid) for tid in zenoh_threads()}
@@ -376,9 +381,10 @@ def test_the_control_thread_alone_runs_at_the_configured_realtime_priority(home:
         assert io_line == io.summary()
         names = set(io.raised.values())
         assert any(n.endswith(ZENOH_CALLBACK_THREAD) for n in names) and any(n.startswith("rx-") for n in names)
-        assert set(while_streaming.values()) == {(os.SCHED_FIFO, 44)}
+        assert {v for v in while_streaming.values() if v is not None} == {(os.SCHED_FIFO, 44)}
         for tid, was in io.previous.items():  # and are back at their own policy once the loop has ended
-            assert kernel_says(tid) == was == zenoh_before.get(tid, was)
+            now = kernel_says(tid)
+            assert now is None or now == was == zenoh_before.get(tid, was), (tid, now, was)
     else:  # refused by this machine: the loop ran anyway, at the default policy, and says why
         assert sched.status is RealtimeStatus.NOT_PERMITTED and sched.detail
         assert {p for p, _ in policies} == {main_before}

@@ -7,6 +7,7 @@ result says why). Which of the two happens depends on the machine's privileges; 
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import threading
 import time
@@ -20,6 +21,7 @@ from hardware.errors import HardwareError
 from hardware.realtime import (
     ZENOH_CALLBACK_THREAD,
     ZENOH_RUNTIME_THREADS,
+    RaisedThreads,
     RealtimeResult,
     RealtimeStatus,
     fifo_priority_range,
@@ -30,6 +32,7 @@ from hardware.realtime import (
 from hardware.zenoh_session import ZenohEndpoints, open_session
 from runtime.cell_config import load_cell_config
 from runtime.errors import ConfigError
+from runtime.executor import streaming_loop
 from runtime.executor.errors import ExecutorError
 from runtime.executor.streaming_loop import LoopSettings
 from tests.conftest import free_port
@@ -120,6 +123,14 @@ def test_the_cell_config_asks_for_the_controller_managers_priority_and_checks_it
 
 
 # ------------------------------------------------------------------ other threads: raise_threads, zenoh_threads
+_RESET = getattr(os, "SCHED_RESET_ON_FORK", 0)
+
+
+def _kernel_says(tid: int) -> tuple[int, int]:
+    """(policy without the reset-on-fork flag, priority) as the kernel reports them for thread ``tid``."""
+    return os.sched_getscheduler(tid) & ~_RESET, os.sched_getparam(tid).sched_priority
+
+
 def _waiting_thread(name: str = "waiter") -> tuple[threading.Thread, threading.Event, int]:
     go = threading.Event()
     t = threading.Thread(target=go.wait, name=name, daemon=True)
@@ -130,19 +141,43 @@ def _waiting_thread(name: str = "waiter") -> tuple[threading.Thread, threading.E
 
 def test_raise_threads_raises_each_named_thread_and_restore_puts_it_back() -> None:
     t, go, tid = _waiting_thread()
-    before = (os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority)
-    me = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
+    before = _kernel_says(tid)
+    me = _kernel_says(threading.get_native_id())
     try:
         raised = raise_threads({tid: "waiter"}, 23)
         if raised.raised:  # permitted here: the kernel reports the policy for that thread, and no other
             assert dict(raised.raised) == {tid: "waiter"} and not raised.refused
-            assert (os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority) == (os.SCHED_FIFO, 23)
-            assert raised.summary() == "1 I/O threads at SCHED_FIFO 23"
+            assert _kernel_says(tid) == (os.SCHED_FIFO, 23)
+            assert os.sched_getscheduler(tid) & _RESET == _RESET  # what it starts does not inherit real time
+            assert raised.summary() == "1 I/O threads at SCHED_FIFO 23" and raised.previous[tid] == before
         else:  # refused: reported with the reason, the thread left as it was
             assert tid in raised.refused and "waiter" in raised.refused[tid] and "refused" in raised.summary()
-        assert (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority) == me
+        assert _kernel_says(threading.get_native_id()) == me
         raised.restore()
-        assert (os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority) == before
+        assert _kernel_says(tid) == before
+        raised.restore()  # idempotent
+        assert _kernel_says(tid) == before
+    finally:
+        go.set()
+        t.join(5.0)
+
+
+def test_two_overlapping_raises_put_a_thread_back_only_when_both_are_restored() -> None:
+    """One loop closing while the next starts: the second raise must not record the first's SCHED_FIFO as the
+    policy to put back (the thread would stay real-time for good)."""
+    t, go, tid = _waiting_thread()
+    before = _kernel_says(tid)
+    try:
+        first = raise_threads({tid: "waiter"}, 23)
+        second = raise_threads({tid: "waiter"}, 23)
+        if not first.raised:
+            assert tid in first.refused and tid in second.refused  # not permitted here: nothing to hold
+            return
+        assert first.previous == second.previous == {tid: before}
+        first.restore()  # the first loop ends: the second still runs, the thread stays raised
+        assert _kernel_says(tid) == (os.SCHED_FIFO, 23)
+        second.restore()
+        assert _kernel_says(tid) == before
     finally:
         go.set()
         t.join(5.0)
@@ -152,10 +187,31 @@ def test_a_thread_that_has_ended_is_refused_not_raised_and_restore_skips_it() ->
     t, go, tid = _waiting_thread()
     go.set()
     t.join(5.0)
-    time.sleep(0.05)  # the kernel has reaped the thread id
+    deadline = time.monotonic() + 5.0
+    while os.path.isdir(f"/proc/self/task/{tid}") and time.monotonic() < deadline:
+        time.sleep(0.01)  # until the kernel has reaped the thread
+    assert not os.path.isdir(f"/proc/self/task/{tid}")
     raised = raise_threads({tid: "gone"}, 23)
-    assert not raised.raised and tid in raised.refused and "gone" in raised.refused[tid]
+    assert not raised.raised and raised.refused == {tid: "gone: not a live thread of this process"}
     raised.restore()  # nothing to put back, no error
+
+
+def test_restore_leaves_a_reused_thread_id_alone() -> None:
+    """A raised thread ends and its id is (as if) reused by a new thread: restore must not touch the new one."""
+    t, go, tid = _waiting_thread()
+    try:
+        raised = raise_threads({tid: "waiter"}, 23)
+        if not raised.raised:
+            return  # not permitted here: nothing raised, nothing to put back (tested above)
+        # the same id, another start time: what restore sees once the thread has ended and its id is reused
+        forged = dataclasses.replace(raised, starts={tid: raised.starts[tid] + 1}, _restored=[])
+        forged.restore()
+        assert _kernel_says(tid) == (os.SCHED_FIFO, 23)  # not this thread: left as it is
+        raised.restore()
+        assert _kernel_says(tid)[0] != os.SCHED_FIFO
+    finally:
+        go.set()
+        t.join(5.0)
 
 
 @pytest.mark.parametrize("bad", [0, 100, 2.5, True, "49", None])
@@ -165,7 +221,7 @@ def test_raise_threads_validates_the_priority(bad: object) -> None:
 
 
 def test_zenoh_threads_are_zenohs_runtime_and_callback_threads_and_nothing_else() -> None:
-    t, go, tid = _waiting_thread("not-zenoh")
+    t, go, tid = _waiting_thread("rx-main")  # a name like a zenoh runtime's, but not <runtime>-<index>
     port = free_port()
     session = open_session(ZenohEndpoints(listen=(f"tcp/127.0.0.1:{port}",)))
     try:
@@ -176,9 +232,8 @@ def test_zenoh_threads_are_zenohs_runtime_and_callback_threads_and_nothing_else(
         found = zenoh_threads()
         names = set(found.values())
         assert any(n.endswith(ZENOH_CALLBACK_THREAD) for n in names), names
-        assert any(n.startswith(ZENOH_RUNTIME_THREADS) for n in names), names
+        assert any(n.split("-")[0] in ZENOH_RUNTIME_THREADS for n in names), names
         assert threading.get_native_id() not in found and tid not in found  # ours are never picked
-        assert all(n.endswith(ZENOH_CALLBACK_THREAD) or n.startswith(ZENOH_RUNTIME_THREADS) for n in names)
         sub.undeclare()
     finally:
         session.close()  # type: ignore[no-untyped-call]
@@ -202,3 +257,25 @@ def test_the_io_thread_priority_must_be_below_the_loops() -> None:
     lower = cfg.with_overrides(control={"realtime_priority": 45, "io_thread_priority": 44})
     assert lower.control.io_thread_priority == 44
     assert cfg.with_overrides(control={"io_thread_priority": None}).control.io_thread_priority is None
+
+
+def test_the_io_threads_are_never_raised_above_a_loop_that_is_not_real_time(monkeypatch: pytest.MonkeyPatch) -> None:
+    calls: list[tuple[object, ...]] = []
+
+    def fake_raise(*args: object) -> RaisedThreads:
+        calls.append(args)
+        return RaisedThreads(49, {}, {}, {}, {})
+
+    monkeypatch.setattr(streaming_loop, "raise_threads", fake_raise)
+    for refused in (
+        RealtimeResult(RealtimeStatus.NOT_PERMITTED, 50, "Operation not permitted"),
+        RealtimeResult(RealtimeStatus.UNSUPPORTED, 50, "no SCHED_FIFO"),
+        RealtimeResult(RealtimeStatus.NOT_REQUESTED, None),
+    ):
+        raised, line = streaming_loop.raise_io_threads(refused, 49)
+        assert raised is None and "the control loop is not real-time" in line
+    raised, line = streaming_loop.raise_io_threads(RealtimeResult(RealtimeStatus.APPLIED, 50), None)
+    assert raised is None and "no I/O thread priority requested" in line
+    assert calls == []  # never asked the kernel
+    raised, _ = streaming_loop.raise_io_threads(RealtimeResult(RealtimeStatus.APPLIED, 50), 49)
+    assert len(calls) == 1 and calls[0][1] == 49

@@ -145,7 +145,7 @@ def test_real_clock_sanity() -> None:
 
 # ------------------------------------------------------------------ the compiled sleep and the GIL wait it reports
 def _gil_holder(seconds: float, started: threading.Event) -> None:
-    """Pure Python for ``seconds``: holds the interpreter lock except when the switch interval forces a drop."""
+    """Pure Python for ``seconds`` [s]: holds the interpreter lock except when the switch interval forces a drop."""
     started.set()
     end = time.monotonic() + seconds
     x = 0

@@ -377,6 +377,21 @@ class LoopSettings:
             object.__setattr__(self, "io_thread_priority", ip)
 
 
+def raise_io_threads(loop: RealtimeResult, priority: int | None) -> tuple[RaisedThreads | None, str]:
+    """Raise the process's zenoh threads to ``SCHED_FIFO`` ``priority`` for a control loop whose own request
+    for real-time scheduling gave ``loop``; returns what was raised (None: nothing) and a line for the log.
+
+    Nothing is raised when no priority is asked for, or when the loop itself is not real-time: the I/O
+    threads must never run above the control loop.
+    """
+    if priority is None:
+        return None, "zenoh threads at their own policy (no I/O thread priority requested)"
+    if not loop.applied:
+        return None, "zenoh threads at their own policy (the control loop is not real-time)"
+    raised = raise_threads(zenoh_threads(), priority)
+    return raised, raised.summary()
+
+
 def _distance(p: FloatArray, target: FloatArray) -> float:
     """‖p − target‖ [m] of two points [m], shape (3,) (NaN in → NaN out)."""
     d = p - target
@@ -745,22 +760,17 @@ class StreamingLoop:
         self._scheduling = make_thread_realtime(self.settings.realtime_priority)  # this thread only
         if self._scheduling.status in (RealtimeStatus.NOT_PERMITTED, RealtimeStatus.UNSUPPORTED):
             _log.warning("control loop: %s; the deadline counter still guards every cycle", self._scheduling.summary())
-        io_priority = self.settings.io_thread_priority
-        if io_priority is None:
-            self._io_scheduling = "zenoh threads at their own policy (no I/O thread priority requested)"
-        elif not self._scheduling.applied:  # never put the I/O threads above a default-policy loop
-            self._io_scheduling = "zenoh threads at their own policy (the control loop is not real-time)"
-        else:
-            self._io_threads = raise_threads(zenoh_threads(), io_priority)
-            self._io_scheduling = self._io_threads.summary()
-            if self._io_threads.refused:
-                _log.warning("control loop: %s", self._io_scheduling)
         try:
+            self._io_threads, self._io_scheduling = raise_io_threads(
+                self._scheduling, self.settings.io_thread_priority
+            )
+            if self._io_threads is not None and self._io_threads.refused:
+                _log.warning("control loop: %s", self._io_scheduling)
             self._loop()
         finally:
             if self._io_threads is not None:
                 self._io_threads.restore()
-            self._done.set()
+        self._done.set()  # only on a normal exit: a thread that died leaves the loop busy (Executor checks)
 
     def _loop(self) -> None:
         si = self.settings.switch_interval
