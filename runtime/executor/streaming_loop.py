@@ -356,25 +356,26 @@ class LoopSettings:
         si = self.switch_interval
         if si is not None and not (math.isfinite(si) and 1e-6 <= si <= 0.005):
             raise ExecutorError(f"switch_interval must be None or within [1e-6, 0.005] s, got {si!r}")
-        if self.realtime_priority is not None:
-            lo, hi = fifo_priority_range()
-            try:
-                rp = integer("realtime_priority", self.realtime_priority, low=lo, high=hi)
-            except HardwareError as e:
-                raise ExecutorError(f"{e} (or None for the default policy)") from e
-            object.__setattr__(self, "realtime_priority", rp)
-        if self.io_thread_priority is not None:
-            lo, hi = fifo_priority_range()
-            try:
-                ip = integer("io_thread_priority", self.io_thread_priority, low=lo, high=hi)
-            except HardwareError as e:
-                raise ExecutorError(f"{e} (or None to leave the I/O threads alone)") from e
-            if self.realtime_priority is not None and ip >= self.realtime_priority:
-                raise ExecutorError(
-                    f"io_thread_priority must be below realtime_priority ({self.realtime_priority}): the I/O "
-                    f"threads must never preempt the control loop; got {ip} (or None to leave them alone)"
-                )
-            object.__setattr__(self, "io_thread_priority", ip)
+        rp = _fifo_priority("realtime_priority", self.realtime_priority, "for the default policy")
+        ip = _fifo_priority("io_thread_priority", self.io_thread_priority, "to leave the I/O threads alone")
+        if rp is not None and ip is not None and ip >= rp:
+            raise ExecutorError(
+                f"io_thread_priority must be below realtime_priority ({rp}): the I/O threads must never "
+                f"preempt the control loop; got {ip} (or None to leave them alone)"
+            )
+        object.__setattr__(self, "realtime_priority", rp)
+        object.__setattr__(self, "io_thread_priority", ip)
+
+
+def _fifo_priority(name: str, value: int | None, none_means: str) -> int | None:
+    """``value`` checked as a ``SCHED_FIFO`` priority of this kernel, or None; ExecutorError naming ``name``."""
+    if value is None:
+        return None
+    lo, hi = fifo_priority_range()
+    try:
+        return integer(name, value, low=lo, high=hi)
+    except HardwareError as e:
+        raise ExecutorError(f"{e} (or None {none_means})") from e
 
 
 def raise_io_threads(loop: RealtimeResult, priority: int | None) -> tuple[RaisedThreads | None, str]:
