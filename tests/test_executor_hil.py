@@ -282,8 +282,9 @@ def test_reaches_a_set_of_waypoints_within_1mm(home: Cell, probe: WireProbe) -> 
         assert float(np.linalg.norm(measured_tip(cell, kin) - base_target)) < 1e-3
         sent += r.setpoints_sent
         assert not ex.events, ex.events
-        timing = ex.loop.timing()
-        wakes, periods = ex.loop.wake_times(), ex.loop.period_times()
+    # read once the loop thread has ended: while it runs, each call sees the cycles done by then
+    timing = ex.loop.timing()
+    wakes, periods = ex.loop.wake_times(), ex.loop.period_times()
     t, qs = commands(cmd_q)
     # they went over the wire (DROP congestion control may lose a few)
     assert len(qs) >= 0.98 * sent > 0, f"{len(qs)} of {sent} setpoints seen on the wire; {timing.summary()}"
