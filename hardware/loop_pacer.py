@@ -22,6 +22,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from hardware.errors import HardwareError
 from hardware.value_checks import integer, real
@@ -194,6 +195,11 @@ class LoopPacer:
     @property
     def cycles(self) -> int:
         return self._cycles
+
+    def gil_wait_times(self) -> npt.NDArray[np.float64]:
+        """:attr:`CycleTiming.gil_wait` of each recorded cycle [s], shape (min(cycles, history),) (ring order:
+        cycle k at index k % history)."""
+        return self._gil_waits[: min(self._cycles, self._history)].copy()
 
     @property
     def measures_gil_wait(self) -> bool:

@@ -285,13 +285,15 @@ def test_reaches_a_set_of_waypoints_within_1mm(home: Cell, probe: WireProbe) -> 
     # read once the loop thread has ended: while it runs, each call sees the cycles done by then
     timing = ex.loop.timing()
     wakes, periods = ex.loop.wake_times(), ex.loop.period_times()
+    gil_waits = ex.loop.gil_wait_times()  # the pacer's ring, one entry per cycle like the loop's own
     t, qs = commands(cmd_q)
     # they went over the wire (DROP congestion control may lose a few)
     assert len(qs) >= 0.98 * sent > 0, f"{len(qs)} of {sent} setpoints seen on the wire; {timing.summary()}"
     assert timing.cycles > 0 and timing.compute_p50 > 0.0
     # each cycle's wake on the system-wide monotonic clock, its period ending there (the benchmark matches
     # them against another process's stalls)
-    assert wakes.size == periods.size == min(timing.cycles, ex.loop.settings.history)
+    assert wakes.size == periods.size == gil_waits.size == min(timing.cycles, ex.loop.settings.history)
+    assert np.all(gil_waits >= 0.0) and timing.gil_wait_max == float(gil_waits.max())
     assert np.all(np.diff(wakes) > 0.0) and wakes[-1] <= time.monotonic()
     np.testing.assert_allclose(np.diff(wakes), periods[1:], rtol=0.0, atol=1e-9)
 

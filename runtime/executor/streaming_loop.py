@@ -525,12 +525,14 @@ class StreamingLoop:
         self._sent_cycle = -1
         self._callback_errors = 0
         self._exit_error: BaseException | None = None
-        self._pacer = LoopPacer(settings.rate_hz, spin_s=settings.spin_s, clock=time.monotonic)
+        # the pacer keeps the cycles' GIL waits (gil_wait_times) in a ring as long as the loop's own
+        self._pacer = LoopPacer(
+            settings.rate_hz, spin_s=settings.spin_s, history=settings.history, clock=time.monotonic
+        )
         self._compute = np.zeros(settings.history)
         self._cpu = np.zeros(settings.history)
         self._periods = np.zeros(settings.history)
         self._wakes = np.zeros(settings.history)
-        self._gil_waits = np.full(settings.history, math.nan)
         self._over_budget = 0
         self._completed: list[tuple[str, int, float]] = []
 
@@ -705,7 +707,7 @@ class StreamingLoop:
         """How long each recorded cycle waited for the interpreter lock after the kernel woke the loop thread
         [s] (:attr:`hardware.loop_pacer.CycleTiming.gil_wait`: 0.0 for a wait that did not sleep, NaN when the
         pacer cannot tell), shape (min(cycles, history),) (ring order)."""
-        return self._gil_waits[: min(self._cycle_index, self.settings.history)].copy()
+        return self._pacer.gil_wait_times()
 
     def timing(self) -> LoopTiming:
         """Timing statistics of the cycles so far (zeros before the first cycle)."""
@@ -724,7 +726,7 @@ class StreamingLoop:
         p50, p99, p999 = (float(x) for x in np.percentile(c, [50.0, 99.0, 99.9]))
         st = self._pacer.stats()
         jit = np.abs(self._periods[:n] - self.dt)
-        gil = self._gil_waits[:n]
+        gil = self._pacer.gil_wait_times()
         gil = gil[~np.isnan(gil)]
         return LoopTiming(
             rate_hz=self.settings.rate_hz,
@@ -785,7 +787,6 @@ class StreamingLoop:
         cpu_clock = time.thread_time
         periods = self._periods
         wakes = self._wakes
-        gil_waits = self._gil_waits
         hist = self.settings.history
         period = self.dt
         pacer.start()
@@ -800,7 +801,6 @@ class StreamingLoop:
             compute[i] = work
             periods[i] = timing.period
             wakes[i] = timing.wake
-            gil_waits[i] = timing.gil_wait
             if work > period:
                 self._over_budget += 1
             if self._on_cycle is not None:
