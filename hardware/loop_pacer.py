@@ -196,6 +196,11 @@ class LoopPacer:
     def cycles(self) -> int:
         return self._cycles
 
+    def period_times(self) -> npt.NDArray[np.float64]:
+        """:attr:`CycleTiming.period` of each recorded cycle [s], shape (min(cycles, history),) (ring order:
+        cycle k at index k % history)."""
+        return self._periods[: min(self._cycles, self._history)].copy()
+
     def gil_wait_times(self) -> npt.NDArray[np.float64]:
         """:attr:`CycleTiming.gil_wait` of each recorded cycle [s], shape (min(cycles, history),) (ring order:
         cycle k at index k % history)."""

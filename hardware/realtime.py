@@ -22,7 +22,10 @@ stays off the CPU — a priority inversion that no priority of the loop's own re
 ``hardware.loop_pacer.CycleTiming.gil_wait``). :func:`raise_threads` puts *other* threads at ``SCHED_FIFO``
 below the loop and :func:`zenoh_threads` names the ones that take the lock all the time while a cell streams:
 zenoh's runtime threads and zenoh-python's callback threads, each woken by a message, each short. The control
-loop raises them while it runs and puts them back when it ends (``LoopSettings.io_thread_priority``).
+loop raises them while it runs and puts them back when it ends (``LoopSettings.io_thread_priority``), with
+the threads marked by :func:`mark_io_thread`: short, mostly sleeping helper threads that hold a lock the loop
+also takes (the cautery link's keep-alive, whose lock the loop takes at every lease renewal in the cut), so
+that one preempted while holding it cannot keep the loop waiting either. :func:`io_threads` lists both.
 """
 
 from __future__ import annotations
@@ -30,10 +33,12 @@ from __future__ import annotations
 import os
 import re
 import threading
+import weakref
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import Enum
 
+from hardware.errors import HardwareError
 from hardware.value_checks import integer
 
 __all__ = [
@@ -44,6 +49,8 @@ __all__ = [
     "make_thread_realtime",
     "raise_threads",
     "zenoh_threads",
+    "mark_io_thread",
+    "io_threads",
     "ZENOH_RUNTIME_THREADS",
     "ZENOH_CALLBACK_THREAD",
 ]
@@ -169,6 +176,42 @@ def zenoh_threads() -> dict[int, str]:
     return found
 
 
+# helper threads marked as I/O threads (mark_io_thread); weak: a thread that ended and was dropped leaves it
+_marked: weakref.WeakSet[threading.Thread] = weakref.WeakSet()
+_marked_lock = threading.Lock()
+
+
+def mark_io_thread(thread: threading.Thread) -> None:
+    """Count the started ``thread`` among :func:`io_threads`: the threads a real-time control loop raises to
+    ``SCHED_FIFO`` below itself while it runs and puts back after. For short, mostly sleeping threads that
+    hold a lock the loop also takes (a priority inversion otherwise: preempted at the default policy while
+    holding it, they keep the loop waiting); never for a thread that computes for long (it would run above
+    every default-policy thread). Marking twice is the same as once; a thread that has ended is left out.
+
+    Raises:
+        HardwareError: ``thread`` is not a started :class:`threading.Thread`.
+    """
+    if not isinstance(thread, threading.Thread):
+        raise HardwareError(f"mark_io_thread: expected a threading.Thread, got {type(thread).__name__}")
+    if thread.native_id is None:
+        raise HardwareError(f"mark_io_thread: thread {thread.name!r} has not been started (no thread id yet)")
+    with _marked_lock:
+        _marked.add(thread)
+
+
+def io_threads() -> dict[int, str]:
+    """The I/O threads of this process now, {thread id: name}: :func:`zenoh_threads` and the live threads
+    marked with :func:`mark_io_thread`. Read now: threads started (or marked) later are not in it."""
+    found = zenoh_threads()
+    with _marked_lock:
+        marked = list(_marked)
+    for t in marked:
+        tid = t.native_id
+        if tid is not None and t.is_alive():
+            found.setdefault(tid, t.name)
+    return found
+
+
 @dataclass
 class _Held:
     """One thread raised by one or more :func:`raise_threads` calls not yet restored."""
@@ -245,7 +288,7 @@ def raise_threads(threads: Mapping[int, str], priority: int) -> RaisedThreads:
     ending and its id being reused in between, within microseconds, is not excluded).
 
     Args:
-        threads: the threads, e.g. :func:`zenoh_threads`; ids of threads of this process.
+        threads: the threads, e.g. :func:`io_threads`; ids of threads of this process.
         priority: ``SCHED_FIFO`` priority within :func:`fifo_priority_range`.
 
     Raises:

@@ -9,7 +9,10 @@ An enable is a *lease* (dead-man's switch): ``enable()`` grants energy for ``lea
 control loop must renew it by calling ``enable()`` again (cheap: it publishes only when the request changes or
 ``keepalive_s`` has passed). When the lease runs out — the control loop stalled, crashed or forgot — the
 keep-alive thread switches the request to off and publishes it. So the keep-alive thread can never keep the
-electrode energised on its own: safety over convenience.
+electrode energised on its own: safety over convenience. The keep-alive thread is marked as an I/O thread
+(:func:`hardware.realtime.mark_io_thread`): while a real-time control loop runs, it runs at ``SCHED_FIFO`` below
+the loop, so holding the send lock it cannot be preempted by default-policy work while the loop waits for
+that lock, and the lease's off is published on time on a loaded machine.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from hardware.cautery import CauteryMode, CauteryState
 from hardware.cautery_codec import cautery_state_from_status
 from hardware.device import DeviceContext
 from hardware.errors import DeviceTimeoutError, HardwareError, NotConnectedError
+from hardware.realtime import mark_io_thread
 from hardware.ros_messages import MsgType, encode, header, new
 from hardware.value_checks import enum_member, real
 from hardware.wire_keys import DEFAULT_NAMESPACE, ProjectTopic, WireKeys
@@ -95,6 +99,9 @@ class ZenohCautery(DeviceContext):
         self._stop.clear()
         self._thread = threading.Thread(target=self._keepalive, name="cautery-keepalive", daemon=True)
         self._thread.start()
+        # it holds the send lock while it publishes, which the control loop takes at every lease renewal:
+        # raised with the I/O threads while a real-time loop runs (no inversion; its lease expiry runs on time)
+        mark_io_thread(self._thread)
         self._publish_current()
 
     def disconnect(self) -> None:

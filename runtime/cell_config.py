@@ -180,9 +180,10 @@ class ControlConfig(_Strict):
         49,
         ge=1,
         le=99,
-        description="SCHED_FIFO priority of the process's zenoh threads (runtime and callback threads) while "
-        "the control loop runs real-time, below realtime_priority: a default-policy thread preempted while "
-        "holding the interpreter lock delays the loop's wake; null leaves them at their own policy",
+        description="SCHED_FIFO priority of the process's I/O threads (zenoh's runtime and callback threads, "
+        "the cautery keep-alive) while the control loop runs real-time, below realtime_priority: a "
+        "default-policy thread preempted while holding the interpreter lock (or a lock the loop takes) delays "
+        "the loop; null leaves them at their own policy",
     )
     tool_speed: float = Field(0.05, gt=0.0, le=0.25, description="Cartesian tip speed limit [m/s]")
     tool_speed_near_tissue: float = Field(

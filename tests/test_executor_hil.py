@@ -38,7 +38,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hardware.kinematics import RobotKinematics
-from hardware.realtime import ZENOH_CALLBACK_THREAD, RealtimeStatus, zenoh_threads
+from hardware.realtime import ZENOH_CALLBACK_THREAD, RealtimeStatus, io_threads
 from hardware.ros_messages import MsgType, decode, header, new
 from hardware.wire_keys import ProjectTopic
 from hardware.zenoh_session import ZenohEndpoints
@@ -367,7 +367,7 @@ def test_the_control_thread_alone_runs_at_the_configured_realtime_priority(home:
             return None
 
     control = {"realtime_priority": 45, "io_thread_priority": 44}
-    zenoh_before = {tid: kernel_says(tid) for tid in zenoh_threads()}
+    io_before = {tid: kernel_says(tid) for tid in io_threads()}
     with executor(home, config(probe, control=control), on_cycle=on_cycle) as ex:
         r = ex.move_to((0.01, -0.31, 0.05), Frame.TASK)
         assert r.status is ExecutionStatus.DONE, why(r, probe)
@@ -379,29 +379,32 @@ def test_the_control_thread_alone_runs_at_the_configured_realtime_priority(home:
     assert policies
     if sched.status is RealtimeStatus.APPLIED:
         assert set(policies) == {(os.SCHED_FIFO, 45)}
-        # the cell's zenoh threads (the arm state's callback thread among them) ran at 44 while it streamed
+        # the cell's I/O threads (the arm state's callback thread, the cautery keep-alive) ran at 44 meanwhile
         assert io is not None and not io.refused, io
         assert io_line == io.summary()
         names = set(io.raised.values())
         assert any(n.endswith(ZENOH_CALLBACK_THREAD) for n in names) and any(n.startswith("rx-") for n in names)
+        assert "cautery-keepalive" in names  # holds the lock the loop takes to renew the cautery's lease
         assert {v for v in while_streaming.values() if v is not None} == {(os.SCHED_FIFO, 44)}
         for tid, was in io.previous.items():  # and are back at their own policy once the loop has ended
             now = kernel_says(tid)
-            assert now is None or now == was == zenoh_before.get(tid, was), (tid, now, was)
+            assert now is None or now == was == io_before.get(tid, was), (tid, now, was)
     else:  # refused by this machine: the loop ran anyway, at the default policy, and says why
         assert sched.status is RealtimeStatus.NOT_PERMITTED and sched.detail
         assert {p for p, _ in policies} == {main_before}
         assert io is None  # never I/O threads above a default-policy loop
-    assert os.sched_getscheduler(0) == main_before  # only the control thread and the zenoh threads are raised
+    assert os.sched_getscheduler(0) == main_before  # only the control thread and the I/O threads are raised
 
 
 @hil
-def test_a_loop_without_realtime_priority_leaves_the_zenoh_threads_alone(home: Cell, probe: WireProbe) -> None:
+def test_a_loop_without_realtime_priority_leaves_the_io_threads_alone(home: Cell, probe: WireProbe) -> None:
     with executor(home, config(probe, control={"realtime_priority": None})) as ex:
         r = ex.move_to((0.01, -0.31, 0.05), Frame.TASK)
         assert r.status is ExecutionStatus.DONE, why(r, probe)
-        during = {tid: os.sched_getscheduler(tid) for tid in zenoh_threads()}
+        found = io_threads()
+        during = {tid: os.sched_getscheduler(tid) for tid in found}
         assert ex.loop.io_threads is None and "not real-time" in r.timing.io_scheduling
+    assert "cautery-keepalive" in found.values()
     assert during and set(during.values()) == {os.SCHED_OTHER}
 
 

@@ -25,7 +25,9 @@ from hardware.realtime import (
     RealtimeResult,
     RealtimeStatus,
     fifo_priority_range,
+    io_threads,
     make_thread_realtime,
+    mark_io_thread,
     raise_threads,
     zenoh_threads,
 )
@@ -239,6 +241,52 @@ def test_zenoh_threads_are_zenohs_runtime_and_callback_threads_and_nothing_else(
         session.close()  # type: ignore[no-untyped-call]
         go.set()
         t.join(5.0)
+
+
+def test_a_marked_thread_is_an_io_thread_while_it_lives() -> None:
+    t, go, tid = _waiting_thread("helper-under-test")
+    other, go_other, other_tid = _waiting_thread("not-marked")
+    try:
+        assert tid not in io_threads()
+        mark_io_thread(t)
+        mark_io_thread(t)  # twice is once
+        found = io_threads()
+        assert found.get(tid) == "helper-under-test"
+        assert other_tid not in found  # only what was marked
+    finally:
+        go.set()
+        go_other.set()
+        t.join(5.0)
+        other.join(5.0)
+    assert tid not in io_threads()  # ended: left out
+
+
+@pytest.mark.parametrize("bad", ["thread", 123, None])
+def test_mark_io_thread_takes_only_a_thread(bad: object) -> None:
+    with pytest.raises(HardwareError, match="expected a threading.Thread"):
+        mark_io_thread(bad)  # type: ignore[arg-type]
+
+
+def test_mark_io_thread_refuses_a_thread_not_started() -> None:
+    with pytest.raises(HardwareError, match="'idle' has not been started"):
+        mark_io_thread(threading.Thread(target=lambda: None, name="idle"))
+
+
+def test_the_cautery_keepalive_is_marked_as_an_io_thread() -> None:
+    from hardware.zenoh_cautery import ZenohCautery
+
+    port = free_port()
+    session = open_session(ZenohEndpoints(listen=(f"tcp/127.0.0.1:{port}",)))
+    cautery = ZenohCautery(session=session, prefix="test_marked")
+    before = set(threading.enumerate())
+    try:
+        cautery.connect()
+        keepalive = [t for t in set(threading.enumerate()) - before if t.name == "cautery-keepalive"]
+        assert len(keepalive) == 1, "connect started one keep-alive thread"
+        assert io_threads().get(keepalive[0].native_id) == "cautery-keepalive"
+    finally:
+        cautery.disconnect()
+        session.close()  # type: ignore[no-untyped-call]
 
 
 def test_the_io_thread_priority_must_be_below_the_loops() -> None:

@@ -122,6 +122,22 @@ def test_never_runs_ahead_of_its_grid(work_in_periods: list[float]) -> None:
         last_index = timing.index
 
 
+def test_period_times_are_the_ring_of_the_reported_periods() -> None:
+    pacer, ft = make(1000.0, history=5)  # type: ignore[arg-type]
+    assert pacer.period_times().size == 0
+    reported = []
+    for k in range(8):
+        ft.work(0.0 if k != 3 else 1.6e-3)  # one overrun: that wait returns at once, 1.6 ms after the last
+        reported.append(pacer.wait().period)
+    ring = pacer.period_times()
+    assert ring.shape == (5,)
+    # cycle k at index k % 5: cycles 5, 6, 7 overwrote 0, 1, 2
+    assert ring.tolist() == [reported[5], reported[6], reported[7], reported[3], reported[4]]
+    assert ring[3] == pytest.approx(1.6e-3, abs=1e-5)
+    ring[:] = -1.0  # a copy: the pacer's record is untouched
+    assert pacer.period_times()[0] == reported[5]
+
+
 def test_validation() -> None:
     with pytest.raises(HardwareError, match="rate"):
         LoopPacer(0.0)

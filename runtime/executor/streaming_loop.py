@@ -71,9 +71,9 @@ from hardware.realtime import (
     RealtimeResult,
     RealtimeStatus,
     fifo_priority_range,
+    io_threads,
     make_thread_realtime,
     raise_threads,
-    zenoh_threads,
 )
 from hardware.value_checks import integer
 from runtime.executor.errors import ExecutorError
@@ -260,7 +260,7 @@ class LoopTiming:
         missed: cycles flagged late by the pacer; skipped: whole deadlines skipped.
         over_budget: cycles whose work took longer than one period.
         scheduling: the loop thread's scheduling (``RealtimeResult.summary``: "SCHED_FIFO 50", or why not).
-        io_scheduling: the process's zenoh threads while the loop ran (``RaisedThreads.summary``), or why
+        io_scheduling: the process's I/O threads while the loop ran (``RaisedThreads.summary``), or why
             they were left alone.
         gil_wait_p999, gil_wait_max: the wait for the interpreter lock after the kernel woke the loop thread
             (:attr:`hardware.loop_pacer.CycleTiming.gil_wait`) [s]; NaN when the pacer does not measure it.
@@ -323,9 +323,11 @@ class LoopSettings:
             (:func:`hardware.realtime.make_thread_realtime`); None keeps the default policy. A refusal is not
             an error: the thread runs at the default policy, :attr:`StreamingLoop.scheduling` and
             ``LoopTiming.scheduling`` say why, and the deadline counter still guards every cycle.
-        io_thread_priority: while the loop runs at ``realtime_priority``, the process's zenoh threads
-            (:func:`hardware.realtime.zenoh_threads`: zenoh's runtime threads and zenoh-python's callback
-            threads, the arm state's among them) run at ``SCHED_FIFO`` at this priority, which must be below
+        io_thread_priority: while the loop runs at ``realtime_priority``, the process's I/O threads
+            (:func:`hardware.realtime.io_threads`: zenoh's runtime threads, zenoh-python's callback threads,
+            the arm state's among them, and the helpers marked with
+            :func:`hardware.realtime.mark_io_thread`, the cautery keep-alive) run at ``SCHED_FIFO`` at this
+            priority, which must be below
             ``realtime_priority``; they are put back when the loop ends. Why: they take the interpreter lock at
             every message, and one preempted at the default policy while holding it keeps the loop waiting
             after its wake (:attr:`StreamingLoop.gil_wait_times`). None leaves them alone; so does a loop that
@@ -379,17 +381,19 @@ def _fifo_priority(name: str, value: int | None, none_means: str) -> int | None:
 
 
 def raise_io_threads(loop: RealtimeResult, priority: int | None) -> tuple[RaisedThreads | None, str]:
-    """Raise the process's zenoh threads to ``SCHED_FIFO`` ``priority`` for a control loop whose own request
-    for real-time scheduling gave ``loop``; returns what was raised (None: nothing) and a line for the log.
+    """Raise the process's I/O threads (:func:`hardware.realtime.io_threads`: the zenoh threads and the marked
+    helpers, the cautery keep-alive among them) to ``SCHED_FIFO`` ``priority`` for a control loop whose own
+    request for real-time scheduling gave ``loop``; returns what was raised (None: nothing) and a line for
+    the log.
 
     Nothing is raised when no priority is asked for, or when the loop itself is not real-time: the I/O
     threads must never run above the control loop.
     """
     if priority is None:
-        return None, "zenoh threads at their own policy (no I/O thread priority requested)"
+        return None, "I/O threads at their own policy (no I/O thread priority requested)"
     if not loop.applied:
-        return None, "zenoh threads at their own policy (the control loop is not real-time)"
-    raised = raise_threads(zenoh_threads(), priority)
+        return None, "I/O threads at their own policy (the control loop is not real-time)"
+    raised = raise_threads(io_threads(), priority)
     return raised, raised.summary()
 
 
@@ -531,7 +535,6 @@ class StreamingLoop:
         )
         self._compute = np.zeros(settings.history)
         self._cpu = np.zeros(settings.history)
-        self._periods = np.zeros(settings.history)
         self._wakes = np.zeros(settings.history)
         self._over_budget = 0
         self._completed: list[tuple[str, int, float]] = []
@@ -550,7 +553,7 @@ class StreamingLoop:
 
     @property
     def io_threads(self) -> RaisedThreads | None:
-        """The zenoh threads raised while the loop runs (``LoopSettings.io_thread_priority``), None when none
+        """The I/O threads raised while the loop runs (``LoopSettings.io_thread_priority``), None when none
         were (not asked for, the loop itself not real-time, or before the thread starts); put back at close."""
         return self._io_threads
 
@@ -695,8 +698,9 @@ class StreamingLoop:
         return self._cpu[: min(self._cycle_index, self.settings.history)].copy()
 
     def period_times(self) -> FloatArray:
-        """Achieved period of each recorded cycle [s], shape (min(cycles, history),) (ring order)."""
-        return self._periods[: min(self._cycle_index, self.settings.history)].copy()
+        """Achieved period of each recorded cycle [s], shape (min(cycles, history),) (ring order; the pacer's
+        record, :meth:`hardware.loop_pacer.LoopPacer.period_times`, of the cycles this loop has completed)."""
+        return self._pacer.period_times()[: min(self._cycle_index, self.settings.history)]
 
     def wake_times(self) -> FloatArray:
         """When each recorded cycle woke, on ``time.monotonic`` (system-wide: comparable with other processes'
@@ -725,7 +729,7 @@ class StreamingLoop:
         c = self._compute[:n]
         p50, p99, p999 = (float(x) for x in np.percentile(c, [50.0, 99.0, 99.9]))
         st = self._pacer.stats()
-        jit = np.abs(self._periods[:n] - self.dt)
+        jit = np.abs(self._pacer.period_times()[:n] - self.dt)
         gil = self._pacer.gil_wait_times()
         gil = gil[~np.isnan(gil)]
         return LoopTiming(
@@ -785,7 +789,6 @@ class StreamingLoop:
         compute = self._compute
         cpu = self._cpu
         cpu_clock = time.thread_time
-        periods = self._periods
         wakes = self._wakes
         hist = self.settings.history
         period = self.dt
@@ -799,7 +802,6 @@ class StreamingLoop:
             i = self._cycle_index % hist
             cpu[i] = cpu_clock() - c0
             compute[i] = work
-            periods[i] = timing.period
             wakes[i] = timing.wake
             if work > period:
                 self._over_budget += 1
