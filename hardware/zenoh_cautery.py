@@ -6,8 +6,9 @@ thread: if this process dies or the link drops, the unit goes off by itself. ``d
 from the caller's thread and never raises; ``disconnect`` disables first.
 
 An enable is a *lease* (dead-man's switch): ``enable()`` grants energy for ``lease_s`` only, and the caller's
-control loop must renew it by calling ``enable()`` again (cheap: it publishes only when the request changes or
-``keepalive_s`` has passed). When the lease runs out — the control loop stalled, crashed or forgot — the
+control loop must renew it by calling ``enable()`` again (cheap: it publishes only when the request changes;
+a renewal only extends the lease, and the repeats on the wire are the keep-alive thread's, so the control
+loop's thread does no I/O while it renews). When the lease runs out — the control loop stalled, crashed or forgot — the
 keep-alive thread switches the request to off and publishes it. So the keep-alive thread can never keep the
 electrode energised on its own: safety over convenience. The keep-alive thread is marked as an I/O thread
 (:func:`hardware.realtime.mark_io_thread`): while a real-time control loop runs, it runs at ``SCHED_FIFO`` below
@@ -65,6 +66,7 @@ class ZenohCautery(DeviceContext):
         self._last_publish = 0.0
         self._publisher: zenoh.Publisher | None = None
         self._send_lock = threading.Lock()
+        self._repeat_error: str | None = None  # the keep-alive's last failed publish, until one succeeds
         self._want_enable = False
         self._want_mode = CauteryMode.OFF
         self._seq = 0
@@ -144,6 +146,7 @@ class ZenohCautery(DeviceContext):
             )
             publisher.put(encode(MsgType.CAUTERY_COMMAND, msg))
             self._last_publish = time.monotonic()
+            self._repeat_error = None
 
     def _keepalive(self) -> None:
         while not self._stop.wait(self.keepalive_s / 2):
@@ -154,7 +157,8 @@ class ZenohCautery(DeviceContext):
                         self._want_enable, self._want_mode = False, CauteryMode.OFF
                 if expired or time.monotonic() - self._last_publish >= self.keepalive_s:
                     self._publish_current()
-            except Exception:  # noqa: S112 - keep trying; the unit's watchdog covers a dead link
+            except Exception as e:  # keep trying; the unit's watchdog covers a dead link; enable() reports it
+                self._repeat_error = f"{type(e).__name__}: {e}"
                 continue
 
     def enable(self, mode: CauteryMode = CauteryMode.CUT) -> None:
@@ -162,7 +166,8 @@ class ZenohCautery(DeviceContext):
 
         Raises:
             NotConnectedError: before :meth:`connect` or after (or during) :meth:`disconnect`.
-            HardwareError: ``mode`` is not CUT or COAG, or publishing failed (the output is then requested off).
+            HardwareError: ``mode`` is not CUT or COAG, or publishing failed — this call's, or for a renewal the
+                keep-alive's last repeat (the output is then requested off).
         """
         m = enum_member("cautery mode", mode, CauteryMode)
         if m == CauteryMode.OFF:
@@ -177,8 +182,12 @@ class ZenohCautery(DeviceContext):
             changed = not self._want_enable or self._want_mode != m
             self._want_enable, self._want_mode = True, m
             self._lease_until = time.monotonic() + self.lease_s
-        if not changed and time.monotonic() - self._last_publish < self.keepalive_s:
-            return
+        if not changed:  # a renewal: the keep-alive thread repeats the request within keepalive_s
+            err = self._repeat_error
+            if err is None:
+                return
+            self.disable()
+            raise HardwareError(f"ZenohCautery: repeating the enable command failed: {err} (requested off)")
         try:
             self._publish_current()
         except Exception as e:  # zenoh.ZError

@@ -7,6 +7,7 @@ would to lbr_fri_ros2_stack behind zenoh-bridge-ros2dds.
 from __future__ import annotations
 
 import math
+import threading
 import time
 
 import numpy as np
@@ -14,7 +15,7 @@ import pytest
 
 from hardware.arm import ArmState, SessionState
 from hardware.cautery import CauteryMode
-from hardware.errors import DeviceTimeoutError
+from hardware.errors import DeviceTimeoutError, HardwareError
 from hardware.kinematics import RobotKinematics
 from hardware.loop_pacer import LoopPacer
 from hardware.robot_description import JOINT_NAMES, robot_spec
@@ -22,7 +23,7 @@ from hardware.ros_messages import MsgType, decode, encode, header, new
 from hardware.wire_keys import ProjectTopic
 from hardware.zenoh_arm import ZenohArm
 from hardware.zenoh_cautery import ZenohCautery
-from hardware.zenoh_session import ZenohEndpoints
+from hardware.zenoh_session import ZenohEndpoints, open_session
 from tests.conftest import MockKukaProcess, WireProbe, free_port
 
 pytestmark = pytest.mark.hil
@@ -242,6 +243,66 @@ def test_cautery_lease_expires_when_not_renewed(mock_kuka: MockKukaProcess, wire
         off_after = time.monotonic() - t0
         assert not unit.state().enabled and unit.state().fault == ""  # off by request, not by the ESU watchdog
         assert 0.15 <= off_after < 0.45, off_after
+    finally:
+        unit.disconnect()
+
+
+def test_lease_renewals_publish_nothing_from_the_callers_thread(
+    mock_kuka: MockKukaProcess, wire: WireProbe, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The control loop renews the lease every cycle: the renewals only extend it (no I/O in the loop's
+    thread); the keep-alive thread repeats the command on the wire, and the unit stays on past its watchdog."""
+    commands = wire.subscribe_raw(wire.keys.project(ProjectTopic.CAUTERY_COMMAND))
+    publishers: list[str] = []
+    publish = ZenohCautery._publish_current
+
+    def recorded(self: ZenohCautery) -> None:
+        publishers.append(threading.current_thread().name)
+        publish(self)
+
+    monkeypatch.setattr(ZenohCautery, "_publish_current", recorded)
+    unit = ZenohCautery(session=wire.session, keepalive_s=0.1)
+    unit.connect()
+    try:
+        unit.wait_for_state(1.0)
+        while not commands.empty():
+            commands.get()
+        publishers.clear()
+        t0 = time.monotonic()
+        unit.enable(CauteryMode.CUT)  # the edge: published at once, from this thread
+        assert publishers == [threading.current_thread().name]
+        while time.monotonic() - t0 < 0.8:  # past the unit's 0.5 s watchdog
+            unit.enable(CauteryMode.CUT)
+            time.sleep(0.001)
+        st = unit.wait_for_state(0.5)
+        assert st.enabled and st.mode == CauteryMode.CUT and st.fault == "", st
+        repeats = publishers[1:]
+        assert len(repeats) >= 4 and set(repeats) == {"cautery-keepalive"}, publishers
+        arrivals = []
+        while not commands.empty():
+            t, raw = commands.get()
+            if decode(MsgType.CAUTERY_COMMAND, raw).enable:
+                arrivals.append(t)
+        gaps = np.diff(arrivals)
+        assert len(arrivals) >= 5 and gaps.max() < 0.2, gaps  # repeated within 1.5 keepalive_s on the wire
+    finally:
+        unit.disconnect()
+
+
+def test_a_failed_repeat_is_reported_by_the_next_renewal() -> None:
+    """The keep-alive's repeat fails (here: its session closed under it): the next renewal raises naming it,
+    after requesting the output off — the control loop faults instead of renewing a lease nobody repeats."""
+    session = open_session(ZenohEndpoints(listen=(f"tcp/127.0.0.1:{free_port()}",)))
+    unit = ZenohCautery(session=session, keepalive_s=0.05, lease_s=1.0)
+    unit.connect()
+    try:
+        unit.enable(CauteryMode.CUT)
+        session.close()  # type: ignore[no-untyped-call]
+        deadline = time.monotonic() + 2.0
+        with pytest.raises(HardwareError, match="repeating the enable command failed: ZError"):
+            while time.monotonic() < deadline:
+                unit.enable(CauteryMode.CUT)
+                time.sleep(0.005)
     finally:
         unit.disconnect()
 
