@@ -68,7 +68,7 @@ from hardware.arm import ArmState, ConnectionQuality, SessionState
 from hardware.cautery import CauteryMode, CauteryState
 from hardware.lbr_codec import encode_joint_position_command
 from hardware.loop_pacer import LoopPacer
-from hardware.realtime import make_thread_realtime, zenoh_threads
+from hardware.realtime import io_threads, make_thread_realtime
 from hardware.ros_messages import MsgType, encode, joint_position_command
 from runtime.cell import open_cell, wait_commandable
 from runtime.cell_config import load_cell_config
@@ -443,10 +443,10 @@ def steal_seconds() -> float:
 
 
 def thread_cpu_seconds() -> dict[int, tuple[str, float]]:
-    """{thread id: (name, time on a CPU since it started [s])} for this process's zenoh threads (the ones the
-    loop raises: ``hardware.realtime.zenoh_threads``), from ``/proc/self/task/<tid>/schedstat``."""
+    """{thread id: (name, time on a CPU since it started [s])} for this process's I/O threads (the ones the
+    loop raises: ``hardware.realtime.io_threads``), from ``/proc/self/task/<tid>/schedstat``."""
     out: dict[int, tuple[str, float]] = {}
-    for tid, name in zenoh_threads().items():
+    for tid, name in io_threads().items():
         try:
             with open(f"/proc/self/task/{tid}/schedstat") as f:
                 out[tid] = (name, int(f.read().split()[0]) * 1e-9)
@@ -534,7 +534,8 @@ def main() -> None:
     ap.add_argument(
         "--io-thread-priority",
         default="config",
-        help="SCHED_FIFO priority of the process's zenoh threads while the loop runs: 'config' (the cell's "
+        help="SCHED_FIFO priority of the process's I/O threads (zenoh's, the cautery keep-alive) while the loop "
+        "runs: 'config' (the cell's "
         "control.io_thread_priority), an int below the control thread's, or 'none' (left at their own policy)",
     )
     args = ap.parse_args()
@@ -672,7 +673,8 @@ def main() -> None:
         print("  loop (every cycle, wake → end of work):")
         print(f"  compiled kernels: {natives[0] if natives else '?'}")
         print(f"  control thread scheduling: {'; '.join(sorted(set(scheduling))) or '?'}")
-        print(f"  zenoh threads while it ran: {'; '.join(sorted(set(io_scheduling))) or '?'}")
+        io_line = "; ".join(sorted(set(io_scheduling))) or "?"
+        print(f"  I/O threads (zenoh's, the cautery keep-alive) while it ran: {io_line}")
         io_used = sorted(
             ((v[1] - io_cpu0.get(t, (v[0], 0.0))[1], v[0]) for t, v in io_cpu1.items()), reverse=True
         )
