@@ -24,8 +24,9 @@ below the loop and :func:`zenoh_threads` names the ones that take the lock all t
 zenoh's runtime threads and zenoh-python's callback threads, each woken by a message, each short. The control
 loop raises them while it runs and puts them back when it ends (``LoopSettings.io_thread_priority``), with
 the threads marked by :func:`mark_io_thread`: short, mostly sleeping helper threads that hold a lock the loop
-also takes (the cautery link's keep-alive, whose lock the loop takes at every lease renewal in the cut), so
-that one preempted while holding it cannot keep the loop waiting either. :func:`io_threads` lists both.
+also takes or that must run on time (the cautery link's keep-alive: its repeats and the lease's off), so
+that one preempted while holding it cannot keep the loop waiting either. :func:`io_threads` lists both; the
+loop reads the set once, when it starts (a thread started or marked later is not raised by that loop).
 """
 
 from __future__ import annotations

@@ -6,14 +6,22 @@ thread: if this process dies or the link drops, the unit goes off by itself. ``d
 from the caller's thread and never raises; ``disconnect`` disables first.
 
 An enable is a *lease* (dead-man's switch): ``enable()`` grants energy for ``lease_s`` only, and the caller's
-control loop must renew it by calling ``enable()`` again (cheap: it publishes only when the request changes;
-a renewal only extends the lease, and the repeats on the wire are the keep-alive thread's, so the control
-loop's thread does no I/O while it renews). When the lease runs out — the control loop stalled, crashed or forgot — the
-keep-alive thread switches the request to off and publishes it. So the keep-alive thread can never keep the
-electrode energised on its own: safety over convenience. The keep-alive thread is marked as an I/O thread
-(:func:`hardware.realtime.mark_io_thread`): while a real-time control loop runs, it runs at ``SCHED_FIFO`` below
-the loop, so holding the send lock it cannot be preempted by default-policy work while the loop waits for
-that lock, and the lease's off is published on time on a loaded machine.
+control loop must renew it by calling ``enable()`` again. A renewal only extends the lease: it publishes
+nothing and takes only a short lock that no I/O is done under (the one guarding the request), so the control
+loop's thread neither waits for a publish nor does one while it renews; the repeats on the wire are the
+keep-alive thread's. When the lease runs out — the control loop stalled, crashed or forgot — the keep-alive
+thread switches the request to off and publishes it. So the keep-alive thread can never keep the electrode
+energised on its own: safety over convenience. And the renewals check the keep-alive in turn: when its last
+repeat failed, when it has not published for twice ``keepalive_s``, or when it has ended, a renewal requests
+off and raises ``HardwareError`` (the loop faults and stops) instead of renewing a lease nobody repeats.
+
+Two locks, always taken in this order: the send lock (the publisher, the sequence number, the put) and the
+request lock (what is asked for, the lease, the keep-alive's record). Every publish reads the request under
+both, so the wire sees the requests in the order they were made: an off can never be overtaken by an older on.
+
+The keep-alive thread is marked as an I/O thread (:func:`hardware.realtime.mark_io_thread`): while a
+real-time control loop runs, it runs at ``SCHED_FIFO`` below the loop, so its repeats and the lease's off go
+out on time on a loaded machine (when the loop thread ends, it is put back at its own policy).
 """
 
 from __future__ import annotations
@@ -65,7 +73,8 @@ class ZenohCautery(DeviceContext):
         self._lease_until = 0.0
         self._last_publish = 0.0
         self._publisher: zenoh.Publisher | None = None
-        self._send_lock = threading.Lock()
+        self._send_lock = threading.Lock()  # the publisher, the sequence number, the put (taken first)
+        self._request_lock = threading.Lock()  # the request, the lease, the record below (no I/O under it)
         self._repeat_error: str | None = None  # the keep-alive's last failed publish, until one succeeds
         self._want_enable = False
         self._want_mode = CauteryMode.OFF
@@ -95,24 +104,24 @@ class ZenohCautery(DeviceContext):
         except HardwareError:
             self._release()
             raise
-        with self._send_lock:
+        with self._request_lock:
             self._want_enable, self._want_mode = False, CauteryMode.OFF
+            self._repeat_error = None
             self._connected = True
         self._stop.clear()
         self._thread = threading.Thread(target=self._keepalive, name="cautery-keepalive", daemon=True)
         self._thread.start()
-        # it holds the send lock while it publishes, which the control loop takes at every lease renewal:
-        # raised with the I/O threads while a real-time loop runs (no inversion; its lease expiry runs on time)
+        # raised with the I/O threads while a real-time loop runs: its repeats and the lease's off on time
         mark_io_thread(self._thread)
         self._publish_current()
 
     def disconnect(self) -> None:
         """Send disable, stop the keep-alive, release zenoh. Never raises.
 
-        The link is marked disconnected (under the send lock) before the off request goes out, so an
+        The link is marked disconnected (under the request lock) before the off request goes out, so an
         ``enable`` racing from another thread either lands before it (and is overridden by it) or is refused.
         """
-        with self._send_lock:
+        with self._request_lock:
             self._connected = False
         try:
             self.disable()
@@ -131,34 +140,60 @@ class ZenohCautery(DeviceContext):
         self._link.release()
 
     # -- commands --------------------------------------------------------------------------------------
-    def _publish_current(self) -> None:
+    def _publish_current(self, repeat: bool = False) -> None:
+        """Publish the current request (under the send lock, the request read under the request lock).
+
+        Args:
+            repeat: the keep-alive's repeat: the lease is checked in the same critical section (an expired
+                one turns the request off before it is published), and a failure is recorded for the next
+                renewal to report.
+        """
         with self._send_lock:
             publisher = self._publisher
             if publisher is None:
                 return
+            with self._request_lock:
+                if repeat and self._want_enable and time.monotonic() > self._lease_until:
+                    self._want_enable, self._want_mode = False, CauteryMode.OFF
+                enable, mode = self._want_enable, self._want_mode
             self._seq = (self._seq + 1) % 2**32
             msg = new(
                 MsgType.CAUTERY_COMMAND,
                 header=header(time.time()),
-                enable=self._want_enable,
-                mode=self._want_mode.value,
+                enable=enable,
+                mode=mode.value,
                 seq=self._seq,
             )
-            publisher.put(encode(MsgType.CAUTERY_COMMAND, msg))
-            self._last_publish = time.monotonic()
-            self._repeat_error = None
+            try:
+                publisher.put(encode(MsgType.CAUTERY_COMMAND, msg))
+            except Exception as e:  # zenoh.ZError
+                if repeat:
+                    with self._request_lock:
+                        self._repeat_error = f"{type(e).__name__}: {e}"
+                raise
+            with self._request_lock:
+                self._last_publish = time.monotonic()
+                self._repeat_error = None
 
     def _keepalive(self) -> None:
-        while not self._stop.wait(self.keepalive_s / 2):
+        """Repeat the request every ``keepalive_s``; publish the off as soon as the lease runs out."""
+        k = self.keepalive_s
+        while True:
+            with self._request_lock:
+                due = self._last_publish + k
+                if self._want_enable:
+                    due = min(due, self._lease_until)
+            # at least k/20: a publish that keeps failing is retried at 20 / keepalive_s, not in a busy loop
+            if self._stop.wait(max(due - time.monotonic(), k / 20)):
+                return
             try:
-                with self._send_lock:
-                    expired = self._want_enable and time.monotonic() > self._lease_until
-                    if expired:
-                        self._want_enable, self._want_mode = False, CauteryMode.OFF
-                if expired or time.monotonic() - self._last_publish >= self.keepalive_s:
-                    self._publish_current()
-            except Exception as e:  # keep trying; the unit's watchdog covers a dead link; enable() reports it
-                self._repeat_error = f"{type(e).__name__}: {e}"
+                with self._request_lock:
+                    now = time.monotonic()
+                    expired = self._want_enable and now > self._lease_until
+                    repeat = now - self._last_publish >= k
+                if expired or repeat:
+                    self._publish_current(repeat=True)
+            except Exception:  # noqa: S112 - recorded by _publish_current; the unit's watchdog covers a dead link
                 continue
 
     def enable(self, mode: CauteryMode = CauteryMode.CUT) -> None:
@@ -166,8 +201,9 @@ class ZenohCautery(DeviceContext):
 
         Raises:
             NotConnectedError: before :meth:`connect` or after (or during) :meth:`disconnect`.
-            HardwareError: ``mode`` is not CUT or COAG, or publishing failed — this call's, or for a renewal the
-                keep-alive's last repeat (the output is then requested off).
+            HardwareError: ``mode`` is not CUT or COAG; publishing this request failed; or, for a renewal, the
+                keep-alive is not repeating it (its last repeat failed, nothing published for twice
+                ``keepalive_s``, or its thread has ended). The output is then requested off first.
         """
         m = enum_member("cautery mode", mode, CauteryMode)
         if m == CauteryMode.OFF:
@@ -175,19 +211,29 @@ class ZenohCautery(DeviceContext):
                 f"enable needs an output mode, got {m.value!r}; valid: "
                 f"{[c.value for c in CauteryMode if c != CauteryMode.OFF]} (use disable() to switch off)"
             )
-        with self._send_lock:
+        with self._request_lock:
             # checked under the lock that disconnect() takes: no enable can slip in after its off request
             if not self._connected or self._publisher is None:
                 raise NotConnectedError("ZenohCautery: enable before connect() or after disconnect()")
+            now = time.monotonic()
             changed = not self._want_enable or self._want_mode != m
             self._want_enable, self._want_mode = True, m
-            self._lease_until = time.monotonic() + self.lease_s
-        if not changed:  # a renewal: the keep-alive thread repeats the request within keepalive_s
+            self._lease_until = now + self.lease_s
+            silent = now - self._last_publish
             err = self._repeat_error
-            if err is None:
+        if not changed:  # a renewal: the keep-alive thread repeats the request every keepalive_s
+            thread = self._thread
+            bound = 2.0 * self.keepalive_s
+            if err is None and silent <= bound and thread is not None and thread.is_alive():
                 return
             self.disable()
-            raise HardwareError(f"ZenohCautery: repeating the enable command failed: {err} (requested off)")
+            if err is not None:
+                why = f"its last repeat failed: {err}"
+            elif thread is None or not thread.is_alive():
+                why = "the keep-alive thread has ended"
+            else:
+                why = f"nothing published for {silent:.3f} s (bound {bound:.3f} s: twice keepalive_s)"
+            raise HardwareError(f"ZenohCautery: the enable request is not being repeated: {why} (requested off)")
         try:
             self._publish_current()
         except Exception as e:  # zenoh.ZError
@@ -197,7 +243,7 @@ class ZenohCautery(DeviceContext):
     def disable(self) -> None:
         """Request the output off now. Never raises; safe at any time, repeatedly, before connect too."""
         try:
-            with self._send_lock:
+            with self._request_lock:
                 self._want_enable, self._want_mode = False, CauteryMode.OFF
             self._publish_current()
         except Exception:  # noqa: S110 - must never raise; the keep-alive repeats the off request

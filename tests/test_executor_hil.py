@@ -408,6 +408,60 @@ def test_a_loop_without_realtime_priority_leaves_the_io_threads_alone(home: Cell
     assert during and set(during.values()) == {os.SCHED_OTHER}
 
 
+@hil
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnhandledThreadExceptionWarning")  # the loop thread's end
+def test_an_exception_escaping_the_cycle_mid_cut_turns_the_cautery_off_at_once(home: Cell, probe: WireProbe) -> None:
+    """The arm link raises while the electrode is energised (outside the cycle's own handlers): the loop
+    thread ends, and requests the cautery off before it does — not only when the unit's lease runs out."""
+    cell = home
+    records: list[CycleRecord] = []
+    caut_q = probe.subscribe_raw(probe.keys.project(ProjectTopic.CAUTERY_COMMAND))
+    boom = threading.Event()
+    raised_at: list[float] = []
+
+    class BreakingArm:
+        def __getattr__(self, name: str) -> Any:
+            return getattr(cell.arm, name)
+
+        def latest_state(self) -> Any:
+            if boom.is_set() and threading.current_thread().name == "cautery-control-loop":
+                raised_at.append(time.monotonic())
+                raise RuntimeError("arm link driver crashed (test)")
+            return cell.arm.latest_state()
+
+    def break_when_energised() -> None:
+        deadline = time.monotonic() + 20.0
+        while time.monotonic() < deadline:
+            on = [rec.time for rec in list(records) if rec.cautery_on]
+            if on and time.monotonic() - on[0] > 0.3:
+                boom.set()
+                return
+            time.sleep(0.005)
+
+    cfg = config(probe, cut={"duration": 2.0})
+    th = threading.Thread(target=break_when_energised, daemon=True)
+    arm = BreakingArm()
+    with Executor(
+        arm,  # type: ignore[arg-type]
+        cell.cautery, cell.kinematics, cell.urdf, cell.frames.T_base_task, cfg,
+        estop=cell.estop, operator_enable=lambda: True, on_cycle=records.append,
+    ) as ex:
+        th.start()
+        r = ex.execute(TRIAL)
+        th.join(5.0)
+        assert raised_at, "the test never saw the cautery on"
+        assert r.status is ExecutionStatus.FAULT, why(r, probe)
+        assert "stopped before the motion completed" in r.message
+        assert not ex.loop.cautery_on
+        time.sleep(0.1)
+        caut = [(t, decode(MsgType.CAUTERY_COMMAND, b).enable) for t, b in drain(caut_q)]
+    on = [t for t, en in caut if en and t < raised_at[0]]
+    off = [t for t, en in caut if not en and t >= raised_at[0]]
+    assert on, "energy was on before the exception"
+    # well within the lease (0.25 s): the dying loop thread's own off, not the keep-alive's lease expiry
+    assert off and off[0] - raised_at[0] < 0.1, (off[:1], raised_at[0])
+
+
 # ----------------------------------------------------------------------------------------------- e-stop
 @hil
 def test_estop_mid_cut_cautery_off_within_one_cycle_and_arm_stops_within_its_stopping_distance(

@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from typing import Any
 
 import numpy as np
 import pytest
@@ -256,9 +257,9 @@ def test_lease_renewals_publish_nothing_from_the_callers_thread(
     publishers: list[str] = []
     publish = ZenohCautery._publish_current
 
-    def recorded(self: ZenohCautery) -> None:
+    def recorded(self: ZenohCautery, repeat: bool = False) -> None:
         publishers.append(threading.current_thread().name)
-        publish(self)
+        publish(self, repeat)
 
     monkeypatch.setattr(ZenohCautery, "_publish_current", recorded)
     unit = ZenohCautery(session=wire.session, keepalive_s=0.1)
@@ -268,23 +269,25 @@ def test_lease_renewals_publish_nothing_from_the_callers_thread(
         while not commands.empty():
             commands.get()
         publishers.clear()
+        me = threading.current_thread().name
         t0 = time.monotonic()
         unit.enable(CauteryMode.CUT)  # the edge: published at once, from this thread
-        assert publishers == [threading.current_thread().name]
+        assert publishers.count(me) == 1
         while time.monotonic() - t0 < 0.8:  # past the unit's 0.5 s watchdog
             unit.enable(CauteryMode.CUT)
             time.sleep(0.001)
         st = unit.wait_for_state(0.5)
         assert st.enabled and st.mode == CauteryMode.CUT and st.fault == "", st
-        repeats = publishers[1:]
-        assert len(repeats) >= 4 and set(repeats) == {"cautery-keepalive"}, publishers
+        assert publishers.count(me) == 1, publishers  # the renewals published nothing themselves
+        others = [n for n in publishers if n != me]
+        assert len(others) >= 4 and set(others) == {"cautery-keepalive"}, publishers
         arrivals = []
         while not commands.empty():
             t, raw = commands.get()
             if decode(MsgType.CAUTERY_COMMAND, raw).enable:
                 arrivals.append(t)
         gaps = np.diff(arrivals)
-        assert len(arrivals) >= 5 and gaps.max() < 0.2, gaps  # repeated within 1.5 keepalive_s on the wire
+        assert len(arrivals) >= 5 and gaps.max() < 0.3, gaps  # repeated every keepalive_s, under the 0.5 s watchdog
     finally:
         unit.disconnect()
 
@@ -299,10 +302,44 @@ def test_a_failed_repeat_is_reported_by_the_next_renewal() -> None:
         unit.enable(CauteryMode.CUT)
         session.close()  # type: ignore[no-untyped-call]
         deadline = time.monotonic() + 2.0
-        with pytest.raises(HardwareError, match="repeating the enable command failed: ZError"):
+        with pytest.raises(HardwareError, match="not being repeated: its last repeat failed: ZError"):
             while time.monotonic() < deadline:
                 unit.enable(CauteryMode.CUT)
                 time.sleep(0.005)
+    finally:
+        unit.disconnect()
+
+
+@pytest.mark.parametrize(
+    ("keepalive", "why"),
+    [
+        (lambda self: None, "the keep-alive thread has ended"),
+        (lambda self: self._stop.wait(), "nothing published for"),  # alive, stalled: publishes nothing
+    ],
+    ids=["ended", "stalled"],
+)
+def test_a_renewal_refuses_when_the_keep_alive_is_not_repeating(
+    mock_kuka: MockKukaProcess, wire: WireProbe, monkeypatch: pytest.MonkeyPatch, keepalive: Any, why: str
+) -> None:
+    """The loop renews, but nobody repeats the command (the keep-alive thread ended or stalled): within
+    twice keepalive_s a renewal requests off and raises, instead of the unit's watchdog ending the cut unseen."""
+    commands = wire.subscribe_raw(wire.keys.project(ProjectTopic.CAUTERY_COMMAND))
+    monkeypatch.setattr(ZenohCautery, "_keepalive", keepalive)
+    unit = ZenohCautery(session=wire.session, keepalive_s=0.05, lease_s=1.0)
+    unit.connect()
+    try:
+        unit.enable(CauteryMode.CUT)
+        t0 = time.monotonic()
+        with pytest.raises(HardwareError, match=f"not being repeated: {why}"):
+            while time.monotonic() - t0 < 2.0:
+                unit.enable(CauteryMode.CUT)
+                time.sleep(0.001)
+        assert time.monotonic() - t0 < 0.1 + 0.05  # twice keepalive_s, and a margin for this machine
+        time.sleep(0.1)
+        last = None
+        while not commands.empty():
+            last = decode(MsgType.CAUTERY_COMMAND, commands.get()[1])
+        assert last is not None and not last.enable  # it requested off before raising
     finally:
         unit.disconnect()
 

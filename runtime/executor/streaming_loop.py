@@ -529,7 +529,10 @@ class StreamingLoop:
         self._sent_cycle = -1
         self._callback_errors = 0
         self._exit_error: BaseException | None = None
-        # the pacer keeps the cycles' GIL waits (gil_wait_times) in a ring as long as the loop's own
+        # the pacer keeps the cycles' periods and GIL waits (period_times, gil_wait_times) in rings as long as
+        # the loop's own; it records a cycle when it wakes, the loop when the cycle ends: the loop reads them
+        # by its own count (while it streams and the ring has wrapped, the entry of the cycle in progress is
+        # already the pacer's newest)
         self._pacer = LoopPacer(
             settings.rate_hz, spin_s=settings.spin_s, history=settings.history, clock=time.monotonic
         )
@@ -711,7 +714,7 @@ class StreamingLoop:
         """How long each recorded cycle waited for the interpreter lock after the kernel woke the loop thread
         [s] (:attr:`hardware.loop_pacer.CycleTiming.gil_wait`: 0.0 for a wait that did not sleep, NaN when the
         pacer cannot tell), shape (min(cycles, history),) (ring order)."""
-        return self._pacer.gil_wait_times()
+        return self._pacer.gil_wait_times()[: min(self._cycle_index, self.settings.history)]
 
     def timing(self) -> LoopTiming:
         """Timing statistics of the cycles so far (zeros before the first cycle)."""
@@ -730,7 +733,7 @@ class StreamingLoop:
         p50, p99, p999 = (float(x) for x in np.percentile(c, [50.0, 99.0, 99.9]))
         st = self._pacer.stats()
         jit = np.abs(self._pacer.period_times()[:n] - self.dt)
-        gil = self._pacer.gil_wait_times()
+        gil = self._pacer.gil_wait_times()[:n]
         gil = gil[~np.isnan(gil)]
         return LoopTiming(
             rate_hz=self.settings.rate_hz,
@@ -774,6 +777,14 @@ class StreamingLoop:
             if self._io_threads is not None and self._io_threads.refused:
                 _log.warning("control loop: %s", self._io_scheduling)
             self._loop()
+        except BaseException:
+            # an exception escaped the cycle's own handlers (which turn the cautery off themselves): fail closed
+            # before the thread dies, not only when the unit's lease runs out
+            try:
+                self._cautery_off(time.monotonic())
+            except Exception:  # noqa: S110 - a unit's disable must not raise; this thread is ending anyway
+                pass
+            raise
         finally:
             if self._io_threads is not None:
                 self._io_threads.restore()
