@@ -3,7 +3,8 @@
 The electrosurgical unit (real adapter or mock) switches its output off when commands stop arriving (its own
 watchdog, 0.5 s on the mock), so this link repeats the current request every ``keepalive_s`` from a background
 thread: if this process dies or the link drops, the unit goes off by itself. ``disable`` publishes at once
-from the caller's thread and never raises; ``disconnect`` disables first.
+(from the caller's thread, or right after the put in flight of a thread that is publishing) and never raises
+nor waits; ``disconnect`` disables first.
 
 An enable is a *lease* (dead-man's switch): ``enable()`` grants energy for ``lease_s`` only, and the caller's
 control loop must renew it by calling ``enable()`` again. A renewal only extends the lease: it publishes
@@ -11,13 +12,19 @@ nothing and takes only a short lock that no I/O is done under (the one guarding 
 loop's thread neither waits for a publish nor does one while it renews; the repeats on the wire are the
 keep-alive thread's. When the lease runs out — the control loop stalled, crashed or forgot — the keep-alive
 thread switches the request to off and publishes it. So the keep-alive thread can never keep the electrode
-energised on its own: safety over convenience. And the renewals check the keep-alive in turn: when its last
-repeat failed, when it has not published for twice ``keepalive_s``, or when it has ended, a renewal requests
-off and raises ``HardwareError`` (the loop faults and stops) instead of renewing a lease nobody repeats.
+energised on its own: safety over convenience. A lease that ran out stays out: the next ``enable`` requests
+off and raises (the caller stalled for ``lease_s``) until :meth:`ZenohCautery.disable` clears it. And the
+renewals check the keep-alive in turn: when the last publish failed, when nothing was published for
+:attr:`ZenohCautery.stall_bound_s`, or when the keep-alive thread has ended, a renewal requests off and raises
+``HardwareError`` (the loop faults and stops) instead of renewing a lease nobody repeats.
 
 Two locks, always taken in this order: the send lock (the publisher, the sequence number, the put) and the
-request lock (what is asked for, the lease, the keep-alive's record). Every publish reads the request under
-both, so the wire sees the requests in the order they were made: an off can never be overtaken by an older on.
+request lock (what is asked for, the lease, the record of publishes; never held across I/O). Every publish
+reads the request under both, so the wire sees the requests in the order they were made: an off can never be
+overtaken by an older on. The holder of the send lock publishes every request made before it lets go of it
+(it checks a version number under the request lock and lets go inside that section), so the control loop's
+thread never waits for the send lock: a request it makes while another thread's put is in flight goes out
+right after that put.
 
 The keep-alive thread is marked as an I/O thread (:func:`hardware.realtime.mark_io_thread`): while a
 real-time control loop runs, it runs at ``SCHED_FIFO`` below the loop, so its repeats and the lease's off go
@@ -75,7 +82,9 @@ class ZenohCautery(DeviceContext):
         self._publisher: zenoh.Publisher | None = None
         self._send_lock = threading.Lock()  # the publisher, the sequence number, the put (taken first)
         self._request_lock = threading.Lock()  # the request, the lease, the record below (no I/O under it)
-        self._repeat_error: str | None = None  # the keep-alive's last failed publish, until one succeeds
+        self._repeat_error: str | None = None  # the last failed publish, until one succeeds
+        self._version = 0  # bumped at every change of the request: a publisher sends the newest before it lets go
+        self._lease_expired = False  # the lease ran out un-renewed; cleared by disable() / connect()
         self._want_enable = False
         self._want_mode = CauteryMode.OFF
         self._seq = 0
@@ -105,15 +114,17 @@ class ZenohCautery(DeviceContext):
             self._release()
             raise
         with self._request_lock:
-            self._want_enable, self._want_mode = False, CauteryMode.OFF
+            self._set_request(False, CauteryMode.OFF)
             self._repeat_error = None
+            self._lease_expired = False
             self._connected = True
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._keepalive, name="cautery-keepalive", daemon=True)
+        stop = threading.Event()  # this connection's: an earlier keep-alive that outlived its join stays stopped
+        self._stop = stop
+        self._thread = threading.Thread(target=self._keepalive, args=(stop,), name="cautery-keepalive", daemon=True)
         self._thread.start()
         # raised with the I/O threads while a real-time loop runs: its repeats and the lease's off on time
         mark_io_thread(self._thread)
-        self._publish_current()
+        self._publish_current(wait=True)
 
     def disconnect(self) -> None:
         """Send disable, stop the keep-alive, release zenoh. Never raises.
@@ -140,42 +151,73 @@ class ZenohCautery(DeviceContext):
         self._link.release()
 
     # -- commands --------------------------------------------------------------------------------------
-    def _publish_current(self, repeat: bool = False) -> None:
-        """Publish the current request (under the send lock, the request read under the request lock).
+    def _set_request(self, enable: bool, mode: CauteryMode) -> None:
+        """Change the request (the caller holds the request lock)."""
+        self._want_enable, self._want_mode = enable, mode
+        self._version += 1
+
+    def _publish_current(self, wait: bool, repeat: bool = False) -> None:
+        """Publish the current request, and again until the newest one is out before the send lock is let go.
+
+        The request is read under the request lock while the send lock is held, and the send lock is released
+        inside a request-lock section that found no newer request: so whoever holds the send lock publishes
+        every request made before it lets go, and a caller that does not get the lock (``wait`` False) may
+        leave its request to the holder — it goes out right after the holder's put in flight.
 
         Args:
+            wait: wait for the send lock; False returns at once when another thread holds it (the control
+                loop's thread must not wait behind a put in flight).
             repeat: the keep-alive's repeat: the lease is checked in the same critical section (an expired
-                one turns the request off before it is published), and a failure is recorded for the next
-                renewal to report.
+                one turns the request off before it is published).
+
+        Raises:
+            Exception: whatever the put raised (``zenoh.ZError``); recorded for the next renewal to report.
         """
-        with self._send_lock:
-            publisher = self._publisher
-            if publisher is None:
-                return
-            with self._request_lock:
-                if repeat and self._want_enable and time.monotonic() > self._lease_until:
-                    self._want_enable, self._want_mode = False, CauteryMode.OFF
-                enable, mode = self._want_enable, self._want_mode
-            self._seq = (self._seq + 1) % 2**32
-            msg = new(
-                MsgType.CAUTERY_COMMAND,
-                header=header(time.time()),
-                enable=enable,
-                mode=mode.value,
-                seq=self._seq,
-            )
-            try:
-                publisher.put(encode(MsgType.CAUTERY_COMMAND, msg))
-            except Exception as e:  # zenoh.ZError
-                if repeat:
+        if not self._send_lock.acquire(blocking=wait):
+            return
+        locked = True
+        try:
+            while True:
+                publisher = self._publisher
+                if publisher is None:
+                    return
+                with self._request_lock:
+                    if repeat:
+                        self._expire_if_due(time.monotonic())
+                    enable, mode, version = self._want_enable, self._want_mode, self._version
+                self._seq = (self._seq + 1) % 2**32
+                msg = new(
+                    MsgType.CAUTERY_COMMAND,
+                    header=header(time.time()),
+                    enable=enable,
+                    mode=mode.value,
+                    seq=self._seq,
+                )
+                try:
+                    publisher.put(encode(MsgType.CAUTERY_COMMAND, msg))
+                except Exception as e:  # zenoh.ZError; the keep-alive retries (a newer request included)
                     with self._request_lock:
                         self._repeat_error = f"{type(e).__name__}: {e}"
-                raise
-            with self._request_lock:
-                self._last_publish = time.monotonic()
-                self._repeat_error = None
+                    raise
+                with self._request_lock:
+                    self._last_publish = time.monotonic()
+                    self._repeat_error = None
+                    if self._version == version:  # nothing newer: let go (inside this section, see above)
+                        self._send_lock.release()
+                        locked = False
+                        return
+                repeat = False  # a newer request came while this one was sent: send it too
+        finally:
+            if locked:
+                self._send_lock.release()
 
-    def _keepalive(self) -> None:
+    def _expire_if_due(self, now: float) -> None:
+        """Turn an energy request whose lease has ended off (the caller holds the request lock)."""
+        if self._want_enable and now > self._lease_until:
+            self._set_request(False, CauteryMode.OFF)
+            self._lease_expired = True
+
+    def _keepalive(self, stop: threading.Event) -> None:
         """Repeat the request every ``keepalive_s``; publish the off as soon as the lease runs out."""
         k = self.keepalive_s
         while True:
@@ -184,7 +226,7 @@ class ZenohCautery(DeviceContext):
                 if self._want_enable:
                     due = min(due, self._lease_until)
             # at least k/20: a publish that keeps failing is retried at 20 / keepalive_s, not in a busy loop
-            if self._stop.wait(max(due - time.monotonic(), k / 20)):
+            if stop.wait(max(due - time.monotonic(), k / 20)):
                 return
             try:
                 with self._request_lock:
@@ -192,18 +234,32 @@ class ZenohCautery(DeviceContext):
                     expired = self._want_enable and now > self._lease_until
                     repeat = now - self._last_publish >= k
                 if expired or repeat:
-                    self._publish_current(repeat=True)
+                    self._publish_current(wait=True, repeat=True)
             except Exception:  # noqa: S112 - recorded by _publish_current; the unit's watchdog covers a dead link
                 continue
+
+    @property
+    def stall_bound_s(self) -> float:
+        """How long a renewal tolerates no publish before it refuses [s]: twice ``keepalive_s``, at most
+        ``keepalive_s`` + 0.1 s (below the unit's watchdog for every allowed ``keepalive_s``). Sized for a
+        keep-alive thread that gets the interpreter lock within milliseconds (the control loop lowers the
+        switch interval while it runs); a process with CPU-bound Python threads at the default 5 ms switch
+        interval can delay it by more."""
+        return min(2.0 * self.keepalive_s, self.keepalive_s + 0.1)
 
     def enable(self, mode: CauteryMode = CauteryMode.CUT) -> None:
         """Request energy in ``mode`` (CUT or COAG) for ``lease_s``; call again to renew before it runs out.
 
+        A renewal (the same mode, the lease running) publishes nothing and never waits for a publish; a new
+        request publishes at once, or — when another thread is publishing — right after that thread's put.
+
         Raises:
             NotConnectedError: before :meth:`connect` or after (or during) :meth:`disconnect`.
-            HardwareError: ``mode`` is not CUT or COAG; publishing this request failed; or, for a renewal, the
-                keep-alive is not repeating it (its last repeat failed, nothing published for twice
-                ``keepalive_s``, or its thread has ended). The output is then requested off first.
+            HardwareError: ``mode`` is not CUT or COAG; publishing this request failed; the lease had run out
+                (not renewed within ``lease_s``: the caller stalled; :meth:`disable` first to enable again);
+                or, for a renewal, the keep-alive is not repeating the request (its last publish failed,
+                nothing published for :attr:`stall_bound_s`, or its thread has ended). The output is then
+                requested off first.
         """
         m = enum_member("cautery mode", mode, CauteryMode)
         if m == CauteryMode.OFF:
@@ -216,36 +272,56 @@ class ZenohCautery(DeviceContext):
             if not self._connected or self._publisher is None:
                 raise NotConnectedError("ZenohCautery: enable before connect() or after disconnect()")
             now = time.monotonic()
-            changed = not self._want_enable or self._want_mode != m
-            self._want_enable, self._want_mode = True, m
-            self._lease_until = now + self.lease_s
-            silent = now - self._last_publish
-            err = self._repeat_error
+            self._expire_if_due(now)
+            expired, ended = self._lease_expired, self._lease_until
+            changed, silent, err = False, 0.0, None
+            if not expired:
+                changed = not self._want_enable or self._want_mode != m
+                if changed:
+                    self._set_request(True, m)
+                self._lease_until = now + self.lease_s
+                silent = now - self._last_publish
+                err = self._repeat_error
+        if expired:
+            self._request_off(clear_expired=False)  # stays out: a repeated enable is refused too
+            raise HardwareError(
+                f"ZenohCautery: the lease ran out {now - ended:.3f} s ago (not renewed within lease_s "
+                f"{self.lease_s:.3f} s: the caller stalled); requested off — disable() before enabling again"
+            )
         if not changed:  # a renewal: the keep-alive thread repeats the request every keepalive_s
             thread = self._thread
-            bound = 2.0 * self.keepalive_s
+            bound = self.stall_bound_s
             if err is None and silent <= bound and thread is not None and thread.is_alive():
                 return
+            if not self._connected:  # disconnect() ran meanwhile (it stops the keep-alive after marking the link)
+                raise NotConnectedError("ZenohCautery: enable during disconnect()")
             self.disable()
             if err is not None:
-                why = f"its last repeat failed: {err}"
+                why = f"its last publish failed: {err}"
             elif thread is None or not thread.is_alive():
                 why = "the keep-alive thread has ended"
             else:
-                why = f"nothing published for {silent:.3f} s (bound {bound:.3f} s: twice keepalive_s)"
+                why = f"nothing published for {silent:.3f} s (bound {bound:.3f} s)"
             raise HardwareError(f"ZenohCautery: the enable request is not being repeated: {why} (requested off)")
         try:
-            self._publish_current()
+            self._publish_current(wait=False)
         except Exception as e:  # zenoh.ZError
             self.disable()
             raise HardwareError(f"ZenohCautery: publishing the enable command failed: {e}") from e
 
     def disable(self) -> None:
-        """Request the output off now. Never raises; safe at any time, repeatedly, before connect too."""
+        """Request the output off now: published at once from this thread, or — when another thread is
+        publishing — by that thread right after its put in flight (this call never waits for it). Never
+        raises; safe at any time, repeatedly, before connect too. Clears an ended lease."""
+        self._request_off(clear_expired=True)
+
+    def _request_off(self, clear_expired: bool) -> None:
         try:
             with self._request_lock:
-                self._want_enable, self._want_mode = False, CauteryMode.OFF
-            self._publish_current()
+                self._set_request(False, CauteryMode.OFF)
+                if clear_expired:
+                    self._lease_expired = False
+            self._publish_current(wait=False)
         except Exception:  # noqa: S110 - must never raise; the keep-alive repeats the off request
             pass
 

@@ -25,6 +25,7 @@ import math
 import os
 import queue
 import signal
+import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -441,6 +442,7 @@ def test_an_exception_escaping_the_cycle_mid_cut_turns_the_cautery_off_at_once(h
     cfg = config(probe, cut={"duration": 2.0})
     th = threading.Thread(target=break_when_energised, daemon=True)
     arm = BreakingArm()
+    interval = sys.getswitchinterval()
     with Executor(
         arm,  # type: ignore[arg-type]
         cell.cautery, cell.kinematics, cell.urdf, cell.frames.T_base_task, cfg,
@@ -453,6 +455,7 @@ def test_an_exception_escaping_the_cycle_mid_cut_turns_the_cautery_off_at_once(h
         assert r.status is ExecutionStatus.FAULT, why(r, probe)
         assert "stopped before the motion completed" in r.message
         assert not ex.loop.cautery_on
+        assert sys.getswitchinterval() == interval  # the dying thread put the process's interval back
         time.sleep(0.1)
         caut = [(t, decode(MsgType.CAUTERY_COMMAND, b).enable) for t, b in drain(caut_q)]
     on = [t for t, en in caut if en and t < raised_at[0]]

@@ -257,9 +257,9 @@ def test_lease_renewals_publish_nothing_from_the_callers_thread(
     publishers: list[str] = []
     publish = ZenohCautery._publish_current
 
-    def recorded(self: ZenohCautery, repeat: bool = False) -> None:
+    def recorded(self: ZenohCautery, wait: bool, repeat: bool = False) -> None:
         publishers.append(threading.current_thread().name)
-        publish(self, repeat)
+        publish(self, wait, repeat)
 
     monkeypatch.setattr(ZenohCautery, "_publish_current", recorded)
     unit = ZenohCautery(session=wire.session, keepalive_s=0.1)
@@ -296,13 +296,13 @@ def test_a_failed_repeat_is_reported_by_the_next_renewal() -> None:
     """The keep-alive's repeat fails (here: its session closed under it): the next renewal raises naming it,
     after requesting the output off — the control loop faults instead of renewing a lease nobody repeats."""
     session = open_session(ZenohEndpoints(listen=(f"tcp/127.0.0.1:{free_port()}",)))
-    unit = ZenohCautery(session=session, keepalive_s=0.05, lease_s=1.0)
+    unit = ZenohCautery(session=session, keepalive_s=0.1, lease_s=1.0)
     unit.connect()
     try:
         unit.enable(CauteryMode.CUT)
         session.close()  # type: ignore[no-untyped-call]
         deadline = time.monotonic() + 2.0
-        with pytest.raises(HardwareError, match="not being repeated: its last repeat failed: ZError"):
+        with pytest.raises(HardwareError, match="not being repeated: its last publish failed: ZError"):
             while time.monotonic() < deadline:
                 unit.enable(CauteryMode.CUT)
                 time.sleep(0.005)
@@ -313,8 +313,8 @@ def test_a_failed_repeat_is_reported_by_the_next_renewal() -> None:
 @pytest.mark.parametrize(
     ("keepalive", "why"),
     [
-        (lambda self: None, "the keep-alive thread has ended"),
-        (lambda self: self._stop.wait(), "nothing published for"),  # alive, stalled: publishes nothing
+        (lambda self, stop: None, "the keep-alive thread has ended"),
+        (lambda self, stop: stop.wait(), "nothing published for"),  # alive, stalled: publishes nothing
     ],
     ids=["ended", "stalled"],
 )
@@ -322,10 +322,11 @@ def test_a_renewal_refuses_when_the_keep_alive_is_not_repeating(
     mock_kuka: MockKukaProcess, wire: WireProbe, monkeypatch: pytest.MonkeyPatch, keepalive: Any, why: str
 ) -> None:
     """The loop renews, but nobody repeats the command (the keep-alive thread ended or stalled): within
-    twice keepalive_s a renewal requests off and raises, instead of the unit's watchdog ending the cut unseen."""
+    stall_bound_s a renewal requests off and raises, instead of the unit's watchdog ending the cut unseen."""
     commands = wire.subscribe_raw(wire.keys.project(ProjectTopic.CAUTERY_COMMAND))
     monkeypatch.setattr(ZenohCautery, "_keepalive", keepalive)
-    unit = ZenohCautery(session=wire.session, keepalive_s=0.05, lease_s=1.0)
+    unit = ZenohCautery(session=wire.session, keepalive_s=0.1, lease_s=1.0)
+    assert unit.stall_bound_s == pytest.approx(0.2)
     unit.connect()
     try:
         unit.enable(CauteryMode.CUT)
@@ -334,12 +335,82 @@ def test_a_renewal_refuses_when_the_keep_alive_is_not_repeating(
             while time.monotonic() - t0 < 2.0:
                 unit.enable(CauteryMode.CUT)
                 time.sleep(0.001)
-        assert time.monotonic() - t0 < 0.1 + 0.05  # twice keepalive_s, and a margin for this machine
+        assert time.monotonic() - t0 < 0.2 + 0.1  # stall_bound_s, and a margin for this machine
         time.sleep(0.1)
         last = None
         while not commands.empty():
             last = decode(MsgType.CAUTERY_COMMAND, commands.get()[1])
         assert last is not None and not last.enable  # it requested off before raising
+    finally:
+        unit.disconnect()
+
+
+def test_renewals_and_the_off_never_wait_for_a_put_in_flight(
+    mock_kuka: MockKukaProcess, wire: WireProbe, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The keep-alive's publish takes 60 ms (a congested link: here its encode is slowed): the control loop's
+    renewals never wait for it, nor does its off, which the keep-alive publishes right after its own put."""
+    from hardware import zenoh_cautery
+
+    commands = wire.subscribe_raw(wire.keys.project(ProjectTopic.CAUTERY_COMMAND))
+    fast_encode = zenoh_cautery.encode
+    in_flight = threading.Event()
+
+    def slow_encode(*args: Any) -> bytes:
+        if threading.current_thread().name == "cautery-keepalive":
+            in_flight.set()
+            time.sleep(0.06)
+            in_flight.clear()
+        return fast_encode(*args)
+
+    monkeypatch.setattr(zenoh_cautery, "encode", slow_encode)
+    unit = ZenohCautery(session=wire.session, keepalive_s=0.1, lease_s=1.0)
+    unit.connect()
+    try:
+        unit.enable(CauteryMode.CUT)
+        longest = 0.0
+        overlapped = 0
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 0.6:
+            busy = in_flight.is_set()
+            t = time.perf_counter()
+            unit.enable(CauteryMode.CUT)
+            longest = max(longest, time.perf_counter() - t)
+            overlapped += busy
+            time.sleep(0.001)
+        assert overlapped > 10, "no renewal overlapped a put in flight"
+        assert longest < 0.02, longest  # a renewal waited for the put (60 ms) — it must not
+        assert in_flight.wait(1.0)  # the keep-alive is inside its put now
+        t = time.perf_counter()
+        unit.disable()
+        assert time.perf_counter() - t < 0.02  # nor does the off
+        deadline = time.monotonic() + 1.0
+        while in_flight.is_set() and time.monotonic() < deadline:
+            time.sleep(0.005)
+        time.sleep(0.05)
+        last = None
+        while not commands.empty():
+            last = decode(MsgType.CAUTERY_COMMAND, commands.get()[1])
+        assert last is not None and not last.enable  # the holder sent the off after its own (older) on
+    finally:
+        unit.disconnect()
+
+
+def test_a_lease_that_ran_out_stays_out_until_disable(mock_kuka: MockKukaProcess, wire: WireProbe) -> None:
+    """The caller stalls past the lease: the keep-alive turns the output off, and the caller's next enable is
+    refused (it would re-energise after a stall unseen); after an explicit disable a new enable works."""
+    unit = ZenohCautery(session=wire.session, keepalive_s=0.05, lease_s=0.1)
+    unit.connect()
+    try:
+        unit.enable(CauteryMode.CUT)
+        time.sleep(0.3)  # the stall
+        with pytest.raises(HardwareError, match=r"the lease ran out .* the caller stalled"):
+            unit.enable(CauteryMode.CUT)
+        with pytest.raises(HardwareError, match="the lease ran out"):  # and stays out
+            unit.enable(CauteryMode.COAG)
+        unit.disable()
+        unit.enable(CauteryMode.CUT)
+        unit.enable(CauteryMode.CUT)  # a renewal within the lease
     finally:
         unit.disconnect()
 

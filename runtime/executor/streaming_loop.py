@@ -795,6 +795,13 @@ class StreamingLoop:
         previous_si = sys.getswitchinterval()
         if si is not None and si < previous_si:
             sys.setswitchinterval(si)
+        try:
+            self._cycles()
+        finally:  # an exception that escapes the cycles must not leave the process at the loop's interval
+            if si is not None and sys.getswitchinterval() == si:
+                sys.setswitchinterval(previous_si)
+
+    def _cycles(self) -> None:
         pacer = self._pacer
         clock = time.monotonic
         compute = self._compute
@@ -821,8 +828,6 @@ class StreamingLoop:
             self._cycle_index += 1
             if self._exit_error is not None:
                 break
-        if si is not None and sys.getswitchinterval() == si:
-            sys.setswitchinterval(previous_si)
 
     def _emit(
         self,
