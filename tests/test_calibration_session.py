@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from runtime.calibration_routines.errors import OperatorAborted
@@ -54,6 +54,7 @@ def test_abort_answers_abort_every_prompt(answer: str) -> None:
 
 
 @given(st.lists(st.text(max_size=10), min_size=3, max_size=3))
+@example(["0\x1f", "", ""])  # whitespace that float() alone does not strip (found by CI)
 @settings(max_examples=300, deadline=None)
 def test_a_typed_length_is_finite_metres_or_none(answers: list[str]) -> None:
     ses = _session(*answers)
@@ -65,7 +66,7 @@ def test_a_typed_length_is_finite_metres_or_none(answers: list[str]) -> None:
     if v is None:
         return
     assert math.isfinite(v) and v >= 0.0
-    given_mm = next(float(a) for a in answers if _ok_mm(a))
+    given_mm = next(float(a.strip()) for a in answers if _ok_mm(a))  # ask_mm strips, as _ok_mm does
     assert v == given_mm * 1e-3
 
 
