@@ -211,9 +211,13 @@ class ZenohCautery(DeviceContext):
             if locked:
                 self._send_lock.release()
 
+    def _lease_ended(self, now: float) -> bool:
+        """An energy request whose lease has ended at ``now`` [s] (the caller holds the request lock)."""
+        return self._want_enable and now > self._lease_until
+
     def _expire_if_due(self, now: float) -> None:
         """Turn an energy request whose lease has ended off (the caller holds the request lock)."""
-        if self._want_enable and now > self._lease_until:
+        if self._lease_ended(now):
             self._set_request(False, CauteryMode.OFF)
             self._lease_expired = True
 
@@ -231,7 +235,7 @@ class ZenohCautery(DeviceContext):
             try:
                 with self._request_lock:
                     now = time.monotonic()
-                    expired = self._want_enable and now > self._lease_until
+                    expired = self._lease_ended(now)
                     repeat = now - self._last_publish >= k
                 if expired or repeat:
                     self._publish_current(wait=True, repeat=True)
