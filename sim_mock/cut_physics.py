@@ -21,7 +21,7 @@ import numpy.typing as npt
 
 from sim_mock.errors import SimError
 
-__all__ = ["DEFAULT_CUT_RADIUS", "DEFAULT_CUT_DWELL", "DwellMode", "CutState", "CutTracker"]
+__all__ = ["DEFAULT_CUT_RADIUS", "DEFAULT_CUT_DWELL", "DwellMode", "CutState", "BurstSummary", "CutTracker"]
 
 DEFAULT_CUT_RADIUS = 0.003
 """[m] the energised tip must be within this distance of the attachment."""
@@ -55,6 +55,39 @@ class CutState:
     dwell: float
     cut: bool
     cut_time: float
+
+
+@dataclass(frozen=True)
+class BurstSummary:
+    """What the tracker saw during the latest energised burst (the samples from energy on to energy off):
+    why a cut did or did not register.
+
+    Attributes:
+        samples: energised samples fed.
+        energised_time: time from the burst's first energised sample to its latest [s].
+        inside_time: time counted towards the dwell over the whole burst (not reset by leaving the radius in
+            ``CONTINUOUS`` mode) [s].
+        min_distance: closest tip-to-attachment distance of an energised sample [m] (nan before one).
+        longest_gap: longest gap between two consecutive energised samples [s] (0 with fewer than two).
+    """
+
+    samples: int
+    energised_time: float
+    inside_time: float
+    min_distance: float
+    longest_gap: float
+
+    def describe(self, radius: float, dwell: float, max_gap: float) -> str:
+        """One line for an operator or a test failure: what the burst had against what a cut needs."""
+        return (
+            f"energised {self.energised_time:.3f} s over {self.samples} tip samples; within "
+            f"{radius * 1e3:.1f} mm for {self.inside_time:.3f} s (a cut needs {dwell:.3f} s); closest "
+            f"{self.min_distance * 1e3:.2f} mm; longest sample gap {self.longest_gap:.3f} s (counts up to "
+            f"{max_gap:.3f} s)"
+        )
+
+
+_NO_BURST = BurstSummary(0, 0.0, 0.0, math.nan, 0.0)
 
 
 class CutTracker:
@@ -96,10 +129,18 @@ class CutTracker:
         self.dwell = float(dwell)
         self.max_gap = float(max_gap)
         self._state = CutState(math.nan, math.nan, False, 0.0, False, math.nan)
+        self._burst = _NO_BURST
+        self._energised = False
+        self._burst_start = math.nan
 
     @property
     def state(self) -> CutState:
         return self._state
+
+    @property
+    def burst(self) -> BurstSummary:
+        """The latest energised burst (the current one while energised); all zero before the first."""
+        return self._burst
 
     def update(self, t: float, tip: npt.ArrayLike, energised: bool) -> CutState:
         """Feed one sample: time ``t`` [s] (non-decreasing), tip position [m] shape (3,), energy on/off."""
@@ -114,14 +155,33 @@ class CutTracker:
         distance = float(np.linalg.norm(p - self.attachment))
         inside = bool(energised) and distance <= self.radius
         dwell = prev.dwell
+        counted = inside and prev.inside and (t - prev.time) <= self.max_gap
         if not energised:
             dwell = 0.0
         elif not inside and self.mode == DwellMode.CONTINUOUS:
             dwell = 0.0
-        elif inside and prev.inside and (t - prev.time) <= self.max_gap:
+        elif counted:
             dwell += t - prev.time
         cut, cut_time = prev.cut, prev.cut_time
         if not cut and dwell >= self.dwell:
             cut, cut_time = True, t
+        if energised:
+            self._note_burst(float(t), prev, distance, counted)
+        self._energised = bool(energised)
         self._state = CutState(float(t), distance, inside, dwell, cut, cut_time)
         return self._state
+
+    def _note_burst(self, t: float, prev: CutState, distance: float, counted: bool) -> None:
+        """Add one energised sample at ``t`` [s], ``distance`` [m] from the attachment, to the burst."""
+        b = self._burst
+        if not self._energised:  # energy just came on: a new burst
+            self._burst_start = t
+            self._burst = BurstSummary(1, 0.0, 0.0, distance, 0.0)
+            return
+        self._burst = BurstSummary(
+            b.samples + 1,
+            t - self._burst_start,
+            b.inside_time + (t - prev.time if counted else 0.0),
+            min(b.min_distance, distance),
+            max(b.longest_gap, t - prev.time),
+        )

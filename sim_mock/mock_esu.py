@@ -14,7 +14,13 @@ Behaviour (:class:`EsuCore`, pure):
 * ``SimControl`` FAULT → off with fault ``"simulated fault"`` until REARM.
 * Cut: with a ``SimTruth`` received, the tip (forward kinematics of the measured joints with the truth's
   flange→tcp, via ``hardware.kinematics.RobotKinematics``) feeds a :class:`~sim_mock.cut_physics.CutTracker`
-  with the truth's radius and dwell; once it registers, one ``cut_registered`` event is published.
+  with the truth's radius and dwell; once it registers, one ``cut_registered`` event is published. When the
+  output goes off after an energised burst that did not cut, one ``cut_missed`` event says why (time within
+  the radius against the dwell, closest distance, longest gap between tip samples).
+
+Sim events go out with ``BLOCK`` congestion control: they are rare, and the trial's verdict (``cut_registered``)
+and the sim cell's opening (``truth``) wait for them; a ``DROP`` publisher gives up after the session's
+``DROP_WAIT_US`` (100 µs) of a full queue, which a loaded machine's stalled ``tx`` thread reaches.
 
 Runs in the mock KUKA's process, on its session (``cautery sim kuka``; ``--no-esu`` skips it).
 """
@@ -140,6 +146,7 @@ class EsuCore:
     def _set_output(self, on: bool, mode: CauteryMode, why: str, events: list[SimEventRecord]) -> None:
         if (on, mode) == (self.enabled, self.mode):
             return
+        was_on = self.enabled
         self.enabled, self.mode = on, mode
         events.append(
             SimEventRecord(
@@ -148,6 +155,16 @@ class EsuCore:
                 1.0 if on else 0.0,
             )
         )
+        tr = self._tracker
+        if was_on and not on and tr is not None and not tr.state.cut and tr.burst.samples > 0:
+            b = tr.burst  # say why it did not cut: the trial's verdict and an engineer need more than "no"
+            events.append(
+                SimEventRecord(
+                    SimEventKind.CUT_MISSED,
+                    f"no cut: {b.describe(tr.radius, tr.dwell, tr.max_gap)}",
+                    b.inside_time,
+                )
+            )
 
     def command(self, t: float, enable: bool, mode: str) -> list[SimEventRecord]:
         """Apply a ``CauteryCommand`` received at ``t`` [s]."""
@@ -293,7 +310,9 @@ class MockEsu:
             self._status_pub = link.declare_publisher(
                 k.project(ProjectTopic.CAUTERY_STATUS), priority=zenoh.Priority.REAL_TIME
             )
-            self._events_pub = link.declare_publisher(k.project(ProjectTopic.SIM_EVENTS))
+            self._events_pub = link.declare_publisher(
+                k.project(ProjectTopic.SIM_EVENTS), congestion_control=zenoh.CongestionControl.BLOCK
+            )
             link.declare_subscriber(k.project(ProjectTopic.CAUTERY_COMMAND), self._on_command)
             link.declare_subscriber(k.project(ProjectTopic.SIM_TRUTH), self._on_truth)
             link.declare_subscriber(k.project(ProjectTopic.SIM_CONTROL), self._on_control)

@@ -408,7 +408,10 @@ class MockKuka:
                 self.keys.state, congestion_control=drop, express=True, priority=zenoh.Priority.REAL_TIME
             )
             self._joints_pub = link.declare_publisher(self.keys.joint_states, congestion_control=drop, express=True)
-            self._events_pub = link.declare_publisher(self.keys.project(ProjectTopic.SIM_EVENTS))
+            # BLOCK: rare, and waited for (a DROP publisher gives up after 100 µs of a full queue: see mock_esu)
+            self._events_pub = link.declare_publisher(
+                self.keys.project(ProjectTopic.SIM_EVENTS), congestion_control=zenoh.CongestionControl.BLOCK
+            )
             link.declare_subscriber(self.keys.command, self._on_command)
             link.declare_subscriber(self.keys.project(ProjectTopic.SIM_CONTROL), self._on_control)
         except HardwareError as e:

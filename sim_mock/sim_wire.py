@@ -43,6 +43,9 @@ class SimEventKind(str, Enum):
     TRUTH_REFUSED = "truth_refused"
     """A sim truth message the mock unit could not use (detail: why); it keeps the previous truth."""
     CUT_REGISTERED = "cut_registered"
+    CUT_MISSED = "cut_missed"
+    """The unit's output went off after an energised burst that did not cut (detail: the burst's
+    :meth:`~sim_mock.cut_physics.BurstSummary.describe`; value: its time within the radius [s])."""
 
 
 @dataclass(frozen=True)

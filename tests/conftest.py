@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+import zenoh
 
 from hardware.ros_messages import MsgType, decode, encode, header, new
 from hardware.wire_keys import ProjectTopic, WireKeys
@@ -189,8 +190,13 @@ class WireProbe:
                 lambda s: self._events.put(s.payload.to_bytes()),
             )
         ]
-        self._control = self.session.declare_publisher(self.keys.project(ProjectTopic.SIM_CONTROL))
-        self._truth = self.session.declare_publisher(self.keys.project(ProjectTopic.SIM_TRUTH))
+        block = zenoh.CongestionControl.BLOCK  # a test's control or truth must not be dropped at the sender
+        self._control = self.session.declare_publisher(
+            self.keys.project(ProjectTopic.SIM_CONTROL), congestion_control=block
+        )
+        self._truth = self.session.declare_publisher(
+            self.keys.project(ProjectTopic.SIM_TRUTH), congestion_control=block
+        )
 
     def subscribe_raw(self, key: str) -> queue.Queue[tuple[float, bytes]]:
         """Queue of (monotonic arrival time [s], payload) of every sample on ``key``."""

@@ -122,3 +122,60 @@ def test_dwell_never_exceeds_energised_time_inside(
         was_cut = s.cut
         if s.cut and not math.isnan(s.cut_time):
             assert s.cut_time <= t
+
+
+def test_burst_summary_says_what_a_burst_had() -> None:
+    """Each energised burst is summarised (samples, energised time, time counted, closest approach, longest
+    gap); a new burst starts the summary afresh; energy off leaves the latest burst readable."""
+    tr = CutTracker(A, radius=0.003, dwell=1.0, max_gap=0.1)
+    assert tr.burst.samples == 0 and math.isnan(tr.burst.min_distance)
+    t = 0.0
+    for i in range(21):  # 0.2 s energised, within 2 mm for the first 0.1 s, then 4 mm (outside)
+        off = 0.002 if i <= 10 else 0.004
+        tr.update(t + i * DT, A + [off, 0, 0], True)
+    t = 20 * DT
+    tr.update(t + 0.25, A + [0.0015, 0, 0], True)  # a 0.25 s gap: longer than max_gap, counts nothing
+    t += 0.25
+    b = tr.burst
+    assert b.samples == 22
+    assert b.energised_time == pytest.approx(0.45)
+    assert b.inside_time == pytest.approx(0.10)  # samples 0..10 inside: 10 intervals
+    assert b.min_distance == pytest.approx(0.0015)
+    assert b.longest_gap == pytest.approx(0.25)
+    text = b.describe(tr.radius, tr.dwell, tr.max_gap)
+    assert "within 3.0 mm for 0.100 s (a cut needs 1.000 s)" in text and "closest 1.50 mm" in text
+    assert "longest sample gap 0.250 s" in text
+    tr.update(t + 0.01, A, False)  # energy off: the summary stays
+    assert tr.burst == b
+    tr.update(t + 0.02, A + [0.001, 0, 0], True)  # a new burst
+    tr.update(t + 0.03, A + [0.001, 0, 0], True)
+    assert tr.burst.samples == 2 and tr.burst.inside_time == pytest.approx(0.01)
+    assert tr.burst.min_distance == pytest.approx(0.001) and tr.burst.longest_gap == pytest.approx(0.01)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(
+        st.tuples(st.floats(0.0, 0.2), st.floats(-0.01, 0.01), st.booleans()),
+        min_size=1,
+        max_size=60,
+    )
+)
+def test_burst_time_counted_never_exceeds_the_energised_time(samples: list[tuple[float, float, bool]]) -> None:
+    """Property: within a burst, the time counted is at most the energised time, the closest distance is
+    the least energised distance, and (PER_BURST) the dwell equals the time counted until the cut."""
+    tr = CutTracker(A, radius=0.003, dwell=60.0)
+    t = 0.0
+    burst_d: list[float] = []
+    was_on = False
+    for dt, dx, on in samples:
+        t += dt
+        s = tr.update(t, A + [dx, 0, 0], on)
+        if on:
+            burst_d = [abs(dx)] if not was_on else burst_d + [abs(dx)]
+            b = tr.burst
+            assert b.samples == len(burst_d)
+            assert 0.0 <= b.inside_time <= b.energised_time + 1e-12
+            assert b.min_distance == pytest.approx(min(burst_d))
+            assert s.dwell == pytest.approx(b.inside_time)
+        was_on = on

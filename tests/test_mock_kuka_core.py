@@ -233,3 +233,36 @@ def test_pose_to_matrix() -> None:
     np.testing.assert_allclose(T[:3, 3], [0.1, 0.2, 0.3])
     with pytest.raises(SimError, match="unit norm"):
         pose_to_matrix([0, 0, 0], [0, 0, 0, 2.0])
+
+
+def test_esu_says_why_a_burst_did_not_cut() -> None:
+    """Output off after an energised burst that did not cut → one CUT_MISSED event whose detail says what the
+    burst had (time within the radius against the dwell, closest distance); none after a burst that cut,
+    nor without a truth."""
+    T = np.eye(4)
+    T[2, 3] = 0.15
+    q = np.asarray(DEFAULT_HOME)
+    tip = RobotKinematics("med7", T).tcp_position(q)
+    esu = EsuCore(MockEsuConfig())
+    assert kinds(esu.command(0.0, True, "cut") + esu.command(0.1, False, "off")) == [
+        SimEventKind.ESU_OUTPUT,
+        SimEventKind.ESU_OUTPUT,
+    ]  # no truth: nothing to say about a cut
+    esu.set_truth(tip + np.array([0.004, 0.0, 0.0]), T, radius=0.005, dwell=0.5)
+    t = 1.0
+    events = esu.command(t, True, "cut")
+    for _ in range(30):  # 0.29 s energised within 5 mm: short of the 0.5 s dwell
+        events += esu.observe(t, q)
+        t += 0.01
+    events += esu.command(t, False, "off")
+    assert kinds(events) == [SimEventKind.ESU_OUTPUT, SimEventKind.ESU_OUTPUT, SimEventKind.CUT_MISSED]
+    missed = events[-1]
+    assert missed.value == pytest.approx(0.29)
+    assert "within 5.0 mm for 0.290 s (a cut needs 0.500 s)" in missed.detail
+    assert "closest 4.00 mm" in missed.detail
+    events = esu.command(t + 0.1, True, "cut")
+    for _ in range(60):  # 0.59 s: cuts
+        t += 0.01
+        events += esu.observe(t + 0.1, q)
+    events += esu.command(t + 0.2, False, "off")
+    assert kinds(events) == [SimEventKind.ESU_OUTPUT, SimEventKind.CUT_REGISTERED, SimEventKind.ESU_OUTPUT]

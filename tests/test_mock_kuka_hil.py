@@ -462,7 +462,12 @@ def test_cut_registered_when_energised_tip_dwells_at_the_attachment(
         unit.enable(CauteryMode.CUT)
         time.sleep(0.6)
         unit.disable()
-        assert not [e for e in wire.drain_events(0.1) if e.kind == "cut_registered"]
+        events = wire.drain_events(0.3)
+        assert not [e for e in events if e.kind == "cut_registered"]
+        missed = [e for e in events if e.kind == "cut_missed"]  # and the unit says why, over the wire
+        assert len(missed) == 1, [e.kind for e in events]
+        assert "within 3.0 mm for 0.000 s (a cut needs 0.300 s)" in missed[0].detail, missed[0].detail
+        assert "closest 50.00 mm" in missed[0].detail and missed[0].value == 0.0
         # attachment at the tip: dwelling energised for 0.3 s cuts
         wire.truth(tip, T_FLANGE_TCP, radius=0.003, dwell=0.3)
         wire.wait_event("truth", timeout_s=2.0)
@@ -523,3 +528,28 @@ def test_a_refused_sim_truth_fails_the_cell_at_once_with_the_mocks_reason(
     # and a good truth is still acknowledged afterwards (the mock kept running)
     good = SimpleNamespace(attachment_base=np.array([0.5, 0.0, 0.3]), frames=SimpleNamespace(T_flange_tcp=T_FLANGE_TCP))
     _publish_truth(wire.session, wire.keys, good, 7, mock_kuka.endpoint)
+
+
+def test_the_mocks_sim_events_are_not_dropped_at_the_sender() -> None:
+    """The trial's verdict waits for ``cut_registered`` and a sim cell's opening for ``truth``: both mocks
+    publish their sim events with BLOCK congestion control (a DROP publisher gives up after the session's
+    100 µs of a full queue); the state streams stay DROP (latest wins)."""
+    import zenoh
+
+    from sim_mock.mock_esu import MockEsu, MockEsuConfig
+    from sim_mock.mock_kuka import MockKuka, MockKukaConfig
+
+    session = open_session(ZenohEndpoints(listen=(f"tcp/127.0.0.1:{free_port()}",)))
+    kuka = MockKuka(session, MockKukaConfig())
+    unit = MockEsu(session, MockEsuConfig())
+    try:
+        kuka.start()
+        unit.start()
+        block, drop = zenoh.CongestionControl.BLOCK, zenoh.CongestionControl.DROP
+        assert kuka._events_pub is not None and kuka._events_pub.congestion_control == block
+        assert unit._events_pub is not None and unit._events_pub.congestion_control == block
+        assert kuka._state_pub is not None and kuka._state_pub.congestion_control == drop
+    finally:
+        unit.stop()
+        kuka.stop()
+        session.close()  # type: ignore[no-untyped-call]

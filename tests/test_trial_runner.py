@@ -226,7 +226,7 @@ def test_abort_at_each_state_stops_safely(mock_kuka, homing_stack: Path, tmp_pat
     )
     box["runner"] = runner
     r = runner.run()
-    assert r.outcome is TrialOutcome.ABORTED, r
+    assert r.outcome is TrialOutcome.ABORTED, (r.outcome, r.last_state, r.reason)  # the reason, not truncated
     assert _trial_end(r.log_path)["outcome"] == "aborted"
     log = TrialLog.open(r.log_path)
     # cautery off: no enable was ever requested (aborted before the cut)
@@ -278,6 +278,22 @@ def test_abort_during_cut_or_retract(mock_kuka, homing_stack: Path, tmp_path: Pa
     ]
     tail = np.array([v for t, v in q if t >= q[-1][0] - 100_000_000])
     assert np.max(np.abs(tail - tail[-1])) < 1e-4
+
+
+def test_a_cut_the_mock_unit_did_not_register_faults_the_trial_and_says_why(
+    mock_kuka, homing_stack: Path, tmp_path: Path
+) -> None:
+    """The homing stack plans its cut 25 mm from where the sim puts the attachment: the motion completes, the
+    energy is on for the cut, the mock unit registers nothing, and the trial is a FAULT whose reason carries
+    the unit's account of the burst (its time within the radius, the closest approach) — not a bare "no"."""
+    cfg = _cfg(mock_kuka.endpoint, tmp_path / "logs", sim={"attachment": [0.025, -0.40]})
+    r = TrialRunner(cfg, TrialOptions(seed=5, models=homing_stack), PreapprovedOperator()).run()
+    assert r.outcome is TrialOutcome.FAULT, (r.outcome, r.reason)
+    assert r.execution.get("status") == "done" and r.execution.get("cautery_on_time_s", 0.0) > 1.0, r.execution
+    assert "did not register the cut (the mock unit: no cut: energised" in r.reason, r.reason
+    assert "within 5.0 mm for 0.000 s" in r.reason and "closest" in r.reason, r.reason
+    assert r.sim["cut_registered"] is False and r.sim["cut_missed"] and "closest" in r.sim["cut_missed"]
+    assert _trial_end(r.log_path)["outcome"] == "fault"
 
 
 # ------------------------------------------------------------------------------------------- replay

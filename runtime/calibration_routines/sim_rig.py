@@ -27,6 +27,7 @@ import numpy.typing as npt
 from hardware.kinematics import RobotKinematics
 from hardware.ros_messages import MsgType, encode, header, new
 from hardware.wire_keys import ProjectTopic
+from hardware.zenoh_session import put_blocking
 from runtime.calibration_routines.errors import CalibrationRoutineError
 from runtime.calibration_routines.task_frame_routine import TaskMarks
 from runtime.cell import Cell, CellFrames, tool_transform, wait_commandable
@@ -165,5 +166,6 @@ class SimRig:
         if st is not None and st.commandable:
             return
         msg = new(MsgType.SIM_CONTROL, header=header(time.time()), action="rearm")
-        self.cell.session.put(self.cell.keys.project(ProjectTopic.SIM_CONTROL), encode(MsgType.SIM_CONTROL, msg))
+        key = self.cell.keys.project(ProjectTopic.SIM_CONTROL)
+        put_blocking(self.cell.session, key, encode(MsgType.SIM_CONTROL, msg))  # a dropped rearm: a stuck rig
         wait_commandable(self.cell.arm, timeout_s)

@@ -190,6 +190,7 @@ class TrialRunner:
         self._t_state = time.monotonic()
         self._safety_lines: list[str] = []
         self._cut_registered = threading.Event()
+        self._cut_missed: list[str] = []  # the mock unit's account of each burst that did not cut
         self._phase_seen = ""
         self._truth: Any = None
         self._plan_summary: dict[str, Any] = {}
@@ -302,6 +303,8 @@ class TrialRunner:
                 return
             if m.kind == "cut_registered":
                 self._cut_registered.set()
+            elif m.kind == "cut_missed":
+                self._cut_missed.append(str(m.detail))
 
         cell._subscribers.append(
             cell.session.declare_subscriber(cell.keys.project(ProjectTopic.SIM_EVENTS), on_sim_event)
@@ -374,7 +377,16 @@ class TrialRunner:
             return TrialOutcome.ABORTED, TrialState.ABORTED, self._abort_reason or f"aborted ({status})"
         if status == "done" and not self._safety_lines:
             if self.config.kind is CellKind.SIM and not self._cut_registered.wait(1.0):
-                return TrialOutcome.FAULT, TrialState.FAULT, "motion done but the mock unit did not register the cut"
+                why = (
+                    f"the mock unit: {self._cut_missed[-1]}"
+                    if self._cut_missed
+                    else "no cut_missed event from the mock unit either: its sim events did not arrive"
+                )
+                return (
+                    TrialOutcome.FAULT,
+                    TrialState.FAULT,
+                    f"motion done but the mock unit did not register the cut ({why})",
+                )
             return TrialOutcome.SUCCESS, TrialState.DONE, ""
         if status == "done":
             return TrialOutcome.FAULT, TrialState.FAULT, f"done with safety events: {self._safety_lines[0]}"
@@ -575,14 +587,16 @@ class TrialRunner:
     def _sim_summary(self, plan_summary: dict[str, Any]) -> dict[str, Any]:
         if self.config.kind is not CellKind.SIM:
             return {}
+        missed = self._cut_missed[-1] if self._cut_missed else None
         if self._truth is None:
-            return {"cut_registered": self._cut_registered.is_set()}
+            return {"cut_registered": self._cut_registered.is_set(), "cut_missed": missed}
         a = self._truth.attachment_task
         end = plan_summary.get("end_point_task")
         return {
             "true_attachment_task": [float(v) for v in a],
             "distance_to_truth_m": None if end is None else float(np.linalg.norm(np.asarray(end) - a)),
             "cut_registered": self._cut_registered.is_set(),
+            "cut_missed": missed,
         }
 
     def _result(
