@@ -18,9 +18,8 @@ Behaviour (:class:`EsuCore`, pure):
   output goes off after an energised burst that did not cut, one ``cut_missed`` event says why (time within
   the radius against the dwell, closest distance, longest gap between tip samples).
 
-Sim events go out with ``BLOCK`` congestion control: they are rare, and the trial's verdict (``cut_registered``)
-and the sim cell's opening (``truth``) wait for them; a ``DROP`` publisher gives up after the session's
-``DROP_WAIT_US`` (100 µs) of a full queue, which a loaded machine's stalled ``tx`` thread reaches.
+Sim events are queued by the loop and published in order from their own thread with ``BLOCK`` congestion
+control (:mod:`sim_mock.event_publisher`): never dropped at the sender, never waited for by the loop.
 
 Runs in the mock KUKA's process, on its session (``cautery sim kuka``; ``--no-esu`` skips it).
 """
@@ -42,11 +41,12 @@ from hardware.cautery_codec import encode_cautery_status
 from hardware.errors import HardwareError
 from hardware.kinematics import RobotKinematics
 from hardware.loop_pacer import LoopPacer
-from hardware.ros_messages import MsgType, decode, encode, header, new
+from hardware.ros_messages import MsgType, decode
 from hardware.wire_keys import ProjectTopic, WireKeys
 from hardware.zenoh_link import ZenohLink
 from sim_mock.cut_physics import CutState, CutTracker, DwellMode
 from sim_mock.errors import SimError
+from sim_mock.event_publisher import SimEventPublisher, declare_sim_event_publisher
 from sim_mock.sim_wire import SimControlAction, SimEventKind, SimEventRecord
 from sim_mock.value_checks import real_in
 
@@ -282,7 +282,7 @@ class MockEsu:
         self._thread: threading.Thread | None = None
         self._link = ZenohLink("mock ESU", None, session)
         self._status_pub: zenoh.Publisher | None = None
-        self._events_pub: zenoh.Publisher | None = None
+        self._events: SimEventPublisher | None = None
         self.decode_errors = 0
         self.error: BaseException | None = None
 
@@ -310,9 +310,7 @@ class MockEsu:
             self._status_pub = link.declare_publisher(
                 k.project(ProjectTopic.CAUTERY_STATUS), priority=zenoh.Priority.REAL_TIME
             )
-            self._events_pub = link.declare_publisher(
-                k.project(ProjectTopic.SIM_EVENTS), congestion_control=zenoh.CongestionControl.BLOCK
-            )
+            events_pub = declare_sim_event_publisher(link, k.project(ProjectTopic.SIM_EVENTS))
             link.declare_subscriber(k.project(ProjectTopic.CAUTERY_COMMAND), self._on_command)
             link.declare_subscriber(k.project(ProjectTopic.SIM_TRUTH), self._on_truth)
             link.declare_subscriber(k.project(ProjectTopic.SIM_CONTROL), self._on_control)
@@ -320,6 +318,7 @@ class MockEsu:
         except HardwareError as e:
             self._undeclare()
             raise SimError(f"mock ESU: declaring its keys failed: {e}") from e
+        self._events = SimEventPublisher(events_pub, "mock-esu-events")  # the loop (its watchdog) never waits
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name="mock-esu", daemon=True)
         self._thread.start()
@@ -338,8 +337,11 @@ class MockEsu:
         self._undeclare()
 
     def _undeclare(self) -> None:
+        events, self._events = self._events, None
+        if events is not None:
+            events.close()  # what the loop queued goes out first
         self._link.release()  # the session is adopted: only the entities go
-        self._status_pub = self._events_pub = None
+        self._status_pub = None
 
     @property
     def running(self) -> bool:
@@ -418,14 +420,8 @@ class MockEsu:
         wall = time.time()
         if publish_periodic or before != (core.enabled, core.mode, core.fault):
             self._publish_status(wall)
-        pub = self._events_pub
-        if pub is not None:
-            for ev in events:
-                value = ev.value if math.isfinite(ev.value) else 0.0
-                msg = new(
-                    MsgType.SIM_EVENT, header=header(wall), kind=ev.kind.value, detail=ev.detail, value=value
-                )
-                pub.put(encode(MsgType.SIM_EVENT, msg))
+        if events and self._events is not None:
+            self._events.publish(wall, events)
 
     def _publish_status(self, wall: float) -> None:
         pub = self._status_pub

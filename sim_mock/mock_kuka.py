@@ -50,11 +50,12 @@ from hardware.arm import N_JOINTS, ConnectionQuality, SessionState
 from hardware.errors import HardwareError
 from hardware.loop_pacer import LoopPacer, PacerStats
 from hardware.robot_description import JOINT_NAMES, robot_spec
-from hardware.ros_messages import MsgType, decode, encode, header, joint_state, new
+from hardware.ros_messages import MsgType, decode, encode, joint_state, new
 from hardware.wire_keys import ProjectTopic, WireKeys
 from hardware.zenoh_link import ZenohLink
 from hardware.zenoh_session import ZenohEndpoints, open_session
 from sim_mock.errors import SimError
+from sim_mock.event_publisher import SimEventPublisher, declare_sim_event_publisher
 from sim_mock.mock_esu import MockEsu, MockEsuConfig
 from sim_mock.sim_wire import SimControlAction, SimEventKind, SimEventRecord
 from sim_mock.value_checks import real_in
@@ -385,7 +386,7 @@ class MockKuka:
         self._link = ZenohLink("mock KUKA", None, session)
         self._state_pub: zenoh.Publisher | None = None
         self._joints_pub: zenoh.Publisher | None = None
-        self._events_pub: zenoh.Publisher | None = None
+        self._events: SimEventPublisher | None = None
         self.decode_errors = 0
         self.error: BaseException | None = None
 
@@ -408,15 +409,13 @@ class MockKuka:
                 self.keys.state, congestion_control=drop, express=True, priority=zenoh.Priority.REAL_TIME
             )
             self._joints_pub = link.declare_publisher(self.keys.joint_states, congestion_control=drop, express=True)
-            # BLOCK: rare, and waited for (a DROP publisher gives up after 100 µs of a full queue: see mock_esu)
-            self._events_pub = link.declare_publisher(
-                self.keys.project(ProjectTopic.SIM_EVENTS), congestion_control=zenoh.CongestionControl.BLOCK
-            )
+            events_pub = declare_sim_event_publisher(link, self.keys.project(ProjectTopic.SIM_EVENTS))
             link.declare_subscriber(self.keys.command, self._on_command)
             link.declare_subscriber(self.keys.project(ProjectTopic.SIM_CONTROL), self._on_control)
         except HardwareError as e:
             self._undeclare()
             raise SimError(f"mock KUKA: declaring its keys failed: {e}") from e
+        self._events = SimEventPublisher(events_pub, "mock-kuka-events")  # the loop never waits for a put
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name="mock-kuka", daemon=True)
         self._thread.start()
@@ -435,8 +434,11 @@ class MockKuka:
         self._undeclare()
 
     def _undeclare(self) -> None:
+        events, self._events = self._events, None
+        if events is not None:
+            events.close()  # what the loop queued goes out first
         self._link.release()  # the session is adopted: only the entities go
-        self._state_pub = self._joints_pub = self._events_pub = None
+        self._state_pub = self._joints_pub = None
 
     @property
     def running(self) -> bool:
@@ -491,8 +493,8 @@ class MockKuka:
         events += core.step(self._clock())
         wall = time.time()
         self._publish_state(wall)
-        for ev in events:
-            self._publish_event(wall, ev)
+        if events and self._events is not None:
+            self._events.publish(wall, events)
 
     def _publish_state(self, wall: float) -> None:
         core = self.core
@@ -522,13 +524,6 @@ class MockKuka:
         js = joint_state(wall, JOINT_NAMES, core.q, core.qd, np.zeros(N_JOINTS))
         joints_pub.put(encode(MsgType.JOINT_STATE, js))
 
-    def _publish_event(self, wall: float, ev: SimEventRecord) -> None:
-        pub = self._events_pub
-        if pub is None:
-            return
-        value = ev.value if math.isfinite(ev.value) else 0.0
-        msg = new(MsgType.SIM_EVENT, header=header(wall), kind=ev.kind.value, detail=ev.detail, value=value)
-        pub.put(encode(MsgType.SIM_EVENT, msg))
 
 
 def run_mock_kuka(

@@ -532,8 +532,8 @@ def test_a_refused_sim_truth_fails_the_cell_at_once_with_the_mocks_reason(
 
 def test_the_mocks_sim_events_are_not_dropped_at_the_sender() -> None:
     """The trial's verdict waits for ``cut_registered`` and a sim cell's opening for ``truth``: both mocks
-    publish their sim events with BLOCK congestion control (a DROP publisher gives up after the session's
-    100 µs of a full queue); the state streams stay DROP (latest wins)."""
+    publish their sim events from a sender thread on a BLOCK publisher (a DROP publisher gives up after the
+    session's 100 µs of a full queue); the state stream stays DROP (latest wins)."""
     import zenoh
 
     from sim_mock.mock_esu import MockEsu, MockEsuConfig
@@ -546,8 +546,9 @@ def test_the_mocks_sim_events_are_not_dropped_at_the_sender() -> None:
         kuka.start()
         unit.start()
         block, drop = zenoh.CongestionControl.BLOCK, zenoh.CongestionControl.DROP
-        assert kuka._events_pub is not None and kuka._events_pub.congestion_control == block
-        assert unit._events_pub is not None and unit._events_pub.congestion_control == block
+        for node in (kuka, unit):
+            assert node._events is not None
+            assert node._events.sink.congestion_control == block  # type: ignore[attr-defined]
         assert kuka._state_pub is not None and kuka._state_pub.congestion_control == drop
     finally:
         unit.stop()
