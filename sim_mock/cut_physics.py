@@ -78,7 +78,8 @@ class BurstSummary:
     longest_gap: float
 
     def describe(self, radius: float, dwell: float, max_gap: float) -> str:
-        """One line for an operator or a test failure: what the burst had against what a cut needs."""
+        """One line for an operator or a test failure: what the burst had against what a cut needs (the
+        tracker's ``radius`` [m], ``dwell`` [s] and ``max_gap`` [s])."""
         return (
             f"energised {self.energised_time:.3f} s over {self.samples} tip samples; within "
             f"{radius * 1e3:.1f} mm for {self.inside_time:.3f} s (a cut needs {dwell:.3f} s); closest "
@@ -130,7 +131,7 @@ class CutTracker:
         self.max_gap = float(max_gap)
         self._state = CutState(math.nan, math.nan, False, 0.0, False, math.nan)
         self._burst = _NO_BURST
-        self._energised = False
+        self._energised = False  # the latest sample was energised and no end_burst() came since
         self._burst_start = math.nan
 
     @property
@@ -140,6 +141,18 @@ class CutTracker:
     @property
     def burst(self) -> BurstSummary:
         """The latest energised burst (the current one while energised); all zero before the first."""
+        return self._burst
+
+    def end_burst(self) -> BurstSummary | None:
+        """The energy went off (the unit's output switched off, whether or not a sample saw it): the burst
+        ends here — the dwell resets and the next energised sample starts a new burst, even when no
+        unenergised sample came in between. Returns the burst that ended, or None when none was open (no
+        energised sample since the last end)."""
+        if not self._energised:
+            return None
+        self._energised = False
+        st = self._state
+        self._state = CutState(st.time, st.distance, False, 0.0, st.cut, st.cut_time)
         return self._burst
 
     def update(self, t: float, tip: npt.ArrayLike, energised: bool) -> CutState:

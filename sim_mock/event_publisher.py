@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import queue
+import sys
 import threading
 from typing import Any, Protocol
 
@@ -59,14 +60,19 @@ class SimEventPublisher:
 
     _STOP = object()
 
+    CLOSE_TIMEOUT_S = 6.0
+    """[s] :meth:`close_and_report` waits this long: longer than zenoh's ``block/wait_before_close`` (5 s by
+    default), after which a BLOCK put in flight has either gone out or failed, so the caller may then
+    undeclare the publisher."""
+
     def __init__(self, sink: EventSink, name: str = "sim-events") -> None:
         self._sink = sink
         self._queue: queue.SimpleQueue[Any] = queue.SimpleQueue()
-        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
-        self._thread.start()
         self.sent = 0
         self.errors = 0
         self.last_error = ""
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._thread.start()
 
     @property
     def sink(self) -> EventSink:
@@ -82,6 +88,21 @@ class SimEventPublisher:
         self._queue.put(self._STOP)
         self._thread.join(timeout_s)
         return not self._thread.is_alive()
+
+    def close_and_report(self, owner: str, timeout_s: float | None = None) -> bool:
+        """:meth:`close` (``timeout_s`` [s], default :data:`CLOSE_TIMEOUT_S`), then say on stderr what did
+        not go out — failed puts, or a sender still in a put — since nothing else reads those counts.
+        Returns :meth:`close`'s answer."""
+        ended = self.close(self.CLOSE_TIMEOUT_S if timeout_s is None else timeout_s)
+        if self.errors:
+            print(
+                f"{owner}: {self.errors} sim event(s) failed to publish (last: {self.last_error})",
+                file=sys.stderr,
+                flush=True,
+            )
+        if not ended:
+            print(f"{owner}: the sim event sender is still in a put at shutdown", file=sys.stderr, flush=True)
+        return ended
 
     def _run(self) -> None:
         while True:

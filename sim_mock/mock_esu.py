@@ -156,15 +156,16 @@ class EsuCore:
             )
         )
         tr = self._tracker
-        if was_on and not on and tr is not None and not tr.state.cut and tr.burst.samples > 0:
-            b = tr.burst  # say why it did not cut: the trial's verdict and an engineer need more than "no"
-            events.append(
-                SimEventRecord(
-                    SimEventKind.CUT_MISSED,
-                    f"no cut: {b.describe(tr.radius, tr.dwell, tr.max_gap)}",
-                    b.inside_time,
+        if was_on and not on and tr is not None:
+            b = tr.end_burst()  # the burst ends with the output, seen by a tip sample or not
+            if b is not None and not tr.state.cut:  # say why it did not cut: "no" alone helps nobody
+                events.append(
+                    SimEventRecord(
+                        SimEventKind.CUT_MISSED,
+                        f"no cut: {b.describe(tr.radius, tr.dwell, tr.max_gap)}",
+                        b.inside_time,
+                    )
                 )
-            )
 
     def command(self, t: float, enable: bool, mode: str) -> list[SimEventRecord]:
         """Apply a ``CauteryCommand`` received at ``t`` [s]."""
@@ -339,7 +340,7 @@ class MockEsu:
     def _undeclare(self) -> None:
         events, self._events = self._events, None
         if events is not None:
-            events.close()  # what the loop queued goes out first
+            events.close_and_report("mock ESU")  # what the loop queued goes out first
         self._link.release()  # the session is adopted: only the entities go
         self._status_pub = None
 
@@ -420,8 +421,9 @@ class MockEsu:
         wall = time.time()
         if publish_periodic or before != (core.enabled, core.mode, core.fault):
             self._publish_status(wall)
-        if events and self._events is not None:
-            self._events.publish(wall, events)
+        sender = self._events  # read once: stop() may clear it meanwhile
+        if events and sender is not None:
+            sender.publish(wall, events)
 
     def _publish_status(self, wall: float) -> None:
         pub = self._status_pub

@@ -436,7 +436,7 @@ class MockKuka:
     def _undeclare(self) -> None:
         events, self._events = self._events, None
         if events is not None:
-            events.close()  # what the loop queued goes out first
+            events.close_and_report("mock KUKA")  # what the loop queued goes out first
         self._link.release()  # the session is adopted: only the entities go
         self._state_pub = self._joints_pub = None
 
@@ -493,8 +493,9 @@ class MockKuka:
         events += core.step(self._clock())
         wall = time.time()
         self._publish_state(wall)
-        if events and self._events is not None:
-            self._events.publish(wall, events)
+        sender = self._events  # read once: stop() may clear it meanwhile
+        if events and sender is not None:
+            sender.publish(wall, events)
 
     def _publish_state(self, wall: float) -> None:
         core = self.core
@@ -523,7 +524,6 @@ class MockKuka:
         state_pub.put(encode(MsgType.LBR_STATE, msg))
         js = joint_state(wall, JOINT_NAMES, core.q, core.qd, np.zeros(N_JOINTS))
         joints_pub.put(encode(MsgType.JOINT_STATE, js))
-
 
 
 def run_mock_kuka(

@@ -159,12 +159,15 @@ def test_burst_summary_says_what_a_burst_had() -> None:
         st.tuples(st.floats(0.0, 0.2), st.floats(-0.01, 0.01), st.booleans()),
         min_size=1,
         max_size=60,
-    )
+    ),
+    st.sampled_from(list(DwellMode)),
 )
-def test_burst_time_counted_never_exceeds_the_energised_time(samples: list[tuple[float, float, bool]]) -> None:
+def test_burst_time_counted_never_exceeds_the_energised_time(
+    samples: list[tuple[float, float, bool]], mode: DwellMode
+) -> None:
     """Property: within a burst, the time counted is at most the energised time, the closest distance is
-    the least energised distance, and (PER_BURST) the dwell equals the time counted until the cut."""
-    tr = CutTracker(A, radius=0.003, dwell=60.0)
+    the least energised distance, and (PER_BURST) the dwell equals the time counted; CONTINUOUS: at most."""
+    tr = CutTracker(A, radius=0.003, dwell=60.0, mode=mode)
     t = 0.0
     burst_d: list[float] = []
     was_on = False
@@ -177,5 +180,21 @@ def test_burst_time_counted_never_exceeds_the_energised_time(samples: list[tuple
             assert b.samples == len(burst_d)
             assert 0.0 <= b.inside_time <= b.energised_time + 1e-12
             assert b.min_distance == pytest.approx(min(burst_d))
-            assert s.dwell == pytest.approx(b.inside_time)
+            if mode is DwellMode.PER_BURST:
+                assert s.dwell == pytest.approx(b.inside_time)
+            else:
+                assert s.dwell <= b.inside_time + 1e-12
         was_on = on
+
+
+def test_end_burst_resets_the_dwell_and_starts_the_next_burst_afresh() -> None:
+    tr = CutTracker(A, radius=0.003, dwell=0.5)
+    assert tr.end_burst() is None  # none open
+    for i in range(31):
+        tr.update(i * DT, A, True)
+    ended = tr.end_burst()
+    assert ended is not None and ended.inside_time == pytest.approx(0.3)
+    assert tr.state.dwell == 0.0 and tr.end_burst() is None  # ended once
+    for i in range(31, 62):  # energised again with no unenergised sample in between
+        s = tr.update(i * DT, A, True)
+    assert not s.cut and s.dwell == pytest.approx(0.3) and tr.burst.samples == 31

@@ -266,3 +266,60 @@ def test_esu_says_why_a_burst_did_not_cut() -> None:
         events += esu.observe(t + 0.1, q)
     events += esu.command(t + 0.2, False, "off")
     assert kinds(events) == [SimEventKind.ESU_OUTPUT, SimEventKind.CUT_REGISTERED, SimEventKind.ESU_OUTPUT]
+
+
+def _esu_at_tip(radius: float = 0.005, dwell: float = 0.5) -> tuple[EsuCore, np.ndarray]:
+    T = np.eye(4)
+    T[2, 3] = 0.15
+    q = np.asarray(DEFAULT_HOME)
+    esu = EsuCore(MockEsuConfig())
+    esu.set_truth(RobotKinematics("med7", T).tcp_position(q), T, radius=radius, dwell=dwell)
+    return esu, q
+
+
+def test_one_cut_missed_per_burst_even_without_a_tip_sample_in_it() -> None:
+    """A burst with tip samples that did not cut → one CUT_MISSED; an on/off with no tip sample in between is
+    a burst nobody saw: nothing to report (not the previous burst's figures again)."""
+    esu, q = _esu_at_tip()
+    t = 0.0
+    events = esu.command(t, True, "cut")
+    for _ in range(20):
+        t += 0.01
+        events += esu.observe(t, q)
+    events += esu.command(t, False, "off")
+    assert kinds(events).count(SimEventKind.CUT_MISSED) == 1
+    events = esu.command(t + 0.01, True, "cut") + esu.command(t + 0.02, False, "off")
+    assert kinds(events) == [SimEventKind.ESU_OUTPUT, SimEventKind.ESU_OUTPUT]
+
+
+def test_an_off_between_two_samples_ends_the_burst_and_its_dwell() -> None:
+    """Output off and on again within one cycle (no unenergised tip sample sees it): the dwell still resets
+    — two bursts of 0.3 s do not make a 0.5 s cut — and each is reported on its own."""
+    esu, q = _esu_at_tip(dwell=0.5)
+    t = 0.0
+    events = esu.command(t, True, "cut")
+    for _ in range(31):
+        events += esu.observe(t, q)
+        t += 0.01
+    events += esu.command(t, False, "off") + esu.command(t, True, "cut")
+    for _ in range(31):
+        events += esu.observe(t, q)
+        t += 0.01
+    events += esu.command(t, False, "off")
+    assert SimEventKind.CUT_REGISTERED not in kinds(events)
+    missed = [e for e in events if e.kind is SimEventKind.CUT_MISSED]
+    assert [round(e.value, 3) for e in missed] == [0.3, 0.3]
+
+
+@pytest.mark.parametrize("how", ["watchdog", "fault"])
+def test_an_output_the_unit_itself_switches_off_reports_the_missed_cut(how: str) -> None:
+    esu, q = _esu_at_tip(dwell=5.0)
+    t = 0.0
+    events = esu.command(t, True, "cut")
+    for _ in range(10):
+        t += 0.01
+        events += esu.observe(t, q)
+    events += esu.step(t + 1.0) if how == "watchdog" else esu.control("fault")
+    assert not esu.enabled
+    missed = [e for e in events if e.kind is SimEventKind.CUT_MISSED]
+    assert len(missed) == 1 and missed[0].value == pytest.approx(0.09), kinds(events)

@@ -533,7 +533,8 @@ def test_a_refused_sim_truth_fails_the_cell_at_once_with_the_mocks_reason(
 def test_the_mocks_sim_events_are_not_dropped_at_the_sender() -> None:
     """The trial's verdict waits for ``cut_registered`` and a sim cell's opening for ``truth``: both mocks
     publish their sim events from a sender thread on a BLOCK publisher (a DROP publisher gives up after the
-    session's 100 µs of a full queue); the state stream stays DROP (latest wins)."""
+    session's 100 µs of a full queue); the state stream stays DROP (latest wins). A check of the configuration:
+    a congested queue is not produced here (the sender's behaviour is in test_sim_event_publisher.py)."""
     import zenoh
 
     from sim_mock.mock_esu import MockEsu, MockEsuConfig

@@ -79,7 +79,9 @@ def test_the_payload_round_trips_and_is_finite(kind: SimEventKind, detail: str, 
 
 
 def test_over_zenoh_every_event_arrives_in_order() -> None:
-    """A real session pair on loopback: a burst of events queued at once all arrive, in order."""
+    """A real session pair on loopback: a burst of events queued at once all arrive, in order, from the BLOCK
+    publisher the mocks declare (on an idle machine a DROP one might pass too: this checks the sender's order
+    and completeness, the congestion control is checked by its value)."""
     port = free_port()
     a = open_session(ZenohEndpoints(listen=(f"tcp/127.0.0.1:{port}",)))
     b = open_session(ZenohEndpoints(connect=(f"tcp/127.0.0.1:{port}",)))

@@ -161,7 +161,12 @@ class SimRig:
 
     # ------------------------------------------------------------------------------------------ mock
     def rearm(self, timeout_s: float = 5.0) -> None:
-        """Make the mock arm commandable: REARM it (sim-only wire key) unless it already is."""
+        """Make the mock arm commandable: REARM it (sim-only wire key) unless it already is.
+
+        Raises:
+            HardwareError: zenoh refused the REARM's put (or no new arm state arrived while waiting).
+            CellError: the arm is not commandable after ``timeout_s`` [s].
+        """
         st = self.cell.arm.latest_state()
         if st is not None and st.commandable:
             return

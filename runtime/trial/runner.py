@@ -380,7 +380,8 @@ class TrialRunner:
                 why = (
                     f"the mock unit: {self._cut_missed[-1]}"
                     if self._cut_missed
-                    else "no cut_missed event from the mock unit either: its sim events did not arrive"
+                    else "no cut_missed event from the mock unit either: its events were lost, it had no "
+                    "truth, or no tip sample reached it while energised"
                 )
                 return (
                     TrialOutcome.FAULT,
