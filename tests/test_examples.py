@@ -35,3 +35,22 @@ def test_03_plan_once() -> None:
         pytest.fail(f"the shipped stack {DEFAULT_STACK_DIR} is missing")
     out = _run("03_plan_once.py", "--seed", "5")
     assert "decision: planned" in out and "mm apart" in out
+
+
+@pytest.mark.hil
+def test_04_read_a_trial_log(tmp_path: Path) -> None:
+    """Runs a whole trial in the sim cell (its own mock), then reads the log back: the states in order, the
+    unit's energy timeline, and the mock unit's account of the cut (registered or missed, with why)."""
+    out = _run("04_read_a_trial_log.py", "--seed", "7", "--log-dir", str(tmp_path), timeout=300.0)
+    assert "closed cleanly True" in out, out
+    lines = out.splitlines()
+    states = [ln.split()[2] for ln in lines if ln.startswith("  ") and ln.split()[1:2] == ["s"]]
+    for s in ("preflight", "capture", "plan", "review", "approach", "cut", "retract"):
+        assert s in states, (s, states)
+    assert states.index("approach") < states.index("cut") < states.index("retract")
+    assert any(ln.startswith("  energy on ") for ln in lines), out
+    assert "mock: cut_registered:" in out or "mock: cut_missed: no cut:" in out, out
+    logs = list(tmp_path.glob("*.mcap"))
+    assert len(logs) == 1
+    again = _run("04_read_a_trial_log.py", "--log", str(logs[0]))  # the same log read alone: the same account
+    assert again.splitlines() == lines[1:], (again, out)

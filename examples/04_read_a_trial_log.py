@@ -1,0 +1,75 @@
+"""Example 4: run one trial in the mock cell (or take a trial's log) and read back from its MCAP log what
+happened: the trial's states, when the electrode was energised, and what the mock unit said about the cut.
+
+python examples/04_read_a_trial_log.py [--log TRIAL.mcap] [--seed N] [--log-dir DIR]
+
+Without ``--log`` it runs a trial first, as ``cautery trial --cell sim --yes`` does (the sim cell spawns the
+mock KUKA and its mock unit; the plan is confirmed without asking, which only a sim cell allows).
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+from pathlib import Path
+
+from runtime.cell_config import load_cell_config
+from runtime.trial import PreapprovedOperator, TrialOptions, TrialRunner
+from runtime.trial_log import LogTopic, TrialLog
+
+
+def run_trial(seed: int, log_dir: Path) -> Path:
+    """One trial in the sim cell, logs in ``log_dir``; the path of its log."""
+    cfg = load_cell_config("sim").with_overrides(log={"dir": log_dir})
+    result = TrialRunner(cfg, TrialOptions(seed=seed), PreapprovedOperator()).run()
+    print(f"trial {result.trial_id}: {result.outcome.value} {result.reason}".rstrip())
+    if result.log_path is None:
+        raise SystemExit("the trial wrote no log (its log directory was refused)")
+    return Path(result.log_path)
+
+
+def read_log(path: Path) -> None:
+    """Print the states, the energy timeline and the sim events of the trial logged at ``path``."""
+    log = TrialLog.open(path)
+    print(f"log {path.name}: closed cleanly {log.closed_cleanly}, topics {len(log.topics)}")
+    end = log.metadata("cautery.trial_end") or {}
+    print(f"  outcome {end.get('outcome', '?')}; cut registered by the mock unit: {end.get('cut_registered', '?')}")
+    t0 = None
+    for m in log.messages([LogTopic.TRIAL_EVENTS.value]):
+        t0 = m.log_time_ns if t0 is None else t0
+        print(f"  {(m.log_time_ns - t0) * 1e-9:7.2f} s  {m.msg.state:<9} {m.msg.detail}")
+    if t0 is None:
+        return
+    # the unit's own status: when it said it was delivering energy
+    on_since = None
+    for m in log.messages([LogTopic.CAUTERY_STATUS.value]):
+        t = (m.log_time_ns - t0) * 1e-9
+        if m.msg.enabled and on_since is None:
+            on_since = t
+        elif not m.msg.enabled and on_since is not None:
+            print(f"  energy on {on_since:.2f} → {t:.2f} s ({t - on_since:.2f} s, unit status)")
+            on_since = None
+    commands = sum(1 for _ in log.messages([LogTopic.CAUTERY_COMMAND.value], decode=False))
+    print(f"  cautery commands on the wire: {commands} (edges and the keep-alive's repeats)")
+    for m in log.messages([LogTopic.SIM_EVENTS.value]):
+        print(f"  {(m.log_time_ns - t0) * 1e-9:7.2f} s  mock: {m.msg.kind}: {m.msg.detail}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--log", type=Path, default=None, help="a trial's MCAP log (default: run a trial first)")
+    ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--log-dir", type=Path, default=None, help="where the trial logs (default: a temp dir)")
+    args = ap.parse_args()
+    if args.log is not None:
+        read_log(args.log)
+        return
+    if args.log_dir is not None:
+        read_log(run_trial(args.seed, args.log_dir))
+        return
+    with tempfile.TemporaryDirectory(prefix="cautery-example-") as d:
+        read_log(run_trial(args.seed, Path(d)))
+
+
+if __name__ == "__main__":
+    main()
