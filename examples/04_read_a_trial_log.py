@@ -15,7 +15,7 @@ from pathlib import Path
 
 from runtime.cell_config import load_cell_config
 from runtime.trial import PreapprovedOperator, TrialOptions, TrialRunner
-from runtime.trial_log import LogTopic, TrialLog
+from runtime.trial_log import TimelineSource, TrialLog, log_timeline
 
 
 def run_trial(seed: int, log_dir: Path) -> Path:
@@ -29,30 +29,22 @@ def run_trial(seed: int, log_dir: Path) -> Path:
 
 
 def read_log(path: Path) -> None:
-    """Print the states, the energy timeline and the sim events of the trial logged at ``path``."""
+    """Print what the trial logged at ``path`` did, in order (``runtime.trial_log.log_timeline``, the same as
+    ``cautery log timeline``), then how long the unit said it delivered energy."""
     log = TrialLog.open(path)
-    print(f"log {path.name}: closed cleanly {log.closed_cleanly}, topics {len(log.topics)}")
     end = log.metadata("cautery.trial_end") or {}
-    print(f"  outcome {end.get('outcome', '?')}; cut registered by the mock unit: {end.get('cut_registered', '?')}")
-    t0 = None
-    for m in log.messages([LogTopic.TRIAL_EVENTS.value]):
-        t0 = m.log_time_ns if t0 is None else t0
-        print(f"  {(m.log_time_ns - t0) * 1e-9:7.2f} s  {m.msg.state:<9} {m.msg.detail}")
-    if t0 is None:
-        return
-    # the unit's own status: when it said it was delivering energy
+    print(f"log {path.name}: closed cleanly {log.closed_cleanly}, outcome {end.get('outcome', '?')}")
+    timeline = log_timeline(path)
+    print(timeline.render())
     on_since = None
-    for m in log.messages([LogTopic.CAUTERY_STATUS.value]):
-        t = (m.log_time_ns - t0) * 1e-9
-        if m.msg.enabled and on_since is None:
-            on_since = t
-        elif not m.msg.enabled and on_since is not None:
-            print(f"  energy on {on_since:.2f} → {t:.2f} s ({t - on_since:.2f} s, unit status)")
+    for e in timeline.entries:  # the unit's own status changes: when it said it was delivering energy
+        if e.source is not TimelineSource.UNIT:
+            continue
+        if e.text.startswith("output on") and on_since is None:
+            on_since = e.time_s
+        elif e.text.startswith("output off") and on_since is not None:
+            print(f"energy on {on_since:.2f} → {e.time_s:.2f} s ({e.time_s - on_since:.2f} s, unit status)")
             on_since = None
-    commands = sum(1 for _ in log.messages([LogTopic.CAUTERY_COMMAND.value], decode=False))
-    print(f"  cautery commands on the wire: {commands} (edges and the keep-alive's repeats)")
-    for m in log.messages([LogTopic.SIM_EVENTS.value]):
-        print(f"  {(m.log_time_ns - t0) * 1e-9:7.2f} s  mock: {m.msg.kind}: {m.msg.detail}")
 
 
 def main() -> None:

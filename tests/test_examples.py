@@ -44,12 +44,12 @@ def test_04_read_a_trial_log(tmp_path: Path) -> None:
     out = _run("04_read_a_trial_log.py", "--seed", "7", "--log-dir", str(tmp_path), timeout=300.0)
     assert "closed cleanly True" in out, out
     lines = out.splitlines()
-    states = [ln.split()[2] for ln in lines if ln.startswith("  ") and ln.split()[1:2] == ["s"]]
+    states = [ln.split()[3].rstrip(":") for ln in lines if ln.split()[1:3] == ["s", "trial"]]
     for s in ("preflight", "capture", "plan", "review", "approach", "cut", "retract"):
         assert s in states, (s, states)
     assert states.index("approach") < states.index("cut") < states.index("retract")
-    assert any(ln.startswith("  energy on ") for ln in lines), out
-    assert "mock: cut_registered:" in out or "mock: cut_missed: no cut:" in out, out
+    assert any(ln.startswith("energy on ") for ln in lines), out
+    assert " sim      cut_registered: " in out or " sim      cut_missed: no cut: " in out, out
     logs = list(tmp_path.glob("*.mcap"))
     assert len(logs) == 1
     again = _run("04_read_a_trial_log.py", "--log", str(logs[0]))  # the same log read alone: the same account

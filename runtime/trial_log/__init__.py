@@ -26,6 +26,7 @@ from runtime.trial_log.qos import Durability, QosProfile, Reliability
 from runtime.trial_log.reader import LoggedAttachment, LogMessage, ScanStatus, TopicInfo, TrialLog
 from runtime.trial_log.recover import RecoverReport, recover
 from runtime.trial_log.summary import AttachmentSummary, LogInfo, TopicSummary, log_info
+from runtime.trial_log.timeline import Timeline, TimelineEntry, TimelineSource, log_timeline
 from runtime.trial_log.topics import TOPICS, Frame, LogTopic, TopicSpec, topic_spec
 from runtime.trial_log.writer import (
     LogCloseReport,
@@ -66,6 +67,10 @@ __all__ = [
     "LogInfo",
     "TopicSummary",
     "log_info",
+    "Timeline",
+    "TimelineEntry",
+    "TimelineSource",
+    "log_timeline",
     "TOPICS",
     "Frame",
     "LogTopic",

@@ -1,0 +1,171 @@
+"""``log_timeline``: what happened in a trial, in order, from its log — for ``cautery log timeline LOG``.
+
+One line per thing an operator or an engineer asks about after a trial: each state of the trial, each
+operator action, each safety event (with its value and bound), each e-stop, each change of the cautery
+command the runtime sent (its repeats are counted, not listed), each change of the unit's reported status
+(output, mode, fault), and each event of the mock cell (``cut_registered``, ``cut_missed`` with why, the
+watchdogs). Times are seconds from the first of these messages in the log, on the log's clock.
+
+A message that cannot be decoded is listed as such (``undecodable``), never dropped: a truncated or damaged
+log still shows everything readable.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum
+from pathlib import Path
+from typing import Any
+
+from hardware.errors import HardwareError
+from hardware.ros_messages import MsgType, decode
+from runtime.trial_log.reader import TrialLog
+from runtime.trial_log.topics import LogTopic
+
+__all__ = ["TimelineSource", "TimelineEntry", "Timeline", "log_timeline"]
+
+
+class TimelineSource(str, Enum):
+    """Where a timeline entry comes from (its log topic)."""
+
+    TRIAL = "trial"
+    OPERATOR = "operator"
+    SAFETY = "safety"
+    ESTOP = "estop"
+    CAUTERY_COMMAND = "command"
+    UNIT = "unit"
+    SIM = "sim"
+
+
+_TOPICS: dict[str, tuple[TimelineSource, MsgType]] = {
+    LogTopic.TRIAL_EVENTS.value: (TimelineSource.TRIAL, MsgType.TRIAL_EVENT),
+    LogTopic.OPERATOR_ACTIONS.value: (TimelineSource.OPERATOR, MsgType.OPERATOR_ACTION),
+    LogTopic.SAFETY_EVENTS.value: (TimelineSource.SAFETY, MsgType.SAFETY_EVENT),
+    LogTopic.ESTOP.value: (TimelineSource.ESTOP, MsgType.ESTOP),
+    LogTopic.CAUTERY_COMMAND.value: (TimelineSource.CAUTERY_COMMAND, MsgType.CAUTERY_COMMAND),
+    LogTopic.CAUTERY_STATUS.value: (TimelineSource.UNIT, MsgType.CAUTERY_STATUS),
+    LogTopic.SIM_EVENTS.value: (TimelineSource.SIM, MsgType.SIM_EVENT),
+}
+
+
+@dataclass(frozen=True)
+class TimelineEntry:
+    """One line of the timeline.
+
+    Attributes:
+        time_s: seconds from the timeline's first message [s] (log time).
+        log_time_ns: the message's log time [ns since the epoch].
+        source: its topic's :class:`TimelineSource`.
+        text: what happened, in words (values with their units, as the message carries them).
+    """
+
+    time_s: float
+    log_time_ns: int
+    source: TimelineSource
+    text: str
+
+
+@dataclass(frozen=True)
+class Timeline:
+    """The timeline of one log.
+
+    Attributes:
+        path: the log.
+        entries: in log-time order (file order among equal times).
+        command_repeats: cautery commands that repeated the previous one (the keep-alive), not listed.
+        unit_repeats: unit status messages that repeated the previous status, not listed.
+        truncated: the log ends in a partial record (a killed trial): the timeline is what was readable.
+    """
+
+    path: str
+    entries: tuple[TimelineEntry, ...]
+    command_repeats: int
+    unit_repeats: int
+    truncated: bool
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able dict (the ``--json`` output)."""
+        return {
+            "path": self.path,
+            "truncated": self.truncated,
+            "command_repeats": self.command_repeats,
+            "unit_repeats": self.unit_repeats,
+            "entries": [
+                {"time_s": e.time_s, "log_time_ns": e.log_time_ns, "source": e.source.value, "text": e.text}
+                for e in self.entries
+            ],
+        }
+
+    def render(self) -> str:
+        """Human-readable text (the default output)."""
+        lines = [f"timeline of {self.path}" + (" (TRUNCATED: what was readable)" if self.truncated else "")]
+        for e in self.entries:
+            lines.append(f"{e.time_s:9.3f} s  {e.source.value:<8} {e.text}")
+        lines.append(
+            f"({self.command_repeats} repeated cautery commands and {self.unit_repeats} repeated unit statuses "
+            "not listed)"
+        )
+        return "\n".join(lines)
+
+
+def _text(source: TimelineSource, m: Any) -> str:
+    if source is TimelineSource.TRIAL:
+        return f"{m.state}" + (f": {m.detail}" if m.detail else "")
+    if source is TimelineSource.OPERATOR:
+        return f"{m.action}" + (f": {m.detail}" if m.detail else "")
+    if source is TimelineSource.SAFETY:
+        return f"{m.kind} in {m.phase or '-'}: {m.message} (value {m.value:.6g}, bound {m.bound:.6g})"
+    if source is TimelineSource.ESTOP:
+        return f"e-stop from {m.source}: {m.reason}"
+    if source is TimelineSource.CAUTERY_COMMAND:
+        return f"enable ({m.mode})" if m.enable else "off"
+    if source is TimelineSource.UNIT:
+        out = f"output {'on' if m.enabled else 'off'} ({m.mode})"
+        return out + (f", fault: {m.fault}" if m.fault else "")
+    return f"{m.kind}: {m.detail}"
+
+
+def _key(source: TimelineSource, m: Any) -> tuple[Any, ...] | None:
+    """What a repeat must equal to be left out (None: every message is listed)."""
+    if source is TimelineSource.CAUTERY_COMMAND:
+        return (bool(m.enable), str(m.mode))
+    if source is TimelineSource.UNIT:
+        return (bool(m.enabled), str(m.mode), str(m.fault))
+    return None
+
+
+def log_timeline(path: str | Path) -> Timeline:
+    """The timeline of the trial log at ``path`` (truncated logs too).
+
+    Raises:
+        LogReadError: ``path`` is not a readable MCAP log (names the file and why).
+    """
+    log = TrialLog.open(path)
+    raw: list[tuple[int, int, TimelineSource, str]] = []
+    last: dict[TimelineSource, tuple[Any, ...]] = {}
+    repeats = {TimelineSource.CAUTERY_COMMAND: 0, TimelineSource.UNIT: 0}
+    present = [t for t in _TOPICS if t in log.topics]
+    for i, msg in enumerate(log.messages(present, decode=False)):
+        source, msg_type = _TOPICS[msg.topic]
+        try:
+            m = decode(msg_type, msg.data)
+        except HardwareError as e:
+            raw.append((msg.log_time_ns, i, source, f"undecodable {msg_type.value} ({len(msg.data)} B): {e}"))
+            continue
+        key = _key(source, m)
+        if key is not None:
+            if last.get(source) == key:
+                repeats[source] += 1
+                continue
+            last[source] = key
+        raw.append((msg.log_time_ns, i, source, _text(source, m)))
+    raw.sort(key=lambda r: (r[0], r[1]))
+    t0 = raw[0][0] if raw else 0
+    entries = tuple(TimelineEntry((t - t0) * 1e-9, t, s, text) for t, _, s, text in raw)
+    return Timeline(
+        str(path),
+        entries,
+        repeats[TimelineSource.CAUTERY_COMMAND],
+        repeats[TimelineSource.UNIT],
+        bool(log.truncated),
+    )
