@@ -19,8 +19,18 @@ T0 = 1_700_000_000 * 10**9
 MS = 1_000_000
 
 
-def _command(enable: bool, seq: int) -> object:
-    return new(MsgType.CAUTERY_COMMAND, header=header(1.0), enable=enable, mode="cut" if enable else "off", seq=seq)
+def _command(enable: bool, seq: int, mode: str | None = None) -> object:
+    mode = mode if mode is not None else ("cut" if enable else "off")
+    return new(MsgType.CAUTERY_COMMAND, header=header(1.0), enable=enable, mode=mode, seq=seq)
+
+
+def _write(path: Path, items: list[tuple[LogTopic, object, float]]) -> Path:
+    """A log of ``items`` (topic, message, log time [ms after T0])."""
+    with TrialLogWriter(path, {"trial_id": "t"}) as w:
+        for topic, msg, t_ms in items:
+            w.log(topic, msg, stamp_ns=T0 + round(t_ms * MS))
+        w.close("success")
+    return path
 
 
 def _sim(kind: str, detail: str) -> object:
@@ -82,13 +92,16 @@ def test_cli_prints_and_serialises_the_timeline(trial_log: Path) -> None:
     )
     assert r.returncode == 0, r.stderr
     assert "    0.650 s  sim      cut_missed: no cut" in r.stdout
-    assert "(6 repeated cautery commands and 2 repeated unit statuses not listed)" in r.stdout
+    assert "(6 repeated cautery commands and 2 repeated unit statuses not listed; last command 0.801 s, " in r.stdout
+    assert "t = 0 at 2023-11-14T22:13:20.000+00:00" in r.stdout.splitlines()[0]
     r = subprocess.run(
         [sys.executable, "-m", "runtime.cli.log_cli", "timeline", str(trial_log), "--json"],
         capture_output=True,
         text=True,
     )
+    assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
+    assert d["start_ns"] == T0 and d["last_command_s"] == pytest.approx(0.801) and not d["truncated"]
     assert len(d["entries"]) == 13 and d["entries"][-1] == {
         "time_s": pytest.approx(0.8),
         "log_time_ns": T0 + 800 * MS,
@@ -116,7 +129,7 @@ def test_a_truncated_log_shows_what_was_readable(trial_log: Path, tmp_path: Path
     cut.write_bytes(data[: data.index(b"cautery.trial_end") - 20])
     tl = log_timeline(cut)
     assert tl.truncated and [e.text for e in tl.entries] == [e.text for e in log_timeline(trial_log).entries]
-    assert "TRUNCATED" in tl.render().splitlines()[0]
+    assert tl.render().splitlines()[1].startswith("TRUNCATED")
 
 
 @settings(max_examples=40, deadline=None)
@@ -134,3 +147,66 @@ def test_command_changes_are_listed_and_repeats_counted(
     changes = [on for i, on in enumerate(ons) if i == 0 or on != ons[i - 1]]
     assert [e.text for e in tl.entries] == ["enable (cut)" if on else "off" for on in changes]
     assert tl.command_repeats == len(ons) - len(changes)
+
+
+def test_a_silence_or_a_new_sender_is_listed_even_when_the_command_repeats(tmp_path: Path) -> None:
+    """A keep-alive that stopped for 2 s and resumed, and a sequence number that went back (a new sender),
+    are what the unit's watchdog and an engineer care about: listed, not collapsed into the repeats."""
+    C = LogTopic.CAUTERY_COMMAND
+    tl = log_timeline(
+        _write(
+            tmp_path / "gap.mcap",
+            [
+                (C, _command(True, 10, "coag"), 20),
+                (C, _command(True, 11, "coag"), 120),  # a repeat
+                (C, _command(True, 12, "coag"), 2120),  # 2 s later
+                (C, _command(True, 1, "coag"), 2220),  # seq back to 1
+                (C, _command(True, 2, "coag"), 2320),  # a repeat
+            ],
+        )
+    )
+    assert [(round(e.time_s, 2), e.text) for e in tl.entries] == [
+        (0.0, "enable (coag)"),
+        (2.1, "enable (coag) (after 2.000 s without one)"),
+        (2.2, "enable (coag) (sequence number back from 12 to 1: a new sender)"),
+    ]
+    assert tl.command_repeats == 2 and tl.last_command_s == pytest.approx(2.3)
+
+
+def test_a_mode_switch_and_a_fault_are_changes(tmp_path: Path) -> None:
+    C, U = LogTopic.CAUTERY_COMMAND, LogTopic.CAUTERY_STATUS
+    tl = log_timeline(
+        _write(
+            tmp_path / "modes.mcap",
+            [
+                (C, _command(True, 1, "cut"), 0),
+                (C, _command(True, 2, "coag"), 100),  # same enable, other mode: a change
+                (C, _command(False, 3, "cut"), 200),  # an off that names a mode: said so
+                (C, _command(False, 4, "off"), 300),
+                (U, b.cautery_status_msg(1.0, False, "off"), 0),
+                (U, b.cautery_status_msg(1.0, False, "off", "watchdog: no command for 0.5 s"), 20),
+                (U, b.cautery_status_msg(1.0, False, "off", "watchdog: no command for 0.5 s"), 40),
+            ],
+        )
+    )
+    by = [(e.source.value, e.text) for e in tl.entries]
+    assert ("command", "enable (coag)") in by and ("command", "off (cut)") in by and ("command", "off") in by
+    assert ("unit", "output off (off), fault: watchdog: no command for 0.5 s") in by
+    assert tl.command_repeats == 0 and tl.unit_repeats == 1
+
+
+def test_a_log_cut_inside_its_messages_says_where_it_stops(tmp_path: Path) -> None:
+    """A log killed while the unit was on: the timeline ends on "output on", so it says it is truncated,
+    where reading stopped, and when the last status was seen."""
+    U = LogTopic.CAUTERY_STATUS
+    items = [(U, b.cautery_status_msg(1.0, i >= 10, "cut" if i >= 10 else "off"), 20.0 * i) for i in range(4000)]
+    path = _write(tmp_path / "long.mcap", items)
+    data = path.read_bytes()
+    cut = tmp_path / "killed.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    tl = log_timeline(cut)
+    assert tl.truncated and tl.truncation_reason
+    assert [e.text for e in tl.entries] == ["output off (off)", "output on (cut)"]
+    assert 0.2 < tl.last_unit_s < 79.0 and tl.unit_repeats == round(tl.last_unit_s / 0.02) - 1
+    text = tl.render()
+    assert "TRUNCATED" in text and f"last unit status {tl.last_unit_s:.3f} s" in text

@@ -4,7 +4,10 @@ One line per thing an operator or an engineer asks about after a trial: each sta
 operator action, each safety event (with its value and bound), each e-stop, each change of the cautery
 command the runtime sent (its repeats are counted, not listed), each change of the unit's reported status
 (output, mode, fault), and each event of the mock cell (``cut_registered``, ``cut_missed`` with why, the
-watchdogs). Times are seconds from the first of these messages in the log, on the log's clock.
+watchdogs). A repeat is listed after all when it ends a silence longer than :data:`SILENCE_S` (a keep-alive
+that stopped and resumed: what the unit's watchdog exists to catch) or when the command's sequence number
+went back (a new sender). Times are seconds from the first of these messages in the log, on the log's clock
+(the wall-clock time each message was logged, ``time.time_ns()`` at reception).
 
 A message that cannot be decoded is listed as such (``undecodable``), never dropped: a truncated or damaged
 log still shows everything readable.
@@ -12,7 +15,9 @@ log still shows everything readable.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from datetime import datetime, timezone
 from enum import Enum
 from pathlib import Path
 from typing import Any
@@ -22,7 +27,11 @@ from hardware.ros_messages import MsgType, decode
 from runtime.trial_log.reader import TrialLog
 from runtime.trial_log.topics import LogTopic
 
-__all__ = ["TimelineSource", "TimelineEntry", "Timeline", "log_timeline"]
+__all__ = ["SILENCE_S", "TimelineSource", "TimelineEntry", "Timeline", "log_timeline"]
+
+SILENCE_S = 0.2
+"""[s] a repeated cautery command or unit status that comes this long after the previous one is listed (the
+runtime repeats its command every 0.1 s, the unit its status every 0.02 s; the unit's watchdog is 0.5 s)."""
 
 
 class TimelineSource(str, Enum):
@@ -56,7 +65,8 @@ class TimelineEntry:
         time_s: seconds from the timeline's first message [s] (log time).
         log_time_ns: the message's log time [ns since the epoch].
         source: its topic's :class:`TimelineSource`.
-        text: what happened, in words (values with their units, as the message carries them).
+        text: what happened, in words (safety values and bounds as the message carries them, in the SI
+            unit of their check).
     """
 
     time_s: float
@@ -74,7 +84,11 @@ class Timeline:
         entries: in log-time order (file order among equal times).
         command_repeats: cautery commands that repeated the previous one (the keep-alive), not listed.
         unit_repeats: unit status messages that repeated the previous status, not listed.
-        truncated: the log ends in a partial record (a killed trial): the timeline is what was readable.
+        truncated: the log ends in a partial record (a killed trial): the timeline is what was readable;
+            ``truncation_reason`` says where reading stopped.
+        start_ns: log time of the first entry [ns since the epoch] (0 without entries).
+        last_command_s, last_unit_s: the last cautery command and unit status, listed or not [s from the
+            first entry] (nan: none) — with repeats collapsed, where each stream really ended.
     """
 
     path: str
@@ -82,12 +96,20 @@ class Timeline:
     command_repeats: int
     unit_repeats: int
     truncated: bool
+    truncation_reason: str = ""
+    start_ns: int = 0
+    last_command_s: float = math.nan
+    last_unit_s: float = math.nan
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able dict (the ``--json`` output)."""
         return {
             "path": self.path,
             "truncated": self.truncated,
+            "truncation_reason": self.truncation_reason,
+            "start_ns": self.start_ns,
+            "last_command_s": None if math.isnan(self.last_command_s) else self.last_command_s,
+            "last_unit_s": None if math.isnan(self.last_unit_s) else self.last_unit_s,
             "command_repeats": self.command_repeats,
             "unit_repeats": self.unit_repeats,
             "entries": [
@@ -98,12 +120,23 @@ class Timeline:
 
     def render(self) -> str:
         """Human-readable text (the default output)."""
-        lines = [f"timeline of {self.path}" + (" (TRUNCATED: what was readable)" if self.truncated else "")]
+        start = (
+            datetime.fromtimestamp(self.start_ns * 1e-9, timezone.utc).isoformat(timespec="milliseconds")
+            if self.entries
+            else "-"
+        )
+        lines = [f"timeline of {self.path} (t = 0 at {start}, log time)"]
+        if self.truncated:
+            lines.append(f"TRUNCATED (a killed trial): what was readable; reading stopped: {self.truncation_reason}")
         for e in self.entries:
             lines.append(f"{e.time_s:9.3f} s  {e.source.value:<8} {e.text}")
+
+        def last(t: float) -> str:
+            return "none" if math.isnan(t) else f"{t:.3f} s"
+
         lines.append(
             f"({self.command_repeats} repeated cautery commands and {self.unit_repeats} repeated unit statuses "
-            "not listed)"
+            f"not listed; last command {last(self.last_command_s)}, last unit status {last(self.last_unit_s)})"
         )
         return "\n".join(lines)
 
@@ -118,7 +151,9 @@ def _text(source: TimelineSource, m: Any) -> str:
     if source is TimelineSource.ESTOP:
         return f"e-stop from {m.source}: {m.reason}"
     if source is TimelineSource.CAUTERY_COMMAND:
-        return f"enable ({m.mode})" if m.enable else "off"
+        if m.enable:
+            return f"enable ({m.mode})"
+        return "off" if m.mode == "off" else f"off ({m.mode})"
     if source is TimelineSource.UNIT:
         out = f"output {'on' if m.enabled else 'off'} ({m.mode})"
         return out + (f", fault: {m.fault}" if m.fault else "")
@@ -142,7 +177,9 @@ def log_timeline(path: str | Path) -> Timeline:
     """
     log = TrialLog.open(path)
     raw: list[tuple[int, int, TimelineSource, str]] = []
-    last: dict[TimelineSource, tuple[Any, ...]] = {}
+    last_key: dict[TimelineSource, tuple[Any, ...]] = {}
+    last_ns: dict[TimelineSource, int] = {}
+    last_seq = -1
     repeats = {TimelineSource.CAUTERY_COMMAND: 0, TimelineSource.UNIT: 0}
     present = [t for t in _TOPICS if t in log.topics]
     for i, msg in enumerate(log.messages(present, decode=False)):
@@ -152,20 +189,40 @@ def log_timeline(path: str | Path) -> Timeline:
         except HardwareError as e:
             raw.append((msg.log_time_ns, i, source, f"undecodable {msg_type.value} ({len(msg.data)} B): {e}"))
             continue
+        text = _text(source, m)
         key = _key(source, m)
         if key is not None:
-            if last.get(source) == key:
+            silence = (msg.log_time_ns - last_ns[source]) * 1e-9 if source in last_ns else 0.0
+            last_ns[source] = msg.log_time_ns
+            notes = []
+            if silence > SILENCE_S:
+                notes.append(f"after {silence:.3f} s without one")
+            if source is TimelineSource.CAUTERY_COMMAND:
+                seq = int(m.seq)
+                if 0 <= seq <= last_seq:
+                    notes.append(f"sequence number back from {last_seq} to {seq}: a new sender")
+                last_seq = seq
+            if last_key.get(source) == key and not notes:
                 repeats[source] += 1
                 continue
-            last[source] = key
-        raw.append((msg.log_time_ns, i, source, _text(source, m)))
+            last_key[source] = key
+            if notes:
+                text += " (" + "; ".join(notes) + ")"
+        raw.append((msg.log_time_ns, i, source, text))
     raw.sort(key=lambda r: (r[0], r[1]))
     t0 = raw[0][0] if raw else 0
-    entries = tuple(TimelineEntry((t - t0) * 1e-9, t, s, text) for t, _, s, text in raw)
+
+    def rel(source: TimelineSource) -> float:
+        return (last_ns[source] - t0) * 1e-9 if source in last_ns else math.nan
+
     return Timeline(
-        str(path),
-        entries,
-        repeats[TimelineSource.CAUTERY_COMMAND],
-        repeats[TimelineSource.UNIT],
-        bool(log.truncated),
+        path=str(path),
+        entries=tuple(TimelineEntry((t - t0) * 1e-9, t, s, text) for t, _, s, text in raw),
+        command_repeats=repeats[TimelineSource.CAUTERY_COMMAND],
+        unit_repeats=repeats[TimelineSource.UNIT],
+        truncated=bool(log.truncated),
+        truncation_reason=log.status.reason if log.truncated else "",
+        start_ns=t0,
+        last_command_s=rel(TimelineSource.CAUTERY_COMMAND),
+        last_unit_s=rel(TimelineSource.UNIT),
     )
