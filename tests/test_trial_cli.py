@@ -261,6 +261,8 @@ def test_end_of_input_at_the_prompt_declines(mock_kuka, homing_stack: Path, tmp_
     assert "end of input: declined" in p.stderr and "did not confirm the plan" in p.stderr
     assert "Traceback" not in p.stderr
     _no_motion(tmp_path / "logs", "refused")
+    (log,) = (tmp_path / "logs").glob("*.mcap")  # the operator is told how to see what happened
+    assert f"what happened, in order: cautery log timeline {log}" in p.stderr, p.stderr[-2000:]
 
 
 def test_sigterm_at_the_prompt_aborts(mock_kuka, homing_stack: Path, tmp_path: Path) -> None:

@@ -171,6 +171,8 @@ def _report(console: Any, result: Any, as_json: bool) -> None:
     console.print(
         f"  log: {result.log_path}" if result.log_path is not None else "  log: none (the log directory was refused)"
     )
+    if result.log_path is not None and result.outcome.value != "success":
+        console.print(f"  what happened, in order: cautery log timeline {result.log_path}", soft_wrap=True)
     for line in result.safety_events[:10]:
         console.print(f"  safety event: {line}")
     sys.stdout.flush()
