@@ -83,17 +83,16 @@ class SimEventPublisher:
         for ev in events:
             self._queue.put((wall, ev))
 
-    def close(self, timeout_s: float = 2.0) -> bool:
+    def close(self, timeout_s: float = CLOSE_TIMEOUT_S) -> bool:
         """Publish what is queued, then end the sender thread. True when it ended within ``timeout_s`` [s]."""
         self._queue.put(self._STOP)
         self._thread.join(timeout_s)
         return not self._thread.is_alive()
 
-    def close_and_report(self, owner: str, timeout_s: float | None = None) -> bool:
-        """:meth:`close` (``timeout_s`` [s], default :data:`CLOSE_TIMEOUT_S`), then say on stderr what did
-        not go out — failed puts, or a sender still in a put — since nothing else reads those counts.
-        Returns :meth:`close`'s answer."""
-        ended = self.close(self.CLOSE_TIMEOUT_S if timeout_s is None else timeout_s)
+    def close_and_report(self, owner: str, timeout_s: float = CLOSE_TIMEOUT_S) -> bool:
+        """:meth:`close` within ``timeout_s`` [s], then say on stderr what did not go out — failed puts, or a
+        sender still in a put — since nothing else reads those counts. Returns :meth:`close`'s answer."""
+        ended = self.close(timeout_s)
         if self.errors:
             print(
                 f"{owner}: {self.errors} sim event(s) failed to publish (last: {self.last_error})",

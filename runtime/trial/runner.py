@@ -190,7 +190,7 @@ class TrialRunner:
         self._t_state = time.monotonic()
         self._safety_lines: list[str] = []
         self._cut_registered = threading.Event()
-        self._cut_missed: list[str] = []  # the mock unit's account of each burst that did not cut
+        self._cut_missed: str | None = None  # the mock unit's account of the latest burst that did not cut
         self._phase_seen = ""
         self._truth: Any = None
         self._plan_summary: dict[str, Any] = {}
@@ -304,7 +304,7 @@ class TrialRunner:
             if m.kind == "cut_registered":
                 self._cut_registered.set()
             elif m.kind == "cut_missed":
-                self._cut_missed.append(str(m.detail))
+                self._cut_missed = str(m.detail)
 
         cell._subscribers.append(
             cell.session.declare_subscriber(cell.keys.project(ProjectTopic.SIM_EVENTS), on_sim_event)
@@ -378,8 +378,8 @@ class TrialRunner:
         if status == "done" and not self._safety_lines:
             if self.config.kind is CellKind.SIM and not self._cut_registered.wait(1.0):
                 why = (
-                    f"the mock unit: {self._cut_missed[-1]}"
-                    if self._cut_missed
+                    f"the mock unit: {self._cut_missed}"
+                    if self._cut_missed is not None
                     else "no cut_missed event from the mock unit either: its events were lost, it had no "
                     "truth, or no tip sample reached it while energised"
                 )
@@ -588,7 +588,7 @@ class TrialRunner:
     def _sim_summary(self, plan_summary: dict[str, Any]) -> dict[str, Any]:
         if self.config.kind is not CellKind.SIM:
             return {}
-        missed = self._cut_missed[-1] if self._cut_missed else None
+        missed = self._cut_missed
         if self._truth is None:
             return {"cut_registered": self._cut_registered.is_set(), "cut_missed": missed}
         a = self._truth.attachment_task
