@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import IntEnum
 from typing import Protocol, runtime_checkable
@@ -16,6 +17,34 @@ from hardware.value_checks import enum_member, real, safe_repr
 __all__ = ["N_JOINTS", "SessionState", "ConnectionQuality", "ArmState", "Arm"]
 
 N_JOINTS = 7
+
+_F64 = np.dtype(np.float64)
+
+
+def _joint_vector(name: str, value: object) -> npt.NDArray[np.float64]:
+    """``value`` as a read-only copy of 7 finite joint values [rad], shape (7,); ``HardwareError`` otherwise."""
+    if type(value) is np.ndarray and value.dtype is _F64 and value.shape == (N_JOINTS,):
+        # the arm's 1 kHz state path: a float64 (7,) array. A NaN or ±inf makes the sum non-finite; a sum that
+        # overflows (huge finite values) goes through the full check below, which tells which
+        v = value.copy()
+        if math.isfinite(sum(v.tolist())):
+            v.setflags(write=False)
+            return v
+    try:
+        v = np.array(value, dtype=np.float64)
+    except Exception as e:  # TypeError, ValueError, OverflowError
+        raise HardwareError(f"arm state: {name} must be 7 numbers [rad], got {safe_repr(value)}") from e
+    if v.shape != (N_JOINTS,):
+        raise HardwareError(f"arm state: {name} must have shape (7,), got {v.shape}")
+    if not np.all(np.isfinite(v)):
+        raise HardwareError(f"arm state: {name} must be finite, got {v.tolist()}")
+    v.setflags(write=False)
+    return v
+
+
+def _finite_float(value: object) -> bool:
+    """A float (not a subclass, not a numpy scalar) that is finite: the common case, checked in ~0.1 µs."""
+    return type(value) is float and math.isfinite(value)
 
 
 class SessionState(IntEnum):
@@ -48,7 +77,9 @@ class ArmState:
         connection_quality: FRI connection quality.
         sample_time: the arm's command/state period [s].
         stamp: the arm's time of this sample [s].
-        received: local monotonic time at which this sample arrived [s] (for staleness checks).
+        received: local monotonic time of this sample's arrival [s] (for staleness checks), or a time before it:
+            a link that cannot see the arrival itself gives a lower bound (``ZenohArm``: the previous read of
+            its ring), so a state can look older than it is, never younger.
     """
 
     q: npt.NDArray[np.float64]
@@ -60,32 +91,26 @@ class ArmState:
     received: float
 
     def __post_init__(self) -> None:
-        for name in ("q", "q_commanded"):
-            try:
-                v = np.array(getattr(self, name), dtype=np.float64)
-            except Exception as e:  # TypeError, ValueError, OverflowError
-                raise HardwareError(
-                    f"arm state: {name} must be 7 numbers [rad], got {safe_repr(getattr(self, name))}"
-                ) from e
-            if v.shape != (N_JOINTS,):
-                raise HardwareError(f"arm state: {name} must have shape (7,), got {v.shape}")
-            if not np.all(np.isfinite(v)):
-                raise HardwareError(f"arm state: {name} must be finite, got {v.tolist()}")
-            v.setflags(write=False)
-            object.__setattr__(self, name, v)
-        object.__setattr__(
-            self, "session_state", enum_member("arm state: session_state", self.session_state, SessionState)
-        )
-        object.__setattr__(
-            self,
-            "connection_quality",
-            enum_member("arm state: connection_quality", self.connection_quality, ConnectionQuality),
-        )
-        st = real("arm state: sample_time", self.sample_time, "s", low=0.0, low_open=True)
-        object.__setattr__(self, "sample_time", st)
-        object.__setattr__(self, "stamp", real("arm state: stamp", self.stamp, "s"))
+        object.__setattr__(self, "q", _joint_vector("q", self.q))
+        object.__setattr__(self, "q_commanded", _joint_vector("q_commanded", self.q_commanded))
+        if not isinstance(self.session_state, SessionState):
+            object.__setattr__(
+                self, "session_state", enum_member("arm state: session_state", self.session_state, SessionState)
+            )
+        if not isinstance(self.connection_quality, ConnectionQuality):
+            object.__setattr__(
+                self,
+                "connection_quality",
+                enum_member("arm state: connection_quality", self.connection_quality, ConnectionQuality),
+            )
+        if not (_finite_float(self.sample_time) and self.sample_time > 0.0):
+            st = real("arm state: sample_time", self.sample_time, "s", low=0.0, low_open=True)
+            object.__setattr__(self, "sample_time", st)
+        if not _finite_float(self.stamp):
+            object.__setattr__(self, "stamp", real("arm state: stamp", self.stamp, "s"))
         # a non-finite receive time would make every staleness check fail anyway: refuse it here
-        object.__setattr__(self, "received", real("arm state: received", self.received, "s"))
+        if not _finite_float(self.received):
+            object.__setattr__(self, "received", real("arm state: received", self.received, "s"))
 
     @property
     def commandable(self) -> bool:
@@ -105,7 +130,7 @@ class Arm(Device, Protocol):
         ...
 
     def wait_for_state(self, timeout_s: float = 1.0) -> ArmState:
-        """Block until a state newer than the current one arrives; ``DeviceTimeoutError`` past the timeout."""
+        """Block until a state that arrived after the call is known; ``DeviceTimeoutError`` past the timeout."""
         ...
 
     def send_joint_position(self, q: npt.NDArray[np.float64]) -> None:

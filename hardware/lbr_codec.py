@@ -9,9 +9,9 @@ lbr_fri_idl): the 4-byte encapsulation header ``00 01 00 00`` then, aligned from
   joint position, measured, commanded and external torque, ipo joint position); ``tracking_performance`` f8 @360;
 * ``LBRJointPositionCommand`` (60 bytes): ``joint_position`` float64[7] @0.
 
-Decoding that layout with one ``numpy.frombuffer`` and validating it in a few vectorised checks costs a few
-microseconds instead of the generic decoder's tens, on the zenoh callback thread at 1 kHz that shares the
-interpreter with the control loop. Anything not in that exact layout (another length, big-endian
+Decoding that layout with one ``struct`` unpack and one ``numpy.frombuffer`` and validating it in a few checks
+costs ~10 µs instead of the generic decoder's tens, on the control loop's own thread at 1 kHz (``ZenohArm``
+reads its state ring there). Anything not in that exact layout (another length, big-endian
 encapsulation) is left to the generic decoder (:func:`hardware.ros_messages.decode`): the fast path never
 guesses. The tests check both paths agree on every message, valid or not, and the encoder byte for byte.
 """
@@ -19,6 +19,7 @@ guesses. The tests check both paths agree on every message, valid or not, and th
 from __future__ import annotations
 
 import math
+import struct
 
 import numpy as np
 import numpy.typing as npt
@@ -37,17 +38,13 @@ __all__ = [
 _CDR_LE = b"\x00\x01\x00\x00"
 LBR_STATE_CDR_SIZE = 372
 JOINT_POSITION_COMMAND_CDR_SIZE = 60
-_STATE = np.dtype(
-    [
-        ("sample_time", "<f8"),
-        ("modes", "i1", (8,)),
-        ("sec", "<u4"),
-        ("nsec", "<u4"),
-        ("arrays", "<f8", (len(LBR_STATE_ARRAYS), N_JOINTS)),
-        ("tracking", "<f8"),
-    ]
-)
-assert _STATE.itemsize == LBR_STATE_CDR_SIZE - len(_CDR_LE)
+# the fixed part before the arrays (sample_time, the eight modes, the stamp) and the arrays, from the payload
+# start (after the 4-byte encapsulation header): one struct unpack and one frombuffer per state
+_HEAD = struct.Struct("<d8bII")
+_ARRAYS_AT = 4 + _HEAD.size
+_TRACKING = struct.Struct("<d")
+_TRACKING_AT = _ARRAYS_AT + len(LBR_STATE_ARRAYS) * N_JOINTS * 8
+assert _TRACKING_AT + _TRACKING.size == LBR_STATE_CDR_SIZE
 
 
 def arm_state_from_cdr(data: bytes, received: float) -> ArmState | None:
@@ -65,22 +62,25 @@ def arm_state_from_cdr(data: bytes, received: float) -> ArmState | None:
     """
     if len(data) != LBR_STATE_CDR_SIZE or data[:4] != _CDR_LE:
         return None
-    rec = np.frombuffer(data, dtype=_STATE, count=1, offset=4)[0]
-    arrays = rec["arrays"]
-    if not np.isfinite(arrays).all():
-        row = int(np.flatnonzero(~np.isfinite(arrays).all(axis=1))[0])
-        raise MessageError(f"LBRState.{LBR_STATE_ARRAYS[row]}: must be finite, got {arrays[row].tolist()}")
-    modes = rec["modes"]
-    session, quality, nsec = int(modes[0]), int(modes[1]), int(rec["nsec"])
-    st = float(rec["sample_time"])
-    check_lbr_state_scalars(st, float(rec["tracking"]), session, quality, nsec)
+    st, session, quality, _, _, _, _, _, _, sec, nsec = _HEAD.unpack_from(data, 4)
+    arrays = np.frombuffer(data, dtype="<f8", count=len(LBR_STATE_ARRAYS) * N_JOINTS, offset=_ARRAYS_AT)
+    # one Python sum over the 42 values: a NaN or ±inf anywhere makes it non-finite (so does an overflowing sum
+    # of huge finite values: the exact per-row check below decides) — a third of np.isfinite's cost
+    if not math.isfinite(sum(arrays.tolist())):
+        rows = arrays.reshape(len(LBR_STATE_ARRAYS), N_JOINTS)
+        bad = ~np.isfinite(rows).all(axis=1)
+        if bad.any():
+            row = int(np.flatnonzero(bad)[0])
+            raise MessageError(f"LBRState.{LBR_STATE_ARRAYS[row]}: must be finite, got {rows[row].tolist()}")
+    (tracking,) = _TRACKING.unpack_from(data, _TRACKING_AT)
+    check_lbr_state_scalars(st, tracking, session, quality, nsec)
     return ArmState(
-        q=arrays[0].copy(),
-        q_commanded=arrays[1].copy(),
+        q=arrays[:N_JOINTS],  # views into the payload: ArmState keeps read-only copies
+        q_commanded=arrays[N_JOINTS : 2 * N_JOINTS],
         session_state=SessionState(session),
         connection_quality=ConnectionQuality(quality),
         sample_time=st,
-        stamp=float(rec["sec"]) + nsec * 1e-9,
+        stamp=sec + nsec * 1e-9,
         received=received,
     )
 

@@ -3,14 +3,25 @@
 Subscribes ``<ns>/state`` (``lbr_fri_idl/msg/LBRState``) and publishes ``<ns>/command/joint_position``
 (``lbr_fri_idl/msg/LBRJointPositionCommand``). The same code drives the real cell and the mock KUKA.
 
-Threading: the zenoh callback only decodes and validates the payload (CPU work, no zenoh call, no waiting) and
-stores the newest :class:`~hardware.arm.ArmState` under a lock, notifying a condition. Invalid payloads are
-counted and the last error kept; they never replace a good state, so a stream of bad states goes stale and the
-safety supervisor's state watchdog stops the trial.
+Threading: no Python runs when a state arrives. zenoh's own thread keeps the newest
+:data:`STATE_RING_CAPACITY` samples in a ring (an older one is dropped when it is full), and the reader — the
+control loop, once per cycle — takes them in :meth:`ZenohArm.latest_state`: it decodes and validates them on
+its own thread and keeps the newest valid one. (A zenoh callback would run on a thread of its own at the
+state's 1 kHz and take the interpreter's lock from the control loop in the middle of its cycle, every cycle.)
+
+Receive time: the reader does not see when a sample arrived, only that it arrived after the previous read of
+the ring (which emptied it). So :attr:`~hardware.arm.ArmState.received` is the time of that previous read —
+never later than the arrival, at most one read early: a state can only look older than it is, and the
+safety supervisor's state watchdog errs on the side of stopping. A reader that only wants a state that came
+in after it asked calls :meth:`ZenohArm.wait_for_state`.
+
+Invalid payloads are counted (those read: one dropped from a full ring is never seen) and the last error kept;
+they never replace a good state, so a stream of bad states goes stale and the watchdog stops the trial.
 """
 
 from __future__ import annotations
 
+import threading
 import time
 from typing import Any
 
@@ -28,7 +39,13 @@ from hardware.wire_keys import DEFAULT_NAMESPACE, WireKeys
 from hardware.zenoh_link import LatestValue, ZenohLink
 from hardware.zenoh_session import ZenohEndpoints
 
-__all__ = ["arm_state_from_lbr_state", "ZenohArm"]
+__all__ = ["POLL_INTERVAL_S", "STATE_RING_CAPACITY", "arm_state_from_lbr_state", "ZenohArm"]
+
+STATE_RING_CAPACITY = 8
+"""Arm states kept between two reads [samples]: the newest; 8 ms of a 1 kHz stream."""
+
+POLL_INTERVAL_S = 0.0005
+"""How often a thread waiting for a state reads the ring [s]."""
 
 
 def arm_state_from_lbr_state(msg: Any, received: float) -> ArmState:
@@ -72,7 +89,10 @@ class ZenohArm(DeviceContext):
         self.keys = WireKeys(namespace)
         self.connect_timeout_s = float(connect_timeout_s)
         self._publisher: zenoh.Publisher | None = None
+        self._states: zenoh.Subscriber[zenoh.Handler[zenoh.Sample]] | None = None
         self._latest: LatestValue[ArmState] = LatestValue()
+        self._read_lock = threading.Lock()  # one reader of the ring at a time; never waited for (see _read)
+        self._read_at = 0.0  # monotonic time of the last read of the ring [s]
         self._connected = False
 
     # -- lifecycle -------------------------------------------------------------------------------------
@@ -85,7 +105,8 @@ class ZenohArm(DeviceContext):
         if self._connected:
             return
         try:
-            self._link.declare_subscriber(self.keys.state, self._on_state)
+            self._read_at = time.monotonic()  # before the subscription: whatever it gets arrived after this
+            self._states = self._link.declare_polled_subscriber(self.keys.state, STATE_RING_CAPACITY)
             self._publisher = self._link.declare_publisher(
                 self.keys.command,
                 congestion_control=zenoh.CongestionControl.DROP,
@@ -110,23 +131,65 @@ class ZenohArm(DeviceContext):
 
     def _release(self) -> None:
         self._publisher = None
+        self._states = None
         self._link.release()
 
     # -- state -----------------------------------------------------------------------------------------
-    def _on_state(self, sample: zenoh.Sample) -> None:
-        received = time.monotonic()
+    def _read(self) -> None:
+        """Take every sample from the ring; keep the newest valid one, stamped with the previous read's time.
+
+        Never blocks and never raises: when another thread is reading the ring this one leaves it (that
+        reader stores what it finds); a ring that fails to read (undeclared by a disconnect) reads as empty.
+        """
+        states = self._states
+        if states is None or not self._read_lock.acquire(blocking=False):
+            return
+        try:
+            now = time.monotonic()
+            since, self._read_at = self._read_at, now  # every sample in the ring arrived after `since`
+            newest: ArmState | None = None
+            for _ in range(STATE_RING_CAPACITY + 1):  # the ring holds at most its capacity (+1 arriving now)
+                try:
+                    sample = states.try_recv()
+                except Exception:  # noqa: BLE001 - zenoh.ZError on an undeclared subscriber: nothing to read
+                    break
+                if sample is None:
+                    break
+                state = self._decode(sample, since)
+                if state is not None:
+                    newest = state
+            if newest is not None:
+                self._latest.put(newest)
+        finally:
+            self._read_lock.release()
+
+    def _decode(self, sample: zenoh.Sample, received: float) -> ArmState | None:
+        """The sample's state, or None (counted, the reason kept) when it is not a valid ``LBRState``."""
         try:
             payload = sample.payload.to_bytes()
             state = arm_state_from_cdr(payload, received)  # the fixed layout: a few µs
             if state is None:  # any other valid CDR encoding: the generic decoder
                 state = arm_state_from_lbr_state(decode(MsgType.LBR_STATE, payload), received)
-        except Exception as e:  # MessageError, ArmState's checks; nothing may escape into zenoh's thread
+        except Exception as e:  # MessageError, ArmState's checks: refused, never raised into the reader
             self._latest.refuse(str(e))
-            return
-        self._latest.put(state)
+            return None
+        return state
+
+    def _wait(self, timeout_s: float, after: float | None) -> ArmState | None:
+        """Read the ring every :data:`POLL_INTERVAL_S` until a state is known (received at or after ``after``
+        when given); None after ``timeout_s`` [s]."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            self._read()
+            state = self._latest.get()
+            if state is not None and (after is None or state.received >= after):
+                return state
+            if time.monotonic() >= deadline:
+                return None
+            time.sleep(POLL_INTERVAL_S)
 
     def _wait_first(self, timeout_s: float) -> ArmState:
-        state = self._latest.wait_first(timeout_s)
+        state = self._wait(timeout_s, None)
         if state is None:
             err = self._latest.last_error
             detail = f"; last decode error: {err}" if err else ""
@@ -137,14 +200,21 @@ class ZenohArm(DeviceContext):
         return state
 
     def latest_state(self) -> ArmState | None:
-        """The newest valid state, or None before the first one. Never blocks (beyond a short lock)."""
+        """The newest valid state, or None before the first one. Never blocks (beyond a short lock).
+
+        Reads the ring first; its ``received`` is a lower bound of the arrival time (module docstring).
+        """
+        self._read()
         return self._latest.get()
 
     def wait_for_state(self, timeout_s: float = 1.0) -> ArmState:
-        """Block until a state newer than the current one arrives; ``DeviceTimeoutError`` past timeout_s."""
+        """Block until a state that arrived after the call is known; ``DeviceTimeoutError`` past timeout_s.
+
+        Its ``received`` is at or after the call (a lower bound of its arrival, module docstring).
+        """
         if not self._connected:
             raise NotConnectedError("ZenohArm: wait_for_state before connect() or after disconnect()")
-        state = self._latest.wait_newer(timeout_s)
+        state = self._wait(timeout_s, time.monotonic())
         if state is None:
             raise DeviceTimeoutError(f"ZenohArm: no new state on {self.keys.state!r} within {timeout_s:.3f} s")
         return state

@@ -130,6 +130,26 @@ class ZenohLink:
         """Subscribe ``callback`` to ``key``; released with the link. The callback must never block."""
         return self._declare("subscriber", key, lambda s: s.declare_subscriber(key, callback))
 
+    def declare_polled_subscriber(self, key: str, capacity: int) -> zenoh.Subscriber[zenoh.Handler[zenoh.Sample]]:
+        """Subscribe ``key`` into a ring of the newest ``capacity`` samples, read with ``try_recv()``.
+
+        No Python code runs when a sample arrives (zenoh's own thread stores it; an older sample is dropped
+        when the ring is full): the reader takes the samples when it wants them, on its own thread.
+        Released with the link.
+
+        Raises:
+            HardwareError: ``capacity`` is not an integer ≥ 1, or zenoh refused the declaration.
+        """
+        if isinstance(capacity, bool) or not isinstance(capacity, int) or capacity < 1:
+            raise HardwareError(
+                f"{self.owner}: a polled subscriber's capacity must be an integer >= 1, got {capacity!r}"
+            )
+        ring: zenoh.handlers.RingChannel[zenoh.Sample] = zenoh.handlers.RingChannel(capacity)
+        sub: zenoh.Subscriber[zenoh.Handler[zenoh.Sample]] = self._declare(
+            "subscriber", key, lambda s: s.declare_subscriber(key, ring)
+        )
+        return sub
+
     def _declare(self, kind: str, key: str, declare: Callable[[zenoh.Session], Any]) -> Any:
         session = self.open()
         try:

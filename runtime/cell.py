@@ -18,6 +18,7 @@ malformed, for another camera or robot, above its residual bounds or stale.
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -242,31 +243,50 @@ class Cell:
         self.close()
 
 
-def _stop_process(p: subprocess.Popen[bytes]) -> None:
-    if p.poll() is not None:
-        return
-    p.terminate()
-    try:
-        p.wait(timeout=5.0)
-    except subprocess.TimeoutExpired:
-        p.kill()
-        p.wait(timeout=5.0)
+_MOCK_DIRS: dict[int, Path] = {}
+"""The temporary directory (its cell file, its stderr) of each mock KUKA process this process spawned, by pid."""
+_MOCK_DIRS_LOCK = threading.Lock()
+
+
+def _stop_process(p: subprocess.Popen[bytes], keep_files: bool = False) -> None:
+    """End ``p`` (terminate, then kill after 5 s); a spawned mock's temporary files go with it, unless it
+    exited with an error (its stderr says why: kept, and named by whoever reports the failure) or
+    ``keep_files``."""
+    if p.poll() is None:
+        p.terminate()
+        try:
+            p.wait(timeout=5.0)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait(timeout=5.0)
+    with _MOCK_DIRS_LOCK:
+        workdir = _MOCK_DIRS.pop(p.pid, None)
+    if workdir is not None and not keep_files and p.returncode == 0:
+        shutil.rmtree(workdir, ignore_errors=True)
 
 
 def _spawn_mock(config: CellConfig, listen: str, ready_timeout_s: float) -> subprocess.Popen[bytes]:
     """Start ``cautery sim kuka`` for this cell, listening on ``listen``; wait for its ready line.
 
-    Its stderr goes to a temporary file (named in errors), its stdout is drained by a daemon thread so the
-    mock can never block on a full pipe.
+    Its cell file and its stderr live in a temporary directory (the stderr named in errors), removed when the
+    process is stopped after a clean exit; its stdout is drained by a daemon thread so the mock can never
+    block on a full pipe.
     """
-    tmp = tempfile.NamedTemporaryFile("w", suffix=".yaml", prefix="cautery-cell-", delete=False)
-    with tmp:
-        yaml.safe_dump(config.model_dump(mode="json"), tmp)
-    err_path = Path(tmp.name).with_suffix(".mock.stderr")
-    cmd = [sys.executable, "-m", "runtime.cli.main", "sim", "kuka", "--cell", tmp.name, "--listen", listen]
+    workdir = Path(tempfile.mkdtemp(prefix="cautery-mock-"))
+    cell_file = workdir / "cell.yaml"
+    with cell_file.open("w") as f:
+        yaml.safe_dump(config.model_dump(mode="json"), f)
+    err_path = workdir / "mock.stderr"
+    cmd = [sys.executable, "-m", "runtime.cli.main", "sim", "kuka", "--cell", str(cell_file), "--listen", listen]
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    with err_path.open("wb") as err:
-        p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, env=env)
+    try:
+        with err_path.open("wb") as err:
+            p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, env=env)
+    except OSError:
+        shutil.rmtree(workdir, ignore_errors=True)
+        raise
+    with _MOCK_DIRS_LOCK:
+        _MOCK_DIRS[p.pid] = workdir
     assert p.stdout is not None
     ready = threading.Event()
     stdout = p.stdout
@@ -280,7 +300,7 @@ def _spawn_mock(config: CellConfig, listen: str, ready_timeout_s: float) -> subp
     deadline = time.monotonic() + ready_timeout_s
     while not ready.wait(0.1):
         if p.poll() is not None or time.monotonic() > deadline:
-            _stop_process(p)
+            _stop_process(p, keep_files=True)  # the error names its stderr
             tail = err_path.read_text(errors="replace")[-2000:]
             raise CellError(
                 f"the mock KUKA process did not become ready within {ready_timeout_s} s on {listen} "

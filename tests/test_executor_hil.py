@@ -300,6 +300,30 @@ def test_reaches_a_set_of_waypoints_within_1mm(home: Cell, probe: WireProbe) -> 
 
 
 @hil
+def test_a_first_motion_that_starts_long_after_the_last_state_read_is_not_stopped_as_stale(
+    home: Cell, probe: WireProbe, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The arm link reads its state from a ring and stamps it with its previous read (a lower bound of the
+    arrival): after a pause in reading longer than the watchdog's timeout — here a dry run of 0.3 s between
+    the executor's last read and the loop's first cycle, as a trial's 14-waypoint approach takes — the first
+    cycle must still see a fresh state (the loop waits for one before its first cycle), not stop on a stale one.
+    With the cell's own state timeout (0.1 s), not the loaded-machine 1 s of the other tests."""
+    cell = home
+    cfg = config(probe, safety={"state_timeout": 0.1})
+    slow_preflight = Executor._preflight
+
+    def preflight(self: Executor, *args: Any, **kwargs: Any) -> Any:
+        time.sleep(0.3)  # nothing reads the arm's state meanwhile
+        return slow_preflight(self, *args, **kwargs)
+
+    monkeypatch.setattr(Executor, "_preflight", preflight)
+    with executor(cell, cfg) as ex:
+        r = ex.move_to((0.01, -0.31, 0.05), Frame.TASK)
+    assert r.status is ExecutionStatus.DONE, why(r, probe)
+    assert not ex.events, ex.events
+
+
+@hil
 def test_a_second_motion_call_while_one_runs_is_refused_and_the_first_completes(home: Cell, probe: WireProbe) -> None:
     # the first source of a chain is built on the executor's drive in the caller's thread: two callers at once
     # would share it with the loop, so the second is refused before anything is built or sent

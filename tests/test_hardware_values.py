@@ -70,6 +70,35 @@ def test_property_arm_state(
     assert s.commandable == (s.session_state is SessionState.COMMANDING_ACTIVE and s.connection_quality >= 2)
 
 
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=7, max_size=7))
+def test_property_arm_state_float64_arrays_are_checked_as_lists_are(values: list[float]) -> None:
+    """A float64 (7,) array takes a quicker check (the 1 kHz state path): it must refuse and accept exactly what
+    the full check does — NaN, ±inf, and huge finite values whose sum overflows (accepted) — and keep a copy."""
+    q = np.array(values, dtype=np.float64)
+
+    def build(x: object) -> ArmState | str:
+        try:
+            return ArmState(x, x, 4, 3, 1e-3, 0.0, 0.0)  # type: ignore[arg-type]
+        except HardwareError as e:
+            return str(e)
+
+    fast, full = build(q), build(list(values))
+    if isinstance(full, str):
+        assert fast == full
+        return
+    assert isinstance(fast, ArmState)
+    np.testing.assert_array_equal(fast.q, full.q)
+    assert not fast.q.flags.writeable and fast.q is not q
+    q[0] = 123.0  # the caller's array is not the state's
+    assert fast.q[0] == full.q[0]
+
+
+def test_arm_state_accepts_huge_finite_joints_whose_sum_overflows() -> None:
+    s = ArmState(np.full(7, 1e308), np.zeros(7), 4, 3, 1e-3, 0.0, 0.0)  # type: ignore[arg-type]
+    assert s.q[0] == 1e308
+
+
 def test_arm_state_names_the_options() -> None:
     with pytest.raises(HardwareError, match=r"session_state 'active' is not valid; valid: 0 IDLE.*4 COMMANDING_ACTIVE"):
         ArmState(np.zeros(7), np.zeros(7), "active", ConnectionQuality.GOOD, 1e-3, 0.0, 0.0)  # type: ignore[arg-type]

@@ -8,6 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from hardware.arm import ArmState
 from hardware.errors import HardwareError, MessageError
 from hardware.lbr_codec import (
     JOINT_POSITION_COMMAND_CDR_SIZE,
@@ -171,3 +172,28 @@ def test_property_command_encoding_is_byte_identical_or_refused_alike(q: list[fl
 def test_command_shape_is_checked() -> None:
     with pytest.raises(MessageError, match="7 finite values"):
         encode_joint_position_command(np.zeros(6))
+
+
+def test_huge_finite_arrays_whose_sum_overflows_are_accepted_like_the_generic_decoder_does() -> None:
+    """The fast path first sums the 42 array values (NaN or ±inf make it non-finite); a sum that overflows on
+    finite values must fall through to the exact check and be accepted, not refused."""
+    big = np.full(7, 1e308)
+    msg = new(
+        MsgType.LBR_STATE,
+        sample_time=1e-3,
+        session_state=4,
+        connection_quality=3,
+        measured_joint_position=big,
+        commanded_joint_position=big,
+        measured_torque=big,
+        ipo_joint_position=big,
+    )
+    data = encode(MsgType.LBR_STATE, msg)
+    fast, ref = _fast(data, 1.0), _generic(data, 1.0)
+    assert isinstance(fast, ArmState) and fast.q[0] == 1e308
+    assert _same(fast, ref)
+    bad = big.copy()
+    bad[3] = -np.inf
+    data = encode(MsgType.LBR_STATE, new(MsgType.LBR_STATE, sample_time=1e-3, measured_torque=bad))
+    with pytest.raises(MessageError, match=r"LBRState.measured_torque: must be finite"):
+        arm_state_from_cdr(data, 1.0)

@@ -7,6 +7,7 @@ would to lbr_fri_ros2_stack behind zenoh-bridge-ros2dds.
 from __future__ import annotations
 
 import math
+import queue
 import threading
 import time
 from typing import Any
@@ -384,14 +385,23 @@ def test_renewals_and_the_off_never_wait_for_a_put_in_flight(
         t = time.perf_counter()
         unit.disable()
         assert time.perf_counter() - t < 0.02  # nor does the off
+        # the holder sends the off after its own (older) on: each of the two takes a slow (60 ms) encode, so
+        # wait for it on the wire (reading right after the first put raced the second encode)
         deadline = time.monotonic() + 1.0
-        while in_flight.is_set() and time.monotonic() < deadline:
-            time.sleep(0.005)
-        time.sleep(0.05)
-        last = None
-        while not commands.empty():
-            last = decode(MsgType.CAUTERY_COMMAND, commands.get()[1])
-        assert last is not None and not last.enable  # the holder sent the off after its own (older) on
+        last_on, off_after = -1, None
+        while off_after is None and time.monotonic() < deadline:
+            try:
+                m = decode(MsgType.CAUTERY_COMMAND, commands.get(timeout=0.05)[1])
+            except queue.Empty:
+                continue
+            if m.enable:
+                last_on = max(last_on, m.seq)
+            elif m.seq > last_on >= 0:
+                off_after = m
+        assert off_after is not None, "no off after the last on within 1 s of disable()"
+        time.sleep(0.2)
+        while not commands.empty():  # and no on after it
+            assert not decode(MsgType.CAUTERY_COMMAND, commands.get()[1]).enable
     finally:
         unit.disconnect()
 

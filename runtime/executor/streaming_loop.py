@@ -810,6 +810,7 @@ class StreamingLoop:
         wakes = self._wakes
         hist = self.settings.history
         period = self.dt
+        self._await_fresh_state()
         pacer.start()
         while not self._closing.is_set():
             timing = pacer.wait()
@@ -828,6 +829,21 @@ class StreamingLoop:
             self._cycle_index += 1
             if self._exit_error is not None:
                 break
+
+    def _await_fresh_state(self) -> None:
+        """Wait (at most the state watchdog's timeout) for an arm state that arrived after the loop started.
+
+        A link that reads its state when asked (``ZenohArm``: from a ring, on this thread) knows only that a
+        state arrived after its previous read: after a pause in reading — between the last state read before
+        this motion and this thread's first cycle — the state it finds carries that earlier read's time, and
+        the first cycle's watchdog would stop a healthy stream. One wait here, and the reads of every cycle
+        after it, keep the receive times within a cycle of the arrivals. When none comes, the first cycle's
+        watchdog stops the loop as it should: this only waits, it decides nothing.
+        """
+        try:
+            self.arm.wait_for_state(self.supervisor.limits.state_timeout)
+        except Exception:  # noqa: BLE001 - DeviceTimeoutError, a disconnected arm: the first cycle's checks decide
+            pass
 
     def _emit(
         self,

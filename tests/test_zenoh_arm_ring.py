@@ -1,0 +1,237 @@
+"""ZenohArm reads its state from a ring on the reader's thread: no Python runs when a state arrives.
+
+Over real zenoh sessions on loopback: a publisher session listens, the arm's own session connects to it, and
+the test publishes ``LBRState`` payloads as the bridge (or the mock KUKA) would.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+import zenoh
+
+from hardware import zenoh_arm
+from hardware.errors import DeviceTimeoutError, HardwareError
+from hardware.ros_messages import MsgType, encode, new
+from hardware.zenoh_arm import STATE_RING_CAPACITY, ZenohArm
+from hardware.zenoh_link import ZenohLink
+from hardware.zenoh_session import ZenohEndpoints, open_session
+from tests.conftest import free_port
+
+Q0 = np.array([0.1, 0.5, 0.0, -1.2, 0.0, 0.9, 0.0])
+
+
+def state_bytes(index: int, q: np.ndarray | None = None) -> bytes:
+    """A valid LBRState (commanding) whose ``time_stamp_nano_sec`` is ``index`` and joint 7 is ``index`` mrad."""
+    joints = (Q0 if q is None else q).copy()
+    joints[6] = index * 1e-3
+    return encode(
+        MsgType.LBR_STATE,
+        new(
+            MsgType.LBR_STATE,
+            sample_time=0.001,
+            session_state=4,
+            connection_quality=3,
+            time_stamp_sec=1,
+            time_stamp_nano_sec=index,
+            measured_joint_position=joints,
+            commanded_joint_position=joints,
+            ipo_joint_position=joints,
+            tracking_performance=1.0,
+        ),
+    )
+
+
+def index_of(state: zenoh_arm.ArmState) -> int:
+    return round((state.stamp - 1.0) * 1e9)
+
+
+class Wire:
+    """A listening publisher session and a ZenohArm on its own session connected to it."""
+
+    def __init__(self) -> None:
+        port = free_port()
+        self.session = open_session(ZenohEndpoints(listen=(f"tcp/127.0.0.1:{port}",)))
+        self.pub = self.session.declare_publisher("lbr/state", congestion_control=zenoh.CongestionControl.BLOCK)
+        self.arm = ZenohArm(endpoints=ZenohEndpoints(connect=(f"tcp/127.0.0.1:{port}",)), connect_timeout_s=0.0)
+        self.arm.connect()
+        self.sent = 0
+
+    def put(self, payload: bytes | None = None) -> int:
+        self.sent += 1
+        self.pub.put(state_bytes(self.sent) if payload is None else payload)
+        return self.sent
+
+    def linked(self, timeout_s: float = 10.0) -> None:
+        """Publish until the arm reads a state (the two sessions have found each other)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            self.put()
+            time.sleep(0.01)
+            if self.arm.latest_state() is not None:
+                time.sleep(0.05)
+                self.arm.latest_state()  # empty the ring
+                return
+        raise AssertionError("the arm never read a state over loopback")
+
+    def close(self) -> None:
+        self.arm.disconnect()
+        self.pub.undeclare()
+        self.session.close()  # type: ignore[no-untyped-call]
+
+
+@pytest.fixture
+def wire() -> Iterator[Wire]:
+    w = Wire()
+    try:
+        w.linked()
+        yield w
+    finally:
+        w.close()
+
+
+def test_states_are_decoded_on_the_readers_thread_only_when_it_reads(
+    wire: Wire, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A zenoh callback would decode each state on its own thread as it arrives (and take the interpreter
+    from the control loop to do it): here nothing is decoded until the reader reads, on the reader's thread."""
+    decoded_on: list[int] = []
+    decode = zenoh_arm.arm_state_from_cdr
+
+    def recording(data: bytes, received: float) -> zenoh_arm.ArmState | None:
+        decoded_on.append(threading.get_ident())
+        return decode(data, received)
+
+    monkeypatch.setattr(zenoh_arm, "arm_state_from_cdr", recording)
+    for _ in range(5):
+        last = wire.put()
+        time.sleep(0.002)
+    time.sleep(0.1)
+    assert decoded_on == []  # five states arrived, none decoded yet
+    state = wire.arm.latest_state()
+    assert state is not None and index_of(state) == last
+    assert decoded_on and set(decoded_on) == {threading.get_ident()}
+
+
+def test_received_is_the_previous_read_never_later_than_the_arrival(wire: Wire) -> None:
+    arm = wire.arm
+    before = time.monotonic()
+    arm.latest_state()  # a read: the ring is empty after it
+    after = time.monotonic()
+    time.sleep(0.05)
+    t_put = time.monotonic()
+    sent = wire.put()
+    time.sleep(0.05)
+    state = arm.latest_state()
+    assert state is not None and index_of(state) == sent
+    # it arrived after t_put; all the reader knows is that it came after its previous read
+    assert before <= state.received <= after < t_put
+
+
+def test_wait_for_state_returns_a_state_that_arrived_after_the_call(wire: Wire) -> None:
+    stop = threading.Event()
+
+    def publish() -> None:
+        while not stop.is_set():
+            wire.put()
+            time.sleep(0.001)
+
+    t = threading.Thread(target=publish, daemon=True)
+    t.start()
+    try:
+        time.sleep(0.05)
+        for _ in range(20):
+            old = wire.arm.latest_state()
+            t_call = time.monotonic()
+            state = wire.arm.wait_for_state(1.0)
+            assert state.received >= t_call
+            assert old is not None and index_of(state) > index_of(old)
+    finally:
+        stop.set()
+        t.join()
+    time.sleep(0.05)
+    wire.arm.latest_state()
+    t0 = time.monotonic()
+    with pytest.raises(DeviceTimeoutError, match="no new state on 'lbr/state' within 0.200 s"):
+        wire.arm.wait_for_state(0.2)  # nothing arrives any more
+    assert 0.2 <= time.monotonic() - t0 < 1.0
+
+
+def test_a_full_ring_yields_its_newest_state(wire: Wire) -> None:
+    for _ in range(3 * STATE_RING_CAPACITY):
+        last = wire.put()
+    time.sleep(0.1)
+    state = wire.arm.latest_state()
+    assert state is not None and index_of(state) == last
+    assert wire.arm.decode_errors == 0
+
+
+def test_invalid_states_are_counted_and_never_replace_the_good_one(wire: Wire) -> None:
+    good = wire.put()
+    time.sleep(0.05)
+    state = wire.arm.latest_state()
+    assert state is not None and index_of(state) == good
+    q_nan = Q0.copy()
+    q_nan[2] = np.nan
+    wire.put(state_bytes(99, q_nan))  # the fixed layout, a NaN joint
+    wire.put(b"\x00\x01\x00\x00garbage")  # not an LBRState at all
+    time.sleep(0.05)
+    again = wire.arm.latest_state()
+    assert again is state  # the good state stays, with its old receive time: it goes stale
+    assert wire.arm.decode_errors == 2
+    assert wire.arm.last_decode_error  # the garbage's reason, kept
+    time.sleep(0.05)
+    assert wire.arm.latest_state() is state
+
+
+def test_a_read_never_waits_for_another_threads_read(wire: Wire, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The control loop's read must not wait behind a slow reader on another thread: it gets the stored state."""
+    known = wire.arm.latest_state()
+    assert known is not None
+    decode = zenoh_arm.arm_state_from_cdr
+    inside = threading.Event()
+
+    def slow(data: bytes, received: float) -> zenoh_arm.ArmState | None:
+        inside.set()
+        time.sleep(0.3)
+        return decode(data, received)
+
+    monkeypatch.setattr(zenoh_arm, "arm_state_from_cdr", slow)
+    sent = wire.put()
+    time.sleep(0.05)
+    other = threading.Thread(target=wire.arm.latest_state)
+    other.start()
+    try:
+        assert inside.wait(2.0)
+        t = time.perf_counter()
+        assert wire.arm.latest_state() is known  # the other thread holds the ring: the stored state, at once
+        assert time.perf_counter() - t < 0.05
+    finally:
+        other.join()
+    state = wire.arm.latest_state()
+    assert state is not None and index_of(state) == sent  # the slow reader stored what it read
+
+
+def test_reading_after_disconnect_returns_the_last_state_and_raises_nothing(wire: Wire) -> None:
+    wire.put()
+    time.sleep(0.05)
+    state = wire.arm.latest_state()
+    wire.arm.disconnect()
+    wire.put()
+    assert wire.arm.latest_state() is state
+
+
+@pytest.mark.parametrize("capacity", [0, -1, 1.5, True, "8"])
+def test_a_polled_subscriber_needs_a_whole_positive_capacity(capacity: object) -> None:
+    s = open_session(ZenohEndpoints(listen=(f"tcp/127.0.0.1:{free_port()}",)))
+    link = ZenohLink("TestDev", None, s)
+    try:
+        with pytest.raises(HardwareError, match=r"TestDev: a polled subscriber's capacity must be an integer >= 1"):
+            link.declare_polled_subscriber("a/b", capacity)  # type: ignore[arg-type]
+    finally:
+        link.release()
+        s.close()  # type: ignore[no-untyped-call]
