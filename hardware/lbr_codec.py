@@ -9,9 +9,9 @@ lbr_fri_idl): the 4-byte encapsulation header ``00 01 00 00`` then, aligned from
   joint position, measured, commanded and external torque, ipo joint position); ``tracking_performance`` f8 @360;
 * ``LBRJointPositionCommand`` (60 bytes): ``joint_position`` float64[7] @0.
 
-Decoding that layout with one ``struct`` unpack and one ``numpy.frombuffer`` and validating it in a few checks
-costs ~10 µs instead of the generic decoder's tens, on the control loop's own thread at 1 kHz (``ZenohArm``
-reads its state ring there). Anything not in that exact layout (another length, big-endian
+Decoding that layout with one ``struct`` unpack and validating it in a few checks costs ~5 µs warm (~25 µs
+with the caches cold after the loop's sleep) instead of the generic decoder's tens, on the control loop's own
+thread at 1 kHz (``ZenohArm`` reads its state ring there). Anything not in that exact layout (another length, big-endian
 encapsulation) is left to the generic decoder (:func:`hardware.ros_messages.decode`): the fast path never
 guesses. The tests check both paths agree on every message, valid or not, and the encoder byte for byte.
 """
@@ -38,13 +38,16 @@ __all__ = [
 _CDR_LE = b"\x00\x01\x00\x00"
 LBR_STATE_CDR_SIZE = 372
 JOINT_POSITION_COMMAND_CDR_SIZE = 60
-# the fixed part before the arrays (sample_time, the eight modes, the stamp) and the arrays, from the payload
-# start (after the 4-byte encapsulation header): one struct unpack and one frombuffer per state
-_HEAD = struct.Struct("<d8bII")
-_ARRAYS_AT = 4 + _HEAD.size
-_TRACKING = struct.Struct("<d")
-_TRACKING_AT = _ARRAYS_AT + len(LBR_STATE_ARRAYS) * N_JOINTS * 8
-assert _TRACKING_AT + _TRACKING.size == LBR_STATE_CDR_SIZE
+_N_ARRAYS = len(LBR_STATE_ARRAYS) * N_JOINTS
+# the whole payload after the 4-byte encapsulation header in one unpack: sample_time, the eight modes, the
+# stamp (sec, nanosec), the six joint arrays (42 values), tracking_performance
+_STATE = struct.Struct(f"<d8bII{_N_ARRAYS}dd")
+_ARRAYS = slice(11, 11 + _N_ARRAYS)
+assert 4 + _STATE.size == LBR_STATE_CDR_SIZE
+_SESSIONS = {int(s): s for s in SessionState}
+_QUALITIES = {int(c): c for c in ConnectionQuality}
+_new = object.__new__
+_set = object.__setattr__
 
 
 def arm_state_from_cdr(data: bytes, received: float) -> ArmState | None:
@@ -62,27 +65,36 @@ def arm_state_from_cdr(data: bytes, received: float) -> ArmState | None:
     """
     if len(data) != LBR_STATE_CDR_SIZE or data[:4] != _CDR_LE:
         return None
-    st, session, quality, _, _, _, _, _, _, sec, nsec = _HEAD.unpack_from(data, 4)
-    arrays = np.frombuffer(data, dtype="<f8", count=len(LBR_STATE_ARRAYS) * N_JOINTS, offset=_ARRAYS_AT)
+    v = _STATE.unpack_from(data, 4)
+    st, session, quality, sec, nsec, tracking = v[0], v[1], v[2], v[9], v[10], v[-1]
+    arrays = v[_ARRAYS]
     # one Python sum over the 42 values: a NaN or ±inf anywhere makes it non-finite (so does an overflowing sum
-    # of huge finite values: the exact per-row check below decides) — a third of np.isfinite's cost
-    if not math.isfinite(sum(arrays.tolist())):
-        rows = arrays.reshape(len(LBR_STATE_ARRAYS), N_JOINTS)
+    # of huge finite values: the exact per-row check below decides)
+    if not math.isfinite(sum(arrays)):
+        rows = np.array(arrays).reshape(len(LBR_STATE_ARRAYS), N_JOINTS)
         bad = ~np.isfinite(rows).all(axis=1)
         if bad.any():
             row = int(np.flatnonzero(bad)[0])
             raise MessageError(f"LBRState.{LBR_STATE_ARRAYS[row]}: must be finite, got {rows[row].tolist()}")
-    (tracking,) = _TRACKING.unpack_from(data, _TRACKING_AT)
     check_lbr_state_scalars(st, tracking, session, quality, nsec)
-    return ArmState(
-        q=arrays[:N_JOINTS],  # views into the payload: ArmState keeps read-only copies
-        q_commanded=arrays[N_JOINTS : 2 * N_JOINTS],
-        session_state=SessionState(session),
-        connection_quality=ConnectionQuality(quality),
-        sample_time=st,
-        stamp=sec + nsec * 1e-9,
-        received=received,
-    )
+    joints = np.array(arrays[: 2 * N_JOINTS]).reshape(2, N_JOINTS)  # measured, commanded
+    if type(received) is not float or not math.isfinite(received):  # ArmState's own check says why
+        return ArmState(joints[0], joints[1], _SESSIONS[session], _QUALITIES[quality], st, sec + nsec * 1e-9, received)
+    # Every field is checked above as ArmState.__post_init__ checks it (7 finite float64 joints each — the
+    # views are read-only below —, enum members, sample_time in (0, 1] s, a finite stamp and receive time),
+    # so the state is built without running those checks again: on the control loop's thread, after its
+    # sleep, __post_init__ alone costs ~20 µs. The property tests compare every decode, valid or not, with the
+    # generic decoder, which builds through __post_init__.
+    joints.setflags(write=False)
+    state: ArmState = _new(ArmState)
+    _set(state, "q", joints[0])
+    _set(state, "q_commanded", joints[1])
+    _set(state, "session_state", _SESSIONS[session])
+    _set(state, "connection_quality", _QUALITIES[quality])
+    _set(state, "sample_time", st)
+    _set(state, "stamp", sec + nsec * 1e-9)
+    _set(state, "received", received)
+    return state
 
 
 def encode_joint_position_command(q: npt.NDArray[np.float64]) -> bytes:

@@ -15,7 +15,8 @@ never later than the arrival, at most one read early: a state can only look olde
 safety supervisor's state watchdog errs on the side of stopping. A reader that only wants a state that came
 in after it asked calls :meth:`ZenohArm.wait_for_state`.
 
-Invalid payloads are counted (those read: one dropped from a full ring is never seen) and the last error kept;
+Invalid payloads are counted (those decoded: the newest in the ring, and older ones only while the newer are
+invalid; one superseded or dropped from a full ring is never seen) and the last error kept;
 they never replace a good state, so a stream of bad states goes stale and the watchdog stops the trial.
 """
 
@@ -138,6 +139,9 @@ class ZenohArm(DeviceContext):
     def _read(self) -> None:
         """Take every sample from the ring; keep the newest valid one, stamped with the previous read's time.
 
+        Only the newest is decoded, and older ones only while the newer ones are invalid (each invalid one
+        counted): a sample superseded by a newer valid one is never decoded, as if the ring had dropped it.
+
         Never blocks and never raises: when another thread is reading the ring this one leaves it (that
         reader stores what it finds); a ring that fails to read (undeclared by a disconnect) reads as empty.
         """
@@ -147,7 +151,7 @@ class ZenohArm(DeviceContext):
         try:
             now = time.monotonic()
             since, self._read_at = self._read_at, now  # every sample in the ring arrived after `since`
-            newest: ArmState | None = None
+            samples: list[zenoh.Sample] = []
             for _ in range(STATE_RING_CAPACITY + 1):  # the ring holds at most its capacity (+1 arriving now)
                 try:
                     sample = states.try_recv()
@@ -155,11 +159,12 @@ class ZenohArm(DeviceContext):
                     break
                 if sample is None:
                     break
+                samples.append(sample)
+            for sample in reversed(samples):  # the newest valid one; the older ones are superseded unread
                 state = self._decode(sample, since)
                 if state is not None:
-                    newest = state
-            if newest is not None:
-                self._latest.put(newest)
+                    self._latest.put(state)
+                    break
         finally:
             self._read_lock.release()
 

@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hardware.arm import ArmState
+from hardware.arm import ArmState, ConnectionQuality, SessionState
 from hardware.errors import HardwareError, MessageError
 from hardware.lbr_codec import (
     JOINT_POSITION_COMMAND_CDR_SIZE,
@@ -84,6 +84,11 @@ def test_property_fast_decode_agrees_with_the_generic_decoder(data: bytes) -> No
     fast, ref = _fast(data, 12.5), _generic(data, 12.5)
     assert fast is not None  # this layout is always taken by the fast path
     assert _same(fast, ref), (fast, ref)
+    if isinstance(fast, ArmState):  # built without __post_init__: what it guarantees must hold all the same
+        for a in (fast.q, fast.q_commanded):
+            assert a.shape == (7,) and a.dtype == np.float64 and not a.flags.writeable
+        assert type(fast.session_state) is SessionState and type(fast.connection_quality) is ConnectionQuality
+        assert all(type(x) is float for x in (fast.sample_time, fast.stamp, fast.received))
 
 
 @settings(max_examples=300, deadline=None)

@@ -235,3 +235,21 @@ def test_a_polled_subscriber_needs_a_whole_positive_capacity(capacity: object) -
     finally:
         link.release()
         s.close()  # type: ignore[no-untyped-call]
+
+
+def test_only_the_newest_valid_state_of_a_read_is_decoded(wire: Wire) -> None:
+    """Of the states one read finds, the newest valid one is kept: a bad one superseded by a newer good one is
+    never decoded (not counted, as if the ring had dropped it); a bad newest one falls back to the newer of
+    the older good ones (counted)."""
+    wire.put(b"\x00\x01\x00\x00garbage")
+    good = wire.put()
+    time.sleep(0.05)
+    state = wire.arm.latest_state()
+    assert state is not None and index_of(state) == good
+    assert wire.arm.decode_errors == 0
+    older = wire.put()
+    wire.put(b"\x00\x01\x00\x00garbage")
+    time.sleep(0.05)
+    state = wire.arm.latest_state()
+    assert state is not None and index_of(state) == older
+    assert wire.arm.decode_errors == 1
