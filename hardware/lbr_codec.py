@@ -33,6 +33,7 @@ __all__ = [
     "JOINT_POSITION_COMMAND_CDR_SIZE",
     "arm_state_from_cdr",
     "encode_joint_position_command",
+    "encode_lbr_state",
 ]
 
 _CDR_LE = b"\x00\x01\x00\x00"
@@ -109,3 +110,50 @@ def encode_joint_position_command(q: npt.NDArray[np.float64]) -> bytes:
     if qa.shape != (N_JOINTS,) or not all(map(math.isfinite, qa.tolist())):
         raise MessageError(f"joint position command must be 7 finite values [rad], got {qa.tolist()}")
     return _CDR_LE + qa.tobytes()
+
+
+_ZEROS = (0.0,) * N_JOINTS
+
+
+def encode_lbr_state(
+    *,
+    sample_time: float,
+    modes: tuple[int, int, int, int, int, int, int, int],
+    sec: int,
+    nanosec: int,
+    measured: npt.NDArray[np.float64],
+    commanded: npt.NDArray[np.float64],
+    ipo: npt.NDArray[np.float64],
+    tracking: float,
+) -> bytes:
+    """CDR bytes of an ``LBRState`` (what the mock KUKA publishes every 1 ms), torques zero.
+
+    Byte-identical to the generic encoder (``encode(MsgType.LBR_STATE, new(...))``, tested) at a fraction of
+    its cost. It encodes what it is given: the contract is the decoder's to check.
+
+    Args:
+        sample_time: the arm's period [s].
+        modes: session_state, connection_quality, safety_state, operation_mode, drive_state,
+            client_command_mode, overlay_type, control_mode (int8 each).
+        sec, nanosec: the arm's time stamp (uint32 each).
+        measured, commanded, ipo: measured, commanded and interpolated joint positions [rad], shape (7,).
+        tracking: tracking_performance [-].
+    Raises:
+        MessageError: a value that does not fit its field (shape, int8/uint32 range).
+    """
+    try:
+        return _CDR_LE + _STATE.pack(
+            sample_time,
+            *modes,
+            sec,
+            nanosec,
+            *np.asarray(measured, dtype=np.float64).reshape(N_JOINTS).tolist(),
+            *np.asarray(commanded, dtype=np.float64).reshape(N_JOINTS).tolist(),
+            *_ZEROS,  # measured_torque
+            *_ZEROS,  # commanded_torque
+            *_ZEROS,  # external_torque
+            *np.asarray(ipo, dtype=np.float64).reshape(N_JOINTS).tolist(),
+            tracking,
+        )
+    except (struct.error, ValueError, TypeError) as e:
+        raise MessageError(f"LBRState: cannot encode these fields: {e}") from e

@@ -43,6 +43,7 @@ __all__ = [
     "msg_definition",
     "ros2msg_schema",
     "time_msg",
+    "time_parts",
     "stamp_seconds",
     "header",
     "joint_position_command",
@@ -272,8 +273,9 @@ def ros2msg_schema(msg_type: MsgType | str) -> str:
     return str(text)
 
 
-def time_msg(t: float) -> Any:
-    """``builtin_interfaces/msg/Time`` of ``t`` seconds since the epoch [s] (t >= 0, finite)."""
+def time_parts(t: float) -> tuple[int, int]:
+    """(sec, nanosec) of ``t`` seconds since the epoch [s] (t >= 0, finite), as ``builtin_interfaces/Time``
+    holds it: whole seconds (int32) and the rounded nanoseconds (< 1e9)."""
     ok = isinstance(t, (int, float, np.integer, np.floating)) and not isinstance(t, (bool, np.bool_))
     if not (ok and math.isfinite(t) and 0.0 <= t < 2.0**31):
         raise MessageError(f"time stamp must be a finite number within [0, 2^31) s, got {t!r}")
@@ -281,7 +283,13 @@ def time_msg(t: float) -> Any:
     nsec = round((t - sec) * 1e9)
     if nsec >= 1_000_000_000:  # rounds up to the next whole second (t = 5.9999999999 → 6 s, 0 ns) ...
         sec, nsec = (sec + 1, 0) if sec + 1 < 2**31 else (sec, 999_999_999)  # ... inside int32 seconds
-    return new("builtin_interfaces/msg/Time", sec=int(sec), nanosec=int(nsec))
+    return int(sec), int(nsec)
+
+
+def time_msg(t: float) -> Any:
+    """``builtin_interfaces/msg/Time`` of ``t`` seconds since the epoch [s] (t >= 0, finite)."""
+    sec, nsec = time_parts(t)
+    return new("builtin_interfaces/msg/Time", sec=sec, nanosec=nsec)
 
 
 def stamp_seconds(stamp: Any) -> float:

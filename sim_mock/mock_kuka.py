@@ -48,14 +48,16 @@ import zenoh
 
 from hardware.arm import N_JOINTS, ConnectionQuality, SessionState
 from hardware.errors import HardwareError
+from hardware.lbr_codec import encode_lbr_state
 from hardware.loop_pacer import LoopPacer, PacerStats
 from hardware.robot_description import JOINT_NAMES, robot_spec
-from hardware.ros_messages import MsgType, decode, encode, joint_state, new
+from hardware.ros_messages import MsgType, decode
 from hardware.wire_keys import ProjectTopic, WireKeys
 from hardware.zenoh_link import ZenohLink
 from hardware.zenoh_session import ZenohEndpoints, open_session
 from sim_mock.errors import SimError
 from sim_mock.event_publisher import SimEventPublisher, declare_sim_event_publisher
+from sim_mock.joint_state_encoder import JointStateEncoder
 from sim_mock.mock_esu import MockEsu, MockEsuConfig
 from sim_mock.sim_wire import SimControlAction, SimEventKind, SimEventRecord
 from sim_mock.value_checks import real_in
@@ -79,6 +81,7 @@ _DRIVE_ACTIVE = 2  # EDriveState: OFF 0, TRANSITIONING 1, ACTIVE 2
 _CLIENT_COMMAND_POSITION = 1  # EClientCommandMode: NO_COMMAND_MODE 0, POSITION 1
 _OVERLAY_JOINT = 1  # EOverlayType: NO_OVERLAY 0, JOINT 1, CARTESIAN 2
 _CONTROL_POSITION = 0  # EControlMode: POSITION_CONTROL_MODE 0
+_NO_EFFORT = np.zeros(N_JOINTS)
 
 
 @dataclass(frozen=True)
@@ -114,7 +117,7 @@ class MockKukaConfig:
     tracking_tau: float = 0.01
     jump_tolerance_s: float = 0.003
     velocity_tolerance: float = 0.1
-    spin_s: float = 2e-4
+    spin_s: float = 0.0
 
     def __post_init__(self) -> None:
         try:
@@ -387,6 +390,7 @@ class MockKuka:
         self._state_pub: zenoh.Publisher | None = None
         self._joints_pub: zenoh.Publisher | None = None
         self._events: SimEventPublisher | None = None
+        self._joint_states = JointStateEncoder(JOINT_NAMES)
         self.decode_errors = 0
         self.error: BaseException | None = None
 
@@ -503,27 +507,30 @@ class MockKuka:
         if state_pub is None or joints_pub is None:
             return
         sec = math.floor(wall)
-        msg = new(
-            MsgType.LBR_STATE,
-            sample_time=core.sample_time,
-            session_state=int(core.session),
-            connection_quality=int(core.quality),
-            safety_state=_SAFETY_NORMAL_OPERATION,
-            operation_mode=_OPERATION_MODE_T1,
-            drive_state=_DRIVE_ACTIVE,
-            client_command_mode=_CLIENT_COMMAND_POSITION,
-            overlay_type=_OVERLAY_JOINT,
-            control_mode=_CONTROL_POSITION,
-            time_stamp_sec=sec,
-            time_stamp_nano_sec=min(int((wall - sec) * 1e9), 999_999_999),
-            measured_joint_position=core.q,
-            commanded_joint_position=core.q_cmd,
-            ipo_joint_position=core.q_cmd,
-            tracking_performance=core.tracking_performance,
+        # the fixed-layout encoders (byte-identical to the generic ones, tested): the generic new + encode of
+        # these two messages took most of the mock's CPU, which it shares with the runtime on a laptop
+        state_pub.put(
+            encode_lbr_state(
+                sample_time=core.sample_time,
+                modes=(
+                    int(core.session),
+                    int(core.quality),
+                    _SAFETY_NORMAL_OPERATION,
+                    _OPERATION_MODE_T1,
+                    _DRIVE_ACTIVE,
+                    _CLIENT_COMMAND_POSITION,
+                    _OVERLAY_JOINT,
+                    _CONTROL_POSITION,
+                ),
+                sec=sec,
+                nanosec=min(int((wall - sec) * 1e9), 999_999_999),
+                measured=core.q,
+                commanded=core.q_cmd,
+                ipo=core.q_cmd,
+                tracking=core.tracking_performance,
+            )
         )
-        state_pub.put(encode(MsgType.LBR_STATE, msg))
-        js = joint_state(wall, JOINT_NAMES, core.q, core.qd, np.zeros(N_JOINTS))
-        joints_pub.put(encode(MsgType.JOINT_STATE, js))
+        joints_pub.put(self._joint_states.encode(wall, core.q, core.qd, _NO_EFFORT))
 
 
 def run_mock_kuka(

@@ -15,6 +15,7 @@ from hardware.lbr_codec import (
     LBR_STATE_CDR_SIZE,
     arm_state_from_cdr,
     encode_joint_position_command,
+    encode_lbr_state,
 )
 from hardware.ros_messages import MsgType, decode, encode, joint_position_command, new
 from hardware.zenoh_arm import arm_state_from_lbr_state
@@ -202,3 +203,86 @@ def test_huge_finite_arrays_whose_sum_overflows_are_accepted_like_the_generic_de
     data = encode(MsgType.LBR_STATE, new(MsgType.LBR_STATE, sample_time=1e-3, measured_torque=bad))
     with pytest.raises(MessageError, match=r"LBRState.measured_torque: must be finite"):
         arm_state_from_cdr(data, 1.0)
+
+
+finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
+any_joints = st.lists(any_float, min_size=7, max_size=7)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    sample_time=any_float,
+    modes=st.tuples(int8, int8, int8, int8, int8, int8, int8, int8),
+    sec=st.integers(0, 2**32 - 1),
+    nanosec=st.integers(0, 2**32 - 1),
+    measured=any_joints,
+    commanded=any_joints,
+    ipo=any_joints,
+    tracking=any_float,
+)
+def test_property_the_state_encoder_is_byte_identical_to_the_generic_one(
+    sample_time: float,
+    modes: tuple[int, int, int, int, int, int, int, int],
+    sec: int,
+    nanosec: int,
+    measured: list[float],
+    commanded: list[float],
+    ipo: list[float],
+    tracking: float,
+) -> None:
+    """What the mock KUKA publishes every 1 ms: the fixed-layout encoder, checked against rosbags'."""
+    names = (
+        "session_state",
+        "connection_quality",
+        "safety_state",
+        "operation_mode",
+        "drive_state",
+        "client_command_mode",
+        "overlay_type",
+        "control_mode",
+    )
+    ref = encode(
+        MsgType.LBR_STATE,
+        new(
+            MsgType.LBR_STATE,
+            sample_time=sample_time,
+            **dict(zip(names, modes, strict=True)),
+            time_stamp_sec=sec,
+            time_stamp_nano_sec=nanosec,
+            measured_joint_position=np.array(measured),
+            commanded_joint_position=np.array(commanded),
+            ipo_joint_position=np.array(ipo),
+            tracking_performance=tracking,
+        ),
+    )
+    mine = encode_lbr_state(
+        sample_time=sample_time,
+        modes=modes,
+        sec=sec,
+        nanosec=nanosec,
+        measured=np.array(measured),
+        commanded=np.array(commanded),
+        ipo=np.array(ipo),
+        tracking=tracking,
+    )
+    assert mine == ref
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [("modes", (128, 3, 0, 0, 2, 1, 1, 0)), ("sec", -1), ("nanosec", 2**32), ("measured", np.zeros(6))],
+)
+def test_the_state_encoder_refuses_what_does_not_fit_naming_the_message(field: str, value: object) -> None:
+    fields: dict[str, object] = {
+        "sample_time": 1e-3,
+        "modes": (4, 3, 0, 0, 2, 1, 1, 0),
+        "sec": 1,
+        "nanosec": 2,
+        "measured": np.zeros(7),
+        "commanded": np.zeros(7),
+        "ipo": np.zeros(7),
+        "tracking": 1.0,
+    }
+    fields[field] = value
+    with pytest.raises(MessageError, match="LBRState: cannot encode these fields"):
+        encode_lbr_state(**fields)  # type: ignore[arg-type]
