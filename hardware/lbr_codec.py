@@ -56,7 +56,7 @@ def arm_state_from_cdr(data: bytes, received: float) -> ArmState | None:
 
     Args:
         data: the payload bytes as published (encapsulation header included).
-        received: local monotonic receive time [s].
+        received: local monotonic receive time [s] (``ZenohArm``: a lower bound of the arrival).
     Returns:
         the state; None when ``data`` is not in the fixed little-endian layout (decode it generically).
     Raises:
@@ -78,7 +78,9 @@ def arm_state_from_cdr(data: bytes, received: float) -> ArmState | None:
             row = int(np.flatnonzero(bad)[0])
             raise MessageError(f"LBRState.{LBR_STATE_ARRAYS[row]}: must be finite, got {rows[row].tolist()}")
     check_lbr_state_scalars(st, tracking, session, quality, nsec)
-    joints = np.array(arrays[: 2 * N_JOINTS]).reshape(2, N_JOINTS)  # measured, commanded
+    flat = np.array(arrays[: 2 * N_JOINTS])  # measured, commanded
+    flat.setflags(write=False)  # before the views are taken: the buffer they share is read-only too
+    joints = flat.reshape(2, N_JOINTS)
     if type(received) is not float or not math.isfinite(received):  # ArmState's own check says why
         return ArmState(joints[0], joints[1], _SESSIONS[session], _QUALITIES[quality], st, sec + nsec * 1e-9, received)
     # Every field is checked above as ArmState.__post_init__ checks it (7 finite float64 joints each — the
@@ -86,7 +88,6 @@ def arm_state_from_cdr(data: bytes, received: float) -> ArmState | None:
     # so the state is built without running those checks again: on the control loop's thread, after its
     # sleep, __post_init__ alone costs ~20 µs. The property tests compare every decode, valid or not, with the
     # generic decoder, which builds through __post_init__.
-    joints.setflags(write=False)
     state: ArmState = _new(ArmState)
     _set(state, "q", joints[0])
     _set(state, "q_commanded", joints[1])
@@ -142,17 +143,23 @@ def encode_lbr_state(
         MessageError: a value that does not fit its field (shape, int8/uint32 range).
     """
     try:
+        joints = []
+        for name, a in (("measured", measured), ("commanded", commanded), ("ipo", ipo)):
+            v = np.asarray(a, dtype=np.float64)
+            if v.shape != (N_JOINTS,):
+                raise ValueError(f"{name} must have shape (7,), got {v.shape}")
+            joints.append(v.tolist())
         return _CDR_LE + _STATE.pack(
             sample_time,
             *modes,
             sec,
             nanosec,
-            *np.asarray(measured, dtype=np.float64).reshape(N_JOINTS).tolist(),
-            *np.asarray(commanded, dtype=np.float64).reshape(N_JOINTS).tolist(),
+            *joints[0],
+            *joints[1],
             *_ZEROS,  # measured_torque
             *_ZEROS,  # commanded_torque
             *_ZEROS,  # external_torque
-            *np.asarray(ipo, dtype=np.float64).reshape(N_JOINTS).tolist(),
+            *joints[2],
             tracking,
         )
     except (struct.error, ValueError, TypeError) as e:

@@ -3,21 +3,24 @@
 Subscribes ``<ns>/state`` (``lbr_fri_idl/msg/LBRState``) and publishes ``<ns>/command/joint_position``
 (``lbr_fri_idl/msg/LBRJointPositionCommand``). The same code drives the real cell and the mock KUKA.
 
-Threading: no Python runs when a state arrives. zenoh's own thread keeps the newest
-:data:`STATE_RING_CAPACITY` samples in a ring (an older one is dropped when it is full), and the reader — the
-control loop, once per cycle — takes them in :meth:`ZenohArm.latest_state`: it decodes and validates them on
-its own thread and keeps the newest valid one. (A zenoh callback would run on a thread of its own at the
-state's 1 kHz and take the interpreter's lock from the control loop in the middle of its cycle, every cycle.)
+Threading: no Python runs when a state arrives. zenoh's own thread keeps the newest sample in a ring of one
+(:data:`STATE_RING_CAPACITY`: a newer sample replaces an unread one), and the reader — the control loop, once
+per cycle — takes it in :meth:`ZenohArm.latest_state` with one ``try_recv`` and decodes and validates it on its
+own thread. (A zenoh callback would run on a thread of its own at the state's 1 kHz and take the interpreter's
+lock from the control loop in the middle of its cycle, every cycle.) A thread that waits for a state
+(:meth:`ZenohArm.wait_for_state`) reads the ring itself only when no other thread has read it for two of its
+poll intervals: while the control loop streams, the loop alone drains it.
 
 Receive time: the reader does not see when a sample arrived, only that it arrived after the previous read of
 the ring (which emptied it). So :attr:`~hardware.arm.ArmState.received` is the time of that previous read —
-never later than the arrival, at most one read early: a state can only look older than it is, and the
-safety supervisor's state watchdog errs on the side of stopping. A reader that only wants a state that came
-in after it asked calls :meth:`ZenohArm.wait_for_state`.
+never later than the arrival: a state can only look older than it is (by one read interval while the loop
+reads every cycle; by the whole pause after a pause in reading), and the safety supervisor's state watchdog
+errs on the side of stopping. A reader that wants a state that came in after it asked calls
+:meth:`ZenohArm.wait_for_state`; the control loop does so before its first cycle.
 
-Invalid payloads are counted (those decoded: the newest in the ring, and older ones only while the newer are
-invalid; one superseded or dropped from a full ring is never seen) and the last error kept;
-they never replace a good state, so a stream of bad states goes stale and the watchdog stops the trial.
+Invalid payloads are counted (those read: one replaced in the ring by a newer one is never seen) and the last
+error kept; they never replace a good state, so a stream of bad states goes stale and the watchdog stops the
+trial. A ring that fails to read is reported the same way (and goes stale the same way).
 """
 
 from __future__ import annotations
@@ -42,8 +45,9 @@ from hardware.zenoh_session import ZenohEndpoints
 
 __all__ = ["POLL_INTERVAL_S", "STATE_RING_CAPACITY", "arm_state_from_lbr_state", "ZenohArm"]
 
-STATE_RING_CAPACITY = 8
-"""Arm states kept between two reads [samples]: the newest; 8 ms of a 1 kHz stream."""
+STATE_RING_CAPACITY = 1
+"""Arm states kept between two reads [samples]: the newest only, taken with one ``try_recv`` (each call releases
+and retakes the interpreter's lock, a point where the loop can lose it to another thread)."""
 
 POLL_INTERVAL_S = 0.0005
 """How often a thread waiting for a state reads the ring [s]."""
@@ -92,8 +96,9 @@ class ZenohArm(DeviceContext):
         self._publisher: zenoh.Publisher | None = None
         self._states: zenoh.Subscriber[zenoh.Handler[zenoh.Sample]] | None = None
         self._latest: LatestValue[ArmState] = LatestValue()
-        self._read_lock = threading.Lock()  # one reader of the ring at a time; never waited for (see _read)
-        self._read_at = 0.0  # monotonic time of the last read of the ring [s]
+        # one reader of the ring at a time; readers never wait for it (see _read), connect/disconnect do
+        self._read_lock = threading.Lock()
+        self._read_at = 0.0  # monotonic time of the last read of the ring [s] (written under _read_lock)
         self._connected = False
 
     # -- lifecycle -------------------------------------------------------------------------------------
@@ -106,8 +111,10 @@ class ZenohArm(DeviceContext):
         if self._connected:
             return
         try:
-            self._read_at = time.monotonic()  # before the subscription: whatever it gets arrived after this
-            self._states = self._link.declare_polled_subscriber(self.keys.state, STATE_RING_CAPACITY)
+            with self._read_lock:  # a reader of a previous connection must not stamp this ring's samples
+                connected_at = time.monotonic()  # before the subscription: whatever it gets arrived after this
+                self._read_at = connected_at
+                self._states = self._link.declare_polled_subscriber(self.keys.state, STATE_RING_CAPACITY)
             self._publisher = self._link.declare_publisher(
                 self.keys.command,
                 congestion_control=zenoh.CongestionControl.DROP,
@@ -120,7 +127,7 @@ class ZenohArm(DeviceContext):
         self._connected = True
         if self.connect_timeout_s > 0.0:
             try:
-                self._wait_first(self.connect_timeout_s)
+                self._wait_first(self.connect_timeout_s, connected_at)
             except DeviceTimeoutError:
                 self.disconnect()
                 raise
@@ -132,39 +139,35 @@ class ZenohArm(DeviceContext):
 
     def _release(self) -> None:
         self._publisher = None
-        self._states = None
+        with self._read_lock:  # no read is inside the ring when it is undeclared
+            self._states = None
         self._link.release()
 
     # -- state -----------------------------------------------------------------------------------------
     def _read(self) -> None:
-        """Take every sample from the ring; keep the newest valid one, stamped with the previous read's time.
+        """Take the newest sample from the ring and keep its state when valid, stamped with the previous read's
+        time (every sample in the ring arrived after it).
 
-        Only the newest is decoded, and older ones only while the newer ones are invalid (each invalid one
-        counted): a sample superseded by a newer valid one is never decoded, as if the ring had dropped it.
-
-        Never blocks and never raises: when another thread is reading the ring this one leaves it (that
-        reader stores what it finds); a ring that fails to read (undeclared by a disconnect) reads as empty.
+        Never waits and never raises: when another thread is reading the ring this one leaves it (that reader
+        stores what it finds); a ring that fails to read is recorded like an invalid payload.
         """
-        states = self._states
-        if states is None or not self._read_lock.acquire(blocking=False):
+        if not self._read_lock.acquire(blocking=False):
             return
         try:
+            states = self._states
+            if states is None:
+                return
             now = time.monotonic()
-            since, self._read_at = self._read_at, now  # every sample in the ring arrived after `since`
-            samples: list[zenoh.Sample] = []
-            for _ in range(STATE_RING_CAPACITY + 1):  # the ring holds at most its capacity (+1 arriving now)
-                try:
-                    sample = states.try_recv()
-                except Exception:  # noqa: BLE001 - zenoh.ZError on an undeclared subscriber: nothing to read
-                    break
-                if sample is None:
-                    break
-                samples.append(sample)
-            for sample in reversed(samples):  # the newest valid one; the older ones are superseded unread
+            since, self._read_at = self._read_at, now
+            try:
+                sample = states.try_recv()
+            except Exception as e:  # noqa: BLE001 - zenoh.ZError: nothing read; the state goes stale, and says why
+                self._latest.refuse(f"reading the state ring failed: {type(e).__name__}: {e}")
+                return
+            if sample is not None:
                 state = self._decode(sample, since)
                 if state is not None:
                     self._latest.put(state)
-                    break
         finally:
             self._read_lock.release()
 
@@ -180,21 +183,26 @@ class ZenohArm(DeviceContext):
             return None
         return state
 
-    def _wait(self, timeout_s: float, after: float | None) -> ArmState | None:
-        """Read the ring every :data:`POLL_INTERVAL_S` until a state is known (received at or after ``after``
-        when given); None after ``timeout_s`` [s]."""
+    def _wait(self, timeout_s: float, after: float) -> ArmState | None:
+        """A state received at or after ``after`` (monotonic [s]), or None after ``timeout_s`` [s].
+
+        Reads the ring every :data:`POLL_INTERVAL_S`, unless another thread read it within the last two
+        intervals (the control loop, while it streams): then it only looks at what that reader stored.
+        """
         deadline = time.monotonic() + timeout_s
         while True:
-            self._read()
+            if time.monotonic() - self._read_at > 2.0 * POLL_INTERVAL_S:
+                self._read()
             state = self._latest.get()
-            if state is not None and (after is None or state.received >= after):
+            if state is not None and state.received >= after:
                 return state
             if time.monotonic() >= deadline:
                 return None
             time.sleep(POLL_INTERVAL_S)
 
-    def _wait_first(self, timeout_s: float) -> ArmState:
-        state = self._wait(timeout_s, None)
+    def _wait_first(self, timeout_s: float, connected_at: float) -> ArmState:
+        """The first state of this connection (not one kept from a previous one)."""
+        state = self._wait(timeout_s, connected_at)
         if state is None:
             err = self._latest.last_error
             detail = f"; last decode error: {err}" if err else ""
@@ -205,7 +213,8 @@ class ZenohArm(DeviceContext):
         return state
 
     def latest_state(self) -> ArmState | None:
-        """The newest valid state, or None before the first one. Never blocks (beyond a short lock).
+        """The newest valid state, or None before the first one. Never waits for another reader (one
+        ``try_recv`` and a short lock).
 
         Reads the ring first; its ``received`` is a lower bound of the arrival time (module docstring).
         """

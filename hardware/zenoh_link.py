@@ -3,8 +3,9 @@
 :class:`ZenohLink` opens (or adopts) one session, declares publishers and subscribers on it and releases them
 all — undeclared in order, the session closed only when the link opened it — without ever raising, so a
 device's ``disconnect`` can always run to the end. :class:`LatestValue` holds the newest decoded value of a
-subscribed topic with a sequence number under one condition: the zenoh callback stores, the reader takes the
-newest or waits for a newer one (the callback never waits: it only takes a short lock).
+subscribed topic with a sequence number under one condition: a zenoh callback (or the reader of a polled
+subscriber, :meth:`ZenohLink.declare_polled_subscriber`) stores, the reader takes the newest or waits for a
+newer one (the storing side never waits: it only takes a short lock).
 """
 
 from __future__ import annotations

@@ -17,6 +17,7 @@ malformed, for another camera or robot, above its residual bounds or stale.
 
 from __future__ import annotations
 
+import logging
 import os
 import shutil
 import subprocess
@@ -243,6 +244,8 @@ class Cell:
         self.close()
 
 
+_log = logging.getLogger(__name__)
+
 _MOCK_DIRS: dict[int, Path] = {}
 """The temporary directory (its cell file, its stderr) of each mock KUKA process this process spawned, by pid."""
 _MOCK_DIRS_LOCK = threading.Lock()
@@ -261,8 +264,12 @@ def _stop_process(p: subprocess.Popen[bytes], keep_files: bool = False) -> None:
             p.wait(timeout=5.0)
     with _MOCK_DIRS_LOCK:
         workdir = _MOCK_DIRS.pop(p.pid, None)
-    if workdir is not None and not keep_files and p.returncode == 0:
+    if workdir is None:
+        return
+    if not keep_files and p.returncode == 0:
         shutil.rmtree(workdir, ignore_errors=True)
+    elif not keep_files:  # ended with an error or by a signal: what it said is kept, and where is said
+        _log.warning("the mock KUKA process exited with %s; its stderr is kept in %s", p.returncode, workdir)
 
 
 def _spawn_mock(config: CellConfig, listen: str, ready_timeout_s: float) -> subprocess.Popen[bytes]:

@@ -24,7 +24,8 @@ class ArmSnapshot:
     Attributes:
         q_measured: measured joint positions [rad], shape (n,) (read-only float64 copy).
         session_state: the arm's session state as its integer wire value (FRI: 4 = COMMANDING_ACTIVE).
-        received: local monotonic time at which the state arrived [s].
+        received: local monotonic time at which the state arrived [s], or a time before it (a link that cannot
+            see the arrival gives a lower bound: the state can look older, never younger).
     """
 
     q_measured: npt.NDArray[np.float64]

@@ -363,7 +363,8 @@ def check_staleness(now: float, received: float, timeout: float, future_toleranc
 
     Args:
         now: the caller's monotonic time [s].
-        received: monotonic time at which the state arrived [s].
+        received: monotonic time at which the state arrived [s], or a lower bound of it (the age is then an
+            upper bound: a state can be judged stale early, never late).
         timeout: largest allowed age [s].
         future_tolerance: how far ``received`` may lie after ``now`` (a race between threads) [s].
     """

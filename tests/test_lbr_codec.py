@@ -286,3 +286,14 @@ def test_the_state_encoder_refuses_what_does_not_fit_naming_the_message(field: s
     fields[field] = value
     with pytest.raises(MessageError, match="LBRState: cannot encode these fields"):
         encode_lbr_state(**fields)  # type: ignore[arg-type]
+
+
+def test_a_fast_decode_sets_every_field_of_arm_state() -> None:
+    """The fast path builds ArmState without its __init__: a field added to ArmState must be set there too."""
+    import dataclasses
+
+    data = encode(MsgType.LBR_STATE, new(MsgType.LBR_STATE, sample_time=1e-3, session_state=4, connection_quality=3))
+    state = arm_state_from_cdr(data, 2.0)
+    assert state is not None
+    assert set(vars(state)) == {f.name for f in dataclasses.fields(ArmState)}
+    assert not state.q.base.flags.writeable  # the buffer the two views share is read-only too

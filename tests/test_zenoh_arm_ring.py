@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 import numpy as np
 import pytest
@@ -46,8 +46,18 @@ def state_bytes(index: int, q: np.ndarray | None = None) -> bytes:
     )
 
 
-def index_of(state: zenoh_arm.ArmState) -> int:
-    return round((state.stamp - 1.0) * 1e9)
+def index_of(state: zenoh_arm.ArmState | None) -> int:
+    return -1 if state is None else round((state.stamp - 1.0) * 1e9)
+
+
+def until(predicate: Callable[[], bool], timeout_s: float = 3.0) -> bool:
+    """Poll ``predicate`` every 2 ms until it holds (True) or ``timeout_s`` passes (False)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.002)
+    return predicate()
 
 
 class Wire:
@@ -112,8 +122,7 @@ def test_states_are_decoded_on_the_readers_thread_only_when_it_reads(
         time.sleep(0.002)
     time.sleep(0.1)
     assert decoded_on == []  # five states arrived, none decoded yet
-    state = wire.arm.latest_state()
-    assert state is not None and index_of(state) == last
+    assert until(lambda: index_of(wire.arm.latest_state()) == last)
     assert decoded_on and set(decoded_on) == {threading.get_ident()}
 
 
@@ -125,7 +134,7 @@ def test_received_is_the_previous_read_never_later_than_the_arrival(wire: Wire) 
     time.sleep(0.05)
     t_put = time.monotonic()
     sent = wire.put()
-    time.sleep(0.05)
+    time.sleep(0.3)  # delivered over loopback long before (not read: reading would move the bound)
     state = arm.latest_state()
     assert state is not None and index_of(state) == sent
     # it arrived after t_put; all the reader knows is that it came after its previous read
@@ -162,30 +171,26 @@ def test_wait_for_state_returns_a_state_that_arrived_after_the_call(wire: Wire) 
 
 
 def test_a_full_ring_yields_its_newest_state(wire: Wire) -> None:
-    for _ in range(3 * STATE_RING_CAPACITY):
+    for _ in range(3 * STATE_RING_CAPACITY + 5):
         last = wire.put()
-    time.sleep(0.1)
-    state = wire.arm.latest_state()
-    assert state is not None and index_of(state) == last
+    assert until(lambda: index_of(wire.arm.latest_state()) == last)
     assert wire.arm.decode_errors == 0
 
 
 def test_invalid_states_are_counted_and_never_replace_the_good_one(wire: Wire) -> None:
     good = wire.put()
-    time.sleep(0.05)
+    assert until(lambda: index_of(wire.arm.latest_state()) == good)
     state = wire.arm.latest_state()
-    assert state is not None and index_of(state) == good
     q_nan = Q0.copy()
     q_nan[2] = np.nan
     wire.put(state_bytes(99, q_nan))  # the fixed layout, a NaN joint
+    assert until(lambda: wire.arm.latest_state() is state and wire.arm.decode_errors == 1)
+    assert "must be finite" in wire.arm.last_decode_error
     wire.put(b"\x00\x01\x00\x00garbage")  # not an LBRState at all
-    time.sleep(0.05)
-    again = wire.arm.latest_state()
-    assert again is state  # the good state stays, with its old receive time: it goes stale
-    assert wire.arm.decode_errors == 2
+    assert until(lambda: wire.arm.latest_state() is state and wire.arm.decode_errors == 2)
     assert wire.arm.last_decode_error  # the garbage's reason, kept
     time.sleep(0.05)
-    assert wire.arm.latest_state() is state
+    assert wire.arm.latest_state() is state  # the good state stays, with its old receive time: it goes stale
 
 
 def test_a_read_never_waits_for_another_threads_read(wire: Wire, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -212,8 +217,7 @@ def test_a_read_never_waits_for_another_threads_read(wire: Wire, monkeypatch: py
         assert time.perf_counter() - t < 0.05
     finally:
         other.join()
-    state = wire.arm.latest_state()
-    assert state is not None and index_of(state) == sent  # the slow reader stored what it read
+    assert index_of(wire.arm.latest_state()) == sent  # the slow reader stored what it read
 
 
 def test_reading_after_disconnect_returns_the_last_state_and_raises_nothing(wire: Wire) -> None:
@@ -237,19 +241,77 @@ def test_a_polled_subscriber_needs_a_whole_positive_capacity(capacity: object) -
         s.close()  # type: ignore[no-untyped-call]
 
 
-def test_only_the_newest_valid_state_of_a_read_is_decoded(wire: Wire) -> None:
-    """Of the states one read finds, the newest valid one is kept: a bad one superseded by a newer good one is
-    never decoded (not counted, as if the ring had dropped it); a bad newest one falls back to the newer of
-    the older good ones (counted)."""
+def test_a_read_takes_only_the_newest_state(wire: Wire) -> None:
+    """The ring keeps one state: a bad one replaced by a newer good one before a read is never decoded (not
+    counted); a bad newest one is counted and the stored state stays (it goes stale)."""
     wire.put(b"\x00\x01\x00\x00garbage")
     good = wire.put()
-    time.sleep(0.05)
+    time.sleep(0.3)  # both delivered, nothing read
     state = wire.arm.latest_state()
-    assert state is not None and index_of(state) == good
+    assert index_of(state) == good
     assert wire.arm.decode_errors == 0
-    older = wire.put()
+    wire.put()
     wire.put(b"\x00\x01\x00\x00garbage")
-    time.sleep(0.05)
-    state = wire.arm.latest_state()
-    assert state is not None and index_of(state) == older
+    time.sleep(0.3)
+    assert wire.arm.latest_state() is state
     assert wire.arm.decode_errors == 1
+
+
+def test_a_waiter_beside_a_reading_loop_gets_fresh_states_and_stamps_never_go_back(wire: Wire) -> None:
+    """The control loop reads every 1 ms while other threads wait for states (the executor, the calibration
+    routines): each waiter's state arrived after its call, and the loop never sees a receive time go back."""
+    stop = threading.Event()
+    seen: list[float] = []
+
+    def publish() -> None:
+        while not stop.is_set():
+            wire.put()
+            time.sleep(0.001)
+
+    def loop() -> None:
+        while not stop.is_set():
+            state = wire.arm.latest_state()
+            if state is not None:
+                seen.append(state.received)
+            time.sleep(0.001)
+
+    threads = [threading.Thread(target=publish, daemon=True), threading.Thread(target=loop, daemon=True)]
+    for t in threads:
+        t.start()
+    try:
+        time.sleep(0.05)
+        for _ in range(30):
+            t_call = time.monotonic()
+            assert wire.arm.wait_for_state(1.0).received >= t_call
+    finally:
+        stop.set()
+        for t in threads:
+            t.join()
+    assert len(seen) > 50
+    assert all(b >= a for a, b in zip(seen, seen[1:], strict=False))
+
+
+def test_a_reconnected_arm_waits_for_a_state_of_the_new_connection(wire: Wire) -> None:
+    """connect() returns a state received after it subscribed, not the one kept from before the disconnect."""
+    wire.put()
+    assert until(lambda: wire.arm.latest_state() is not None)
+    old = wire.arm.latest_state()
+    wire.arm.disconnect()
+    stop = threading.Event()
+
+    def publish() -> None:
+        while not stop.is_set():
+            wire.put()
+            time.sleep(0.002)
+
+    t = threading.Thread(target=publish, daemon=True)
+    t.start()
+    try:
+        wire.arm.connect_timeout_s = 5.0
+        t_connect = time.monotonic()
+        wire.arm.connect()
+        state = wire.arm.latest_state()
+        assert state is not None and state is not old and state.received >= t_connect
+    finally:
+        stop.set()
+        t.join()

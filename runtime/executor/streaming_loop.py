@@ -228,7 +228,8 @@ class CycleRecord:
         mode: supervisor mode after the cycle.
         q_sent: setpoint sent [rad], shape (7,), or None when nothing was sent.
         q_measured: newest measured joints [rad], shape (7,), or None.
-        state_received: monotonic receive time of that state [s] (NaN when none).
+        state_received: monotonic receive time of that state [s], a lower bound of its arrival
+            (:attr:`hardware.arm.ArmState.received`; NaN when none).
         cautery_on: energy requested at the end of the cycle.
         compute: wall time of the cycle's work [s].
         lateness: wake time after the deadline [s].
