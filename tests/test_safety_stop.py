@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 import ruckig
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from safety import (
@@ -116,6 +116,7 @@ def test_known_stop() -> None:
     st.sampled_from([0.001, 0.002, 0.005, 0.01]),
     st.floats(5.0, 200.0),
 )
+@example([0.0] * (N - 1) + [2e-05], [0.0] * N, 0.001, 5.0)  # a 4 ms stop: 4 periods exactly (found by CI)
 def test_plan_joint_stop_respects_limits(v: list[float], a_frac: list[float], dt: float, j_max: float) -> None:
     jl = limits(a_max=5.0, j_max=j_max)
     q0 = np.linspace(-0.5, 0.5, N)
@@ -137,7 +138,10 @@ def test_plan_joint_stop_respects_limits(v: list[float], a_frac: list[float], dt
     assert np.allclose(predicted_stop_distance_state(q0, v0, a0, jl), env.distance)
     assert np.all(pos - q0 >= env.lo - 1e-9) and np.all(pos - q0 <= env.hi + 1e-9)
     assert stop.duration == pytest.approx(env.duration, abs=1e-9)
-    assert len(pos) == max(1, math.ceil(env.duration / dt - 1e-9))
+    # one sample per period up to the rest; when the duration is a whole number of periods ruckig's summed time
+    # may fall a rounding short of it and report Finished one update later: one more sample, at rest
+    n_min = max(1, math.ceil(env.duration / dt - 1e-9))
+    assert n_min <= len(pos) <= max(1, math.ceil(env.duration / dt + 1e-6))
 
 
 def predicted_stop_distance_state(q: np.ndarray, v: np.ndarray, a: np.ndarray, jl: JointLimits) -> np.ndarray:
