@@ -33,7 +33,7 @@ from pathlib import Path
 from runtime.calibration_routines.accuracy import ISSUE_TARGETS, calibration_accuracy
 from runtime.calibration_routines.joint_trajectory import MotionCaps
 from runtime.calibration_routines.runner import CellCalibration
-from runtime.cell import open_cell
+from runtime.cell import open_cell, terminate_process
 from runtime.cli.calibrate import calibration_config
 
 
@@ -75,18 +75,9 @@ def _spawn_mock(endpoint: str, relaxed: bool) -> subprocess.Popen[str]:
         if not ready.wait(60.0):
             raise SystemExit("the mock KUKA did not come up within 60 s")
     except BaseException:
-        _stop(p)
+        terminate_process(p, timeout_s=5.0)
         raise
     return p
-
-
-def _stop(p: subprocess.Popen[str]) -> None:
-    p.terminate()
-    try:
-        p.wait(timeout=5.0)
-    except subprocess.TimeoutExpired:
-        p.kill()
-        p.wait(timeout=5.0)
 
 
 def main() -> int:
@@ -159,7 +150,7 @@ def main() -> int:
                 flush=True,
             )
     finally:
-        _stop(mock)
+        terminate_process(mock, timeout_s=5.0)
     print(
         f"{passed}/{len(seeds)} seeds within every target; worst: camera {worst['camera_mm']:.4f} mm / "
         f"{worst['camera_deg']:.4f} deg, tool {worst['tool_mm']:.4f} mm, task {worst['task_mm']:.4f} mm / "

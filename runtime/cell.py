@@ -62,6 +62,7 @@ __all__ = [
     "CUT_RADIUS",
     "CUT_DWELL",
     "wait_commandable",
+    "terminate_process",
 ]
 
 #: The mock ESU registers the cut when the energised tip stays within this radius of the attachment [m] ...
@@ -251,17 +252,28 @@ _MOCK_DIRS: dict[int, Path] = {}
 _MOCK_DIRS_LOCK = threading.Lock()
 
 
+def terminate_process(p: subprocess.Popen[Any], timeout_s: float) -> int:
+    """End ``p`` if it still runs: terminate (SIGTERM), wait up to ``timeout_s`` [s], then kill (SIGKILL) and
+    wait up to ``timeout_s`` [s] more. Returns its exit code (negative: the signal that ended it).
+
+    Raises:
+        subprocess.TimeoutExpired: it still ran ``timeout_s`` [s] after the kill.
+    """
+    if p.poll() is None:
+        p.terminate()
+        try:
+            p.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait(timeout=timeout_s)
+    return p.returncode
+
+
 def _stop_process(p: subprocess.Popen[bytes], keep_files: bool = False) -> None:
     """End ``p`` (terminate, then kill after 5 s); a spawned mock's temporary files go with it, unless it
     exited with an error (its stderr says why: kept, and named by whoever reports the failure) or
     ``keep_files``."""
-    if p.poll() is None:
-        p.terminate()
-        try:
-            p.wait(timeout=5.0)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait(timeout=5.0)
+    terminate_process(p, timeout_s=5.0)
     with _MOCK_DIRS_LOCK:
         workdir = _MOCK_DIRS.pop(p.pid, None)
     if workdir is None:

@@ -19,11 +19,15 @@ from hardware.lbr_codec import (
 )
 from hardware.ros_messages import MsgType, decode, encode, joint_position_command, new
 from hardware.zenoh_arm import arm_state_from_lbr_state
+from tests.lbr_state_builders import lbr_state_bytes
 
 any_float = st.floats(allow_nan=True, allow_infinity=True, width=64)
 joints = st.lists(any_float, min_size=7, max_size=7)
 mostly_finite = st.one_of(st.lists(st.floats(-10, 10), min_size=7, max_size=7), joints)
 int8 = st.integers(-128, 127)
+
+#: ``encode_lbr_state``'s keyword arguments, in its order (``lbr_state_bytes`` takes the same).
+ENCODER_ARGS = ("sample_time", "modes", "sec", "nanosec", "measured", "commanded", "ipo", "tracking")
 
 
 def _generic(data: bytes, received: float) -> object:
@@ -54,28 +58,23 @@ def _same(a: object, b: object) -> bool:
 
 @st.composite
 def lbr_states(draw: st.DrawFn) -> bytes:
-    msg = new(
-        MsgType.LBR_STATE,
+    return lbr_state_bytes(  # drawn in the order of the fields
         sample_time=draw(st.one_of(st.floats(1e-4, 1.0), any_float)),
-        session_state=draw(st.one_of(st.integers(0, 4), int8)),
-        connection_quality=draw(st.one_of(st.integers(0, 3), int8)),
-        safety_state=draw(int8),
-        operation_mode=draw(int8),
-        drive_state=draw(int8),
-        client_command_mode=draw(int8),
-        overlay_type=draw(int8),
-        control_mode=draw(int8),
-        time_stamp_sec=draw(st.integers(0, 2**32 - 1)),
-        time_stamp_nano_sec=draw(st.one_of(st.integers(0, 999_999_999), st.integers(0, 2**32 - 1))),
-        measured_joint_position=np.array(draw(mostly_finite)),
-        commanded_joint_position=np.array(draw(mostly_finite)),
+        modes=(
+            draw(st.one_of(st.integers(0, 4), int8)),  # session_state
+            draw(st.one_of(st.integers(0, 3), int8)),  # connection_quality
+            *(draw(int8) for _ in range(6)),
+        ),
+        sec=draw(st.integers(0, 2**32 - 1)),
+        nanosec=draw(st.one_of(st.integers(0, 999_999_999), st.integers(0, 2**32 - 1))),
+        measured=np.array(draw(mostly_finite)),
+        commanded=np.array(draw(mostly_finite)),
         measured_torque=np.array(draw(mostly_finite)),
         commanded_torque=np.array(draw(mostly_finite)),
         external_torque=np.array(draw(mostly_finite)),
-        ipo_joint_position=np.array(draw(mostly_finite)),
-        tracking_performance=draw(st.one_of(st.floats(0, 1), any_float)),
+        ipo=np.array(draw(mostly_finite)),
+        tracking=draw(st.one_of(st.floats(0, 1), any_float)),
     )
-    return encode(MsgType.LBR_STATE, msg)
 
 
 @settings(max_examples=300, deadline=None)
@@ -117,30 +116,16 @@ def test_other_layouts_are_left_to_the_generic_decoder() -> None:
 
 
 def _valid_state() -> bytes:
-    return encode(
-        MsgType.LBR_STATE,
-        new(
-            MsgType.LBR_STATE,
-            sample_time=0.001,
-            session_state=4,
-            connection_quality=3,
-            safety_state=0,
-            operation_mode=0,
-            drive_state=0,
-            client_command_mode=1,
-            overlay_type=0,
-            control_mode=0,
-            time_stamp_sec=5,
-            time_stamp_nano_sec=7,
-            measured_joint_position=np.linspace(-1, 1, 7),
-            commanded_joint_position=np.linspace(-1, 1, 7) + 1e-3,
-            measured_torque=np.zeros(7),
-            commanded_torque=np.zeros(7),
-            external_torque=np.zeros(7),
-            ipo_joint_position=np.zeros(7),
-            tracking_performance=1.0,
-        ),
-    )
+    return lbr_state_bytes(
+        sample_time=0.001,
+        modes=(4, 3, 0, 0, 0, 1, 0, 0),  # client_command_mode 1
+        sec=5,
+        nanosec=7,
+        measured=np.linspace(-1, 1, 7),
+        commanded=np.linspace(-1, 1, 7) + 1e-3,
+        ipo=np.zeros(7),
+        tracking=1.0,
+    )  # torques zero
 
 
 def test_refusals_name_the_field() -> None:
@@ -231,41 +216,9 @@ def test_property_the_state_encoder_is_byte_identical_to_the_generic_one(
     tracking: float,
 ) -> None:
     """What the mock KUKA publishes every 1 ms: the fixed-layout encoder, checked against rosbags'."""
-    names = (
-        "session_state",
-        "connection_quality",
-        "safety_state",
-        "operation_mode",
-        "drive_state",
-        "client_command_mode",
-        "overlay_type",
-        "control_mode",
-    )
-    ref = encode(
-        MsgType.LBR_STATE,
-        new(
-            MsgType.LBR_STATE,
-            sample_time=sample_time,
-            **dict(zip(names, modes, strict=True)),
-            time_stamp_sec=sec,
-            time_stamp_nano_sec=nanosec,
-            measured_joint_position=np.array(measured),
-            commanded_joint_position=np.array(commanded),
-            ipo_joint_position=np.array(ipo),
-            tracking_performance=tracking,
-        ),
-    )
-    mine = encode_lbr_state(
-        sample_time=sample_time,
-        modes=modes,
-        sec=sec,
-        nanosec=nanosec,
-        measured=np.array(measured),
-        commanded=np.array(commanded),
-        ipo=np.array(ipo),
-        tracking=tracking,
-    )
-    assert mine == ref
+    values = (sample_time, modes, sec, nanosec, np.array(measured), np.array(commanded), np.array(ipo), tracking)
+    fields: dict[str, object] = dict(zip(ENCODER_ARGS, values, strict=True))
+    assert encode_lbr_state(**fields) == lbr_state_bytes(**fields)  # type: ignore[arg-type]
 
 
 @pytest.mark.parametrize(
@@ -273,16 +226,8 @@ def test_property_the_state_encoder_is_byte_identical_to_the_generic_one(
     [("modes", (128, 3, 0, 0, 2, 1, 1, 0)), ("sec", -1), ("nanosec", 2**32), ("measured", np.zeros(6))],
 )
 def test_the_state_encoder_refuses_what_does_not_fit_naming_the_message(field: str, value: object) -> None:
-    fields: dict[str, object] = {
-        "sample_time": 1e-3,
-        "modes": (4, 3, 0, 0, 2, 1, 1, 0),
-        "sec": 1,
-        "nanosec": 2,
-        "measured": np.zeros(7),
-        "commanded": np.zeros(7),
-        "ipo": np.zeros(7),
-        "tracking": 1.0,
-    }
+    valid = (1e-3, (4, 3, 0, 0, 2, 1, 1, 0), 1, 2, np.zeros(7), np.zeros(7), np.zeros(7), 1.0)
+    fields: dict[str, object] = dict(zip(ENCODER_ARGS, valid, strict=True))
     fields[field] = value
     with pytest.raises(MessageError, match="LBRState: cannot encode these fields"):
         encode_lbr_state(**fields)  # type: ignore[arg-type]

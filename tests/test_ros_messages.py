@@ -28,6 +28,7 @@ from hardware.ros_messages import (
     time_msg,
     validate_lbr_state,
 )
+from tests.lbr_state_builders import MODE_FIELDS
 
 # -- test vectors --------------------------------------------------------------------------------------
 # LBRJointPositionCommand{joint_position: [1, -1, 0.5, 0, 2, -0.25, 3]}: CDR little-endian encapsulation
@@ -89,16 +90,7 @@ def test_lbr_state_vector_matches_hand_layout() -> None:
         f["sample_time"],
         *(
             int(f[k])  # type: ignore[call-overload]
-            for k in (
-                "session_state",
-                "connection_quality",
-                "safety_state",
-                "operation_mode",
-                "drive_state",
-                "client_command_mode",
-                "overlay_type",
-                "control_mode",
-            )
+            for k in MODE_FIELDS
         ),
         f["time_stamp_sec"],
         f["time_stamp_nano_sec"],

@@ -9,6 +9,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 
 import numpy as np
 import pytest
@@ -16,11 +17,11 @@ import zenoh
 
 from hardware import zenoh_arm
 from hardware.errors import DeviceTimeoutError, HardwareError
-from hardware.ros_messages import MsgType, encode, new
 from hardware.zenoh_arm import STATE_RING_CAPACITY, ZenohArm
 from hardware.zenoh_link import ZenohLink
 from hardware.zenoh_session import ZenohEndpoints, open_session
 from tests.conftest import free_port
+from tests.lbr_state_builders import lbr_state_bytes
 
 Q0 = np.array([0.1, 0.5, 0.0, -1.2, 0.0, 0.9, 0.0])
 
@@ -29,20 +30,15 @@ def state_bytes(index: int, q: np.ndarray | None = None) -> bytes:
     """A valid LBRState (commanding) whose ``time_stamp_nano_sec`` is ``index`` and joint 7 is ``index`` mrad."""
     joints = (Q0 if q is None else q).copy()
     joints[6] = index * 1e-3
-    return encode(
-        MsgType.LBR_STATE,
-        new(
-            MsgType.LBR_STATE,
-            sample_time=0.001,
-            session_state=4,
-            connection_quality=3,
-            time_stamp_sec=1,
-            time_stamp_nano_sec=index,
-            measured_joint_position=joints,
-            commanded_joint_position=joints,
-            ipo_joint_position=joints,
-            tracking_performance=1.0,
-        ),
+    return lbr_state_bytes(
+        sample_time=0.001,
+        modes=(4, 3, 0, 0, 0, 0, 0, 0),
+        sec=1,
+        nanosec=index,
+        measured=joints,
+        commanded=joints,
+        ipo=joints,
+        tracking=1.0,
     )
 
 
@@ -104,6 +100,26 @@ def wire() -> Iterator[Wire]:
         w.close()
 
 
+@contextmanager
+def streaming(wire: Wire, period_s: float) -> Iterator[None]:
+    """Publish a state (``wire.put()``) every ``period_s`` [s] on a background thread while the block runs;
+    the thread is stopped and joined when the block ends, however it ends."""
+    stop = threading.Event()
+
+    def publish() -> None:
+        while not stop.is_set():
+            wire.put()
+            time.sleep(period_s)
+
+    t = threading.Thread(target=publish, daemon=True)
+    t.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        t.join()
+
+
 def test_states_are_decoded_on_the_readers_thread_only_when_it_reads(
     wire: Wire, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -142,16 +158,7 @@ def test_received_is_the_previous_read_never_later_than_the_arrival(wire: Wire) 
 
 
 def test_wait_for_state_returns_a_state_that_arrived_after_the_call(wire: Wire) -> None:
-    stop = threading.Event()
-
-    def publish() -> None:
-        while not stop.is_set():
-            wire.put()
-            time.sleep(0.001)
-
-    t = threading.Thread(target=publish, daemon=True)
-    t.start()
-    try:
+    with streaming(wire, period_s=0.001):
         time.sleep(0.05)
         for _ in range(20):
             old = wire.arm.latest_state()
@@ -159,9 +166,6 @@ def test_wait_for_state_returns_a_state_that_arrived_after_the_call(wire: Wire) 
             state = wire.arm.wait_for_state(1.0)
             assert state.received >= t_call
             assert old is not None and index_of(state) > index_of(old)
-    finally:
-        stop.set()
-        t.join()
     time.sleep(0.05)
     wire.arm.latest_state()
     t0 = time.monotonic()
@@ -263,11 +267,6 @@ def test_a_waiter_beside_a_reading_loop_gets_fresh_states_and_stamps_never_go_ba
     stop = threading.Event()
     seen: list[float] = []
 
-    def publish() -> None:
-        while not stop.is_set():
-            wire.put()
-            time.sleep(0.001)
-
     def loop() -> None:
         while not stop.is_set():
             state = wire.arm.latest_state()
@@ -275,18 +274,17 @@ def test_a_waiter_beside_a_reading_loop_gets_fresh_states_and_stamps_never_go_ba
                 seen.append(state.received)
             time.sleep(0.001)
 
-    threads = [threading.Thread(target=publish, daemon=True), threading.Thread(target=loop, daemon=True)]
-    for t in threads:
-        t.start()
-    try:
-        time.sleep(0.05)
-        for _ in range(30):
-            t_call = time.monotonic()
-            assert wire.arm.wait_for_state(1.0).received >= t_call
-    finally:
-        stop.set()
-        for t in threads:
-            t.join()
+    reader = threading.Thread(target=loop, daemon=True)
+    with streaming(wire, period_s=0.001):
+        reader.start()
+        try:
+            time.sleep(0.05)
+            for _ in range(30):
+                t_call = time.monotonic()
+                assert wire.arm.wait_for_state(1.0).received >= t_call
+        finally:
+            stop.set()
+            reader.join()
     assert len(seen) > 50
     assert all(b >= a for a, b in zip(seen, seen[1:], strict=False))
 
@@ -297,21 +295,31 @@ def test_a_reconnected_arm_waits_for_a_state_of_the_new_connection(wire: Wire) -
     assert until(lambda: wire.arm.latest_state() is not None)
     old = wire.arm.latest_state()
     wire.arm.disconnect()
-    stop = threading.Event()
-
-    def publish() -> None:
-        while not stop.is_set():
-            wire.put()
-            time.sleep(0.002)
-
-    t = threading.Thread(target=publish, daemon=True)
-    t.start()
-    try:
+    with streaming(wire, period_s=0.002):
         wire.arm.connect_timeout_s = 5.0
         t_connect = time.monotonic()
         wire.arm.connect()
         state = wire.arm.latest_state()
         assert state is not None and state is not old and state.received >= t_connect
+
+
+def test_a_bad_setpoint_is_refused_and_nothing_is_published(wire: Wire) -> None:
+    """``send_joint_position`` refuses (MessageError, naming the value) what is not 7 finite numbers, before
+    anything reaches the wire; a good setpoint still goes out, byte for byte the encoder's."""
+    from hardware.errors import MessageError
+    from hardware.lbr_codec import encode_joint_position_command
+
+    got: list[bytes] = []
+    sub = wire.session.declare_subscriber(wire.arm.keys.command, lambda s: got.append(bytes(s.payload.to_bytes())))
+    try:
+        wire.linked()
+        for bad in ("abc", [0.0] * 6, [0.0] * 6 + [float("nan")], [[0.0] * 7], [0.0] * 6 + [float("inf")]):
+            with pytest.raises(MessageError, match="7 finite values"):
+                wire.arm.send_joint_position(bad)  # type: ignore[arg-type]
+        # the good one goes out after them: by the time it arrives, anything sent before it would have too
+        wire.arm.send_joint_position(Q0)
+        assert until(lambda: len(got) >= 1)
+        time.sleep(0.05)
+        assert got == [encode_joint_position_command(Q0)]
     finally:
-        stop.set()
-        t.join()
+        sub.undeclare()
