@@ -110,6 +110,29 @@ def test_trial_success_runs_a_trial_and_its_replay(tmp_path: Path) -> None:
     assert rows["n"] == 1 and len(rows["trials"]) == 1 and list((tmp_path / "logs").glob("*.mcap"))
 
 
+def test_trial_loop_runs_a_pair_and_leaves_the_fast_wire_out_of_one_log_only(tmp_path: Path) -> None:
+    from mcap.reader import make_reader
+
+    out = _run(
+        "trial_loop.py", "--pairs", "1", "--rate", "200", "--log-dir", str(tmp_path / "logs"),
+        "--json", str(tmp_path / "t.json"),
+    )
+    assert "2 trials at 200 Hz" in out and "logged / unlogged" in out and "compute p99.9 [µs]" in out
+    trials = json.loads((tmp_path / "t.json").read_text())["trials"]
+    assert [t["variant"] for t in trials] == ["logged", "unlogged"]
+    for t in trials:
+        assert t["outcome"] == "success" and t["loop"]["cycles"] > 0, t
+        with open(t["log"], "rb") as f:
+            summary = make_reader(f).get_summary()
+        assert summary is not None and summary.statistics is not None
+        counts = summary.statistics.channel_message_counts
+        topics = {c.topic for cid, c in summary.channels.items() if counts.get(cid, 0) > 0}
+        fast = {"/lbr/state", "/lbr/joint_states", "/lbr/command/joint_position"}
+        # the baseline leaves exactly the 1 kHz streams out; the rest of the wire is logged in both
+        assert fast <= topics if t["variant"] == "logged" else not fast & topics
+        assert "/cautery/command" in topics and "/trial/events" in topics
+
+
 def test_latent_probe_runs_to_its_probes() -> None:
     out = _run("latent_probe.py", "--fit-clouds", "60", "--scenes", "8", "--features", "100")
     assert "ridge (linear)" in out and "RBF features (100)" in out and "within 5 mm" in out
