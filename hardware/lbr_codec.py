@@ -27,6 +27,7 @@ import numpy.typing as npt
 from hardware.arm import N_JOINTS, ArmState, ConnectionQuality, SessionState
 from hardware.errors import MessageError
 from hardware.ros_messages import LBR_STATE_ARRAYS, check_lbr_state_scalars
+from hardware.value_checks import safe_repr
 
 __all__ = [
     "LBR_STATE_CDR_SIZE",
@@ -103,9 +104,12 @@ def encode_joint_position_command(q: npt.NDArray[np.float64]) -> bytes:
     """CDR bytes of ``LBRJointPositionCommand`` for joint positions ``q`` [rad], shape (7,), finite.
 
     Raises:
-        MessageError: wrong shape or a non-finite entry (nothing is encoded).
+        MessageError: not numbers, wrong shape or a non-finite entry (nothing is encoded).
     """
-    qa = np.asarray(q, dtype="<f8")
+    try:
+        qa = np.asarray(q, dtype="<f8")
+    except Exception as e:  # TypeError, ValueError, OverflowError
+        raise MessageError(f"joint position command must be 7 finite values [rad], got {safe_repr(q)}") from e
     # all(map(math.isfinite, ...)) over 7 floats: the same test as np.isfinite(qa).all() at a third of its cost
     # (per-cycle path of the 1 kHz loop)
     if qa.shape != (N_JOINTS,) or not all(map(math.isfinite, qa.tolist())):

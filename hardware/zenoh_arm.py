@@ -33,12 +33,12 @@ import numpy as np
 import numpy.typing as npt
 import zenoh
 
-from hardware.arm import N_JOINTS, ArmState, ConnectionQuality, SessionState
+from hardware.arm import ArmState, ConnectionQuality, SessionState
 from hardware.device import DeviceContext
-from hardware.errors import DeviceTimeoutError, HardwareError, MessageError, NotConnectedError
+from hardware.errors import DeviceTimeoutError, HardwareError, NotConnectedError
 from hardware.lbr_codec import arm_state_from_cdr, encode_joint_position_command
 from hardware.ros_messages import MsgType, decode, validate_lbr_state
-from hardware.value_checks import real, safe_repr
+from hardware.value_checks import real
 from hardware.wire_keys import DEFAULT_NAMESPACE, WireKeys
 from hardware.zenoh_link import LatestValue, ZenohLink
 from hardware.zenoh_session import ZenohEndpoints
@@ -248,13 +248,8 @@ class ZenohArm(DeviceContext):
         publisher = self._publisher
         if not self._connected or publisher is None:
             raise NotConnectedError("ZenohArm: send_joint_position before connect() or after disconnect()")
-        try:
-            qa = np.asarray(q, dtype=np.float64)
-        except Exception as e:  # TypeError, ValueError, OverflowError
-            raise MessageError(f"joint position command must be 7 numbers [rad], got {safe_repr(q)}") from e
-        if qa.shape != (N_JOINTS,):
-            raise MessageError(f"joint position command must have shape (7,), got {qa.shape}")
-        payload = encode_joint_position_command(qa)  # byte-identical to the generic encoder (tested)
+        # checks shape and finiteness (MessageError); byte-identical to the generic encoder (tested)
+        payload = encode_joint_position_command(q)
         try:
             publisher.put(payload)
         except Exception as e:  # zenoh.ZError

@@ -142,6 +142,9 @@ def test_plan_joint_stop_respects_limits(v: list[float], a_frac: list[float], dt
     # may fall a rounding short of it and report Finished one update later: one more sample, at rest
     n_min = max(1, math.ceil(env.duration / dt - 1e-9))
     assert n_min <= len(pos) <= max(1, math.ceil(env.duration / dt + 1e-6))
+    if len(pos) > n_min:  # the extra sample is the rest itself: no motion, no velocity, no acceleration
+        assert np.all(vel[n_min - 1 :] == 0.0) and np.all(accel[n_min - 1 :] == 0.0)
+        assert np.all(pos[n_min:] == pos[n_min - 1])
 
 
 def predicted_stop_distance_state(q: np.ndarray, v: np.ndarray, a: np.ndarray, jl: JointLimits) -> np.ndarray:
