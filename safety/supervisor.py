@@ -100,6 +100,10 @@ _HistoryLists = tuple[FloatArray, FloatArray, FloatArray, list[float], list[floa
 """(q1, q2, p1, q1.tolist(), q2.tolist(), p1.tolist())."""
 
 _STOP_SLACK = 1e-9
+# (q1, q2, v1, a1, p1, commanded, accepted by the fused pass): the motion state before an accepted setpoint
+_Before = tuple[
+    "FloatArray | None", "FloatArray | None", "FloatArray | None", "FloatArray | None", "FloatArray | None", bool, bool
+]
 _MIN_DT = 1e-4
 _MAX_DT = 0.1
 
@@ -144,7 +148,8 @@ class SetpointSupervisor:
         on_event: callback receiving each new :class:`SafetyEvent` (cheap, non-blocking; exceptions are
             counted in :attr:`callback_errors` and swallowed).
         max_events: size of the bounded event log (older events are dropped and counted).
-        stop_grace: time allowed beyond the planned stop duration before STOPPING gives up [s], > 0.
+        stop_grace: time allowed beyond the planned stop duration before STOPPING gives up [s], > 0 (it gives
+            up when the clock AND the number of setpoints checked, one per period, are both past it).
         position_tolerance: tolerance of the stop-envelope and hold-position checks [rad], >= 0
             (absorbs rounding between the planned stop and the closed-form envelope).
         future_tolerance: how far an arm state's receive time may lie after ``now`` [s] (thread race).
@@ -237,9 +242,13 @@ class SetpointSupervisor:
         self._v1: FloatArray | None = None  # velocity estimate at _q1 [rad/s]
         self._a1: FloatArray | None = None  # acceleration estimate at _q1 [rad/s²]
         self._commanded = False  # an accepted setpoint exists since the last reset
+        # the motion state before the last accepted setpoint, for withdraw()
+        self._before: _Before | None = None
         self._stop_lo: FloatArray | None = None
         self._stop_hi: FloatArray | None = None
         self._stop_deadline = math.nan
+        self._stop_checks = 0  # setpoints checked since STOPPING began
+        self._stop_max_checks = 0  # its planned rows plus the grace, in periods
         self._hold: FloatArray | None = None
 
     @property
@@ -382,6 +391,27 @@ class SetpointSupervisor:
             events = self._record([(violation, action)], mode, t, always=True)
         self._dispatch(events)
 
+    def withdraw(self, q_accepted: FloatArray) -> bool:
+        """The setpoint just accepted in RUNNING was never sent (the arm link raised): forget it, so that the
+        stop that follows continues from what the arm was last sent — not from a setpoint it never got, which
+        would put two steps between its last command and the stop's first row.
+
+        Args:
+            q_accepted: the ``Verdict.q`` of the last accepted check (the very array, not a copy).
+        Returns:
+            True when it was the last accepted setpoint in RUNNING and the state before it is restored; else
+            False, nothing changed (another setpoint was accepted since, or the mode is not RUNNING).
+        """
+        with self._lock:
+            before = self._before
+            if self._mode is not SupervisorMode.RUNNING or before is None or self._q1 is not q_accepted:
+                return False
+            self._q1, self._q2, self._v1, self._a1, self._p1, self._commanded, fast = before
+            self._before = None
+            self._accepted -= 1
+            self._fast_accepts -= int(fast)
+            return True
+
     def enter_hold(self) -> None:
         """Go to HOLD at the last accepted setpoint (e.g. the executor's stop is complete)."""
         with self._lock:
@@ -415,6 +445,12 @@ class SetpointSupervisor:
         self._stop_lo = self._q1 + env.lo
         self._stop_hi = self._q1 + env.hi
         self._stop_deadline = now + env.duration + self._stop_grace + self._dt
+        # A stop is one setpoint per check: a loop that runs late (skipped deadlines) sends its rows late, the
+        # arm follows them more slowly, and the stop is still jerk-limited. It times out only when it is late
+        # by the clock AND has had more checks than its rows plus the grace: freezing a stop that is still
+        # moving would be a velocity step.
+        self._stop_checks = 0
+        self._stop_max_checks = math.ceil((env.duration + self._stop_grace) / self._dt) + 1
         return SafetyAction.STOP
 
     def _enter_hold(self) -> None:
@@ -524,6 +560,7 @@ class SetpointSupervisor:
         """Accepted by the fused pass: exactly the reference's "ok in RUNNING" state update."""
         self._last_now = t
         q.setflags(write=False)
+        self._before = (self._q1, self._q2, self._v1, self._a1, self._p1, self._commanded, True)
         self._q2 = q1
         self._q1 = q
         self._v1 = v_est
@@ -544,7 +581,9 @@ class SetpointSupervisor:
         dt = self._dt
         blocking: list[Violation] = []
         reported: list[Violation] = []
-        arm_side = blocking if running else reported
+        # the clock, the arm state and the e-stop: blocking while RUNNING; while STOPPING only reported (the
+        # jerk-limited stop must go on whatever the arm reports); in HOLD see below
+        arm_side: list[Violation] = []
 
         # --- the setpoint itself
         q: FloatArray | None
@@ -622,13 +661,30 @@ class SetpointSupervisor:
             v = check_session(arm.session_state, lim.commandable_states)
             if v is not None:
                 arm_side.append(v)
+        arm_doubt = bool(arm_side)  # the clock or the arm state itself is in doubt (e-stop aside)
         if self._estop is not None:
             v = self._estop.violation()
             if v is not None:
                 arm_side.append(v)
+        if running:
+            blocking.extend(arm_side)
+        elif mode is SupervisorMode.HOLD:
+            # HOLD streams a position the arm is only known to be at while its state is fresh, commandable and
+            # tracking it: a stale state, a session that stopped commanding (the arm's own stop may have left it
+            # elsewhere) or a measured position away from the hold position refuses the hold setpoint — nothing
+            # is sent (the arm's side then holds on its command timeout), rather than a position it may be
+            # driven to when commanding resumes. The e-stop is reported only (the hold is its stop).
+            for v in arm_side:
+                (reported if v.kind is ViolationKind.ESTOP else blocking).append(v)
+            if q_meas is not None and self._hold is not None:
+                v = check_tracking(self._hold, q_meas, lim.max_tracking_error)
+                if v is not None:
+                    blocking.append(v)
+        else:
+            reported.extend(arm_side)
 
-        if running and self._q1 is None and q_meas is not None:
-            self._seed(q_meas)
+        if running and self._q1 is None and q_meas is not None and not arm_doubt:
+            self._seed(q_meas)  # only from a state that passed every arm check: never from a stale one
 
         # --- motion checks
         p: FloatArray | None = None
@@ -675,14 +731,17 @@ class SetpointSupervisor:
                     v = check_stop_envelope(q, self._stop_lo, self._stop_hi, self._tol)
                     if v is not None:
                         blocking.append(v)
-                if not t <= self._stop_deadline:
+                self._stop_checks += 1
+                if not t <= self._stop_deadline and self._stop_checks > self._stop_max_checks:
                     blocking.append(
                         Violation(
                             ViolationKind.STOP_TIMEOUT,
                             t,
                             self._stop_deadline,
                             None,
-                            f"stop still running at {t:.6g} s, deadline {self._stop_deadline:.6g} s",
+                            f"stop still running at {t:.6g} s, deadline {self._stop_deadline:.6g} s, "
+                            f"after {self._stop_checks} setpoints (its rows and the grace: "
+                            f"{self._stop_max_checks})",
                         )
                     )
                 if q_meas is not None:
@@ -720,6 +779,7 @@ class SetpointSupervisor:
                 out_q = self._hold
             else:
                 at_rest = self._q1 is not None and bool(np.array_equal(q, self._q1))
+                self._before = (self._q1, self._q2, self._v1, self._a1, self._p1, self._commanded, False)
                 self._q2 = self._q1
                 self._q1 = q
                 self._v1 = v_est

@@ -37,7 +37,8 @@ class ViolationKind(str, Enum):
     STOP_ENVELOPE = "stop_envelope"
     """While stopping, a setpoint left the position range of the stop planned at stop entry [rad]."""
     STOP_TIMEOUT = "stop_timeout"
-    """The stop took longer than its planned duration plus the grace period [s]."""
+    """The stop took longer than its planned duration plus the grace period [s], by the clock and by the
+    number of setpoints checked (one per period: a late loop's stop is not cut short)."""
     HOLD_MOTION = "hold_motion"
     """In HOLD a setpoint differs from the hold position [rad]."""
     WORKSPACE = "workspace"

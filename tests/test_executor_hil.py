@@ -38,12 +38,13 @@ import zenoh
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from hardware.errors import HardwareError
 from hardware.kinematics import RobotKinematics
 from hardware.realtime import ZENOH_CALLBACK_THREAD, RealtimeStatus, io_threads
 from hardware.ros_messages import MsgType, decode, header, new
 from hardware.wire_keys import ProjectTopic
 from hardware.zenoh_session import ZenohEndpoints
-from runtime.cell import Cell, open_cell, wait_commandable
+from runtime.cell import Cell, CellError, open_cell, wait_commandable
 from runtime.cell_config import CellConfig, load_cell_config
 from runtime.executor import ExecutorError, joint_speed_bound
 from runtime.executor.executor import (
@@ -489,6 +490,47 @@ def test_an_exception_escaping_the_cycle_mid_cut_turns_the_cautery_off_at_once(h
     assert off and off[0] - raised_at[0] < 0.1, (off[:1], raised_at[0])
 
 
+@hil
+def test_the_stop_after_a_failed_send_continues_from_what_the_arm_was_sent(home: Cell, probe: WireProbe) -> None:
+    """The arm link raises on one send mid-approach. The stop that follows starts from the last setpoint that
+    went out — the stream the arm receives stays within the acceleration limit across the failure. (Started
+    from the setpoint that failed, the stop's first row would sit two steps from the arm's last command: for
+    one period the arm would be asked for twice its velocity.)"""
+    cell = home
+    sent: list[np.ndarray] = []
+    calls = [0]
+    fail_at = 120  # 0.6 s into the approach at 200 Hz: the joints are moving
+
+    class FlakyArm:
+        def __getattr__(self, name: str) -> Any:
+            return getattr(cell.arm, name)
+
+        def send_joint_position(self, q: np.ndarray) -> None:
+            calls[0] += 1
+            if calls[0] == fail_at:
+                raise HardwareError("ZenohArm: publishing the command failed (test)")
+            cell.arm.send_joint_position(q)
+            sent.append(np.array(q))
+
+    cfg = config(probe)
+    with Executor(
+        FlakyArm(),  # type: ignore[arg-type]
+        cell.cautery, cell.kinematics, cell.urdf, cell.frames.T_base_task, cfg,
+        estop=cell.estop, operator_enable=lambda: False,
+    ) as ex:  # fmt: skip
+        r = ex.move_to((0.05, -0.42, 0.06), Frame.TASK)
+        dt, a_max = ex.dt, ex.supervisor.limits.joints.a_max
+    assert r.status is ExecutionStatus.FAULT, why(r, probe)
+    assert "publishing the command failed" in r.message
+    assert calls[0] > fail_at + 3 and r.stop is not None and r.stop.rows > 3  # the stop went out after it
+    q = np.array(sent)
+    qd = np.diff(q, axis=0) / dt
+    k = fail_at - 1  # the first row of the stop is sent[k]: between sent[k-1] and it, one period
+    assert np.abs(qd[k - 2]).max() > 0.02, "the arm was not moving when the send failed"
+    qdd = np.diff(qd, axis=0) / dt
+    assert np.all(np.abs(qdd) <= a_max * (1 + 1e-6) + 1e-9), (np.abs(qdd).max(axis=0), a_max)
+
+
 # ----------------------------------------------------------------------------------------------- e-stop
 @hil
 def test_estop_mid_cut_cautery_off_within_one_cycle_and_arm_stops_within_its_stopping_distance(
@@ -646,13 +688,28 @@ def test_arm_state_stops_arriving_stops_the_motion(
     assert r.cautery_on_time == 0.0
 
 
+@hil
+def test_an_arm_that_sends_no_state_while_awaited_is_a_cell_error(home: Cell, mock: MockKukaProcess) -> None:
+    """Preflight waits for a commandable arm: an arm that stops publishing then is refused as the cell's error
+    (a trial reports it as a preflight refusal, not as an internal fault)."""
+    os.kill(mock.proc.pid, signal.SIGSTOP)
+    try:
+        with pytest.raises(CellError, match="no state within 0.3 s"):
+            wait_commandable(home.arm, timeout_s=0.3)
+    finally:
+        os.kill(mock.proc.pid, signal.SIGCONT)
+
+
 # ---------------------------------------------------------------------------------------- bad waypoints
 @hil
 @pytest.mark.parametrize(
     ("case", "target", "sections", "kinds"),
     [
         ("workspace", (0.0, -0.30, 0.30), {}, {ViolationKind.WORKSPACE}),
-        ("joint limit", (0.0, -0.21, 0.01), {}, {ViolationKind.JOINT_POSITION, ViolationKind.STOP_DISTANCE}),
+        # (a box whose floor is below this target: the joint limits are what refuses it)
+        ("joint limit", (0.0, -0.21, 0.01), {"safety": {"workspace_min": (-0.15, -0.6, 0.0)}},
+         {ViolationKind.JOINT_POSITION, ViolationKind.STOP_DISTANCE}),  # fmt: skip
+        ("below the table", (0.0, -0.40, 0.0), {}, {ViolationKind.WORKSPACE}),
         ("speed", (0.0, -0.45, 0.05), {"control": {"tool_speed": 0.2}}, {ViolationKind.TOOL_SPEED}),
     ],
 )
@@ -692,7 +749,8 @@ def test_joint_limit_without_the_dry_run_is_stopped_by_the_live_supervisor(
 ) -> None:
     cell = home
     cmd_q = probe.subscribe_raw(probe.keys.command)
-    with executor(cell, preflight=False) as ex:
+    cfg = config(probe, safety={"workspace_min": (-0.15, -0.6, 0.0)})  # a floor below the target: the joints refuse
+    with executor(cell, cfg, preflight=False) as ex:
         r = ex.move_to((0.0, -0.21, 0.01), Frame.TASK)
         lower, upper = ex.limits.joints.lower, ex.limits.joints.upper
     assert r.status is ExecutionStatus.STOPPED_SAFETY, why(r, probe)

@@ -136,6 +136,8 @@ class Reference:
     stop_lo: np.ndarray | None = None
     stop_hi: np.ndarray | None = None
     deadline: float = math.nan
+    stop_checks: int = 0  # setpoints checked since STOPPING began
+    max_stop_checks: int = 0
     hold: np.ndarray | None = None
 
     def motion_estimate(self) -> tuple[np.ndarray, np.ndarray]:
@@ -144,11 +146,29 @@ class Reference:
         a = (q1 - 2.0 * q2 + q3) / (DT * DT)
         return (q1 - q2) / DT + 0.5 * DT * a, a
 
-    def seed(self, arm: ArmSnapshot) -> None:
-        """Before the first check's verdict: the measured joints, at rest, are the history."""
+    def arm_bad(self, now: float, arm: ArmSnapshot, k: float = 1.0) -> set[str]:
+        """What is wrong with the clock, the arm state and the e-stop."""
+        lim = self.limits
         qm = arm.q_measured
-        if self.mode is SupervisorMode.RUNNING and not self.hist and np.all(np.isfinite(qm)):
-            self.hist = [qm.copy()] * 3
+        bad: set[str] = set()
+        if not (qm.shape == (N,) and all(math.isfinite(x) for x in qm)):
+            bad.add("measured")
+        if not math.isfinite(now) or (self.last_now is not None and now < self.last_now):
+            bad.add("clock")
+        age = now - arm.received
+        if not (-1e-3 <= age <= lim.state_timeout * k):
+            bad.add("stale")
+        if arm.session_state not in lim.commandable_states:
+            bad.add("session")
+        if self.estop.is_triggered:
+            bad.add("estop")
+        return bad
+
+    def seed(self, arm: ArmSnapshot, now: float) -> None:
+        """Before the first check's verdict: the measured joints, at rest, are the history — only when the
+        clock and the arm state pass every check (a stale or non-commanding state seeds nothing)."""
+        if self.mode is SupervisorMode.RUNNING and not self.hist and not (self.arm_bad(now, arm) - {"estop"}):
+            self.hist = [arm.q_measured.copy()] * 3
 
     def violations(self, q: object, now: float, arm: ArmSnapshot, tighten: float) -> set[str]:
         lim, jl = self.limits, self.limits.joints
@@ -161,21 +181,16 @@ class Reference:
             out.add("setpoint")
         qm = arm.q_measured
         meas_ok = qm.shape == (N,) and all(math.isfinite(x) for x in qm)
-        arm_bad: set[str] = set()
-        if not meas_ok:
-            arm_bad.add("measured")
-        if not math.isfinite(now) or (self.last_now is not None and now < self.last_now):
-            arm_bad.add("clock")
-        age = now - arm.received
-        if not (-1e-3 <= age <= lim.state_timeout * k):
-            arm_bad.add("stale")
-        if arm.session_state not in lim.commandable_states:
-            arm_bad.add("session")
-        if self.estop.is_triggered:
-            arm_bad.add("estop")
+        arm_bad = self.arm_bad(now, arm, k)
         if running:
             out |= arm_bad
         if self.mode is SupervisorMode.HOLD:
+            # the hold position is streamed only to an arm known to be there: fresh, commanding, tracking it
+            out |= arm_bad - {"estop"}
+            if meas_ok and self.hold is not None and any(
+                abs(self.hold[i] - qm[i]) > lim.max_tracking_error * k for i in range(N)
+            ):
+                out.add("tracking")
             if q_ok and (self.hold is None or any(abs(qa[i] - self.hold[i]) > TOL * k for i in range(N))):
                 out.add("hold")
             return out
@@ -219,7 +234,9 @@ class Reference:
             for i in range(N):
                 if not (self.stop_lo[i] - TOL * k <= qa[i] <= self.stop_hi[i] + TOL * k):
                     out.add("stop envelope")
-            if not now <= self.deadline - tighten:
+            # late by the clock AND by the number of setpoints (±1 for rounding between the two durations)
+            n_allowed = self.max_stop_checks + (1 if tighten < 0 else -1 if tighten > 0 else 0)
+            if not now <= self.deadline - tighten and self.stop_checks + 1 > n_allowed:
                 out.add("stop timeout")
         if running:
             tip = KIN.tcp_position(qa)
@@ -238,6 +255,8 @@ class Reference:
         """Apply the spec's state machine to the supervisor's decision."""
         if math.isfinite(now) and (self.last_now is None or now >= self.last_now):
             self.last_now = now
+        if self.mode is SupervisorMode.STOPPING:
+            self.stop_checks += 1
         if ok:
             qa = np.asarray(q, dtype=float).copy()
             if self.mode is SupervisorMode.HOLD:
@@ -263,6 +282,8 @@ class Reference:
         self.stop_lo = q1 + np.array([e.min for e in ex])
         self.stop_hi = q1 + np.array([e.max for e in ex])
         self.deadline = now + traj.duration + GRACE + DT
+        self.stop_checks = 0
+        self.max_stop_checks = math.ceil((traj.duration + GRACE) / DT) + 1
         self.mode = SupervisorMode.STOPPING
 
     def enter_hold(self) -> None:
@@ -352,7 +373,7 @@ def test_supervisor_never_passes_a_violating_setpoint(
                 ref.enter_stopping(now)
         arm = ArmSnapshot(measured, session, received)
         mode_before = ref.mode
-        ref.seed(arm)
+        ref.seed(arm, now)
         loose = ref.violations(q, now, arm, tighten=-1e-12)
         tight = ref.violations(q, now, arm, tighten=1e-6)
         verdict = sup.check(q, now, arm)
@@ -576,17 +597,28 @@ def test_stop_timeout_and_envelope() -> None:
     assert env is not None and s is not None
     lo, hi = env
     assert np.all(lo <= s.q) and np.all(s.q <= hi) and np.any(hi - lo > 1e-4)
-    # too late: the stop must finish within its planned duration plus the grace period
+    # too late: the stop must finish within its planned duration plus the grace period — by the clock and by
+    # the number of setpoints. Here every row goes out on time, but the stop never comes to rest: after its
+    # last moving row the setpoint only creeps towards the rest position (never repeating one).
     sup2 = make_supervisor()
     now2, q2 = smooth_run(sup2, 100)
     sup2.trip(Violation(ViolationKind.DEADLINE, 11, 10), now2)
     s2 = sup2.stop_start()
     assert s2 is not None
     stop2 = plan_joint_stop(s2.q, s2.qd, s2.qdd, JL, DT)
-    late = now2 + stop2.duration + GRACE + 5 * DT
-    v = sup2.check(stop2.positions[0], late, ArmSnapshot(s2.q, COMMANDING_ACTIVE, late))
-    assert not v.ok and ViolationKind.STOP_TIMEOUT in {x.kind for x in v.violations}
+    rows = list(stop2.positions[:-1])
+    a, b = stop2.positions[-2], stop2.positions[-1]
+    rows += [a + (b - a) * (1.0 - 0.5**k) for k in range(1, 40)]
+    t, v, checked = now2, None, 0
+    for row in rows:
+        t += DT
+        checked += 1
+        v = sup2.check(row, t, ArmSnapshot(row, COMMANDING_ACTIVE, t))
+        if not v.ok:
+            break
+    assert v is not None and not v.ok and ViolationKind.STOP_TIMEOUT in {x.kind for x in v.violations}
     assert sup2.mode is SupervisorMode.HOLD
+    assert checked > (stop2.duration + GRACE) / DT  # not before its rows and the grace have had their periods
     # beyond the envelope: the rest position pushed 1 mrad further along the motion of joint 0
     sup3 = make_supervisor()
     now3, _ = smooth_run(sup3, 100)
@@ -602,6 +634,80 @@ def test_stop_timeout_and_envelope() -> None:
     v = sup3.check(beyond, t + DT, ArmSnapshot(beyond, COMMANDING_ACTIVE, t + DT))
     assert not v.ok and ViolationKind.STOP_ENVELOPE in {x.kind for x in v.violations}
     assert sup3.mode is SupervisorMode.HOLD
+
+
+def test_a_late_loop_stop_is_not_cut_short() -> None:
+    """A loop that runs late sends its stop rows late (one per cycle, every third period here): the arm follows
+    them more slowly and the stop stays jerk-limited. Past its planned duration by the clock, it must still run
+    to its end — freezing it mid-way at speed would be a velocity step."""
+    sup = make_supervisor()
+    now, _ = smooth_run(sup, 100)
+    sup.trip(Violation(ViolationKind.DEADLINE, 11, 10), now)
+    s = sup.stop_start()
+    assert s is not None and np.abs(s.qd).max() > 0.1  # it stops from speed
+    stop = plan_joint_stop(s.q, s.qd, s.qdd, JL, DT)
+    t = now
+    for row in stop.positions:
+        t += 3 * DT
+        v = sup.check(row, t, ArmSnapshot(row, COMMANDING_ACTIVE, t))
+        assert v.ok, (t - now, stop.duration, v.violations)
+    assert t - now > stop.duration + GRACE  # it did end late by the clock
+    v = sup.check(stop.positions[-1], t + 3 * DT, ArmSnapshot(stop.positions[-1], COMMANDING_ACTIVE, t + 3 * DT))
+    assert v.ok and sup.mode is SupervisorMode.HOLD
+    assert not any(e.violation.kind is ViolationKind.STOP_TIMEOUT for e in sup.events())
+
+
+@pytest.mark.parametrize(
+    "arm_change, kind",
+    [
+        (dict(received_offset=-0.2), ViolationKind.STALE_STATE),
+        (dict(session=1), ViolationKind.SESSION_STATE),
+        (dict(meas_offset=0.05), ViolationKind.TRACKING_ERROR),
+        (dict(meas_nan=True), ViolationKind.NON_FINITE),
+    ],
+)
+def test_hold_streams_only_to_an_arm_known_to_be_there(arm_change: dict, kind: ViolationKind) -> None:
+    """In HOLD the hold position is refused (nothing is sent) when the arm state is stale, not commanding,
+    away from the hold position or not finite: the arm's own stop may have left it elsewhere, and a hold
+    setpoint streamed then would drive it there when commanding resumes. With the state good again, the hold
+    goes on."""
+    sup = make_supervisor()
+    now, q = smooth_run(sup, 10)
+    sup.enter_hold()
+    hold = sup.hold_position
+    assert hold is not None
+    m = q + arm_change.get("meas_offset", 0.0)
+    if arm_change.get("meas_nan"):
+        m = m.copy()
+        m[3] = math.nan
+    bad = ArmSnapshot(m, arm_change.get("session", COMMANDING_ACTIVE), now + arm_change.get("received_offset", 0.0))
+    v = sup.check(hold, now, bad)
+    assert not v.ok and v.q is None and kind in {x.kind for x in v.violations}, v.violations
+    assert sup.mode is SupervisorMode.HOLD
+    assert [e.action for e in sup.events() if e.violation.kind is kind] == [SafetyAction.REJECT]
+    v = sup.check(hold, now + DT, ArmSnapshot(q, COMMANDING_ACTIVE, now + DT))
+    assert v.ok and v.q is not None and np.array_equal(v.q, hold)
+
+
+def test_hold_streams_through_a_latched_estop() -> None:
+    """The e-stop's stop ends in HOLD: with the arm state good the hold position goes on being sent."""
+    estop = EStopLatch()
+    sup = make_supervisor(estop=estop)
+    now, q = smooth_run(sup, 10)
+    estop.trigger(EStopSource.CLI, "operator")
+    sup.enter_hold()
+    v = sup.check(sup.hold_position, now, ArmSnapshot(q, COMMANDING_ACTIVE, now))
+    assert v.ok and ViolationKind.ESTOP in {x.kind for x in v.violations}
+
+
+def test_a_stale_first_state_seeds_nothing() -> None:
+    """The first state is the history every later setpoint is measured against: a stale one (the arm may have
+    moved since) must not become the stop's or the hold's position."""
+    sup = make_supervisor()
+    v = sup.check(HOME, 5.0, ArmSnapshot(HOME, COMMANDING_ACTIVE, 4.0))  # 1 s old
+    assert not v.ok and ViolationKind.STALE_STATE in {x.kind for x in v.violations}
+    assert sup.mode is SupervisorMode.HOLD and sup.hold_position is None and sup.stop_start() is None
+    assert sup.last_accepted is None
 
 
 def test_hold_accepts_only_the_hold_position() -> None:
@@ -657,3 +763,27 @@ def test_construction_validation() -> None:
         ArmSnapshot(np.zeros(N), True, 0.0)  # type: ignore[arg-type]
     with pytest.raises(SafetyError):
         ArmSnapshot(np.zeros((2, 2)), 4, 0.0)
+
+
+def test_a_setpoint_that_was_never_sent_is_withdrawn() -> None:
+    """The arm link raised on the send: the supervisor forgets the setpoint, and the stop that follows starts
+    from what the arm was last sent — exactly as in a twin supervisor that never saw it."""
+    sent, twin = make_supervisor(), make_supervisor()
+    now, q = smooth_run(sent, 60)
+    smooth_run(twin, 60)
+    d = np.array([1.0, 0.5, 0.0, 0.3, 0.0, 0.2, 0.1])
+    q_next = HOME + 0.05 * (1.0 - math.cos(2 * math.pi * 0.5 * 61 * DT)) * d
+    v = sent.check(q_next, now, ArmSnapshot(q, COMMANDING_ACTIVE, now - 0.002))
+    assert v.ok and v.q is not None
+    assert not sent.withdraw(v.q.copy())  # only the very array accepted
+    assert sent.withdraw(v.q)
+    assert not sent.withdraw(v.q)  # once
+    assert sent.accepted_count == twin.accepted_count == 60
+    assert sent.fast_accepts == twin.fast_accepts
+    sent.trip(Violation(ViolationKind.INVALID_INPUT, math.nan, math.nan, None, "send failed"), now)
+    twin.trip(Violation(ViolationKind.INVALID_INPUT, math.nan, math.nan, None, "send failed"), now)
+    a, b = sent.stop_start(), twin.stop_start()
+    assert a is not None and b is not None
+    assert np.array_equal(a.q, b.q) and np.array_equal(a.qd, b.qd) and np.array_equal(a.qdd, b.qdd)
+    assert np.array_equal(a.q, q)  # the last setpoint sent
+    assert not sent.withdraw(q)  # not in RUNNING

@@ -972,7 +972,13 @@ class StreamingLoop:
             return self._fault_cycle(kind, verdict.violations, now, snap, label)
         q_sent = verdict.q
         assert q_sent is not None
-        self.arm.send_joint_position(q_sent)
+        try:
+            self.arm.send_joint_position(q_sent)
+        except Exception:
+            # it never went out: the stop that follows (the cycle's exception handler) continues from what the
+            # arm was last sent, not from this setpoint (which would put two steps before the stop's first row)
+            self.supervisor.withdraw(q_sent)
+            raise
         self._q_last = q_sent
         self._sent += 1
         self._sent_cycle = self._cycle_index
