@@ -598,11 +598,15 @@ def open_cell(
 
 
 def wait_commandable(arm: Arm, timeout_s: float = 5.0) -> None:
-    """Block until the arm reports a commandable session; ``CellError`` naming the state otherwise."""
+    """Block until the arm reports a commandable session; ``CellError`` naming the state otherwise (also when
+    no state arrives at all within ``timeout_s`` [s]: the arm link's ``DeviceTimeoutError`` is its cause)."""
     deadline = time.monotonic() + timeout_s
     st = arm.latest_state()
     while time.monotonic() < deadline:
-        st = arm.wait_for_state(timeout_s=max(0.05, deadline - time.monotonic()))
+        try:
+            st = arm.wait_for_state(timeout_s=max(0.05, deadline - time.monotonic()))
+        except HardwareError as e:  # DeviceTimeoutError: the arm stopped publishing (or the link is closed)
+            raise CellError(f"the arm sent no state within {timeout_s} s: {e}") from e
         if st.commandable:
             return
     state = "no state" if st is None else f"{st.session_state.name} / {st.connection_quality.name}"

@@ -26,6 +26,7 @@ from runtime.executor.errors import ExecutorError
 from runtime.executor.frames import check_transform
 from runtime.planner import ConvergenceSettings, PlannerSettings
 from runtime.trial.runner import FRAMES_ATTACHMENT
+from runtime.trial_log.metadata import MetadataName
 from runtime.trial_log.plan_result import decision_differences
 from runtime.trial_log.reader import TrialLog
 from runtime.trial_log.topics import LogTopic
@@ -137,7 +138,7 @@ def _section(cfg: dict[str, Any], name: str) -> dict[str, Any]:
 
 
 def _logged_stack_dir(log: TrialLog) -> Path:
-    models = log.metadata("cautery.models") or {}
+    models = log.metadata(MetadataName.MODELS.value) or {}
     if models.get("dir"):
         return Path(models["dir"])
     stack = _section(_cell_config(log), "models").get("stack")
@@ -198,6 +199,8 @@ def replay_log(path: str | Path, models: str | Path | None = None, plan_id: str 
     except ModelError as e:
         raise ReplayError(f"model stack {stack_dir} refused: {e}") from e
     logged_hashes = {k: v for k, v in dict(inputs.model_hashes).items() if k != "dir"}
+    if not logged_hashes:  # no plan summary (a trial killed after planning): the stack its preflight loaded
+        logged_hashes = {k: v for k, v in (log.metadata(MetadataName.MODELS.value) or {}).items() if k != "dir"}
     same_stack = dict(stack.hashes) == logged_hashes
     conv = (inputs.settings or {}).get("convergence") or {}
     try:

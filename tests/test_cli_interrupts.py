@@ -103,3 +103,18 @@ def test_a_broken_terminal_does_not_stop_the_abort() -> None:
         _deliver(signal.SIGHUP)
         _deliver(signal.SIGHUP)
     assert aborts == ["operator abort (SIGHUP)"]
+
+
+def test_a_broken_pipe_does_not_stop_the_abort() -> None:
+    """``cautery trial … 2>&1 | tee run.txt``, Ctrl-C: tee dies of it too, and rich's console turns the
+    BrokenPipeError of the first message into SystemExit — which must neither skip the abort nor escape into
+    whatever the main thread was doing."""
+    aborts: list[str] = []
+
+    def say(_t: str) -> None:
+        raise SystemExit(1)  # rich.console.Console.on_broken_pipe
+
+    with InterruptGuard(say, aborts.append, interruptible=lambda: False):
+        _deliver(signal.SIGINT)
+        _deliver(signal.SIGINT)
+    assert aborts == ["operator abort (Ctrl-C)"]

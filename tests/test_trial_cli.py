@@ -278,3 +278,21 @@ def test_sigterm_at_the_prompt_aborts(mock_kuka, homing_stack: Path, tmp_path: P
             p.kill()
     assert rc == 4, f"exit {rc}"
     _no_motion(tmp_path / "logs", "aborted")
+
+
+def test_a_success_whose_log_is_incomplete_does_not_exit_0() -> None:
+    """A script that checks ``cautery trial``'s status must not read "all well" when the trial's record is not
+    whole (a disk error, dropped messages); a trial that did not succeed keeps its own status."""
+    from runtime.cli.exit_codes import ExitCode
+    from runtime.cli.trial import exit_code
+    from runtime.trial import TrialOutcome, TrialResult, TrialState
+
+    def result(outcome: TrialOutcome, log_error: str | None) -> TrialResult:
+        return TrialResult("t", outcome, TrialState.DONE, TrialState.DONE, "", None, log_error=log_error)
+
+    full = "TrialLogError: trial log x.mcap is incomplete: OSError: [Errno 28] No space left on device"
+    assert exit_code(result(TrialOutcome.SUCCESS, None)) is ExitCode.OK
+    assert exit_code(result(TrialOutcome.SUCCESS, full)) is ExitCode.LOG_INCOMPLETE == 6
+    assert exit_code(result(TrialOutcome.FAULT, full)) is ExitCode.FAULT
+    assert exit_code(result(TrialOutcome.ABORTED, None)) is ExitCode.ABORTED
+    assert result(TrialOutcome.SUCCESS, full).to_dict()["log_error"] == full

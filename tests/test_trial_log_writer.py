@@ -6,6 +6,7 @@ surface."""
 from __future__ import annotations
 
 import hashlib
+import logging
 import threading
 import time
 from pathlib import Path
@@ -45,8 +46,11 @@ class StallableFile:
         self.stall = threading.Event()
         self.blocked = threading.Event()
         self.fail = False
+        self.closed = False
 
     def write(self, data: bytes) -> int:
+        if self.closed:  # as a real file does
+            raise ValueError("write to closed file")
         if self.fail:
             raise OSError(28, "No space left on device")
         give_up = time.monotonic() + 3.0  # a stalled disk, bounded so that a blocking log() fails, not hangs
@@ -63,6 +67,7 @@ class StallableFile:
         self._f.flush()
 
     def close(self) -> None:
+        self.closed = True
         self._f.close()
 
 
@@ -327,3 +332,26 @@ def test_disk_errors_stop_the_writer_and_surface_at_close(tmp_path: Path) -> Non
         w.close("success")
     report = w.close()  # a second call does not raise
     assert not report.complete and report.stats.error is not None and "No space" in report.stats.error
+
+
+def test_after_a_disk_error_the_writer_keeps_the_cause_and_says_it_once(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    """A failed flush closes the file; the writer must not retry it on every poll (each retry failing on the
+    closed file, burying the disk's error under 'write to closed file' and flooding the operator's stderr)."""
+    path = tmp_path / "full.mcap"
+    disk = StallableFile(path)
+    w = _on(disk, path, WriterSettings(flush_interval_s=0.02, poll_interval_s=0.005))
+    with caplog.at_level(logging.ERROR, logger="runtime.trial_log.writer"):
+        disk.fail = True
+        w.log(LogTopic.JOINT_STATES, _js(0))
+        deadline = time.monotonic() + 3.0
+        while w.healthy:
+            assert time.monotonic() < deadline, "the writer did not notice the failing disk"
+            time.sleep(0.01)
+        time.sleep(0.3)  # ~60 idle polls of the writer thread
+        assert w.stats().error is not None and "No space left" in w.stats().error
+        with pytest.raises(TrialLogError, match="No space left"):
+            w.close("success")
+    stopped = [r for r in caplog.records if "writer stopped" in r.getMessage()]
+    assert len(stopped) == 1, [r.getMessage() for r in stopped]

@@ -280,6 +280,48 @@ def test_abort_during_cut_or_retract(mock_kuka, homing_stack: Path, tmp_path: Pa
     assert np.max(np.abs(tail - tail[-1])) < 1e-4
 
 
+@pytest.mark.parametrize(
+    ("at", "error"),
+    [
+        (TrialState.REVIEW, SystemExit(1)),  # rich's console on a broken pipe (``… | tee``, Ctrl-C kills tee)
+        (TrialState.CUT, OSError(5, "Input/output error")),  # the terminal is gone, energy on
+    ],
+)
+def test_a_failing_operator_display_aborts_the_trial(
+    mock_kuka, homing_stack: Path, tmp_path: Path, at: TrialState, error: BaseException
+) -> None:
+    """The operator can no longer see what the arm does: the trial aborts (cautery off, the arm stopped), the
+    display is not tried again, the log records why and is closed, and the result says ABORTED — not the
+    runner's "internal error" with the abort skipped."""
+    shown: list[TrialState] = []
+
+    def progress(state: TrialState, detail: str) -> None:
+        shown.append(state)
+        if state is at:
+            raise error
+
+    cfg = _cfg(mock_kuka.endpoint, tmp_path / "logs")
+    r = TrialRunner(cfg, TrialOptions(seed=3, models=homing_stack), PreapprovedOperator(), progress).run()
+    assert r.outcome is TrialOutcome.ABORTED, (r.outcome, r.reason)
+    assert "the operator display failed" in r.reason and type(error).__name__ in r.reason, r.reason
+    assert shown[-1] is at  # not called again after it failed
+    assert _trial_end(r.log_path)["outcome"] == "aborted"
+    log = TrialLog.open(r.log_path)
+    actions = [
+        decode(MsgType.OPERATOR_ACTION, m.data)
+        for m in log.messages([LogTopic.OPERATOR_ACTIONS.value], decode=False)
+    ]
+    assert any(a.action == "display_failed" for a in actions)
+    if at is TrialState.REVIEW:
+        assert _commands_in(r.log_path) == 0  # aborted before any motion
+    else:
+        status = [
+            decode(MsgType.CAUTERY_STATUS, m.data)
+            for m in log.messages([LogTopic.CAUTERY_STATUS.value], decode=False)
+        ]
+        assert status and not status[-1].enabled
+
+
 def test_a_cut_the_mock_unit_did_not_register_faults_the_trial_and_says_why(
     mock_kuka, homing_stack: Path, tmp_path: Path
 ) -> None:
@@ -329,3 +371,41 @@ def test_replay_reproduces_the_logged_decision(mock_kuka, homing_stack: Path, tm
     assert rep2.replayed["status"] in ("planned", "no_convergence", "ood_refused")
     cfg_yaml = yaml.safe_load(TrialLog.open(r.log_path).attachment("cell_config.yaml").data)
     assert cfg_yaml["name"] == "sim"
+    # a log without the plan's summary (what a trial killed between its rollouts and its summary leaves):
+    # the stack's hashes are still in the log (its cautery.models record, from preflight), so the replay with
+    # the logged stack is a reproduction, not a "hashes differ"
+    cut = tmp_path / "no_summary.mcap"
+    _copy_without(r.log_path, cut, LogTopic.PLAN_SUMMARY.value)
+    assert dict(TrialLog.open(cut).planner_inputs().model_hashes) == {}  # no summary in it
+    rep3 = replay_log(cut)
+    assert rep3.same_stack and rep3.reproduced and rep3.differences == (), rep3.differences
+
+
+def _copy_without(src: Path, dst: Path, topic: str) -> None:
+    """``src`` rewritten into ``dst`` with every record but the messages on ``topic`` (mcap reader → writer)."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    with open(src, "rb") as fin, open(dst, "wb") as fout:
+        reader = make_reader(fin)
+        header = reader.get_header()
+        w = Writer(fout)
+        w.start(profile=header.profile, library=header.library)
+        schemas: dict[int, int] = {}
+        channels: dict[int, int] = {}
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            if channel.topic == topic:
+                continue
+            if schema is not None and schema.id not in schemas:
+                schemas[schema.id] = w.register_schema(schema.name, schema.encoding, schema.data)
+            if channel.id not in channels:
+                sid = schemas[schema.id] if schema is not None else 0
+                channels[channel.id] = w.register_channel(
+                    channel.topic, channel.message_encoding, sid, channel.metadata
+                )
+            w.add_message(channels[channel.id], message.log_time, message.data, message.publish_time, message.sequence)
+        for a in reader.iter_attachments():
+            w.add_attachment(a.create_time, a.log_time, a.name, a.media_type, a.data)
+        for m in reader.iter_metadata():
+            w.add_metadata(m.name, dict(m.metadata))
+        w.finish()

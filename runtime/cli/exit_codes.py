@@ -16,6 +16,8 @@ class ExitCode(IntEnum):
         gate, no convergence, the operator declined) — no motion happened after the refusal.
     ABORTED: the operator aborted (Ctrl-C, e-stop) — the cautery was switched off and the arm stopped.
     FAULT: a safety violation or a device fault stopped the trial — the cautery off, the arm stopped.
+    LOG_INCOMPLETE: a trial that would have exited OK whose log is not whole (a disk error, dropped messages):
+        the motion succeeded, the record of it did not (the file keeps what was flushed).
     """
 
     OK = 0
@@ -23,3 +25,4 @@ class ExitCode(IntEnum):
     REFUSED = 3
     ABORTED = 4
     FAULT = 5
+    LOG_INCOMPLETE = 6

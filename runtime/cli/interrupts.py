@@ -73,7 +73,8 @@ class InterruptGuard:
     def _tell(self, text: str) -> None:
         try:
             self._say(text)
-        except Exception:  # noqa: BLE001, S110 - a closed terminal (SIGHUP) must not stop the abort
+        except (Exception, SystemExit):  # noqa: BLE001, S110 - a closed terminal (SIGHUP: EIO) or pipe (rich
+            # turns a BrokenPipeError into SystemExit) must not stop the abort
             pass
 
     def _handle(self, signum: int, frame: FrameType | None) -> None:
@@ -82,10 +83,12 @@ class InterruptGuard:
             self._tell(f"{_name(signum)} again: already stopping — letting the safe stop and the clean-up finish")
             return
         self.first = _name(signum)
-        self._tell(f"{self.first}: aborting — cautery off, stopping the arm")
-        if self._on_abort is not None:
+        t = None
+        if self._on_abort is not None:  # the abort first: telling the operator may fail or take time
             t = threading.Thread(target=self._run_abort, name="cli-abort", daemon=True)
             t.start()
+        self._tell(f"{self.first}: aborting — cautery off, stopping the arm")
+        if t is not None:
             t.join(_ABORT_JOIN_S)
         if self._interruptible():
             raise KeyboardInterrupt(self.reason)

@@ -2,7 +2,8 @@
 
 Exit status (``runtime.cli.exit_codes.ExitCode``): 0 success, 3 refused (no motion after the refusal; end of
 input at a prompt declines), 4 aborted (Ctrl-C, SIGTERM, SIGHUP, e-stop: cautery off, arm stopped), 5 fault
-(safety violation or device fault: cautery off, arm stopped), 2 bad command line or config. The first Ctrl-C
+(safety violation or device fault: cautery off, arm stopped), 6 success whose log is incomplete (a disk error,
+dropped messages), 2 bad command line or config. The first Ctrl-C
 aborts (during motion it is the executor's safe stop); further ones are ignored so that the stop and the log's
 close finish. On a real cell the confirmations must be typed at a terminal (stdin a TTY); ``--yes`` is only
 for the mock cell with loopback zenoh endpoints.
@@ -13,6 +14,7 @@ from __future__ import annotations
 import json
 import sys
 import threading
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -138,10 +140,28 @@ def trial(
             console.print("[bold yellow]trial ABORTED[/bold yellow] — before any motion")
             raise typer.Exit(ExitCode.ABORTED) from None
         except Exception as e:  # noqa: BLE001 - the runner reports every ending; this is a bug, said plainly
-            console.print(f"[bold red]trial FAULT[/bold red] — internal error: {type(e).__name__}: {e}")
+            why = f"{type(e).__name__}: {e}"
+            _tell(lambda: console.print(f"[bold red]trial FAULT[/bold red] — internal error: {why}"))
             raise typer.Exit(ExitCode.FAULT) from e
-        _report(console, result, as_json)
-        raise typer.Exit(_EXIT[result.outcome.value])
+        _tell(lambda: _report(console, result, as_json))
+        raise typer.Exit(exit_code(result))
+
+
+def exit_code(result: Any) -> ExitCode:
+    """The exit status of a trial's result: its outcome's; a success whose log is not whole is 6."""
+    code = _EXIT[result.outcome.value]
+    if code is ExitCode.OK and result.log_error is not None:
+        return ExitCode.LOG_INCOMPLETE
+    return code
+
+
+def _tell(show: Callable[[], None]) -> None:
+    """Show the report; a display that is gone (a broken pipe, which rich turns into SystemExit, or a closed
+    terminal) must not replace the trial's exit status with its own."""
+    try:
+        show()
+    except (Exception, SystemExit):  # noqa: BLE001, S110 - the exit status and the log still tell
+        pass
 
 
 def _report(console: Any, result: Any, as_json: bool) -> None:
@@ -171,6 +191,12 @@ def _report(console: Any, result: Any, as_json: bool) -> None:
     console.print(
         f"  log: {result.log_path}" if result.log_path is not None else "  log: none (the log directory was refused)"
     )
+    if result.log_error is not None:
+        console.print(
+            f"  [bold red]log INCOMPLETE[/bold red]: {result.log_error} — it keeps what was flushed; "
+            f"cautery log recover {result.log_path} <new file>",
+            soft_wrap=True,
+        )
     if result.log_path is not None and result.outcome.value != "success":
         console.print(f"  what happened, in order: cautery log timeline {result.log_path}", soft_wrap=True)
     for line in result.safety_events[:10]:

@@ -76,6 +76,8 @@ class TrialResult:
         timings: wall time per state [s].
         sim: sim cell only — true attachment, distance of the planned end point, cut registered by the mock.
         safety_events: one line per safety event (value and bound).
+        log_error: None when the log was closed whole (nothing dropped); else why it is not (a disk error,
+            dropped messages): the file keeps what was flushed (``cautery log recover``).
     """
 
     trial_id: str
@@ -89,6 +91,7 @@ class TrialResult:
     timings: dict[str, float] = field(default_factory=dict)
     sim: dict[str, Any] = field(default_factory=dict)
     safety_events: tuple[str, ...] = ()
+    log_error: str | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -103,6 +106,7 @@ class TrialResult:
             "timings_s": self.timings,
             "sim": self.sim,
             "safety_events": list(self.safety_events),
+            "log_error": self.log_error,
         }
 
 
@@ -196,6 +200,8 @@ class TrialRunner:
         self._plan_summary: dict[str, Any] = {}
         self._execution: dict[str, Any] = {}
         self._phases: queue.SimpleQueue[str | None] = queue.SimpleQueue()
+        self._display_error: str | None = None  # why the progress display failed (it is then not used again)
+        self._log_error: str | None = None
 
     # ------------------------------------------------------------------------------------------- abort
     def abort(self, reason: str = "operator abort") -> None:
@@ -244,7 +250,20 @@ class TrialRunner:
         if state not in (TrialState.REFUSED, TrialState.ABORTED, TrialState.FAULT, TrialState.SAFE_STOP):
             self._last_state = state
         self._log(LogTopic.TRIAL_EVENTS, trial_event_msg(time.time(), self.trial_id, state.value, detail))
-        self._progress(state, detail)
+        self._show(state, detail)
+
+    def _show(self, state: TrialState, detail: str) -> None:
+        """Tell the operator (the ``progress`` callback). A display that fails — a closed terminal (EIO), a
+        broken pipe (rich turns it into SystemExit) — aborts the trial: the operator can no longer see what the
+        arm does, so it stops (cautery off, jerk-limited stop), and the display is not tried again."""
+        if self._display_error is not None:
+            return
+        try:
+            self._progress(state, detail)
+        except (Exception, SystemExit) as e:  # noqa: BLE001 - whatever the display raised
+            self._display_error = f"{type(e).__name__}: {e}"
+            self._operator_action("display_failed", self._display_error)
+            self.abort(f"the operator display failed ({self._display_error}): aborting")
 
     def _operator_action(self, action: str, detail: str = "") -> None:
         from runtime.trial_log.builders import operator_action_msg
@@ -319,7 +338,7 @@ class TrialRunner:
         try:
             log_dir = check_log_dir(Path(cfg.log.dir), cfg.log.min_free_mb)
         except PreflightRefused as e:
-            self._progress(TrialState.REFUSED, e.reason)
+            self._show(TrialState.REFUSED, e.reason)
             return self._result(TrialOutcome.REFUSED, TrialState.REFUSED, str(e), None)
         log_path = log_dir / f"{self.trial_id}.mcap"
         try:
@@ -335,7 +354,7 @@ class TrialRunner:
             )
         except Exception as e:  # noqa: BLE001 - no log, no trial: refuse before anything is opened
             why = f"the trial log {log_path} cannot be written: {type(e).__name__}: {e}"
-            self._progress(TrialState.REFUSED, why)
+            self._show(TrialState.REFUSED, why)
             return self._result(TrialOutcome.REFUSED, TrialState.REFUSED, why, None)
         outcome, state, reason = TrialOutcome.FAULT, TrialState.FAULT, "internal error"
         plan_summary: dict[str, Any] = {}
@@ -363,12 +382,19 @@ class TrialRunner:
             self._shutdown()
             sim = self._sim_summary(plan_summary)
             try:  # BaseException: a second Ctrl-C here must not leave the log unclosed
-                self._writer.close(
+                report = self._writer.close(
                     outcome.value,
                     {"reason": reason[:500], "state": state.value, "cut_registered": str(sim.get("cut_registered"))},
                 )
-            except BaseException:  # noqa: BLE001, S110 - the result still reports; the file may be recoverable
-                pass
+                if not report.ok:
+                    st = report.stats
+                    self._log_error = (
+                        f"{st.total_dropped} message(s) dropped (queue full)"
+                        if st.total_dropped
+                        else f"messages that could not be encoded: {dict(st.encode_errors)}"
+                    )
+            except BaseException as e:  # noqa: BLE001 - the result still reports; the file may be recoverable
+                self._log_error = f"{type(e).__name__}: {e}"
         return self._result(outcome, state, reason, log_path, plan_summary, execution, sim)
 
     def _judge(self, execution: dict[str, Any]) -> tuple[TrialOutcome, TrialState, str]:
@@ -622,4 +648,5 @@ class TrialRunner:
             timings=dict(self._timings),
             sim=sim or {},
             safety_events=tuple(self._safety_lines),
+            log_error=self._log_error,
         )

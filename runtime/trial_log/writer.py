@@ -637,7 +637,9 @@ class TrialLogWriter:
             self._fsync()
 
     def _stop(self, e: Exception) -> None:
-        self._state.error = f"{type(e).__name__}: {e}"
+        # called once per failure (the loop stops writing after it); the first error is the cause, so it is kept
+        if not self._state.error:
+            self._state.error = f"{type(e).__name__}: {e}"
         _log.error("trial log %s: writer stopped: %s", self._path, self._state.error)
         try:
             self._stream.close()
@@ -704,6 +706,7 @@ class TrialLogWriter:
                 except Exception as e:  # disk full, closed stream, ...: stop writing, keep counting
                     self._stop(e)
                     failed = True
+                    pending, unsynced = 0, False  # nothing more is flushed to the broken stream
                     continue
             now = time.monotonic()
             try:
@@ -718,3 +721,4 @@ class TrialLogWriter:
             except Exception as e:
                 self._stop(e)
                 failed = True
+                pending, unsynced = 0, False
