@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from runtime.errors import ConfigError
 
@@ -42,7 +42,16 @@ __all__ = [
 
 SIM_CELL_PATH = Path(__file__).with_name("cells") / "sim.yaml"
 
-Vec3 = Annotated[tuple[float, float, float], Field(description="3-vector [m] or [rad]")]
+def _all_finite(v: tuple[float, ...]) -> tuple[float, ...]:
+    if not all(math.isfinite(x) for x in v):
+        raise ValueError(f"every entry must be a finite number, got {list(v)}")
+    return v
+
+
+Vec3 = Annotated[tuple[float, float, float], AfterValidator(_all_finite), Field(description="3-vector [m] or [rad]")]
+WORKSPACE_REACH = 2.0
+"""Bound on every workspace-box coordinate [m] (task frame): an LBR Med reaches ~0.8 m, so a larger value is
+a box written in millimetres, or no box at all."""
 
 
 class _Strict(BaseModel):
@@ -211,7 +220,9 @@ class SafetyLimitsConfig(_Strict):
     joint_acceleration: float = Field(5.0, gt=0.0, le=50.0, description="[rad/s^2]")
     max_step: float = Field(0.005, gt=0.0, le=0.05, description="per-setpoint joint step [rad]")
     max_tool_speed: float = Field(0.1, gt=0.0, le=0.5, description="[m/s]")
-    workspace_min: Vec3 = (-0.15, -0.6, 0.0)
+    # the floor: 10 mm below the reference cell's table top (task z 0.025, the fixture's mark plane) — the
+    # calibration routines touch marks on the table while the task frame is known only nominally
+    workspace_min: Vec3 = (-0.15, -0.6, 0.015)
     workspace_max: Vec3 = (0.15, -0.2, 0.25)
     min_manipulability: float = Field(0.02, ge=0.0, le=1.0)
     state_timeout: float = Field(0.05, gt=0.0, le=1.0, description="arm state watchdog [s]")
@@ -221,6 +232,13 @@ class SafetyLimitsConfig(_Strict):
 
     @model_validator(mode="after")
     def _box(self) -> SafetyLimitsConfig:
+        for name, corner in (("workspace_min", self.workspace_min), ("workspace_max", self.workspace_max)):
+            for axis, v in zip("xyz", corner, strict=True):
+                if abs(v) > WORKSPACE_REACH:
+                    raise ValueError(
+                        f"{name}.{axis} {v} is outside ±{WORKSPACE_REACH} m: the workspace box is in metres in "
+                        "the task frame (written in millimetres?)"
+                    )
         for i, axis in enumerate("xyz"):
             if self.workspace_min[i] >= self.workspace_max[i]:
                 raise ValueError(
@@ -250,7 +268,9 @@ class SimSceneConfig(_Strict):
     seed: int = Field(0, ge=0, le=2**31 - 1)
     tissue_size: tuple[float, float] = (0.20, 0.20)
     stiffness: float = Field(1.0, ge=0.01, le=100.0, description="relative stiffness [-]")
-    attachment: tuple[float, float] | None = Field(None, description="override (x, y) in task frame [m]")
+    attachment: Annotated[tuple[float, float], AfterValidator(_all_finite)] | None = Field(
+        None, description="override (x, y) in task frame [m]"
+    )
     lift_height: float = Field(0.06, ge=0.0, le=0.2, description="[m]")
     camera_noise: float = Field(0.0005, ge=0.0, le=0.02, description="depth noise std at 0.3 m [m]")
     perturb_frames: bool = Field(
@@ -295,6 +315,12 @@ class CellConfig(_Strict):
                 raise ValueError("a real cell needs calibration.file")
             if self.zenoh.multicast_scouting:
                 raise ValueError("a real cell must not use multicast scouting (zenoh.multicast_scouting)")
+            if self.camera.recording is not None:
+                raise ValueError(
+                    f"a real cell plans from its live camera, got camera.recording {str(self.camera.recording)!r}: "
+                    "a recorded scene would send the real arm and electrode to where the recorded tissue was "
+                    "(play recordings in a sim cell, or replay a trial log with 'cautery replay')"
+                )
         return self
 
     def with_overrides(self, **sections: dict[str, Any]) -> CellConfig:

@@ -73,3 +73,56 @@ def test_refusals() -> None:
         fit_task_frame(o, a, bumpy)
     with pytest.raises(DegenerateData, match="z_hint"):
         fit_task_frame(o, a, p, z_hint=T[:3, 0])
+
+
+# ------------------------------------------------------------------------ the routine: the fixture's drawing
+class TouchAt:
+    """A positioner that brings the tip of ``tool`` to each of ``tips`` (base frame, [m]) in turn, the flange
+    upright: the touches of a careful (or a careless) operator, without the arm."""
+
+    def __init__(self, tips: np.ndarray, tool: np.ndarray) -> None:
+        self.tips, self.tool, self.k = np.asarray(tips, dtype=float), tool, 0
+
+    @property
+    def count(self) -> int:
+        return len(self.tips)
+
+    def place(self, index: int, instruction: str) -> None:
+        self.k = index
+
+    def flange_pose(self) -> np.ndarray:
+        return make_transform(np.eye(3), self.tips[self.k] - self.tool[:3, 3])
+
+    def finish(self) -> None:
+        pass
+
+
+def _true_touches(rng: np.random.Generator, noise: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    from runtime.calibration_routines.task_frame_routine import DEFAULT_TASK_MARKS
+
+    T_base_task = make_transform(Rotation.from_euler("z", 0.3).as_matrix(), [0.55, 0.05, 0.0])
+    tips = transform_points(T_base_task, DEFAULT_TASK_MARKS.all_points())
+    return T_base_task, tips + rng.normal(0.0, noise, tips.shape), make_transform(np.eye(3), [0.0, 0.0, 0.15])
+
+
+def test_the_routine_recovers_the_task_frame_from_the_marks(tmp_path) -> None:
+    from runtime.calibration_routines.task_frame_routine import run_task_frame
+
+    T_true, tips, tool = _true_touches(np.random.default_rng(4), 3e-4)
+    out = run_task_frame(TouchAt(tips, tool), tool, tmp_path / "task.npz")
+    assert np.linalg.norm(out.transform.matrix[:3, 3] - T_true[:3, 3]) < 2e-3
+    assert rotation_angle(out.transform.matrix, T_true) < math.radians(0.5)
+
+
+@pytest.mark.parametrize(("a", "b"), [(1, 2), (0, 1), (2, 3)])
+def test_marks_touched_out_of_order_are_refused(tmp_path, a: int, b: int) -> None:
+    """Two marks swapped: the points are still on one plane (the plane residual says nothing) but the frame
+    they give is rotated and shifted — the drawing says so, and nothing is saved."""
+    from runtime.calibration_routines.task_frame_routine import run_task_frame
+
+    _, tips, tool = _true_touches(np.random.default_rng(5), 3e-4)
+    tips[[a, b]] = tips[[b, a]]
+    with pytest.raises(ResidualTooLarge, match="against the fixture's drawing") as ei:
+        run_task_frame(TouchAt(tips, tool), tool, tmp_path / "task.npz")
+    assert ei.value.value > 0.01 and ei.value.bound == 0.005
+    assert not (tmp_path / "task.npz").exists()

@@ -38,6 +38,11 @@ def test_builtin_sim_cell_is_default() -> None:
         ({"robot": {"colour": "red"}}, "robot.colour", "red"),
         ({"sim": {"tissue_size": [0.01, 0.2]}}, "sim.tissue_size", "0.01"),
         ({"zenoh": {"tls": {"enabled": True}}}, "zenoh.tls", "root_ca"),
+        # a box written in millimetres would make the safety fence ~300 m wide
+        ({"safety": {"workspace_min": [-150, -600, 0], "workspace_max": [150, -200, 250]}}, "safety", "millimetres"),
+        ({"safety": {"workspace_max": [0.15, -0.2, float("inf")]}}, "safety.workspace_max", "inf"),
+        ({"robot": {"tool": {"tcp_rpy": [0.0, float("nan"), 0.0]}}}, "robot.tool.tcp_rpy", "nan"),
+        ({"sim": {"attachment": [float("nan"), -0.4]}}, "sim.attachment", "nan"),
     ],
 )
 def test_bad_value_names_field_and_value(patch: dict, field: str, value_fragment: str) -> None:
@@ -55,6 +60,16 @@ def test_real_cell_requires_calibration_and_no_sim_section() -> None:
         cell_config_from_dict({"name": "r", "kind": "real"})
     with pytest.raises(ConfigError, match="sim"):
         cell_config_from_dict({"name": "r", "kind": "real", "calibration": {"file": "c.yaml"}, "sim": {}})
+
+
+def test_a_real_cell_refuses_a_recorded_camera() -> None:
+    """A recorded scene on a real cell would send the real arm and electrode to where the recorded tissue was."""
+    real = {"name": "r", "kind": "real", "calibration": {"file": "c.json"}}
+    cell_config_from_dict(real)
+    with pytest.raises(ConfigError, match="plans from its live camera") as ei:
+        cell_config_from_dict({**real, "camera": {"recording": "scene.db3"}})
+    assert "scene.db3" in str(ei.value)
+    cell_config_from_dict({**_sim(), "camera": {"recording": "scene.db3"}})  # the sim cell may play one
 
 
 def test_file_relative_paths_resolve_against_file(tmp_path: Path) -> None:

@@ -128,6 +128,16 @@ def test_move_on_a_real_cell_needs_a_terminal(tmp_path: Path) -> None:
     assert "needs the operator at a terminal" in r.output
 
 
+@pytest.mark.parametrize("routine", ["handeye", "pivot", "task", "check", "intrinsics"])
+def test_calibrate_on_a_real_cell_needs_a_terminal(tmp_path: Path, routine: str) -> None:
+    """``printf 'move\n' | cautery calibrate handeye --cell real.yaml`` must not move the arm through its poses
+    with no one at the terminal: refused before the cell is opened (nothing answers on its endpoint: had it
+    been opened, the message would be a connection failure instead)."""
+    r = runner.invoke(app, ["calibrate", routine, "--cell", str(_real_cell(tmp_path))], input="move\n" * 20)
+    assert r.exit_code == ExitCode.USAGE, r.output
+    assert "needs the operator at a terminal" in r.output and "nothing was opened" in r.output
+
+
 @pytest.mark.parametrize("bad", [["nan", "0", "0"], ["0", "inf", "0"]])
 def test_move_refuses_a_non_finite_target_before_opening_the_cell(tmp_path: Path, bad: list[str]) -> None:
     r = runner.invoke(app, ["move", "--cell", str(_sim_cell(tmp_path)), "--to", *bad])

@@ -21,6 +21,7 @@ from calibration import (
     CalibratedTransform,
     CalibrationMethod,
     ResidualBounds,
+    ResidualTooLarge,
     TaskFrameResult,
     TransformName,
     fit_task_frame,
@@ -34,6 +35,11 @@ from runtime.calibration_routines.session import OperatorSession, Step
 __all__ = ["TaskMarks", "DEFAULT_TASK_MARKS", "TaskFrameOutcome", "run_task_frame"]
 
 FloatArray = npt.NDArray[np.float64]
+
+MARK_TOLERANCE = 0.005
+"""How far a touched mark may lie from where the fitted frame puts the fixture's drawing of it [m]. The plane
+fit alone cannot tell a mark touched out of order (two marks swapped: a 0.000 mm plane residual, a 31°
+rotation, a 17 cm shift): the drawing can."""
 
 _MARK_PLANE_Z = 0.025
 """Height of the reference fixture's mark plane in the task frame [m] (the table top of the reference cell)."""
@@ -126,6 +132,7 @@ def run_task_frame(
     bounds: ResidualBounds = DEFAULT_TASK_BOUNDS,
     session: OperatorSession | None = None,
     now: datetime | None = None,
+    mark_tolerance: float = MARK_TOLERANCE,
 ) -> TaskFrameOutcome:
     """Touch every mark (``positioner``), fit ``T_base_task``, save the data to ``data_path`` (``.npz``).
 
@@ -137,9 +144,12 @@ def run_task_frame(
         bounds: plane-fit residual bounds [m].
         session: operator prompts (automatic when None).
         now: the calibration's date (UTC now when None).
+        mark_tolerance: bound on each touched mark's distance from the drawing's mark in the fitted frame [m].
 
     Raises:
-        TooFewPoses, DegenerateData, ResidualTooLarge: from the fit.
+        TooFewPoses, DegenerateData, ResidualTooLarge: from the fit; ResidualTooLarge also when a touched mark
+            is farther than ``mark_tolerance`` from the drawing (touched out of order, another fixture) —
+            nothing is saved.
         MotionRefused, MotionFault, IKFailed, OperatorAborted: from the cell.
     """
     ses = session if session is not None else OperatorSession.auto()
@@ -161,6 +171,18 @@ def run_task_frame(
     L, M = marks.x_axis.shape[0], marks.plane.shape[0]
     res = fit_task_frame(pts[0], pts[1 : 1 + L], pts[1 + L : 1 + L + M], bounds=bounds)
     T_base_task = res.T_base_task @ np.linalg.inv(marks.T_task_marks())
+    drawn = marks.all_points() @ T_base_task[:3, :3].T + T_base_task[:3, 3]  # the drawing, in the base frame
+    off = np.linalg.norm(pts - drawn, axis=1)
+    worst = int(np.argmax(off))
+    if not float(off[worst]) <= mark_tolerance:
+        raise ResidualTooLarge(
+            f"task frame: the touched {names[worst]} mark against the fixture's drawing (distances "
+            f"{np.round(off * 1e3, 1).tolist()} mm, in touching order {names}: a mark touched out of order, or "
+            "another fixture)",
+            "max",
+            float(off[worst]),
+            mark_tolerance,
+        )
     path = Path(data_path)
     data = dict(res.data_arrays())
     data.update(

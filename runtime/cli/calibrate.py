@@ -31,6 +31,7 @@ import typer
 
 from calibration import CalibratedTransform, Calibration, CalibrationError
 from calibration.transform import to_xyz_quat
+from hardware.errors import HardwareError
 from runtime.calibration_routines.accuracy import calibration_accuracy
 from runtime.calibration_routines.check_routine import CheckReport
 from runtime.calibration_routines.errors import MotionFault, OperatorAborted
@@ -40,6 +41,7 @@ from runtime.cell import open_cell
 from runtime.cell_config import CellConfig, CellKind, load_cell_config
 from runtime.cli.exit_codes import ExitCode
 from runtime.cli.interrupts import InterruptGuard
+from runtime.cli.motion_gate import stdin_is_terminal
 from runtime.errors import CauteryRuntimeError, ConfigError
 
 __all__ = ["app", "calibration_config", "intrinsics", "handeye", "pivot", "task", "check", "all_steps"]
@@ -111,6 +113,14 @@ def _session(cell: str, seed: int | None, nominal: bool, out: Path | None, as_js
         cfg = calibration_config(cell, seed, nominal)
     except ConfigError as e:
         raise _fail(str(e), ExitCode.USAGE) from e
+    if cfg.kind is CellKind.REAL and not stdin_is_terminal():
+        # every motion of a real cell's calibration is confirmed by a word typed by the operator: a pipe or a
+        # script (``printf 'move\n' | cautery calibrate handeye``) must not move the arm with no one watching
+        raise _fail(
+            f"cell {cfg.name!r} is a real cell: its calibration needs the operator at a terminal to confirm "
+            "each motion (stdin is not a terminal; nothing was opened, no motion)",
+            ExitCode.USAGE,
+        )
     path = _out_path(base, out)
     if path.suffix != ".json" or path.is_dir():
         what = "--out" if out is not None else f"cell {base.name!r}: calibration.file"
@@ -123,7 +133,7 @@ def _session(cell: str, seed: int | None, nominal: bool, out: Path | None, as_js
             opened = open_cell(cfg)
         except KeyboardInterrupt:
             raise _fail(f"{guard.reason or 'interrupted'} while opening cell {cfg.name!r}", ExitCode.ABORTED) from None
-        except CauteryRuntimeError as e:
+        except (CauteryRuntimeError, HardwareError) as e:
             hint = ""
             if cfg.kind is CellKind.REAL and "calibration" in str(e):
                 hint = " (a real cell cannot be opened for its first calibration yet: see the calibrate module notes)"

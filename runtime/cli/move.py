@@ -23,6 +23,7 @@ from typing import Any
 
 import typer
 
+from hardware.errors import HardwareError
 from runtime.cli.exit_codes import ExitCode
 from runtime.cli.interrupts import InterruptGuard
 from runtime.cli.motion_gate import stdin_is_terminal, typed_confirmation
@@ -130,8 +131,8 @@ def move(
                 wait_commandable(c.arm)
                 with Executor.from_cell(c) as ex:
                     result = ex.move_to(target, frame, timeout=timeout or None)
-        except CauteryRuntimeError as e:
-            typer.echo(f"move refused: {e}", err=True)
+        except (CauteryRuntimeError, HardwareError) as e:  # HardwareError: a device that failed to open
+            typer.echo(f"move refused: {type(e).__name__}: {e}", err=True)
             raise typer.Exit(code=ExitCode.REFUSED) from e
         except KeyboardInterrupt:
             typer.echo(
