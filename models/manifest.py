@@ -587,10 +587,30 @@ def manifest_from_json(text: str | bytes, source: str = "<text>") -> Manifest:
             f"{list(SUPPORTED_FORMAT_VERSIONS)}",
             ("format_version",),
         )
+    missing = _missing_fields(raw)
+    if missing:
+        raise ManifestError(
+            f"manifest {source}: missing {missing}: a manifest states every field of the model contract — a "
+            "default in its place could change how the stack samples (the noise convention: std or the authors' "
+            "std²), ranks (the return normalisation) or sees (the perception) without a word",
+            tuple(missing),
+        )
     try:
         return Manifest.model_validate_json(text)
     except ValidationError as e:
         raise _format(e, source) from e
+
+
+def _missing_fields(raw: dict[str, Any]) -> list[str]:
+    """The contract fields ``raw`` (a parsed manifest) leaves out: every top-level field, and every field of
+    the sections whose defaults would silently change the stack's behaviour."""
+    missing = [k for k in Manifest.model_fields if k not in raw]
+    for section, model in (("noise", NoiseSpec), ("return_normalisation", ReturnNormalisation),
+                           ("perception", PerceptionSpec)):  # fmt: skip
+        sub = raw.get(section)
+        if isinstance(sub, dict):
+            missing += [f"{section}.{k}" for k in model.model_fields if k not in sub]
+    return missing
 
 
 def load_manifest(path: str | Path) -> Manifest:

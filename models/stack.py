@@ -11,6 +11,7 @@ follow the contract of :func:`models.manifest.contract_io`.
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,7 +27,10 @@ from models.ood import chamfer_distance
 from models.session import SessionSettings
 from models.verify import open_verified_session
 
-__all__ = ["DEFAULT_STACK_DIR", "PolicyOutput", "ModelStack", "load_stack"]
+__all__ = ["DEFAULT_STACK_DIR", "MANIFEST_HASH_KEY", "PolicyOutput", "ModelStack", "load_stack"]
+
+MANIFEST_HASH_KEY = "manifest"
+"""The key of the manifest's own sha256 in :attr:`ModelStack.hashes` (beside the four roles)."""
 
 DEFAULT_STACK_DIR = Path(__file__).resolve().parent / "stacks" / "default"
 """Where the shipped default stack lives (``models/stacks/default``)."""
@@ -49,7 +53,11 @@ class PolicyOutput:
 
 
 def _f32(name: str, x: npt.ArrayLike, shape: tuple[int | None, ...]) -> F32:
-    a = np.ascontiguousarray(x, dtype=np.float32)
+    try:
+        a = np.ascontiguousarray(x, dtype=np.float32)
+    except (TypeError, ValueError) as e:  # a string, a ragged nested list, ...
+        shown = tuple("N" if w is None else w for w in shape)
+        raise ModelInputError(f"{name} must be numbers of shape {shown}, got {type(x).__name__}: {e}") from e
     ok = a.ndim == len(shape) and all(w is None or w == g for w, g in zip(shape, a.shape, strict=False))
     if not ok or a.size == 0:
         shown = tuple("N" if w is None else w for w in shape)
@@ -89,6 +97,7 @@ class ModelStack:
         self.settings = settings
         self._sessions = dict(sessions)
         self._bytes = dict(model_bytes or {})
+        self._manifest_sha256 = hashlib.sha256(manifest.to_json().encode("utf-8")).hexdigest()
 
     @property
     def sessions(self) -> Mapping[StackRole, ort.InferenceSession]:
@@ -110,8 +119,10 @@ class ModelStack:
 
     @property
     def hashes(self) -> dict[str, str]:
-        """``{role: sha256}`` of the loaded files (as verified)."""
-        return self.manifest.hashes()
+        """The stack's identity for logs and replay: ``{role: sha256}`` of the four loaded files (as verified)
+        and ``"manifest"``: the sha256 of the manifest's canonical JSON — so that two stacks with the same
+        graphs but another noise convention, OOD threshold, normalisation or perception are not "the same"."""
+        return {**self.manifest.hashes(), MANIFEST_HASH_KEY: self._manifest_sha256}
 
     def _file(self, role: StackRole) -> str:
         return self.manifest.files.get(role).file

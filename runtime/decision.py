@@ -94,7 +94,10 @@ class DecisionPipeline:
         self.planner = Planner(stack, settings)
 
     def decide(self, frame: DepthFrame, seed: int) -> Decision:
-        """Perceive ``frame`` and plan with ``seed``; refusals are results, never exceptions."""
+        """Perceive ``frame`` and plan with ``seed``. Refusals (perception, the out-of-distribution gate, no
+        convergence) are results, never exceptions; a bad ``seed`` raises ``InvalidPlannerInput`` before
+        anything runs, and a failing network ``PlannerModelError``."""
+        seed = self.planner.resolve_seed(seed)  # checked first: every decision, refused or not, has its seed
         t0 = time.perf_counter()
         try:
             cloud = self.perception.perceive(frame)

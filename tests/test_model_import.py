@@ -25,7 +25,7 @@ from models.authors_import import (
 )
 from models.errors import CheckpointError
 from models.export import StackNetworks
-from models.manifest import MANIFEST_NAME, NoiseConvention, ObservationPart
+from models.manifest import MANIFEST_NAME, NoiseConvention, ObservationPart, StackRole
 from models.stack import load_stack
 from runtime.cli.main import app
 
@@ -209,7 +209,10 @@ def test_noise_convention_is_read_from_the_manifest(checkpoints: dict[str, Path]
     )
     np.testing.assert_allclose(sq.effective_std(ls), mvn.stddev.numpy(), rtol=1e-12)
     np.testing.assert_allclose(std.effective_std(ls), np.exp(ls.astype(np.float64)), rtol=1e-12)
-    assert sq.hashes == std.hashes  # same graphs: only the manifest's convention differs
+    graphs = [r.value for r in StackRole]
+    # same graphs; the convention is the manifest's, and the stack's identity says so
+    assert {k: sq.hashes[k] for k in graphs} == {k: std.hashes[k] for k in graphs}
+    assert sq.hashes["manifest"] != std.hashes["manifest"]
 
 
 def test_import_refuses_wrong_layouts(checkpoints: dict[str, Path], tmp_path: Path) -> None:

@@ -78,6 +78,25 @@ def test_valid_manifest_round_trips_and_starts_with_format_version() -> None:
     assert m.spec().action_box == m.action_box
 
 
+@pytest.mark.parametrize(
+    "field",
+    ["noise", "noise.convention", "return_normalisation", "return_normalisation.scale", "perception",
+     "perception.sampling_grid", "perception.crop_min", "horizon", "rollouts", "points", "ood", "start"],
+)  # fmt: skip
+def test_every_contract_field_must_be_stated(field: str) -> None:
+    """A manifest that leaves out its noise convention would sample with std instead of the authors' std²
+    (4.5x the noise at log_std -1.5), one without its perception would see clouds it was never trained on:
+    a field left out is refused, named, never filled with a default."""
+    data = copy.deepcopy(BASE)
+    node: Any = data
+    keys = field.split(".")
+    for k in keys[:-1]:
+        node = node[k]
+    del node[keys[-1]]
+    err = _refused(data, field)
+    assert field in str(err) and "missing" in str(err)
+
+
 non_ints = st.one_of(st.floats(allow_nan=False), st.text(max_size=5), st.booleans(), st.none())
 
 

@@ -4,6 +4,7 @@ imports torch."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import shutil
 import subprocess
@@ -63,7 +64,7 @@ def test_fresh_stack_verifies_and_loads(fresh_stack: Path) -> None:
     out = s.policy(z, np.zeros((200, 3)))
     assert out.mean.shape == (200, 3) and out.log_std.shape == (3,)
     assert s.reconstruction_error(pts) >= 0.0
-    assert s.hashes == m.hashes()
+    assert s.hashes == {**m.hashes(), "manifest": hashlib.sha256(m.to_json().encode()).hexdigest()}
 
 
 def test_one_changed_byte_fails_naming_the_file(stack: Path) -> None:

@@ -161,7 +161,9 @@ def test_noise_convention_std_vs_std_squared(zero_mean_stacks: tuple[ModelStack,
     """Mean action 0, exp(log_std) = 0.5: the raw samples' spread is 0.5 under ``std`` and 0.25 under the
     authors' ``std_squared`` quirk (measured on the planner's positions, un-squashed by the logit)."""
     std_stack, sq_stack = zero_mean_stacks
-    assert std_stack.hashes == sq_stack.hashes
+    graphs = ("encoder", "decoder", "reward", "policy")
+    assert [std_stack.hashes[k] for k in graphs] == [sq_stack.hashes[k] for k in graphs]
+    assert std_stack.hashes["manifest"] != sq_stack.hashes["manifest"]  # not the same stack
     spreads = {}
     for name, stack in (("std", std_stack), ("std_squared", sq_stack)):
         r = Planner(stack).plan(_cloud(), seed=21)
@@ -271,3 +273,35 @@ def test_network_returning_nan_fails_closed(
     with pytest.raises(PlannerModelError, match="non-finite|NaN") as info:
         Planner(bad, PlannerSettings(rollouts=8)).plan(plane_grid(), seed=0)
     assert info.value.stage == stage
+
+
+def test_a_cloud_beyond_float32_is_refused_as_input_not_blamed_on_the_model(random_stack: ModelStack) -> None:
+    """1e39 is finite as float64 and inf as the float32 the networks get: a bad input, named as one."""
+    cloud = _cloud().astype(np.float64)
+    cloud[7, 2] = 1e39
+    with pytest.raises(InvalidPlannerInput, match="float32") as info:
+        Planner(random_stack, PlannerSettings(rollouts=4)).plan(cloud, seed=0)
+    assert "row 7" in str(info.value)
+
+
+def test_a_bad_seed_is_refused_before_perception(random_stack: ModelStack) -> None:
+    """A frame that perception refuses (an empty depth image) with a bad seed: the seed is refused first, so
+    that no decision — refused or not — ever carries an unusable seed."""
+    from hardware.camera import CameraIntrinsics, DepthFrame
+    from runtime.decision import DecisionPipeline, DecisionStatus
+
+    intr = CameraIntrinsics(width=8, height=6, fx=10.0, fy=10.0, ppx=4.0, ppy=3.0)
+    frame = DepthFrame(np.zeros((6, 8), np.uint16), 1e-4, intr, 0.0)
+    pipe = DecisionPipeline(random_stack, np.eye(4), PlannerSettings(rollouts=4))
+    assert pipe.decide(frame, seed=3).status is DecisionStatus.PERCEPTION_REFUSED
+    with pytest.raises(InvalidPlannerInput, match="seed"):
+        pipe.decide(frame, seed=-1)
+
+
+def test_a_non_numeric_model_input_is_a_model_input_error(random_stack: ModelStack) -> None:
+    from models.errors import ModelInputError
+
+    with pytest.raises(ModelInputError, match="points must be numbers"):
+        random_stack.encode("not a cloud")
+    with pytest.raises(ModelInputError, match="points must be numbers"):
+        random_stack.encode([[0.0, 0.0, 0.0], [0.0, 0.0]])

@@ -206,15 +206,26 @@ class Planner:
             raise InvalidPlannerInput("cloud_task", f"dtype {a.dtype}", f"a real dtype, shape ({p}, 3)")
         if a.shape != (p, 3):
             raise InvalidPlannerInput("cloud_task", f"shape {a.shape}", f"shape ({p}, 3) [m], task frame")
-        bad = ~np.isfinite(a)
+        with np.errstate(over="ignore"):
+            a32 = np.ascontiguousarray(a, dtype=np.float32)  # checked as the networks get it: 1e39 is inf here
+        bad = ~np.isfinite(a32)
         if bad.any():
             rows = np.flatnonzero(bad.any(axis=1))
             raise InvalidPlannerInput(
                 "cloud_task",
-                f"{int(bad.sum())} NaN/inf value(s) in {rows.size} point(s), first at row {int(rows[0])}",
-                "finite coordinates",
+                f"{int(bad.sum())} NaN/inf value(s) (as float32) in {rows.size} point(s), first at row "
+                f"{int(rows[0])}",
+                "finite coordinates within float32 range [m]",
             )
-        return np.ascontiguousarray(a, dtype=np.float32)
+        return a32
+
+    def resolve_seed(self, seed: int | None) -> int:
+        """The seed :meth:`plan` will use for ``seed`` (None under ``seed_policy`` 'entropy': a fresh one).
+
+        Raises:
+            InvalidPlannerInput: not an int within [0, 2**64 - 1], or None under seed_policy 'required'.
+        """
+        return self._seed(seed)
 
     def _seed(self, seed: int | None) -> int:
         if seed is None:
