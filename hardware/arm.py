@@ -72,7 +72,8 @@ class ArmState:
 
     Attributes:
         q: measured joint positions [rad], shape (7,).
-        q_commanded: the last joint position command the arm accepted [rad], shape (7,).
+        q_commanded: the commanded joint position as the arm interpolates it (FRI's ``ipo_joint_position``)
+            [rad], shape (7,).
         session_state: FRI session state.
         connection_quality: FRI connection quality.
         sample_time: the arm's command/state period [s].

@@ -3,10 +3,12 @@
 Both messages hold only fixed-size fields, so their little-endian CDR encoding has one layout (FACTS §4 /
 lbr_fri_idl): the 4-byte encapsulation header ``00 01 00 00`` then, aligned from the payload start,
 
-* ``LBRState`` (372 bytes): ``sample_time`` f8 @0; eight int8 modes @8 (session_state, connection_quality,
-  safety_state, operation_mode, drive_state, client_command_mode, overlay_type, control_mode);
-  ``time_stamp_sec`` u4 @16; ``time_stamp_nano_sec`` u4 @20; six float64[7] arrays @24 (measured and commanded
-  joint position, measured, commanded and external torque, ipo joint position); ``tracking_performance`` f8 @360;
+* ``LBRState`` (316 bytes, lbr_fri_idl's FRI >= 2 definition): ``sample_time`` f8 @0; eight int8 modes @8
+  (session_state, connection_quality, safety_state, operation_mode, drive_state, client_command_mode,
+  overlay_type, control_mode); ``time_stamp_sec`` u4 @16; ``time_stamp_nano_sec`` u4 @20; five float64[7]
+  arrays @24 (measured joint position, measured, commanded and external torque, ipo joint position — the
+  commanded position as the robot interpolates it, :attr:`ArmState.q_commanded`); ``tracking_performance`` f8
+  @304;
 * ``LBRJointPositionCommand`` (60 bytes): ``joint_position`` float64[7] @0.
 
 Decoding that layout with one ``struct`` unpack and validating it in a few checks costs ~5 µs warm (~25 µs
@@ -38,11 +40,11 @@ __all__ = [
 ]
 
 _CDR_LE = b"\x00\x01\x00\x00"
-LBR_STATE_CDR_SIZE = 372
+LBR_STATE_CDR_SIZE = 316
 JOINT_POSITION_COMMAND_CDR_SIZE = 60
 _N_ARRAYS = len(LBR_STATE_ARRAYS) * N_JOINTS
 # the whole payload after the 4-byte encapsulation header in one unpack: sample_time, the eight modes, the
-# stamp (sec, nanosec), the six joint arrays (42 values), tracking_performance
+# stamp (sec, nanosec), the five joint arrays (35 values), tracking_performance
 _STATE = struct.Struct(f"<d8bII{_N_ARRAYS}dd")
 _ARRAYS = slice(11, 11 + _N_ARRAYS)
 assert 4 + _STATE.size == LBR_STATE_CDR_SIZE
@@ -70,7 +72,7 @@ def arm_state_from_cdr(data: bytes, received: float) -> ArmState | None:
     v = _STATE.unpack_from(data, 4)
     st, session, quality, sec, nsec, tracking = v[0], v[1], v[2], v[9], v[10], v[-1]
     arrays = v[_ARRAYS]
-    # one Python sum over the 42 values: a NaN or ±inf anywhere makes it non-finite (so does an overflowing sum
+    # one Python sum over the 35 values: a NaN or ±inf anywhere makes it non-finite (so does an overflowing sum
     # of huge finite values: the exact per-row check below decides)
     if not math.isfinite(sum(arrays)):
         rows = np.array(arrays).reshape(len(LBR_STATE_ARRAYS), N_JOINTS)
@@ -79,7 +81,7 @@ def arm_state_from_cdr(data: bytes, received: float) -> ArmState | None:
             row = int(np.flatnonzero(bad)[0])
             raise MessageError(f"LBRState.{LBR_STATE_ARRAYS[row]}: must be finite, got {rows[row].tolist()}")
     check_lbr_state_scalars(st, tracking, session, quality, nsec)
-    flat = np.array(arrays[: 2 * N_JOINTS])  # measured, commanded
+    flat = np.array(arrays[:N_JOINTS] + arrays[-N_JOINTS:])  # measured, ipo (the commanded, interpolated)
     flat.setflags(write=False)  # before the views are taken: the buffer they share is read-only too
     joints = flat.reshape(2, N_JOINTS)
     if type(received) is not float or not math.isfinite(received):  # ArmState's own check says why
@@ -127,7 +129,6 @@ def encode_lbr_state(
     sec: int,
     nanosec: int,
     measured: npt.NDArray[np.float64],
-    commanded: npt.NDArray[np.float64],
     ipo: npt.NDArray[np.float64],
     tracking: float,
 ) -> bytes:
@@ -141,14 +142,14 @@ def encode_lbr_state(
         modes: session_state, connection_quality, safety_state, operation_mode, drive_state,
             client_command_mode, overlay_type, control_mode (int8 each).
         sec, nanosec: the arm's time stamp (uint32 each).
-        measured, commanded, ipo: measured, commanded and interpolated joint positions [rad], shape (7,).
+        measured, ipo: measured and interpolated commanded joint positions [rad], shape (7,).
         tracking: tracking_performance [-].
     Raises:
         MessageError: a value that does not fit its field (shape, int8/uint32 range).
     """
     try:
         joints = []
-        for name, a in (("measured", measured), ("commanded", commanded), ("ipo", ipo)):
+        for name, a in (("measured", measured), ("ipo", ipo)):
             v = np.asarray(a, dtype=np.float64)
             if v.shape != (N_JOINTS,):
                 raise ValueError(f"{name} must have shape (7,), got {v.shape}")
@@ -159,11 +160,10 @@ def encode_lbr_state(
             sec,
             nanosec,
             *joints[0],
-            *joints[1],
             *_ZEROS,  # measured_torque
             *_ZEROS,  # commanded_torque
             *_ZEROS,  # external_torque
-            *joints[2],
+            *joints[1],
             tracking,
         )
     except (struct.error, ValueError, TypeError) as e:

@@ -324,7 +324,6 @@ def joint_state(t: float, names: tuple[str, ...], position: Any, velocity: Any, 
 
 LBR_STATE_ARRAYS = (
     "measured_joint_position",
-    "commanded_joint_position",
     "measured_torque",
     "commanded_torque",
     "external_torque",

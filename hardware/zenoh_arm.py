@@ -61,7 +61,7 @@ def arm_state_from_lbr_state(msg: Any, received: float) -> ArmState:
     validate_lbr_state(msg)
     return ArmState(
         q=np.array(msg.measured_joint_position, dtype=np.float64),
-        q_commanded=np.array(msg.commanded_joint_position, dtype=np.float64),
+        q_commanded=np.array(msg.ipo_joint_position, dtype=np.float64),
         session_state=SessionState(int(msg.session_state)),
         connection_quality=ConnectionQuality(int(msg.connection_quality)),
         sample_time=float(msg.sample_time),

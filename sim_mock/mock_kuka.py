@@ -525,7 +525,6 @@ class MockKuka:
                 sec=sec,
                 nanosec=min(int((wall - sec) * 1e9), 999_999_999),
                 measured=core.q,
-                commanded=core.q_cmd,
                 ipo=core.q_cmd,
                 tracking=core.tracking_performance,
             )

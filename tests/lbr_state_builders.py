@@ -29,7 +29,6 @@ def lbr_state_bytes(
     sec: int,
     nanosec: int,
     measured: npt.ArrayLike,
-    commanded: npt.ArrayLike,
     ipo: npt.ArrayLike,
     tracking: float,
     **torques: npt.ArrayLike,
@@ -40,7 +39,7 @@ def lbr_state_bytes(
         sample_time: the arm's period [s].
         modes: the eight int8 fields of :data:`MODE_FIELDS`, in that order.
         sec, nanosec: the arm's time stamp (``time_stamp_sec``, ``time_stamp_nano_sec``).
-        measured, commanded, ipo: measured, commanded and interpolated joint positions [rad], shape (7,).
+        measured, ipo: measured and interpolated commanded joint positions [rad], shape (7,).
         tracking: tracking_performance [-].
         torques: ``measured_torque``, ``commanded_torque``, ``external_torque`` [Nm], shape (7,); zero if not
             given.
@@ -54,7 +53,6 @@ def lbr_state_bytes(
             time_stamp_sec=sec,
             time_stamp_nano_sec=nanosec,
             measured_joint_position=measured,
-            commanded_joint_position=commanded,
             ipo_joint_position=ipo,
             tracking_performance=tracking,
             **torques,

@@ -3,6 +3,8 @@ states, same refusals — on every message Hypothesis draws, valid or not, and o
 
 from __future__ import annotations
 
+import struct
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -27,7 +29,7 @@ mostly_finite = st.one_of(st.lists(st.floats(-10, 10), min_size=7, max_size=7), 
 int8 = st.integers(-128, 127)
 
 #: ``encode_lbr_state``'s keyword arguments, in its order (``lbr_state_bytes`` takes the same).
-ENCODER_ARGS = ("sample_time", "modes", "sec", "nanosec", "measured", "commanded", "ipo", "tracking")
+ENCODER_ARGS = ("sample_time", "modes", "sec", "nanosec", "measured", "ipo", "tracking")
 
 
 def _generic(data: bytes, received: float) -> object:
@@ -68,7 +70,6 @@ def lbr_states(draw: st.DrawFn) -> bytes:
         sec=draw(st.integers(0, 2**32 - 1)),
         nanosec=draw(st.one_of(st.integers(0, 999_999_999), st.integers(0, 2**32 - 1))),
         measured=np.array(draw(mostly_finite)),
-        commanded=np.array(draw(mostly_finite)),
         measured_torque=np.array(draw(mostly_finite)),
         commanded_torque=np.array(draw(mostly_finite)),
         external_torque=np.array(draw(mostly_finite)),
@@ -122,8 +123,7 @@ def _valid_state() -> bytes:
         sec=5,
         nanosec=7,
         measured=np.linspace(-1, 1, 7),
-        commanded=np.linspace(-1, 1, 7) + 1e-3,
-        ipo=np.zeros(7),
+        ipo=np.linspace(-1, 1, 7) + 1e-3,
         tracking=1.0,
     )  # torques zero
 
@@ -131,7 +131,7 @@ def _valid_state() -> bytes:
 def test_refusals_name_the_field() -> None:
     raw = bytearray(_valid_state())
     bad = bytearray(raw)
-    bad[4 + 24 + 56 * 2 : 4 + 24 + 56 * 2 + 8] = np.float64(np.nan).tobytes()  # measured_torque[0]
+    bad[4 + 24 + 56 : 4 + 24 + 56 + 8] = np.float64(np.nan).tobytes()  # measured_torque[0]
     with pytest.raises(MessageError, match="measured_torque: must be finite"):
         arm_state_from_cdr(bytes(bad), 0.0)
     bad = bytearray(raw)
@@ -166,7 +166,7 @@ def test_command_shape_is_checked() -> None:
 
 
 def test_huge_finite_arrays_whose_sum_overflows_are_accepted_like_the_generic_decoder_does() -> None:
-    """The fast path first sums the 42 array values (NaN or ±inf make it non-finite); a sum that overflows on
+    """The fast path first sums the 35 array values (NaN or ±inf make it non-finite); a sum that overflows on
     finite values must fall through to the exact check and be accepted, not refused."""
     big = np.full(7, 1e308)
     msg = new(
@@ -175,7 +175,7 @@ def test_huge_finite_arrays_whose_sum_overflows_are_accepted_like_the_generic_de
         session_state=4,
         connection_quality=3,
         measured_joint_position=big,
-        commanded_joint_position=big,
+        commanded_torque=big,
         measured_torque=big,
         ipo_joint_position=big,
     )
@@ -201,7 +201,6 @@ any_joints = st.lists(any_float, min_size=7, max_size=7)
     sec=st.integers(0, 2**32 - 1),
     nanosec=st.integers(0, 2**32 - 1),
     measured=any_joints,
-    commanded=any_joints,
     ipo=any_joints,
     tracking=any_float,
 )
@@ -211,12 +210,11 @@ def test_property_the_state_encoder_is_byte_identical_to_the_generic_one(
     sec: int,
     nanosec: int,
     measured: list[float],
-    commanded: list[float],
     ipo: list[float],
     tracking: float,
 ) -> None:
     """What the mock KUKA publishes every 1 ms: the fixed-layout encoder, checked against rosbags'."""
-    values = (sample_time, modes, sec, nanosec, np.array(measured), np.array(commanded), np.array(ipo), tracking)
+    values = (sample_time, modes, sec, nanosec, np.array(measured), np.array(ipo), tracking)
     fields: dict[str, object] = dict(zip(ENCODER_ARGS, values, strict=True))
     assert encode_lbr_state(**fields) == lbr_state_bytes(**fields)  # type: ignore[arg-type]
 
@@ -226,7 +224,7 @@ def test_property_the_state_encoder_is_byte_identical_to_the_generic_one(
     [("modes", (128, 3, 0, 0, 2, 1, 1, 0)), ("sec", -1), ("nanosec", 2**32), ("measured", np.zeros(6))],
 )
 def test_the_state_encoder_refuses_what_does_not_fit_naming_the_message(field: str, value: object) -> None:
-    valid = (1e-3, (4, 3, 0, 0, 2, 1, 1, 0), 1, 2, np.zeros(7), np.zeros(7), np.zeros(7), 1.0)
+    valid = (1e-3, (4, 3, 0, 0, 2, 1, 1, 0), 1, 2, np.zeros(7), np.zeros(7), 1.0)
     fields: dict[str, object] = dict(zip(ENCODER_ARGS, valid, strict=True))
     fields[field] = value
     with pytest.raises(MessageError, match="LBRState: cannot encode these fields"):
@@ -242,3 +240,12 @@ def test_a_fast_decode_sets_every_field_of_arm_state() -> None:
     assert state is not None
     assert set(vars(state)) == {f.name for f in dataclasses.fields(ArmState)}
     assert not state.q.base.flags.writeable  # the buffer the two views share is read-only too
+
+
+def test_the_fri_1_layout_is_refused_not_misread() -> None:
+    """The FRI 1.x build of lbr_fri_idl carries commanded_joint_position (a 6th array: 372 bytes). Read with
+    the FRI >= 2 definition its arrays would shift by one (torques read as positions): it is refused."""
+    fri1 = b"\x00\x01\x00\x00" + struct.pack("<d8bII42dd", 1e-3, 4, 3, 0, 0, 0, 1, 0, 0, 5, 7, *np.zeros(42), 1.0)
+    assert len(fri1) == 372 and arm_state_from_cdr(fri1, 0.0) is None  # not the fixed layout
+    with pytest.raises(MessageError):
+        decode(MsgType.LBR_STATE, fri1)

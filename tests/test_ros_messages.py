@@ -73,7 +73,6 @@ def _lbr_state_fields() -> dict[str, object]:
         "time_stamp_sec": 1_700_000_000,
         "time_stamp_nano_sec": 123_456_789,
         "measured_joint_position": rng.uniform(-2, 2, 7),
-        "commanded_joint_position": rng.uniform(-2, 2, 7),
         "measured_torque": rng.uniform(-50, 50, 7),
         "commanded_torque": rng.uniform(-50, 50, 7),
         "external_torque": rng.uniform(-5, 5, 7),
@@ -83,10 +82,11 @@ def _lbr_state_fields() -> dict[str, object]:
 
 
 def test_lbr_state_vector_matches_hand_layout() -> None:
-    """float64 @0, 8×int8 @8, 2×uint32 @16, 6×float64[7] @24, float64 @360: 368 bytes after the header."""
+    """float64 @0, 8×int8 @8, 2×uint32 @16, 5×float64[7] @24, float64 @304: 312 bytes after the header (the
+    FRI >= 2 layout of lbr_fri_idl: no commanded_joint_position)."""
     f = _lbr_state_fields()
     expected = b"\x00\x01\x00\x00" + struct.pack(
-        "<d8b2I42dd",
+        "<d8b2I35dd",
         f["sample_time"],
         *(
             int(f[k])  # type: ignore[call-overload]
@@ -99,7 +99,6 @@ def test_lbr_state_vector_matches_hand_layout() -> None:
                 f[k]  # type: ignore[misc]
                 for k in (
                     "measured_joint_position",
-                    "commanded_joint_position",
                     "measured_torque",
                     "commanded_torque",
                     "external_torque",
@@ -109,7 +108,7 @@ def test_lbr_state_vector_matches_hand_layout() -> None:
         ),
         f["tracking_performance"],
     )
-    assert len(expected) == 4 + 368
+    assert len(expected) == 4 + 312
     assert encode(MsgType.LBR_STATE, new(MsgType.LBR_STATE, **f)) == expected
 
 

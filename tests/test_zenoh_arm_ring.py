@@ -36,7 +36,6 @@ def state_bytes(index: int, q: np.ndarray | None = None) -> bytes:
         sec=1,
         nanosec=index,
         measured=joints,
-        commanded=joints,
         ipo=joints,
         tracking=1.0,
     )
