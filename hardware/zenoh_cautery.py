@@ -124,7 +124,11 @@ class ZenohCautery(DeviceContext):
         self._thread.start()
         # raised with the I/O threads while a real-time loop runs: its repeats and the lease's off on time
         mark_io_thread(self._thread)
-        self._publish_current(wait=True)
+        try:
+            self._publish_current(wait=True)  # the unit hears "off" from this connection first
+        except Exception as e:  # zenoh.ZError: nothing is left running (thread, session) behind a failed connect
+            self.disconnect()
+            raise HardwareError(f"ZenohCautery: publishing the first (off) command on {cmd_key!r} failed: {e}") from e
 
     def disconnect(self) -> None:
         """Send disable, stop the keep-alive, release zenoh. Never raises.

@@ -204,6 +204,15 @@ class ControlConfig(_Strict):
     retract_height: float = Field(0.08, ge=0.02, le=0.3, description="[m] above the cut point, task frame z")
 
     @model_validator(mode="after")
+    def _slow_near_tissue(self) -> ControlConfig:
+        if self.tool_speed_near_tissue > self.tool_speed:
+            raise ValueError(
+                f"tool_speed_near_tissue ({self.tool_speed_near_tissue} m/s) must not exceed tool_speed "
+                f"({self.tool_speed} m/s): the motion near the tissue is the slower one"
+            )
+        return self
+
+    @model_validator(mode="after")
     def _io_below_loop(self) -> ControlConfig:
         rp, ip = self.realtime_priority, self.io_thread_priority
         if rp is not None and ip is not None and ip >= rp:

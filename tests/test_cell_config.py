@@ -43,6 +43,7 @@ def test_builtin_sim_cell_is_default() -> None:
         ({"safety": {"workspace_max": [0.15, -0.2, float("inf")]}}, "safety.workspace_max", "inf"),
         ({"robot": {"tool": {"tcp_rpy": [0.0, float("nan"), 0.0]}}}, "robot.tool.tcp_rpy", "nan"),
         ({"sim": {"attachment": [float("nan"), -0.4]}}, "sim.attachment", "nan"),
+        ({"control": {"tool_speed": 0.01, "tool_speed_near_tissue": 0.02}}, "control", "tool_speed_near_tissue"),
     ],
 )
 def test_bad_value_names_field_and_value(patch: dict, field: str, value_fragment: str) -> None:

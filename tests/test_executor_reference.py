@@ -155,6 +155,20 @@ def test_start_inside_the_near_tissue_sphere_is_slow_throughout() -> None:
     assert np.linalg.norm(out["v"], axis=1).max() <= LIMITS.tool_speed_near_tissue * (1 + 1e-6)
 
 
+def test_a_path_that_loops_back_over_the_target_is_slow_wherever_it_is_near() -> None:
+    """Start beside the target, pass 5 mm over it and away, then come back to it: the first pass is near the
+    tissue too. Nowhere within the near-tissue radius may the tip move faster than the near-tissue speed."""
+    final = np.array([0.0, -0.42, 0.035])
+    start_task = final + [-0.06, 0.0, 0.005]
+    wp = np.array([final + [0.0, 0.0, 0.005], final + [0.06, 0.0, 0.005], final])
+    ref = CartesianReference(transform_points(T_BT, start_task), wp, T_BT, LIMITS, dt=0.005)
+    out = _run(ref)
+    near = np.linalg.norm(out["p"] - transform_points(T_BT, final), axis=1) < LIMITS.near_tissue_radius
+    assert near[: len(near) // 2].any()  # the first pass is near it
+    assert np.linalg.norm(out["v"][near], axis=1).max() <= LIMITS.tool_speed_near_tissue * (1 + 1e-6)
+    _check_norm_limits(ref, out, LIMITS)
+
+
 def test_close_waypoints_are_dropped_and_the_last_is_kept() -> None:
     wp = np.array(
         [
@@ -224,6 +238,11 @@ def test_property_random_limits_and_waypoints(
     # the slowest limits make long motions (124 s for one case CI found): bound it by the plan's own estimate
     out = _run(ref, max_time=1.2 * ref.plan_duration() + 5.0)
     _check_norm_limits(ref, out, lim)
+    # within the near-tissue sphere (less the blend radius, by which a blended path may leave the straight
+    # segments the sphere test sees) the tip is never faster than the near-tissue speed
+    near = np.linalg.norm(out["p"] - transform_points(T_BT, wp[-1]), axis=1) < radius - blend
+    if near.any():
+        assert np.linalg.norm(out["v"][near], axis=1).max() <= lim.tool_speed_near_tissue * (1 + 1e-6)
     # Ruckig ends within its own position precision, not exactly: 7.6e-9 m seen after a 90 s motion at the
     # lowest jerk (seed 639 below); the nominal limits of the tests above end within 1e-12 m
     np.testing.assert_allclose(out["p"][-1], transform_points(T_BT, wp[-1]), atol=1e-7)

@@ -317,16 +317,21 @@ def test_unencodable_message_is_counted_not_fatal(tmp_path: Path) -> None:
     assert "JointState" in log.trial_end["first_encode_error"]
 
 
-def test_disk_errors_stop_the_writer_and_surface_at_close(tmp_path: Path) -> None:
-    path = tmp_path / "full.mcap"
+def _on_a_full_disk(path: Path, settings: WriterSettings) -> TrialLogWriter:
+    """A writer whose disk fills up at its first message: returned once the writer has noticed."""
     disk = StallableFile(path)
-    w = _on(disk, path, WriterSettings(flush_interval_s=0.02))
+    w = _on(disk, path, settings)
     disk.fail = True
     w.log(LogTopic.JOINT_STATES, _js(0))
     deadline = time.monotonic() + 3.0
     while w.healthy:
         assert time.monotonic() < deadline, "the writer did not notice the failing disk"
         time.sleep(0.01)
+    return w
+
+
+def test_disk_errors_stop_the_writer_and_surface_at_close(tmp_path: Path) -> None:
+    w = _on_a_full_disk(tmp_path / "full.mcap", WriterSettings(flush_interval_s=0.02))
     assert w.log(LogTopic.JOINT_STATES, _js(1))  # the caller is never blocked nor raised at
     with pytest.raises(TrialLogError, match="No space left"):
         w.close("success")
@@ -339,16 +344,8 @@ def test_after_a_disk_error_the_writer_keeps_the_cause_and_says_it_once(
 ) -> None:
     """A failed flush closes the file; the writer must not retry it on every poll (each retry failing on the
     closed file, burying the disk's error under 'write to closed file' and flooding the operator's stderr)."""
-    path = tmp_path / "full.mcap"
-    disk = StallableFile(path)
-    w = _on(disk, path, WriterSettings(flush_interval_s=0.02, poll_interval_s=0.005))
     with caplog.at_level(logging.ERROR, logger="runtime.trial_log.writer"):
-        disk.fail = True
-        w.log(LogTopic.JOINT_STATES, _js(0))
-        deadline = time.monotonic() + 3.0
-        while w.healthy:
-            assert time.monotonic() < deadline, "the writer did not notice the failing disk"
-            time.sleep(0.01)
+        w = _on_a_full_disk(tmp_path / "full.mcap", WriterSettings(flush_interval_s=0.02, poll_interval_s=0.005))
         time.sleep(0.3)  # ~60 idle polls of the writer thread
         assert w.stats().error is not None and "No space left" in w.stats().error
         with pytest.raises(TrialLogError, match="No space left"):

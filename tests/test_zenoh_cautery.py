@@ -261,3 +261,24 @@ def test_property_link_parameters(keepalive: object, lease: float) -> None:
         assert "keepalive_s" in str(e) or "lease_s" in str(e)
         return
     assert 0.0 < c.keepalive_s <= 0.25 and c.keepalive_s <= c.lease_s <= 1.0
+
+
+def test_a_connect_whose_first_publish_fails_leaves_nothing_running(
+    unit: Unit, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The first (off) command cannot be published: connect raises the link's own error, and neither the
+    keep-alive thread nor the session it opened is left behind (a failed ``__enter__`` has no ``__exit__``)."""
+    first = ZenohCautery._publish_current
+
+    def failing(self: ZenohCautery, wait: bool, repeat: bool = False) -> None:
+        if wait and not repeat:
+            raise zenoh.ZError("publisher gone (test)")
+        first(self, wait, repeat)
+
+    monkeypatch.setattr(ZenohCautery, "_publish_current", failing)
+    cautery = ZenohCautery(ZenohEndpoints(connect=(unit.endpoint,)))
+    with pytest.raises(HardwareError, match="first \\(off\\) command"):
+        cautery.connect()
+    assert not cautery.is_connected
+    time.sleep(0.05)
+    assert not [t for t in threading.enumerate() if t.name == "cautery-keepalive" and t.is_alive()]

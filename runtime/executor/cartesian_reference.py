@@ -22,7 +22,9 @@ How the motion is shaped (all decided here, documented for review):
   the final target form the slow group. The point where the path enters that sphere is inserted as a stop:
   the tip comes to rest there (fast limits), then proceeds through the slow group with the speed limit
   ``tool_speed_near_tissue`` (same acceleration and jerk limits). If the motion starts inside the sphere the
-  whole motion is slow. If the entry point falls within ``min_spacing`` of the waypoint before it or of the
+  whole motion is slow. An earlier segment that passes through the sphere (a path that loops back over the
+  target) is slow too, from a stop where it enters; the segment after it may speed up again. If the entry
+  point falls within ``min_spacing`` of the waypoint before it or of the
   one after it (a waypoint on the sphere, a radius of ~0), the waypoint before becomes the stop instead: the
   slow segment always starts from rest, never with a brake that carries fast motion into the sphere.
 * **Near-duplicates dropped.** A waypoint closer than ``min_spacing`` (default 1 mm; never less than 1 nm,
@@ -232,6 +234,14 @@ def _sphere_entry(
     return a + min(max(s, 0.0), 1.0) * d
 
 
+def _segment_distance(a: npt.NDArray[np.float64], b: npt.NDArray[np.float64], c: npt.NDArray[np.float64]) -> float:
+    """Distance [m] from point ``c`` to the segment ``a``–``b`` (each shape (3,), [m])."""
+    d = b - a
+    dd = float(d @ d)
+    s = 0.0 if dd == 0.0 else min(max(float((c - a) @ d) / dd, 0.0), 1.0)
+    return float(np.linalg.norm(a + s * d - c))
+
+
 def _build_targets(
     start: npt.NDArray[np.float64], wp: npt.NDArray[np.float64], lim: ReferenceLimits
 ) -> list[ReferenceTarget]:
@@ -256,21 +266,25 @@ def _build_targets(
     j = len(kept) - 1
     while j > 0 and float(np.linalg.norm(wp[kept[j - 1]] - final)) <= r:
         j -= 1
-    before = start if j == 0 else wp[kept[j - 1]]
     start_inside = j == 0 and float(np.linalg.norm(start - final)) <= r
-
     targets: list[ReferenceTarget] = []
     for m, i in enumerate(kept):
-        if m == j and not start_inside and r > 0.0:
-            entry = _sphere_entry(before, wp[i], final, r)
+        a = start if m == 0 else wp[kept[m - 1]]
+        # A segment before the final approach that passes through the sphere (a sampled path may loop back over
+        # the attachment) is slow too, from its own entry stop: the tip never crosses the tissue's
+        # neighbourhood at full speed. After it leaves the sphere the next segment may speed up again.
+        passes = m < j and r > 0.0 and _segment_distance(a, wp[i], final) <= r
+        a_inside = float(np.linalg.norm(a - final)) <= r  # then the segment before was slow already
+        if (m == j and not start_inside and r > 0.0) or (passes and not a_inside):
+            entry = _sphere_entry(a, wp[i], final, r)
             on_entry = float(np.linalg.norm(wp[i] - entry)) < spacing  # wp[i] on the sphere, or r ~ 0
-            if not on_entry and float(np.linalg.norm(entry - before)) >= spacing:
+            if not on_entry and float(np.linalg.norm(entry - a)) >= spacing:
                 targets.append(ReferenceTarget(entry, lim.tool_speed, TargetKind.STOP, i))
             elif targets:  # the previous waypoint already sits on the sphere, or wp[i] does: stop at the previous
                 # one, so that the slow segment starts from rest (never a brake that runs into the sphere)
                 t = targets[-1]
                 targets[-1] = ReferenceTarget(t.position, t.speed, TargetKind.STOP, t.source_index)
-        slow = m >= j and r > 0.0
+        slow = (m >= j and r > 0.0) or passes
         kind = TargetKind.FINAL if m == len(kept) - 1 else TargetKind.BLEND
         speed = lim.tool_speed_near_tissue if slow else lim.tool_speed
         targets.append(ReferenceTarget(wp[i].copy(), speed, kind, i))
