@@ -10,9 +10,9 @@ cell's endpoint (``spawn_mock``), reached over the same zenoh wire as the real c
 scene's true attachment point over the sim-only key ``<ns>/sim/truth`` so it can register the cut. The sim cell's
 frames are its true geometry (nominal unless a calibration file is configured).
 
-Real cell: the RealSense D405 (by serial or a ``.db3`` recording), the arm over zenoh (lbr_fri_ros2_stack via
-zenoh-bridge-ros2dds), the cautery adapter over zenoh; the calibration file is loaded and refused when missing,
-malformed, for another camera or robot, above its residual bounds or stale.
+Real cell: the RealSense D405 (by serial: a ``.db3`` recording is refused by the config), the arm over zenoh
+(lbr_fri_ros2_stack via zenoh-bridge-ros2dds), the cautery adapter over zenoh; the calibration file is loaded
+and refused when missing, malformed, for another camera or robot, above its residual bounds or stale.
 """
 
 from __future__ import annotations

@@ -328,7 +328,8 @@ class CellConfig(_Strict):
                 raise ValueError(
                     f"a real cell plans from its live camera, got camera.recording {str(self.camera.recording)!r}: "
                     "a recorded scene would send the real arm and electrode to where the recorded tissue was "
-                    "(play recordings in a sim cell, or replay a trial log with 'cautery replay')"
+                    "(recordings feed hardware.realsense.RealSenseCamera directly; a trial's own frames are "
+                    "replayed with 'cautery replay')"
                 )
         return self
 

@@ -70,7 +70,6 @@ def test_a_real_cell_refuses_a_recorded_camera() -> None:
     with pytest.raises(ConfigError, match="plans from its live camera") as ei:
         cell_config_from_dict({**real, "camera": {"recording": "scene.db3"}})
     assert "scene.db3" in str(ei.value)
-    cell_config_from_dict({**_sim(), "camera": {"recording": "scene.db3"}})  # the sim cell may play one
 
 
 def test_file_relative_paths_resolve_against_file(tmp_path: Path) -> None:

@@ -774,7 +774,9 @@ def test_path_through_the_stretched_elbow_has_no_joint_velocity_spike(home: Cell
     cfg = config(
         probe,
         safety={"min_manipulability": 0.0, "workspace_min": (-0.15, -0.65, 0.0)},
-        control={"tool_speed": 0.06},
+        # no slow zone: the path runs out through its own end point and back (a loop back over the target,
+        # slow by the reference's rule), and this test is about the singularity at full speed
+        control={"tool_speed": 0.06, "near_tissue_radius": 0.0},
     )
     cmd_q = probe.subscribe_raw(probe.keys.command)
     kin = tip_kinematics(cell)

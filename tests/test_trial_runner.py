@@ -130,7 +130,7 @@ def test_refused_when_camera_missing(mock_kuka, homing_stack: Path, tmp_path: Pa
     data = load_cell_config("sim").model_dump(mode="json")
     data.update(kind="real", sim=None, name="bench")
     data["zenoh"]["connect"] = [mock_kuka.endpoint]
-    data["camera"]["recording"] = str(tmp_path / "missing.db3")
+    data["camera"]["serial"] = "000000000000"  # no such D405 on this machine
     data["calibration"]["file"] = str(tmp_path / "cal.json")
     data["log"] = {"dir": str(tmp_path / "logs"), "min_free_mb": 1}
     del data["sim"]
@@ -141,7 +141,7 @@ def test_refused_when_camera_missing(mock_kuka, homing_stack: Path, tmp_path: Pa
     r = TrialRunner(
         cfg, TrialOptions(seed=1, models=homing_stack, spawn_mock=False), TerminalOperator(ask=lambda _: next(answers))
     ).run()
-    assert r.outcome is TrialOutcome.REFUSED and "camera" in r.reason and "missing.db3" in r.reason
+    assert r.outcome is TrialOutcome.REFUSED and "camera" in r.reason and "000000000000" in r.reason, r.reason
     assert _commands_in(r.log_path) == 0
 
 
