@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from runtime.cell_config import CellKind, cell_config_from_dict, load_cell_config
@@ -113,6 +113,7 @@ def test_overrides_are_validated() -> None:
     rate=st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-10**6, 10**6), st.text(max_size=5)),
     speed=st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.none()),
 )
+@example(rate=10, speed=0.0078125)  # found by CI: a tool speed below the default near-tissue speed (0.01 m/s)
 def test_validator_accepts_only_in_range_values(rate: object, speed: object) -> None:
     """Property: the config either validates to in-range values or raises ConfigError — nothing else."""
     data = _sim()
@@ -122,7 +123,8 @@ def test_validator_accepts_only_in_range_values(rate: object, speed: object) -> 
     try:
         cfg = cell_config_from_dict(data)
     except ConfigError as e:
-        assert "control." in str(e)
+        # a field out of range names it; a tool speed below the near-tissue speed names both
+        assert "control." in str(e) or ("tool_speed_near_tissue" in str(e) and "must not exceed" in str(e)), e
         return
     assert 10.0 <= cfg.control.rate_hz <= 1000.0
-    assert 0.0 < cfg.control.tool_speed <= 0.25
+    assert cfg.control.tool_speed_near_tissue <= cfg.control.tool_speed <= 0.25
