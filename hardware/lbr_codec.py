@@ -47,6 +47,7 @@ _N_ARRAYS = len(LBR_STATE_ARRAYS) * N_JOINTS
 # stamp (sec, nanosec), the five joint arrays (35 values), tracking_performance
 _STATE = struct.Struct(f"<d8bII{_N_ARRAYS}dd")
 _ARRAYS = slice(11, 11 + _N_ARRAYS)
+_IPO = LBR_STATE_ARRAYS.index("ipo_joint_position") * N_JOINTS  # its first value within the arrays
 assert 4 + _STATE.size == LBR_STATE_CDR_SIZE
 _SESSIONS = {int(s): s for s in SessionState}
 _QUALITIES = {int(c): c for c in ConnectionQuality}
@@ -81,7 +82,7 @@ def arm_state_from_cdr(data: bytes, received: float) -> ArmState | None:
             row = int(np.flatnonzero(bad)[0])
             raise MessageError(f"LBRState.{LBR_STATE_ARRAYS[row]}: must be finite, got {rows[row].tolist()}")
     check_lbr_state_scalars(st, tracking, session, quality, nsec)
-    flat = np.array(arrays[:N_JOINTS] + arrays[-N_JOINTS:])  # measured, ipo (the commanded, interpolated)
+    flat = np.array(arrays[:N_JOINTS] + arrays[_IPO : _IPO + N_JOINTS])  # measured, ipo (commanded, interpolated)
     flat.setflags(write=False)  # before the views are taken: the buffer they share is read-only too
     joints = flat.reshape(2, N_JOINTS)
     if type(received) is not float or not math.isfinite(received):  # ArmState's own check says why

@@ -42,9 +42,15 @@ __all__ = [
 
 SIM_CELL_PATH = Path(__file__).with_name("cells") / "sim.yaml"
 
+
+def _finite(v: Any, name: str) -> None:
+    for x in v if isinstance(v, (tuple, list)) else (v,):
+        if isinstance(x, float) and not math.isfinite(x):
+            raise ValueError(f"{name} must be finite, got {v}")
+
+
 def _all_finite(v: tuple[float, ...]) -> tuple[float, ...]:
-    if not all(math.isfinite(x) for x in v):
-        raise ValueError(f"every entry must be a finite number, got {list(v)}")
+    _finite(v, "every entry")
     return v
 
 
@@ -56,12 +62,6 @@ a box written in millimetres, or no box at all."""
 
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
-
-
-def _finite(v: Any, name: str) -> None:
-    for x in v if isinstance(v, (tuple, list)) else (v,):
-        if isinstance(x, float) and not math.isfinite(x):
-            raise ValueError(f"{name} must be finite, got {v}")
 
 
 class CellKind(str, Enum):
@@ -78,7 +78,6 @@ class ToolConfig(_Strict):
     @field_validator("tcp_xyz")
     @classmethod
     def _tcp_len(cls, v: tuple[float, float, float]) -> tuple[float, float, float]:
-        _finite(v, "tcp_xyz")
         n = math.sqrt(sum(c * c for c in v))
         if not 0.0 <= n <= 0.5:
             raise ValueError(f"tool tip offset length must be within [0, 0.5] m, got {n:.4f} m")

@@ -198,9 +198,9 @@ def replay_log(path: str | Path, models: str | Path | None = None, plan_id: str 
         stack = load_stack(stack_dir)
     except ModelError as e:
         raise ReplayError(f"model stack {stack_dir} refused: {e}") from e
-    logged_hashes = {k: v for k, v in dict(inputs.model_hashes).items() if k != "dir"}
-    if not logged_hashes:  # no plan summary (a trial killed after planning): the stack its preflight loaded
-        logged_hashes = {k: v for k, v in (log.metadata(MetadataName.MODELS.value) or {}).items() if k != "dir"}
+    # the plan's summary; without one (a trial killed after planning) the stack its preflight loaded
+    hashes_logged = inputs.model_hashes or log.metadata(MetadataName.MODELS.value) or {}
+    logged_hashes = {k: v for k, v in hashes_logged.items() if k != "dir"}
     same_stack = dict(stack.hashes) == logged_hashes
     conv = (inputs.settings or {}).get("convergence") or {}
     try:

@@ -101,9 +101,8 @@ _HistoryLists = tuple[FloatArray, FloatArray, FloatArray, list[float], list[floa
 
 _STOP_SLACK = 1e-9
 # (q1, q2, v1, a1, p1, commanded, accepted by the fused pass): the motion state before an accepted setpoint
-_Before = tuple[
-    "FloatArray | None", "FloatArray | None", "FloatArray | None", "FloatArray | None", "FloatArray | None", bool, bool
-]
+_Array = FloatArray | None
+_Before = tuple[_Array, _Array, _Array, _Array, _Array, bool, bool]
 _MIN_DT = 1e-4
 _MAX_DT = 0.1
 

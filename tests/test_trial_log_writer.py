@@ -193,7 +193,7 @@ def test_log_never_waits_for_a_stalled_disk(tmp_path: Path) -> None:
     assert w.stats().queued >= 1900
     disk.stall.clear()
     report = w.close("success")
-    assert report.complete and report.stats.total_written == 2001 and report.ok
+    assert report.complete and report.stats.total_written == 2001 and report.ok and report.problem is None
     assert TrialLog.open(path).topics["/lbr/joint_states"].count == 2001
 
 
@@ -215,7 +215,7 @@ def test_full_queue_drops_are_counted_and_reported(tmp_path: Path) -> None:
         time.sleep(0.01)
     assert w.log(LogTopic.JOINT_STATES, _js(101))  # room again; its sequence number is 102
     report = w.close("aborted")
-    assert not report.ok and report.stats.total_dropped == 84
+    assert not report.ok and report.stats.total_dropped == 84 and report.problem == "84 message(s) dropped (queue full)"
     end = TrialLog.open(path).trial_end
     assert (
         end is not None and end["dropped"] == "84" and '"/lbr/joint_states": 84' in end["dropped_per_topic"]
@@ -337,6 +337,7 @@ def test_disk_errors_stop_the_writer_and_surface_at_close(tmp_path: Path) -> Non
         w.close("success")
     report = w.close()  # a second call does not raise
     assert not report.complete and report.stats.error is not None and "No space" in report.stats.error
+    assert not report.ok and report.problem is not None and "No space" in report.problem
 
 
 def test_after_a_disk_error_the_writer_keeps_the_cause_and_says_it_once(

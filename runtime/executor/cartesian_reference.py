@@ -223,7 +223,8 @@ def _as_waypoints(waypoints: npt.ArrayLike) -> npt.NDArray[np.float64]:
 def _sphere_entry(
     a: npt.NDArray[np.float64], b: npt.NDArray[np.float64], c: npt.NDArray[np.float64], r: float
 ) -> npt.NDArray[np.float64]:
-    """Point where segment a→b enters the sphere (centre c, radius r [m]); a outside, b inside. Shape (3,)."""
+    """Point where segment a→b first enters the sphere (centre c, radius r [m]); a outside, b inside or beyond it
+    (a segment that passes through). Shape (3,)."""
     d = b - a
     f = a - c
     qa = float(d @ d)
@@ -274,8 +275,9 @@ def _build_targets(
         # the attachment) is slow too, from its own entry stop: the tip never crosses the tissue's
         # neighbourhood at full speed. After it leaves the sphere the next segment may speed up again.
         passes = m < j and r > 0.0 and _segment_distance(a, wp[i], final) <= r
-        a_inside = float(np.linalg.norm(a - final)) <= r  # then the segment before was slow already
-        if (m == j and not start_inside and r > 0.0) or (passes and not a_inside):
+        # (a segment that starts inside the sphere follows one that was slow already: no entry stop)
+        enters_here = passes and float(np.linalg.norm(a - final)) > r
+        if (m == j and not start_inside and r > 0.0) or enters_here:
             entry = _sphere_entry(a, wp[i], final, r)
             on_entry = float(np.linalg.norm(wp[i] - entry)) < spacing  # wp[i] on the sphere, or r ~ 0
             if not on_entry and float(np.linalg.norm(entry - a)) >= spacing:

@@ -225,9 +225,6 @@ class Planner:
         Raises:
             InvalidPlannerInput: not an int within [0, 2**64 - 1], or None under seed_policy 'required'.
         """
-        return self._seed(seed)
-
-    def _seed(self, seed: int | None) -> int:
         if seed is None:
             if self._settings.seed_policy is SeedPolicy.ENTROPY:
                 return secrets.randbits(64)
@@ -253,7 +250,7 @@ class Planner:
         """
         t0 = time.perf_counter()
         cloud = self._cloud(cloud_task)
-        s = self._seed(seed)
+        s = self.resolve_seed(seed)
         m = self._stack.manifest
         try:
             latent = self._stack.encode(cloud[None])

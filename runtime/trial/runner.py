@@ -386,13 +386,7 @@ class TrialRunner:
                     outcome.value,
                     {"reason": reason[:500], "state": state.value, "cut_registered": str(sim.get("cut_registered"))},
                 )
-                if not report.ok:
-                    st = report.stats
-                    self._log_error = (
-                        f"{st.total_dropped} message(s) dropped (queue full)"
-                        if st.total_dropped
-                        else f"messages that could not be encoded: {dict(st.encode_errors)}"
-                    )
+                self._log_error = report.problem
             except BaseException as e:  # noqa: BLE001 - the result still reports; the file may be recoverable
                 self._log_error = f"{type(e).__name__}: {e}"
         return self._result(outcome, state, reason, log_path, plan_summary, execution, sim)

@@ -197,6 +197,21 @@ class LogCloseReport:
         s = self.stats
         return self.complete and s.error is None and s.total_dropped == 0 and not s.encode_errors
 
+    @property
+    def problem(self) -> str | None:
+        """Why the log is not :attr:`ok` (None when it is): the I/O error, an unfinished file, the dropped or
+        unencodable messages."""
+        s = self.stats
+        if s.error is not None:
+            return s.error
+        if not self.complete:
+            return "the file was not finished (the writer did not drain its queue in time)"
+        if s.total_dropped:
+            return f"{s.total_dropped} message(s) dropped (queue full)"
+        if s.encode_errors:
+            return f"messages that could not be encoded: {dict(s.encode_errors)}"
+        return None
+
 
 def _checked_stamp(v: Any) -> int:
     try:
