@@ -15,6 +15,7 @@ from models.errors import (
     ModelError,
     ModelInputError,
     ModelOutputError,
+    ModelWireError,
     StackNotFoundError,
     StackVerificationError,
 )
@@ -42,6 +43,7 @@ __all__ = [
     "ModelError",
     "ModelInputError",
     "ModelOutputError",
+    "ModelWireError",
     "StackNotFoundError",
     "StackVerificationError",
     "FORMAT_VERSION",

@@ -17,6 +17,7 @@ __all__ = [
     "CheckpointError",
     "ExportParityError",
     "MissingDependencyError",
+    "ModelWireError",
 ]
 
 
@@ -74,3 +75,7 @@ class ExportParityError(ModelError):
 
 class MissingDependencyError(ModelError):
     """An optional dependency (torch, onnx: the ``train`` extra) is needed and not installed."""
+
+
+class ModelWireError(ModelError):
+    """ONNX model bytes that are not a well-formed protobuf message (truncated, a group, a bad varint)."""

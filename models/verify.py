@@ -1,10 +1,11 @@
 """Verification of a stack folder against its manifest (runtime path: onnxruntime only, never torch).
 
-For every file the manifest names: the file exists; the sha256 of its bytes equals the manifest's; an
-onnxruntime session created from *those same bytes* (never re-read) exposes exactly the manifest's inputs and
-outputs — names, order, shapes (fixed dims equal, symbolic dims with the same name) and dtypes. The
-:func:`verify_stack` report additionally runs each graph once on small seeded inputs and checks the
-output shapes and that the values are finite.
+For every file the manifest names: the file exists; the sha256 of its bytes equals the manifest's; no tensor
+keeps its values in a file outside the model (ONNX "external data": the hash would not cover those weights,
+and onnxruntime, given the bytes, reads them from the working directory); an onnxruntime session created from
+*those same bytes* (never re-read) exposes exactly the manifest's inputs and outputs — names, order, shapes
+(fixed dims equal, symbolic dims with the same name) and dtypes. The :func:`verify_stack` report additionally
+runs each graph once on small seeded inputs and checks the output shapes and that the values are finite.
 
 :func:`open_verified_session` is what :func:`models.stack.load_stack` uses: a session is only handed out when
 its file passed every check.
@@ -21,8 +22,9 @@ from typing import Any
 import numpy as np
 import onnxruntime as ort
 
-from models.errors import ManifestError, ModelError, StackNotFoundError, StackVerificationError
+from models.errors import ManifestError, ModelError, ModelWireError, StackNotFoundError, StackVerificationError
 from models.manifest import MANIFEST_NAME, FileSpec, Manifest, StackRole, TensorSpec, load_manifest
+from models.onnx_wire import external_tensors
 from models.session import SessionSettings, create_session
 
 __all__ = [
@@ -171,6 +173,25 @@ class VerifiedFile:
     issues: tuple[Issue, ...]
 
 
+def _external_data_issue(file: str, data: bytes) -> Issue | None:
+    """The issue of a model whose weights are not all in its own bytes (or that is not a protobuf message)."""
+    try:
+        outside = external_tensors(data)
+    except ModelWireError as e:
+        return Issue(file, "graph", "an ONNX model (a well-formed protobuf message)", str(e))
+    if not outside:
+        return None
+    first = outside[0]
+    more = f" and {len(outside) - 1} more" if len(outside) > 1 else ""
+    return Issue(
+        file,
+        "external_data",
+        "every tensor stored inside the model file (re-export without external data: the manifest's sha256 "
+        "covers the .onnx bytes only)",
+        f"{first.where} {first.name!r} stored in {first.location!r}{more}",
+    )
+
+
 def open_verified_session(directory: Path, spec: FileSpec, settings: SessionSettings) -> VerifiedFile:
     """Read ``spec.file`` once, hash it, and only if the hash matches build a session from those bytes and
     check its I/O. The session is None unless no issue was found."""
@@ -186,6 +207,9 @@ def open_verified_session(directory: Path, spec: FileSpec, settings: SessionSett
     digest = sha256_hex(data)
     if digest != spec.sha256:
         return VerifiedFile(None, digest, data, (Issue(spec.file, "sha256", spec.sha256, digest),))
+    issue = _external_data_issue(spec.file, data)
+    if issue is not None:
+        return VerifiedFile(None, digest, data, (issue,))
     try:
         session = create_session(data, settings)
     except ModelError as e:

@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 import onnx
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from models.defaults import paper_stack_spec
@@ -113,6 +115,55 @@ def test_wrong_shape_fails_naming_the_file(stack: Path) -> None:
     assert info.value.file == "decoder.onnx"
 
 
+def test_external_weights_are_refused_even_where_onnxruntime_would_find_them(
+    stack: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # the reward network re-saved with its weights beside it: the manifest's sha256 (updated) covers the
+    # .onnx bytes only, and onnxruntime, given those bytes, reads the weights from the working directory
+    path = stack / "reward.onnx"
+    model = onnx.load_from_string(path.read_bytes())
+    onnx.save_model(model, str(path), save_as_external_data=True, location="reward.weights", size_threshold=0)
+    _rehash(stack, StackRole.REWARD)
+    monkeypatch.chdir(stack)  # where onnxruntime looks: without the check, this stack loads and runs
+    report = verify_stack(stack)
+    [issue] = report.issues
+    assert (issue.file, issue.field) == ("reward.onnx", "external_data")
+    assert "graph.initializer" in issue.found and "'reward.weights'" in issue.found and "more" in issue.found
+    with pytest.raises(StackVerificationError, match=r"reward\.onnx: external_data: expected every tensor"):
+        load_stack(stack)
+
+
+def test_external_tensors_are_found_in_nested_graphs_and_constants() -> None:
+    from onnx import TensorProto, helper
+
+    from models.onnx_wire import external_tensors
+
+    def ext(name: str) -> onnx.TensorProto:
+        t = helper.make_tensor(name, TensorProto.FLOAT, [1], [1.0])
+        t.ClearField("float_data")
+        t.data_location = TensorProto.EXTERNAL
+        entry = t.external_data.add()
+        entry.key, entry.value = "location", f"{name}.bin"
+        return t
+
+    body_out = [helper.make_tensor_value_info("c", TensorProto.FLOAT, [1])]
+    inner = helper.make_graph([helper.make_node("Constant", [], ["c"], value=ext("deep"))], "body", [], body_out)
+    outer = helper.make_graph(
+        [helper.make_node("If", ["cond"], ["y"], then_branch=inner, else_branch=inner)],
+        "g",
+        [helper.make_tensor_value_info("cond", TensorProto.BOOL, [])],
+        [helper.make_tensor_value_info("y", TensorProto.FLOAT, [1])],
+        [helper.make_tensor("inside", TensorProto.FLOAT, [1], [2.0])],
+    )
+    model = helper.make_model(outer).SerializeToString()
+    found = external_tensors(model)
+    assert [(t.name, t.location) for t in found] == [("deep", "deep.bin"), ("deep", "deep.bin")]
+    assert found[0].where == "graph.node.attribute.graph.node.attribute.tensor"
+    weight = helper.make_tensor("w", TensorProto.FLOAT, [1], [1.0])
+    plain = helper.make_model(helper.make_graph([], "g", [], [], [weight]))
+    assert external_tensors(plain.SerializeToString()) == ()
+
+
 def test_missing_file_and_bad_manifest_are_reported(stack: Path) -> None:
     (stack / "policy.onnx").unlink()
     [issue] = verify_stack(stack).issues
@@ -179,3 +230,17 @@ def test_runtime_path_never_imports_torch(fresh_stack: Path) -> None:
     out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert "IMPORTED []" in out.stdout
+
+
+@settings(max_examples=300, deadline=None)
+@given(data=st.binary(max_size=200))
+def test_property_external_tensors_of_any_bytes_returns_or_raises_the_wire_error(data: bytes) -> None:
+    from models.errors import ModelWireError
+    from models.onnx_wire import external_tensors
+
+    try:
+        found = external_tensors(data)
+    except ModelWireError as e:
+        assert "protobuf" in str(e) or "nested" in str(e)
+    else:
+        assert isinstance(found, tuple)

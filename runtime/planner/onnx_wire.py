@@ -20,6 +20,8 @@ from enum import IntEnum
 import numpy as np
 import numpy.typing as npt
 
+from models.errors import ModelWireError
+from models.onnx_wire import WireType, iter_fields
 from runtime.planner.errors import PlannerModelError
 
 __all__ = [
@@ -52,17 +54,6 @@ __all__ = [
     "tensor_proto",
     "value_info",
 ]
-
-_MAX_VARINT_BYTES = 10
-
-
-class WireType(IntEnum):
-    """Protobuf wire types (3 and 4, groups, are refused)."""
-
-    VARINT = 0
-    FIXED64 = 1
-    LEN = 2
-    FIXED32 = 5
 
 
 class ModelField(IntEnum):
@@ -195,52 +186,17 @@ class WireField:
         return float(struct.unpack("<f", self.payload)[0])
 
 
-def _varint(buf: bytes, pos: int) -> tuple[int, int]:
-    result = 0
-    for i in range(_MAX_VARINT_BYTES):
-        if pos + i >= len(buf):
-            raise PlannerModelError("load", f"protobuf varint truncated at byte {pos + i} of {len(buf)}")
-        b = buf[pos + i]
-        result |= (b & 0x7F) << (7 * i)
-        if not b & 0x80:
-            return result, pos + i + 1
-    raise PlannerModelError("load", f"protobuf varint at byte {pos} longer than {_MAX_VARINT_BYTES} bytes")
-
-
 def parse_message(buf: bytes) -> list[WireField]:
-    """The fields of one serialised message, in order (sub-messages are left as bytes).
+    """The fields of one serialised message, in order (sub-messages are left as bytes), read by
+    :func:`models.onnx_wire.iter_fields`.
 
     Raises:
         PlannerModelError: truncated or malformed bytes, or a group (wire types 3, 4).
     """
-    fields: list[WireField] = []
-    pos, end = 0, len(buf)
-    while pos < end:
-        start = pos
-        tag, pos = _varint(buf, pos)
-        number, wt = tag >> 3, tag & 7
-        value: int | bytes
-        if wt == WireType.VARINT:
-            value, pos = _varint(buf, pos)
-        elif wt in (WireType.FIXED64, WireType.FIXED32):
-            size = 8 if wt == WireType.FIXED64 else 4
-            if pos + size > end:
-                raise PlannerModelError("load", f"protobuf field {number} truncated at byte {pos} of {end}")
-            value, pos = buf[pos : pos + size], pos + size
-        elif wt == WireType.LEN:
-            size, pos = _varint(buf, pos)
-            if pos + size > end:
-                raise PlannerModelError(
-                    "load",
-                    f"protobuf field {number} claims {size} bytes at byte {pos}, only {end - pos} left",
-                )
-            value, pos = buf[pos : pos + size], pos + size
-        else:
-            raise PlannerModelError(
-                "load", f"protobuf wire type {wt} at byte {start} (field {number}); valid: 0, 1, 2, 5"
-            )
-        fields.append(WireField(number, WireType(wt), value, buf[start:pos]))
-    return fields
+    try:
+        return [WireField(f.number, f.wire_type, f.value, buf[f.start : f.end]) for f in iter_fields(buf)]
+    except ModelWireError as e:
+        raise PlannerModelError("load", str(e)) from e
 
 
 def encode_varint(v: int) -> bytes:
