@@ -26,6 +26,7 @@ Two transmission settings are set on every session, for the 1 kHz control loop (
 
 from __future__ import annotations
 
+import ipaddress
 import json
 import re
 from dataclasses import dataclass
@@ -45,6 +46,7 @@ __all__ = [
     "zenoh_config",
     "open_session",
     "put_blocking",
+    "is_loopback_endpoint",
 ]
 
 TX_QUEUE_REAL_TIME = 8
@@ -210,3 +212,22 @@ def put_blocking(session: zenoh.Session, key: str, payload: bytes) -> None:
         )
     except Exception as e:  # zenoh.ZError
         raise HardwareError(f"zenoh put on {key!r} failed: {e}") from e
+
+
+def is_loopback_endpoint(endpoint: str) -> bool:
+    """True when a zenoh endpoint (``tcp/127.0.0.1:7447``, ``tcp/[::1]:7447``, ``unixsock-stream//tmp/s``)
+    stays on this machine. Host names other than ``localhost`` count as leaving it (fail closed)."""
+    proto, sep, rest = endpoint.partition("/")
+    if not sep:
+        return False
+    if proto.startswith("unixsock"):
+        return True
+    address = rest.split("#", 1)[0].split("?", 1)[0]
+    host = address.rsplit(":", 1)[0] if ":" in address else address
+    host = host.strip("[]")
+    if host.lower() == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False

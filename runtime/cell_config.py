@@ -17,6 +17,7 @@ from typing import Annotated, Any, Literal
 import yaml
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from hardware.zenoh_session import is_loopback_endpoint
 from runtime.errors import ConfigError
 
 __all__ = [
@@ -165,7 +166,12 @@ _ENDPOINT = r"^(tcp|udp|tls|quic|unixsock-stream)/.+$"
 
 
 class ZenohConfig(_Strict):
-    """Explicit zenoh session settings: no multicast scouting, fixed endpoints."""
+    """Explicit zenoh session settings: no multicast scouting, fixed endpoints.
+
+    A real cell whose endpoints leave the machine (not
+    :func:`hardware.zenoh_session.is_loopback_endpoint`) must enable mutual TLS: in plain text, anyone on that
+    network could publish joint commands, cautery commands or an e-stop release, or read the arm's state.
+    """
 
     mode: Literal["peer", "client"] = "peer"
     connect: tuple[Annotated[str, Field(pattern=_ENDPOINT)], ...] = ("tcp/127.0.0.1:7447",)
@@ -323,6 +329,13 @@ class CellConfig(_Strict):
                 raise ValueError("a real cell needs calibration.file")
             if self.zenoh.multicast_scouting:
                 raise ValueError("a real cell must not use multicast scouting (zenoh.multicast_scouting)")
+            remote = [e for e in self.zenoh.connect + self.zenoh.listen if not is_loopback_endpoint(e)]
+            if remote and not self.zenoh.tls.enabled:
+                raise ValueError(
+                    f"a real cell's zenoh endpoints {remote} reach beyond this machine in plain text: anyone on "
+                    "that network could command the arm and the cautery; enable zenoh.tls (mutual TLS: root_ca, "
+                    "cert, key; endpoints tls/…) or run the zenoh bridge on this machine (tcp/127.0.0.1:…)"
+                )
             if self.camera.recording is not None:
                 raise ValueError(
                     f"a real cell plans from its live camera, got camera.recording {str(self.camera.recording)!r}: "

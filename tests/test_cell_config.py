@@ -72,6 +72,31 @@ def test_a_real_cell_refuses_a_recorded_camera() -> None:
     assert "scene.db3" in str(ei.value)
 
 
+def test_a_real_cell_off_this_machine_needs_mutual_tls(tmp_path: Path) -> None:
+    """In plain text, anyone on the cell's network could command the arm and the cautery."""
+    real = {"name": "r", "kind": "real", "calibration": {"file": "c.json"}}
+    for local in ("tcp/127.0.0.1:7447", "tcp/127.0.1.1:7447", "tcp/[::1]:7447", "tcp/localhost:7447"):
+        cell_config_from_dict({**real, "zenoh": {"connect": [local]}})
+    cell_config_from_dict({**real, "zenoh": {"connect": ["unixsock-stream//tmp/lbr.sock"]}})
+    for remote, where in (
+        ({"connect": ["tcp/192.168.1.10:7447"]}, "tcp/192.168.1.10:7447"),
+        ({"connect": ["tcp/kuka-pc:7447"]}, "tcp/kuka-pc:7447"),
+        ({"connect": ["tcp/127.0.0.1:7447"], "listen": ["tcp/0.0.0.0:7448"]}, "tcp/0.0.0.0:7448"),
+        ({"connect": ["udp/[fe80::1]:7447#iface=eth0"]}, "udp/[fe80::1]:7447#iface=eth0"),
+    ):
+        with pytest.raises(ConfigError, match="reach beyond this machine in plain text") as ei:
+            cell_config_from_dict({**real, "zenoh": remote})
+        assert where in str(ei.value) and "zenoh.tls" in str(ei.value)
+    pem = {n: str(tmp_path / f"{n}.pem") for n in ("root_ca", "cert", "key")}
+    cfg = cell_config_from_dict(
+        {**real, "zenoh": {"connect": ["tls/192.168.1.10:7447"], "tls": {"enabled": True, **pem}}}
+    )
+    assert cfg.zenoh.tls.enabled
+    # the sim cell runs on this machine by construction: no rule
+    sim = cell_config_from_dict({"name": "s", "kind": "sim", "sim": {}, "zenoh": {"connect": ["tcp/10.0.0.2:7447"]}})
+    assert sim.zenoh.connect == ("tcp/10.0.0.2:7447",)
+
+
 def test_file_relative_paths_resolve_against_file(tmp_path: Path) -> None:
     f = tmp_path / "cell.yaml"
     f.write_text(yaml.safe_dump({"name": "r", "kind": "real", "calibration": {"file": "cal/c.yaml"}}))

@@ -10,10 +10,10 @@
 
 from __future__ import annotations
 
-import ipaddress
 import sys
 from collections.abc import Callable, Iterable
 
+from hardware.zenoh_session import is_loopback_endpoint
 from runtime.trial.operator_console import is_word
 
 __all__ = ["stdin_is_terminal", "is_loopback_endpoint", "non_loopback_endpoints", "typed_confirmation"]
@@ -24,25 +24,6 @@ def stdin_is_terminal() -> bool:
     try:
         return sys.stdin is not None and sys.stdin.isatty()
     except (ValueError, OSError):  # closed or detached stdin
-        return False
-
-
-def is_loopback_endpoint(endpoint: str) -> bool:
-    """True when a zenoh endpoint (``tcp/127.0.0.1:7447``, ``tcp/[::1]:7447``, ``unixsock-stream//tmp/s``)
-    stays on this machine. Host names other than ``localhost`` count as leaving it (fail closed)."""
-    proto, sep, rest = endpoint.partition("/")
-    if not sep:
-        return False
-    if proto.startswith("unixsock"):
-        return True
-    address = rest.split("#", 1)[0].split("?", 1)[0]
-    host = address.rsplit(":", 1)[0] if ":" in address else address
-    host = host.strip("[]")
-    if host.lower() == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
         return False
 
 
