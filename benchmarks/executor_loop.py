@@ -74,7 +74,7 @@ from runtime.cell import open_cell, wait_commandable
 from runtime.cell_config import load_cell_config
 from runtime.executor import ReferenceLimits
 from runtime.executor.executor import CartesianSource, Executor, MotionOutcome, Phase
-from safety import ArmSnapshot, EStopLatch, SetpointSupervisor
+from safety import CONNECTION_GOOD, ArmSnapshot, EStopLatch, SetpointSupervisor
 
 BOX_LO = np.array([-0.08, -0.44, 0.035])
 BOX_HI = np.array([0.08, -0.33, 0.095])
@@ -179,7 +179,7 @@ def part_costs(ex: Executor, n: int, gap_s: float = 0.0, label: str = "") -> dic
     clock = time.perf_counter
     t = 0.0
     for k in range(n):
-        snap = ArmSnapshot(q, 4, t)
+        snap = ArmSnapshot(q, 4, t, connection_quality=CONNECTION_GOOD)
         if gap_s > 0.0:
             time.sleep(gap_s)
         t0 = clock()

@@ -22,6 +22,7 @@ import numpy as np
 from hardware.robot_description import urdf
 from safety import (
     COMMANDING_ACTIVE,
+    CONNECTION_GOOD,
     ArmSnapshot,
     SafetyLimits,
     SetpointSupervisor,
@@ -70,7 +71,7 @@ def main() -> None:
     clock = time.perf_counter
     cpu = time.thread_time
     for k, q in enumerate(qs):
-        arm = ArmSnapshot(meas, COMMANDING_ACTIVE, now - 0.0005)
+        arm = ArmSnapshot(meas, COMMANDING_ACTIVE, now - 0.0005, connection_quality=CONNECTION_GOOD)
         c0 = cpu()
         t0 = clock()
         v = sup.check(q, now, arm)
@@ -102,7 +103,7 @@ def main() -> None:
     us_stop = np.empty(len(stop.positions))
     for k, q in enumerate(stop.positions):
         now += dt
-        arm = ArmSnapshot(meas, COMMANDING_ACTIVE, now - 0.0005)
+        arm = ArmSnapshot(meas, COMMANDING_ACTIVE, now - 0.0005, connection_quality=CONNECTION_GOOD)
         t0 = clock()
         v = sup.check(q, now, arm)
         us_stop[k] = (clock() - t0) * 1e6

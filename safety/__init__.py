@@ -17,6 +17,7 @@ from safety.braking import (
 )
 from safety.checks import (
     check_clock,
+    check_connection,
     check_finite,
     check_hold,
     check_joint_acceleration,
@@ -39,6 +40,7 @@ from safety.estop import EStopLatch, EStopRecord, EStopSource
 from safety.interlock import CauteryInterlock, Decision, InterlockReason, cautery_allowed
 from safety.limits import (
     COMMANDING_ACTIVE,
+    CONNECTION_GOOD,
     DEFAULT_STOP_JERK,
     JointLimits,
     SafetyLimits,
@@ -68,6 +70,7 @@ __all__ = [
     "EStopError",
     # limits
     "COMMANDING_ACTIVE",
+    "CONNECTION_GOOD",
     "DEFAULT_STOP_JERK",
     "JointLimits",
     "WorkspaceBox",
@@ -95,6 +98,7 @@ __all__ = [
     "check_staleness",
     "check_clock",
     "check_tracking",
+    "check_connection",
     "check_session",
     "scale_to_velocity_limits",
     # braking and stop

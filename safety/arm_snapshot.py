@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
@@ -18,19 +18,22 @@ class ArmSnapshot:
     """The newest arm state as the supervisor sees it.
 
     Construction checks types and shapes only; the *values* are judged by the supervisor, which turns a
-    NaN, a stale time or a non-commanding session state into a violation (so a bad state is reported like
-    any other fault instead of raising inside the control loop).
+    NaN, a stale time, a non-commanding session state or a poor connection into a violation (so a bad state is
+    reported like any other fault instead of raising inside the control loop).
 
     Attributes:
         q_measured: measured joint positions [rad], shape (n,) (read-only float64 copy).
         session_state: the arm's session state as its integer wire value (FRI: 4 = COMMANDING_ACTIVE).
         received: local monotonic time at which the state arrived [s], or a time before it (a link that cannot
             see the arrival gives a lower bound: the state can look older, never younger).
+        connection_quality: the arm's connection quality as its integer wire value (FRI: POOR 0, FAIR 1,
+            GOOD 2, EXCELLENT 3); keyword only and required — every snapshot states it.
     """
 
     q_measured: npt.NDArray[np.float64]
     session_state: int
     received: float
+    connection_quality: int = field(kw_only=True)
 
     def __post_init__(self) -> None:
         try:
@@ -45,6 +48,10 @@ class ArmSnapshot:
         if isinstance(state, bool) or not isinstance(state, (int, np.integer)):
             raise SafetyError(f"ArmSnapshot.session_state must be an int wire value, got {safe_repr(state)}")
         object.__setattr__(self, "session_state", int(state))
+        quality = self.connection_quality
+        if isinstance(quality, bool) or not isinstance(quality, (int, np.integer)):
+            raise SafetyError(f"ArmSnapshot.connection_quality must be an int wire value, got {safe_repr(quality)}")
+        object.__setattr__(self, "connection_quality", int(quality))
         received = self.received
         if isinstance(received, bool) or not isinstance(received, (int, float, np.integer, np.floating)):
             raise SafetyError(f"ArmSnapshot.received must be a real time in seconds, got {safe_repr(received)}")

@@ -37,6 +37,7 @@ __all__ = [
     "check_clock",
     "check_tracking",
     "check_session",
+    "check_connection",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -431,6 +432,21 @@ def check_tracking(q_cmd_prev: FloatArray, q_meas: FloatArray, max_err: float) -
         i,
         f"joint {i}: commanded {q_cmd_prev[i]:.6g} rad, measured {q_meas[i]:.6g} rad, error {e[i]:.4g} rad, "
         f"limit ±{max_err:.4g} rad",
+    )
+
+
+def check_connection(quality: int, minimum: int) -> Violation | None:
+    """``CONNECTION_QUALITY`` when the arm's connection-quality value (FRI: POOR 0, FAIR 1, GOOD 2, EXCELLENT 3)
+    is below ``minimum``."""
+    if quality >= minimum:
+        return None
+    return Violation(
+        ViolationKind.CONNECTION_QUALITY,
+        float(quality),
+        float(minimum),
+        None,
+        f"arm connection quality {quality} is below {minimum}, the lowest that allows commanding "
+        "(FRI: POOR 0, FAIR 1, GOOD 2, EXCELLENT 3)",
     )
 
 

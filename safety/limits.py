@@ -20,6 +20,7 @@ from safety.numeric import as_float, safe_repr
 
 __all__ = [
     "COMMANDING_ACTIVE",
+    "CONNECTION_GOOD",
     "DEFAULT_STOP_JERK",
     "JointLimits",
     "WorkspaceBox",
@@ -29,6 +30,10 @@ __all__ = [
 
 COMMANDING_ACTIVE = 4
 """FRI ``ESessionState`` value of COMMANDING_ACTIVE (the only state in which commands are accepted)."""
+
+CONNECTION_GOOD = 2
+"""FRI ``EConnectionQuality`` value of GOOD (POOR 0, FAIR 1, GOOD 2, EXCELLENT 3): commanding needs GOOD or
+better."""
 
 DEFAULT_STOP_JERK = 50.0
 """Default joint jerk of the supervisor's stop and of its stoppability check [rad/s³].
@@ -223,6 +228,8 @@ class SafetyLimits:
         cautery_max_distance: largest tip-to-target distance with energy on [m], > 0.
         commandable_states: arm session-state values in which setpoints may be sent
             (default {4} = FRI COMMANDING_ACTIVE); non-empty.
+        min_connection_quality: lowest arm connection-quality value in which setpoints may be sent (default
+            2 = FRI GOOD, what the controller itself needs to command), in [0, 3].
     """
 
     joints: JointLimits
@@ -233,6 +240,7 @@ class SafetyLimits:
     max_tracking_error: float
     cautery_max_distance: float
     commandable_states: frozenset[int] = frozenset({COMMANDING_ACTIVE})
+    min_connection_quality: int = CONNECTION_GOOD
 
     def __post_init__(self) -> None:
         if not isinstance(self.joints, JointLimits):
@@ -253,6 +261,11 @@ class SafetyLimits:
         if not items or not all(isinstance(s, int) and not isinstance(s, bool) for s in items):
             raise LimitsError(f"commandable_states must be a non-empty set of ints, got {safe_repr(states)}")
         object.__setattr__(self, "commandable_states", frozenset(items))
+        mq = self.min_connection_quality
+        if isinstance(mq, bool) or not isinstance(mq, int) or not 0 <= mq <= 3:
+            raise LimitsError(
+                f"min_connection_quality must be an int in [0, 3] (FRI POOR 0 … EXCELLENT 3), got {safe_repr(mq)}"
+            )
 
 
 def joint_limits_from_urdf(

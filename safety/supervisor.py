@@ -2,7 +2,8 @@
 
 Usage in the control loop (one call per setpoint, in the executor's thread)::
 
-    verdict = supervisor.check(q_cmd, time.monotonic(), ArmSnapshot(q_meas, session_state, received))
+    snapshot = ArmSnapshot(q_meas, session_state, received, connection_quality=quality)
+    verdict = supervisor.check(q_cmd, time.monotonic(), snapshot)
     if verdict.ok:
         arm.send_joint_position(verdict.q)
     else:
@@ -18,14 +19,16 @@ RUNNING
     period ``dt``): non-finite / shape, joint position (margin applied), joint velocity, acceleration, step,
     stoppability (the time-optimal jerk-limited stop from the new state must stay inside the position
     limits and below the velocity limit), tool tip inside the workspace box, tool speed, manipulability,
-    arm-state age, tracking error (last accepted command vs measured), session state, clock, e-stop.
+    arm-state age, tracking error (last accepted command vs measured), session state, connection quality,
+    clock, e-stop.
     The first setpoint is measured against the measured joints, assumed at rest.
 STOPPING
     Entered on the first rejected setpoint or :meth:`SetpointSupervisor.trip`. Blocking: non-finite /
     shape of the setpoint, joint position, velocity, acceleration, step, the stop envelope (each joint must
     stay inside the position range of the time-optimal stop from the last accepted state, as planned by
     :func:`safety.stop.plan_joint_stop`) and the stop deadline (planned duration + grace). Workspace, tool
-    speed, singularity, arm state, tracking, session and e-stop are reported, never block the stop.
+    speed, singularity, arm state, tracking, session, connection and e-stop are reported, never block the
+    stop.
     A setpoint equal to the previous one (at rest) moves to HOLD; a rejected one moves to HOLD too.
 HOLD
     Only the hold position (the last accepted setpoint) passes.
@@ -65,6 +68,7 @@ from safety.arm_snapshot import ArmSnapshot
 from safety.braking import BrakeEnvelope, brake_bound, brake_envelope_unchecked
 from safety.checks import (
     check_clock,
+    check_connection,
     check_hold,
     check_joint_acceleration,
     check_joint_positions,
@@ -218,6 +222,7 @@ class SetpointSupervisor:
         self._shape = (n,)
         self._state_timeout = float(limits.state_timeout)
         self._states = limits.commandable_states
+        self._min_quality = limits.min_connection_quality
         self._fast_accepts = 0
         # (q1, q2, p1, q1.tolist(), q2.tolist(), p1.tolist()): the history as floats for the Python fused pass
         # (no kernel), valid while the arrays are the very objects held in _q1, _q2, _p1 (never modified in place)
@@ -497,13 +502,13 @@ class SetpointSupervisor:
         shape = self._shape
         if q.shape != shape:
             return None
-        # check_clock, check_staleness, check_session, the e-stop latch
+        # check_clock, check_staleness, check_session, check_connection, the e-stop latch
         last = self._last_now
         if not (math.isfinite(t) and (last is None or t >= last)):
             return None
         if not (-self._future_tol <= t - arm.received <= self._state_timeout):
             return None
-        if arm.session_state not in self._states:
+        if arm.session_state not in self._states or arm.connection_quality < self._min_quality:
             return None
         estop = self._estop
         if estop is not None and estop.is_triggered:
@@ -658,6 +663,9 @@ class SetpointSupervisor:
             if v is not None:
                 arm_side.append(v)
             v = check_session(arm.session_state, lim.commandable_states)
+            if v is not None:
+                arm_side.append(v)
+            v = check_connection(arm.connection_quality, lim.min_connection_quality)
             if v is not None:
                 arm_side.append(v)
         arm_doubt = bool(arm_side)  # the clock or the arm state itself is in doubt (e-stop aside)

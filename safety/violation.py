@@ -55,6 +55,8 @@ class ViolationKind(str, Enum):
     """Measured joints differ from the last accepted command by more than allowed [rad]."""
     SESSION_STATE = "session_state"
     """The arm's session state is not one in which commanding is allowed."""
+    CONNECTION_QUALITY = "connection_quality"
+    """The arm's connection quality is below the lowest one in which commanding is allowed [FRI value]."""
     NON_FINITE = "non_finite"
     """NaN or infinity in an input."""
     INVALID_INPUT = "invalid_input"

@@ -9,7 +9,7 @@ Behaviour (:class:`MockKukaCore`, pure and clocked by its caller):
 * **Session states, FRI-like.** Starts in MONITORING_READY; after ``startup_delay`` goes to COMMANDING_WAIT
   and ``commanding_wait`` later to COMMANDING_ACTIVE (not with ``commanding=False``: then only a REARM
   starts it).
-  Connection quality EXCELLENT (POOR during a simulated fault). Commands are only accepted in
+  Connection quality EXCELLENT (POOR during a simulated fault, FAIR after DEGRADE_LINK). Commands are only accepted in
   COMMANDING_ACTIVE; in every other state they are ignored (counted).
 * **Tracking.** Each joint follows the last accepted command as a first-order lag (``tracking_tau``),
   rate-limited so that it never exceeds its data-sheet velocity limit.
@@ -21,7 +21,7 @@ Behaviour (:class:`MockKukaCore`, pure and clocked by its caller):
 * **Watchdog.** In COMMANDING_ACTIVE, once a command has arrived, no command for ``command_timeout`` → hold,
   MONITORING_READY, ``watchdog`` event.
 * Back to commanding only through ``SimControl`` REARM. HOME puts the arm at its home joints (holding);
-  FAULT simulates a robot-side fault (IDLE, POOR).
+  FAULT simulates a robot-side fault (IDLE, POOR); DEGRADE_LINK reports FAIR with the session unchanged.
 
 The node (:class:`MockKuka`) copies incoming payloads and their arrival times into queues from the zenoh
 callbacks and does all decoding, simulation and publishing in its own loop thread, paced by
@@ -288,6 +288,11 @@ class MockKukaCore:
             self._hold_and_stop(t, "home", events)
             events.append(
                 SimEventRecord(SimEventKind.HOMED, "arm placed at its home joints; rearm to command")
+            )
+        elif a == SimControlAction.DEGRADE_LINK:
+            self.quality = ConnectionQuality.FAIR
+            events.append(
+                SimEventRecord(SimEventKind.LINK_DEGRADED, "connection quality FAIR; the session is unchanged")
             )
         else:
             self.q_cmd = self.q.copy()

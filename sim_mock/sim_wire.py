@@ -18,11 +18,14 @@ class SimControlAction(str, Enum):
     REARM: leave a watchdog/rejection/fault stop and start commanding again (the ESU clears its fault too).
     HOME: put the arm back at its home joints (ends commanding; REARM to command again).
     FAULT: simulate a robot-side fault: session IDLE, connection POOR, ESU output off with a fault.
+    DEGRADE_LINK: the arm reports connection quality FAIR with the session unchanged (a link that degrades while
+        commanding, before the controller leaves COMMANDING_ACTIVE); REARM restores EXCELLENT.
     """
 
     REARM = "rearm"
     HOME = "home"
     FAULT = "fault"
+    DEGRADE_LINK = "degrade_link"
 
 
 class SimEventKind(str, Enum):
@@ -34,6 +37,8 @@ class SimEventKind(str, Enum):
     REARMED = "rearmed"
     HOMED = "homed"
     FAULT = "fault"
+    LINK_DEGRADED = "link_degraded"
+    """The mock KUKA now reports connection quality FAIR (``DEGRADE_LINK``)."""
     CONTROL_REFUSED = "control_refused"
     ESU_OUTPUT = "esu_output"
     ESU_WATCHDOG = "esu_watchdog"

@@ -601,6 +601,46 @@ def test_estop_mid_cut_cautery_off_within_one_cycle_and_arm_stops_within_its_sto
     assert r.cautery_on_time > 0.5
 
 
+@hil
+def test_a_link_that_degrades_mid_cut_turns_the_cautery_off_and_stops(home: Cell, probe: WireProbe) -> None:
+    """The arm reports connection quality FAIR while its session is still COMMANDING_ACTIVE (a link degrading
+    before the controller leaves commanding): the supervisor stops on the quality itself, cautery off first."""
+    cell = home
+    cfg = config(probe, cut={"duration": 2.0, "amplitude": 0.006})
+    records: list[CycleRecord] = []
+    sent: list[float] = []
+
+    def degrade_when_energised() -> None:
+        deadline = time.monotonic() + 20.0
+        first_on = math.inf
+        while time.monotonic() < deadline:
+            if first_on == math.inf and any(rec.cautery_on for rec in records[-50:]):
+                first_on = time.monotonic()
+            if time.monotonic() - first_on > 0.4:
+                sent.append(time.monotonic())
+                probe.control("degrade_link")
+                return
+            time.sleep(0.005)
+
+    th = threading.Thread(target=degrade_when_energised, daemon=True)
+    with executor(cell, cfg, operator_enable=lambda: True, on_cycle=records.append) as ex:
+        th.start()
+        r = ex.execute(TRIAL)
+        th.join(5.0)
+    assert sent, "the test never saw the cautery on"
+    assert r.status is ExecutionStatus.STOPPED_SAFETY, why(r, probe)
+    assert r.phase_reached is Phase.CUT
+    assert r.fault is not None and r.fault.kind is FaultKind.SAFETY
+    v = r.fault.violations[0]
+    assert v.kind is ViolationKind.CONNECTION_QUALITY and (v.value, v.bound) == (1.0, 2.0), r.fault.violations
+    assert {x.kind for x in r.fault.violations} <= {ViolationKind.CONNECTION_QUALITY}  # the session was unchanged
+    assert r.fault.time - sent[0] < 0.2  # within a few cycles of the state that said so
+    after = [rec for rec in records if rec.time >= r.fault.time]
+    assert after and all(not rec.cautery_on for rec in after)
+    assert r.stop is not None and r.stop.rows >= 1
+    assert 0.3 < r.cautery_on_time < 2.0
+
+
 # ------------------------------------------------------------------------------------------ abort, reset
 @hil
 def test_abort_from_another_thread_stops_safely_and_a_reset_resumes(home: Cell, probe: WireProbe) -> None:

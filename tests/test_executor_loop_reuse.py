@@ -20,6 +20,7 @@ from runtime.executor.executor import JointAccelerationGovernor
 from runtime.executor.streaming_loop import _same_tip
 from safety import (
     COMMANDING_ACTIVE,
+    CONNECTION_GOOD,
     ArmSnapshot,
     SafetyError,
     SafetyLimits,
@@ -54,7 +55,7 @@ def test_last_tip_is_the_forward_kinematics_of_the_last_accepted_setpoint() -> N
     now, meas = 5.0, HOME.copy()
     for k in range(120):
         q = HOME + 0.05 * (1.0 - math.cos(2 * math.pi * 0.5 * (k + 1) * 0.001)) * d
-        v = sup.check(q, now, ArmSnapshot(meas, COMMANDING_ACTIVE, now))
+        v = sup.check(q, now, ArmSnapshot(meas, COMMANDING_ACTIVE, now, connection_quality=CONNECTION_GOOD))
         assert v.ok
         tip, last = sup.last_tip, sup.last_accepted
         assert tip is not None and last is not None and np.array_equal(last, q)
@@ -64,7 +65,7 @@ def test_last_tip_is_the_forward_kinematics_of_the_last_accepted_setpoint() -> N
         now += 0.001
     # a refused setpoint leaves the tip of the last ACCEPTED one
     before = sup.last_tip
-    assert not sup.check(q + 0.1, now, ArmSnapshot(meas, COMMANDING_ACTIVE, now)).ok
+    assert not sup.check(q + 0.1, now, ArmSnapshot(meas, COMMANDING_ACTIVE, now, connection_quality=CONNECTION_GOOD)).ok
     assert np.array_equal(sup.last_tip, before)
     # the copy handed out is the caller's
     before[0] += 1.0

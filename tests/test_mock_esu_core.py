@@ -20,7 +20,9 @@ TIMEOUT = 0.5
 esu_ops = st.lists(
     st.one_of(
         st.tuples(st.just("command"), st.booleans(), st.sampled_from(["cut", "coag", "off", "blend", ""])),
-        st.tuples(st.just("control"), st.sampled_from(["fault", "rearm", "home", "nonsense"]), st.just("")),
+        st.tuples(
+            st.just("control"), st.sampled_from(["fault", "rearm", "home", "degrade_link", "nonsense"]), st.just("")
+        ),
         st.tuples(st.just("step"), st.just(False), st.just("")),
     ),
     max_size=50,

@@ -163,6 +163,14 @@ def test_home_and_fault() -> None:
     assert core.quality == ConnectionQuality.EXCELLENT and core.session == SessionState.MONITORING_READY
 
 
+def test_a_degraded_link_reports_fair_and_leaves_the_session_alone() -> None:
+    core, t = active_core()
+    assert kinds(core.control(t, "degrade_link")) == [SimEventKind.LINK_DEGRADED]
+    assert core.quality == ConnectionQuality.FAIR and core.session == SessionState.COMMANDING_ACTIVE
+    core.control(t, "rearm")
+    assert core.quality == ConnectionQuality.EXCELLENT
+
+
 def test_config_validation() -> None:
     with pytest.raises(SimError, match="rate_hz"):
         MockKukaConfig(rate_hz=5000.0)

@@ -17,6 +17,7 @@ from hypothesis import strategies as st
 from hardware.robot_description import urdf
 from safety import (
     COMMANDING_ACTIVE,
+    CONNECTION_GOOD,
     ArmSnapshot,
     CauteryInterlock,
     EStopError,
@@ -225,7 +226,7 @@ def _running_supervisor() -> tuple[SetpointSupervisor, float]:
     sup = SetpointSupervisor(URDF, LIMITS, dt=DT)
     now = 10.0
     for _ in range(3):
-        assert sup.check(HOME, now, ArmSnapshot(HOME, COMMANDING_ACTIVE, now)).ok
+        assert sup.check(HOME, now, ArmSnapshot(HOME, COMMANDING_ACTIVE, now, connection_quality=CONNECTION_GOOD)).ok
         now += DT
     return sup, now
 
@@ -236,7 +237,8 @@ def test_property_check_never_raises_and_rejects_junk(q: object, now: object, fa
     """Before the fix a setpoint whose conversion raised anything but TypeError/ValueError, or a ``now``
     too large for a double (OverflowError), escaped ``check`` as an exception."""
     sup = SetpointSupervisor(URDF, LIMITS, dt=DT, fast_path=fast)
-    v = sup.check(q, now, ArmSnapshot(HOME, COMMANDING_ACTIVE, 1.0))  # type: ignore[arg-type]
+    snap = ArmSnapshot(HOME, COMMANDING_ACTIVE, 1.0, connection_quality=CONNECTION_GOOD)
+    v = sup.check(q, now, snap)  # type: ignore[arg-type]
     assert not v.ok and v.q is None and v.violations and not v.cautery_allowed
     assert sup.mode is not SupervisorMode.RUNNING
 
@@ -250,7 +252,7 @@ def test_property_trip_always_latches(now: object, violation: object) -> None:
     assert sup.mode is SupervisorMode.STOPPING
     ev = sup.events()[-1]
     assert ev.action is SafetyAction.STOP and ev.mode is SupervisorMode.RUNNING
-    v = sup.check(HOME + 0.01, 10.02, ArmSnapshot(HOME, COMMANDING_ACTIVE, 10.02))
+    v = sup.check(HOME + 0.01, 10.02, ArmSnapshot(HOME, COMMANDING_ACTIVE, 10.02, connection_quality=CONNECTION_GOOD))
     assert not v.ok  # RUNNING motion is no longer accepted
 
 
@@ -258,7 +260,7 @@ def test_property_trip_always_latches(now: object, violation: object) -> None:
 @given(q=junk, state=junk, received=junk)
 def test_property_arm_snapshot_raises_only_safety_error(q: object, state: object, received: object) -> None:
     try:
-        snap = ArmSnapshot(q, state, received)  # type: ignore[arg-type]
+        snap = ArmSnapshot(q, state, received, connection_quality=CONNECTION_GOOD)  # type: ignore[arg-type]
     except SafetyError as e:
         assert "ArmSnapshot." in str(e)
         return
@@ -268,7 +270,7 @@ def test_property_arm_snapshot_raises_only_safety_error(q: object, state: object
 
 def test_arm_snapshot_huge_time_is_a_violation_not_an_exception() -> None:
     sup, now = _running_supervisor()
-    v = sup.check(HOME, now, ArmSnapshot(HOME, COMMANDING_ACTIVE, 10**400))
+    v = sup.check(HOME, now, ArmSnapshot(HOME, COMMANDING_ACTIVE, 10**400, connection_quality=CONNECTION_GOOD))
     assert not v.ok and ViolationKind.NON_FINITE in {x.kind for x in v.violations}
 
 

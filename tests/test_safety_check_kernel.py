@@ -28,6 +28,7 @@ import safety.tool_kinematics as tool_kinematics
 from hardware.robot_description import urdf
 from safety import (
     COMMANDING_ACTIVE,
+    CONNECTION_GOOD,
     ArmSnapshot,
     JointLimits,
     SafetyLimits,
@@ -95,7 +96,7 @@ def test_the_fast_path_runs_on_the_kernel(monkeypatch: pytest.MonkeyPatch) -> No
     now, meas = 10.0, HOME.copy()
     for k in range(100):
         q = HOME + 0.02 * (1.0 - math.cos(2 * math.pi * 0.5 * (k + 1) * 0.001)) * d
-        arm = ArmSnapshot(meas, COMMANDING_ACTIVE, now - 0.0005)
+        arm = ArmSnapshot(meas, COMMANDING_ACTIVE, now - 0.0005, connection_quality=CONNECTION_GOOD)
         vf, vr = fast.check(q, now, arm), ref.check(q, now, arm)
         assert vf.ok and vr.ok and vf.violations == vr.violations == ()
         meas = q
@@ -442,7 +443,8 @@ def test_python_path_when_the_kernel_disagrees(
     d = np.array([1.0, 0.5, 0.0, 0.3, 0.0, 0.2, 0.1])
     for k in range(20):
         q = HOME + 0.02 * (1.0 - math.cos(2 * math.pi * 0.5 * (k + 1) * 0.001)) * d
-        assert sup.check(q, now, ArmSnapshot(meas, COMMANDING_ACTIVE, now - 0.0005)).ok
+        snap = ArmSnapshot(meas, COMMANDING_ACTIVE, now - 0.0005, connection_quality=CONNECTION_GOOD)
+        assert sup.check(q, now, snap).ok
         meas = q
         now += 0.001
     assert sup.fast_accepts == 19

@@ -19,6 +19,7 @@ from safety import (
     WorkspaceBox,
     brake_envelope,
     check_clock,
+    check_connection,
     check_finite,
     check_hold,
     check_joint_acceleration,
@@ -283,6 +284,15 @@ def test_session() -> None:
     assert check_session(3, frozenset({3, 4})) is None
 
 
+def test_connection() -> None:
+    assert check_connection(2, 2) is None and check_connection(3, 2) is None
+    for q in (1, 0, -1):
+        v = check_connection(q, 2)
+        assert v is not None and v.kind is ViolationKind.CONNECTION_QUALITY and (v.value, v.bound) == (q, 2.0)
+        assert f"quality {q} is below 2" in v.message and "GOOD 2" in v.message
+    assert check_connection(1, 1) is None
+
+
 def test_shape_and_finite() -> None:
     assert check_shape("q", np.zeros(7), (7,)) is None
     v = check_shape("q", "abc", (7,))
@@ -398,7 +408,10 @@ def test_safety_limits_validation() -> None:
     jl = limits()
     box = WorkspaceBox(np.eye(4), [0.1, 0.1, 0.1])
     ok = SafetyLimits(jl, box, 0.1, 0.02, 0.05, 0.02, 0.01)
-    assert ok.commandable_states == frozenset({4})
+    assert ok.commandable_states == frozenset({4}) and ok.min_connection_quality == 2
+    for bad in (4, -1, True, 2.0):
+        with pytest.raises(LimitsError, match="min_connection_quality"):
+            SafetyLimits(jl, box, 0.1, 0.02, 0.05, 0.02, 0.01, min_connection_quality=bad)  # type: ignore[arg-type]
     with pytest.raises(LimitsError, match="max_tool_speed"):
         SafetyLimits(jl, box, 0.0, 0.02, 0.05, 0.02, 0.01)
     with pytest.raises(LimitsError, match="state_timeout"):

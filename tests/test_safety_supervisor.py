@@ -24,6 +24,7 @@ from hardware.kinematics import RobotKinematics
 from hardware.robot_description import urdf
 from safety import (
     COMMANDING_ACTIVE,
+    CONNECTION_GOOD,
     ArmSnapshot,
     EStopLatch,
     EStopSource,
@@ -160,6 +161,8 @@ class Reference:
             bad.add("stale")
         if arm.session_state not in lim.commandable_states:
             bad.add("session")
+        if arm.connection_quality < lim.min_connection_quality:
+            bad.add("quality")
         if self.estop.is_triggered:
             bad.add("estop")
         return bad
@@ -306,7 +309,7 @@ STARTS: dict[str, tuple[np.ndarray, np.ndarray]] = {
     "near A4 lower limit": (np.r_[0.3, 0.5, 0.0, JL.lower[3] + 0.02, 0.0, 0.4, 0.0], _unit(3, -1.0)),
     "approaching singular (A4 → 0)": (np.r_[0.0, 0.3, 0.0, -0.68, 0.0, 0.3, 0.0], _unit(3, 1.0)),
 }
-FAULTS = ["jump", "nan", "stale", "session", "tracking", "estop", "repeat", "clock", "nan measured", "trip"]
+FAULTS = ["jump", "nan", "stale", "session", "quality", "tracking", "estop", "repeat", "clock", "nan measured", "trip"]
 
 
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -341,6 +344,7 @@ def test_supervisor_never_passes_a_violating_setpoint(
         measured = q2.copy()
         received = now - 0.001
         session = COMMANDING_ACTIVE
+        quality = int(rng.choice([2, 3]))  # GOOD, EXCELLENT
         # random walk in acceleration, biased, with velocity damping (time constant 0.2 s)
         v_fd = (q1 - q2) / DT
         a = JL.a_max * a_scale * np.clip(bias + rng.uniform(-0.5, 0.5, N) - v_fd / (0.2 * JL.a_max), -1.0, 1.0)
@@ -355,6 +359,8 @@ def test_supervisor_never_passes_a_violating_setpoint(
             received = now - rng.uniform(0.03, 0.2)
         elif kind == "session":
             session = int(rng.choice([0, 1, 2, 3, 5]))
+        elif kind == "quality":
+            quality = int(rng.choice([0, 1]))  # POOR, FAIR
         elif kind == "tracking":
             measured = q1 + rng.uniform(-0.03, 0.03, N)
         elif kind == "estop":
@@ -371,7 +377,7 @@ def test_supervisor_never_passes_a_violating_setpoint(
             sup.trip(Violation(ViolationKind.DEADLINE, 11.0, 10.0, None, "test trip"), now)
             if ref.mode is SupervisorMode.RUNNING:
                 ref.enter_stopping(now)
-        arm = ArmSnapshot(measured, session, received)
+        arm = ArmSnapshot(measured, session, received, connection_quality=quality)
         mode_before = ref.mode
         ref.seed(arm, now)
         loose = ref.violations(q, now, arm, tighten=-1e-12)
@@ -432,13 +438,13 @@ def test_stopping_accepts_the_planned_stop(
     for _ in range(steps):  # a smooth random motion: the acceleration itself wanders (bounded jerk)
         a = np.clip(a + rng.normal(0.0, 0.5, N), -a_frac * JL.a_max, a_frac * JL.a_max)
         q = 2.0 * q1 - q2 + a * dt * dt
-        verdict = sup.check(q, now, ArmSnapshot(q2, COMMANDING_ACTIVE, now))
+        verdict = sup.check(q, now, ArmSnapshot(q2, COMMANDING_ACTIVE, now, connection_quality=CONNECTION_GOOD))
         now += dt
         if not verdict.ok:
             break
         q1, q2 = q, q1
     if sup.mode is SupervisorMode.RUNNING:
-        arm = ArmSnapshot(q2, COMMANDING_ACTIVE, now)
+        arm = ArmSnapshot(q2, COMMANDING_ACTIVE, now, connection_quality=CONNECTION_GOOD)
         if trigger == "nan setpoint":
             verdict = sup.check(np.full(N, math.nan), now, arm)
         elif trigger == "jump":
@@ -449,7 +455,8 @@ def test_stopping_accepts_the_planned_stop(
             estop.trigger(EStopSource.CLI, "operator pressed stop")
             verdict = sup.check(2.0 * q1 - q2, now, arm)
         else:
-            verdict = sup.check(2.0 * q1 - q2, now, ArmSnapshot(q2, COMMANDING_ACTIVE, now - 1.0))
+            snap = ArmSnapshot(q2, COMMANDING_ACTIVE, now - 1.0, connection_quality=CONNECTION_GOOD)
+            verdict = sup.check(2.0 * q1 - q2, now, snap)
         now += dt
     assert sup.mode is SupervisorMode.STOPPING
     s = sup.stop_start()
@@ -457,13 +464,14 @@ def test_stopping_accepts_the_planned_stop(
     stop = plan_joint_stop(s.q, s.qd, s.qdd, JL, dt)
     meas = s.q
     for row in stop.positions:
-        verdict = sup.check(row, now, ArmSnapshot(meas, COMMANDING_ACTIVE, now))
+        verdict = sup.check(row, now, ArmSnapshot(meas, COMMANDING_ACTIVE, now, connection_quality=CONNECTION_GOOD))
         assert verdict.ok, (row, verdict.violations)
         assert not any(v.kind is ViolationKind.STOP_ENVELOPE for v in verdict.violations)
         meas = row
         now += dt
     event(f"stop rows {min(len(stop.positions) // 20 * 20, 100)}+")
-    verdict = sup.check(stop.positions[-1], now, ArmSnapshot(meas, COMMANDING_ACTIVE, now))
+    snap = ArmSnapshot(meas, COMMANDING_ACTIVE, now, connection_quality=CONNECTION_GOOD)
+    verdict = sup.check(stop.positions[-1], now, snap)
     assert verdict.ok and sup.mode is SupervisorMode.HOLD
     assert np.array_equal(sup.hold_position, stop.positions[-1])
 
@@ -476,7 +484,7 @@ def smooth_run(sup: SetpointSupervisor, n_steps: int, amp: float = 0.05, t0: flo
     q = HOME.copy()
     for k in range(n_steps):
         q = HOME + amp * (1.0 - math.cos(2 * math.pi * 0.5 * (k + 1) * DT)) * d
-        v = sup.check(q, now, ArmSnapshot(meas, COMMANDING_ACTIVE, now - 0.002))
+        v = sup.check(q, now, ArmSnapshot(meas, COMMANDING_ACTIVE, now - 0.002, connection_quality=CONNECTION_GOOD))
         assert v.ok and v.violations == () and v.cautery_allowed, v.violations
         meas = q
         now += DT
@@ -504,12 +512,14 @@ def test_each_fault_latches_stopping(make_bad: object, kind: ViolationKind) -> N
     sup = make_supervisor(on_event=events.append)
     now, q = smooth_run(sup, 50)
     d = np.array([1.0, 0.5, 0.0, 0.3, 0.0, 0.2, 0.1])
-    v = sup.check(make_bad(q, d), now, ArmSnapshot(q, COMMANDING_ACTIVE, now))  # type: ignore[operator]
+    snap = ArmSnapshot(q, COMMANDING_ACTIVE, now, connection_quality=CONNECTION_GOOD)
+    v = sup.check(make_bad(q, d), now, snap)  # type: ignore[operator]
     assert not v.ok and v.q is None and kind in {x.kind for x in v.violations}
     assert sup.mode is SupervisorMode.STOPPING and not v.cautery_allowed
     assert events and events[0].action is SafetyAction.STOP and events[0].mode is SupervisorMode.RUNNING
     # a perfectly ordinary next setpoint is not "forgiven": it must be part of a stop
-    v2 = sup.check(q + (q - HOME) * 0.0 + 1e-4, now + DT, ArmSnapshot(q, COMMANDING_ACTIVE, now + DT))
+    snap = ArmSnapshot(q, COMMANDING_ACTIVE, now + DT, connection_quality=CONNECTION_GOOD)
+    v2 = sup.check(q + (q - HOME) * 0.0 + 1e-4, now + DT, snap)
     assert not v2.ok and sup.mode is SupervisorMode.HOLD
 
 
@@ -519,6 +529,7 @@ def test_each_fault_latches_stopping(make_bad: object, kind: ViolationKind) -> N
         (dict(received_offset=-0.2), ViolationKind.STALE_STATE),
         (dict(received_offset=+0.01), ViolationKind.STALE_STATE),
         (dict(session=3), ViolationKind.SESSION_STATE),
+        (dict(quality=1), ViolationKind.CONNECTION_QUALITY),
         (dict(meas_offset=0.05), ViolationKind.TRACKING_ERROR),
         (dict(meas_nan=True), ViolationKind.NON_FINITE),
     ],
@@ -532,7 +543,12 @@ def test_arm_faults_reject_in_running_and_only_report_while_stopping(arm_change:
         if arm_change.get("meas_nan"):
             m = m.copy()
             m[2] = math.nan
-        return ArmSnapshot(m, arm_change.get("session", COMMANDING_ACTIVE), t + arm_change.get("received_offset", 0.0))
+        return ArmSnapshot(
+            m,
+            arm_change.get("session", COMMANDING_ACTIVE),
+            t + arm_change.get("received_offset", 0.0),
+            connection_quality=arm_change.get("quality", CONNECTION_GOOD),
+        )
 
     v = sup.check(q, now, arm(q, now))  # a repeat of the last setpoint: fine in itself
     assert not v.ok and kind in {x.kind for x in v.violations}
@@ -558,7 +574,7 @@ def test_workspace_and_speed_reject_in_running_and_report_while_stopping() -> No
     while sup.mode is SupervisorMode.RUNNING and k < 5000:
         a = np.r_[2.0, 0, 0, 0, 0, 0, 0] if k < 40 else np.zeros(N)
         qn = 2.0 * q1 - q2 + a * DT * DT
-        v = sup.check(qn, now, ArmSnapshot(q1, COMMANDING_ACTIVE, now))
+        v = sup.check(qn, now, ArmSnapshot(q1, COMMANDING_ACTIVE, now, connection_quality=CONNECTION_GOOD))
         if v.ok:
             q1, q2 = qn, q1
         now += DT
@@ -573,7 +589,7 @@ def test_estop_latch_is_consulted_and_blocks_reset() -> None:
     sup = make_supervisor(estop=estop)
     now, q = smooth_run(sup, 20)
     estop.trigger(EStopSource.ZENOH, "red button")
-    v = sup.check(q, now, ArmSnapshot(q, COMMANDING_ACTIVE, now))
+    v = sup.check(q, now, ArmSnapshot(q, COMMANDING_ACTIVE, now, connection_quality=CONNECTION_GOOD))
     assert not v.ok and ViolationKind.ESTOP in {x.kind for x in v.violations}
     with pytest.raises(SafetyError, match="e-stop"):
         sup.reset("operator A")
@@ -583,7 +599,7 @@ def test_estop_latch_is_consulted_and_blocks_reset() -> None:
     sup.reset("operator A: resumed")
     assert sup.mode is SupervisorMode.RUNNING and sup.last_accepted is None
     # after reset the history is re-seeded from the measured joints
-    v = sup.check(q, now + DT, ArmSnapshot(q, COMMANDING_ACTIVE, now + DT))
+    v = sup.check(q, now + DT, ArmSnapshot(q, COMMANDING_ACTIVE, now + DT, connection_quality=CONNECTION_GOOD))
     assert v.ok
 
 
@@ -613,7 +629,7 @@ def test_stop_timeout_and_envelope() -> None:
     for row in rows:
         t += DT
         checked += 1
-        v = sup2.check(row, t, ArmSnapshot(row, COMMANDING_ACTIVE, t))
+        v = sup2.check(row, t, ArmSnapshot(row, COMMANDING_ACTIVE, t, connection_quality=CONNECTION_GOOD))
         if not v.ok:
             break
     assert v is not None and not v.ok and ViolationKind.STOP_TIMEOUT in {x.kind for x in v.violations}
@@ -629,9 +645,9 @@ def test_stop_timeout_and_envelope() -> None:
     t = now3
     for row in stop3.positions[:-1]:
         t += DT
-        assert sup3.check(row, t, ArmSnapshot(row, COMMANDING_ACTIVE, t)).ok
+        assert sup3.check(row, t, ArmSnapshot(row, COMMANDING_ACTIVE, t, connection_quality=CONNECTION_GOOD)).ok
     beyond = stop3.positions[-1] + np.r_[2e-6, 0, 0, 0, 0, 0, 0]
-    v = sup3.check(beyond, t + DT, ArmSnapshot(beyond, COMMANDING_ACTIVE, t + DT))
+    v = sup3.check(beyond, t + DT, ArmSnapshot(beyond, COMMANDING_ACTIVE, t + DT, connection_quality=CONNECTION_GOOD))
     assert not v.ok and ViolationKind.STOP_ENVELOPE in {x.kind for x in v.violations}
     assert sup3.mode is SupervisorMode.HOLD
 
@@ -649,10 +665,11 @@ def test_a_late_loop_stop_is_not_cut_short() -> None:
     t = now
     for row in stop.positions:
         t += 3 * DT
-        v = sup.check(row, t, ArmSnapshot(row, COMMANDING_ACTIVE, t))
+        v = sup.check(row, t, ArmSnapshot(row, COMMANDING_ACTIVE, t, connection_quality=CONNECTION_GOOD))
         assert v.ok, (t - now, stop.duration, v.violations)
     assert t - now > stop.duration + GRACE  # it did end late by the clock
-    v = sup.check(stop.positions[-1], t + 3 * DT, ArmSnapshot(stop.positions[-1], COMMANDING_ACTIVE, t + 3 * DT))
+    snap = ArmSnapshot(stop.positions[-1], COMMANDING_ACTIVE, t + 3 * DT, connection_quality=CONNECTION_GOOD)
+    v = sup.check(stop.positions[-1], t + 3 * DT, snap)
     assert v.ok and sup.mode is SupervisorMode.HOLD
     assert not any(e.violation.kind is ViolationKind.STOP_TIMEOUT for e in sup.events())
 
@@ -662,6 +679,7 @@ def test_a_late_loop_stop_is_not_cut_short() -> None:
     [
         (dict(received_offset=-0.2), ViolationKind.STALE_STATE),
         (dict(session=1), ViolationKind.SESSION_STATE),
+        (dict(quality=0), ViolationKind.CONNECTION_QUALITY),
         (dict(meas_offset=0.05), ViolationKind.TRACKING_ERROR),
         (dict(meas_nan=True), ViolationKind.NON_FINITE),
     ],
@@ -680,12 +698,17 @@ def test_hold_streams_only_to_an_arm_known_to_be_there(arm_change: dict, kind: V
     if arm_change.get("meas_nan"):
         m = m.copy()
         m[3] = math.nan
-    bad = ArmSnapshot(m, arm_change.get("session", COMMANDING_ACTIVE), now + arm_change.get("received_offset", 0.0))
+    bad = ArmSnapshot(
+        m,
+        arm_change.get("session", COMMANDING_ACTIVE),
+        now + arm_change.get("received_offset", 0.0),
+        connection_quality=arm_change.get("quality", CONNECTION_GOOD),
+    )
     v = sup.check(hold, now, bad)
     assert not v.ok and v.q is None and kind in {x.kind for x in v.violations}, v.violations
     assert sup.mode is SupervisorMode.HOLD
     assert [e.action for e in sup.events() if e.violation.kind is kind] == [SafetyAction.REJECT]
-    v = sup.check(hold, now + DT, ArmSnapshot(q, COMMANDING_ACTIVE, now + DT))
+    v = sup.check(hold, now + DT, ArmSnapshot(q, COMMANDING_ACTIVE, now + DT, connection_quality=CONNECTION_GOOD))
     assert v.ok and v.q is not None and np.array_equal(v.q, hold)
 
 
@@ -696,7 +719,7 @@ def test_hold_streams_through_a_latched_estop() -> None:
     now, q = smooth_run(sup, 10)
     estop.trigger(EStopSource.CLI, "operator")
     sup.enter_hold()
-    v = sup.check(sup.hold_position, now, ArmSnapshot(q, COMMANDING_ACTIVE, now))
+    v = sup.check(sup.hold_position, now, ArmSnapshot(q, COMMANDING_ACTIVE, now, connection_quality=CONNECTION_GOOD))
     assert v.ok and ViolationKind.ESTOP in {x.kind for x in v.violations}
 
 
@@ -704,7 +727,7 @@ def test_a_stale_first_state_seeds_nothing() -> None:
     """The first state is the history every later setpoint is measured against: a stale one (the arm may have
     moved since) must not become the stop's or the hold's position."""
     sup = make_supervisor()
-    v = sup.check(HOME, 5.0, ArmSnapshot(HOME, COMMANDING_ACTIVE, 4.0))  # 1 s old
+    v = sup.check(HOME, 5.0, ArmSnapshot(HOME, COMMANDING_ACTIVE, 4.0, connection_quality=CONNECTION_GOOD))  # 1 s old
     assert not v.ok and ViolationKind.STALE_STATE in {x.kind for x in v.violations}
     assert sup.mode is SupervisorMode.HOLD and sup.hold_position is None and sup.stop_start() is None
     assert sup.last_accepted is None
@@ -716,22 +739,24 @@ def test_hold_accepts_only_the_hold_position() -> None:
     sup.enter_hold()
     hold = sup.hold_position
     assert hold is not None and np.array_equal(hold, q)
-    v = sup.check(hold, now, ArmSnapshot(q, COMMANDING_ACTIVE, now))
+    v = sup.check(hold, now, ArmSnapshot(q, COMMANDING_ACTIVE, now, connection_quality=CONNECTION_GOOD))
     assert v.ok and v.q is not None and np.array_equal(v.q, hold) and not v.cautery_allowed
-    v = sup.check(hold + 1e-4, now + DT, ArmSnapshot(q, COMMANDING_ACTIVE, now + DT))
+    snap = ArmSnapshot(q, COMMANDING_ACTIVE, now + DT, connection_quality=CONNECTION_GOOD)
+    v = sup.check(hold + 1e-4, now + DT, snap)
     assert not v.ok and v.violations[0].kind is ViolationKind.HOLD_MOTION
     for k in range(5):  # repeated rejections are logged once
-        sup.check(hold + 1e-4, now + (2 + k) * DT, ArmSnapshot(q, COMMANDING_ACTIVE, now + (2 + k) * DT))
+        snap = ArmSnapshot(q, COMMANDING_ACTIVE, now + (2 + k) * DT, connection_quality=CONNECTION_GOOD)
+        sup.check(hold + 1e-4, now + (2 + k) * DT, snap)
     assert sum(e.violation.kind is ViolationKind.HOLD_MOTION for e in sup.events()) == 1
 
 
 def test_no_valid_arm_state_means_hold_without_position() -> None:
     sup = make_supervisor()
-    bad = ArmSnapshot(np.full(N, math.nan), COMMANDING_ACTIVE, 1.0)
+    bad = ArmSnapshot(np.full(N, math.nan), COMMANDING_ACTIVE, 1.0, connection_quality=CONNECTION_GOOD)
     v = sup.check(HOME, 1.0, bad)
     assert not v.ok and sup.mode is SupervisorMode.HOLD and sup.hold_position is None
     assert sup.stop_start() is None
-    v = sup.check(HOME, 1.0 + DT, ArmSnapshot(HOME, COMMANDING_ACTIVE, 1.0 + DT))
+    v = sup.check(HOME, 1.0 + DT, ArmSnapshot(HOME, COMMANDING_ACTIVE, 1.0 + DT, connection_quality=CONNECTION_GOOD))
     assert not v.ok
 
 
@@ -742,7 +767,7 @@ def test_events_bounded_and_callback_errors_counted() -> None:
     sup = make_supervisor(on_event=bad_callback, max_events=3)
     sup.set_phase("approach")
     now, q = smooth_run(sup, 5)
-    v = sup.check(q + 0.05, now, ArmSnapshot(q, COMMANDING_ACTIVE, now))
+    v = sup.check(q + 0.05, now, ArmSnapshot(q, COMMANDING_ACTIVE, now, connection_quality=CONNECTION_GOOD))
     assert not v.ok and len(v.violations) >= 3
     evs = sup.events()
     assert len(evs) == 3 and sup.dropped_events == len(v.violations) - 3
@@ -760,9 +785,14 @@ def test_construction_validation() -> None:
     with pytest.raises(SafetyError, match="joints"):
         SetpointSupervisor(urdf("med7").replace('type="revolute"', 'type="fixed"', 1), safety_limits())
     with pytest.raises(SafetyError):
-        ArmSnapshot(np.zeros(N), True, 0.0)  # type: ignore[arg-type]
+        ArmSnapshot(np.zeros(N), True, 0.0, connection_quality=CONNECTION_GOOD)  # type: ignore[arg-type]
     with pytest.raises(SafetyError):
-        ArmSnapshot(np.zeros((2, 2)), 4, 0.0)
+        ArmSnapshot(np.zeros((2, 2)), 4, 0.0, connection_quality=CONNECTION_GOOD)
+    for quality in (True, "2", 2.0, None):
+        with pytest.raises(SafetyError, match="connection_quality"):
+            ArmSnapshot(np.zeros(N), 4, 0.0, connection_quality=quality)  # type: ignore[arg-type]
+    with pytest.raises(TypeError):
+        ArmSnapshot(np.zeros(N), 4, 0.0)  # type: ignore[call-arg]  # every snapshot states its quality
 
 
 def test_a_setpoint_that_was_never_sent_is_withdrawn() -> None:
@@ -773,7 +803,7 @@ def test_a_setpoint_that_was_never_sent_is_withdrawn() -> None:
     smooth_run(twin, 60)
     d = np.array([1.0, 0.5, 0.0, 0.3, 0.0, 0.2, 0.1])
     q_next = HOME + 0.05 * (1.0 - math.cos(2 * math.pi * 0.5 * 61 * DT)) * d
-    v = sent.check(q_next, now, ArmSnapshot(q, COMMANDING_ACTIVE, now - 0.002))
+    v = sent.check(q_next, now, ArmSnapshot(q, COMMANDING_ACTIVE, now - 0.002, connection_quality=CONNECTION_GOOD))
     assert v.ok and v.q is not None
     assert not sent.withdraw(v.q.copy())  # only the very array accepted
     assert sent.withdraw(v.q)

@@ -20,6 +20,7 @@ from hypothesis import strategies as st
 
 from safety import (
     COMMANDING_ACTIVE,
+    CONNECTION_GOOD,
     ArmSnapshot,
     EStopLatch,
     EStopSource,
@@ -54,8 +55,8 @@ STARTS = {
 }
 KINDS = [
     "jump", "over acceleration", "nan", "inf", "wrong shape", "list", "text", "stale", "future", "no state",
-    "session", "tracking", "nan measured", "estop", "clock", "nan clock", "repeat", "trip", "on position bound",
-    "on step bound", "on velocity bound", "reset",
+    "session", "quality", "tracking", "nan measured", "estop", "clock", "nan clock", "repeat", "trip",
+    "on position bound", "on step bound", "on velocity bound", "reset",
 ]  # fmt: skip
 
 
@@ -183,6 +184,7 @@ def test_fast_path_verdicts_equal_the_reference(
         measured = q2.copy()
         received = now - 0.0005
         session = COMMANDING_ACTIVE
+        quality = int(rng.choice([2, 3]))  # GOOD, EXCELLENT: commandable
         v_fd = (q1 - q2) / dt
         # random walk in acceleration, biased, with velocity damping (time constant 0.05 s)
         a = (
@@ -214,9 +216,11 @@ def test_fast_path_verdicts_equal_the_reference(
         elif kind == "future":
             received = now + float(rng.uniform(0.0005, 0.003))
         elif kind == "no state":
-            snap = ArmSnapshot(np.full(N, math.nan), -1, -math.inf)
+            snap = ArmSnapshot(np.full(N, math.nan), -1, -math.inf, connection_quality=CONNECTION_GOOD)
         elif kind == "session":
             session = int(rng.choice([0, 1, 2, 3, 5]))
+        elif kind == "quality":
+            quality = int(rng.choice([-1, 0, 1]))  # POOR, FAIR (and a value no arm sends)
         elif kind == "tracking":
             measured = q1 + rng.uniform(-0.03, 0.03, N)
         elif kind == "nan measured":
@@ -260,7 +264,7 @@ def test_fast_path_verdicts_equal_the_reference(
                 measured = q1.copy()
                 q = q1.copy()
         if snap is None:
-            snap = ArmSnapshot(measured, session, received)
+            snap = ArmSnapshot(measured, session, received, connection_quality=quality)
         phase = f"p{k % 3}"
         fast.set_phase(phase)
         ref.set_phase(phase)
@@ -300,7 +304,8 @@ def test_fast_path_is_taken_on_a_smooth_motion() -> None:
         now, meas = 10.0, HOME.copy()
         for k in range(200):
             q = HOME + 0.02 * (1.0 - math.cos(2 * math.pi * 0.5 * (k + 1) * 0.001)) * d
-            v = sup.check(q, now, ArmSnapshot(meas, COMMANDING_ACTIVE, now - 0.0005))
+            snap = ArmSnapshot(meas, COMMANDING_ACTIVE, now - 0.0005, connection_quality=CONNECTION_GOOD)
+            v = sup.check(q, now, snap)
             assert v.ok and v.violations == ()
             meas = q
             now += 0.001

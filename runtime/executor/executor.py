@@ -78,6 +78,7 @@ from runtime.executor.streaming_loop import (
 )
 from safety import (
     COMMANDING_ACTIVE,
+    CONNECTION_GOOD,
     ArmSnapshot,
     CauteryInterlock,
     EStopLatch,
@@ -868,7 +869,8 @@ class Executor:
                     if cycles % 8 == 0:
                         time.sleep(0)  # let the control loop thread take the GIL (it may be holding)
                     step = src.step(q, q)
-                    verdict = sup.check(step.q_next, t, ArmSnapshot(q, COMMANDING_ACTIVE, t))
+                    snap = ArmSnapshot(q, COMMANDING_ACTIVE, t, connection_quality=CONNECTION_GOOD)
+                    verdict = sup.check(step.q_next, t, snap)
                     t += self.dt
                     cycles += 1
                     if not verdict.ok or verdict.q is None:

@@ -492,7 +492,7 @@ class StreamingLoop:
         self._data = self._model.createData()
         self._tcp = kinematics.tcp_id
         self._n = int(self._model.nq)
-        self._no_state = ArmSnapshot(np.full(self._n, math.nan), -1, -math.inf)
+        self._no_state = ArmSnapshot(np.full(self._n, math.nan), -1, -math.inf, connection_quality=-1)
         # the snapshot of the last state object read (an ArmState is immutable: the same object, the same
         # snapshot — no copy when no new state arrived since the previous cycle)
         self._snap_state: object = None
@@ -889,7 +889,9 @@ class StreamingLoop:
         elif state is self._snap_state:
             snap = self._snap
         else:
-            snap = ArmSnapshot(state.q, int(state.session_state), state.received)
+            snap = ArmSnapshot(
+                state.q, int(state.session_state), state.received, connection_quality=int(state.connection_quality)
+            )
             self._snap_state = state
             self._snap = snap
         if self._reset_request is not None:
