@@ -28,7 +28,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from types import SimpleNamespace
 from typing import Any
 
@@ -160,6 +160,28 @@ def commands(q: queue.Queue[tuple[float, bytes]]) -> tuple[np.ndarray, np.ndarra
     qs = np.array([decode(MsgType.LBR_JOINT_POSITION_COMMAND, b).joint_position for _, b in items])
     qs = qs.reshape(-1, 7)
     return t, qs
+
+
+def after_energy(records: list[CycleRecord], delay_s: float, act: Callable[[], None]) -> threading.Thread:
+    """A daemon thread (not started) that calls ``act`` once, ``delay_s`` [s] after the first cycle in
+    ``records`` with the cautery on (it gives up after 20 s)."""
+
+    def run() -> None:
+        deadline = time.monotonic() + 20.0
+        first_on = math.inf
+        seen = 0
+        while time.monotonic() < deadline:
+            n = len(records)
+            for rec in records[seen:n]:
+                if rec.cautery_on and first_on == math.inf:
+                    first_on = rec.time
+            seen = n
+            if time.monotonic() - first_on > delay_s:
+                act()
+                return
+            time.sleep(0.005)
+
+    return threading.Thread(target=run, daemon=True)
 
 
 def why(result: Any, probe: WireProbe) -> str:
@@ -542,24 +564,12 @@ def test_estop_mid_cut_cautery_off_within_one_cycle_and_arm_stops_within_its_sto
     caut_q = probe.subscribe_raw(probe.keys.project(ProjectTopic.CAUTERY_COMMAND))
     published: list[float] = []
 
-    def estop_when_energised() -> None:
-        deadline = time.monotonic() + 20.0
-        first_on = math.inf
-        seen = 0
-        while time.monotonic() < deadline:
-            n = len(records)
-            for rec in records[seen:n]:
-                if rec.cautery_on and first_on == math.inf:
-                    first_on = rec.time
-            seen = n
-            if time.monotonic() - first_on > 0.6:  # mid-cut, the tip moving left/right
-                msg = new(MsgType.ESTOP, header=header(time.time()), source="operator", reason="test e-stop")
-                published.append(time.monotonic())
-                probe.publish(probe.keys.project(ProjectTopic.ESTOP), MsgType.ESTOP, msg)
-                return
-            time.sleep(0.005)
+    def estop() -> None:
+        msg = new(MsgType.ESTOP, header=header(time.time()), source="operator", reason="test e-stop")
+        published.append(time.monotonic())
+        probe.publish(probe.keys.project(ProjectTopic.ESTOP), MsgType.ESTOP, msg)
 
-    th = threading.Thread(target=estop_when_energised, daemon=True)
+    th = after_energy(records, 0.6, estop)  # mid-cut, the tip moving left/right
     with executor(cell, cfg, operator_enable=lambda: True, on_cycle=records.append) as ex:
         th.start()
         r = ex.execute(TRIAL)
@@ -610,19 +620,11 @@ def test_a_link_that_degrades_mid_cut_turns_the_cautery_off_and_stops(home: Cell
     records: list[CycleRecord] = []
     sent: list[float] = []
 
-    def degrade_when_energised() -> None:
-        deadline = time.monotonic() + 20.0
-        first_on = math.inf
-        while time.monotonic() < deadline:
-            if first_on == math.inf and any(rec.cautery_on for rec in records[-50:]):
-                first_on = time.monotonic()
-            if time.monotonic() - first_on > 0.4:
-                sent.append(time.monotonic())
-                probe.control("degrade_link")
-                return
-            time.sleep(0.005)
+    def degrade() -> None:
+        sent.append(time.monotonic())
+        probe.control("degrade_link")
 
-    th = threading.Thread(target=degrade_when_energised, daemon=True)
+    th = after_energy(records, 0.4, degrade)
     with executor(cell, cfg, operator_enable=lambda: True, on_cycle=records.append) as ex:
         th.start()
         r = ex.execute(TRIAL)
