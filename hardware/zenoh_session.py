@@ -1,10 +1,14 @@
-"""Explicitly configured zenoh sessions: fixed endpoints, no multicast scouting, optional mutual TLS.
+"""Explicitly configured zenoh sessions: fixed endpoints, no scouting, optional mutual TLS.
 
-Zenoh's defaults scout by UDP multicast and listen on every interface; a cell must not rely on either. The
+Zenoh's defaults scout by UDP multicast, learn further peers by gossip from the ones they reach (and connect
+to them), and listen on every interface; a cell must not rely on any of it: a session reaches exactly the
+endpoints it is given. (Measured with gossip on: a session told to connect to ``tcp/127.0.0.1`` only also
+connected, in plain text, to a peer that listened on another address and was connected to the same node.) The
 config is built from an empty ``zenoh.Config`` by inserting, key by key: ``mode``, ``connect/endpoints``,
 ``listen/endpoints`` (an explicit empty list disables the default ``tcp/[::]:0`` listener of a peer),
-``scouting/multicast/enabled``, and, with TLS, ``transport/link/tls/*`` with ``enable_mtls`` true, so that
-both sides authenticate with certificates signed by the cell's CA. The mock listens; the runtime connects.
+``scouting/multicast/enabled``, ``scouting/gossip/enabled`` (false: always), and, with TLS,
+``transport/link/tls/*`` with ``enable_mtls`` true, so that both sides authenticate with certificates signed
+by the cell's CA. The mock listens; the runtime connects.
 
 Two transmission settings are set on every session, for the 1 kHz control loop (whose thread calls ``put``):
 
@@ -26,7 +30,6 @@ Two transmission settings are set on every session, for the 1 kHz control loop (
 
 from __future__ import annotations
 
-import ipaddress
 import json
 import re
 from dataclasses import dataclass
@@ -46,7 +49,6 @@ __all__ = [
     "zenoh_config",
     "open_session",
     "put_blocking",
-    "is_loopback_endpoint",
 ]
 
 TX_QUEUE_REAL_TIME = 8
@@ -152,6 +154,7 @@ def zenoh_config(ep: ZenohEndpoints) -> zenoh.Config:
         ("connect/endpoints", list(ep.connect)),
         ("listen/endpoints", list(ep.listen)),
         ("scouting/multicast/enabled", ep.multicast_scouting),
+        ("scouting/gossip/enabled", False),
         ("transport/link/tx/queue/size/real_time", TX_QUEUE_REAL_TIME),
         ("transport/link/tx/queue/congestion_control/drop/wait_before_drop", DROP_WAIT_US),
     ]
@@ -212,22 +215,3 @@ def put_blocking(session: zenoh.Session, key: str, payload: bytes) -> None:
         )
     except Exception as e:  # zenoh.ZError
         raise HardwareError(f"zenoh put on {key!r} failed: {e}") from e
-
-
-def is_loopback_endpoint(endpoint: str) -> bool:
-    """True when a zenoh endpoint (``tcp/127.0.0.1:7447``, ``tcp/[::1]:7447``, ``unixsock-stream//tmp/s``)
-    stays on this machine. Host names other than ``localhost`` count as leaving it (fail closed)."""
-    proto, sep, rest = endpoint.partition("/")
-    if not sep:
-        return False
-    if proto.startswith("unixsock"):
-        return True
-    address = rest.split("#", 1)[0].split("?", 1)[0]
-    host = address.rsplit(":", 1)[0] if ":" in address else address
-    host = host.strip("[]")
-    if host.lower() == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False

@@ -17,7 +17,7 @@ from typing import Annotated, Any, Literal
 import yaml
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from hardware.zenoh_session import is_loopback_endpoint
+from runtime.endpoint_scope import is_loopback_endpoint
 from runtime.errors import ConfigError
 
 __all__ = [
@@ -169,7 +169,7 @@ class ZenohConfig(_Strict):
     """Explicit zenoh session settings: no multicast scouting, fixed endpoints.
 
     A real cell whose endpoints leave the machine (not
-    :func:`hardware.zenoh_session.is_loopback_endpoint`) must enable mutual TLS: in plain text, anyone on that
+    :func:`runtime.endpoint_scope.is_loopback_endpoint`) must enable mutual TLS: in plain text, anyone on that
     network could publish joint commands, cautery commands or an e-stop release, or read the arm's state.
     """
 

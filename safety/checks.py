@@ -435,18 +435,25 @@ def check_tracking(q_cmd_prev: FloatArray, q_meas: FloatArray, max_err: float) -
     )
 
 
+_QUALITY_MAX = 3  # FRI EXCELLENT: a larger value is no FRI quality at all
+
+
 def check_connection(quality: int, minimum: int) -> Violation | None:
     """``CONNECTION_QUALITY`` when the arm's connection-quality value (FRI: POOR 0, FAIR 1, GOOD 2, EXCELLENT 3)
-    is below ``minimum``."""
-    if quality >= minimum:
+    is below ``minimum`` — or above EXCELLENT, which no FRI arm sends (fail closed)."""
+    if minimum <= quality <= _QUALITY_MAX:
         return None
+    why = (
+        f"is below {minimum}, the lowest that allows commanding"
+        if quality < minimum
+        else f"is not an FRI connection quality (at most {_QUALITY_MAX})"
+    )
     return Violation(
         ViolationKind.CONNECTION_QUALITY,
         float(quality),
         float(minimum),
         None,
-        f"arm connection quality {quality} is below {minimum}, the lowest that allows commanding "
-        "(FRI: POOR 0, FAIR 1, GOOD 2, EXCELLENT 3)",
+        f"arm connection quality {quality} {why} (FRI: POOR 0, FAIR 1, GOOD 2, EXCELLENT 3)",
     )
 
 

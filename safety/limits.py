@@ -202,8 +202,12 @@ class WorkspaceBox:
             raise LimitsError(f"workspace corner axis {'xyz'[i]}: lo {lo_v[i]} m must be < hi {hi_v[i]} m")
         T_frame = _rigid("T_base_frame", np.eye(4) if T_base_frame is None else T_base_frame)
         T_frame_box = np.eye(4)
-        T_frame_box[:3, 3] = 0.5 * (lo_v + hi_v)
-        return cls(T_base_box=T_frame @ T_frame_box, half_extents=0.5 * (hi_v - lo_v))
+        centre = 0.5 * (lo_v + hi_v)
+        T_frame_box[:3, 3] = centre
+        # the half-extents as the very differences contains() computes (in the box's own frame): 0.5 (hi - lo)
+        # can round one ulp below hi - centre, and the box would not contain its own corner
+        half = np.maximum(hi_v - centre, centre - lo_v)
+        return cls(T_base_box=T_frame @ T_frame_box, half_extents=half)
 
     def to_box(self, p_base: npt.ArrayLike) -> FloatArray:
         """Coordinates in the box centre frame [m], shape (3,), of a base-frame point [m], shape (3,)."""
@@ -229,7 +233,7 @@ class SafetyLimits:
         commandable_states: arm session-state values in which setpoints may be sent
             (default {4} = FRI COMMANDING_ACTIVE); non-empty.
         min_connection_quality: lowest arm connection-quality value in which setpoints may be sent (default
-            2 = FRI GOOD, what the controller itself needs to command), in [0, 3].
+            2 = FRI GOOD, what the controller itself needs to command), 2 or 3: never lower.
     """
 
     joints: JointLimits
@@ -262,9 +266,10 @@ class SafetyLimits:
             raise LimitsError(f"commandable_states must be a non-empty set of ints, got {safe_repr(states)}")
         object.__setattr__(self, "commandable_states", frozenset(items))
         mq = self.min_connection_quality
-        if isinstance(mq, bool) or not isinstance(mq, int) or not 0 <= mq <= 3:
+        if isinstance(mq, bool) or not isinstance(mq, int) or not CONNECTION_GOOD <= mq <= 3:
             raise LimitsError(
-                f"min_connection_quality must be an int in [0, 3] (FRI POOR 0 … EXCELLENT 3), got {safe_repr(mq)}"
+                f"min_connection_quality must be {CONNECTION_GOOD} (GOOD) or 3 (EXCELLENT): the FRI controller "
+                f"commands only from GOOD on; got {safe_repr(mq)}"
             )
 
 

@@ -678,9 +678,10 @@ class SetpointSupervisor:
         elif mode is SupervisorMode.HOLD:
             # HOLD streams a position the arm is only known to be at while its state is fresh, commandable and
             # tracking it: a stale state, a session that stopped commanding (the arm's own stop may have left it
-            # elsewhere) or a measured position away from the hold position refuses the hold setpoint — nothing
-            # is sent (the arm's side then holds on its command timeout), rather than a position it may be
-            # driven to when commanding resumes. The e-stop is reported only (the hold is its stop).
+            # elsewhere), a connection below the commanding quality or a measured position away from the hold
+            # position refuses the hold setpoint — nothing is sent (the arm's side then holds on its command
+            # timeout), rather than a position it may be driven to when commanding resumes. The e-stop is
+            # reported only (the hold is its stop).
             for v in arm_side:
                 (reported if v.kind is ViolationKind.ESTOP else blocking).append(v)
             if q_meas is not None and self._hold is not None:

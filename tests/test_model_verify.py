@@ -10,6 +10,7 @@ import shutil
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import onnx
@@ -124,13 +125,41 @@ def test_external_weights_are_refused_even_where_onnxruntime_would_find_them(
     model = onnx.load_from_string(path.read_bytes())
     onnx.save_model(model, str(path), save_as_external_data=True, location="reward.weights", size_threshold=0)
     _rehash(stack, StackRole.REWARD)
-    monkeypatch.chdir(stack)  # where onnxruntime looks: without the check, this stack loads and runs
+    monkeypatch.chdir(stack)  # where onnxruntime looks for the weights of a model given as bytes
     report = verify_stack(stack)
     [issue] = report.issues
     assert (issue.file, issue.field) == ("reward.onnx", "external_data")
     assert "graph.initializer" in issue.found and "'reward.weights'" in issue.found and "more" in issue.found
     with pytest.raises(StackVerificationError, match=r"reward\.onnx: external_data: expected every tensor"):
         load_stack(stack)
+
+
+def test_without_the_check_onnxruntime_takes_unhashed_weights_from_the_working_directory(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Why the check exists: the project's own session settings build a session from the model's bytes and
+    whatever file of that name the working directory holds (a graph whose weights the optimiser does not
+    rewrite; the shipped networks re-saved this way fail with "model_path must not be empty" instead)."""
+    from onnx import TensorProto, helper, numpy_helper
+
+    from models.session import SessionSettings, create_session
+    from models.verify import open_verified_session
+
+    w = numpy_helper.from_array(np.full((4, 4), 2.0, np.float32), "W")
+    x = helper.make_tensor_value_info("x", TensorProto.FLOAT, [1, 4])
+    y = helper.make_tensor_value_info("y", TensorProto.FLOAT, [1, 4])
+    model = helper.make_model(
+        helper.make_graph([helper.make_node("MatMul", ["x", "W"], ["y"])], "g", [x], [y], [w]),
+        opset_imports=[helper.make_opsetid("", 17)],
+    )
+    onnx.save_model(model, str(tmp_path / "m.onnx"), save_as_external_data=True, location="m.bin", size_threshold=0)
+    data = (tmp_path / "m.onnx").read_bytes()
+    monkeypatch.chdir(tmp_path)
+    out = create_session(data, SessionSettings()).run(None, {"x": np.ones((1, 4), np.float32)})[0]
+    assert np.array_equal(out, np.full((1, 4), 8.0, np.float32))  # the weights came from m.bin
+    spec = SimpleNamespace(file="m.onnx", sha256=sha256_hex(data), inputs=(), outputs=())
+    vf = open_verified_session(tmp_path, spec, SessionSettings())  # type: ignore[arg-type]
+    assert vf.session is None and [(i.field, "'m.bin'" in i.found) for i in vf.issues] == [("external_data", True)]
 
 
 def test_external_tensors_are_found_in_nested_graphs_and_constants() -> None:
@@ -162,6 +191,29 @@ def test_external_tensors_are_found_in_nested_graphs_and_constants() -> None:
     weight = helper.make_tensor("w", TensorProto.FLOAT, [1], [1.0])
     plain = helper.make_model(helper.make_graph([], "g", [], [], [weight]))
     assert external_tensors(plain.SerializeToString()) == ()
+    # a sparse initializer, a function's constant, both training-info graphs, an entry without data_location
+    entry_only = helper.make_tensor("entry_only", TensorProto.FLOAT, [1], [1.0])
+    entry_only.ClearField("float_data")
+    e = entry_only.external_data.add()
+    e.key, e.value = "location", "entry.bin"
+    idx = helper.make_tensor("idx", TensorProto.INT64, [1], [0])
+    sparse = helper.make_sparse_tensor(ext("sparse_values"), idx, [4])
+    graph = helper.make_graph([], "g", [], [], [entry_only], sparse_initializer=[sparse])
+    model = helper.make_model(graph)
+    constant = helper.make_node("Constant", [], ["c"], value=ext("in_fn"))
+    fn = helper.make_function("local", "f", [], ["c"], [constant], [])
+    model.functions.append(fn)
+    info = model.training_info.add()
+    info.initialization.CopyFrom(helper.make_graph([], "init", [], [], [ext("init_w")]))
+    info.algorithm.CopyFrom(helper.make_graph([], "algo", [], [], [ext("algo_w")]))
+    found = {(t.name, t.where) for t in external_tensors(model.SerializeToString())}
+    assert found == {
+        ("entry_only", "graph.initializer"),
+        ("sparse_values", "graph.sparse_initializer"),
+        ("in_fn", "functions.node.attribute.tensor"),
+        ("init_w", "training_info.graph.initializer"),
+        ("algo_w", "training_info.graph.initializer"),
+    }
 
 
 def test_missing_file_and_bad_manifest_are_reported(stack: Path) -> None:

@@ -257,15 +257,18 @@ def test_property_trip_always_latches(now: object, violation: object) -> None:
 
 
 @settings(max_examples=200, deadline=None)
-@given(q=junk, state=junk, received=junk)
-def test_property_arm_snapshot_raises_only_safety_error(q: object, state: object, received: object) -> None:
+@given(q=junk, state=junk, received=junk, quality=junk)
+def test_property_arm_snapshot_raises_only_safety_error(
+    q: object, state: object, received: object, quality: object
+) -> None:
     try:
-        snap = ArmSnapshot(q, state, received, connection_quality=CONNECTION_GOOD)  # type: ignore[arg-type]
+        snap = ArmSnapshot(q, state, received, connection_quality=quality)  # type: ignore[arg-type]
     except SafetyError as e:
         assert "ArmSnapshot." in str(e)
         return
     assert snap.q_measured.dtype == np.float64 and snap.q_measured.ndim == 1 and not snap.q_measured.flags.writeable
     assert isinstance(snap.session_state, int) and isinstance(snap.received, float)
+    assert isinstance(snap.connection_quality, int) and not isinstance(snap.connection_quality, bool)
 
 
 def test_arm_snapshot_huge_time_is_a_violation_not_an_exception() -> None:

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from safety import (
@@ -290,7 +290,10 @@ def test_connection() -> None:
         v = check_connection(q, 2)
         assert v is not None and v.kind is ViolationKind.CONNECTION_QUALITY and (v.value, v.bound) == (q, 2.0)
         assert f"quality {q} is below 2" in v.message and "GOOD 2" in v.message
-    assert check_connection(1, 1) is None
+    for q in (4, 7, 2**31):  # no FRI quality: fail closed
+        v = check_connection(q, 2)
+        assert v is not None and v.kind is ViolationKind.CONNECTION_QUALITY and "not an FRI connection" in v.message
+    assert check_connection(2, 3) is not None and check_connection(3, 3) is None
 
 
 def test_shape_and_finite() -> None:
@@ -380,6 +383,7 @@ def test_joint_limits_validator_property(lo: float, width: float, v: float, marg
     st.lists(num(-1, 1), min_size=3, max_size=3),
     st.lists(num(-1, 1), min_size=3, max_size=3),
 )
+@example(lo=[-1.0, 0.0, -0.375], hi=[0.0, 1.0, 1e-12])  # 0.5 (hi - lo) rounded below hi - centre
 def test_workspace_corners_validator_property(lo: list[float], hi: list[float]) -> None:
     valid = all(math.isfinite(a) and math.isfinite(b) and a < b for a, b in zip(lo, hi, strict=True))
     try:
@@ -409,7 +413,7 @@ def test_safety_limits_validation() -> None:
     box = WorkspaceBox(np.eye(4), [0.1, 0.1, 0.1])
     ok = SafetyLimits(jl, box, 0.1, 0.02, 0.05, 0.02, 0.01)
     assert ok.commandable_states == frozenset({4}) and ok.min_connection_quality == 2
-    for bad in (4, -1, True, 2.0):
+    for bad in (4, 1, 0, -1, True, 2.0):
         with pytest.raises(LimitsError, match="min_connection_quality"):
             SafetyLimits(jl, box, 0.1, 0.02, 0.05, 0.02, 0.01, min_connection_quality=bad)  # type: ignore[arg-type]
     with pytest.raises(LimitsError, match="max_tool_speed"):

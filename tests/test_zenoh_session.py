@@ -50,6 +50,32 @@ def test_config_is_explicit() -> None:
     assert json.loads(cfg.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7447"]
     assert json.loads(cfg.get_json("listen/endpoints")) == []  # not zenoh's default tcp/[::]:0
     assert json.loads(cfg.get_json("scouting/multicast/enabled")) is False
+    assert json.loads(cfg.get_json("scouting/gossip/enabled")) is False
+
+
+def test_a_session_reaches_only_the_endpoints_it_is_given() -> None:
+    """Gossip scouting (zenoh's default) would connect the runtime to every peer its bridge knows — here one
+    listening on another address — in plain text, past the endpoints the cell config names."""
+    bridge_ep = f"tcp/127.0.0.1:{free_port()}"
+    bridge = open_session(ZenohEndpoints(listen=(bridge_ep,)))
+    try:
+        other = open_session(ZenohEndpoints(listen=(f"tcp/127.0.0.2:{free_port()}",), connect=(bridge_ep,)))
+        try:
+            time.sleep(0.5)
+            runtime = open_session(ZenohEndpoints(connect=(bridge_ep,)))
+            try:
+                deadline = time.monotonic() + 3.0
+                while time.monotonic() < deadline and not list(runtime.info.peers_zid()):
+                    time.sleep(0.05)
+                time.sleep(1.5)  # gossip connects within ~1 s when it is on
+                peers = {str(z) for z in runtime.info.peers_zid()}
+                assert peers == {str(bridge.info.zid())}, peers
+            finally:
+                runtime.close()
+        finally:
+            other.close()
+    finally:
+        bridge.close()
 
 
 def test_the_control_streams_queue_and_drop_wait_are_set_on_every_session() -> None:

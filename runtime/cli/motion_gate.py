@@ -2,18 +2,18 @@
 
 - :func:`stdin_is_terminal`: a real cell's confirmations must come from a terminal, not a pipe or a script
   (``echo move | cautery trial`` would confirm a plan no one has seen).
-- :func:`non_loopback_endpoints`: ``--yes`` (no confirmation) is for the mock cell, which runs on this
-  machine; a "sim" cell file whose zenoh endpoints leave the machine could reach a real arm's bridge, so
-  ``--yes`` is refused for it.
+- :func:`~runtime.endpoint_scope.non_loopback_endpoints`: ``--yes`` (no confirmation) is for the mock cell,
+  which runs on this machine; a "sim" cell file whose zenoh endpoints leave the machine could reach a real
+  arm's bridge, so ``--yes`` is refused for it.
 - :func:`typed_confirmation`: True only when the answer is the word typed out; end of input declines.
 """
 
 from __future__ import annotations
 
 import sys
-from collections.abc import Callable, Iterable
+from collections.abc import Callable
 
-from hardware.zenoh_session import is_loopback_endpoint
+from runtime.endpoint_scope import is_loopback_endpoint, non_loopback_endpoints
 from runtime.trial.operator_console import is_word
 
 __all__ = ["stdin_is_terminal", "is_loopback_endpoint", "non_loopback_endpoints", "typed_confirmation"]
@@ -25,11 +25,6 @@ def stdin_is_terminal() -> bool:
         return sys.stdin is not None and sys.stdin.isatty()
     except (ValueError, OSError):  # closed or detached stdin
         return False
-
-
-def non_loopback_endpoints(endpoints: Iterable[str]) -> list[str]:
-    """The endpoints of ``endpoints`` that leave this machine (see :func:`is_loopback_endpoint`)."""
-    return [e for e in endpoints if not is_loopback_endpoint(e)]
 
 
 def typed_confirmation(ask: Callable[[str], str], prompt: str, word: str) -> bool:

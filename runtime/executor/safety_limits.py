@@ -8,7 +8,8 @@ Mapping (cell config ``safety`` section → ``safety.SafetyLimits``):
 * workspace: the box ``workspace_min`` … ``workspace_max`` given in the TASK frame, placed in the base frame
   by ``T_base_task`` (an oriented box);
 * ``max_tool_speed`` [m/s], ``min_manipulability`` [-], ``state_timeout`` [s], ``max_tracking_error`` [rad],
-  ``cautery_max_distance`` [m] as they are; commandable session states: FRI COMMANDING_ACTIVE only.
+  ``cautery_max_distance`` [m] as they are; commandable session states: FRI COMMANDING_ACTIVE only; lowest
+  connection quality: FRI GOOD (not in the cell config: never lower).
 """
 
 from __future__ import annotations

@@ -191,7 +191,7 @@ def parse_message(buf: bytes) -> list[WireField]:
     :func:`models.onnx_wire.iter_fields`.
 
     Raises:
-        PlannerModelError: truncated or malformed bytes, or a group (wire types 3, 4).
+        PlannerModelError: truncated or malformed bytes, a field number 0, or a group (wire types 3, 4).
     """
     try:
         return [WireField(f.number, f.wire_type, f.value, buf[f.start : f.end]) for f in iter_fields(buf)]
