@@ -16,9 +16,10 @@ __all__ = ["as_float", "safe_repr", "require_number"]
 
 
 def as_float(x: object) -> float:
-    """``float(x)``, or NaN when ``x`` is not a real number (never raises: a bool, a complex, an int too
-    large for a double, an object whose ``__float__`` fails all give NaN)."""
-    if isinstance(x, bool):
+    """``float(x)``, or NaN when ``x`` is not a real number (never raises: a bool, a complex, a string or
+    bytes — ``float("0")`` would parse them —, an int too large for a double, an object whose ``__float__``
+    fails all give NaN)."""
+    if isinstance(x, (bool, str, bytes, bytearray, memoryview)):
         return math.nan
     try:
         return float(x)  # type: ignore[arg-type]

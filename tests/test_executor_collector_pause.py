@@ -63,6 +63,21 @@ def test_collect_false_runs_no_full_collection_and_still_freezes() -> None:
         gc.callbacks.remove(cb)
 
 
+def test_unfreeze_false_also_freezes_what_the_motion_allocated() -> None:
+    """The loop streams the hold after a motion: the first young collection after it must not traverse every
+    container the motion allocated while the collector was off."""
+    try:
+        with collector_paused(unfreeze=False):
+            before = gc.get_freeze_count()
+            made = [[i] for i in range(20_000)]  # allocated with the collector off, still held
+        assert gc.get_freeze_count() > before + 0.99 * len(made)
+        tracked = {id(o) for o in gc.get_objects()}  # generations 0-2: frozen objects are not among them
+        assert id(made) not in tracked and id(made[-1]) not in tracked
+    finally:
+        release_frozen()
+    assert gc.get_freeze_count() == 0
+
+
 def test_unfreeze_false_keeps_objects_frozen_until_released() -> None:
     junk = [[i] for i in range(1000)]
     try:

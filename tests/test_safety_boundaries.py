@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from hardware.robot_description import urdf
@@ -185,6 +185,8 @@ def test_glitch_while_energised_cuts_and_needs_rearm() -> None:
 
 @settings(max_examples=300, deadline=None)
 @given(junk, junk, junk, junk, junk, junk)
+@example(now="0", cut=None, dist=None, estop=None, sup=None, held=True)  # a text time parsed as 0 s
+@example(now=0.0, cut=True, dist="0.001", estop=False, sup=True, held=True)  # a text distance: no energy
 def test_property_interlock_never_raises_and_allows_only_exact_inputs(
     now: object, cut: object, dist: object, estop: object, sup: object, held: object
 ) -> None:

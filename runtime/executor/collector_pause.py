@@ -13,9 +13,14 @@ So a full collection is only ever run *before* the thread starts:
   disable automatic collection for the motion;
 * ``(collect=False)`` — a later motion while the thread streams: no collection (it would stall the hold
   stream), only ``gc.freeze`` of what was allocated since, and automatic collection off for the motion;
-* with ``unfreeze=False`` the frozen objects stay frozen after the motion: the collections that run between
-  motions then see only what was allocated since the last freeze (fast young passes), never the whole heap;
-  :func:`release_frozen` (``gc.unfreeze``, O(1)) gives them back once the thread has ended.
+* with ``unfreeze=False`` the frozen objects stay frozen after the motion, and what the motion allocated and
+  still holds is frozen too on the way out (a second ``gc.freeze``) — the thread goes on streaming the hold.
+  The collections that run between motions then see only what was allocated since (fast young passes),
+  never the whole heap, nor the motion's own objects: with the collector off for a 20 s motion, everything
+  it allocated sat in the youngest generation, and the first collection after it traversed all of that
+  (a trial run beside the CI stalled the holding loop 0.1 s right after its retract, long enough for the
+  mock's command watchdog and the state watchdog to stop it); :func:`release_frozen` (``gc.unfreeze``,
+  O(1)) gives them all back once the thread has ended.
 
 Reference counting frees acyclic garbage throughout; cyclic garbage made while frozen waits for the release.
 On exit the previous enabled state is restored, whatever happened inside (``try/finally``).
@@ -37,7 +42,8 @@ def collector_paused(*, collect: bool = True, unfreeze: bool = True) -> Iterator
     Args:
         collect: run ``gc.collect()`` first — only when no control thread is streaming (it holds the GIL
             for tens of ms).
-        unfreeze: ``gc.unfreeze()`` on exit; False keeps the objects frozen until :func:`release_frozen`.
+        unfreeze: ``gc.unfreeze()`` on exit; False keeps the objects frozen until :func:`release_frozen`, and
+            freezes what the block allocated as well.
     """
     was_enabled = gc.isenabled()
     if collect:
@@ -49,6 +55,8 @@ def collector_paused(*, collect: bool = True, unfreeze: bool = True) -> Iterator
     finally:
         if unfreeze:
             gc.unfreeze()
+        else:
+            gc.freeze()  # what the block allocated and holds: no young pass after it traverses all of it
         if was_enabled:
             gc.enable()
 
