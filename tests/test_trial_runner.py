@@ -329,7 +329,14 @@ def test_a_cut_the_mock_unit_did_not_register_faults_the_trial_and_says_why(
     energy is on for the cut, the mock unit registers nothing, and the trial is a FAULT whose reason carries
     the unit's account of the burst (its time within the radius, the closest approach) — not a bare "no"."""
     cfg = _cfg(mock_kuka.endpoint, tmp_path / "logs", sim={"attachment": [0.025, -0.40]})
-    r = TrialRunner(cfg, TrialOptions(seed=5, models=homing_stack), PreapprovedOperator()).run()
+    streaming_at_done: list[bool] = []
+
+    def progress(state: TrialState, detail: str) -> None:
+        if state is TrialState.DONE:  # the motion is over: the control loop no longer streams the hold
+            streaming_at_done.append(any(t.name == "cautery-control-loop" for t in threading.enumerate()))
+
+    r = TrialRunner(cfg, TrialOptions(seed=5, models=homing_stack), PreapprovedOperator(), progress).run()
+    assert streaming_at_done == [False]
     assert r.outcome is TrialOutcome.FAULT, (r.outcome, r.reason)
     assert r.execution.get("status") == "done" and r.execution.get("cautery_on_time_s", 0.0) > 1.0, r.execution
     assert "did not register the cut (the mock unit: no cut: energised" in r.reason, r.reason

@@ -555,6 +555,10 @@ class TrialRunner:
         finally:
             self._phases.put(None)
             watcher.join(timeout=2.0)
+        # The motion is over, whatever its status: stop streaming before this thread does anything else. While
+        # the loop holds, a default-policy thread that takes the interpreter lock and is preempted stalls it (a
+        # trial beside a CI run: 0.1 s right after "done", and the holding arm was stopped as stale).
+        self._close_executor()
         self.operator.release_cautery_enable()
         self._operator_action("cautery_enable_released", "")
         execution = {
@@ -574,6 +578,24 @@ class TrialRunner:
             self._enter(TrialState.DONE, "retracted")
         return summary, execution
 
+    def _close_executor(self) -> None:
+        """Close the executor if there is one (its close stops the arm if it moves and ends the loop at the hold
+        position; the operator's abort first, when there was one). Never raises (``BaseException`` on purpose:
+        a second Ctrl-C must not leave the loop streaming)."""
+        with self._lock:
+            ex, self._executor = self._executor, None
+        if ex is None:
+            return
+        try:
+            if self._abort.is_set():
+                ex.abort(self._abort_reason or "abort")
+        except BaseException:  # noqa: BLE001, S110
+            pass
+        try:
+            ex.close()
+        except BaseException:  # noqa: BLE001, S110
+            pass
+
     def _shutdown(self) -> None:
         """Cautery off, executor closed (its close stops and holds), cell closed. Never raises: every step runs
         even if an earlier one failed or a second Ctrl-C arrives (``BaseException`` is caught on purpose: a
@@ -582,17 +604,7 @@ class TrialRunner:
             self.operator.release_cautery_enable()
         except BaseException:  # noqa: BLE001, S110
             pass
-        ex, self._executor = self._executor, None
-        if ex is not None:
-            try:
-                if self._abort.is_set():
-                    ex.abort(self._abort_reason or "abort")
-            except BaseException:  # noqa: BLE001, S110
-                pass
-            try:
-                ex.close()
-            except BaseException:  # noqa: BLE001, S110
-                pass
+        self._close_executor()
         cell, self._cell = self._cell, None
         if cell is not None:
             if self._abort.is_set():
