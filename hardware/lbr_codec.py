@@ -110,6 +110,8 @@ def encode_joint_position_command(q: npt.NDArray[np.float64]) -> bytes:
         MessageError: not numbers, wrong shape or a non-finite entry (nothing is encoded).
     """
     try:
+        if np.asarray(q).dtype.kind not in "iuf":  # text ("0.1" parses), bools, objects: not joint values
+            raise TypeError("not numbers")
         qa = np.asarray(q, dtype="<f8")
     except Exception as e:  # TypeError, ValueError, OverflowError
         raise MessageError(f"joint position command must be 7 finite values [rad], got {safe_repr(q)}") from e

@@ -8,7 +8,7 @@ import numpy as np
 import numpy.typing as npt
 
 from safety.errors import SafetyError
-from safety.numeric import as_float, safe_repr
+from safety.numeric import as_float, real_array, safe_repr
 
 __all__ = ["ArmSnapshot"]
 
@@ -36,10 +36,9 @@ class ArmSnapshot:
     connection_quality: int = field(kw_only=True)
 
     def __post_init__(self) -> None:
-        try:
-            q = np.array(self.q_measured, dtype=np.float64)
-        except Exception as e:  # TypeError, ValueError, OverflowError, or a hostile __array__
-            raise SafetyError(f"ArmSnapshot.q_measured must be numeric, got {safe_repr(self.q_measured)}") from e
+        q = real_array(self.q_measured)  # text and bools are not numbers (numpy would parse "0.5", True → 1.0)
+        if q is None:
+            raise SafetyError(f"ArmSnapshot.q_measured must be numeric, got {safe_repr(self.q_measured)}")
         if q.ndim != 1 or q.size == 0:
             raise SafetyError(f"ArmSnapshot.q_measured must be a non-empty vector (n,), got shape {q.shape}")
         q.setflags(write=False)

@@ -10,21 +10,73 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+import numpy.typing as npt
+
 from safety.errors import SafetyError
 
-__all__ = ["as_float", "safe_repr", "require_number"]
+__all__ = ["as_float", "real_array", "safe_repr", "require_number"]
+
+_REAL_KINDS = "iuf"  # numpy dtype kinds that are numbers: signed, unsigned, floating (not bool, text, object)
+_NOT_NUMBERS = (bool, np.bool_, str, bytes, bytearray, memoryview)
 
 
 def as_float(x: object) -> float:
-    """``float(x)``, or NaN when ``x`` is not a real number (never raises: a bool, a complex, a string or
-    bytes — ``float("0")`` would parse them —, an int too large for a double, an object whose ``__float__``
-    fails all give NaN)."""
-    if isinstance(x, (bool, str, bytes, bytearray, memoryview)):
+    """``float(x)``, or NaN when ``x`` is not a real number (never raises: a bool or numpy bool, a complex, a
+    string or bytes or a numpy text array — ``float("0")`` would parse them —, an int too large for a double,
+    an object whose ``__float__`` fails all give NaN)."""
+    if isinstance(x, _NOT_NUMBERS):
         return math.nan
+    if isinstance(x, (np.ndarray, np.generic)) and x.dtype.kind not in _REAL_KINDS:
+        return math.nan  # a numpy bool, or a 0-d text array ("0.5" parses too)
     try:
         return float(x)  # type: ignore[arg-type]
     except Exception:  # TypeError, ValueError, OverflowError, or whatever a hostile __float__ raises
         return math.nan
+
+
+def real_array(x: object) -> npt.NDArray[np.float64] | None:
+    """``x`` as a new float64 array, or None when it is not an array of real numbers: text (numpy parses
+    ``"0.5"``), bools (``True`` would be 1.0), objects, complex, ints too large for a double — never raises.
+
+    A float64 ``ndarray`` (what the control loop passes) is copied without looking at its elements.
+    """
+    if isinstance(x, np.ndarray):
+        if x.dtype.kind not in _REAL_KINDS:
+            return None
+        try:
+            return np.array(x, dtype=np.float64)
+        except Exception:  # noqa: BLE001 - an int too large for a double
+            return None
+    if isinstance(x, (*_NOT_NUMBERS, dict)):
+        return None
+    try:
+        a = np.asarray(x)
+    except Exception:  # noqa: BLE001 - a ragged list, a hostile __array__ or __len__
+        return None
+    if a.dtype.kind not in _REAL_KINDS:
+        return None
+    if a.dtype.kind == "f" and a.size and isinstance(x, (list, tuple)):
+        # a bool among floats becomes 1.0 without changing the dtype: look at the elements themselves
+        if any(isinstance(e, _NOT_NUMBERS) for e in _leaves(x)):
+            return None
+    try:
+        return np.array(a, dtype=np.float64)
+    except Exception:  # noqa: BLE001
+        return None
+
+
+def _leaves(items: object) -> list[object]:
+    """The non-sequence elements of a nested list / tuple (the caller's own elements, before numpy)."""
+    out: list[object] = []
+    stack = [items]
+    while stack:
+        cur = stack.pop()
+        if isinstance(cur, (list, tuple)):
+            stack.extend(cur)
+        else:
+            out.append(cur)
+    return out
 
 
 def safe_repr(x: object, limit: int = 200) -> str:

@@ -88,7 +88,7 @@ from safety.estop import EStopLatch
 from safety.fused_check import FusedRunningCheck
 from safety.limits import SafetyLimits
 from safety.mode import SupervisorMode
-from safety.numeric import as_float, require_number, safe_repr
+from safety.numeric import as_float, real_array, require_number, safe_repr
 from safety.stop import MotionState, stop_acceleration
 from safety.tool_kinematics import ToolKinematics
 from safety.violation import SafetyAction, SafetyEvent, Violation, ViolationKind
@@ -298,10 +298,9 @@ class SetpointSupervisor:
     def tip(self, q: npt.ArrayLike) -> FloatArray:
         """Tool tip [m], shape (3,), base frame, at joints ``q`` [rad], shape (n,), by this supervisor's own
         kinematics (thread-safe: serialised with :meth:`check`)."""
-        try:
-            qa = np.array(q, dtype=np.float64)
-        except Exception as e:  # not numeric
-            raise SafetyError(f"q must be numeric with shape ({self._n},) [rad], got {safe_repr(q)}") from e
+        qa = real_array(q)
+        if qa is None:
+            raise SafetyError(f"q must be numeric with shape ({self._n},) [rad], got {safe_repr(q)}")
         if qa.shape != self._shape:
             raise SafetyError(f"q must have shape ({self._n},) [rad], got {qa.shape}")
         with self._lock:
@@ -494,10 +493,9 @@ class SetpointSupervisor:
         q1, q2, p1 = self._q1, self._q2, self._p1
         if q1 is None or q2 is None or p1 is None or type(arm) is not ArmSnapshot:
             return None
-        try:
-            q = np.array(q_cmd, dtype=np.float64)
-            t = float(now)
-        except Exception:  # anything that is not numeric: the reference path reports it
+        q = real_array(q_cmd)
+        t = as_float(now)  # text, a bool: NaN, refused below (the reference path reports it)
+        if q is None:  # anything that is not numbers: the reference path reports it
             return None
         shape = self._shape
         if q.shape != shape:
@@ -590,11 +588,8 @@ class SetpointSupervisor:
         arm_side: list[Violation] = []
 
         # --- the setpoint itself
-        q: FloatArray | None
-        try:
-            q = np.array(q_cmd, dtype=np.float64)
-        except Exception:  # TypeError, ValueError, OverflowError, or a hostile __float__ / __array__
-            q = None
+        q: FloatArray | None = real_array(q_cmd)  # text and bools are not numbers (numpy would parse "0.5")
+        if q is None:
             blocking.append(
                 Violation(
                     ViolationKind.INVALID_INPUT,

@@ -83,6 +83,39 @@ def test_a_damaged_part_reads_back_or_is_refused(book: tuple[CalibrationWorkbook
         f.write_bytes(original)
 
 
+@pytest.mark.parametrize(
+    "part, path, value",
+    [
+        ("camera", ("depth_scale",), "0.0001"),
+        ("camera", ("intrinsics", 0, "fy"), True),
+        ("camera", ("intrinsics", 0, "height"), 480.9),
+        ("camera", ("intrinsics", 0, "coeffs", 0), "0"),
+        ("T_base_task", ("matrix", 0, 3), "0.1"),
+        ("T_base_task", ("residuals", "rms"), True),
+        ("T_flange_tcp", ("bounds", "max"), "0.001"),
+    ],
+)
+def test_a_number_written_as_text_or_a_bool_is_a_malformed_part(
+    book: tuple[CalibrationWorkbook, dict[str, Any]], part: str, path: tuple[Any, ...], value: object
+) -> None:
+    """float() and numpy parse "0.0001" and take true for 1.0 (a focal length of 1 px): a hand-edited part
+    must be refused, not read as some other number."""
+    wb, docs = book
+    doc = copy.deepcopy(docs[part])
+    node = doc
+    for k in path[:-1]:
+        node = node[k]
+    node[path[-1]] = value
+    f = wb.parts / f"{part}.json"
+    original = f.read_bytes()
+    try:
+        f.write_text(json.dumps(doc))
+        with pytest.raises(CalibrationError, match="malformed: expected (a number|an integer)"):
+            _read(wb, part)
+    finally:
+        f.write_bytes(original)
+
+
 @given(raw=st.binary(max_size=40), part=st.sampled_from(["camera", "T_base_task", "T_flange_tcp"]))
 @settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 def test_a_part_of_any_bytes_is_refused(

@@ -94,6 +94,12 @@ def test_property_arm_state_float64_arrays_are_checked_as_lists_are(values: list
     assert fast.q[0] == full.q[0]
 
 
+def test_arm_state_joints_must_be_numbers_not_text_or_bools() -> None:
+    for not_numbers in (["0.1"] * 7, [b"1"] * 7, [True] * 7):  # numpy would parse text and take True as 1.0
+        with pytest.raises(HardwareError, match="must be 7 numbers"):
+            ArmState(not_numbers, np.zeros(7), 4, 3, 1e-3, 0.0, 0.0)  # type: ignore[arg-type]
+
+
 def test_arm_state_accepts_huge_finite_joints_whose_sum_overflows() -> None:
     s = ArmState(np.full(7, 1e308), np.zeros(7), 4, 3, 1e-3, 0.0, 0.0)  # type: ignore[arg-type]
     assert s.q[0] == 1e308

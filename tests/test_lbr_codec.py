@@ -163,6 +163,9 @@ def test_property_command_encoding_is_byte_identical_or_refused_alike(q: list[fl
 def test_command_shape_is_checked() -> None:
     with pytest.raises(MessageError, match="7 finite values"):
         encode_joint_position_command(np.zeros(6))
+    for not_numbers in (["0.1"] * 7, np.array(["0.1"] * 7), [True] * 7):  # numpy parses text, takes True as 1
+        with pytest.raises(MessageError, match="7 finite values"):
+            encode_joint_position_command(not_numbers)  # type: ignore[arg-type]
 
 
 def test_huge_finite_arrays_whose_sum_overflows_are_accepted_like_the_generic_decoder_does() -> None:

@@ -187,6 +187,7 @@ def test_glitch_while_energised_cuts_and_needs_rearm() -> None:
 @given(junk, junk, junk, junk, junk, junk)
 @example(now="0", cut=None, dist=None, estop=None, sup=None, held=True)  # a text time parsed as 0 s
 @example(now=0.0, cut=True, dist="0.001", estop=False, sup=True, held=True)  # a text distance: no energy
+@example(now=np.array("1.0"), cut=True, dist=np.array("0.0"), estop=False, sup=True, held=True)  # numpy text
 def test_property_interlock_never_raises_and_allows_only_exact_inputs(
     now: object, cut: object, dist: object, estop: object, sup: object, held: object
 ) -> None:
@@ -243,6 +244,51 @@ def test_property_check_never_raises_and_rejects_junk(q: object, now: object, fa
     v = sup.check(q, now, snap)  # type: ignore[arg-type]
     assert not v.ok and v.q is None and v.violations and not v.cautery_allowed
     assert sup.mode is not SupervisorMode.RUNNING
+
+
+@pytest.mark.parametrize("fast", [True, False])
+def test_text_and_bools_are_not_numbers_for_the_supervisor(fast: bool) -> None:
+    """numpy and float() parse text ("0.5") and take True for 1.0: the fast path accepted a setpoint checked at
+    the time "1.010" (and the reference path a setpoint written as strings) — both paths now refuse them."""
+    for bad in range(5):
+        sup = SetpointSupervisor(URDF, LIMITS, dt=DT, fast_path=fast)
+        now = 10.0
+        for _ in range(3):
+            assert sup.check(HOME, now, ArmSnapshot(HOME, COMMANDING_ACTIVE, now, connection_quality=2)).ok
+            now += DT
+        t = (f"{now:.3f}", f"{now:.3f}".encode(), np.array(f"{now:.3f}"), np.True_, True)[bad]
+        v = sup.check(HOME, t, ArmSnapshot(HOME, COMMANDING_ACTIVE, now, connection_quality=2))  # type: ignore[arg-type]
+        assert not v.ok and v.q is None, (t, v)
+    for q_bad in ([str(x) for x in HOME], [True] + [float(x) for x in HOME[1:]], np.array([str(x) for x in HOME])):
+        sup, now = _running_supervisor()
+        v = sup.check(q_bad, now, ArmSnapshot(HOME, COMMANDING_ACTIVE, now, connection_quality=2))  # type: ignore[arg-type]
+        assert not v.ok and ViolationKind.INVALID_INPUT in {x.kind for x in v.violations}, (q_bad, v.violations)
+    with pytest.raises(SafetyError, match="q_measured must be numeric"):
+        ArmSnapshot([True] * 7, COMMANDING_ACTIVE, 1.0, connection_quality=2)
+    with pytest.raises(SafetyError, match="q_measured must be numeric"):
+        ArmSnapshot([str(x) for x in HOME], COMMANDING_ACTIVE, 1.0, connection_quality=2)
+
+
+@settings(max_examples=300, deadline=None)
+@given(x=st.one_of(junk, st.lists(st.one_of(st.floats(), st.booleans(), st.text(max_size=3)), max_size=8)))
+def test_property_real_array_and_as_float_take_only_numbers(x: object) -> None:
+    from safety.numeric import as_float, real_array
+
+    def has_text_or_bool(v: object) -> bool:
+        if isinstance(v, (list, tuple)):
+            return any(has_text_or_bool(e) for e in v)
+        return isinstance(v, (bool, np.bool_, str, bytes))
+
+    a = real_array(x)
+    if has_text_or_bool(x):
+        assert a is None
+    if a is not None:
+        assert a.dtype == np.float64
+    f = as_float(x)
+    if isinstance(x, (bool, str, bytes)):
+        assert math.isnan(f)
+    for text in (np.array("0.5"), np.array(b"1"), np.True_, np.array([True])):
+        assert math.isnan(as_float(text)) and real_array(text) is None
 
 
 @settings(max_examples=150, deadline=None)

@@ -57,6 +57,32 @@ _FIT_DATA = {
 }
 
 
+def _real(v: object) -> float:
+    """A JSON number as a float; text (``"0.5"``), a bool or null is a malformed part (TypeError)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise TypeError(f"expected a number, found {v!r}")
+    return float(v)
+
+
+def _int(v: object) -> int:
+    """A JSON integer; ``480.9``, ``"480"`` or a bool is a malformed part (TypeError)."""
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise TypeError(f"expected an integer, found {v!r}")
+    return v
+
+
+def _reals(v: object) -> np.ndarray:
+    """A JSON array (nested) of numbers as float64; any text, bool or null in it is a malformed part."""
+    stack = [v]
+    while stack:
+        cur = stack.pop()
+        if isinstance(cur, list):
+            stack.extend(cur)
+        else:
+            _real(cur)
+    return np.asarray(v, dtype=np.float64)
+
+
 def _atomic_json(path: Path, doc: dict[str, Any]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp")
@@ -139,17 +165,17 @@ class CalibrationWorkbook:
                 raise TypeError(f"expected a JSON object, found {type(d).__name__}")
             return CameraCalibration(
                 serial=str(d["serial"]),
-                depth_scale=float(d["depth_scale"]),
+                depth_scale=_real(d["depth_scale"]),
                 intrinsics=tuple(
                     StreamIntrinsics(
-                        width=int(i["width"]),
-                        height=int(i["height"]),
-                        fx=float(i["fx"]),
-                        fy=float(i["fy"]),
-                        ppx=float(i["ppx"]),
-                        ppy=float(i["ppy"]),
+                        width=_int(i["width"]),
+                        height=_int(i["height"]),
+                        fx=_real(i["fx"]),
+                        fy=_real(i["fy"]),
+                        ppx=_real(i["ppx"]),
+                        ppy=_real(i["ppy"]),
                         model=DistortionModel(i["model"]),
-                        coeffs=tuple(float(c) for c in i["coeffs"]),  # type: ignore[arg-type]
+                        coeffs=tuple(_real(c) for c in i["coeffs"]),  # type: ignore[arg-type]
                     )
                     for i in d["intrinsics"]
                 ),
@@ -189,11 +215,11 @@ class CalibrationWorkbook:
             r = d["residuals"]
             return CalibratedTransform(
                 name=TransformName(d["name"]),
-                matrix=np.asarray(d["matrix"], dtype=np.float64),
+                matrix=_reals(d["matrix"]),
                 method=CalibrationMethod(d["method"]),
                 date=datetime.fromisoformat(d["date"]),
-                residuals=Residuals(per_point=np.asarray(r["per_point"]), rms=float(r["rms"]), max=float(r["max"])),
-                bounds=ResidualBounds(rms=float(d["bounds"]["rms"]), max=float(d["bounds"]["max"])),
+                residuals=Residuals(per_point=_reals(r["per_point"]), rms=_real(r["rms"]), max=_real(r["max"])),
+                bounds=ResidualBounds(rms=_real(d["bounds"]["rms"]), max=_real(d["bounds"]["max"])),
                 data_path=self.data / str(d["data"]),
                 data_sha256=str(d["data_sha256"]),
             )
