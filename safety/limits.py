@@ -16,7 +16,7 @@ import numpy.typing as npt
 import pinocchio as pin
 
 from safety.errors import LimitsError
-from safety.numeric import as_float, safe_repr
+from safety.numeric import as_float, real_array, safe_repr
 
 __all__ = [
     "COMMANDING_ACTIVE",
@@ -47,10 +47,9 @@ FloatArray = npt.NDArray[np.float64]
 
 def _vector(name: str, value: object, n: int | None = None) -> FloatArray:
     """``value`` as a read-only finite float64 vector; a scalar is broadcast to ``n`` entries."""
-    try:
-        arr = np.array(value, dtype=np.float64)
-    except Exception as e:  # TypeError, ValueError, OverflowError
-        raise LimitsError(f"{name} must be numeric, got {safe_repr(value)}") from e
+    arr = real_array(value)  # text ("0.5" parses) and bools (True is 1.0) are not limits
+    if arr is None:
+        raise LimitsError(f"{name} must be numeric, got {safe_repr(value)}")
     if arr.ndim == 0 and n is not None:
         arr = np.full(n, float(arr))
     if arr.ndim != 1 or arr.size == 0 or (n is not None and arr.shape != (n,)):
@@ -137,10 +136,9 @@ class JointLimits:
 
 
 def _rigid(name: str, value: object) -> FloatArray:
-    try:
-        T = np.array(value, dtype=np.float64)
-    except Exception as e:  # TypeError, ValueError, OverflowError
-        raise LimitsError(f"{name} must be a numeric 4x4 matrix, got {safe_repr(value)}") from e
+    T = real_array(value)
+    if T is None:
+        raise LimitsError(f"{name} must be a numeric 4x4 matrix, got {safe_repr(value)}")
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
         raise LimitsError(f"{name} must be a finite 4x4 matrix, got shape {T.shape}: {safe_repr(value)}")
     R = T[:3, :3]

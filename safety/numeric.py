@@ -19,12 +19,15 @@ __all__ = ["as_float", "real_array", "safe_repr", "require_number"]
 
 _REAL_KINDS = "iuf"  # numpy dtype kinds that are numbers: signed, unsigned, floating (not bool, text, object)
 _NOT_NUMBERS = (bool, np.bool_, str, bytes, bytearray, memoryview)
+_F64 = np.dtype(np.float64)
 
 
 def as_float(x: object) -> float:
     """``float(x)``, or NaN when ``x`` is not a real number (never raises: a bool or numpy bool, a complex, a
     string or bytes or a numpy text array — ``float("0")`` would parse them —, an int too large for a double,
     an object whose ``__float__`` fails all give NaN)."""
+    if type(x) is float:  # the control loop's clock: no further look
+        return x
     if isinstance(x, _NOT_NUMBERS):
         return math.nan
     if isinstance(x, (np.ndarray, np.generic)) and x.dtype.kind not in _REAL_KINDS:
@@ -41,7 +44,9 @@ def real_array(x: object) -> npt.NDArray[np.float64] | None:
 
     A float64 ``ndarray`` (what the control loop passes) is copied without looking at its elements.
     """
-    if isinstance(x, np.ndarray):
+    if type(x) is np.ndarray:
+        if x.dtype is _F64:  # the control loop's setpoints and measured joints
+            return x.copy()
         if x.dtype.kind not in _REAL_KINDS:
             return None
         try:

@@ -19,7 +19,7 @@ import ruckig
 from safety.braking import brake_envelope
 from safety.errors import StopPlanningError
 from safety.limits import JointLimits
-from safety.numeric import require_number, safe_repr
+from safety.numeric import real_array, require_number, safe_repr
 
 __all__ = [
     "STOP_LIMIT_SHRINK",
@@ -60,12 +60,9 @@ class MotionState:
     def __post_init__(self) -> None:
         arrays = []
         for name in ("q", "qd", "qdd"):
-            try:
-                arr = np.array(getattr(self, name), dtype=np.float64)
-            except Exception as e:  # TypeError, ValueError, OverflowError
-                raise StopPlanningError(
-                    f"MotionState.{name} must be numeric, got {safe_repr(getattr(self, name))}"
-                ) from e
+            arr = real_array(getattr(self, name))  # text and bools are not joint values
+            if arr is None:
+                raise StopPlanningError(f"MotionState.{name} must be numeric, got {safe_repr(getattr(self, name))}")
             arrays.append(arr)
         n = arrays[0].shape
         for name, arr in zip(("q", "qd", "qdd"), arrays, strict=True):
@@ -101,10 +98,9 @@ class StopTrajectory:
 
 
 def _vec(name: str, x: npt.ArrayLike, n: int | None) -> FloatArray:
-    try:
-        arr = np.asarray(x, dtype=np.float64)
-    except Exception as e:  # TypeError, ValueError, OverflowError
-        raise StopPlanningError(f"{name} must be numeric, got {safe_repr(x)}") from e
+    arr = real_array(x)
+    if arr is None:
+        raise StopPlanningError(f"{name} must be numeric, got {safe_repr(x)}")
     if arr.ndim != 1 or (n is not None and arr.shape != (n,)):
         raise StopPlanningError(f"{name} must have shape ({n},), got {arr.shape}")
     if not np.all(np.isfinite(arr)):

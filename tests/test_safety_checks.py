@@ -349,6 +349,11 @@ def test_joint_limits_validation_messages() -> None:
         limits(a_max=np.ones(3))
     with pytest.raises(LimitsError, match="margin"):
         limits(margin=-0.01)
+    for not_numbers in ("0.5", b"0.5", [True] * N, np.array(["1.0"] * N)):  # numpy parses text, True is 1.0
+        with pytest.raises(LimitsError, match="v_max must be numeric"):
+            limits(v_max=not_numbers)
+    with pytest.raises(LimitsError, match="T_base_box must be a numeric 4x4"):
+        WorkspaceBox([[str(x) for x in row] for row in np.eye(4)], [0.1, 0.1, 0.1])
     jl = limits(margin=0.1)
     assert jl.n == N and not jl.lower.flags.writeable
     with pytest.raises(ValueError):

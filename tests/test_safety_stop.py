@@ -178,6 +178,8 @@ def test_stop_shrinks_acceleration() -> None:
         (np.zeros(N), np.zeros(N), np.zeros(3), 0.005),
         (np.zeros(N), np.zeros(N), np.zeros(N), 0.0),
         (np.zeros(N), np.zeros(N), np.zeros(N), math.nan),
+        (["0.0"] * N, np.zeros(N), np.zeros(N), 0.005),  # text: numpy would parse it
+        (np.zeros(N), [True] * N, np.zeros(N), 0.005),  # bools: True would be 1 rad/s
     ],
 )
 def test_plan_joint_stop_refuses_bad_input(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, dt: float) -> None:
