@@ -31,9 +31,10 @@ def _joint_vector(name: str, value: object) -> npt.NDArray[np.float64]:
             v.setflags(write=False)
             return v
     try:
-        if np.asarray(value).dtype.kind not in "iuf":  # text ("0.1" parses), bools, objects: not joint values
+        v = np.asarray(value)
+        if v.dtype.kind not in "iuf":  # text ("0.1" parses), bools, objects: not joint values
             raise TypeError("not numbers")
-        v = np.array(value, dtype=np.float64)
+        v = v.astype(np.float64)  # a copy: the state owns its arrays
     except Exception as e:  # TypeError, ValueError, OverflowError
         raise HardwareError(f"arm state: {name} must be 7 numbers [rad], got {safe_repr(value)}") from e
     if v.shape != (N_JOINTS,):

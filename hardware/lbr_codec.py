@@ -110,9 +110,10 @@ def encode_joint_position_command(q: npt.NDArray[np.float64]) -> bytes:
         MessageError: not numbers, wrong shape or a non-finite entry (nothing is encoded).
     """
     try:
-        if np.asarray(q).dtype.kind not in "iuf":  # text ("0.1" parses), bools, objects: not joint values
+        qa = np.asarray(q)
+        if qa.dtype.kind not in "iuf":  # text ("0.1" parses), bools, objects: not joint values
             raise TypeError("not numbers")
-        qa = np.asarray(q, dtype="<f8")
+        qa = qa.astype("<f8", copy=False)
     except Exception as e:  # TypeError, ValueError, OverflowError
         raise MessageError(f"joint position command must be 7 finite values [rad], got {safe_repr(q)}") from e
     # all(map(math.isfinite, ...)) over 7 floats: the same test as np.isfinite(qa).all() at a third of its cost

@@ -40,6 +40,7 @@ from safety.estop import EStopLatch, EStopRecord, EStopSource
 from safety.interlock import CauteryInterlock, Decision, InterlockReason, cautery_allowed
 from safety.limits import (
     COMMANDING_ACTIVE,
+    CONNECTION_EXCELLENT,
     CONNECTION_GOOD,
     DEFAULT_STOP_JERK,
     JointLimits,
@@ -70,6 +71,7 @@ __all__ = [
     "EStopError",
     # limits
     "COMMANDING_ACTIVE",
+    "CONNECTION_EXCELLENT",
     "CONNECTION_GOOD",
     "DEFAULT_STOP_JERK",
     "JointLimits",

@@ -16,7 +16,7 @@ import numpy as np
 import numpy.typing as npt
 
 from safety.braking import BrakeEnvelope
-from safety.limits import JointLimits, WorkspaceBox
+from safety.limits import CONNECTION_EXCELLENT, JointLimits, WorkspaceBox
 from safety.numeric import safe_repr
 from safety.violation import Violation, ViolationKind
 
@@ -435,18 +435,15 @@ def check_tracking(q_cmd_prev: FloatArray, q_meas: FloatArray, max_err: float) -
     )
 
 
-_QUALITY_MAX = 3  # FRI EXCELLENT: a larger value is no FRI quality at all
-
-
 def check_connection(quality: int, minimum: int) -> Violation | None:
     """``CONNECTION_QUALITY`` when the arm's connection-quality value (FRI: POOR 0, FAIR 1, GOOD 2, EXCELLENT 3)
     is below ``minimum`` — or above EXCELLENT, which no FRI arm sends (fail closed)."""
-    if minimum <= quality <= _QUALITY_MAX:
+    if minimum <= quality <= CONNECTION_EXCELLENT:
         return None
     why = (
         f"is below {minimum}, the lowest that allows commanding"
         if quality < minimum
-        else f"is not an FRI connection quality (at most {_QUALITY_MAX})"
+        else f"is not an FRI connection quality (at most {CONNECTION_EXCELLENT})"
     )
     return Violation(
         ViolationKind.CONNECTION_QUALITY,

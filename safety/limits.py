@@ -21,6 +21,7 @@ from safety.numeric import as_float, real_array, safe_repr
 __all__ = [
     "COMMANDING_ACTIVE",
     "CONNECTION_GOOD",
+    "CONNECTION_EXCELLENT",
     "DEFAULT_STOP_JERK",
     "JointLimits",
     "WorkspaceBox",
@@ -34,6 +35,9 @@ COMMANDING_ACTIVE = 4
 CONNECTION_GOOD = 2
 """FRI ``EConnectionQuality`` value of GOOD (POOR 0, FAIR 1, GOOD 2, EXCELLENT 3): commanding needs GOOD or
 better."""
+
+CONNECTION_EXCELLENT = 3
+"""FRI ``EConnectionQuality`` value of EXCELLENT, the highest: a larger value is no FRI quality at all."""
 
 DEFAULT_STOP_JERK = 50.0
 """Default joint jerk of the supervisor's stop and of its stoppability check [rad/s³].
@@ -264,10 +268,10 @@ class SafetyLimits:
             raise LimitsError(f"commandable_states must be a non-empty set of ints, got {safe_repr(states)}")
         object.__setattr__(self, "commandable_states", frozenset(items))
         mq = self.min_connection_quality
-        if isinstance(mq, bool) or not isinstance(mq, int) or not CONNECTION_GOOD <= mq <= 3:
+        if isinstance(mq, bool) or not isinstance(mq, int) or not CONNECTION_GOOD <= mq <= CONNECTION_EXCELLENT:
             raise LimitsError(
-                f"min_connection_quality must be {CONNECTION_GOOD} (GOOD) or 3 (EXCELLENT): the FRI controller "
-                f"commands only from GOOD on; got {safe_repr(mq)}"
+                f"min_connection_quality must be {CONNECTION_GOOD} (GOOD) or {CONNECTION_EXCELLENT} (EXCELLENT): "
+                f"the FRI controller commands only from GOOD on; got {safe_repr(mq)}"
             )
 
 

@@ -19,6 +19,7 @@ __all__ = ["as_float", "real_array", "safe_repr", "require_number"]
 
 _REAL_KINDS = "iuf"  # numpy dtype kinds that are numbers: signed, unsigned, floating (not bool, text, object)
 _NOT_NUMBERS = (bool, np.bool_, str, bytes, bytearray, memoryview)
+_NOT_ARRAYS = (*_NOT_NUMBERS, dict)
 _F64 = np.dtype(np.float64)
 
 
@@ -53,7 +54,7 @@ def real_array(x: object) -> npt.NDArray[np.float64] | None:
             return np.array(x, dtype=np.float64)
         except Exception:  # noqa: BLE001 - an int too large for a double
             return None
-    if isinstance(x, (*_NOT_NUMBERS, dict)):
+    if isinstance(x, _NOT_ARRAYS):
         return None
     try:
         a = np.asarray(x)
@@ -61,10 +62,8 @@ def real_array(x: object) -> npt.NDArray[np.float64] | None:
         return None
     if a.dtype.kind not in _REAL_KINDS:
         return None
-    if a.dtype.kind == "f" and a.size and isinstance(x, (list, tuple)):
-        # a bool among floats becomes 1.0 without changing the dtype: look at the elements themselves
-        if any(isinstance(e, _NOT_NUMBERS) for e in _leaves(x)):
-            return None
+    if isinstance(x, (list, tuple)) and any(isinstance(e, _NOT_NUMBERS) for e in _leaves(x)):
+        return None  # a bool among numbers becomes 1 without changing the dtype: the elements themselves tell
     try:
         return np.array(a, dtype=np.float64)
     except Exception:  # noqa: BLE001

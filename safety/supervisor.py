@@ -86,7 +86,7 @@ from safety.checks import (
 from safety.errors import KinematicsError, SafetyError
 from safety.estop import EStopLatch
 from safety.fused_check import FusedRunningCheck
-from safety.limits import SafetyLimits
+from safety.limits import CONNECTION_EXCELLENT, SafetyLimits
 from safety.mode import SupervisorMode
 from safety.numeric import as_float, real_array, require_number, safe_repr
 from safety.stop import MotionState, stop_acceleration
@@ -506,7 +506,9 @@ class SetpointSupervisor:
             return None
         if not (-self._future_tol <= t - arm.received <= self._state_timeout):
             return None
-        if arm.session_state not in self._states or arm.connection_quality < self._min_quality:
+        if arm.session_state not in self._states or not (
+            self._min_quality <= arm.connection_quality <= CONNECTION_EXCELLENT
+        ):
             return None
         estop = self._estop
         if estop is not None and estop.is_triggered:

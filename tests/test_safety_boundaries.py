@@ -270,7 +270,12 @@ def test_text_and_bools_are_not_numbers_for_the_supervisor(fast: bool) -> None:
 
 
 @settings(max_examples=300, deadline=None)
-@given(x=st.one_of(junk, st.lists(st.one_of(st.floats(), st.booleans(), st.text(max_size=3)), max_size=8)))
+@given(
+    x=st.one_of(
+        junk, st.lists(st.one_of(st.floats(), st.integers(-5, 5), st.booleans(), st.text(max_size=3)), max_size=8)
+    )
+)
+@example(x=[True, 1])  # a bool among ints: numpy makes it int64 1
 def test_property_real_array_and_as_float_take_only_numbers(x: object) -> None:
     from safety.numeric import as_float, real_array
 

@@ -220,7 +220,7 @@ def test_fast_path_verdicts_equal_the_reference(
         elif kind == "session":
             session = int(rng.choice([0, 1, 2, 3, 5]))
         elif kind == "quality":
-            quality = int(rng.choice([-1, 0, 1]))  # POOR, FAIR (and a value no arm sends)
+            quality = int(rng.choice([-1, 0, 1, 4, 7]))  # POOR, FAIR, and values no arm sends (below and above)
         elif kind == "tracking":
             measured = q1 + rng.uniform(-0.03, 0.03, N)
         elif kind == "nan measured":

@@ -39,6 +39,7 @@ from calibration import (
 )
 from calibration.calibration_file import file_sha256
 from runtime.calibration_routines.errors import CalibrationIncomplete
+from safety.numeric import real_array
 
 __all__ = ["PART_COMMAND", "CalibrationWorkbook"]
 
@@ -73,14 +74,10 @@ def _int(v: object) -> int:
 
 def _reals(v: object) -> np.ndarray:
     """A JSON array (nested) of numbers as float64; any text, bool or null in it is a malformed part."""
-    stack = [v]
-    while stack:
-        cur = stack.pop()
-        if isinstance(cur, list):
-            stack.extend(cur)
-        else:
-            _real(cur)
-    return np.asarray(v, dtype=np.float64)
+    a = real_array(v)
+    if a is None or a.ndim == 0:
+        raise TypeError(f"expected a number in every entry of an array, found {v!r}")
+    return a
 
 
 def _atomic_json(path: Path, doc: dict[str, Any]) -> None:

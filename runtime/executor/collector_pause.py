@@ -17,10 +17,10 @@ So a full collection is only ever run *before* the thread starts:
   still holds is frozen too on the way out (a second ``gc.freeze``) — the thread goes on streaming the hold.
   The collections that run between motions then see only what was allocated since (fast young passes),
   never the whole heap, nor the motion's own objects: with the collector off for a 20 s motion, everything
-  it allocated sat in the youngest generation, and the first collection after it traversed all of that
-  (a trial run beside the CI stalled the holding loop 0.1 s right after its retract, long enough for the
-  mock's command watchdog and the state watchdog to stop it); :func:`release_frozen` (``gc.unfreeze``,
-  O(1)) gives them all back once the thread has ended.
+  it allocated and still holds sits in the youngest generation, and the first collection after it would
+  traverse all of it while the loop holds. (Measured on a quiet machine, whole trials showed no collection
+  over 3 ms after the motion either way: this closes a path, it did not cure an observed stall.)
+  :func:`release_frozen` (``gc.unfreeze``, O(1)) gives them all back once the thread has ended.
 
 Reference counting frees acyclic garbage throughout; cyclic garbage made while frozen waits for the release.
 On exit the previous enabled state is restored, whatever happened inside (``try/finally``).

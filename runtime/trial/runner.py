@@ -17,6 +17,7 @@ import threading
 import time
 import uuid
 from collections.abc import Callable
+from contextlib import suppress
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
@@ -556,8 +557,8 @@ class TrialRunner:
             self._phases.put(None)
             watcher.join(timeout=2.0)
         # The motion is over, whatever its status: stop streaming before this thread does anything else. While
-        # the loop holds, a default-policy thread that takes the interpreter lock and is preempted stalls it (a
-        # trial beside a CI run: 0.1 s right after "done", and the holding arm was stopped as stale).
+        # the loop holds, a default-policy thread that takes the interpreter lock and is preempted can stall it
+        # (a trial beside a CI run: a 0.1 s stall right after "done", and the holding arm was stopped as stale).
         self._close_executor()
         self.operator.release_cautery_enable()
         self._operator_action("cautery_enable_released", "")
@@ -586,36 +587,26 @@ class TrialRunner:
             ex, self._executor = self._executor, None
         if ex is None:
             return
-        try:
-            if self._abort.is_set():
+        if self._abort.is_set():
+            with suppress(BaseException):
                 ex.abort(self._abort_reason or "abort")
-        except BaseException:  # noqa: BLE001, S110
-            pass
-        try:
+        with suppress(BaseException):
             ex.close()
-        except BaseException:  # noqa: BLE001, S110
-            pass
 
     def _shutdown(self) -> None:
         """Cautery off, executor closed (its close stops and holds), cell closed. Never raises: every step runs
         even if an earlier one failed or a second Ctrl-C arrives (``BaseException`` is caught on purpose: a
         shutdown cut short could leave the arm streaming or the cell open)."""
-        try:
+        with suppress(BaseException):
             self.operator.release_cautery_enable()
-        except BaseException:  # noqa: BLE001, S110
-            pass
         self._close_executor()
         cell, self._cell = self._cell, None
         if cell is not None:
             if self._abort.is_set():
-                try:
+                with suppress(BaseException):
                     cell.trigger_estop(EStopSource.CLI, self._abort_reason or "operator abort")
-                except BaseException:  # noqa: BLE001, S110
-                    pass
-            try:
+            with suppress(BaseException):
                 cell.close()
-            except BaseException:  # noqa: BLE001, S110
-                pass
 
     def _sim_summary(self, plan_summary: dict[str, Any]) -> dict[str, Any]:
         if self.config.kind is not CellKind.SIM:
