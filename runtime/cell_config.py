@@ -4,14 +4,21 @@ A built-in ``sim`` cell (``runtime/cells/sim.yaml``) is used when no file is giv
 when the file is loaded; an invalid file raises :class:`~runtime.errors.ConfigError` naming the dotted field,
 the value and what is allowed. Unknown fields are refused (a typo must not silently fall back to a default).
 
+Values are taken as written, not coerced (pydantic's strict mode on the file's JSON form): a number written as
+text (``tool_speed: "0.05"``), a ``true`` where a number belongs (it would read as 1) or a ``2.0`` where a
+count belongs are refused, not guessed at. A whole number is a valid real (``rate_hz: 500``). Exponents
+without a decimal point (``1e-3``, which YAML 1.1 reads as text) are read as numbers.
+
 Units are SI (m, rad, s) unless a field name says otherwise (``*_deg``, ``*_hz``, ``*_mm``).
 """
 
 from __future__ import annotations
 
+import json
 import math
+import re
 from enum import Enum
-from pathlib import Path
+from pathlib import Path, PurePath
 from typing import Annotated, Any, Literal
 
 import yaml
@@ -358,6 +365,9 @@ class CellConfig(_Strict):
         return cell_config_from_dict(data, source=f"{self.name} with overrides")
 
 
+_TYPE_ERRORS = frozenset({"float_type", "int_type", "bool_type", "int_from_float", "float_parsing", "int_parsing"})
+
+
 def _format_errors(e: ValidationError, source: str) -> str:
     lines = [f"invalid cell config {source}:"]
     for err in e.errors():
@@ -366,18 +376,65 @@ def _format_errors(e: ValidationError, source: str) -> str:
         shown = repr(value)
         if len(shown) > 80:
             shown = shown[:77] + "..."
-        lines.append(f"  {loc} = {shown}: {err['msg']}")
+        hint = ""
+        if err["type"] in _TYPE_ERRORS and isinstance(value, str):
+            hint = " (written as text: write the value without quotes)"
+        elif err["type"] in _TYPE_ERRORS and isinstance(value, bool):
+            hint = " (true/false is not a number)"
+        lines.append(f"  {loc} = {shown}: {err['msg']}{hint}")
     return "\n".join(lines)
 
 
+def _plain(value: Any, loc: str) -> Any:
+    """``value`` as JSON data (mappings with text keys, lists, text, numbers, booleans, null); paths and enums
+    become their text. ``ConfigError`` naming ``loc`` for anything else (a YAML date, a set, a binary string)."""
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    if isinstance(value, Enum):
+        return value.value
+    if isinstance(value, PurePath):
+        return str(value)
+    if isinstance(value, dict):
+        out = {}
+        for k, v in value.items():
+            if not isinstance(k, str):
+                raise ConfigError(f"{loc}: key {k!r} is a {type(k).__name__}, expected a field name (text)")
+            out[k] = _plain(v, f"{loc}.{k}" if loc else k)
+        return out
+    if isinstance(value, (list, tuple)):
+        return [_plain(v, f"{loc}.{i}") for i, v in enumerate(value)]
+    raise ConfigError(
+        f"{loc or '<root>'} = {value!r}: a {type(value).__name__} is not a config value "
+        "(expected a number, text, true/false, null, a list or a mapping)"
+    )
+
+
 def cell_config_from_dict(data: dict[str, Any], source: str = "<dict>") -> CellConfig:
-    """Validate a mapping into a :class:`CellConfig`; ``ConfigError`` naming field, value and rule."""
+    """Validate a mapping into a :class:`CellConfig`; ``ConfigError`` naming field, value and rule.
+
+    Strict: the values are taken as written (module docstring) — the mapping is validated in its JSON form,
+    so lists stand for tuples and text for paths and enums, and nothing else is converted.
+    """
     if not isinstance(data, dict):
         raise ConfigError(f"cell config {source}: expected a mapping at the top level, got {type(data).__name__}")
     try:
-        return CellConfig.model_validate(data)
+        plain = _plain(data, "")
+    except ConfigError as e:
+        raise ConfigError(f"invalid cell config {source}: {e}") from e
+    try:
+        return CellConfig.model_validate_json(json.dumps(plain, allow_nan=True), strict=True)
     except ValidationError as e:
         raise ConfigError(_format_errors(e, source)) from e
+
+
+class _YamlLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, but ``1e-3`` (an exponent without a decimal point) is a number, as in YAML 1.2 and
+    JSON: YAML 1.1 reads it as text, which the strict config would then refuse."""
+
+
+_YamlLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float", re.compile(r"^[-+]?[0-9][0-9_]*[eE][-+]?[0-9]+$"), list("-+0123456789")
+)
 
 
 def load_cell_config(cell: str | Path | None = None) -> CellConfig:
@@ -395,7 +452,7 @@ def load_cell_config(cell: str | Path | None = None) -> CellConfig:
     if not path.is_file():
         raise ConfigError(f"cell config file {str(path)!r} does not exist (use 'sim' or a YAML file path)")
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.load(path.read_text(), Loader=_YamlLoader)  # noqa: S506 - a SafeLoader
     except yaml.YAMLError as e:
         raise ConfigError(f"cell config {str(path)!r} is not valid YAML: {e}") from e
     except (OSError, UnicodeDecodeError) as e:

@@ -153,3 +153,89 @@ def test_validator_accepts_only_in_range_values(rate: object, speed: object) -> 
         return
     assert 10.0 <= cfg.control.rate_hz <= 1000.0
     assert cfg.control.tool_speed_near_tissue <= cfg.control.tool_speed <= 0.25
+
+
+@pytest.mark.parametrize(
+    ("patch", "field", "hint"),
+    [
+        # lax validation read each of these as a number or a switch the user did not write
+        ({"control": {"tool_speed": "0.05"}}, "control.tool_speed", "without quotes"),
+        ({"safety": {"workspace_max": ["0.15", -0.2, 0.25]}}, "safety.workspace_max.0", "without quotes"),
+        ({"cut": {"amplitude": True}}, "cut.amplitude", "true/false is not a number"),
+        ({"control": {"max_deadline_misses": 2.5}}, "control.max_deadline_misses", "integer"),
+        ({"control": {"max_deadline_misses": 2.0}}, "control.max_deadline_misses", "integer"),
+        ({"camera": {"filters": {"spatial": 1}}}, "camera.filters.spatial", "boolean"),
+        ({"camera": {"filters": {"spatial": "yes"}}}, "camera.filters.spatial", "boolean"),
+        ({"sim": {"perturb_frames": "false"}}, "sim.perturb_frames", "boolean"),
+        ({"robot": {"home_joints": [0, "0.7", 0, -1.79, 0, 0.65, 0]}}, "robot.home_joints.1", "without quotes"),
+    ],
+)
+def test_values_are_taken_as_written_not_coerced(patch: dict, field: str, hint: str) -> None:
+    data = _sim()
+    for k, v in patch.items():
+        data[k] = {**data.get(k, {}), **v}
+    with pytest.raises(ConfigError) as ei:
+        cell_config_from_dict(data, source="test.yaml")
+    msg = str(ei.value)
+    assert "test.yaml" in msg and field in msg and hint in msg, msg
+
+
+def test_whole_numbers_are_reals_and_paths_and_enums_are_text() -> None:
+    data = _sim()
+    data["control"] = {"rate_hz": 500, "tool_speed": 0.05}
+    data["log"] = {"dir": Path("/tmp/x")}
+    data["kind"] = CellKind.SIM
+    cfg = cell_config_from_dict(data)
+    assert cfg.control.rate_hz == 500.0 and isinstance(cfg.control.rate_hz, float)
+    assert cfg.log.dir == Path("/tmp/x") and cfg.kind is CellKind.SIM
+
+
+def test_a_yaml_value_that_is_no_config_value_is_named(tmp_path: Path) -> None:
+    f = tmp_path / "cell.yaml"
+    f.write_text("name: t\nkind: sim\nsim: {}\ncalibration:\n  max_age_days: 2026-01-01\n")
+    with pytest.raises(ConfigError, match=r"calibration\.max_age_days = datetime\.date\(2026, 1, 1\)"):
+        load_cell_config(f)
+
+
+def test_a_file_reads_exponents_as_numbers_and_quoted_numbers_as_text(tmp_path: Path) -> None:
+    f = tmp_path / "cell.yaml"
+    f.write_text("name: t\nkind: sim\nsim: {}\nsafety:\n  state_timeout: 5e-2\n  max_step: 1E-3\n")
+    cfg = load_cell_config(f)
+    assert cfg.safety.state_timeout == 0.05 and cfg.safety.max_step == 0.001
+    f.write_text("name: t\nkind: sim\nsim: {}\nsafety:\n  state_timeout: '5e-2'\n")
+    with pytest.raises(ConfigError, match=r"safety\.state_timeout = '5e-2'.*without quotes"):
+        load_cell_config(f)
+
+
+_REAL_FIELDS = [("control", "tool_speed"), ("control", "rate_hz"), ("safety", "max_step"), ("cut", "duration")]
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    where=st.sampled_from(_REAL_FIELDS),
+    value=st.one_of(
+        st.floats(allow_nan=True, allow_infinity=True),
+        st.integers(-10**3, 10**3),
+        st.booleans(),
+        st.text(max_size=6),
+        st.none(),
+        st.lists(st.floats(0, 1), max_size=2),
+    ),
+)
+@example(where=("control", "tool_speed"), value="0.05")
+@example(where=("cut", "duration"), value=True)
+def test_a_real_field_takes_only_a_real_number(where: tuple[str, str], value: object) -> None:
+    """Property: a number field validates only from a (non-bool) number, and then to exactly that number."""
+    section, name = where
+    data = _sim()
+    data[section] = {name: value}
+    if section == "control" and name == "tool_speed":
+        data[section]["tool_speed_near_tissue"] = 0.0001
+    try:
+        cfg = cell_config_from_dict(data)
+    except ConfigError as e:
+        # the field names itself, or the cross-field rule it broke names it
+        assert f"{section}.{name}" in str(e) or (f"  {section} = " in str(e) and name in str(e)), e
+        return
+    assert type(value) in (int, float), f"{value!r} accepted for {section}.{name}"
+    assert getattr(getattr(cfg, section), name) == float(value)
