@@ -44,6 +44,16 @@ def test_builtin_sim_cell_is_default() -> None:
         ({"robot": {"tool": {"tcp_rpy": [0.0, float("nan"), 0.0]}}}, "robot.tool.tcp_rpy", "nan"),
         ({"sim": {"attachment": [float("nan"), -0.4]}}, "sim.attachment", "nan"),
         ({"control": {"tool_speed": 0.01, "tool_speed_near_tissue": 0.02}}, "control", "tool_speed_near_tissue"),
+        # values are taken as written, not coerced: lax validation read each of these as a number or a switch
+        ({"control": {"tool_speed": "0.05"}}, "control.tool_speed", "without quotes"),
+        ({"safety": {"workspace_max": ["0.15", -0.2, 0.25]}}, "safety.workspace_max.0", "without quotes"),
+        ({"cut": {"amplitude": True}}, "cut.amplitude", "true/false is not a number"),
+        ({"control": {"max_deadline_misses": 2.5}}, "control.max_deadline_misses", "integer"),
+        ({"control": {"max_deadline_misses": 2.0}}, "control.max_deadline_misses", "integer"),
+        ({"camera": {"filters": {"spatial": 1}}}, "camera.filters.spatial", "boolean"),
+        ({"camera": {"filters": {"spatial": "yes"}}}, "camera.filters.spatial", "boolean"),
+        ({"sim": {"perturb_frames": "false"}}, "sim.perturb_frames", "boolean"),
+        ({"robot": {"home_joints": [0, "0.7", 0, -1.79, 0, 0.65, 0]}}, "robot.home_joints.1", "without quotes"),
     ],
 )
 def test_bad_value_names_field_and_value(patch: dict, field: str, value_fragment: str) -> None:
@@ -153,31 +163,6 @@ def test_validator_accepts_only_in_range_values(rate: object, speed: object) -> 
         return
     assert 10.0 <= cfg.control.rate_hz <= 1000.0
     assert cfg.control.tool_speed_near_tissue <= cfg.control.tool_speed <= 0.25
-
-
-@pytest.mark.parametrize(
-    ("patch", "field", "hint"),
-    [
-        # lax validation read each of these as a number or a switch the user did not write
-        ({"control": {"tool_speed": "0.05"}}, "control.tool_speed", "without quotes"),
-        ({"safety": {"workspace_max": ["0.15", -0.2, 0.25]}}, "safety.workspace_max.0", "without quotes"),
-        ({"cut": {"amplitude": True}}, "cut.amplitude", "true/false is not a number"),
-        ({"control": {"max_deadline_misses": 2.5}}, "control.max_deadline_misses", "integer"),
-        ({"control": {"max_deadline_misses": 2.0}}, "control.max_deadline_misses", "integer"),
-        ({"camera": {"filters": {"spatial": 1}}}, "camera.filters.spatial", "boolean"),
-        ({"camera": {"filters": {"spatial": "yes"}}}, "camera.filters.spatial", "boolean"),
-        ({"sim": {"perturb_frames": "false"}}, "sim.perturb_frames", "boolean"),
-        ({"robot": {"home_joints": [0, "0.7", 0, -1.79, 0, 0.65, 0]}}, "robot.home_joints.1", "without quotes"),
-    ],
-)
-def test_values_are_taken_as_written_not_coerced(patch: dict, field: str, hint: str) -> None:
-    data = _sim()
-    for k, v in patch.items():
-        data[k] = {**data.get(k, {}), **v}
-    with pytest.raises(ConfigError) as ei:
-        cell_config_from_dict(data, source="test.yaml")
-    msg = str(ei.value)
-    assert "test.yaml" in msg and field in msg and hint in msg, msg
 
 
 def test_whole_numbers_are_reals_and_paths_and_enums_are_text() -> None:
