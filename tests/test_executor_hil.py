@@ -57,6 +57,7 @@ from runtime.executor.executor import (
 )
 from runtime.executor.safety_limits import safety_limits_from_config
 from runtime.executor.streaming_loop import CycleRecord, FaultKind
+from runtime.trial.terminal_hold_key import TerminalHoldKey
 from safety import MotionState, ViolationKind, predicted_stop_distance
 from safety.estop import EStopSource
 from tests.conftest import MockKukaProcess, WireProbe, _spawn, free_port
@@ -911,6 +912,54 @@ def test_no_energy_without_the_operator_enable(home: Cell, probe: WireProbe) -> 
     caut = [decode(MsgType.CAUTERY_COMMAND, b) for _, b in drain(caut_q)]
     assert caut and not any(m.enable for m in caut)
     assert r.cautery_on_time == 0.0
+
+
+@hil
+def test_the_energy_follows_a_key_held_on_a_terminal(home: Cell, probe: WireProbe) -> None:
+    """The terminal's dead-man switch end to end: SPACE held on a real pseudo-terminal partway through the cut
+    energises the electrode only while it repeats; after letting go the energy is off within the key's repeat
+    gap (0.15 s, plus the reader's latency) for the rest of the cut, and never on before the key went down."""
+    cell = home
+    cfg = config(probe, cut={"duration": 2.0})
+    master, slave = os.openpty()
+    key = TerminalHoldKey(fd=slave)
+    records: list[CycleRecord] = []
+    span: dict[str, float] = {}
+
+    def operator() -> None:  # holds SPACE (auto-repeat every 20 ms) for 0.8 s, once the cut has begun
+        while not any(rec.label == "cut" for rec in records[-50:]):
+            time.sleep(0.005)
+        time.sleep(0.3)
+        span["down"] = time.monotonic()
+        while time.monotonic() - span["down"] < 0.8:
+            os.write(master, b" ")
+            time.sleep(0.02)
+        span["up"] = time.monotonic()
+
+    caut_q = probe.subscribe_raw(probe.keys.project(ProjectTopic.CAUTERY_COMMAND))
+    hand = threading.Thread(target=operator, daemon=True)
+    try:
+        key.start()
+        hand.start()
+        with executor(cell, cfg, operator_enable=key.held, on_cycle=records.append) as ex:
+            r = ex.execute(TRIAL)
+        hand.join(timeout=5.0)
+    finally:
+        key.stop()
+        os.close(master)
+        os.close(slave)
+    assert r.status is ExecutionStatus.DONE, why(r, probe)
+    assert "down" in span and "up" in span, "the cut ended before the operator let go"
+    t0, t1 = _cut_window(records)
+    assert span["up"] + 0.5 < t1, "the cut must go on after the key is let go"
+    on = [rec.time for rec in records if rec.cautery_on]
+    assert on, "holding SPACE never energised the electrode"
+    assert min(on) >= span["down"], "energy before the key went down"
+    assert max(on) <= span["up"] + 0.35, (max(on) - span["up"])
+    assert 0.1 < r.cautery_on_time <= span["up"] - span["down"] + 0.35
+    time.sleep(0.2)
+    caut = [decode(MsgType.CAUTERY_COMMAND, b) for _, b in drain(caut_q)]
+    assert any(m.enable for m in caut) and not caut[-1].enable
 
 
 @hil

@@ -1,15 +1,32 @@
-"""The trial's operator console: only the typed words confirm; end of input declines (it used to be a FAULT)."""
+"""The trial's operator console: only the typed words confirm and arm; the enable is held only while the
+operator holds the key down on a real terminal; end of input declines (it used to be a FAULT)."""
 
 from __future__ import annotations
+
+import os
+import threading
+import time
+from collections.abc import Iterator
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from runtime.trial.operator_console import CONFIRM_WORD, ENABLE_WORD, PreapprovedOperator, TerminalOperator
+from runtime.trial.terminal_hold_key import TerminalHoldKey
 
 
-def _console(*answers: str | type[BaseException]) -> tuple[TerminalOperator, list[str]]:
+@pytest.fixture
+def pty_pair() -> Iterator[tuple[int, int]]:
+    master, slave = os.openpty()
+    try:
+        yield master, slave
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+def _console(*answers: str | type[BaseException], fd: int | None = None) -> tuple[TerminalOperator, list[str]]:
     queue = list(answers)
     shown: list[str] = []
 
@@ -19,25 +36,77 @@ def _console(*answers: str | type[BaseException]) -> tuple[TerminalOperator, lis
             raise a
         return a
 
-    return TerminalOperator(ask=ask, show=shown.append), shown
+    return TerminalOperator(ask=ask, show=shown.append, hold=TerminalHoldKey(fd=fd)), shown
+
+
+def _hold_space(master: int, seconds: float) -> None:
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        os.write(master, b" ")
+        time.sleep(0.02)
+
+
+def _within(pred: object, timeout: float) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():  # type: ignore[operator]
+            return True
+        time.sleep(0.005)
+    return False
 
 
 @given(st.text(max_size=12), st.text(max_size=12))
 @settings(max_examples=300, deadline=None)
-def test_only_the_typed_words_confirm_and_hold_the_enable(confirm: str, enable: str) -> None:
-    op, _ = _console(confirm, enable)
-    confirmed = op.confirm_motion({})
-    assert confirmed is (confirm.strip().lower() == CONFIRM_WORD)
-    held = op.arm_cautery_enable()
-    assert held is (enable.strip().lower() == ENABLE_WORD)
-    assert op.cautery_enable_held() is held
-    op.release_cautery_enable()
+def test_only_the_typed_words_confirm_and_arm_the_enable(confirm: str, enable: str) -> None:
+    master, slave = os.openpty()
+    try:
+        op, _ = _console(confirm, enable, fd=slave)
+        confirmed = op.confirm_motion({})
+        assert confirmed is (confirm.strip().lower() == CONFIRM_WORD)
+        armed = op.arm_cautery_enable()
+        assert armed is (enable.strip().lower() == ENABLE_WORD)
+        assert not op.cautery_enable_held()  # armed or not: nobody holds the key yet
+        op.release_cautery_enable()
+        assert not op.cautery_enable_held()
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+def test_the_words_arm_and_the_held_key_holds(pty_pair: tuple[int, int]) -> None:
+    """Typed 'cut' arms; the enable is then held only while SPACE repeats, released when it stops, held again
+    when it is pressed again, and never after the console disarms it."""
+    master, slave = pty_pair
+    op, shown = _console(" Move\n", "CUT", fd=slave)
+    assert op.confirm_motion({}) and op.arm_cautery_enable()
+    assert any("hold SPACE" in m for m in shown), shown
+    assert not op.cautery_enable_held()
+    for _ in range(2):  # hold, let go, hold again
+        writer = threading.Thread(target=_hold_space, args=(master, 0.8))
+        writer.start()
+        assert _within(op.cautery_enable_held, 0.8), "SPACE held for 0.8 s never held the enable"
+        writer.join()
+        assert _within(lambda: not op.cautery_enable_held(), 0.5), "letting go did not release the enable"
+    writer = threading.Thread(target=_hold_space, args=(master, 0.8))
+    writer.start()
+    assert _within(op.cautery_enable_held, 0.8)
+    op.release_cautery_enable()  # the end of the motion, an abort: the key no longer counts
+    assert not op.cautery_enable_held()
+    writer.join()
     assert not op.cautery_enable_held()
 
 
-def test_the_words_themselves() -> None:
-    op, _ = _console(" Move\n", "CUT")
-    assert op.confirm_motion({}) and op.arm_cautery_enable() and op.cautery_enable_held()
+def test_without_a_terminal_the_enable_cannot_be_armed() -> None:
+    """A typed word alone (a pipe, a script) would leave the electrode enabled with nobody's hand on it."""
+    r, w = os.pipe()
+    try:
+        op, shown = _console("move", "cut", fd=r)
+        assert op.confirm_motion({})
+        assert op.arm_cautery_enable() is False and not op.cautery_enable_held()
+        assert any("no cut" in m and "not a terminal" in m for m in shown), shown
+    finally:
+        os.close(r)
+        os.close(w)
 
 
 def test_a_keypress_is_not_a_confirmation() -> None:

@@ -533,8 +533,8 @@ class TrialRunner:
         self._operator_action("confirm", f"approach to {summary['end_point_task']}")
         if not self.operator.arm_cautery_enable():
             self._operator_action("cautery_enable_refused", "")
-            raise _Refuse(TrialState.REVIEW, "the operator did not hold the cautery enable (no motion)")
-        self._operator_action("cautery_enable_held", "")
+            raise _Refuse(TrialState.REVIEW, "the operator did not arm the cautery enable (no motion)")
+        self._operator_action("cautery_enable_armed", "")
         self._check_abort()
         # ---- APPROACH / CUT / RETRACT (the executor runs the chain; its phases become trial states)
         ex = Executor.from_cell(
@@ -561,7 +561,7 @@ class TrialRunner:
         # (a trial beside a CI run: a 0.1 s stall right after "done", and the holding arm was stopped as stale).
         self._close_executor()
         self.operator.release_cautery_enable()
-        self._operator_action("cautery_enable_released", "")
+        self._operator_action("cautery_enable_disarmed", "")
         execution = {
             "status": result.status.value,
             "phase_reached": result.phase_reached.value,
