@@ -290,17 +290,25 @@ def _spawn_mock(config: CellConfig, listen: str, ready_timeout_s: float) -> subp
     Its cell file and its stderr live in a temporary directory (the stderr named in errors), removed when the
     process is stopped after a clean exit; its stdout is drained by a daemon thread so the mock can never
     block on a full pipe.
+
+    The mock runs in a session of its own: the terminal's Ctrl-C (and its hang-up) reaches the runtime, whose
+    safe stop then runs against a live arm, as on the real cell — in the terminal's process group the mock
+    died with the same keystroke, and the stop ran against an arm that was gone. This process stops it
+    itself; should this process die without doing so, the mock stops on its own (``--parent-pid``).
     """
     workdir = Path(tempfile.mkdtemp(prefix="cautery-mock-"))
     cell_file = workdir / "cell.yaml"
     with cell_file.open("w") as f:
         yaml.safe_dump(config.model_dump(mode="json"), f)
     err_path = workdir / "mock.stderr"
-    cmd = [sys.executable, "-m", "runtime.cli.main", "sim", "kuka", "--cell", str(cell_file), "--listen", listen]
+    cmd = [
+        *(sys.executable, "-m", "runtime.cli.main", "sim", "kuka", "--cell", str(cell_file), "--listen", listen),
+        *("--parent-pid", str(os.getpid())),
+    ]
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     try:
         with err_path.open("wb") as err:
-            p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, env=env)
+            p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, env=env, start_new_session=True)
     except OSError:
         shutil.rmtree(workdir, ignore_errors=True)
         raise

@@ -32,7 +32,9 @@ ESU, clean shutdown on SIGINT/SIGTERM.
 from __future__ import annotations
 
 import gc
+import logging
 import math
+import os
 import queue
 import signal
 import threading
@@ -61,6 +63,8 @@ from sim_mock.joint_state_encoder import JointStateEncoder
 from sim_mock.mock_esu import MockEsu, MockEsuConfig
 from sim_mock.sim_wire import SimControlAction, SimEventKind, SimEventRecord
 from sim_mock.value_checks import real_in
+
+_log = logging.getLogger(__name__)
 
 __all__ = [
     "DEFAULT_HOME",
@@ -544,6 +548,7 @@ def run_mock_kuka(
     duration_s: float = 0.0,
     stop_event: threading.Event | None = None,
     on_ready: Callable[[], None] | None = None,
+    parent_pid: int | None = None,
 ) -> MockKukaReport:
     """Run the mock KUKA process: open the session, start the node (and the mock ESU), wait, shut down.
 
@@ -554,12 +559,17 @@ def run_mock_kuka(
         duration_s: stop after this long [s]; 0 = until SIGINT/SIGTERM or ``stop_event``.
         stop_event: set it to stop (from another thread).
         on_ready: called once everything is declared and running.
+        parent_pid: stop when this process is no longer the parent (it died: a runtime that spawned its mock
+            in a session of its own, so that the terminal's Ctrl-C reaches the runtime and not the arm, must
+            not leave the mock running after a kill -9); None = run on.
 
     SIGINT and SIGTERM stop the run cleanly when called from the main thread. Raises ``SimError`` when the
     loop thread crashed.
     """
     if not (math.isfinite(duration_s) and duration_s >= 0.0):
         raise SimError(f"duration must be finite and >= 0 s (0 = forever), got {duration_s}")
+    if parent_pid is not None and (isinstance(parent_pid, bool) or not isinstance(parent_pid, int) or parent_pid < 1):
+        raise SimError(f"parent_pid must be a process id (int >= 1) or None, got {parent_pid!r}")
     stop = stop_event if stop_event is not None else threading.Event()
     previous: dict[signal.Signals, Any] = {}
     if threading.current_thread() is threading.main_thread():
@@ -592,6 +602,9 @@ def run_mock_kuka(
         while not stop.is_set() and kuka.running and (unit is None or unit.running):
             stop.wait(min(0.05, max(deadline - time.monotonic(), 0.0)))
             if time.monotonic() >= deadline:
+                break
+            if parent_pid is not None and os.getppid() != parent_pid:
+                _log.warning("mock KUKA: parent process %d is gone: stopping", parent_pid)
                 break
     finally:
         if unit is not None:

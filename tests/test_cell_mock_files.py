@@ -47,3 +47,61 @@ def test_a_mock_that_does_not_come_up_keeps_the_stderr_its_error_names(
     (workdir,) = mock_dirs(tmp)
     assert f"({workdir / 'mock.stderr'})" in str(info.value)
     assert (workdir / "mock.stderr").is_file()
+
+
+_PARENT = """
+import signal, sys, time
+from runtime.cell import open_cell
+from runtime.cell_config import load_cell_config
+
+signal.signal(signal.SIGINT, signal.SIG_IGN)  # this stands for the runtime: it handles Ctrl-C itself
+cell = open_cell(load_cell_config(sys.argv[1]), spawn_mock=True)
+print(cell.mock_process.pid, flush=True)
+time.sleep(120)
+"""
+
+
+def _alive(pid: int) -> bool:
+    """The process exists and has not exited (a zombie has)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def test_the_spawned_mock_is_out_of_the_terminals_reach_and_ends_with_its_parent(tmp_path: Path) -> None:
+    """The terminal's Ctrl-C goes to its foreground process group: the mock must not be in it (it died with the
+    keystroke, and the runtime's safe stop ran against an arm that was gone). And a runtime killed outright
+    must not leave its mock running."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    script = tmp_path / "parent.py"
+    script.write_text(_PARENT)
+    cell = sim_cell_file(tmp_path, f"tcp/127.0.0.1:{free_port()}")
+    parent = subprocess.Popen(
+        [sys.executable, str(script), str(cell)], stdout=subprocess.PIPE, text=True, start_new_session=True
+    )
+    mock_pid = 0
+    try:
+        assert parent.stdout is not None
+        mock_pid = int(parent.stdout.readline())
+        assert os.getpgid(mock_pid) != os.getpgid(parent.pid)
+        os.killpg(parent.pid, signal.SIGINT)  # Ctrl-C at the runtime's terminal
+        time.sleep(1.0)
+        assert _alive(mock_pid), "the terminal's Ctrl-C killed the mock arm"
+        parent.kill()  # kill -9: the runtime cannot stop its mock
+        parent.wait(timeout=10)
+        deadline = time.monotonic() + 10.0
+        while _alive(mock_pid) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not _alive(mock_pid), "the mock outlived the process that spawned it"
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+        if mock_pid and _alive(mock_pid):
+            os.kill(mock_pid, signal.SIGKILL)

@@ -52,6 +52,9 @@ def kuka(
     ),
     no_esu: bool = typer.Option(False, "--no-esu", help="do not run the mock electrosurgical unit"),
     duration: float = typer.Option(0.0, "--duration", help="stop after this many seconds; 0 = until Ctrl-C"),
+    parent_pid: int | None = typer.Option(
+        None, "--parent-pid", min=1, help="stop when this process is no longer the parent (set by a spawning runtime)"
+    ),
 ) -> None:
     """Run the mock KUKA LBR Med node (and the mock ESU) over zenoh until Ctrl-C / SIGTERM."""
     # imported here: pinocchio and the typestore are only needed by this command
@@ -88,6 +91,7 @@ def kuka(
             esu=not no_esu,
             duration_s=duration,
             on_ready=ready,
+            parent_pid=parent_pid,
         )
     except (HardwareError, SimError) as e:
         typer.echo(f"mock KUKA failed: {e}", err=True)
