@@ -416,3 +416,75 @@ def _copy_without(src: Path, dst: Path, topic: str) -> None:
         for m in reader.iter_metadata():
             w.add_metadata(m.name, dict(m.metadata))
         w.finish()
+
+
+# ------------------------------------------------------------------------------------------- the log fails
+class _DiskFills:
+    """A real file whose writes fail with ENOSPC once ``full`` is set (the disk filled up)."""
+
+    def __init__(self, path: Path) -> None:
+        self._f = open(path, "xb")  # noqa: SIM115 - closed by the writer
+        self.full = threading.Event()
+
+    def write(self, b: bytes) -> int:
+        if self.full.is_set():
+            raise OSError(28, "No space left on device")
+        return self._f.write(b)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._f, name)
+
+
+@pytest.mark.parametrize("at", [TrialState.CAPTURE, TrialState.APPROACH])
+def test_no_motion_without_a_record(
+    mock_kuka, wire: Any, homing_stack: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, at: TrialState
+) -> None:
+    """The log's disk fills: before the motion the trial is refused (it used to approach and cut with the
+    writer dead, counting every message as lost); during the motion it is stopped (the cautery never on)."""
+    import runtime.trial_log.writer as writer_module
+
+    streams: list[_DiskFills] = []
+    real_writer = writer_module.TrialLogWriter
+
+    def writer_on_a_filling_disk(path: Path, *args: Any, **kw: Any) -> Any:
+        streams.append(_DiskFills(path))
+        return real_writer(path, *args, stream=streams[-1], **kw)
+
+    monkeypatch.setattr(writer_module, "TrialLogWriter", writer_on_a_filling_disk)
+    states = wire.subscribe_raw(wire.keys.state)  # the mock's own: what the arm did (the log cannot say)
+
+    box: dict[str, TrialRunner] = {}
+
+    def fill_once_moving() -> None:  # mid-approach: once 200 setpoints have gone out
+        deadline = time.monotonic() + 20.0
+        while time.monotonic() < deadline:
+            ex = box["runner"]._executor
+            if ex is not None and ex.loop.sent >= 200:
+                break
+            time.sleep(0.002)
+        streams[-1].full.set()
+
+    def progress(state: TrialState, detail: str) -> None:
+        if state is at and at is TrialState.APPROACH:
+            threading.Thread(target=fill_once_moving, daemon=True).start()
+        elif state is at:
+            streams[-1].full.set()
+
+    cfg = _cfg(mock_kuka.endpoint, tmp_path / "logs")
+    runner = TrialRunner(cfg, TrialOptions(seed=3, models=homing_stack), PreapprovedOperator(), progress)
+    box["runner"] = runner
+    r = runner.run()
+    assert "stopped recording" in r.reason and "No space left on device" in r.reason, r
+    q = np.array([decode(MsgType.LBR_STATE, states.get()[1]).measured_joint_position for _ in range(states.qsize())])
+    moved = float(np.max(np.abs(q - q[0])))  # [rad]
+    if at is TrialState.CAPTURE:
+        assert r.outcome is TrialOutcome.REFUSED and r.last_state is TrialState.PLAN, r
+        assert moved == 0.0, f"the arm moved {moved} rad with the log dead"
+    else:
+        assert r.outcome is TrialOutcome.ABORTED, r
+        assert r.execution.get("phase_reached") == "approach", r.execution
+        assert moved > 1e-3  # it was moving
+        assert np.max(np.abs(q[-50:] - q[-1])) < 1e-4  # and came to rest
+    esu = [e for e in wire.drain_events(0.2) if e.kind == "esu_output"]
+    assert not any("output on" in e.detail for e in esu), esu
+    assert r.log_error, "the result must say the log is incomplete"

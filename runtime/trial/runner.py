@@ -42,6 +42,10 @@ FRAMES_ATTACHMENT = "frames.json"
 
 ProgressCallback = Callable[[TrialState, str], None]
 
+_LOG_CHECK_S = 0.1
+"""How often the trial looks at its log writer during the motion [s]: a log that stopped recording (a full
+disk, a dead drive) stops the motion — safety and the record over finishing the cut."""
+
 
 @dataclass(frozen=True)
 class TrialOptions:
@@ -234,6 +238,20 @@ class TrialRunner:
         if self._abort.is_set():
             raise _Abort(self._abort_reason or "abort requested")
 
+    def _log_failure(self) -> str | None:
+        """Why the trial log has stopped recording (its writer hit an I/O error or ended), or None."""
+        w = self._writer
+        if w is None or w.healthy:
+            return None
+        err = w.stats().error
+        return f"the trial log {w.path} stopped recording ({err or 'its writer thread ended'})"
+
+    def _require_log(self, state: TrialState) -> None:
+        """No motion without a record: refuse in ``state`` when the log has stopped recording."""
+        why = self._log_failure()
+        if why is not None:
+            raise _Refuse(state, f"{why}: no motion without a record")
+
     # ------------------------------------------------------------------------------------------- logging
     def _log(self, topic: Any, msg: Any, stamp_ns: int | None = None) -> None:
         w = self._writer
@@ -297,9 +315,14 @@ class TrialRunner:
         """Turn the executor's phase changes into trial states (progress, log) outside the control thread."""
         names = {"approach": TrialState.APPROACH, "cut": TrialState.CUT, "retract": TrialState.RETRACT}
         while True:
-            label = self._phases.get()
+            try:
+                label = self._phases.get(timeout=_LOG_CHECK_S)
+            except queue.Empty:
+                label = ""
             if label is None:
                 return
+            if not self._abort.is_set() and (why := self._log_failure()) is not None:
+                self.abort(f"{why}: the motion was stopped (no motion without a record)")
             state = names.get(label)
             if state is not None and state is not self._state:
                 self._enter(state, f"executor phase {label}")
@@ -525,6 +548,7 @@ class TrialRunner:
         if waypoints is None:  # a PLANNED decision always carries them; refuse rather than guess
             raise _Refuse(TrialState.PLAN, "the decision is PLANNED but carries no waypoints (no motion)")
         self._check_abort()
+        self._require_log(TrialState.PLAN)
         # ---- REVIEW
         self._enter(TrialState.REVIEW, "waiting for the operator's confirmation")
         if not self.operator.confirm_motion(summary):
@@ -536,6 +560,7 @@ class TrialRunner:
             raise _Refuse(TrialState.REVIEW, "the operator did not arm the cautery enable (no motion)")
         self._operator_action("cautery_enable_armed", "")
         self._check_abort()
+        self._require_log(TrialState.REVIEW)
         # ---- APPROACH / CUT / RETRACT (the executor runs the chain; its phases become trial states)
         ex = Executor.from_cell(
             cell,
