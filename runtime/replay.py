@@ -51,6 +51,8 @@ class ReplayReport:
         differences: where the decision diverges (empty when reproduced).
         logged: the logged decision's summary; replayed: the replay's.
         decision: the replayed decision (for plotting).
+        log_damage: what is wrong with the log file itself ("" when it is complete and intact): truncated,
+            corrupt records skipped, not closed cleanly — the replay used what could be read.
     """
 
     log_path: Path
@@ -63,6 +65,7 @@ class ReplayReport:
     logged: dict[str, Any]
     replayed: dict[str, Any]
     decision: Decision = field(repr=False)
+    log_damage: str = ""
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -75,6 +78,7 @@ class ReplayReport:
             "differences": list(self.differences),
             "logged": self.logged,
             "replayed": self.replayed,
+            "log_damage": self.log_damage,
         }
 
 
@@ -202,13 +206,20 @@ def replay_log(path: str | Path, models: str | Path | None = None, plan_id: str 
     hashes_logged = inputs.model_hashes or log.metadata(MetadataName.MODELS.value) or {}
     logged_hashes = {k: v for k, v in hashes_logged.items() if k != "dir"}
     same_stack = dict(stack.hashes) == logged_hashes
-    conv = (inputs.settings or {}).get("convergence") or {}
+    logged_settings = inputs.settings or {}
+    conv = logged_settings.get("convergence") or {}
     try:
         if not isinstance(conv, dict):
             raise TypeError(f"expected an object, found {type(conv).__name__}")
+        n: Any
+        t: Any
+        if same_stack:  # the logged plan's own size
+            n, t = int(logged.rollouts.shape[0]), int(logged.rollouts.shape[1]) - 1
+        else:  # what that stack would have done: the trial's own N and T where it set them, else its manifest's
+            n, t = logged_settings.get("rollouts"), logged_settings.get("horizon")
         settings = PlannerSettings(
-            rollouts=int(logged.rollouts.shape[0]),
-            horizon=int(logged.rollouts.shape[1]) - 1,
+            rollouts=n,
+            horizon=t,
             convergence=ConvergenceSettings(**conv) if conv else ConvergenceSettings(),
         )
     except (TypeError, ValueError, CauteryRuntimeError) as e:
@@ -251,4 +262,17 @@ def replay_log(path: str | Path, models: str | Path | None = None, plan_id: str 
         logged=_summary(logged.status, logged.chosen, logged.truncation_index, logged.rollouts),
         replayed=replayed,
         decision=decision,
+        log_damage=_log_damage(log),
     )
+
+
+def _log_damage(log: TrialLog) -> str:
+    """What is wrong with the log file itself, "" when nothing is."""
+    parts = []
+    if log.truncated:
+        parts.append(f"TRUNCATED ({log.status.reason})")
+    if log.damaged:
+        parts.append(f"DAMAGED: {len(log.damaged)} corrupt record(s) skipped, their messages lost ({log.damaged[0]})")
+    if not log.closed_cleanly and not log.truncated:
+        parts.append("not closed cleanly (no trial end record)")
+    return "; ".join(parts)

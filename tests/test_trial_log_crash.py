@@ -126,7 +126,10 @@ def _check_prefix(path: Path, total: int) -> TrialLog | None:
     for m in log.messages():
         by_topic.setdefault(m.topic, []).append(m.sequence)
     for topic, seqs in by_topic.items():
-        assert _contiguous_from_one(seqs), topic
+        if log.damaged:  # a skipped corrupt chunk leaves a gap; what is read is still in order
+            assert seqs == sorted(set(seqs)), topic
+        else:
+            assert _contiguous_from_one(seqs), topic
     assert log.message_count == sum(len(s) for s in by_topic.values()) <= total
     return log
 
@@ -164,6 +167,65 @@ def test_a_corrupt_byte_never_crashes_the_reader(
     p = tmp_path / "corrupt.mcap"
     p.write_bytes(bytes(buf))
     _check_prefix(p, total)  # only LogReadError may escape; whatever is returned is an in-order prefix
+
+
+def _chunks(path: Path) -> list[tuple[int, int]]:
+    """(start offset, length) [B] of every chunk, from the file's own index (mcap's reader)."""
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    return sorted((c.chunk_start_offset, c.chunk_length) for c in summary.chunk_indexes)
+
+
+@pytest.mark.parametrize("where", ["data", "crc"])
+def test_a_corrupt_chunk_is_skipped_and_named_and_the_rest_is_read(
+    small_chunked_log: tuple[Path, int], tmp_path: Path, where: str
+) -> None:
+    """One bad sector in a complete log: the chunk it hits is lost, named with its offset — not everything after
+    it (the reader used to stop there and call the log truncated, NOT closed cleanly)."""
+    from runtime.trial_log import log_info
+
+    full, total = small_chunked_log
+    chunks = _chunks(full)
+    start, length = chunks[len(chunks) // 2]
+    buf = bytearray(full.read_bytes())
+    # the compressed records near the chunk's end, or its CRC field (opcode, length, 3 × u64, then the u32 CRC)
+    i = start + length - 20 if where == "data" else start + 9 + 24
+    buf[i] ^= 0xFF
+    p = tmp_path / "one_bad_chunk.mcap"
+    p.write_bytes(bytes(buf))
+    log = _check_prefix(p, total)
+    assert log is not None
+    assert log.complete and not log.truncated and log.closed_cleanly
+    assert len(log.damaged) == 1 and f"at offset {start}" in log.damaged[0], log.damaged
+    assert 0 < total - log.message_count < total // 4  # one chunk's messages lost, not the rest of the log
+    seqs = [m.sequence for m in log.messages(LogTopic.JOINT_STATES.value, decode=False)]
+    assert seqs[0] == 1 and seqs[-1] == 200  # before and after the bad chunk
+    info = log_info(p)
+    assert info.damaged == log.damaged and "DAMAGED   1 corrupt record(s) skipped" in info.render()
+    out = tmp_path / "recovered.mcap"
+    report = recover(p, out)
+    assert report.damaged == log.damaged and report.messages == log.message_count and report.orphaned == 0
+    rec = TrialLog.open(out)
+    assert rec.complete and not rec.damaged and rec.message_count == log.message_count
+    assert rec.metadata(MetadataName.RECOVERED)["source_damaged_records"] == "1"
+
+
+def test_a_corrupt_record_with_no_record_after_it_ends_the_read(
+    small_chunked_log: tuple[Path, int], tmp_path: Path
+) -> None:
+    """A corrupt chunk whose length is hit too frames nothing after it: the read stops there, as truncated, and
+    says why (it does not read on from a guessed offset)."""
+    full, total = small_chunked_log
+    start, length = _chunks(full)[3]
+    buf = bytearray(full.read_bytes())
+    buf[start + length - 20] ^= 0xFF  # its records do not unpack
+    buf[start + 1] ^= 0x01  # and its length is one byte off: no record header where it now ends
+    p = tmp_path / "bad_length.mcap"
+    p.write_bytes(bytes(buf))
+    log = _check_prefix(p, total)
+    assert log is not None and log.truncated and not log.complete
+    assert f"at offset {start}" in log.status.reason and "no record follows it" in log.status.reason
 
 
 def test_not_an_mcap_file_is_refused(tmp_path: Path) -> None:

@@ -376,6 +376,19 @@ def test_replay_reproduces_the_logged_decision(mock_kuka, homing_stack: Path, tm
     assert not rep2.same_stack and not rep2.reproduced
     assert rep2.differences and rep2.differences[0].startswith("stack:")
     assert rep2.replayed["status"] in ("planned", "no_convergence", "ood_refused")
+    # ... and it plans as that stack would: with its own manifest's N and T (the trial set neither)
+    small = tmp_path / "small_stack"
+    spec = paper_stack_spec(data="random (test)", tool="test", ood_threshold=1.0)
+    export_stack(StackNetworks.random(1), spec.model_copy(update={"rollouts": 50, "horizon": 20}), small)
+    rep_small = replay_log(r.log_path, models=small)
+    assert rep_small.decision.plan is not None and rep_small.decision.plan.rollouts.shape[:2] == (50, 21)
+    assert any("rollouts: shape (200, 31" in d for d in rep_small.differences), rep_small.differences
+    assert rep.log_damage == ""  # an intact log says nothing about the file
+    cut_short = tmp_path / "cut_short.mcap"  # the last bytes lost (a killed writer): the replay says so
+    data = r.log_path.read_bytes()
+    cut_short.write_bytes(data[: len(data) - 200])
+    rep_cut = replay_log(cut_short)
+    assert rep_cut.reproduced and rep_cut.log_damage.startswith("TRUNCATED"), rep_cut.log_damage
     cfg_yaml = yaml.safe_load(TrialLog.open(r.log_path).attachment("cell_config.yaml").data)
     assert cfg_yaml["name"] == "sim"
     # a log without the plan's summary (what a trial killed between its rollouts and its summary leaves):

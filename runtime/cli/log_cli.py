@@ -72,6 +72,10 @@ def recover(
     except TrialLogError as e:
         raise _fail(str(e)) from e
     state = f"source truncated: {report.reason}" if report.source_truncated else "source was complete"
+    if report.damaged:
+        state += f"; {len(report.damaged)} corrupt record(s) skipped, their messages lost: {report.damaged[0]}"
+    if report.orphaned:
+        state += f"; {report.orphaned} message(s) on channels the source no longer describes, not copied"
     typer.echo(
         f"recovered {report.messages} messages, {report.attachments} attachments, "
         f"{report.metadata_records} metadata records into {report.output} ({state})"

@@ -61,6 +61,8 @@ def replay(
         if models is not None and not report.same_stack:
             verdict = f"what stack {models} would have chosen"
         print(f"replay of {log} (plan {report.plan_id}): {verdict}")
+        if report.log_damage:
+            print(f"  log file: {report.log_damage} — replayed from what could be read")
         print(f"  logged:   {report.logged}")
         print(f"  replayed: {report.replayed}")
         for line in report.differences:

@@ -3,8 +3,11 @@
 :meth:`TrialLog.open` reads the file record by record from the start (it does not need the summary): each
 record's length is checked against the file size before it is read, and every chunk's CRC is checked when it
 is unpacked. A file whose writer was killed ends in a partial record (or a partial chunk): everything before
-it is returned and :attr:`TrialLog.truncated` is True. A complete file ends with the footer and the closing
-magic. Messages come in file order (the order of the writer's ``log()`` calls), decoded with
+it is returned and :attr:`TrialLog.truncated` is True. A record that does not unpack (a flipped bit, a bad
+sector: its CRC or its compression fails) but whose length frames it — the next record's header follows it —
+is skipped and named in :attr:`TrialLog.damaged` (its messages are lost; everything after it is read); only
+when no record header follows does the read stop there, as truncated. A complete file ends with the footer and
+the closing magic. Messages come in file order (the order of the writer's ``log()`` calls), decoded with
 :func:`hardware.ros_messages.decode` (the project's typestore), or raw.
 
 :func:`runtime.trial_log.decision.decisions` and :func:`~runtime.trial_log.decision.planner_inputs` (also
@@ -140,6 +143,9 @@ class ScanStatus:
         readable_bytes: offset just past the last complete record [B].
         size_bytes: file size [B].
         reason: why reading stopped early ("" when complete).
+        damaged: the corrupt records skipped, each named with its offset, size and error (their messages are
+            lost; the read went on after them).
+        skipped_bytes: bytes in those records [B].
     """
 
     complete: bool = False
@@ -147,6 +153,8 @@ class ScanStatus:
     readable_bytes: int = 0
     size_bytes: int = 0
     reason: str = ""
+    damaged: list[str] = field(default_factory=list)
+    skipped_bytes: int = 0
 
 
 def _parse(op: int, body: bytes) -> Any:
@@ -170,11 +178,29 @@ def _parse(op: int, body: bytes) -> Any:
     return None  # indexes, statistics, summary offsets, data end: not needed for a linear read
 
 
+_OPCODES = frozenset(int(o) for o in Opcode)
+
+
+def _framed_at(stream: IO[bytes], offset: int, size: int) -> bool:
+    """A record header (a known opcode, a length within the file) starts at ``offset`` — or the file ends
+    there; the stream is left at ``offset``."""
+    if offset >= size:
+        return True
+    stream.seek(offset)
+    head = stream.read(_RECORD_HEAD.size)
+    stream.seek(offset)
+    if len(head) < _RECORD_HEAD.size:
+        return False
+    op, length = _RECORD_HEAD.unpack(head)
+    return op in _OPCODES and offset + _RECORD_HEAD.size + length <= size
+
+
 def iter_records(stream: IO[bytes], status: ScanStatus) -> Iterator[Any]:
     """The records of an MCAP stream in file order, chunks unpacked (CRC-checked); never reads past the end.
 
     Yields ``Header``, ``Schema``, ``Channel``, ``Message``, ``Attachment``, ``Metadata``, then ``Footer``.
-    ``status`` is filled in when the generator ends: complete, or truncated with the reason.
+    ``status`` is filled in when the generator ends: complete, or truncated with the reason, and the corrupt
+    records it skipped (module docstring).
     """
     stream.seek(0, io.SEEK_END)
     size = stream.tell()
@@ -198,12 +224,20 @@ def iter_records(stream: IO[bytes], status: ScanStatus) -> Iterator[Any]:
             return
         body = stream.read(length)
         try:
+            if op not in _OPCODES:
+                raise ValueError(f"unknown opcode 0x{op:02x}")
             record = _parse(op, body)
             records = breakup_chunk(record, validate_crc=True) if isinstance(record, Chunk) else [record]
         except Exception as e:  # any failure to unpack a record is corruption (zstd, lz4, struct, utf-8, ...)
-            status.truncated = True
-            status.reason = f"corrupt record (opcode 0x{op:02x}) at offset {offset}: {type(e).__name__}: {e}"
-            return
+            what = f"corrupt record (opcode 0x{op:02x}, {length} B) at offset {offset}: {type(e).__name__}: {e}"
+            if not _framed_at(stream, end, size):  # its length leads nowhere: the framing is lost from here
+                status.truncated = True
+                status.reason = f"{what}; no record follows it"
+                return
+            status.damaged.append(what)
+            status.skipped_bytes += end - offset
+            offset = end
+            continue
         offset = end
         status.readable_bytes = offset
         for r in records:
@@ -319,6 +353,11 @@ class TrialLog:
     def complete(self) -> bool:
         """The file is a finished MCAP (summary, footer, closing magic)."""
         return self.status.complete
+
+    @property
+    def damaged(self) -> tuple[str, ...]:
+        """The corrupt records the read skipped (offset, size, error each); their messages are lost."""
+        return tuple(self.status.damaged)
 
     @property
     def closed_cleanly(self) -> bool:

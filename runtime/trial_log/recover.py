@@ -1,10 +1,12 @@
 """``recover``: rewrite a killed trial's log as a complete MCAP (like ``mcap recover``).
 
 Every record the reader can read (:func:`runtime.trial_log.reader.iter_records`: complete, CRC-checked
-chunks up to the truncated end) is copied in file order into a new file with chunk indexes, statistics and
-summary, plus a ``cautery.recovered`` metadata record (source, bytes kept, why the source ended) and a fresh
-``rosbag2`` record. The source's ``cautery.trial_end`` is copied when it exists; a killed trial has none, so
-the recovered log still says it did not close cleanly.
+chunks up to the truncated end, past any corrupt record it could skip) is copied in file order into a new file
+with chunk indexes, statistics and summary, plus a ``cautery.recovered`` metadata record (source, bytes kept,
+why the source ended, the corrupt records skipped) and a fresh ``rosbag2`` record. Schemas and channels are
+taken from the whole source first (a complete log repeats them in its summary), so the messages after a corrupt
+chunk that held their channel record are kept too. The source's ``cautery.trial_end`` is copied when it
+exists; a killed trial has none, so the recovered log still says it did not close cleanly.
 """
 
 from __future__ import annotations
@@ -33,6 +35,8 @@ class RecoverReport:
         source_truncated: the source ended in a partial or corrupt record.
         source_readable_bytes: bytes of the source that were readable [B].
         reason: why the source ended early ("" when it was complete).
+        damaged: the corrupt records of the source that were skipped (their messages are not in the output).
+        orphaned: messages whose channel the source no longer describes anywhere (not copied).
     """
 
     source: Path
@@ -43,6 +47,8 @@ class RecoverReport:
     source_truncated: bool
     source_readable_bytes: int
     reason: str
+    damaged: tuple[str, ...] = ()
+    orphaned: int = 0
 
 
 def recover(
@@ -70,6 +76,20 @@ def recover(
         fin.close()
         raise TrialLogError(f"recover: cannot create {dst}: {e.strerror or e}") from e
     status = ScanStatus()
+    described: dict[int, Schema | Channel] = {}  # every schema (negative ids) and channel the source holds
+    try:
+        for r in iter_records(fin, ScanStatus()):
+            if isinstance(r, Schema):
+                described.setdefault(-r.id, r)
+            elif isinstance(r, Channel):
+                described.setdefault(r.id, r)
+    except BaseException:
+        fin.close()
+        fout.close()
+        dst.unlink(missing_ok=True)
+        raise
+    fin.seek(0)
+    orphaned = 0
     counts: dict[int, int] = {}
     schemas: dict[int, tuple[int, str]] = {}  # source id → (new id, type)
     channels: dict[int, tuple[int, Channel]] = {}
@@ -80,6 +100,18 @@ def recover(
         with fin, fout:
             w = Writer(fout, chunk_size=chunk_size, compression=compression.mcap(), index_types=IndexType.ALL)
             started = False
+
+            def register_channel(cid: int) -> bool:
+                ch = described.get(cid)
+                if cid < 0 or not isinstance(ch, Channel):
+                    return False
+                sch = described.get(-ch.schema_id)
+                if isinstance(sch, Schema) and ch.schema_id not in schemas:
+                    schemas[ch.schema_id] = (w.register_schema(sch.name, sch.encoding, sch.data), sch.name)
+                sid = schemas[ch.schema_id][0] if ch.schema_id in schemas else 0
+                channels[cid] = (w.register_channel(ch.topic, ch.message_encoding, sid, dict(ch.metadata)), ch)
+                return True
+
             for r in iter_records(fin, status):
                 if isinstance(r, Header):
                     if not started:
@@ -88,21 +120,13 @@ def recover(
                     continue
                 if not started:
                     raise LogReadError(str(src), "no MCAP header record before the data")
-                if isinstance(r, Schema):
-                    if r.id not in schemas:
-                        schemas[r.id] = (w.register_schema(r.name, r.encoding, r.data), r.name)
-                elif isinstance(r, Channel):
+                if isinstance(r, Channel):
                     if r.id not in channels:
-                        sid = schemas[r.schema_id][0] if r.schema_id in schemas else 0
-                        channels[r.id] = (
-                            w.register_channel(r.topic, r.message_encoding, sid, dict(r.metadata)),
-                            r,
-                        )
+                        register_channel(r.id)
                 elif isinstance(r, Message):
-                    if r.channel_id not in channels:  # a message before its channel: the file is corrupt here
-                        status.truncated = True
-                        status.reason = f"message on unknown channel {r.channel_id} (no channel record before it)"
-                        break
+                    if r.channel_id not in channels and not register_channel(r.channel_id):
+                        orphaned += 1  # no channel record anywhere in the source: its topic is unknown
+                        continue
                     cid = channels[r.channel_id][0]
                     w.add_message(cid, r.log_time, r.data, r.publish_time, r.sequence)
                     counts[r.channel_id] = counts.get(r.channel_id, 0) + 1
@@ -129,6 +153,9 @@ def recover(
                     "source_truncated": str(status.truncated).lower(),
                     "reason": status.reason,
                     "messages": str(n_msg),
+                    "source_damaged_records": str(len(status.damaged)),
+                    "damage": "; ".join(status.damaged)[:2000],
+                    "orphaned_messages": str(orphaned),
                 },
             )
             topics = {}
@@ -149,5 +176,14 @@ def recover(
         dst.unlink(missing_ok=True)  # no half-written recovery left behind
         raise
     return RecoverReport(
-        src, dst, n_msg, n_att, n_meta, status.truncated, status.readable_bytes, status.reason
+        src,
+        dst,
+        n_msg,
+        n_att,
+        n_meta,
+        status.truncated,
+        status.readable_bytes,
+        status.reason,
+        tuple(status.damaged),
+        orphaned,
     )

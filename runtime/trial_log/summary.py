@@ -64,6 +64,7 @@ class LogInfo:
     truncated: bool
     truncation_reason: str
     readable_bytes: int
+    damaged: tuple[str, ...]
     closed_cleanly: bool
     outcome: str
     start_ns: int
@@ -86,6 +87,7 @@ class LogInfo:
             "truncated": self.truncated,
             "truncation_reason": self.truncation_reason,
             "readable_bytes": self.readable_bytes,
+            "damaged": list(self.damaged),
             "closed_cleanly": self.closed_cleanly,
             "outcome": self.outcome,
             "start_ns": self.start_ns,
@@ -105,6 +107,13 @@ class LogInfo:
         lines = [
             f"log       {self.path}",
             f"size      {self.size_bytes} B ({self.readable_bytes} B readable), {state}, {closed}",
+        ]
+        if self.damaged:
+            lines.append(
+                f"DAMAGED   {len(self.damaged)} corrupt record(s) skipped, their messages lost "
+                f"(the rest was read): {self.damaged[0]}" + (" …" if len(self.damaged) > 1 else "")
+            )
+        lines += [
             f"profile   {self.profile} ({self.library})",
             f"outcome   {self.outcome or '-'}",
             f"duration  {self.duration_s:.3f} s, {self.message_count} messages, "
@@ -172,6 +181,7 @@ def log_info(path: str | Path) -> LogInfo:
         truncated=log.truncated,
         truncation_reason=log.status.reason,
         readable_bytes=log.status.readable_bytes,
+        damaged=log.damaged,
         closed_cleanly=log.closed_cleanly,
         outcome=end.get("outcome", "") if end is not None else "",
         start_ns=log.start_ns,
