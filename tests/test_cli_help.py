@@ -48,3 +48,15 @@ def test_help_texts_are_present_and_survive_rich_markup(path: tuple[str, ...], c
         h = getattr(p, "help", None)
         if h and p.name != "help":
             assert " ".join(h.split()) in shown, f"{h!r} not shown as written"
+
+
+@pytest.mark.parametrize(
+    ("args", "named"),
+    [
+        (["sim", "kuka", "--duration", "-5"], "'--duration'"),  # it used to start and fail with exit 1
+        (["sim", "kuka", "--parent-pid", "0"], "'--parent-pid'"),
+    ],
+)
+def test_bad_sim_kuka_options_are_usage_errors_naming_the_option(args: list[str], named: str) -> None:
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 2 and named in result.output, result.output

@@ -5,8 +5,10 @@ rollout blocks) gives the same plan as one thread."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 from typing import Any
 
+import pytest
 from typer.testing import CliRunner
 
 from runtime.cli.exit_codes import ExitCode
@@ -37,3 +39,34 @@ def test_threads_out_of_range_is_a_usage_error() -> None:
     result = runner.invoke(app, ["plan", "--cell", "sim", "--threads", "0"])
     assert result.exit_code == ExitCode.USAGE
     assert "--threads" in result.output
+
+
+@pytest.mark.parametrize(
+    ("args", "named"),
+    [
+        # a planner seed is a uint64: one past it used to crash `plan` with a traceback (exit 1) and fault a
+        # real-cell trial after its cell had opened and a frame been captured
+        (["plan", "--cell", "sim", "--plan-seed", str(2**64)], "Invalid value for '--plan-seed'"),
+        (["trial", "--cell", "sim", "--seed", str(2**64), "--yes"], "Invalid value for '--seed'"),
+        # in the sim cell the seed is also the scene's (int32): named as the option, not as sim.seed
+        (["plan", "--cell", "sim", "--seed", str(2**31)], "--seed 2147483648: in the sim cell"),
+        (["trial", "--cell", "sim", "--seed", str(2**31), "--yes"], "--seed 2147483648: in the sim cell"),
+    ],
+)
+def test_a_seed_out_of_range_is_a_usage_error_naming_the_option(
+    args: list[str], named: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)  # no log directory may appear: nothing started
+    result = runner.invoke(app, args)
+    assert result.exit_code == ExitCode.USAGE, result.output
+    assert named in " ".join(result.output.split()), result.output
+    assert not (tmp_path / "logs").exists()
+
+
+def test_the_cli_seed_bound_is_the_planners() -> None:
+    from runtime.cell_config import SimSceneConfig
+    from runtime.cli.seed_options import PLAN_SEED_MAX, SIM_SEED_MAX
+    from runtime.planner.settings import SEED_MAX
+
+    assert PLAN_SEED_MAX == SEED_MAX
+    assert SimSceneConfig.model_fields["seed"].metadata[-1].le == SIM_SEED_MAX

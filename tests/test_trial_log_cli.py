@@ -79,6 +79,10 @@ def test_info_text_and_a_truncated_log(trial_log: Path, tmp_path: Path) -> None:
     fixed = TrialLog.open(out)
     assert fixed.complete and fixed.message_count == info["message_count"]
     assert _cli("recover", str(cut), str(out)).returncode == 2  # never overwrites
+    txt = tmp_path / "rec.txt"
+    wrong = _cli("recover", str(cut), str(txt))  # it writes MCAP: any other ending is refused, nothing written
+    assert wrong.returncode == 2 and "does not end in .mcap" in " ".join(wrong.stderr.split()), wrong.stderr
+    assert not txt.exists()
 
 
 def test_info_on_something_else_fails_with_a_reason(tmp_path: Path) -> None:

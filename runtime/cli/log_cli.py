@@ -15,6 +15,7 @@ from typing import Annotated, Any
 import typer
 
 from runtime.cli.exit_codes import ExitCode
+from runtime.cli.output_paths import check_output_file
 from runtime.trial_log.errors import TrialLogError
 from runtime.trial_log.recover import recover as recover_log
 from runtime.trial_log.summary import log_info
@@ -67,6 +68,7 @@ def recover(
     out: Annotated[Path, typer.Argument(help="the complete log to write (.mcap; must not exist)")],
 ) -> None:
     """Rewrite everything readable of a killed trial's log as a complete MCAP file (indexes, summary)."""
+    check_output_file(out, "OUT", (".mcap",))
     try:
         report = recover_log(log, out)
     except TrialLogError as e:

@@ -19,6 +19,7 @@ import typer
 
 from runtime.cli.exit_codes import ExitCode
 from runtime.cli.output_paths import check_output_file
+from runtime.cli.seed_options import PLAN_SEED_MAX, sim_seed_problem
 
 __all__ = ["plan", "decision_summary"]
 
@@ -80,8 +81,12 @@ def _print_human(s: dict[str, Any]) -> None:
 
 def plan(
     cell: str = typer.Option("sim", "--cell", help="cell config: 'sim' or a YAML file"),
-    seed: int = typer.Option(0, "--seed", min=0, help="sim scene seed and planner seed"),
-    plan_seed: int | None = typer.Option(None, "--plan-seed", min=0, help="planner seed (default: --seed)"),
+    seed: int = typer.Option(
+        0, "--seed", min=0, max=PLAN_SEED_MAX, help="sim scene seed (< 2**31 in the sim cell) and planner seed"
+    ),
+    plan_seed: int | None = typer.Option(
+        None, "--plan-seed", min=0, max=PLAN_SEED_MAX, help="planner seed (default: --seed; < 2**64)"
+    ),
     models: Path | None = typer.Option(None, "--models", help="model stack folder (default: the cell's)"),
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
     png: Path | None = typer.Option(
@@ -109,6 +114,8 @@ def plan(
     try:
         cfg = load_cell_config(None if cell == "sim" else Path(cell))
         if cfg.kind is CellKind.SIM:
+            if (problem := sim_seed_problem("--seed", seed)) is not None:
+                raise ConfigError(problem)
             cfg = cfg.with_overrides(sim={"seed": seed})
     except ConfigError as e:
         print(str(e), file=sys.stderr)

@@ -51,7 +51,9 @@ def kuka(
         False, "--no-commanding", help="stay in MONITORING_READY until a sim/control 'rearm'"
     ),
     no_esu: bool = typer.Option(False, "--no-esu", help="do not run the mock electrosurgical unit"),
-    duration: float = typer.Option(0.0, "--duration", help="stop after this many seconds; 0 = until Ctrl-C"),
+    duration: float = typer.Option(
+        0.0, "--duration", min=0.0, help="stop after this many seconds; 0 = until Ctrl-C"
+    ),
     parent_pid: int | None = typer.Option(
         None, "--parent-pid", min=1, help="stop when this process is no longer the parent (set by a spawning runtime)"
     ),

@@ -23,6 +23,7 @@ import typer
 from runtime.cli.exit_codes import ExitCode
 from runtime.cli.interrupts import InterruptGuard
 from runtime.cli.motion_gate import non_loopback_endpoints, stdin_is_terminal
+from runtime.cli.seed_options import PLAN_SEED_MAX, sim_seed_problem
 
 __all__ = ["trial"]
 
@@ -53,7 +54,9 @@ def _show_plan(console: Any, plan: dict[str, Any]) -> None:
 
 def trial(
     cell: str = typer.Option("sim", "--cell", help="cell config: 'sim' or a YAML file"),
-    seed: int = typer.Option(0, "--seed", min=0, help="planner seed; in the sim cell also the scene seed"),
+    seed: int = typer.Option(
+        0, "--seed", min=0, max=PLAN_SEED_MAX, help="planner seed; in the sim cell also the scene seed (< 2**31)"
+    ),
     yes: bool = typer.Option(
         False,
         "--yes",
@@ -76,6 +79,8 @@ def trial(
     try:
         cfg = load_cell_config(None if cell == "sim" else Path(cell))
         if cfg.kind is CellKind.SIM:
+            if (problem := sim_seed_problem("--seed", seed)) is not None:
+                raise ConfigError(problem)
             cfg = cfg.with_overrides(sim={"seed": seed})
         if log_dir is not None:
             cfg = cfg.with_overrides(log={"dir": log_dir})
