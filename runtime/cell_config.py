@@ -21,6 +21,7 @@ from enum import Enum
 from pathlib import Path, PurePath
 from typing import Annotated, Any, Literal
 
+import numpy as np
 import yaml
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
@@ -387,9 +388,14 @@ def _format_errors(e: ValidationError, source: str) -> str:
 
 def _plain(value: Any, loc: str) -> Any:
     """``value`` as JSON data (mappings with text keys, lists, text, numbers, booleans, null); paths and enums
-    become their text. ``ConfigError`` naming ``loc`` for anything else (a YAML date, a set, a binary string)."""
+    become their text, numpy scalars and arrays their Python values. ``ConfigError`` naming ``loc`` for anything
+    else (a YAML date, a set, a binary string)."""
     if value is None or isinstance(value, (bool, int, float, str)):
         return value
+    if isinstance(value, np.generic):  # a numpy scalar: its Python value (np.bool_ stays a bool: refused as a number)
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return _plain(value.tolist(), loc)
     if isinstance(value, Enum):
         return value.value
     if isinstance(value, PurePath):

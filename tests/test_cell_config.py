@@ -175,6 +175,21 @@ def test_whole_numbers_are_reals_and_paths_and_enums_are_text() -> None:
     assert cfg.log.dir == Path("/tmp/x") and cfg.kind is CellKind.SIM
 
 
+def test_numpy_values_from_python_callers_are_their_python_values() -> None:
+    """A sweep over ``np.arange`` seeds or a box from an array: taken as the numbers they hold (a numpy bool is
+    still not a number)."""
+    import numpy as np
+
+    cfg = load_cell_config("sim").with_overrides(
+        sim={"seed": np.int64(3), "camera_noise": np.float32(0.001)},
+        safety={"workspace_min": np.array([-0.15, -0.6, 0.015])},
+    )
+    assert cfg.sim.seed == 3 and abs(cfg.sim.camera_noise - 0.001) < 1e-9
+    assert cfg.safety.workspace_min == (-0.15, -0.6, 0.015)
+    with pytest.raises(ConfigError, match="cut.amplitude = True.*true/false is not a number"):
+        load_cell_config("sim").with_overrides(cut={"amplitude": np.bool_(True)})
+
+
 def test_a_yaml_value_that_is_no_config_value_is_named(tmp_path: Path) -> None:
     f = tmp_path / "cell.yaml"
     f.write_text("name: t\nkind: sim\nsim: {}\ncalibration:\n  max_age_days: 2026-01-01\n")

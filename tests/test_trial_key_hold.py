@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import termios
 import threading
@@ -16,7 +17,7 @@ from runtime.errors import OperatorInputError
 from runtime.trial.key_hold import KeyHold, KeyHoldTiming
 from runtime.trial.terminal_hold_key import TerminalHoldKey
 
-GAP, RUN = 0.15, 0.1
+GAP, RUN, MIN_GAP = 0.15, 0.1, 0.01
 
 
 def _auto_repeat(down: float, up: float, delay: float = 0.5, every: float = 0.033) -> list[float]:
@@ -29,7 +30,7 @@ def _auto_repeat(down: float, up: float, delay: float = 0.5, every: float = 0.03
 
 
 def test_a_held_key_holds_after_its_repeats_start_and_releases_within_the_gap() -> None:
-    h = KeyHold(KeyHoldTiming(GAP, RUN))
+    h = KeyHold(KeyHoldTiming(GAP, RUN, MIN_GAP))
     events = _auto_repeat(10.0, 12.0)
     for t in events:
         h.press(t)
@@ -57,7 +58,7 @@ def test_a_held_key_holds_after_its_repeats_start_and_releases_within_the_gap() 
     ],
 )
 def test_taps_and_bursts_never_hold(events: list[float]) -> None:
-    h = KeyHold(KeyHoldTiming(GAP, RUN))
+    h = KeyHold(KeyHoldTiming(GAP, RUN, MIN_GAP))
     for t in events:
         h.press(t)
         for dt in (0.0, 0.01, 0.05, 0.1, 0.15):
@@ -66,7 +67,7 @@ def test_taps_and_bursts_never_hold(events: list[float]) -> None:
 
 def test_a_clock_that_goes_back_or_a_bad_time_forgets_the_hold() -> None:
     for bad in (0.5, float("nan"), float("inf"), True, "2.0"):
-        h = KeyHold(KeyHoldTiming(GAP, RUN))
+        h = KeyHold(KeyHoldTiming(GAP, RUN, MIN_GAP))
         for t in _auto_repeat(0.0, 1.0):
             h.press(t)
         assert h.held(1.0)
@@ -84,7 +85,10 @@ def test_a_clock_that_goes_back_or_a_bad_time_forgets_the_hold() -> None:
         ("repeat_gap_s", True),
         ("repeat_gap_s", "0.1"),
         ("min_run_s", -0.1),
+        ("min_run_s", 0.0),  # no tap rejection at all
         ("min_run_s", 2.5),
+        ("min_gap_s", 0.0),
+        ("min_gap_s", 0.05),
         ("min_run_s", float("inf")),
         ("min_run_s", None),
     ],
@@ -94,10 +98,11 @@ def test_timing_is_validated(field: str, bad: object) -> None:
         KeyHoldTiming(**{field: bad})  # type: ignore[arg-type]
 
 
-def _backward_run(events: list[float], gap: float) -> float:
-    """The span [s] of the run of events ending at the last one (consecutive gaps ≤ gap), scanning back."""
+def _backward_run(events: list[float], gap: float, min_gap: float) -> float:
+    """The span [s] of the run of events ending at the last one (consecutive gaps within [min_gap, gap]),
+    scanning back."""
     i = len(events) - 1
-    while i > 0 and events[i] - events[i - 1] <= gap:
+    while i > 0 and min_gap <= events[i] - events[i - 1] <= gap:
         i -= 1
     return events[-1] - events[i]
 
@@ -105,17 +110,20 @@ def _backward_run(events: list[float], gap: float) -> float:
 @settings(max_examples=400, deadline=None)
 @given(
     gaps=st.lists(
-        st.one_of(st.floats(0.0, 0.05), st.floats(0.05, 0.2), st.floats(0.2, 2.0)), min_size=0, max_size=60
+        st.one_of(st.floats(0.0, 0.012), st.floats(0.0, 0.05), st.floats(0.05, 0.2), st.floats(0.2, 2.0)),
+        min_size=0,
+        max_size=60,
     ),
     after=st.floats(-0.1, 0.5),
 )
 @example(gaps=[0.5] + [0.03] * 3, after=0.0)  # the first repeats: a run of 0.09 s is not held yet
 @example(gaps=[0.03] * 4, after=0.15)
+@example(gaps=[0.005] * 40, after=0.0)  # a paste drained faster than any auto-repeat
 def test_property_held_exactly_while_a_long_enough_run_is_fresh(gaps: list[float], after: float) -> None:
     """Property over random event streams: held(now) ⇔ the run of events ending at the last one spans at least
     min_run_s and the last event is at most repeat_gap_s before now — in particular, never held more than
     repeat_gap_s after the last event, and never held from events that came in one instant."""
-    h = KeyHold(KeyHoldTiming(GAP, RUN))
+    h = KeyHold(KeyHoldTiming(GAP, RUN, MIN_GAP))
     events, t = [], 100.0
     h.press(t)
     events.append(t)
@@ -124,7 +132,7 @@ def test_property_held_exactly_while_a_long_enough_run_is_fresh(gaps: list[float
         h.press(t)
         events.append(t)
     now = events[-1] + after
-    expected = _backward_run(events, GAP) >= RUN and 0.0 <= now - events[-1] <= GAP
+    expected = _backward_run(events, GAP, MIN_GAP) >= RUN and 0.0 <= now - events[-1] <= GAP
     assert h.held(now) is expected
     if now - events[-1] > GAP or now < events[-1]:
         assert not h.held(now)
@@ -223,3 +231,66 @@ def test_a_terminal_that_closes_leaves_the_key_released() -> None:
     finally:
         key.stop()
         os.close(slave)
+
+
+@pytest.mark.parametrize("paste", [b" " * 2**20, b"lorem ipsum dolor sit amet " * 40_000])
+def test_a_paste_never_holds_the_key(pty_pair: tuple[int, int], paste: bytes) -> None:
+    """A paste drains through the terminal's buffer over time, which looked like auto-repeat (a 1 MB paste of
+    spaces held the enable 0.57 s, found by review); a read of more than one byte, or another key, breaks the
+    run now."""
+    master, slave = pty_pair
+    with TerminalHoldKey(fd=slave) as key:
+        done = threading.Event()
+
+        def paste_it() -> None:
+            view = memoryview(paste)
+            while view:
+                n = os.write(master, view[:4096])
+                view = view[n:]
+            done.set()
+
+        writer = threading.Thread(target=paste_it, daemon=True)
+        writer.start()
+        held_at = []
+        end = math.inf
+        while time.monotonic() < end:  # while the paste drains, and 0.3 s after
+            if key.held():
+                held_at.append(time.monotonic())
+            if end == math.inf and done.is_set():
+                end = time.monotonic() + 0.3
+            time.sleep(0.001)
+        assert key.key_events > 0  # the paste was read
+        assert not held_at, f"the paste held the key for {len(held_at)} polls"
+
+
+def test_ctrl_z_and_ctrl_backslash_are_plain_keys_while_the_key_is_read(pty_pair: tuple[int, int]) -> None:
+    """Suspend (Ctrl-Z) would freeze the control loop mid-cut; quit (Ctrl-\\) would kill it with the terminal
+    left key by key. Ctrl-C still interrupts (it is the trial's abort)."""
+    master, slave = pty_pair
+    before = termios.tcgetattr(slave)
+    with TerminalHoldKey(fd=slave) as key:
+        cc = termios.tcgetattr(slave)[6]
+        assert cc[termios.VSUSP] == b"\x00" and cc[termios.VQUIT] == b"\x00"
+        assert cc[termios.VINTR] == before[6][termios.VINTR]
+        writer = threading.Thread(target=_hold_key, args=(master, 0.6))
+        writer.start()
+        assert _wait_for(key.held, 0.6) is not None
+        writer.join()
+        os.write(master, b"\x1a")  # Ctrl-Z: a plain byte now, and not the hold key: the run is broken
+        assert _wait_for(lambda: not key.held(), 0.3) is not None
+    assert termios.tcgetattr(slave) == before
+
+
+def test_a_start_that_fails_gives_the_terminal_back(pty_pair: tuple[int, int], monkeypatch: pytest.MonkeyPatch) -> None:
+    master, slave = pty_pair
+    before = termios.tcgetattr(slave)
+
+    def no_threads(self: threading.Thread) -> None:
+        raise RuntimeError("can't start new thread")
+
+    monkeypatch.setattr(threading.Thread, "start", no_threads)
+    key = TerminalHoldKey(fd=slave)
+    with pytest.raises(OperatorInputError, match="can't start new thread"):
+        key.start()
+    assert termios.tcgetattr(slave) == before and not key.held()
+    key.stop()  # never raises, with nothing started

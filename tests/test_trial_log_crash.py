@@ -268,3 +268,35 @@ def test_log_info_and_recover_survive_any_corrupt_or_cut_file(
         return
     rec = TrialLog.open(out)
     assert rec.complete and rec.message_count == report.messages <= total
+
+
+def _insert_after_header(path: Path, record: bytes, out: Path) -> None:
+    import struct
+
+    data = path.read_bytes()
+    _, length = struct.unpack_from("<BQ", data, 8)  # the header record, right after the magic
+    at = 8 + 9 + length
+    out.write_bytes(data[:at] + record + data[at:])
+
+
+def test_a_private_record_is_skipped_as_the_spec_says_and_a_stray_message_is_damage(
+    small_chunked_log: tuple[Path, int], tmp_path: Path
+) -> None:
+    import struct
+
+    full, total = small_chunked_log
+    private = tmp_path / "private.mcap"  # opcodes 0x80-0xFF are application records: readers skip them
+    _insert_after_header(full, bytes([0x80]) + struct.pack("<Q", 4) + b"abcd", private)
+    log = TrialLog.open(private)
+    assert log.message_count == total and not log.damaged and not log.truncated
+    # a message record outside any chunk in a chunked log is corruption (e.g. an index record whose opcode
+    # flipped to 0x05): skipped and named, never read as a message
+    body = struct.pack("<HIQQ", 1, 999, 10**18, 10**18) + b"\x00\x01\x00\x00garbage"
+    data = full.read_bytes()
+    start, _ = _chunks(full)[0]
+    after = start + 9 + struct.unpack_from("<Q", data, start + 1)[0]  # just past the first chunk
+    stray = tmp_path / "stray.mcap"
+    stray.write_bytes(data[:after] + bytes([0x05]) + struct.pack("<Q", len(body)) + body + data[after:])
+    log = TrialLog.open(stray)
+    assert len(log.damaged) == 1 and "a message outside a chunk" in log.damaged[0], log.damaged
+    assert log.message_count == total

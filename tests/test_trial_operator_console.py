@@ -134,3 +134,27 @@ def test_preapproved_operator_holds_the_enable_until_released() -> None:
     assert op.confirm_motion({}) and op.arm_cautery_enable() and op.cautery_enable_held()
     op.release_cautery_enable()
     assert not op.cautery_enable_held()
+
+
+def test_an_abort_stops_the_motion_before_it_waits_for_the_console() -> None:
+    """The console's release joins its key reader (up to its poll interval, longer under load): the arm's
+    stop must not wait behind it — 50 ms at 0.05 m/s is 2.5 mm more travel."""
+    from runtime.cell_config import load_cell_config
+    from runtime.trial import TrialOptions, TrialRunner
+
+    order: list[str] = []
+
+    class SlowRelease(PreapprovedOperator):
+        def release_cautery_enable(self) -> None:
+            order.append("console released")
+            time.sleep(0.05)
+            super().release_cautery_enable()
+
+    class Motion:
+        def abort(self, reason: str) -> None:
+            order.append("motion stopped")
+
+    runner = TrialRunner(load_cell_config("sim"), TrialOptions(seed=0), SlowRelease())
+    runner._executor = Motion()
+    runner.abort("test")
+    assert order == ["motion stopped", "console released"]

@@ -2,9 +2,11 @@
 
 A terminal does not report key-up. While a key is held down it repeats (the auto-repeat: a first repeat after
 a delay of ~0.25–0.66 s, then ~25–33 per second), and when it is let go the repeats stop. So a key counts as
-*held* only while a run of repeats is arriving: consecutive events at most ``repeat_gap_s`` apart, the run
-lasting at least ``min_run_s`` so far, and its last event at most ``repeat_gap_s`` old. A tap, a double tap
-or a burst of pasted characters (one instant) never holds; letting go releases within ``repeat_gap_s``.
+*held* only while a run of repeats is arriving: consecutive events at most ``repeat_gap_s`` apart but at
+least ``min_gap_s`` (no auto-repeat is faster: closer events are a paste or a queued burst, and start the run
+again), the run lasting at least ``min_run_s`` so far, and its last event at most ``repeat_gap_s`` old. A tap,
+a double tap or a burst of pasted characters never holds; letting go releases within ``repeat_gap_s``. The
+reader breaks the run on anything else (:meth:`KeyHold.reset`: another key, several bytes in one read).
 
 Safety over convenience: the enable starts about one auto-repeat delay plus ``min_run_s`` after the key goes
 down, and a terminal whose auto-repeat is off, or slower than ``1 / repeat_gap_s``, cannot hold it at all.
@@ -16,11 +18,12 @@ is :class:`runtime.trial.terminal_hold_key.TerminalHoldKey`.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from runtime.errors import OperatorInputError
 
-__all__ = ["DEFAULT_MIN_RUN_S", "DEFAULT_REPEAT_GAP_S", "KeyHold", "KeyHoldTiming"]
+__all__ = ["DEFAULT_MIN_GAP_S", "DEFAULT_MIN_RUN_S", "DEFAULT_REPEAT_GAP_S", "KeyHold", "KeyHoldTiming"]
 
 DEFAULT_REPEAT_GAP_S = 0.15
 """Longest gap between two key events of a held key [s]: covers an auto-repeat of ≥ 7 per second (common
@@ -28,6 +31,9 @@ defaults repeat 25–33 per second, every 30–40 ms), and is how long energy ma
 
 DEFAULT_MIN_RUN_S = 0.1
 """Shortest run of repeats that counts as held [s] (≈ 3–4 repeats at common rates)."""
+
+DEFAULT_MIN_GAP_S = 0.01
+"""Shortest gap between two events of a held key [s]: an auto-repeat of at most 100 per second."""
 
 
 def _seconds(name: str, v: object, low: float, high: float) -> float:
@@ -43,15 +49,20 @@ class KeyHoldTiming:
     Args:
         repeat_gap_s: longest gap between consecutive events of a held key, and the longest time since the
             last one [s], within [0.02, 0.5].
-        min_run_s: shortest run of such events that counts as held [s], within [0, 2].
+        min_run_s: shortest run of such events that counts as held [s], within [0.05, 2] (a run of at least
+            two repeats: a single event never holds).
+        min_gap_s: shortest gap between consecutive events of a held key [s], within [0.001, 0.02] and below
+            ``repeat_gap_s``.
     """
 
     repeat_gap_s: float = DEFAULT_REPEAT_GAP_S
     min_run_s: float = DEFAULT_MIN_RUN_S
+    min_gap_s: float = DEFAULT_MIN_GAP_S
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "repeat_gap_s", _seconds("repeat_gap_s", self.repeat_gap_s, 0.02, 0.5))
-        object.__setattr__(self, "min_run_s", _seconds("min_run_s", self.min_run_s, 0.0, 2.0))
+        object.__setattr__(self, "min_run_s", _seconds("min_run_s", self.min_run_s, 0.05, 2.0))
+        object.__setattr__(self, "min_gap_s", _seconds("min_gap_s", self.min_gap_s, 0.001, 0.02))
 
 
 class KeyHold:
@@ -66,6 +77,7 @@ class KeyHold:
         self.timing = timing if timing is not None else KeyHoldTiming()
         self._gap = self.timing.repeat_gap_s
         self._min_run = self.timing.min_run_s
+        self._min_gap = self.timing.min_gap_s
         self._run: tuple[float, float] | None = None  # (first, last) event of the current run [s]
 
     def press(self, t: float) -> None:
@@ -79,16 +91,24 @@ class KeyHold:
             self._run = (t, t)
         elif t < run[1]:
             self._run = None
-        elif t - run[1] <= self._gap:
+        elif self._min_gap <= t - run[1] <= self._gap:
             self._run = (run[0], t)
-        else:  # a gap: a new run starts (the first repeat after the auto-repeat delay starts one too)
+        else:  # too soon (a paste, a burst) or after a gap (the first repeat after the delay): a new run starts
             self._run = (t, t)
 
     def held(self, now: float) -> bool:
-        """True while the key repeats: a run of events ≤ ``repeat_gap_s`` apart, lasting ≥ ``min_run_s``,
-        whose last event is ≤ ``repeat_gap_s`` before ``now`` (monotonic [s]). False for a ``now`` before it
-        and for one that is not a number."""
+        """True while the key repeats: a run of events ``min_gap_s``..``repeat_gap_s`` apart, lasting
+        ≥ ``min_run_s``, whose last event is ≤ ``repeat_gap_s`` before ``now`` (monotonic [s]). False for a
+        ``now`` before it and for one that is not a number."""
+        return self._judge(self._run, now)
+
+    def held_now(self, clock: Callable[[], float]) -> bool:
+        """:meth:`held` at ``clock()``, read after the run: an event the reader stamps in between cannot make
+        ``now`` look earlier than the last event (a one-cycle flicker off)."""
         run = self._run
+        return self._judge(run, clock())
+
+    def _judge(self, run: tuple[float, float] | None, now: float) -> bool:
         if run is None:
             return False
         first, last = run

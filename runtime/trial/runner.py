@@ -216,9 +216,9 @@ class TrialRunner:
                 self._abort_reason = reason
                 self._abort.set()
             ex = self._executor
-        self.operator.release_cautery_enable()
-        if ex is not None:
+        if ex is not None:  # first: the stop (cautery off first) must not wait for the console's reader
             ex.abort(reason)
+        self.operator.release_cautery_enable()
 
     @property
     def plan_summary(self) -> dict[str, Any]:

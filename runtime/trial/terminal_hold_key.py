@@ -1,10 +1,13 @@
 """The cautery enable held on the terminal: the operator holds a key (SPACE) down for energy.
 
 :class:`TerminalHoldKey` puts the terminal in cbreak mode (each key read as it comes, no echo; Ctrl-C still
-interrupts), reads it on a thread of its own and feeds every event of its key to a
-:class:`~runtime.trial.key_hold.KeyHold`: the key counts as held while its auto-repeat arrives (see that
-module). Other keys are ignored. Keys typed before :meth:`TerminalHoldKey.start` are discarded, so a key
-pressed while the plan was shown cannot count. :meth:`TerminalHoldKey.stop` restores the terminal as it was.
+interrupts; Ctrl-Z and Ctrl-\\ arrive as plain keys, so they can neither suspend the control loop mid-cut nor
+kill it with the terminal left in this mode), reads it on a thread of its own and feeds the hold key's events
+to a :class:`~runtime.trial.key_hold.KeyHold`: the key counts as held while its auto-repeat arrives (see that
+module). An auto-repeat comes one key at a time: a read that brings anything else — another key, several
+bytes at once (a paste, a burst that queued up) — breaks the run, so a paste of spaces or of text cannot pass
+for a held key. Keys typed before :meth:`TerminalHoldKey.start` are discarded, so a key pressed while the plan
+was shown cannot count. :meth:`TerminalHoldKey.stop` restores the terminal as it was.
 
 Fail closed: no terminal (a pipe, a closed stdin) refuses :meth:`start` with
 :class:`~runtime.errors.OperatorInputError`; a reader that ends (end of input, a read error) leaves the key
@@ -19,8 +22,8 @@ import sys
 import termios
 import threading
 import time
-import tty
 from collections.abc import Callable
+from contextlib import suppress
 from typing import Any
 
 from hardware.realtime import mark_io_thread
@@ -91,23 +94,28 @@ class TerminalHoldKey:
                 )
             try:
                 saved = termios.tcgetattr(fd)
-                tty.setcbreak(fd, termios.TCSANOW)
-                termios.tcflush(fd, termios.TCIFLUSH)  # keys typed before this moment do not count
             except (termios.error, OSError) as e:
-                raise OperatorInputError(f"cannot put terminal fd {fd} in key-by-key mode: {e}") from e
-            self._saved, self._active_fd = saved, fd
-            self._hold.reset()
-            self._stop.clear()
-            self.reader_error = ""
-            self.key_events = 0
-            thread = threading.Thread(target=self._read, args=(fd,), name="cautery-hold-key", daemon=True)
-            self._thread = thread
-            thread.start()
+                raise OperatorInputError(f"cannot read the mode of terminal fd {fd}: {e}") from e
+            try:
+                _key_by_key(fd, saved)
+                termios.tcflush(fd, termios.TCIFLUSH)  # keys typed before this moment do not count
+                self._hold.reset()
+                self._stop.clear()
+                self.reader_error = ""
+                self.key_events = 0
+                thread = threading.Thread(target=self._read, args=(fd,), name="cautery-hold-key", daemon=True)
+                thread.start()
+            except BaseException as e:  # the terminal is given back as it was, whatever failed
+                _restore(fd, saved)
+                if isinstance(e, (termios.error, OSError, RuntimeError)):
+                    raise OperatorInputError(f"cannot read terminal fd {fd} key by key: {e}") from e
+                raise
+            self._saved, self._active_fd, self._thread = saved, fd, thread
             mark_io_thread(thread)  # it takes the interpreter lock at the key's repeat rate: below the loop
 
     def held(self) -> bool:
         """True while the key is held (its auto-repeat arriving). Never blocks."""
-        return self._thread is not None and self._hold.held(self._clock())
+        return self._thread is not None and self._hold.held_now(self._clock)
 
     def stop(self) -> None:
         """Release the key, stop reading, restore the terminal; idempotent, never raises."""
@@ -120,11 +128,9 @@ class TerminalHoldKey:
             fd, saved = self._active_fd, self._saved
             self._active_fd = self._saved = None
             if fd is not None and saved is not None:
-                try:
+                with suppress(termios.error, OSError):  # the terminal is gone: nothing to flush
                     termios.tcflush(fd, termios.TCIFLUSH)  # held-key repeats must not reach the next prompt
-                    termios.tcsetattr(fd, termios.TCSADRAIN, saved)
-                except (termios.error, OSError):
-                    pass  # the terminal is gone: nothing left to restore
+                _restore(fd, saved)
 
     def __enter__(self) -> TerminalHoldKey:
         self.start()
@@ -145,14 +151,33 @@ class TerminalHoldKey:
                     self.reader_error = "end of input"
                     break
                 t = clock()
-                for b in data:
-                    if b == key:
-                        self.key_events += 1
-                        hold.press(t)
+                if data[0] == key:
+                    self.key_events += data.count(key)
+                if len(data) == 1 and data[0] == key:
+                    hold.press(t)
+                else:  # another key, or several at once (a paste, a queued burst): not a held key
+                    hold.reset()
         except (OSError, ValueError) as e:
             self.reader_error = f"{type(e).__name__}: {e}"
         finally:
             hold.reset()
+
+
+def _key_by_key(fd: int, saved: list[Any]) -> None:
+    """cbreak (no line editing, no echo), reads of one byte or more, Ctrl-C kept; suspend and quit disabled."""
+    cc: list[Any] = list(saved[6])
+    lflag = (int(saved[3]) & ~(termios.ICANON | termios.ECHO)) | termios.ISIG
+    cc[termios.VMIN], cc[termios.VTIME] = 1, 0
+    for name in ("VSUSP", "VQUIT", "VDSUSP"):
+        if hasattr(termios, name):
+            cc[getattr(termios, name)] = b"\x00"  # _POSIX_VDISABLE on Linux: the key is a plain byte
+    termios.tcsetattr(fd, termios.TCSANOW, [saved[0], saved[1], saved[2], lflag, saved[4], saved[5], cc])
+
+
+def _restore(fd: int, saved: list[Any]) -> None:
+    """Give the terminal its mode back; never raises (a terminal that is gone has nothing to restore)."""
+    with suppress(termios.error, OSError):
+        termios.tcsetattr(fd, termios.TCSANOW, saved)
 
 
 def _stdin_fd() -> int:

@@ -178,12 +178,10 @@ def _parse(op: int, body: bytes) -> Any:
     return None  # indexes, statistics, summary offsets, data end: not needed for a linear read
 
 
-_OPCODES = frozenset(int(o) for o in Opcode)
-
-
 def _framed_at(stream: IO[bytes], offset: int, size: int) -> bool:
-    """A record header (a known opcode, a length within the file) starts at ``offset`` — or the file ends
-    there; the stream is left at ``offset``."""
+    """A record header (an opcode other than the reserved 0x00, a length within the file) starts at ``offset``
+    — or the file ends there; the stream is left at ``offset``. (Unknown opcodes are valid records: the MCAP
+    specification has readers skip them.)"""
     if offset >= size:
         return True
     stream.seek(offset)
@@ -192,7 +190,7 @@ def _framed_at(stream: IO[bytes], offset: int, size: int) -> bool:
     if len(head) < _RECORD_HEAD.size:
         return False
     op, length = _RECORD_HEAD.unpack(head)
-    return op in _OPCODES and offset + _RECORD_HEAD.size + length <= size
+    return bool(op != 0x00 and offset + _RECORD_HEAD.size + length <= size)
 
 
 def iter_records(stream: IO[bytes], status: ScanStatus) -> Iterator[Any]:
@@ -210,6 +208,7 @@ def iter_records(stream: IO[bytes], status: ScanStatus) -> Iterator[Any]:
         raise LogReadError(getattr(stream, "name", "<stream>"), "not an MCAP file (bad magic)")
     offset = 8
     status.readable_bytes = offset
+    chunked = False  # a chunk was read: every message of this file is in one
     while True:
         head = stream.read(_RECORD_HEAD.size)
         if len(head) < _RECORD_HEAD.size:
@@ -224,9 +223,12 @@ def iter_records(stream: IO[bytes], status: ScanStatus) -> Iterator[Any]:
             return
         body = stream.read(length)
         try:
-            if op not in _OPCODES:
-                raise ValueError(f"unknown opcode 0x{op:02x}")
+            if op == 0x00:
+                raise ValueError("opcode 0x00 is reserved (never a record)")
+            if op == Opcode.MESSAGE and chunked:
+                raise ValueError("a message outside a chunk in a chunked log")
             record = _parse(op, body)
+            chunked = chunked or isinstance(record, Chunk)
             records = breakup_chunk(record, validate_crc=True) if isinstance(record, Chunk) else [record]
         except Exception as e:  # any failure to unpack a record is corruption (zstd, lz4, struct, utf-8, ...)
             what = f"corrupt record (opcode 0x{op:02x}, {length} B) at offset {offset}: {type(e).__name__}: {e}"
