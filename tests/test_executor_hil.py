@@ -703,8 +703,12 @@ def test_arm_state_stops_arriving_stops_the_motion(
     cell = home
     stopped_at: list[float] = []
 
-    def freeze_mock() -> None:
-        time.sleep(0.5)
+    box: dict[str, Executor] = {}
+
+    def freeze_mock() -> None:  # mid-motion: once 50 setpoints have gone out (not after a fixed delay: on a
+        deadline = time.monotonic() + 20.0  # loaded machine the motion may not have started by then)
+        while time.monotonic() < deadline and box["ex"].loop.sent < 50:
+            time.sleep(0.002)
         stopped_at.append(time.monotonic())
         os.kill(mock.proc.pid, signal.SIGSTOP)
 
@@ -714,6 +718,7 @@ def test_arm_state_stops_arriving_stops_the_motion(
     th = threading.Thread(target=freeze_mock, daemon=True)
     try:
         with executor(cell, cfg) as ex:
+            box["ex"] = ex
             th.start()
             r = ex.move_to((0.05, -0.42, 0.06), Frame.TASK)
             th.join(2.0)
