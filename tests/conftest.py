@@ -50,6 +50,17 @@ def sim_cell_file(tmp_path: Path, endpoint: str, **sections: dict[str, Any]) -> 
     return f
 
 
+@pytest.fixture
+def pty_pair() -> Iterator[tuple[int, int]]:
+    """A real pseudo-terminal: (master, slave) file descriptors — the operator's side writes to the master."""
+    master, slave = os.openpty()
+    try:
+        yield master, slave
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
 def free_port() -> int:
     """A TCP port on 127.0.0.1 that was free a moment ago."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:

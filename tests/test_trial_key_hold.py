@@ -7,7 +7,6 @@ import os
 import termios
 import threading
 import time
-from collections.abc import Iterator
 
 import pytest
 from hypothesis import example, given, settings
@@ -139,16 +138,6 @@ def test_property_held_exactly_while_a_long_enough_run_is_fresh(gaps: list[float
 
 
 # ---------------------------------------------------------------------------------------------- a real terminal
-
-
-@pytest.fixture
-def pty_pair() -> Iterator[tuple[int, int]]:
-    master, slave = os.openpty()
-    try:
-        yield master, slave
-    finally:
-        os.close(master)
-        os.close(slave)
 
 
 def _hold_key(master: int, seconds: float, every: float = 0.02) -> None:

@@ -6,7 +6,6 @@ from __future__ import annotations
 import os
 import threading
 import time
-from collections.abc import Iterator
 
 import pytest
 from hypothesis import given, settings
@@ -14,16 +13,6 @@ from hypothesis import strategies as st
 
 from runtime.trial.operator_console import CONFIRM_WORD, ENABLE_WORD, PreapprovedOperator, TerminalOperator
 from runtime.trial.terminal_hold_key import TerminalHoldKey
-
-
-@pytest.fixture
-def pty_pair() -> Iterator[tuple[int, int]]:
-    master, slave = os.openpty()
-    try:
-        yield master, slave
-    finally:
-        os.close(master)
-        os.close(slave)
 
 
 def _console(*answers: str | type[BaseException], fd: int | None = None) -> tuple[TerminalOperator, list[str]]:
