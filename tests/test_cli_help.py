@@ -55,8 +55,10 @@ def test_help_texts_are_present_and_survive_rich_markup(path: tuple[str, ...], c
     [
         (["sim", "kuka", "--duration", "-5"], "'--duration'"),  # it used to start and fail with exit 1
         (["sim", "kuka", "--parent-pid", "0"], "'--parent-pid'"),
+        (["sim", "render", "--seed", str(2**31)], "'--seed'"),  # named as the option, not as sim.seed
+        (["calibrate", "pivot", "--seed", "-1"], "'--seed'"),
     ],
 )
-def test_bad_sim_kuka_options_are_usage_errors_naming_the_option(args: list[str], named: str) -> None:
+def test_bad_sim_options_are_usage_errors_naming_the_option(args: list[str], named: str) -> None:
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 2 and named in result.output, result.output

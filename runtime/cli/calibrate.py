@@ -42,6 +42,7 @@ from runtime.cell_config import CellConfig, CellKind, load_cell_config
 from runtime.cli.exit_codes import ExitCode
 from runtime.cli.interrupts import InterruptGuard
 from runtime.cli.motion_gate import stdin_is_terminal
+from runtime.cli.seed_options import SIM_SEED_MAX
 from runtime.errors import CauteryRuntimeError, ConfigError
 
 __all__ = ["app", "calibration_config", "intrinsics", "handeye", "pivot", "task", "check", "all_steps"]
@@ -49,7 +50,9 @@ __all__ = ["app", "calibration_config", "intrinsics", "handeye", "pivot", "task"
 app = typer.Typer(help="Calibration routines of a cell (automatic in the sim cell).", no_args_is_help=True)
 
 _CELL = typer.Option("sim", "--cell", help="'sim' or a cell YAML file")
-_SEED = typer.Option(None, "--seed", help="sim only: seed of the scene and of the true frames")
+_SEED = typer.Option(
+    None, "--seed", min=0, max=SIM_SEED_MAX, help="sim only: seed of the scene and of the true frames (< 2**31)"
+)
 _OUT = typer.Option(None, "--out", help="calibration file (.json); default: the cell's calibration.file")
 _JSON = typer.Option(False, "--json", help="print one JSON document (guidance goes to stderr)")
 _NOMINAL = typer.Option(False, "--nominal", help="sim only: true frames exactly nominal (no perturbation)")

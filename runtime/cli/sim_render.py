@@ -20,6 +20,7 @@ from hardware.depth_filters import DepthFilterSettings
 from hardware.errors import HardwareError
 from runtime.cell_config import CellKind, load_cell_config
 from runtime.cli.output_paths import check_output_file
+from runtime.cli.seed_options import SIM_SEED_MAX
 from runtime.errors import CauteryRuntimeError
 from sim_mock.cell_geometry import NOMINAL_INTRINSICS, NOMINAL_T_TASK_CAMERA
 from sim_mock.errors import SimError
@@ -91,7 +92,9 @@ def _write_png(frame: DepthFrame, points: npt.NDArray[np.float64], scene: Scene,
 
 
 def render(
-    seed: int | None = typer.Option(None, "--seed", help="scene seed (default: the cell's sim.seed)"),
+    seed: int | None = typer.Option(
+        None, "--seed", min=0, max=SIM_SEED_MAX, help="scene seed (default: the cell's sim.seed; < 2**31)"
+    ),
     out: Path = typer.Option(Path("cloud.ply"), "--out", help="PLY file for the task-frame cloud"),
     png: Path | None = typer.Option(None, "--png", help="also draw depth image, top view and side profile"),
     cell: str = typer.Option("sim", "--cell", help="'sim' or a sim cell YAML file"),
