@@ -69,7 +69,10 @@ from tests.conftest import CAUTERY, MockKukaProcess, free_port
 pytestmark = pytest.mark.hil
 
 SEED = 4
-LOADED_MACHINE = {"state_timeout": 0.5, "max_tracking_error": 0.1}
+# the routines under test, not the watchdogs (they have their own tests): a CI run saw a 0.77 s stall of the arm
+# state in a calibration motion on the shared 2-vCPU machine; 1.0 s is the config's bound (and the mock's own
+# command timeout here)
+LOADED_MACHINE = {"state_timeout": 1.0, "max_tracking_error": 0.1}
 LOADED_CONTROL = {"max_deadline_misses": 100}
 
 
