@@ -19,7 +19,7 @@ import typer
 
 from runtime.cli.exit_codes import ExitCode
 from runtime.cli.output_paths import check_output_file
-from runtime.cli.seed_options import PLAN_SEED_MAX, sim_seed_problem
+from runtime.cli.seed_options import PLAN_SEED_MAX, seeded_cell
 
 __all__ = ["plan", "decision_summary"]
 
@@ -105,7 +105,7 @@ def plan(
     from models.errors import ModelError
     from models.stack import DEFAULT_STACK_DIR, load_stack
     from runtime.cell import CellError, open_camera
-    from runtime.cell_config import CellKind, load_cell_config
+    from runtime.cell_config import load_cell_config
     from runtime.decision import DecisionPipeline, DecisionStatus
     from runtime.errors import ConfigError
 
@@ -113,10 +113,7 @@ def plan(
         check_output_file(png, "--png", (".png",))
     try:
         cfg = load_cell_config(None if cell == "sim" else Path(cell))
-        if cfg.kind is CellKind.SIM:
-            if (problem := sim_seed_problem("--seed", seed)) is not None:
-                raise ConfigError(problem)
-            cfg = cfg.with_overrides(sim={"seed": seed})
+        cfg = seeded_cell(cfg, seed)
     except ConfigError as e:
         print(str(e), file=sys.stderr)
         raise typer.Exit(ExitCode.USAGE) from e

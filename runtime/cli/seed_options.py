@@ -7,7 +7,12 @@ fault found after the cell opened and a frame was captured.
 
 from __future__ import annotations
 
-__all__ = ["PLAN_SEED_MAX", "SIM_SEED_MAX", "sim_seed_problem"]
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from runtime.cell_config import CellConfig
+
+__all__ = ["PLAN_SEED_MAX", "SIM_SEED_MAX", "seeded_cell"]
 
 PLAN_SEED_MAX = 2**64 - 1
 """Largest planner seed (equals ``runtime.planner.settings.SEED_MAX``; kept here so the CLI parses without
@@ -17,11 +22,20 @@ SIM_SEED_MAX = 2**31 - 1
 """Largest scene seed of the sim cell (``sim.seed``)."""
 
 
-def sim_seed_problem(option: str, seed: int) -> str | None:
-    """Why ``seed`` given as ``option`` cannot seed the sim cell's scene, or None when it can."""
-    if 0 <= seed <= SIM_SEED_MAX:
-        return None
-    return (
-        f"{option} {seed}: in the sim cell the seed is also the scene seed (sim.seed), an int within "
-        f"[0, {SIM_SEED_MAX}]"
-    )
+def seeded_cell(cfg: CellConfig, seed: int, option: str = "--seed") -> CellConfig:
+    """``cfg`` with the sim scene seeded by ``seed`` (given as ``option``); a real cell unchanged.
+
+    Raises:
+        ConfigError: a sim cell and a seed outside [0, SIM_SEED_MAX], naming the option.
+    """
+    from runtime.cell_config import CellKind
+    from runtime.errors import ConfigError
+
+    if cfg.kind is not CellKind.SIM:
+        return cfg
+    if not 0 <= seed <= SIM_SEED_MAX:
+        raise ConfigError(
+            f"{option} {seed}: in the sim cell the seed is also the scene seed (sim.seed), an int within "
+            f"[0, {SIM_SEED_MAX}]"
+        )
+    return cfg.with_overrides(sim={"seed": seed})

@@ -23,7 +23,7 @@ import typer
 from runtime.cli.exit_codes import ExitCode
 from runtime.cli.interrupts import InterruptGuard
 from runtime.cli.motion_gate import non_loopback_endpoints, stdin_is_terminal
-from runtime.cli.seed_options import PLAN_SEED_MAX, sim_seed_problem
+from runtime.cli.seed_options import PLAN_SEED_MAX, seeded_cell
 
 __all__ = ["trial"]
 
@@ -78,10 +78,7 @@ def trial(
     console = Console(stderr=True)
     try:
         cfg = load_cell_config(None if cell == "sim" else Path(cell))
-        if cfg.kind is CellKind.SIM:
-            if (problem := sim_seed_problem("--seed", seed)) is not None:
-                raise ConfigError(problem)
-            cfg = cfg.with_overrides(sim={"seed": seed})
+        cfg = seeded_cell(cfg, seed)
         if log_dir is not None:
             cfg = cfg.with_overrides(log={"dir": log_dir})
     except ConfigError as e:

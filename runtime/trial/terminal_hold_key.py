@@ -151,8 +151,7 @@ class TerminalHoldKey:
                     self.reader_error = "end of input"
                     break
                 t = clock()
-                if data[0] == key:
-                    self.key_events += data.count(key)
+                self.key_events += data.count(key)
                 if len(data) == 1 and data[0] == key:
                     hold.press(t)
                 else:  # another key, or several at once (a paste, a queued burst): not a held key

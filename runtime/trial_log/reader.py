@@ -145,7 +145,6 @@ class ScanStatus:
         reason: why reading stopped early ("" when complete).
         damaged: the corrupt records skipped, each named with its offset, size and error (their messages are
             lost; the read went on after them).
-        skipped_bytes: bytes in those records [B].
     """
 
     complete: bool = False
@@ -154,7 +153,6 @@ class ScanStatus:
     size_bytes: int = 0
     reason: str = ""
     damaged: list[str] = field(default_factory=list)
-    skipped_bytes: int = 0
 
 
 def _parse(op: int, body: bytes) -> Any:
@@ -237,7 +235,6 @@ def iter_records(stream: IO[bytes], status: ScanStatus) -> Iterator[Any]:
                 status.reason = f"{what}; no record follows it"
                 return
             status.damaged.append(what)
-            status.skipped_bytes += end - offset
             offset = end
             continue
         offset = end

@@ -76,19 +76,8 @@ def recover(
         fin.close()
         raise TrialLogError(f"recover: cannot create {dst}: {e.strerror or e}") from e
     status = ScanStatus()
-    described: dict[int, Schema | Channel] = {}  # every schema (negative ids) and channel the source holds
-    try:
-        for r in iter_records(fin, ScanStatus()):
-            if isinstance(r, Schema):
-                described.setdefault(-r.id, r)
-            elif isinstance(r, Channel):
-                described.setdefault(r.id, r)
-    except BaseException:
-        fin.close()
-        fout.close()
-        dst.unlink(missing_ok=True)
-        raise
-    fin.seek(0)
+    source_schemas: dict[int, Schema] = {}  # every schema and channel the source holds, by id
+    source_channels: dict[int, Channel] = {}
     orphaned = 0
     counts: dict[int, int] = {}
     schemas: dict[int, tuple[int, str]] = {}  # source id → (new id, type)
@@ -98,15 +87,21 @@ def recover(
     end_ns = 0
     try:
         with fin, fout:
+            for r in iter_records(fin, ScanStatus()):  # first pass: what the source describes, wherever it is
+                if isinstance(r, Schema):
+                    source_schemas.setdefault(r.id, r)
+                elif isinstance(r, Channel):
+                    source_channels.setdefault(r.id, r)
+            fin.seek(0)
             w = Writer(fout, chunk_size=chunk_size, compression=compression.mcap(), index_types=IndexType.ALL)
             started = False
 
             def register_channel(cid: int) -> bool:
-                ch = described.get(cid)
-                if cid < 0 or not isinstance(ch, Channel):
+                ch = source_channels.get(cid)
+                if ch is None:
                     return False
-                sch = described.get(-ch.schema_id)
-                if isinstance(sch, Schema) and ch.schema_id not in schemas:
+                sch = source_schemas.get(ch.schema_id)
+                if sch is not None and ch.schema_id not in schemas:
                     schemas[ch.schema_id] = (w.register_schema(sch.name, sch.encoding, sch.data), sch.name)
                 sid = schemas[ch.schema_id][0] if ch.schema_id in schemas else 0
                 channels[cid] = (w.register_channel(ch.topic, ch.message_encoding, sid, dict(ch.metadata)), ch)
