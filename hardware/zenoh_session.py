@@ -46,6 +46,7 @@ __all__ = [
     "TX_QUEUE_REAL_TIME",
     "ZenohMode",
     "ZenohEndpoints",
+    "endpoint_set_problem",
     "zenoh_config",
     "open_session",
     "put_blocking",
@@ -108,13 +109,6 @@ class ZenohEndpoints:
                         "proto one of tcp, udp, tls, quic, unixsock-stream (e.g. 'tcp/127.0.0.1:7447')"
                     )
             object.__setattr__(self, name, eps)
-        if not self.connect and not self.listen:
-            raise HardwareError(
-                "zenoh endpoints: neither connect nor listen given; without multicast scouting the session "
-                "would reach nobody (give e.g. connect=('tcp/127.0.0.1:7447',))"
-            )
-        if self.mode == ZenohMode.CLIENT and not self.connect:
-            raise HardwareError("zenoh client mode needs at least one connect endpoint, got none")
         if not isinstance(self.multicast_scouting, bool):
             raise HardwareError(f"multicast_scouting must be a bool, got {self.multicast_scouting!r}")
         tls = {"tls_root_ca": self.tls_root_ca, "tls_cert": self.tls_cert, "tls_key": self.tls_key}
@@ -129,22 +123,49 @@ class ZenohEndpoints:
             if not p.is_file():
                 raise HardwareError(f"zenoh {k}: file {str(p)!r} does not exist")
             object.__setattr__(self, k, p)
-        endpoints = self.connect + self.listen
-        if given:
-            plain = [e for e in endpoints if not e.startswith(_SECURE)]
-            if plain:
-                raise HardwareError(f"TLS is configured but endpoints {plain} are not tls/ or quic/")
-        else:
-            secure = [e for e in endpoints if e.startswith(_SECURE)]
-            if secure:
-                raise HardwareError(
-                    f"endpoints {secure} need TLS but tls_root_ca/tls_cert/tls_key are not given"
-                )
+        problem = endpoint_set_problem(self.mode, self.connect, self.listen, tls=bool(given))
+        if problem is not None:
+            raise HardwareError(f"zenoh endpoints: {problem}")
 
     @property
     def tls(self) -> bool:
         """True when mutual TLS is configured."""
         return self.tls_root_ca is not None
+
+
+def endpoint_set_problem(
+    mode: ZenohMode | str, connect: tuple[str, ...], listen: tuple[str, ...], tls: bool
+) -> str | None:
+    """What is wrong with a session's set of endpoints (syntax checked already), or None.
+
+    The rules a session is opened under, kept in one place for :class:`ZenohEndpoints` and the cell
+    configuration's ``zenoh`` section (which refuses a file at load, before any device is touched): at least
+    one endpoint (there is no scouting to find a peer); a client connects somewhere; with mutual TLS every
+    endpoint is ``tls/`` or ``quic/`` (a ``tcp/`` one would carry commands in plain text beside the secured
+    ones); without it none is (they cannot be opened without the certificates).
+
+    Args:
+        mode: ``peer`` or ``client``.
+        connect, listen: endpoint strings, e.g. ``("tcp/127.0.0.1:7447",)``.
+        tls: mutual TLS is configured.
+    """
+    if not connect and not listen:
+        return (
+            "neither connect nor listen given; without multicast scouting the session would reach nobody "
+            "(give e.g. connect=('tcp/127.0.0.1:7447',))"
+        )
+    if str(getattr(mode, "value", mode)) == ZenohMode.CLIENT.value and not connect:
+        return "client mode needs at least one connect endpoint, got none"
+    endpoints = tuple(connect) + tuple(listen)
+    if tls:
+        plain = [e for e in endpoints if not e.startswith(_SECURE)]
+        if plain:
+            return f"TLS is configured but endpoints {plain} are not tls/ or quic/ (they would be plain text)"
+    else:
+        secure = [e for e in endpoints if e.startswith(_SECURE)]
+        if secure:
+            return f"endpoints {secure} need TLS but its root CA, certificate and key are not given"
+    return None
 
 
 def zenoh_config(ep: ZenohEndpoints) -> zenoh.Config:

@@ -25,6 +25,7 @@ import numpy as np
 import yaml
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from hardware.zenoh_session import endpoint_set_problem
 from runtime.endpoint_scope import is_loopback_endpoint
 from runtime.errors import ConfigError
 
@@ -170,7 +171,7 @@ class TlsConfig(_Strict):
         return self
 
 
-_ENDPOINT = r"^(tcp|udp|tls|quic|unixsock-stream)/.+$"
+_ENDPOINT = r"^(tcp|udp|tls|quic|unixsock-stream)/\S+$"  # as hardware.zenoh_session: no spaces
 
 
 class ZenohConfig(_Strict):
@@ -186,6 +187,14 @@ class ZenohConfig(_Strict):
     listen: tuple[Annotated[str, Field(pattern=_ENDPOINT)], ...] = ()
     multicast_scouting: bool = False
     tls: TlsConfig = TlsConfig()
+
+    @model_validator(mode="after")
+    def _endpoint_set(self) -> ZenohConfig:
+        # the session's own rules (hardware.zenoh_session), here so a file is refused when it is loaded
+        problem = endpoint_set_problem(self.mode, self.connect, self.listen, tls=self.tls.enabled)
+        if problem is not None:
+            raise ValueError(problem)
+        return self
 
 
 class ControlConfig(_Strict):

@@ -12,6 +12,8 @@ from hypothesis import strategies as st
 from runtime.cell_config import CellKind, cell_config_from_dict, load_cell_config
 from runtime.errors import ConfigError
 
+_PEM = {n: f"/etc/cell/{n}.pem" for n in ("root_ca", "cert", "key")}
+
 
 def _sim() -> dict:
     return {"name": "t", "kind": "sim", "sim": {}}
@@ -54,6 +56,13 @@ def test_builtin_sim_cell_is_default() -> None:
         ({"camera": {"filters": {"spatial": "yes"}}}, "camera.filters.spatial", "boolean"),
         ({"sim": {"perturb_frames": "false"}}, "sim.perturb_frames", "boolean"),
         ({"robot": {"home_joints": [0, "0.7", 0, -1.79, 0, 0.65, 0]}}, "robot.home_joints.1", "without quotes"),
+        # the session's endpoint rules, at load (they were met only when the cell opened its session)
+        ({"zenoh": {"tls": {"enabled": True, **_PEM}}}, "zenoh", "['tcp/127.0.0.1:7447'] are not tls/ or quic/"),
+        ({"zenoh": {"connect": ["tls/127.0.0.1:7447"]}}, "zenoh", "['tls/127.0.0.1:7447'] need TLS"),
+        ({"zenoh": {"connect": ["quic/127.0.0.1:7447"]}}, "zenoh", "['quic/127.0.0.1:7447'] need TLS"),
+        ({"zenoh": {"connect": []}}, "zenoh", "neither connect nor listen"),
+        ({"zenoh": {"mode": "client", "connect": [], "listen": ["tcp/127.0.0.1:7447"]}}, "zenoh", "client mode"),
+        ({"zenoh": {"connect": ["tcp/127.0.0.1:7447 #x"]}}, "zenoh.connect.0", "7447 #x"),
     ],
 )
 def test_bad_value_names_field_and_value(patch: dict, field: str, value_fragment: str) -> None:
