@@ -28,7 +28,7 @@ from runtime.planner import ConvergenceSettings, PlannerSettings
 from runtime.trial.runner import FRAMES_ATTACHMENT
 from runtime.trial_log.metadata import MetadataName
 from runtime.trial_log.plan_result import decision_differences
-from runtime.trial_log.reader import TrialLog
+from runtime.trial_log.reader import TrialLog, damage_summary
 from runtime.trial_log.topics import LogTopic
 
 __all__ = ["ReplayError", "ReplayReport", "replay_log", "executed_path_task", "frames_from_json"]
@@ -272,7 +272,7 @@ def _log_damage(log: TrialLog) -> str:
     if log.truncated:
         parts.append(f"TRUNCATED ({log.status.reason})")
     if log.damaged:
-        parts.append(f"DAMAGED: {len(log.damaged)} corrupt record(s) skipped, their messages lost ({log.damaged[0]})")
+        parts.append(f"DAMAGED: {damage_summary(log.damaged)}")
     if not log.closed_cleanly and not log.truncated:
         parts.append("not closed cleanly (no trial end record)")
     return "; ".join(parts)

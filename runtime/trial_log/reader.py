@@ -48,6 +48,7 @@ __all__ = [
     "TopicInfo",
     "ScanStatus",
     "TrialLog",
+    "damage_summary",
     "iter_records",
 ]
 
@@ -257,6 +258,14 @@ def _decode(topic: str, msg_type: str, seq: int, data: bytes) -> Any:
         return decode(msg_type, data)
     except MessageError as e:
         raise LogReadError(topic, f"message #{seq} ({msg_type}) does not decode: {e}") from e
+
+
+def damage_summary(damaged: tuple[str, ...] | list[str]) -> str:
+    """One line naming a log's skipped corrupt records ("" when there are none): how many, and the first."""
+    if not damaged:
+        return ""
+    more = " …" if len(damaged) > 1 else ""
+    return f"{len(damaged)} corrupt record(s) skipped, their messages lost (the rest was read): {damaged[0]}{more}"
 
 
 class TrialLog:

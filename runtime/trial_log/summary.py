@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from runtime.trial_log.reader import TrialLog
+from runtime.trial_log.reader import TrialLog, damage_summary
 
 __all__ = ["TopicSummary", "AttachmentSummary", "LogInfo", "log_info"]
 
@@ -109,10 +109,7 @@ class LogInfo:
             f"size      {self.size_bytes} B ({self.readable_bytes} B readable), {state}, {closed}",
         ]
         if self.damaged:
-            lines.append(
-                f"DAMAGED   {len(self.damaged)} corrupt record(s) skipped, their messages lost "
-                f"(the rest was read): {self.damaged[0]}" + (" …" if len(self.damaged) > 1 else "")
-            )
+            lines.append(f"DAMAGED   {damage_summary(self.damaged)}")
         lines += [
             f"profile   {self.profile} ({self.library})",
             f"outcome   {self.outcome or '-'}",
