@@ -240,6 +240,22 @@ def _format_errors(e: ValidationError) -> list[str]:
     return out
 
 
+class _DuplicateKey(ValueError):
+    def __init__(self, key: str) -> None:
+        super().__init__(key)
+        self.key = key
+
+
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """``json.loads`` object hook: the object as a dict, refusing a key written twice."""
+    out: dict[str, Any] = {}
+    for k, v in pairs:
+        if k in out:
+            raise _DuplicateKey(k)
+        out[k] = v
+    return out
+
+
 def parse_calibration(
     text: str | bytes, *, source: str | Path = "<text>", base_dir: str | Path = "."
 ) -> Calibration:
@@ -254,6 +270,14 @@ def parse_calibration(
         CalibrationMalformed: not JSON, schema violated (every bad field listed), or an inconsistent value
             (quaternion norm, residual summary not matching the per-point values, method not allowed, ...).
     """
+    try:  # a key written twice: pydantic's JSON reader keeps the last one without a word
+        json.loads(text, object_pairs_hook=_unique_keys)
+    except _DuplicateKey as e:
+        raise CalibrationMalformed(
+            source, [f"the key {e.key!r} is written twice in one object; each key may appear once"]
+        ) from e
+    except (ValueError, RecursionError):  # not JSON (or not text): the validation below names it as ever
+        pass
     try:
         m = _File.model_validate_json(text, strict=True)
     except ValidationError as e:

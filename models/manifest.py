@@ -568,13 +568,35 @@ def manifest_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Manif
     return manifest_from_json(text, source)
 
 
+class _DuplicateKey(ValueError):
+    def __init__(self, key: str) -> None:
+        super().__init__(key)
+        self.key = key
+
+
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """``json.loads`` object hook: the object as a dict, refusing a key written twice."""
+    out: dict[str, Any] = {}
+    for k, v in pairs:
+        if k in out:
+            raise _DuplicateKey(k)
+        out[k] = v
+    return out
+
+
 def manifest_from_json(text: str | bytes, source: str = "<text>") -> Manifest:
     """Validate JSON text into a :class:`Manifest`; :class:`ManifestError` naming the fields otherwise."""
     try:
-        raw = json.loads(text)
+        raw = json.loads(text, object_pairs_hook=_unique_keys)
     except json.JSONDecodeError as e:
         raise ManifestError(
             f"manifest {source}: not valid JSON (line {e.lineno}, column {e.colno}): {e.msg}", ("<root>",)
+        ) from e
+    except _DuplicateKey as e:
+        raise ManifestError(
+            f"manifest {source}: the key {e.key!r} is written twice in one object (a JSON reader keeps the "
+            "last and the validation would never see the first); each key may appear once",
+            (e.key,),
         ) from e
     if not isinstance(raw, dict):
         raise ManifestError(

@@ -19,7 +19,7 @@ import math
 import re
 from enum import Enum
 from pathlib import Path, PurePath
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, get_args
 
 import numpy as np
 import yaml
@@ -30,6 +30,7 @@ from runtime.endpoint_scope import is_loopback_endpoint
 from runtime.errors import ConfigError
 
 __all__ = [
+    "parse_config_yaml",
     "CellKind",
     "RobotConfig",
     "ToolConfig",
@@ -289,7 +290,9 @@ class CutConfig(_Strict):
 
 
 class LogConfig(_Strict):
-    dir: Path = Path("logs")
+    # not re-validated: strict validation of the file's JSON form takes a path only as text, so an empty
+    # ``log: {}`` section failed on the default itself
+    dir: Path = Field(Path("logs"), validate_default=False)
     min_free_mb: float = Field(500.0, ge=0.0)
 
 
@@ -378,19 +381,42 @@ class CellConfig(_Strict):
 _TYPE_ERRORS = frozenset({"float_type", "int_type", "bool_type", "int_from_float", "float_parsing", "int_parsing"})
 
 
+def _section_model(loc: tuple[Any, ...]) -> type[BaseModel] | None:
+    """The config model that holds the fields at ``loc`` (a section path, e.g. ``("control", "cut")``), or None."""
+    model: type[BaseModel] = CellConfig
+    for part in loc:
+        field = model.model_fields.get(str(part))
+        if field is None:
+            return None
+        candidates = [field.annotation, *get_args(field.annotation)]
+        sub = next((c for c in candidates if isinstance(c, type) and issubclass(c, BaseModel)), None)
+        if sub is None:
+            return None
+        model = sub
+    return model
+
+
 def _format_errors(e: ValidationError, source: str) -> str:
     lines = [f"invalid cell config {source}:"]
     for err in e.errors():
         loc = ".".join(str(p) for p in err["loc"]) or "<root>"
         value = err.get("input")
-        shown = repr(value)
-        if len(shown) > 80:
-            shown = shown[:77] + "..."
         hint = ""
         if err["type"] in _TYPE_ERRORS and isinstance(value, str):
             hint = " (written as text: write the value without quotes)"
         elif err["type"] in _TYPE_ERRORS and isinstance(value, bool):
             hint = " (true/false is not a number)"
+        elif err["type"] == "extra_forbidden":
+            section = _section_model(tuple(err["loc"][:-1]))
+            if section is not None:
+                where = ".".join(str(p) for p in err["loc"][:-1]) or "the top level"
+                hint = f"; the fields of {where} are: {', '.join(section.model_fields)}"
+        if isinstance(value, dict):  # a rule over a whole section: the rule names its fields, not the dump
+            lines.append(f"  {loc}: {err['msg']}{hint}")
+            continue
+        shown = repr(value)
+        if len(shown) > 80:
+            shown = shown[:77] + "..."
         lines.append(f"  {loc} = {shown}: {err['msg']}{hint}")
     return "\n".join(lines)
 
@@ -444,12 +470,42 @@ def cell_config_from_dict(data: dict[str, Any], source: str = "<dict>") -> CellC
 
 class _YamlLoader(yaml.SafeLoader):
     """PyYAML's safe loader, but ``1e-3`` (an exponent without a decimal point) is a number, as in YAML 1.2 and
-    JSON: YAML 1.1 reads it as text, which the strict config would then refuse."""
+    JSON: YAML 1.1 reads it as text, which the strict config would then refuse. And a key written twice in one
+    mapping is an error, as YAML 1.2 says (PyYAML keeps the last one: ``tool_speed: 0.02`` then ``tool_speed:
+    0.2`` would run at the second without a word); a key from a ``<<`` merge may still be overridden."""
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+        if isinstance(node, yaml.MappingNode):
+            seen: dict[Any, yaml.Mark] = {}
+            for key_node, _ in node.value:
+                if key_node.tag == "tag:yaml.org,2002:merge":
+                    continue
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    first = seen.get(key)
+                except TypeError:  # an unhashable key: the base constructor names it
+                    continue
+                if first is not None:
+                    raise yaml.constructor.ConstructorError(
+                        "while constructing a mapping",
+                        node.start_mark,
+                        f"found the key {key!r} a second time (first on line {first.line + 1}); "
+                        "each key may appear once",
+                        key_node.start_mark,
+                    )
+                seen[key] = key_node.start_mark
+        return super().construct_mapping(node, deep=deep)
 
 
 _YamlLoader.add_implicit_resolver(
     "tag:yaml.org,2002:float", re.compile(r"^[-+]?[0-9][0-9_]*[eE][-+]?[0-9]+$"), list("-+0123456789")
 )
+
+
+def parse_config_yaml(text: str | bytes | Any) -> Any:
+    """YAML text (or a readable text stream) as data, read the way a cell file is: ``1e-3`` a number, a key
+    written twice an error (``yaml.YAMLError``, naming the key and its lines)."""
+    return yaml.load(text, Loader=_YamlLoader)  # noqa: S506 - a SafeLoader
 
 
 def load_cell_config(cell: str | Path | None = None) -> CellConfig:
@@ -467,7 +523,8 @@ def load_cell_config(cell: str | Path | None = None) -> CellConfig:
     if not path.is_file():
         raise ConfigError(f"cell config file {str(path)!r} does not exist (use 'sim' or a YAML file path)")
     try:
-        data = yaml.load(path.read_text(), Loader=_YamlLoader)  # noqa: S506 - a SafeLoader
+        with path.open(encoding="utf-8") as f:  # a stream with a name: YAML errors name the file and line
+            data = parse_config_yaml(f)
     except yaml.YAMLError as e:
         raise ConfigError(f"cell config {str(path)!r} is not valid YAML: {e}") from e
     except (OSError, UnicodeDecodeError) as e:

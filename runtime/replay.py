@@ -20,6 +20,7 @@ import yaml
 
 from models.errors import ModelError
 from models.stack import DEFAULT_STACK_DIR, load_stack
+from runtime.cell_config import parse_config_yaml
 from runtime.decision import Decision, DecisionPipeline
 from runtime.errors import CauteryRuntimeError
 from runtime.executor.errors import ExecutorError
@@ -126,7 +127,7 @@ def _cell_config(log: TrialLog) -> dict[str, Any]:
     if att is None:
         return {}
     try:
-        cfg = yaml.safe_load(att.data)
+        cfg = parse_config_yaml(att.data)  # as the cell file was read
     except yaml.YAMLError as e:
         raise ReplayError(f"{log.path}: cell_config.yaml is not valid YAML: {e}") from e
     if cfg is None:

@@ -211,6 +211,17 @@ def test_malformed(tmp_path: Path, mutate: Any, message: str) -> None:
     assert str(path) in str(e.value)
 
 
+def test_a_key_written_twice_is_refused(tmp_path: Path) -> None:
+    """pydantic's JSON reader keeps the last of two equal keys: a pasted second T_base_task would win."""
+    path, cal = make_calibration(tmp_path)
+    text = calibration_to_json(cal, base_dir=tmp_path)
+    assert text.count('"serial"') == 1
+    path.write_text(text.replace('"serial"', '"serial": "other", "serial"', 1))
+    with pytest.raises(CalibrationMalformed, match="the key 'serial' is written twice") as e:
+        load(path)
+    assert str(path) in str(e.value)
+
+
 def test_nan_is_refused(tmp_path: Path) -> None:
     path, cal = make_calibration(tmp_path)
     text = calibration_to_json(cal, base_dir=tmp_path)

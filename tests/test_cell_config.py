@@ -244,7 +244,83 @@ def test_a_real_field_takes_only_a_real_number(where: tuple[str, str], value: ob
         cfg = cell_config_from_dict(data)
     except ConfigError as e:
         # the field names itself, or the cross-field rule it broke names it
-        assert f"{section}.{name}" in str(e) or (f"  {section} = " in str(e) and name in str(e)), e
+        assert f"{section}.{name}" in str(e) or (f"  {section}: " in str(e) and name in str(e)), e
         return
     assert type(value) in (int, float), f"{value!r} accepted for {section}.{name}"
     assert getattr(getattr(cfg, section), name) == float(value)
+
+
+@pytest.mark.parametrize(
+    ("text", "key", "lines"),
+    [
+        # the second value won without a word: a tenfold tool speed
+        ("name: t\nkind: sim\nsim: {}\ncontrol:\n  tool_speed: 0.02\n  tool_speed: 0.2\n", "'tool_speed'", (5, 6)),
+        ("name: t\nkind: sim\nsim: {}\nsafety: {}\nsim: {seed: 3}\n", "'sim'", (3, 5)),
+    ],
+)
+def test_a_key_written_twice_is_refused_naming_it_and_both_lines(
+    tmp_path: Path, text: str, key: str, lines: tuple
+) -> None:
+    f = tmp_path / "cell.yaml"
+    f.write_text(text)
+    with pytest.raises(ConfigError) as ei:
+        load_cell_config(f)
+    msg = str(ei.value)
+    assert f"the key {key} a second time (first on line {lines[0]})" in msg, msg
+    assert f'"{f}", line {lines[1]}' in msg, msg
+
+
+def test_a_merge_key_may_be_overridden_once(tmp_path: Path) -> None:
+    """``<<`` merges are not duplicates: the mapping's own key overrides the merged one, as YAML says."""
+    h = tmp_path / "override.yaml"
+    h.write_text("name: t\nkind: sim\nsim:\n  <<: {seed: 3, perturb_frames: false}\n  seed: 5\n")
+    cfg = load_cell_config(h)
+    assert cfg.sim is not None and cfg.sim.seed == 5 and cfg.sim.perturb_frames is False
+
+
+def test_an_unknown_field_lists_the_fields_of_its_section() -> None:
+    with pytest.raises(ConfigError) as ei:
+        cell_config_from_dict({**_sim(), "control": {"toolspeed": 0.05}, "colour": "red"}, source="t.yaml")
+    msg = str(ei.value)
+    assert "control.toolspeed = 0.05" in msg and "the fields of control are: rate_hz," in msg, msg
+    assert "tool_speed," in msg and "colour = 'red'" in msg and "the fields of the top level are: name, kind" in msg
+    with pytest.raises(ConfigError) as ei:
+        cell_config_from_dict({**_sim(), "sim": {"sed": 3}}, source="t.yaml")
+    assert "the fields of sim are:" in str(ei.value) and "seed" in str(ei.value), str(ei.value)
+
+
+def test_a_rule_over_a_whole_section_names_the_section_not_a_dump_of_it() -> None:
+    with pytest.raises(ConfigError) as ei:
+        cell_config_from_dict({**_sim(), "control": {"tool_speed": 0.01, "tool_speed_near_tissue": 0.02}})
+    line = next(x for x in str(ei.value).splitlines() if x.strip().startswith("control"))
+    assert line.startswith("  control: ") and "{" not in line and "tool_speed_near_tissue" in line, line
+
+
+def _sections(model: type, prefix: tuple[str, ...] = ()) -> list[tuple[str, ...]]:
+    from typing import get_args
+
+    from pydantic import BaseModel
+
+    out = []
+    for name, f in model.model_fields.items():
+        for t in (f.annotation, *get_args(f.annotation)):
+            if isinstance(t, type) and issubclass(t, BaseModel):
+                out.append((*prefix, name))
+                out += _sections(t, (*prefix, name))
+    return out
+
+
+def test_every_section_written_empty_loads_as_its_defaults() -> None:
+    """``log: {}`` was refused: strict validation took the default log folder (a path) for a wrong value."""
+    from runtime.cell_config import CellConfig
+
+    sections = _sections(CellConfig)
+    assert ("log",) in sections and ("robot", "tool") in sections and ("zenoh", "tls") in sections
+    base = cell_config_from_dict(_sim())
+    for path in sections:
+        data = _sim()
+        cur = data
+        for k in path[:-1]:
+            cur = cur.setdefault(k, {})
+        cur[path[-1]] = {}
+        assert cell_config_from_dict(data) == base, path

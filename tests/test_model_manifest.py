@@ -234,6 +234,20 @@ def test_not_json_is_refused_with_position() -> None:
         manifest_from_json("{not json")
 
 
+def test_a_key_written_twice_is_refused() -> None:
+    """A JSON reader keeps the last of two equal keys: the first value would be silently overridden."""
+    text = json.dumps(BASE)
+    assert manifest_from_dict(BASE) == manifest_from_json(text)
+    assert text.count('"n_points": ') == 1
+    nested = text.replace('"n_points": ', '"n_points": 4096, "n_points": ', 1)
+    with pytest.raises(ManifestError, match="the key 'n_points' is written twice") as ei:
+        manifest_from_json(nested, "m.json")
+    assert "m.json" in str(ei.value)
+    top = "{" + '"format_version": 99, ' + text[1:]
+    with pytest.raises(ManifestError, match="the key 'format_version' is written twice"):
+        manifest_from_json(top)
+
+
 def test_contract_io_shapes() -> None:
     ins, outs = contract_io(StackRole.POLICY, 256, 256)
     assert [(t.name, t.shape) for t in ins] == [("latent", (1, 256)), ("eef", ("N", 3))]
