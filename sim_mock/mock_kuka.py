@@ -61,6 +61,7 @@ from sim_mock.errors import SimError
 from sim_mock.event_publisher import SimEventPublisher, declare_sim_event_publisher
 from sim_mock.joint_state_encoder import JointStateEncoder
 from sim_mock.mock_esu import MockEsu, MockEsuConfig
+from sim_mock.mock_kuka_ranges import MOCK_KUKA_RANGES
 from sim_mock.sim_wire import SimControlAction, SimEventKind, SimEventRecord
 from sim_mock.value_checks import real_in
 
@@ -144,8 +145,7 @@ class MockKukaConfig:
                 raise SimError(f"home {JOINT_NAMES[i]} = {x:.4f} rad outside [{-lim:.4f}, {lim:.4f}] rad")
         object.__setattr__(self, "home", home)
         ranges = {
-            "rate_hz": (100.0, 1000.0),
-            "command_timeout": (0.005, 10.0),
+            **MOCK_KUKA_RANGES,
             "startup_delay": (0.0, 10.0),
             "commanding_wait": (0.0, 1.0),
             "tracking_tau": (1e-4, 1.0),

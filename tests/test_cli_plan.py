@@ -70,3 +70,26 @@ def test_the_cli_seed_bound_is_the_planners() -> None:
 
     assert PLAN_SEED_MAX == SEED_MAX
     assert SimSceneConfig.model_fields["seed"].metadata[-1].le == SIM_SEED_MAX
+
+
+def test_without_seed_a_sim_cell_file_keeps_its_own_scene_seed(tmp_path: Path) -> None:
+    """``--seed`` defaulted to 0 and overwrote the file's ``sim.seed``: a calibration made in that file's scene
+    was then used in another scene."""
+    from runtime.cell_config import cell_config_from_dict, load_cell_config
+    from runtime.cli.seed_options import seeded_cell
+
+    base = {"name": "s3", "kind": "sim", "sim": {"seed": 3}}
+    cfg = cell_config_from_dict(base)
+    assert seeded_cell(cfg, None) == (cfg, 3)
+    five, seed = seeded_cell(cfg, 5)
+    assert seed == 5 and five.sim is not None and five.sim.seed == 5
+    assert seeded_cell(load_cell_config("sim"), None)[1] == 0  # the built-in cell: its sim.seed, 0
+    real = cell_config_from_dict({"name": "r", "kind": "real", "calibration": {"file": "c.json"}})
+    assert seeded_cell(real, None) == (real, 0) and seeded_cell(real, 7) == (real, 7)
+    f = tmp_path / "seed3.yaml"
+    f.write_text("name: s3\nkind: sim\nsim: {seed: 3}\n")
+    result = runner.invoke(app, ["plan", "--cell", str(f), "--json"])
+    assert result.exit_code == 0, result.output
+    from_file = json.loads(result.stdout)
+    assert from_file["seed"] == 3
+    assert from_file["end_point_task"] == _plan()["end_point_task"]  # the same scene and plan as --seed 3

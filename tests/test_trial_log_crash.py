@@ -22,6 +22,7 @@ from runtime.trial_log import (
     TrialLog,
     TrialLogWriter,
     WriterSettings,
+    log_timeline,
     recover,
 )
 from runtime.trial_log import builders as b
@@ -203,6 +204,11 @@ def test_a_corrupt_chunk_is_skipped_and_named_and_the_rest_is_read(
     assert seqs[0] == 1 and seqs[-1] == 200  # before and after the bad chunk
     info = log_info(p)
     assert info.damaged == log.damaged and "DAMAGED   1 corrupt record(s) skipped" in info.render()
+    tl = log_timeline(p)  # the timeline says its messages are missing, too (it listed what it read, silently)
+    assert tl.damaged == log.damaged and tl.to_dict()["damaged"] == list(log.damaged)
+    assert f"DAMAGED: 1 corrupt record(s) skipped, their messages lost (the rest was read): {log.damaged[0]}" in (
+        tl.render()
+    )
     out = tmp_path / "recovered.mcap"
     report = recover(p, out)
     assert report.damaged == log.damaged and report.messages == log.message_count and report.orphaned == 0

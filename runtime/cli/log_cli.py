@@ -17,6 +17,7 @@ import typer
 from runtime.cli.exit_codes import ExitCode
 from runtime.cli.output_paths import check_output_file
 from runtime.trial_log.errors import TrialLogError
+from runtime.trial_log.reader import damage_summary
 from runtime.trial_log.recover import recover as recover_log
 from runtime.trial_log.summary import log_info
 from runtime.trial_log.timeline import log_timeline
@@ -75,7 +76,7 @@ def recover(
         raise _fail(str(e)) from e
     state = f"source truncated: {report.reason}" if report.source_truncated else "source was complete"
     if report.damaged:
-        state += f"; {len(report.damaged)} corrupt record(s) skipped, their messages lost: {report.damaged[0]}"
+        state += f"; {damage_summary(report.damaged)}"
     if report.orphaned:
         state += f"; {report.orphaned} message(s) on channels the source no longer describes, not copied"
     typer.echo(

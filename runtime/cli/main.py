@@ -16,6 +16,7 @@ from runtime.cli import plan as plan_cli
 from runtime.cli import replay as replay_cli
 from runtime.cli import sim as sim_cli
 from runtime.cli import trial as trial_cli
+from runtime.cli.usage_errors import run_app
 
 __all__ = ["app", "main"]
 
@@ -44,7 +45,7 @@ def main() -> None:
     """
     if hasattr(signal, "SIGUSR1"):
         faulthandler.register(signal.SIGUSR1, file=sys.stderr, all_threads=True)
-    app()
+    run_app(app)  # Typer's standalone mode, with the value given in a bad option's message
 
 
 if __name__ == "__main__":

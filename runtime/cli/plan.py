@@ -81,8 +81,13 @@ def _print_human(s: dict[str, Any]) -> None:
 
 def plan(
     cell: str = typer.Option("sim", "--cell", help="cell config: 'sim' or a YAML file"),
-    seed: int = typer.Option(
-        0, "--seed", min=0, max=PLAN_SEED_MAX, help="sim scene seed (< 2**31 in the sim cell) and planner seed"
+    seed: int | None = typer.Option(
+        None,
+        "--seed",
+        min=0,
+        max=PLAN_SEED_MAX,
+        help="planner seed; in the sim cell also the scene seed (< 2**31). Default: the sim cell's sim.seed "
+        "(0 in the built-in cell), 0 on a real cell",
     ),
     plan_seed: int | None = typer.Option(
         None, "--plan-seed", min=0, max=PLAN_SEED_MAX, help="planner seed (default: --seed; < 2**64)"
@@ -113,7 +118,7 @@ def plan(
         check_output_file(png, "--png", (".png",))
     try:
         cfg = load_cell_config(None if cell == "sim" else Path(cell))
-        cfg = seeded_cell(cfg, seed)
+        cfg, seed = seeded_cell(cfg, seed)
     except ConfigError as e:
         print(str(e), file=sys.stderr)
         raise typer.Exit(ExitCode.USAGE) from e

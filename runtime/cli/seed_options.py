@@ -22,8 +22,11 @@ SIM_SEED_MAX = 2**31 - 1
 """Largest scene seed of the sim cell (``sim.seed``)."""
 
 
-def seeded_cell(cfg: CellConfig, seed: int, option: str = "--seed") -> CellConfig:
-    """``cfg`` with the sim scene seeded by ``seed`` (given as ``option``); a real cell unchanged.
+def seeded_cell(cfg: CellConfig, seed: int | None, option: str = "--seed") -> tuple[CellConfig, int]:
+    """(``cfg`` with the sim scene seeded by ``seed`` (given as ``option``), the seed in effect).
+
+    ``seed`` None keeps the cell's own: a sim cell file's ``sim.seed`` (the scene it describes — a calibration
+    made in it fits only that scene), and 0 on a real cell. A real cell is returned unchanged.
 
     Raises:
         ConfigError: a sim cell and a seed outside [0, SIM_SEED_MAX], naming the option.
@@ -31,11 +34,13 @@ def seeded_cell(cfg: CellConfig, seed: int, option: str = "--seed") -> CellConfi
     from runtime.cell_config import CellKind
     from runtime.errors import ConfigError
 
-    if cfg.kind is not CellKind.SIM:
-        return cfg
+    if cfg.kind is not CellKind.SIM or cfg.sim is None:
+        return cfg, 0 if seed is None else seed
+    if seed is None:
+        return cfg, cfg.sim.seed
     if not 0 <= seed <= SIM_SEED_MAX:
         raise ConfigError(
             f"{option} {seed}: in the sim cell the seed is also the scene seed (sim.seed), an int within "
             f"[0, {SIM_SEED_MAX}]"
         )
-    return cfg.with_overrides(sim={"seed": seed})
+    return cfg.with_overrides(sim={"seed": seed}), seed

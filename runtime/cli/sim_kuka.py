@@ -17,6 +17,7 @@ from hardware.errors import HardwareError
 from hardware.zenoh_session import ZenohEndpoints, ZenohMode
 from runtime.cell_config import ZenohConfig, load_cell_config
 from runtime.errors import ConfigError
+from sim_mock.mock_kuka_ranges import MOCK_KUKA_RANGES
 
 __all__ = ["mock_endpoints", "kuka"]
 
@@ -40,13 +41,22 @@ def mock_endpoints(zenoh_cfg: ZenohConfig, listen: list[str] | None = None) -> Z
     )
 
 
+# the mock's own bounds, checked as options (a usage error naming --rate, not the mock's rate_hz)
+_RATE = MOCK_KUKA_RANGES["rate_hz"]
+_TIMEOUT = MOCK_KUKA_RANGES["command_timeout"]
+
+
 def kuka(
     cell: str = typer.Option("sim", "--cell", help="cell config: 'sim' or a YAML file"),
     listen: list[str] = typer.Option(
         [], "--listen", help="endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable; overrides the cell)"
     ),
-    rate: float = typer.Option(1000.0, "--rate", help="simulation and state rate in Hz, 100..1000"),
-    command_timeout: float = typer.Option(0.1, "--command-timeout", help="command watchdog in seconds"),
+    rate: float = typer.Option(
+        1000.0, "--rate", min=_RATE[0], max=_RATE[1], help="simulation and state rate in Hz, 100..1000"
+    ),
+    command_timeout: float = typer.Option(
+        0.1, "--command-timeout", min=_TIMEOUT[0], max=_TIMEOUT[1], help="command watchdog in seconds, 0.005..10"
+    ),
     no_commanding: bool = typer.Option(
         False, "--no-commanding", help="stay in MONITORING_READY until a sim/control 'rearm'"
     ),

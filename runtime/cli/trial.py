@@ -54,8 +54,13 @@ def _show_plan(console: Any, plan: dict[str, Any]) -> None:
 
 def trial(
     cell: str = typer.Option("sim", "--cell", help="cell config: 'sim' or a YAML file"),
-    seed: int = typer.Option(
-        0, "--seed", min=0, max=PLAN_SEED_MAX, help="planner seed; in the sim cell also the scene seed (< 2**31)"
+    seed: int | None = typer.Option(
+        None,
+        "--seed",
+        min=0,
+        max=PLAN_SEED_MAX,
+        help="planner seed; in the sim cell also the scene seed (< 2**31). Default: the sim cell's sim.seed "
+        "(0 in the built-in cell), 0 on a real cell",
     ),
     yes: bool = typer.Option(
         False,
@@ -78,7 +83,7 @@ def trial(
     console = Console(stderr=True)
     try:
         cfg = load_cell_config(None if cell == "sim" else Path(cell))
-        cfg = seeded_cell(cfg, seed)
+        cfg, seed = seeded_cell(cfg, seed)
         if log_dir is not None:
             cfg = cfg.with_overrides(log={"dir": log_dir})
     except ConfigError as e:

@@ -24,7 +24,7 @@ from typing import Any
 
 from hardware.errors import HardwareError
 from hardware.ros_messages import MsgType, decode
-from runtime.trial_log.reader import TrialLog
+from runtime.trial_log.reader import TrialLog, damage_summary
 from runtime.trial_log.topics import LogTopic
 
 __all__ = ["SILENCE_S", "TimelineSource", "TimelineEntry", "Timeline", "log_timeline"]
@@ -89,6 +89,7 @@ class Timeline:
         start_ns: log time of the first entry [ns since the epoch] (0 without entries).
         last_command_s, last_unit_s: the last cautery command and unit status, listed or not [s from the
             first entry] (nan: none) — with repeats collapsed, where each stream really ended.
+        damaged: the corrupt records the read skipped (their messages are missing from the timeline).
     """
 
     path: str
@@ -100,6 +101,7 @@ class Timeline:
     start_ns: int = 0
     last_command_s: float = math.nan
     last_unit_s: float = math.nan
+    damaged: tuple[str, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able dict (the ``--json`` output)."""
@@ -107,6 +109,7 @@ class Timeline:
             "path": self.path,
             "truncated": self.truncated,
             "truncation_reason": self.truncation_reason,
+            "damaged": list(self.damaged),
             "start_ns": self.start_ns,
             "last_command_s": None if math.isnan(self.last_command_s) else self.last_command_s,
             "last_unit_s": None if math.isnan(self.last_unit_s) else self.last_unit_s,
@@ -128,6 +131,8 @@ class Timeline:
         lines = [f"timeline of {self.path} (t = 0 at {start}, log time)"]
         if self.truncated:
             lines.append(f"TRUNCATED (a killed trial): what was readable; reading stopped: {self.truncation_reason}")
+        if self.damaged:
+            lines.append(f"DAMAGED: {damage_summary(self.damaged)}; what they held is missing below")
         for e in self.entries:
             lines.append(f"{e.time_s:9.3f} s  {e.source.value:<8} {e.text}")
 
@@ -225,4 +230,5 @@ def log_timeline(path: str | Path) -> Timeline:
         start_ns=t0,
         last_command_s=rel(TimelineSource.CAUTERY_COMMAND),
         last_unit_s=rel(TimelineSource.UNIT),
+        damaged=log.damaged,
     )

@@ -1,0 +1,10 @@
+"""Bounds of the mock KUKA's settings that ``cautery sim kuka`` takes as options (a module of its own: the CLI
+checks them without importing the mock, its Pinocchio model and its message types)."""
+
+from __future__ import annotations
+
+__all__ = ["MOCK_KUKA_RANGES"]
+
+MOCK_KUKA_RANGES: dict[str, tuple[float, float]] = {"rate_hz": (100.0, 1000.0), "command_timeout": (0.005, 10.0)}
+"""Setting → (lowest, highest): ``rate_hz`` the simulation and state rate [Hz] (FRI send periods 1–10 ms),
+``command_timeout`` the command watchdog [s]."""

@@ -1,0 +1,80 @@
+"""A bad option value's usage error shows the value as given (Typer names only the option and the rule), with
+Typer's exit codes kept: the ``cautery`` entry point itself, run as a process."""
+
+from __future__ import annotations
+
+import functools
+import subprocess
+import sys
+
+import pytest
+import typer
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from runtime.cli.usage_errors import given_value
+
+
+@functools.cache
+def _option(command: str, name: str) -> object:
+    """The real parameter object of ``cautery <command>``'s option ``name`` (as Typer builds it)."""
+    from runtime.cli.main import app
+
+    group = typer.main.get_command(app)
+    params = group.commands[command].params  # type: ignore[attr-defined]
+    return next(p for p in params if p.name == name)
+
+
+@settings(deadline=None)  # the first example imports the whole CLI
+@given(st.text(min_size=0, max_size=12).filter(lambda v: v != "--"))
+def test_the_value_after_an_option_or_its_equals_sign_is_found(value: str) -> None:
+    seed = _option("plan", "seed")
+    assert given_value(seed, ["plan", "--seed", value]) == value
+    assert given_value(seed, ["plan", f"--seed={value}", "--json"]) == value
+    assert given_value(seed, ["--seed", "1", "--seed", value]) == value  # the last one counts, as in click
+
+
+def test_what_is_not_an_option_value_gives_none() -> None:
+    seed = _option("plan", "seed")
+    assert given_value(seed, ["plan", "--json"]) is None
+    assert given_value(seed, ["plan", "--seed"]) is None  # no value after it
+    assert given_value(seed, ["plan", "--", "--seed", "3"]) is None  # after --: an argument
+    assert given_value(seed, ["plan", "--seedling", "3"]) is None
+    assert given_value(_option("trial", "yes"), ["trial", "--yes"]) is None  # a flag has no value
+    assert given_value(_option("replay", "log"), ["replay", "x.mcap"]) is None  # an argument
+    assert given_value(None, ["--seed", "3"]) is None
+
+
+def _cautery(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "runtime.cli.main", *args], capture_output=True, text=True, timeout=60, check=False
+    )
+
+
+@pytest.mark.parametrize(
+    ("args", "named"),
+    [
+        (["plan", "--seed", "-1"], "'--seed': Input should be greater than or equal to 0 (given: '-1')"),
+        (["trial", "--seed=abc"], "'--seed': Input should be a valid integer, unable to parse string as an integer "
+         "(given: 'abc')"),
+        # named as the option, not as the mock's rate_hz
+        (["sim", "kuka", "--rate", "5"], "'--rate': Input should be greater than or equal to 100 (given: '5')"),
+    ],
+)
+def test_a_bad_option_value_is_a_usage_error_that_shows_it(args: list[str], named: str) -> None:
+    r = _cautery(*args)
+    assert r.returncode == 2, r.stderr
+    text = " ".join(r.stderr.replace("│", " ").split())
+    assert named in text, r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_the_exit_codes_are_typers() -> None:
+    assert _cautery("--help").returncode == 0
+    assert _cautery().returncode == 2  # no command: the help, as a usage error
+    r = _cautery("trial", "--bogus")
+    assert r.returncode == 2 and "No such option: --bogus" in r.stderr, r.stderr
+    r = _cautery("log", "info", "/nonexistent/trial.mcap")  # a command's own typer.Exit code
+    assert r.returncode == 2 and "cannot open" in r.stderr, r.stderr
+    r = _cautery("models", "verify", "/nonexistent")
+    assert r.returncode == 1, r.stderr
