@@ -1,40 +1,29 @@
-"""The ``cautery`` command line: one sub-command group per concern, each in its own module."""
+"""The ``cautery`` command line's entry point.
+
+The whole app (:mod:`runtime.cli.app`) imports the calibration, the model stacks and the mock cell's
+renderer, about 2 s before anything runs. ``cautery estop`` must not wait for them: it runs from a small app of
+its own (:mod:`runtime.cli.estop`; about 0.7 s to the publish). ``from runtime.cli.main import app`` still gives
+the whole app.
+"""
 
 from __future__ import annotations
 
 import faulthandler
 import signal
 import sys
+from typing import Any
 
-import typer
-
-from runtime.cli import calibrate as calibrate_cli
-from runtime.cli import log_cli
-from runtime.cli import models as models_cli
-from runtime.cli import move as move_cli
-from runtime.cli import plan as plan_cli
-from runtime.cli import replay as replay_cli
-from runtime.cli import sim as sim_cli
-from runtime.cli import trial as trial_cli
 from runtime.cli.usage_errors import run_app
 
-__all__ = ["app", "main"]
+__all__ = ["main"]  # and `app`, the whole app, imported on first use (__getattr__)
 
-app = typer.Typer(
-    name="cautery",
-    help="Deployment runtime for the learned electrocautery method on a KUKA LBR Med cell (or the mock cell).",
-    no_args_is_help=True,
-    add_completion=False,
-    pretty_exceptions_enable=False,
-)
-app.add_typer(sim_cli.app, name="sim")
-app.add_typer(models_cli.app, name="models")
-app.add_typer(calibrate_cli.app, name="calibrate")
-app.command("plan")(plan_cli.plan)
-app.add_typer(log_cli.app, name="log")
-app.command("trial")(trial_cli.trial)
-app.command("replay")(replay_cli.replay)
-app.command("move")(move_cli.move)
+
+def __getattr__(name: str) -> Any:
+    if name == "app":  # imported on first use: the e-stop path never pays for it
+        from runtime.cli.app import app
+
+        return app
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def main() -> None:
@@ -45,6 +34,16 @@ def main() -> None:
     """
     if hasattr(signal, "SIGUSR1"):
         faulthandler.register(signal.SIGUSR1, file=sys.stderr, all_threads=True)
+    if sys.argv[1:2] == ["estop"]:
+        import typer
+
+        from runtime.cli.estop import estop
+
+        estop_app = typer.Typer(add_completion=False, pretty_exceptions_enable=False)
+        estop_app.command()(estop)
+        run_app(estop_app, sys.argv[2:], prog_name="cautery estop")
+    from runtime.cli.app import app
+
     run_app(app)  # Typer's standalone mode, with the value given in a bad option's message
 
 

@@ -56,15 +56,15 @@ def _show(e: Any) -> None:
         e.show()
 
 
-def run_app(app: Any, args: Sequence[str] | None = None) -> None:
-    """Run the Typer ``app`` on ``args`` (default ``sys.argv[1:]``) and exit with its code.
+def run_app(app: Any, args: Sequence[str] | None = None, prog_name: str | None = None) -> None:
+    """Run the Typer ``app`` on ``args`` (default ``sys.argv[1:]``) as ``prog_name`` and exit with its code.
 
     Exit codes as in Typer's standalone mode: a command's ``typer.Exit`` code, 0 after a command returns, 2
     for a usage error, 1 for an abort, 130 for Ctrl-C.
     """
     argv = list(sys.argv[1:] if args is None else args)
     try:
-        rv = app(args=argv, standalone_mode=False)
+        rv = app(args=argv, prog_name=prog_name, standalone_mode=False)
     except typer.BadParameter as e:
         given = given_value(e.param, argv)
         if given is not None and repr(given) not in e.message:
