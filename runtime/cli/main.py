@@ -2,8 +2,8 @@
 
 The whole app (:mod:`runtime.cli.app`) imports the calibration, the model stacks and the mock cell's
 renderer, about 2 s before anything runs. ``cautery estop`` must not wait for them: it runs from a small app of
-its own (:mod:`runtime.cli.estop`; about 0.7 s to the publish). ``from runtime.cli.main import app`` still gives
-the whole app.
+its own (:mod:`runtime.cli.estop`; its message arrived 0.36–0.57 s after the start).
+``from runtime.cli.main import app`` gives the whole app.
 """
 
 from __future__ import annotations
