@@ -4,6 +4,7 @@ Typer's exit codes kept: the ``cautery`` entry point itself, run as a process.""
 from __future__ import annotations
 
 import functools
+import os
 import subprocess
 import sys
 
@@ -31,7 +32,7 @@ def test_the_value_after_an_option_or_its_equals_sign_is_found(value: str) -> No
     seed = _option("plan", "seed")
     assert given_value(seed, ["plan", "--seed", value]) == value
     assert given_value(seed, ["plan", f"--seed={value}", "--json"]) == value
-    assert given_value(seed, ["--seed", "1", "--seed", value]) == value  # the last one counts, as in click
+    assert given_value(seed, ["--seed", "1", "--seed", value]) is None  # which of the two was bad: not known
 
 
 def test_what_is_not_an_option_value_gives_none() -> None:
@@ -42,6 +43,8 @@ def test_what_is_not_an_option_value_gives_none() -> None:
     assert given_value(seed, ["plan", "--seedling", "3"]) is None
     assert given_value(_option("trial", "yes"), ["trial", "--yes"]) is None  # a flag has no value
     assert given_value(_option("replay", "log"), ["replay", "x.mcap"]) is None  # an argument
+    # several values: the first is not the bad one in `--to 0.12 x 0.2`
+    assert given_value(_option("move", "to"), ["move", "--to", "0.12", "x", "0.2"]) is None
     assert given_value(None, ["--seed", "3"]) is None
 
 
@@ -78,3 +81,47 @@ def test_the_exit_codes_are_typers() -> None:
     assert r.returncode == 2 and "cannot open" in r.stderr, r.stderr
     r = _cautery("models", "verify", "/nonexistent")
     assert r.returncode == 1, r.stderr
+
+
+def _toy() -> typer.Typer:
+    app = typer.Typer()
+
+    @app.command()
+    def run(how: str = typer.Option("ok", "--how"), n: int = typer.Option(1, "--n", min=0)) -> None:
+        if how == "exit4":
+            raise typer.Exit(4)
+        if how == "ctrl-c":
+            raise KeyboardInterrupt
+        if how == "abort":
+            raise typer.Abort()
+        if how == "sysexit":
+            sys.exit(7)
+
+    return app
+
+
+@pytest.mark.parametrize(
+    ("args", "code"),
+    [([], 0), (["--how", "exit4"], 4), (["--how", "ctrl-c"], 130), (["--how", "abort"], 1),
+     (["--how", "sysexit"], 7), (["--n", "-1"], 2), (["--bogus"], 2)],
+)
+def test_run_app_exits_as_typers_standalone_mode_does(args: list[str], code: int) -> None:
+    from runtime.cli.usage_errors import run_app
+
+    with pytest.raises(SystemExit) as ei:
+        run_app(_toy(), args, prog_name="toy")
+    assert ei.value.code == code
+    with pytest.raises(SystemExit) as ei:  # the reference: Typer itself
+        _toy()(args=args, prog_name="toy")
+    assert ei.value.code == code
+
+
+def test_without_rich_a_bare_group_still_prints_its_help() -> None:
+    """``TYPER_USE_RICH=0``: the rich error printer prints nothing for a missing command (Typer shows the
+    help through the plain error instead); the help must not vanish."""
+    r = subprocess.run(
+        [sys.executable, "-m", "runtime.cli.main", "sim"],
+        capture_output=True, text=True, timeout=60, check=False, env={**os.environ, "TYPER_USE_RICH": "0"},
+    )  # fmt: skip
+    assert r.returncode == 2
+    assert "kuka" in r.stdout + r.stderr and "render" in r.stdout + r.stderr, (r.stdout, r.stderr)

@@ -18,17 +18,20 @@ __all__ = ["given_value", "run_app"]
 
 
 def given_value(param: Any, args: Sequence[str]) -> str | None:
-    """The text given on the command line for the option ``param`` (its last occurrence), or None.
+    """The text given on the command line for the option ``param``, or None when it cannot be told.
 
-    ``--seed -1`` and ``--seed=-1`` both give ``"-1"``; an argument (not an option), a flag or an option that
-    is not on the line gives None.
+    ``--seed -1`` and ``--seed=-1`` both give ``"-1"``. None for an argument (not an option), a flag, an option
+    that takes several values (``--to X Y Z``: which one was bad is not known), an option given more than once
+    (which one was bad is not known either) and an option that is not on the line.
     """
     # duck-typed: Typer's option class (its own copy of click's since 0.23) or click's
     if getattr(param, "param_type_name", None) != "option" or getattr(param, "is_flag", False):
         return None
+    if getattr(param, "nargs", 1) != 1 or getattr(param, "multiple", False):
+        return None
     opts = (*getattr(param, "opts", ()), *getattr(param, "secondary_opts", ()))
     names = [n for n in opts if isinstance(n, str) and n.startswith("-")]
-    found: str | None = None
+    found: list[str] = []
     i = 0
     while i < len(args):
         a = args[i]
@@ -36,47 +39,65 @@ def given_value(param: Any, args: Sequence[str]) -> str | None:
             break
         if a in names:
             if i + 1 < len(args):
-                found = args[i + 1]
+                found.append(args[i + 1])
             i += 2
             continue
         for n in names:
             if n.startswith("--") and a.startswith(n + "="):
-                found = a[len(n) + 1 :]
+                found.append(a[len(n) + 1 :])
         i += 1
-    return found
+    return found[0] if len(found) == 1 else None
 
 
-def _show(e: Any) -> None:
-    """Typer's error panel for a usage error, or click's plain text when that is not available."""
-    try:
-        from typer import rich_utils
+def _rich(app: Any) -> bool:
+    """Typer's own choice between its rich panels and click's plain text (``TYPER_USE_RICH``, the app's
+    ``rich_markup_mode``)."""
+    from typer import core
 
-        rich_utils.rich_format_error(e)
-    except Exception:  # noqa: BLE001 - no rich (or its API moved): the plain text says the same
-        e.show()
+    return bool(getattr(core, "HAS_RICH", False)) and getattr(app, "rich_markup_mode", None) is not None
+
+
+def _show(e: Any, rich: bool) -> None:
+    """A usage error as Typer's standalone mode shows it."""
+    if rich:
+        try:
+            from typer import rich_utils
+
+            rich_utils.rich_format_error(e)
+            return
+        except ImportError:  # rich not installed after all: the plain text says the same
+            pass
+    e.show()
 
 
 def run_app(app: Any, args: Sequence[str] | None = None, prog_name: str | None = None) -> None:
     """Run the Typer ``app`` on ``args`` (default ``sys.argv[1:]``) as ``prog_name`` and exit with its code.
 
-    Exit codes as in Typer's standalone mode: a command's ``typer.Exit`` code, 0 after a command returns, 2
-    for a usage error, 1 for an abort, 130 for Ctrl-C.
+    Exit codes as in Typer's standalone mode: a command's ``typer.Exit`` code (or ``sys.exit``'s), 0 after a
+    command returns None, 2 for a usage error, 1 for an abort, 130 for Ctrl-C. (Outside standalone mode Typer
+    returns an ``Exit``'s code as the call's value, so a command here must not return an int of its own.)
     """
     argv = list(sys.argv[1:] if args is None else args)
+    rich = _rich(app)
     try:
         rv = app(args=argv, prog_name=prog_name, standalone_mode=False)
     except typer.BadParameter as e:
         given = given_value(e.param, argv)
         if given is not None and repr(given) not in e.message:
             e.message = f"{e.message} (given: {given!r})"
-        _show(e)
+        _show(e, rich)
         sys.exit(e.exit_code)
     except typer.Abort:
-        print("Aborted!", file=sys.stderr)
+        if rich:
+            from typer import rich_utils
+
+            rich_utils.rich_abort_error()
+        else:
+            print("Aborted!", file=sys.stderr)
         sys.exit(1)
     except typer.TyperException as e:  # every other usage error (click's ClickException under Typer's name)
         if not hasattr(e, "show"):
             raise
-        _show(e)
+        _show(e, rich)
         sys.exit(getattr(e, "exit_code", 2))
     sys.exit(rv if isinstance(rv, int) and not isinstance(rv, bool) else 0)
