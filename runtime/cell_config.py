@@ -474,27 +474,44 @@ class _YamlLoader(yaml.SafeLoader):
     mapping is an error, as YAML 1.2 says (PyYAML keeps the last one: ``tool_speed: 0.02`` then ``tool_speed:
     0.2`` would run at the second without a word); a key from a ``<<`` merge may still be overridden."""
 
-    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+    def get_single_data(self) -> Any:
+        # checked on the composed tree, before anything is constructed: PyYAML's merge (``<<``) rewrites an
+        # anchored mapping in place when another mapping that merges it is built first
+        node = self.get_single_node()
+        if node is None:
+            return None
+        _refuse_duplicate_keys(node)
+        return self.construct_document(node)
+
+
+def _refuse_duplicate_keys(root: yaml.Node) -> None:
+    """``ConstructorError`` naming the first key written twice in one mapping of the tree (merge keys and
+    their overrides excepted; keys compared as written, with their resolved tag)."""
+    seen_nodes: set[int] = set()
+    stack = [root]
+    while stack:
+        node = stack.pop()
+        if id(node) in seen_nodes:  # an alias of a node already checked
+            continue
+        seen_nodes.add(id(node))
         if isinstance(node, yaml.MappingNode):
-            seen: dict[Any, yaml.Mark] = {}
-            for key_node, _ in node.value:
-                if key_node.tag == "tag:yaml.org,2002:merge":
+            first: dict[tuple[str, str], yaml.Mark] = {}
+            for key_node, value_node in node.value:
+                stack += [key_node, value_node]
+                if key_node.tag == "tag:yaml.org,2002:merge" or not isinstance(key_node, yaml.ScalarNode):
                     continue
-                key = self.construct_object(key_node, deep=True)
-                try:
-                    first = seen.get(key)
-                except TypeError:  # an unhashable key: the base constructor names it
-                    continue
-                if first is not None:
+                key = (key_node.tag, key_node.value)
+                if key in first:
                     raise yaml.constructor.ConstructorError(
                         "while constructing a mapping",
                         node.start_mark,
-                        f"found the key {key!r} a second time (first on line {first.line + 1}); "
+                        f"found the key {key_node.value!r} a second time (first on line {first[key].line + 1}); "
                         "each key may appear once",
                         key_node.start_mark,
                     )
-                seen[key] = key_node.start_mark
-        return super().construct_mapping(node, deep=deep)
+                first[key] = key_node.start_mark
+        elif isinstance(node, yaml.SequenceNode):
+            stack += node.value
 
 
 _YamlLoader.add_implicit_resolver(

@@ -276,6 +276,15 @@ def test_a_merge_key_may_be_overridden_once(tmp_path: Path) -> None:
     h.write_text("name: t\nkind: sim\nsim:\n  <<: {seed: 3, perturb_frames: false}\n  seed: 5\n")
     cfg = load_cell_config(h)
     assert cfg.sim is not None and cfg.sim.seed == 5 and cfg.sim.perturb_frames is False
+    # an anchored mapping that itself merges and overrides, merged again further down: PyYAML rewrites the
+    # anchored node in place when it builds the later mapping first (a check at construction saw a duplicate)
+    from runtime.cell_config import parse_config_yaml
+
+    text = "defaults:\n  cut: &cut\n    <<: {speed: 1, depth: 2}\n    speed: 3\ncontrol:\n  <<: *cut\n"
+    assert parse_config_yaml(text) == yaml.safe_load(text) == {
+        "defaults": {"cut": {"speed": 3, "depth": 2}},
+        "control": {"speed": 3, "depth": 2},
+    }
 
 
 def test_an_unknown_field_lists_the_fields_of_its_section() -> None:
