@@ -37,6 +37,9 @@ class ProjectTopic(str, Enum):
     CAUTERY_COMMAND = "cautery/command"
     CAUTERY_STATUS = "cautery/status"
     ESTOP = "estop"
+    ESTOP_LATCH = "estop/latch"
+    """A queryable: each runtime latches its e-stop on a query there and replies (an ``EStop`` each way) — the
+    acknowledgement ``cautery estop`` waits for."""
     SAFETY_EVENTS = "safety/events"
     TRIAL_EVENTS = "trial/events"
     SIM_TRUTH = "sim/truth"
@@ -48,6 +51,7 @@ PROJECT_TOPIC_TYPES: dict[ProjectTopic, MsgType] = {
     ProjectTopic.CAUTERY_COMMAND: MsgType.CAUTERY_COMMAND,
     ProjectTopic.CAUTERY_STATUS: MsgType.CAUTERY_STATUS,
     ProjectTopic.ESTOP: MsgType.ESTOP,
+    ProjectTopic.ESTOP_LATCH: MsgType.ESTOP,
     ProjectTopic.SAFETY_EVENTS: MsgType.SAFETY_EVENT,
     ProjectTopic.TRIAL_EVENTS: MsgType.TRIAL_EVENT,
     ProjectTopic.SIM_TRUTH: MsgType.SIM_TRUTH,

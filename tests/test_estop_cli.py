@@ -1,6 +1,6 @@
 """``cautery estop`` from another terminal, against the mock KUKA process over real zenoh: a running ``cautery
 move`` (a peer connected to the mock) is stopped by it; with nobody listening it says the e-stop was not
-delivered and exits 5."""
+delivered and exits 5 — also when a subscriber that is not a runtime (a recorder of ``lbr/**``) matches the key."""
 
 from __future__ import annotations
 
@@ -79,7 +79,8 @@ def test_an_estop_from_another_terminal_stops_a_running_move(start_mock_kuka: An
             if move.poll() is None:
                 move.kill()
         assert r.returncode == ExitCode.OK, (r.stdout, r.stderr)
-        assert "to a listening runtime" in r.stdout, r.stdout
+        assert "e-stop latched by 1 runtime(s)" in r.stdout, r.stdout
+        assert "latched: cli: test: second operator" in r.stdout, r.stdout  # the runtime's own latch record
         assert move.returncode == ExitCode.ABORTED, (move.returncode, out, err)
         report = json.loads(out)
         assert report["status"] == "estop" and report["reached"] is False, report
@@ -93,12 +94,23 @@ def test_an_estop_from_another_terminal_stops_a_running_move(start_mock_kuka: An
         joints.close()
 
 
-def test_with_nobody_listening_the_estop_is_reported_not_delivered(start_mock_kuka: Any, tmp_path: Path) -> None:
-    mk = start_mock_kuka()  # the mock cell is up, but no trial or motion subscribes the e-stop
+def test_with_no_runtime_the_estop_is_reported_not_delivered(start_mock_kuka: Any, tmp_path: Path) -> None:
+    mk = start_mock_kuka()  # the mock cell is up, but no trial or motion runs
     cell = sim_cell_file(tmp_path, mk.endpoint)
+    recorder = open_session(mk.endpoints())  # a subscriber of every key, as a recorder is: not a runtime
+    got: list[bytes] = []
+    sub = recorder.declare_subscriber(f"{mk.keys.prefix}/**", lambda s: got.append(s.payload.to_bytes()))
+    try:
+        r = _estop(cell, "--wait", "0.5")
+        assert r.returncode == ExitCode.FAULT, (r.stdout, r.stderr)
+        assert "a subscriber of the key was reachable, but NO runtime acknowledged it" in r.stderr, r.stderr
+        assert "NOT delivered" in r.stderr
+        assert got, "the recorder saw nothing: the e-stop was not even published"
+    finally:
+        sub.undeclare()
+        recorder.close()
     r = _estop(cell, "--wait", "0.5")
-    assert r.returncode == ExitCode.FAULT, (r.stdout, r.stderr)
-    assert "NO listener was reachable" in r.stderr and "NOT delivered" in r.stderr, r.stderr
+    assert r.returncode == ExitCode.FAULT and "but NO runtime acknowledged it" in r.stderr, r.stderr
     mk.stop()  # nothing at the endpoint at all
     r = _estop(cell, "--wait", "0.5")
     assert r.returncode == ExitCode.FAULT, (r.stdout, r.stderr)

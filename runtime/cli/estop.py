@@ -5,9 +5,13 @@ the real cell the zenoh bridge, in the mock cell the mock KUKA process): every r
 that is running a trial or a motion switches the cautery off, stops the arm jerk-limited and holds
 (``runtime.estop_sender``). The trial's own terminal aborts the same way with Ctrl-C.
 
-Exit codes: 0 the e-stop was published and a subscriber of the key was reachable; 2 invalid command line or
-configuration; 5 the e-stop was NOT delivered to any listener (the cell could not be reached, or nothing
-subscribed within ``--wait``: no trial running, or the network down) — use the cell's hardware e-stop.
+Each runtime answers a query on ``<ns>/estop/latch`` once its e-stop has latched; the command waits up to
+``--wait`` for an answer and lists them.
+
+Exit codes: 0 at least one runtime acknowledged the latched e-stop; 2 invalid command line or configuration;
+5 no runtime acknowledged it (the cell could not be reached, or none answered within ``--wait``: no trial or
+motion running, or the network down) — the e-stop must be taken as NOT delivered: use the cell's hardware
+e-stop.
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ def estop(
     cell: str = typer.Option("sim", "--cell", help="cell config: 'sim' or a YAML file"),
     reason: str = typer.Option("operator e-stop from the command line", "--reason", help="logged by the receivers"),
     wait: float = typer.Option(
-        2.0, "--wait", min=0.0, max=30.0, help="seconds to wait for a listener of the e-stop key (0..30)"
+        2.0, "--wait", min=0.0, max=30.0, help="seconds to wait for a runtime to acknowledge the e-stop (0..30)"
     ),
 ) -> None:
     """Raise the e-stop of a running trial or motion over zenoh (cautery off, jerk-limited stop, hold)."""
@@ -41,6 +45,13 @@ def estop(
         typer.echo(str(e), err=True)
         raise typer.Exit(ExitCode.USAGE) from e
     z, tls = cfg.zenoh, cfg.zenoh.tls
+    if not z.connect:  # a valid cell whose runtime only listens: nothing to connect to, so nothing sent
+        typer.echo(
+            f"cell {cfg.name!r} has no zenoh connect endpoint (listen only: {list(z.listen)}): the e-stop was NOT "
+            "sent — use the cell's hardware e-stop",
+            err=True,
+        )
+        raise typer.Exit(ExitCode.FAULT)
     try:
         endpoints = ZenohEndpoints(
             mode=ZenohMode.CLIENT,  # forwarded by the node it connects to (a peer's would not be)
@@ -49,20 +60,24 @@ def estop(
             tls_cert=tls.cert if tls.enabled else None,
             tls_key=tls.key if tls.enabled else None,
         )
-    except HardwareError as e:
-        typer.echo(f"cell {cfg.name!r}: cannot send an e-stop to it: {e}", err=True)
-        raise typer.Exit(ExitCode.USAGE) from e
+    except HardwareError as e:  # e.g. a TLS file gone since the config was written
+        typer.echo(f"cell {cfg.name!r}: the e-stop was NOT sent: {e} — use the cell's hardware e-stop", err=True)
+        raise typer.Exit(ExitCode.FAULT) from e
     try:
         report = send_estop(endpoints, cfg.robot.namespace, reason, wait_s=wait)
     except EStopSendError as e:
         typer.echo(f"{e} — use the cell's hardware e-stop", err=True)
         raise typer.Exit(ExitCode.FAULT) from e
-    if not report.listener:
+    if not report.delivered:
+        seen = "a subscriber of the key was reachable, but " if report.subscriber_matched else ""
         typer.echo(
-            f"e-stop published on {report.key!r}, but NO listener was reachable within {report.waited_s:.2f} s "
-            f"(no trial or motion running on {list(z.connect)}, or the network is down): it was NOT delivered "
-            "— use the cell's hardware e-stop",
+            f"e-stop published on {report.key!r}, but {seen}NO runtime acknowledged it within "
+            f"{report.waited_s:.2f} s (no trial or motion running on {list(z.connect)}, or the network is down): "
+            "take it as NOT delivered — use the cell's hardware e-stop",
             err=True,
         )
         raise typer.Exit(ExitCode.FAULT)
-    typer.echo(f"e-stop published on {report.key!r} to a listening runtime ({report.published} message(s))")
+    n = len(report.acknowledged)
+    typer.echo(f"e-stop latched by {n} runtime(s), acknowledged within {report.waited_s:.2f} s:")
+    for ack in report.acknowledged:
+        typer.echo(f"  {ack}")

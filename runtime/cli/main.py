@@ -2,7 +2,7 @@
 
 The whole app (:mod:`runtime.cli.app`) imports the calibration, the model stacks and the mock cell's
 renderer, about 2 s before anything runs. ``cautery estop`` must not wait for them: it runs from a small app of
-its own (:mod:`runtime.cli.estop`; its message arrived 0.36–0.57 s after the start).
+its own (:mod:`runtime.cli.estop`; 0.95–1.28 s for the whole command, its publish about 0.5 s in).
 ``from runtime.cli.main import app`` gives the whole app.
 """
 
