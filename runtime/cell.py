@@ -47,6 +47,7 @@ from hardware.zenoh_cautery import ZenohCautery
 from hardware.zenoh_session import ZenohEndpoints, ZenohMode, open_session, put_blocking
 from runtime.cell_config import CellConfig, CellKind, ZenohConfig
 from runtime.errors import CauteryRuntimeError
+from runtime.estop_acknowledger import latch_query_handler
 from runtime.exit_guard import watch_cell
 from safety.estop import EStopLatch, EStopSource
 
@@ -551,27 +552,8 @@ def open_cell(
 
         subscribers.append(session.declare_subscriber(keys.project(ProjectTopic.ESTOP), on_estop))
 
-        def on_latch_query(query: Any) -> None:
-            """``cautery estop``'s query: latch first, then acknowledge with what the latch holds."""
-            try:
-                m = decode(MsgType.ESTOP, bytes(query.payload.to_bytes()))
-                why = f"{m.source or 'wire'}: {m.reason or 'e-stop query'}"
-            except Exception:  # noqa: BLE001 - an undecodable (or empty) e-stop query still stops
-                why = "undecodable e-stop query"
-            estop.trigger(EStopSource.ZENOH, why)
-            try:
-                record = estop.record
-                ack = new(
-                    MsgType.ESTOP,
-                    header=header(time.time()),
-                    source=f"runtime pid {os.getpid()} ({config.name})",
-                    reason=f"latched: {record.reason if record is not None else why}",
-                )
-                query.reply(query.key_expr, encode(MsgType.ESTOP, ack))
-            except Exception:  # noqa: BLE001, S110 - the latch holds; the sender reports no acknowledgement
-                pass
-
-        subscribers.append(session.declare_queryable(keys.project(ProjectTopic.ESTOP_LATCH), on_latch_query))
+        latch_key = keys.project(ProjectTopic.ESTOP_LATCH)  # cautery estop's acknowledged e-stop
+        subscribers.append(session.declare_queryable(latch_key, latch_query_handler(estop, latch_key, config.name)))
 
         probe_s = min(connect_timeout_s, 1.0) if config.kind is CellKind.SIM and spawn_mock else connect_timeout_s
         arm = ZenohArm(session=session, namespace=config.robot.namespace, connect_timeout_s=probe_s)

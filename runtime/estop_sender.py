@@ -12,10 +12,12 @@ Zenoh confirms no delivery, and a subscriber that matches the key may be anythin
 ``lbr/**``). So each runtime also declares a queryable on ``<prefix>/estop/latch``
 (:attr:`~hardware.wire_keys.ProjectTopic.ESTOP_LATCH`): a query there latches its e-stop and is answered
 with an ``EStop`` naming that runtime and what its latch holds. After the publish the sender queries every
-such queryable, again and again until one answers or ``wait_s`` has passed (a runtime whose declarations
-were still on their way). The report lists the answers. None means that no runtime latched — none running,
-or the network down — and the e-stop must be taken as **not** delivered. An e-stop latches: receiving it
-twice is harmless.
+such queryable (one query reaches all of them and ends when all have answered), again and again until one
+answers or ``wait_s`` has passed (a runtime whose declarations were still on their way). Only answers in the
+acknowledger's form count (:mod:`runtime.estop_acknowledger`; not an echo, not a stored value), each runtime
+once. The report lists them: each is a runtime whose latch holds — its control loop switches the cautery off
+and stops the arm on its next cycle. None means that no runtime latched — none running, or the network down
+— and the e-stop must be taken as **not** delivered. An e-stop latches: receiving it twice is harmless.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ from hardware.value_checks import real
 from hardware.wire_keys import ProjectTopic, WireKeys
 from hardware.zenoh_session import ZenohEndpoints, open_session
 from runtime.errors import CauteryRuntimeError
+from runtime.estop_acknowledger import ACK_REASON_PREFIX, ACK_SOURCE_PREFIX
 
 __all__ = ["EStopSendError", "EStopSendReport", "send_estop"]
 
@@ -143,20 +146,29 @@ def _query_latches(session: zenoh.Session, key: str, payload: bytes, timeout_s: 
         replies = session.get(
             key,
             payload=payload,
-            target=zenoh.QueryTarget.ALL,  # every runtime, not the nearest one
+            target=zenoh.QueryTarget.ALL,  # every runtime, not the nearest one; the get ends when all answered
             consolidation=zenoh.ConsolidationMode.NONE,  # their answers share the key: keep each
             timeout=timeout_s,
+            # the query latches too: sent as the e-stop message is
+            congestion_control=zenoh.CongestionControl.BLOCK,
+            priority=zenoh.Priority.REAL_TIME,
+            express=True,
         )
     except Exception as e:  # zenoh.ZError
         raise EStopSendError(f"the e-stop query on {key!r} failed: {e}") from e
-    acks = []
+    acks: list[str] = []
     for reply in replies:
         ok = getattr(reply, "ok", None)
-        if ok is None:
+        if ok is None:  # an error reply: not an acknowledgement
             continue
         try:
             m = decode(MsgType.ESTOP, bytes(ok.payload.to_bytes()))
         except Exception:  # noqa: BLE001, S112 - not an answer of ours: not an acknowledgement
             continue
-        acks.append(f"{m.source}: {m.reason}")
+        # a runtime's answer only (runtime.estop_acknowledger), not an echo of the query or a stored value
+        if not (m.source.startswith(ACK_SOURCE_PREFIX) and m.reason.startswith(ACK_REASON_PREFIX)):
+            continue
+        ack = f"{m.source}: {m.reason}"
+        if ack not in acks:  # one runtime reached by two routes answers twice
+            acks.append(ack)
     return acks

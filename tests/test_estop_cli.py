@@ -100,6 +100,7 @@ def test_with_no_runtime_the_estop_is_reported_not_delivered(start_mock_kuka: An
     recorder = open_session(mk.endpoints())  # a subscriber of every key, as a recorder is: not a runtime
     got: list[bytes] = []
     sub = recorder.declare_subscriber(f"{mk.keys.prefix}/**", lambda s: got.append(s.payload.to_bytes()))
+    time.sleep(0.3)  # its declaration reaches the mock before the e-stop does
     try:
         r = _estop(cell, "--wait", "0.5")
         assert r.returncode == ExitCode.FAULT, (r.stdout, r.stderr)
@@ -109,8 +110,8 @@ def test_with_no_runtime_the_estop_is_reported_not_delivered(start_mock_kuka: An
     finally:
         sub.undeclare()
         recorder.close()
-    r = _estop(cell, "--wait", "0.5")
-    assert r.returncode == ExitCode.FAULT and "but NO runtime acknowledged it" in r.stderr, r.stderr
+    r = _estop(cell, "--wait", "0.5")  # the recorder gone: nobody at all
+    assert r.returncode == ExitCode.FAULT and f"{'lbr/estop'!r}, but NO runtime acknowledged it" in r.stderr, r.stderr
     mk.stop()  # nothing at the endpoint at all
     r = _estop(cell, "--wait", "0.5")
     assert r.returncode == ExitCode.FAULT, (r.stdout, r.stderr)

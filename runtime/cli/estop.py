@@ -5,8 +5,9 @@ the real cell the zenoh bridge, in the mock cell the mock KUKA process): every r
 that is running a trial or a motion switches the cautery off, stops the arm jerk-limited and holds
 (``runtime.estop_sender``). The trial's own terminal aborts the same way with Ctrl-C.
 
-Each runtime answers a query on ``<ns>/estop/latch`` once its e-stop has latched; the command waits up to
-``--wait`` for an answer and lists them.
+Each runtime answers a query on ``<ns>/estop/latch`` once its e-stop latch holds (its control loop then
+switches the cautery off and stops the arm on its next cycle); the command waits up to ``--wait`` for an
+answer and lists the runtimes that answered.
 
 Exit codes: 0 at least one runtime acknowledged the latched e-stop; 2 invalid command line or configuration;
 5 no runtime acknowledged it (the cell could not be reached, or none answered within ``--wait``: no trial or
@@ -78,6 +79,6 @@ def estop(
         )
         raise typer.Exit(ExitCode.FAULT)
     n = len(report.acknowledged)
-    typer.echo(f"e-stop latched by {n} runtime(s), acknowledged within {report.waited_s:.2f} s:")
+    typer.echo(f"e-stop latched by {n} runtime(s), acknowledged within {report.waited_s:.2f} s (their loops stop):")
     for ack in report.acknowledged:
         typer.echo(f"  {ack}")
