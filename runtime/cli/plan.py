@@ -19,7 +19,7 @@ import typer
 
 from runtime.cli.exit_codes import ExitCode
 from runtime.cli.output_paths import check_output_file
-from runtime.cli.seed_options import PLAN_SEED_MAX, seeded_cell
+from runtime.cli.seed_options import PLAN_SEED_MAX, seed_option, seeded_cell
 
 __all__ = ["plan", "decision_summary"]
 
@@ -81,14 +81,7 @@ def _print_human(s: dict[str, Any]) -> None:
 
 def plan(
     cell: str = typer.Option("sim", "--cell", help="cell config: 'sim' or a YAML file"),
-    seed: int | None = typer.Option(
-        None,
-        "--seed",
-        min=0,
-        max=PLAN_SEED_MAX,
-        help="planner seed; in the sim cell also the scene seed (< 2**31). Default: the sim cell's sim.seed "
-        "(0 in the built-in cell), 0 on a real cell",
-    ),
+    seed: int | None = seed_option(),
     plan_seed: int | None = typer.Option(
         None, "--plan-seed", min=0, max=PLAN_SEED_MAX, help="planner seed (default: --seed; < 2**64)"
     ),

@@ -7,12 +7,12 @@ fault found after the cell opened and a frame was captured.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from runtime.cell_config import CellConfig
 
-__all__ = ["PLAN_SEED_MAX", "SIM_SEED_MAX", "seeded_cell"]
+__all__ = ["PLAN_SEED_MAX", "SIM_SEED_MAX", "seed_option", "seeded_cell"]
 
 PLAN_SEED_MAX = 2**64 - 1
 """Largest planner seed (equals ``runtime.planner.settings.SEED_MAX``; kept here so the CLI parses without
@@ -20,6 +20,20 @@ importing the planner)."""
 
 SIM_SEED_MAX = 2**31 - 1
 """Largest scene seed of the sim cell (``sim.seed``)."""
+
+
+def seed_option() -> Any:
+    """The ``--seed`` option of ``trial`` and ``plan`` (a fresh ``typer.Option`` for each command)."""
+    import typer
+
+    return typer.Option(
+        None,
+        "--seed",
+        min=0,
+        max=PLAN_SEED_MAX,
+        help="planner seed; in the sim cell also the scene seed (< 2**31). Default: the sim cell's sim.seed "
+        "(0 in the built-in cell), 0 on a real cell",
+    )
 
 
 def seeded_cell(cfg: CellConfig, seed: int | None, option: str = "--seed") -> tuple[CellConfig, int]:

@@ -23,7 +23,7 @@ import typer
 from runtime.cli.exit_codes import ExitCode
 from runtime.cli.interrupts import InterruptGuard
 from runtime.cli.motion_gate import non_loopback_endpoints, stdin_is_terminal
-from runtime.cli.seed_options import PLAN_SEED_MAX, seeded_cell
+from runtime.cli.seed_options import seed_option, seeded_cell
 
 __all__ = ["trial"]
 
@@ -54,14 +54,7 @@ def _show_plan(console: Any, plan: dict[str, Any]) -> None:
 
 def trial(
     cell: str = typer.Option("sim", "--cell", help="cell config: 'sim' or a YAML file"),
-    seed: int | None = typer.Option(
-        None,
-        "--seed",
-        min=0,
-        max=PLAN_SEED_MAX,
-        help="planner seed; in the sim cell also the scene seed (< 2**31). Default: the sim cell's sim.seed "
-        "(0 in the built-in cell), 0 on a real cell",
-    ),
+    seed: int | None = seed_option(),
     yes: bool = typer.Option(
         False,
         "--yes",
