@@ -54,3 +54,10 @@ def test_04_read_a_trial_log(tmp_path: Path) -> None:
     assert len(logs) == 1
     again = _run("04_read_a_trial_log.py", "--log", str(logs[0]))  # the same log read alone: the same account
     assert again.splitlines() == lines[1:], (again, out)
+
+
+@pytest.mark.hil
+def test_05_estop_a_motion(mock_kuka) -> None:
+    out = _run("05_estop_a_motion.py", "--endpoint", mock_kuka.endpoint)
+    assert "e-stop acknowledged by 1 runtime(s)" in out and "latched: cli: example 5" in out, out
+    assert "motion status estop" in out, out
