@@ -33,6 +33,15 @@ from hardware.zenoh_session import ZenohEndpoints, open_session
 CAUTERY = str(Path(sys.executable).with_name("cautery"))
 
 
+_PANEL = str.maketrans({c: " " for c in "│╭╮╰╯─┃┏┓┗┛━"})
+
+
+def panel_text(text: str) -> str:
+    """A CLI's message with Typer's panel borders removed and its line wrapping undone (words joined by single
+    spaces): a long value (a temporary path) moves the wrap, and a border lands between two words."""
+    return " ".join(text.translate(_PANEL).split())
+
+
 def sim_cell_file(tmp_path: Path, endpoint: str, **sections: dict[str, Any]) -> Path:
     """The built-in sim cell written to ``tmp_path/cell.yaml`` for a subprocess (``--cell FILE``): connected
     to ``endpoint``, the arm-state watchdog relaxed to 0.3 s (a shared 2-core CI machine; the watchdogs have

@@ -13,6 +13,7 @@ from typer.testing import CliRunner
 
 from runtime.cli.exit_codes import ExitCode
 from runtime.cli.main import app
+from tests.conftest import panel_text
 
 runner = CliRunner()
 
@@ -59,7 +60,7 @@ def test_a_seed_out_of_range_is_a_usage_error_naming_the_option(
     monkeypatch.chdir(tmp_path)  # no log directory may appear: nothing started
     result = runner.invoke(app, args)
     assert result.exit_code == ExitCode.USAGE, result.output
-    assert named in " ".join(result.output.split()), result.output
+    assert named in panel_text(result.output), result.output
     assert not (tmp_path / "logs").exists()
 
 

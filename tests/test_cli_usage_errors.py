@@ -14,6 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from runtime.cli.usage_errors import given_value
+from tests.conftest import panel_text
 
 
 @functools.cache
@@ -67,7 +68,7 @@ def _cautery(*args: str) -> subprocess.CompletedProcess[str]:
 def test_a_bad_option_value_is_a_usage_error_that_shows_it(args: list[str], named: str) -> None:
     r = _cautery(*args)
     assert r.returncode == 2, r.stderr
-    text = " ".join(r.stderr.replace("│", " ").split())
+    text = panel_text(r.stderr)
     assert named in text, r.stderr
     assert "Traceback" not in r.stderr
 

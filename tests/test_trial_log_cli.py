@@ -13,6 +13,7 @@ import pytest
 
 from runtime.trial_log import AttachmentName, LogTopic, TrialLog, TrialLogWriter
 from runtime.trial_log import builders as b
+from tests.conftest import panel_text
 
 CELL_YAML = b"name: sim\nkind: sim\n"
 
@@ -81,7 +82,7 @@ def test_info_text_and_a_truncated_log(trial_log: Path, tmp_path: Path) -> None:
     assert _cli("recover", str(cut), str(out)).returncode == 2  # never overwrites
     txt = tmp_path / "rec.txt"
     wrong = _cli("recover", str(cut), str(txt))  # it writes MCAP: any other ending is refused, nothing written
-    assert wrong.returncode == 2 and "does not end in .mcap" in " ".join(wrong.stderr.split()), wrong.stderr
+    assert wrong.returncode == 2 and "does not end in .mcap" in panel_text(wrong.stderr), wrong.stderr
     assert not txt.exists()
 
 
