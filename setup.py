@@ -1,8 +1,10 @@
 """Build of the compiled per-cycle kernels (everything else is in pyproject.toml).
 
-Three CPython extension modules, each owned by its package. ``hardware._precise_sleep``
+Four CPython extension modules, each owned by its package. ``hardware._precise_sleep``
 (``hardware/precise_sleep.c``, plain C, no headers beyond Python's) is the loop pacer's sleep: it reports when
-the kernel woke the thread apart from when it had the interpreter lock back (``hardware.loop_pacer``). The two
+the kernel woke the thread apart from when it had the interpreter lock back (``hardware.loop_pacer``).
+``hardware._lbr_wire`` (``hardware/lbr_wire.c``, plain C too) decodes the arm's state and encodes its command in
+the common case, leaving every other input to ``hardware.lbr_codec``'s Python code. The two
 kernels, with no C++ in common (the supervisor uses
 nothing of the executor's; the executor's kernel is described through ``safety.tool_kinematics.chain_description``
 and, like the supervisor's, checked against its own Pinocchio model before use):
@@ -79,6 +81,14 @@ setup(
             extra_compile_args=["-O2", "-std=c11", "-D_POSIX_C_SOURCE=200809L", "-Wall", "-Werror"],
             extra_link_args=["-s"],
             optional=True,  # without it the pacer sleeps with time.sleep and reports no GIL wait (NaN)
+        ),
+        Extension(
+            "hardware._lbr_wire",
+            ["hardware/lbr_wire.c"],
+            # no fused multiply-add: the stamp is computed with the same IEEE operations as the Python path
+            extra_compile_args=["-O2", "-std=c11", "-ffp-contract=off", "-Wall", "-Werror"],
+            extra_link_args=["-s"],
+            optional=True,  # without it lbr_codec's Python code does all of the decoding and encoding
         ),
         _kernel("runtime.executor._rate_kernel", "runtime/executor/rate_kernel.cpp"),
         _kernel("safety._check_kernel", "safety/check_kernel.cpp"),

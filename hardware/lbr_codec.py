@@ -16,20 +16,33 @@ with the caches cold after the loop's sleep) instead of the generic decoder's te
 thread at 1 kHz (``ZenohArm`` reads its state ring there). Anything not in that exact layout (another length, big-endian
 encapsulation) is left to the generic decoder (:func:`hardware.ros_messages.decode`): the fast path never
 guesses. The tests check both paths agree on every message, valid or not, and the encoder byte for byte.
+
+The common case — a state within its contract, a command of 7 finite float64 — is taken by the compiled
+``hardware._lbr_wire`` (``hardware/lbr_wire.c``, built with the package) when it is there: ~5 µs for the decode
+and ~1 µs for the encode with the caches cold, against ~20 and ~6 µs in Python. It takes only that case and
+returns None for every other input, which then runs the Python code below exactly as without it (so the errors
+are named in one place). :func:`native_codec_available` says whether it is used; the tests compare the two on
+every message.
 """
 
 from __future__ import annotations
 
 import math
 import struct
+from collections.abc import Mapping
 
 import numpy as np
 import numpy.typing as npt
 
 from hardware.arm import N_JOINTS, ArmState, ConnectionQuality, SessionState
 from hardware.errors import MessageError
-from hardware.ros_messages import LBR_STATE_ARRAYS, check_lbr_state_scalars
+from hardware.ros_messages import LBR_STATE_ARRAYS, MAX_SAMPLE_TIME, check_lbr_state_scalars
 from hardware.value_checks import safe_repr
+
+try:
+    from hardware import _lbr_wire
+except ImportError:  # built optionally (setup.py): the Python code below then does it all
+    _lbr_wire = None  # type: ignore[assignment]
 
 __all__ = [
     "LBR_STATE_CDR_SIZE",
@@ -37,6 +50,7 @@ __all__ = [
     "arm_state_from_cdr",
     "encode_joint_position_command",
     "encode_lbr_state",
+    "native_codec_available",
 ]
 
 _CDR_LE = b"\x00\x01\x00\x00"
@@ -55,6 +69,24 @@ _new = object.__new__
 _set = object.__setattr__
 
 
+def _by_value(members: Mapping[int, object]) -> tuple[object | None, ...]:
+    """The enum members indexed by wire value, None where a value is not one."""
+    return tuple(members.get(v) for v in range(max(members) + 1))
+
+
+if _lbr_wire is not None:
+    _lbr_wire.bind(ArmState, _by_value(_SESSIONS), _by_value(_QUALITIES), np.frombuffer, _new, MAX_SAMPLE_TIME)
+    _native_decode = _lbr_wire.decode_state
+    _native_encode = _lbr_wire.encode_command
+else:
+    _native_decode = _native_encode = None
+
+
+def native_codec_available() -> bool:
+    """True when the compiled common case (``hardware._lbr_wire``) is built and used."""
+    return _native_decode is not None
+
+
 def arm_state_from_cdr(data: bytes, received: float) -> ArmState | None:
     """The :class:`ArmState` of an ``LBRState`` CDR payload in the fixed layout, received at ``received`` [s].
 
@@ -68,6 +100,15 @@ def arm_state_from_cdr(data: bytes, received: float) -> ArmState | None:
             torques, ``sample_time`` outside (0, 1] s, an unknown session state or quality, nanoseconds ≥ 1e9),
             named as :func:`hardware.ros_messages.validate_lbr_state` names it.
     """
+    if _native_decode is not None:
+        state: ArmState | None = _native_decode(data, received)
+        if state is not None:
+            return state
+    return _arm_state_from_cdr(data, received)
+
+
+def _arm_state_from_cdr(data: bytes, received: float) -> ArmState | None:
+    """:func:`arm_state_from_cdr` in Python: every input, the errors named."""
     if len(data) != LBR_STATE_CDR_SIZE or data[:4] != _CDR_LE:
         return None
     v = _STATE.unpack_from(data, 4)
@@ -92,7 +133,7 @@ def arm_state_from_cdr(data: bytes, received: float) -> ArmState | None:
     # so the state is built without running those checks again: on the control loop's thread, after its
     # sleep, __post_init__ alone costs ~20 µs. The property tests compare every decode, valid or not, with the
     # generic decoder, which builds through __post_init__.
-    state: ArmState = _new(ArmState)
+    state = _new(ArmState)
     _set(state, "q", joints[0])
     _set(state, "q_commanded", joints[1])
     _set(state, "session_state", _SESSIONS[session])
@@ -109,6 +150,15 @@ def encode_joint_position_command(q: npt.NDArray[np.float64]) -> bytes:
     Raises:
         MessageError: not numbers, wrong shape or a non-finite entry (nothing is encoded).
     """
+    if _native_encode is not None:
+        data: bytes | None = _native_encode(q)
+        if data is not None:
+            return data
+    return _encode_joint_position_command(q)
+
+
+def _encode_joint_position_command(q: npt.NDArray[np.float64]) -> bytes:
+    """:func:`encode_joint_position_command` in Python: every input, the errors named."""
     try:
         qa = np.asarray(q)
         if qa.dtype.kind not in "iuf":  # text ("0.1" parses), bools, objects: not joint values

@@ -40,7 +40,7 @@ from hardware.lbr_codec import arm_state_from_cdr, encode_joint_position_command
 from hardware.ros_messages import MsgType, decode, validate_lbr_state
 from hardware.value_checks import real
 from hardware.wire_keys import DEFAULT_NAMESPACE, WireKeys
-from hardware.zenoh_link import LatestValue, ZenohLink
+from hardware.zenoh_link import ZenohLink
 from hardware.zenoh_session import ZenohEndpoints
 
 __all__ = ["POLL_INTERVAL_S", "STATE_RING_CAPACITY", "arm_state_from_lbr_state", "ZenohArm"]
@@ -95,9 +95,14 @@ class ZenohArm(DeviceContext):
         self.connect_timeout_s = float(connect_timeout_s)
         self._publisher: zenoh.Publisher | None = None
         self._states: zenoh.Subscriber[zenoh.Handler[zenoh.Sample]] | None = None
-        self._latest: LatestValue[ArmState] = LatestValue()
-        # one reader of the ring at a time; readers never wait for it (see _read), connect/disconnect do
+        # one reader of the ring at a time; readers never wait for it (see _read), connect/disconnect do. The newest
+        # state and the refusals are written only by that reader, under this lock, and read without it (one
+        # attribute read each): no condition to notify — nobody sleeps on a state here, waiters poll (_wait) —,
+        # which on the control loop's thread, with the caches cold after its sleep, cost ~4 µs a cycle.
         self._read_lock = threading.Lock()
+        self._state: ArmState | None = None
+        self._errors = 0  # payloads refused (undecodable or outside the contract) and failed ring reads
+        self._last_error = ""
         self._read_at = 0.0  # monotonic time of the last read of the ring [s] (written under _read_lock)
         self._connected = False
 
@@ -162,12 +167,12 @@ class ZenohArm(DeviceContext):
             try:
                 sample = states.try_recv()
             except Exception as e:  # noqa: BLE001 - zenoh.ZError: nothing read; the state goes stale, and says why
-                self._latest.refuse(f"reading the state ring failed: {type(e).__name__}: {e}")
+                self._refuse(f"reading the state ring failed: {type(e).__name__}: {e}")
                 return
             if sample is not None:
                 state = self._decode(sample, since)
                 if state is not None:
-                    self._latest.put(state)
+                    self._state = state
         finally:
             self._read_lock.release()
 
@@ -179,9 +184,14 @@ class ZenohArm(DeviceContext):
             if state is None:  # any other valid CDR encoding: the generic decoder
                 state = arm_state_from_lbr_state(decode(MsgType.LBR_STATE, payload), received)
         except Exception as e:  # MessageError, ArmState's checks: refused, never raised into the reader
-            self._latest.refuse(str(e))
+            self._refuse(str(e))
             return None
         return state
+
+    def _refuse(self, why: str) -> None:
+        """Count a refused payload (or a failed read) and keep why; the reader holds ``_read_lock``."""
+        self._errors += 1
+        self._last_error = why
 
     def _wait(self, timeout_s: float, after: float) -> ArmState | None:
         """A state received at or after ``after`` (monotonic [s]), or None after ``timeout_s`` [s].
@@ -193,7 +203,7 @@ class ZenohArm(DeviceContext):
         while True:
             if time.monotonic() - self._read_at > 2.0 * POLL_INTERVAL_S:
                 self._read()
-            state = self._latest.get()
+            state = self._state
             if state is not None and state.received >= after:
                 return state
             if time.monotonic() >= deadline:
@@ -204,11 +214,11 @@ class ZenohArm(DeviceContext):
         """The first state of this connection (not one kept from a previous one)."""
         state = self._wait(timeout_s, connected_at)
         if state is None:
-            err = self._latest.last_error
+            err = self._last_error
             detail = f"; last decode error: {err}" if err else ""
             raise DeviceTimeoutError(
                 f"ZenohArm: no valid state on {self.keys.state!r} within {timeout_s:.3f} s "
-                f"({self._latest.errors} invalid payloads{detail})"
+                f"({self._errors} invalid payloads{detail})"
             )
         return state
 
@@ -219,7 +229,7 @@ class ZenohArm(DeviceContext):
         Reads the ring first; its ``received`` is a lower bound of the arrival time (module docstring).
         """
         self._read()
-        return self._latest.get()
+        return self._state
 
     def wait_for_state(self, timeout_s: float = 1.0) -> ArmState:
         """Block until a state that arrived after the call is known; ``DeviceTimeoutError`` past timeout_s.
@@ -236,11 +246,11 @@ class ZenohArm(DeviceContext):
     @property
     def decode_errors(self) -> int:
         """Number of state payloads refused (undecodable or outside the LBRState contract)."""
-        return self._latest.errors
+        return self._errors
 
     @property
     def last_decode_error(self) -> str:
-        return self._latest.last_error
+        return self._last_error
 
     # -- command ---------------------------------------------------------------------------------------
     def send_joint_position(self, q: npt.NDArray[np.float64]) -> None:
