@@ -160,9 +160,7 @@ def runtime_endpoints(z: ZenohConfig) -> ZenohEndpoints:
         connect=tuple(z.connect),
         listen=tuple(z.listen),
         multicast_scouting=z.multicast_scouting,
-        tls_root_ca=tls.root_ca if tls.enabled else None,
-        tls_cert=tls.cert if tls.enabled else None,
-        tls_key=tls.key if tls.enabled else None,
+        **tls.session_files(),
     )
 
 

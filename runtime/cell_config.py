@@ -19,7 +19,7 @@ import math
 import re
 from enum import Enum
 from pathlib import Path, PurePath
-from typing import Annotated, Any, Literal, get_args
+from typing import Annotated, Any, Literal, TypedDict, get_args
 
 import numpy as np
 import yaml
@@ -38,6 +38,7 @@ __all__ = [
     "CameraConfig",
     "CalibrationConfig",
     "ModelStackConfig",
+    "TlsFiles",
     "TlsConfig",
     "ZenohConfig",
     "ControlConfig",
@@ -157,6 +158,14 @@ class ModelStackConfig(_Strict):
     horizon: int | None = Field(None, ge=1, le=1000, description="None = the manifest's value")
 
 
+class TlsFiles(TypedDict):
+    """A cell's TLS files as :class:`~hardware.zenoh_session.ZenohEndpoints`'s keyword arguments."""
+
+    tls_root_ca: Path | None
+    tls_cert: Path | None
+    tls_key: Path | None
+
+
 class TlsConfig(_Strict):
     enabled: bool = False
     root_ca: Path | None = None
@@ -170,6 +179,17 @@ class TlsConfig(_Strict):
             if missing:
                 raise ValueError(f"TLS enabled but {missing} not given (mutual TLS needs all three)")
         return self
+
+    def session_files(self) -> TlsFiles:
+        """The PEM files as :class:`~hardware.zenoh_session.ZenohEndpoints` takes them (``tls_root_ca``,
+        ``tls_cert``, ``tls_key``): the three when TLS is enabled, None each when it is not — the one mapping
+        of this section to a session, for the runtime, the mock and the e-stop command alike."""
+        on = self.enabled
+        return {
+            "tls_root_ca": self.root_ca if on else None,
+            "tls_cert": self.cert if on else None,
+            "tls_key": self.key if on else None,
+        }
 
 
 _ENDPOINT = r"^(tcp|udp|tls|quic|unixsock-stream)/\S+$"  # as hardware.zenoh_session: no spaces

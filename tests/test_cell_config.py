@@ -333,3 +333,52 @@ def test_every_section_written_empty_loads_as_its_defaults() -> None:
             cur = cur.setdefault(k, {})
         cur[path[-1]] = {}
         assert cell_config_from_dict(data) == base, path
+
+
+def test_the_cells_tls_files_reach_every_session_made_from_it(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """One mapping of the ``zenoh.tls`` section (``TlsConfig.session_files``) for the runtime's session, the mock
+    KUKA's and the e-stop command's: a session built without the files would not reach a TLS cell at all (the
+    e-stop NOT delivered), or — were TLS dropped on one side — talk in plain text."""
+    import typer
+
+    import runtime.estop_sender
+    from hardware.zenoh_session import ZenohEndpoints, ZenohMode
+    from runtime.cell import runtime_endpoints
+    from runtime.cli.estop import estop
+    from runtime.cli.sim_kuka import mock_endpoints
+    from runtime.estop_sender import EStopSendError
+
+    pem = {n: tmp_path / f"{n}.pem" for n in ("root_ca", "cert", "key")}
+    for p in pem.values():
+        p.write_text("-----BEGIN CERTIFICATE-----\n")
+    raw = {
+        "name": "r",
+        "kind": "real",
+        "calibration": {"file": "c.json"},
+        "zenoh": {
+            "connect": ["tls/192.168.1.10:7447"],
+            "tls": {"enabled": True, **{n: str(p) for n, p in pem.items()}},
+        },
+    }
+    cfg = cell_config_from_dict(raw)
+    want = (pem["root_ca"], pem["cert"], pem["key"])
+
+    def files(ep: ZenohEndpoints) -> tuple[Path | None, ...]:
+        return ep.tls_root_ca, ep.tls_cert, ep.tls_key
+
+    assert files(runtime_endpoints(cfg.zenoh)) == want
+    assert files(mock_endpoints(cfg.zenoh)) == want
+    sent: list[ZenohEndpoints] = []
+
+    def capture(endpoints: ZenohEndpoints, *args: object, **kwargs: object) -> None:
+        sent.append(endpoints)
+        raise EStopSendError("captured before sending")
+
+    monkeypatch.setattr(runtime.estop_sender, "send_estop", capture)
+    cell = tmp_path / "cell.yaml"
+    cell.write_text(yaml.safe_dump(raw))
+    with pytest.raises(typer.Exit):
+        estop(cell=str(cell), reason="test", wait=0.1)
+    assert len(sent) == 1 and sent[0].mode is ZenohMode.CLIENT and files(sent[0]) == want
+    plain = load_cell_config(None).zenoh  # TLS off: no files, whatever the section holds
+    assert files(runtime_endpoints(plain)) == files(mock_endpoints(plain)) == (None, None, None)

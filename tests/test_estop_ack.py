@@ -49,15 +49,27 @@ def _client(ep: str) -> ZenohEndpoints:
     return ZenohEndpoints(mode=ZenohMode.CLIENT, connect=(ep,))
 
 
-def _settle() -> None:
-    time.sleep(0.3)  # the declarations reach the hub
+def _settle(hub: str) -> None:
+    """Until the latch queryables declared so far are seen from a client of the hub (where ``send_estop``
+    queries from), at most 10 s; then 0.1 s more for the rest of them (matching says only "at least one")."""
+    s = open_session(_client(hub))
+    try:
+        querier = s.declare_querier(LATCH_KEY, target=zenoh.QueryTarget.ALL)
+        deadline = time.monotonic() + 10.0
+        while not querier.matching_status.matching:
+            assert time.monotonic() < deadline, "the latch queryable never reached the hub's clients"
+            time.sleep(0.02)
+        querier.undeclare()
+    finally:
+        s.close()
+    time.sleep(0.1)
 
 
 def test_a_runtime_latches_on_the_query_alone_and_answers(hub: str) -> None:
     """No subscriber of the e-stop topic at all: the query is the e-stop, and its answer the acknowledgement."""
     rt = _Runtime(hub, "cell-a")
     try:
-        _settle()
+        _settle(hub)
         report = send_estop(_client(hub), "lbr", "test: query path", wait_s=2.0)
         assert report.delivered and len(report.acknowledged) == 1, report
         (ack,) = report.acknowledged
@@ -73,7 +85,7 @@ def test_a_runtime_latches_on_the_query_alone_and_answers(hub: str) -> None:
 def test_two_runtimes_each_answer_once(hub: str) -> None:
     a, b = _Runtime(hub, "cell-a"), _Runtime(hub, "cell-b")
     try:
-        _settle()
+        _settle(hub)
         report = send_estop(_client(hub), "lbr", "both", wait_s=2.0)
         assert sorted(x.split("(")[1].split(")")[0] for x in report.acknowledged) == ["cell-a", "cell-b"], report
         assert a.latch.is_triggered and b.latch.is_triggered
@@ -86,7 +98,7 @@ def test_a_query_that_only_matches_the_key_neither_latches_nor_is_answered(hub: 
     rt = _Runtime(hub, "cell-a")
     client = open_session(_client(hub))
     try:
-        _settle()
+        _settle(hub)
         replies = list(client.get("lbr/**", target=zenoh.QueryTarget.ALL, timeout=0.5))
         assert not [r for r in replies if r.ok is not None]
         assert not rt.latch.is_triggered  # a tool listing keys must not e-stop a trial
@@ -116,7 +128,7 @@ def test_an_answer_that_is_not_a_runtimes_is_no_acknowledgement(hub: str) -> Non
 
     qs = [s.declare_queryable(LATCH_KEY, echo), s.declare_queryable(LATCH_KEY, storage)]
     try:
-        _settle()
+        _settle(hub)
         report = send_estop(_client(hub), "lbr", "nobody", wait_s=0.3)
         assert not report.delivered and report.acknowledged == (), report
     finally:

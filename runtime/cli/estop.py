@@ -57,9 +57,7 @@ def estop(
         endpoints = ZenohEndpoints(
             mode=ZenohMode.CLIENT,  # forwarded by the node it connects to (a peer's would not be)
             connect=tuple(z.connect),
-            tls_root_ca=tls.root_ca if tls.enabled else None,
-            tls_cert=tls.cert if tls.enabled else None,
-            tls_key=tls.key if tls.enabled else None,
+            **tls.session_files(),
         )
     except HardwareError as e:  # e.g. a TLS file gone since the config was written
         typer.echo(f"cell {cfg.name!r}: the e-stop was NOT sent: {e} — use the cell's hardware e-stop", err=True)

@@ -35,9 +35,7 @@ def mock_endpoints(zenoh_cfg: ZenohConfig, listen: list[str] | None = None) -> Z
         connect=(),
         listen=tuple(eps),
         multicast_scouting=zenoh_cfg.multicast_scouting,
-        tls_root_ca=tls.root_ca if tls.enabled else None,
-        tls_cert=tls.cert if tls.enabled else None,
-        tls_key=tls.key if tls.enabled else None,
+        **tls.session_files(),
     )
 
 
