@@ -21,15 +21,21 @@ N_JOINTS = 7
 _F64 = np.dtype(np.float64)
 
 
+def _frozen(v: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """A copy of ``v`` [any unit], shape kept, that nothing can write: a read-only array over ``bytes`` of its own
+    (``setflags(write=True)`` is refused on it, and its base is immutable — a read-only copy that owns its data
+    could be made writeable again)."""
+    return np.frombuffer(v.tobytes(), dtype=v.dtype).reshape(v.shape)
+
+
 def _joint_vector(name: str, value: object) -> npt.NDArray[np.float64]:
-    """``value`` as a read-only copy of 7 finite joint values [rad], shape (7,); ``HardwareError`` otherwise."""
+    """``value`` as a copy of 7 finite joint values [rad], shape (7,), that nothing can write
+    (:func:`_frozen`); ``HardwareError`` otherwise."""
     if type(value) is np.ndarray and value.dtype is _F64 and value.shape == (N_JOINTS,):
         # the arm's 1 kHz state path: a float64 (7,) array. A NaN or ±inf makes the sum non-finite; a sum that
         # overflows (huge finite values) goes through the full check below, which tells which
-        v = value.copy()
-        if math.isfinite(sum(v.tolist())):
-            v.setflags(write=False)
-            return v
+        if math.isfinite(sum(value.tolist())):
+            return _frozen(value)
     try:
         v = np.asarray(value)
         if v.dtype.kind not in "iuf":  # text ("0.1" parses), bools, objects: not joint values
@@ -41,8 +47,7 @@ def _joint_vector(name: str, value: object) -> npt.NDArray[np.float64]:
         raise HardwareError(f"arm state: {name} must have shape (7,), got {v.shape}")
     if not np.all(np.isfinite(v)):
         raise HardwareError(f"arm state: {name} must be finite, got {v.tolist()}")
-    v.setflags(write=False)
-    return v
+    return _frozen(v)
 
 
 def _finite_float(value: object) -> bool:

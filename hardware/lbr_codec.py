@@ -63,6 +63,9 @@ _STATE = struct.Struct(f"<d8bII{_N_ARRAYS}dd")
 _ARRAYS = slice(11, 11 + _N_ARRAYS)
 _IPO = LBR_STATE_ARRAYS.index("ipo_joint_position") * N_JOINTS  # its first value within the arrays
 assert 4 + _STATE.size == LBR_STATE_CDR_SIZE
+_LE_F64 = np.dtype("<f8")
+_Q_BYTES = slice(4 + 24, 4 + 24 + 8 * N_JOINTS)  # measured_joint_position in the payload
+_IPO_BYTES = slice(4 + 24 + 8 * _IPO, 4 + 24 + 8 * (_IPO + N_JOINTS))  # ipo_joint_position
 _SESSIONS = {int(s): s for s in SessionState}
 _QUALITIES = {int(c): c for c in ConnectionQuality}
 _new = object.__new__
@@ -123,19 +126,20 @@ def _arm_state_from_cdr(data: bytes, received: float) -> ArmState | None:
             row = int(np.flatnonzero(bad)[0])
             raise MessageError(f"LBRState.{LBR_STATE_ARRAYS[row]}: must be finite, got {rows[row].tolist()}")
     check_lbr_state_scalars(st, tracking, session, quality, nsec)
-    flat = np.array(arrays[:N_JOINTS] + arrays[_IPO : _IPO + N_JOINTS])  # measured, ipo (commanded, interpolated)
-    flat.setflags(write=False)  # before the views are taken: the buffer they share is read-only too
-    joints = flat.reshape(2, N_JOINTS)
+    # measured and ipo (commanded, interpolated) joints: read-only arrays over bytes of their own (sliced from
+    # the payload), which nothing can write — not even through setflags(write=True), which numpy refuses on them
+    q = np.frombuffer(data[_Q_BYTES], dtype=_LE_F64)
+    q_ipo = np.frombuffer(data[_IPO_BYTES], dtype=_LE_F64)
     if type(received) is not float or not math.isfinite(received):  # ArmState's own check says why
-        return ArmState(joints[0], joints[1], _SESSIONS[session], _QUALITIES[quality], st, sec + nsec * 1e-9, received)
-    # Every field is checked above as ArmState.__post_init__ checks it (7 finite float64 joints each — the
-    # views are read-only below —, enum members, sample_time in (0, 1] s, a finite stamp and receive time),
+        return ArmState(q, q_ipo, _SESSIONS[session], _QUALITIES[quality], st, sec + nsec * 1e-9, received)
+    # Every field is checked above as ArmState.__post_init__ checks it (7 finite float64 joints each that
+    # nothing can write, like its own copies; enum members, sample_time in (0, 1] s, a finite stamp and receive time),
     # so the state is built without running those checks again: on the control loop's thread, after its
     # sleep, __post_init__ alone costs ~20 µs. The property tests compare every decode, valid or not, with the
     # generic decoder, which builds through __post_init__.
     state = _new(ArmState)
-    _set(state, "q", joints[0])
-    _set(state, "q_commanded", joints[1])
+    _set(state, "q", q)
+    _set(state, "q_commanded", q_ipo)
     _set(state, "session_state", _SESSIONS[session])
     _set(state, "connection_quality", _QUALITIES[quality])
     _set(state, "sample_time", st)

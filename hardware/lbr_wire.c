@@ -9,7 +9,8 @@
  * bind(arm_state, sessions, qualities, frombuffer, new, max_sample_time) -> None
  *     arm_state: hardware.arm.ArmState; sessions / qualities: tuples indexed by the wire value holding the enum
  *     member, or None for a value that is not one; frombuffer: numpy.frombuffer; new: object.__new__;
- *     max_sample_time: the contract's upper bound of sample_time [s]. Called once, by lbr_codec at import.
+ *     max_sample_time: the contract's upper bound of sample_time [s] (a constant: ros_messages.MAX_SAMPLE_TIME).
+ *     Once only, by lbr_codec at import (RuntimeError after that).
  * decode_state(data, received) -> ArmState | None
  *     data: LBRState CDR bytes (316, little-endian encapsulation 00 01 00 00); received: monotonic time [s].
  *     The ArmState is built as lbr_codec's fast path builds it (its fields set directly, the checks done here):
@@ -59,6 +60,10 @@ static PyObject *bind(PyObject *self, PyObject *args) {
         PyErr_SetString(PyExc_TypeError, "bind: frombuffer and new must be callables");
         return NULL;
     }
+    if (g_arm_state != NULL) { /* once: a call in flight uses the bound objects without references of its own */
+        PyErr_SetString(PyExc_RuntimeError, "bind: already bound (lbr_codec binds once, at import)");
+        return NULL;
+    }
     if (!isfinite(max_sample_time) || max_sample_time <= 0.0) {
         PyErr_Format(PyExc_ValueError, "bind: max_sample_time must be finite and > 0 [s], got %R",
                      PyTuple_GET_ITEM(args, 5));
@@ -69,11 +74,11 @@ static PyObject *bind(PyObject *self, PyObject *args) {
     Py_INCREF(qualities);
     Py_INCREF(frombuffer);
     Py_INCREF(new_);
-    Py_XSETREF(g_arm_state, arm_state);
-    Py_XSETREF(g_sessions, sessions);
-    Py_XSETREF(g_qualities, qualities);
-    Py_XSETREF(g_frombuffer, frombuffer);
-    Py_XSETREF(g_new, new_);
+    g_sessions = sessions;
+    g_qualities = qualities;
+    g_frombuffer = frombuffer;
+    g_new = new_;
+    g_arm_state = arm_state; /* last: decode_state takes nothing until it is set */
     g_max_sample_time = max_sample_time;
     Py_RETURN_NONE;
 }
@@ -139,8 +144,8 @@ static PyObject *decode_state(PyObject *self, PyObject *const *args, Py_ssize_t 
     }
     PyObject *q = joint_array(values);
     PyObject *q_commanded = q == NULL ? NULL : joint_array(values + IPO_FIRST);
-    PyObject *st = PyFloat_FromDouble(sample_time);
-    PyObject *stamp = PyFloat_FromDouble((double)sec + (double)nanosec * 1e-9);
+    PyObject *st = q_commanded == NULL ? NULL : PyFloat_FromDouble(sample_time);
+    PyObject *stamp = st == NULL ? NULL : PyFloat_FromDouble((double)sec + (double)nanosec * 1e-9);
     const int failed = q == NULL || q_commanded == NULL || st == NULL || stamp == NULL ||
                        PyObject_GenericSetAttr(state, s_q, q) != 0 ||
                        PyObject_GenericSetAttr(state, s_q_commanded, q_commanded) != 0 ||

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 import zenoh
 
@@ -34,6 +35,18 @@ CAUTERY = str(Path(sys.executable).with_name("cautery"))
 
 
 _PANEL = str.maketrans({c: " " for c in "│╭╮╰╯─┃┏┓┗┛━"})
+
+
+def assert_unwritable(a: Any) -> None:
+    """Nothing can write ``a``: it is read-only, numpy refuses to make it writeable, and what it views is
+    ``bytes`` (a read-only copy that owns its data, or views a writable base, could be written all the same)."""
+    assert not a.flags.writeable
+    with pytest.raises(ValueError, match="WRITEABLE"):
+        a.setflags(write=True)
+    base = a
+    while isinstance(base, np.ndarray) and base.base is not None:
+        base = base.base
+    assert isinstance(base, bytes), f"the array's data belongs to a {type(base).__name__}, not to bytes"
 
 
 def panel_text(text: str) -> str:

@@ -22,6 +22,7 @@ from hardware.cautery import CauteryMode, CauteryState
 from hardware.errors import HardwareError, RobotDescriptionError
 from hardware.kinematics import RobotKinematics
 from hardware.robot_description import FLANGE_FRAME, urdf
+from tests.conftest import assert_unwritable
 
 
 class Hostile:
@@ -62,7 +63,9 @@ def test_property_arm_state(
         assert str(e).startswith("arm state: ")
         return
     assert isinstance(s.session_state, SessionState) and isinstance(s.connection_quality, ConnectionQuality)
-    assert s.q.shape == (7,) and not s.q.flags.writeable
+    assert s.q.shape == (7,)
+    for a in (s.q, s.q_commanded):
+        assert_unwritable(a)
     np.testing.assert_array_equal(s.q, np.asarray(q, dtype=float))
     for x in (s.sample_time, s.stamp, s.received):
         assert type(x) is float and math.isfinite(x)
@@ -89,7 +92,8 @@ def test_property_arm_state_float64_arrays_are_checked_as_lists_are(values: list
         return
     assert isinstance(fast, ArmState)
     np.testing.assert_array_equal(fast.q, full.q)
-    assert not fast.q.flags.writeable and fast.q is not q
+    assert fast.q is not q
+    assert_unwritable(fast.q)
     q[0] = 123.0  # the caller's array is not the state's
     assert fast.q[0] == full.q[0]
 

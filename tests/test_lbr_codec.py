@@ -28,6 +28,7 @@ from hardware.lbr_codec import (
 )
 from hardware.ros_messages import MsgType, decode, encode, joint_position_command, new
 from hardware.zenoh_arm import arm_state_from_lbr_state
+from tests.conftest import assert_unwritable
 from tests.lbr_state_builders import lbr_state_bytes
 
 any_float = st.floats(allow_nan=True, allow_infinity=True, width=64)
@@ -106,7 +107,8 @@ def test_property_fast_decode_agrees_with_the_generic_decoder(data: bytes) -> No
     assert _same(fast, ref), (fast, ref)
     if isinstance(fast, ArmState):  # built without __post_init__: what it guarantees must hold all the same
         for a in (fast.q, fast.q_commanded):
-            assert a.shape == (7,) and a.dtype == np.float64 and not a.flags.writeable
+            assert a.shape == (7,) and a.dtype == np.float64
+            assert_unwritable(a)
         assert type(fast.session_state) is SessionState and type(fast.connection_quality) is ConnectionQuality
         assert all(type(x) is float for x in (fast.sample_time, fast.stamp, fast.received))
 
@@ -159,7 +161,8 @@ def test_refusals_name_the_field() -> None:
         arm_state_from_cdr(bytes(bad), 0.0)
     s = arm_state_from_cdr(bytes(raw), 3.0)
     assert s is not None and s.received == 3.0 and s.stamp == pytest.approx(5.000000007)
-    assert np.array_equal(s.q, np.linspace(-1, 1, 7)) and not s.q.flags.writeable
+    assert np.array_equal(s.q, np.linspace(-1, 1, 7))
+    assert_unwritable(s.q)
 
 
 @settings(max_examples=300, deadline=None)
@@ -262,8 +265,7 @@ def test_a_fast_decode_sets_every_field_of_arm_state() -> None:
     assert state is not None
     assert set(vars(state)) == {f.name for f in dataclasses.fields(ArmState)}
     for a in (state.q, state.q_commanded):  # nothing can write the joints: not the arrays, not what they view
-        assert not a.flags.writeable
-        assert isinstance(a.base, bytes) or not a.base.flags.writeable
+        assert_unwritable(a)
 
 
 def test_the_fri_1_layout_is_refused_not_misread() -> None:
@@ -302,7 +304,8 @@ def test_property_the_compiled_decode_takes_exactly_the_valid_states_and_builds_
         assert _same(native, ref)
         assert vars(native).keys() == vars(ref).keys()
         for a in (native.q, native.q_commanded):
-            assert a.shape == (7,) and a.dtype == np.float64 and not a.flags.writeable
+            assert a.shape == (7,) and a.dtype == np.float64
+            assert_unwritable(a)
         assert type(native.session_state) is SessionState and type(native.connection_quality) is ConnectionQuality
         assert all(type(x) is float for x in (native.sample_time, native.stamp, native.received))
     else:
