@@ -64,9 +64,10 @@ from collections.abc import Callable
 import numpy as np
 from bare_calls import BarePinocchio, BareRuckig7  # benchmarks/ (the script's own directory)
 
+from hardware import lbr_codec
 from hardware.arm import ArmState, ConnectionQuality, SessionState
 from hardware.cautery import CauteryMode, CauteryState
-from hardware.lbr_codec import encode_joint_position_command
+from hardware.lbr_codec import encode_joint_position_command, native_codec_available
 from hardware.loop_pacer import LoopPacer
 from hardware.realtime import io_threads, make_thread_realtime
 from hardware.ros_messages import MsgType, encode, joint_position_command
@@ -538,7 +539,16 @@ def main() -> None:
         "runs: 'config' (the cell's "
         "control.io_thread_priority), an int below the control thread's, or 'none' (left at their own policy)",
     )
+    ap.add_argument(
+        "--python-codec",
+        action="store_true",
+        help="decode the arm's state and encode its command in Python only (lbr_codec without hardware._lbr_wire): "
+        "the A/B of the compiled codec",
+    )
     args = ap.parse_args()
+    if args.python_codec:
+        lbr_codec._native_decode = None
+        lbr_codec._native_encode = None
 
     rng = np.random.default_rng(args.seed)
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
@@ -671,7 +681,8 @@ def main() -> None:
         for line in stops[:8]:
             print(f"    {line[:160]}")
         print("  loop (every cycle, wake → end of work):")
-        print(f"  compiled kernels: {natives[0] if natives else '?'}")
+        codec = "compiled (hardware._lbr_wire)" if native_codec_available() else "Python (lbr_codec)"
+        print(f"  compiled kernels: {natives[0] if natives else '?'}; the arm link's codec: {codec}")
         print(f"  control thread scheduling: {'; '.join(sorted(set(scheduling))) or '?'}")
         io_line = "; ".join(sorted(set(io_scheduling))) or "?"
         print(f"  I/O threads (zenoh's, the cautery keep-alive) while it ran: {io_line}")

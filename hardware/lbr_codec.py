@@ -11,11 +11,12 @@ lbr_fri_idl): the 4-byte encapsulation header ``00 01 00 00`` then, aligned from
   @304;
 * ``LBRJointPositionCommand`` (60 bytes): ``joint_position`` float64[7] @0.
 
-Decoding that layout with one ``struct`` unpack and validating it in a few checks costs ~5 µs warm (~25 µs
+Decoding that layout with one ``struct`` unpack and validating it in a few checks costs ~5 µs warm (~20 µs
 with the caches cold after the loop's sleep) instead of the generic decoder's tens, on the control loop's own
 thread at 1 kHz (``ZenohArm`` reads its state ring there). Anything not in that exact layout (another length, big-endian
 encapsulation) is left to the generic decoder (:func:`hardware.ros_messages.decode`): the fast path never
-guesses. The tests check both paths agree on every message, valid or not, and the encoder byte for byte.
+guesses. The tests check that the fixed-layout and the generic decoder agree on every message, valid or not, and
+the encoder byte for byte.
 
 The common case — a state within its contract, a command of 7 finite float64 — is taken by the compiled
 ``hardware._lbr_wire`` (``hardware/lbr_wire.c``, built with the package) when it is there: ~5 µs for the decode
@@ -77,7 +78,7 @@ def _by_value(members: Mapping[int, object]) -> tuple[object | None, ...]:
     return tuple(members.get(v) for v in range(max(members) + 1))
 
 
-if _lbr_wire is not None:
+if _lbr_wire is not None:  # once per process: the module refuses a second bind (so does a reload of this one)
     _lbr_wire.bind(ArmState, _by_value(_SESSIONS), _by_value(_QUALITIES), np.frombuffer, _new, MAX_SAMPLE_TIME)
     _native_decode = _lbr_wire.decode_state
     _native_encode = _lbr_wire.encode_command

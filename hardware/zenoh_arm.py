@@ -245,7 +245,8 @@ class ZenohArm(DeviceContext):
 
     @property
     def decode_errors(self) -> int:
-        """Number of state payloads refused (undecodable or outside the LBRState contract)."""
+        """Number of state payloads refused (undecodable or outside the LBRState contract) and of failed reads of
+        the state ring."""
         return self._errors
 
     @property

@@ -44,6 +44,7 @@ def test_executor_loop_runs_to_its_targets() -> None:
     assert "byte-identical on every call: True" in out
     # the loop ran on both compiled kernels, and the machine's own stalls were sampled beside it
     assert "compiled kernels: rate kernel yes; supervisor kernel True" in out
+    assert "the arm link's codec: compiled (hardware._lbr_wire)" in out
     assert "independent sampler (own process" in out and "wake-ups later than 2 ms" in out
     # one witness per CPU, and the long periods matched against their stalls
     assert "witness: independent sampler" in out and "pinned to CPU 0" in out

@@ -380,5 +380,9 @@ def test_the_cells_tls_files_reach_every_session_made_from_it(tmp_path: Path, mo
     with pytest.raises(typer.Exit):
         estop(cell=str(cell), reason="test", wait=0.1)
     assert len(sent) == 1 and sent[0].mode is ZenohMode.CLIENT and files(sent[0]) == want
-    plain = load_cell_config(None).zenoh  # TLS off: no files, whatever the section holds
-    assert files(runtime_endpoints(plain)) == files(mock_endpoints(plain)) == (None, None, None)
+    # TLS off: no files, even when the section names them (and the endpoints are plain tcp/)
+    off = cell_config_from_dict(
+        {**raw, "zenoh": {"connect": ["tcp/127.0.0.1:7447"], "tls": {**raw["zenoh"]["tls"], "enabled": False}}}
+    )
+    assert off.zenoh.tls.cert == pem["cert"] and not off.zenoh.tls.enabled
+    assert files(runtime_endpoints(off.zenoh)) == files(mock_endpoints(off.zenoh)) == (None, None, None)

@@ -51,7 +51,7 @@ def _client(ep: str) -> ZenohEndpoints:
 
 def _settle(hub: str) -> None:
     """Until the latch queryables declared so far are seen from a client of the hub (where ``send_estop``
-    queries from), at most 10 s; then 0.1 s more for the rest of them (matching says only "at least one")."""
+    queries from), at most 10 s; then 0.3 s more for the rest of them (matching says only "at least one")."""
     s = open_session(_client(hub))
     try:
         querier = s.declare_querier(LATCH_KEY, target=zenoh.QueryTarget.ALL)
@@ -62,7 +62,7 @@ def _settle(hub: str) -> None:
         querier.undeclare()
     finally:
         s.close()
-    time.sleep(0.1)
+    time.sleep(0.3)
 
 
 def test_a_runtime_latches_on_the_query_alone_and_answers(hub: str) -> None:
