@@ -571,6 +571,11 @@ def test_estop_mid_cut_cautery_off_within_one_cycle_and_arm_stops_within_its_sto
         probe.publish(probe.keys.project(ProjectTopic.ESTOP), MsgType.ESTOP, msg)
 
     th = after_energy(records, 0.6, estop)  # mid-cut, the tip moving left/right
+    # when the latch became visible: its listeners run right after it is set, and its record's time is read
+    # before that (the triggering thread — zenoh's, below the loop's priority — can lose the interpreter lock
+    # in between, and a cycle that began in that gap cannot have seen it)
+    visible: list[float] = []
+    cell.estop.add_listener(lambda rec: visible.append(time.monotonic()))
     with executor(cell, cfg, operator_enable=lambda: True, on_cycle=records.append) as ex:
         th.start()
         r = ex.execute(TRIAL)
@@ -579,16 +584,20 @@ def test_estop_mid_cut_cautery_off_within_one_cycle_and_arm_stops_within_its_sto
         assert r.status is ExecutionStatus.ESTOP, why(r, probe)
         assert r.phase_reached is Phase.CUT
         assert r.fault is not None and r.fault.kind is FaultKind.ESTOP
+        assert r.fault.message.startswith("estop: e-stop from zenoh: ") and "estop: estop" not in r.message, r.message
         ev = [e for e in r.events if e.violation.kind is ViolationKind.ESTOP]
         assert ev and ev[0].violation.value == 1.0 and ev[0].violation.bound == 0.0 and ev[0].phase == "cut"
         # cautery off within one cycle: the first cycle that began after the latch has energy off
         latch = cell.estop.record
-        assert latch is not None
-        after = [rec for rec in records if rec.time >= latch.time]
+        assert latch is not None and visible and visible[0] >= latch.time
         before = [rec for rec in records if rec.time < latch.time]
+        gap = [rec for rec in records if latch.time <= rec.time < visible[0]]  # began before it could be seen
+        after = [rec for rec in records if rec.time >= visible[0]]
         assert any(rec.cautery_on for rec in before[-3:]), "energy was on when the e-stop arrived"
-        assert not after[0].cautery_on and after[0].label == "stop"
-        assert after[0].time - latch.time <= 1.5 / cfg.control.rate_hz + 0.02
+        assert len(gap) <= 1, [(rec.label, rec.cautery_on, rec.compute) for rec in gap]
+        first_stop = (gap + after)[0] if gap and gap[0].label == "stop" else after[0]
+        assert not first_stop.cautery_on and first_stop.label == "stop"
+        assert first_stop.time - latch.time <= 2.5 / cfg.control.rate_hz + 0.02  # within one cycle of being seen
         assert all(not rec.cautery_on for rec in after)
         # ... and on the wire: an off command well within the ESU lease (0.25 s)
         caut = [(t, decode(MsgType.CAUTERY_COMMAND, b).enable) for t, b in drain(caut_q)]

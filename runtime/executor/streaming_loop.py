@@ -1051,7 +1051,9 @@ class StreamingLoop:
                 sup.trip(v, now)
         if self._fault is None:
             text = "; ".join(str(v) for v in violations) or kind.value
-            self._fault = LoopFault(kind, violations, now, self._cycle_index, label, f"{kind.value}: {text}")
+            prefix = f"{kind.value}: "  # not twice when the violation names the same kind ("estop: e-stop from …")
+            message = text if text.startswith(prefix) or text == kind.value else prefix + text
+            self._fault = LoopFault(kind, violations, now, self._cycle_index, label, message)
         with self._lock:
             self._queue.clear()
             self._done.clear()  # busy until the stop has settled in HOLD (even if a chain just completed)
