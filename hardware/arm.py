@@ -22,10 +22,10 @@ _F64 = np.dtype(np.float64)
 
 
 def _frozen(v: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-    """A copy of ``v`` [any unit], shape kept, that nothing can write: a read-only array over ``bytes`` of its own
-    (``setflags(write=True)`` is refused on it, and its base is immutable — a read-only copy that owns its data
-    could be made writeable again)."""
-    return np.frombuffer(v.tobytes(), dtype=v.dtype).reshape(v.shape)
+    """A copy of the joint vector ``v`` [rad], shape (7,), that nothing can write: a read-only array over
+    ``bytes`` of its own (``setflags(write=True)`` is refused on it, and its base is immutable — a read-only copy
+    that owns its data could be made writeable again)."""
+    return np.frombuffer(v.tobytes(), dtype=v.dtype)
 
 
 def _joint_vector(name: str, value: object) -> npt.NDArray[np.float64]:

@@ -595,7 +595,7 @@ def test_estop_mid_cut_cautery_off_within_one_cycle_and_arm_stops_within_its_sto
         after = [rec for rec in records if rec.time >= visible[0]]
         assert any(rec.cautery_on for rec in before[-3:]), "energy was on when the e-stop arrived"
         assert len(gap) <= 1, [(rec.label, rec.cautery_on, rec.compute) for rec in gap]
-        first_stop = (gap + after)[0] if gap and gap[0].label == "stop" else after[0]
+        first_stop = gap[0] if gap and gap[0].label == "stop" else after[0]
         assert not first_stop.cautery_on and first_stop.label == "stop"
         assert first_stop.time - latch.time <= 2.5 / cfg.control.rate_hz + 0.02  # within one cycle of being seen
         assert all(not rec.cautery_on for rec in after)
