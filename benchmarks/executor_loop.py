@@ -67,6 +67,7 @@ from bare_calls import BarePinocchio, BareRuckig7  # benchmarks/ (the script's o
 from hardware import lbr_codec
 from hardware.arm import ArmState, ConnectionQuality, SessionState
 from hardware.cautery import CauteryMode, CauteryState
+from hardware.cpu_latency import request_cpu_latency
 from hardware.lbr_codec import encode_joint_position_command, native_codec_available
 from hardware.loop_pacer import LoopPacer
 from hardware.realtime import io_threads, make_thread_realtime
@@ -118,11 +119,12 @@ def bare_costs(kin, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.nd
 
 
 def paced_bare_costs(
-    kin, seconds: float, rate: float, priority: int | None, rng: np.random.Generator
+    kin, seconds: float, rate: float, priority: int | None, latency_us: int | None, rng: np.random.Generator
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
     """The bare calls of :func:`bare_costs` as the loop runs its own: one Ruckig 7-DoF update with a new
     target, then one Pinocchio FK + Jacobian + 6×6 DLS, once per control period, in a thread paced by the
-    loop's own :class:`hardware.loop_pacer.LoopPacer` at the loop's scheduling (SCHED_FIFO ``priority``).
+    loop's own :class:`hardware.loop_pacer.LoopPacer` at the loop's scheduling (SCHED_FIFO ``priority``),
+    holding the CPU wake-up latency request the loop holds (``latency_us`` [µs], None: none).
 
     Between cycles the thread sleeps, as the control thread does, so each call starts with the caches and
     branch predictors the other threads and processes left (back to back, the same calls run hot and cost
@@ -132,6 +134,8 @@ def paced_bare_costs(
 
     def run() -> None:
         res["sched"] = make_thread_realtime(priority).summary()
+        latency = request_cpu_latency(latency_us)
+        res["latency"] = latency.result.summary()
         otg = BareRuckig7(1.0 / rate, rng)
         dls = BarePinocchio(kin.model, kin.tcp_id)
         t_r, t_p, t_c = np.empty(n), np.empty(n), np.empty(n)
@@ -148,12 +152,13 @@ def paced_bare_costs(
             t2 = clock()
             t_c[k] = cpu_clock() - c0
             t_r[k], t_p[k] = t1 - t0, t2 - t1
+        latency.release()
         res["r"], res["p"], res["c"] = t_r, t_p, t_c
 
     th = threading.Thread(target=run, name="bare-calls-paced")
     th.start()
     th.join()
-    return res["r"], res["p"], res["c"], str(res["sched"])  # type: ignore[return-value]
+    return res["r"], res["p"], res["c"], f"{res['sched']}, {res['latency']}"  # type: ignore[return-value]
 
 
 def part_costs(ex: Executor, n: int, gap_s: float = 0.0, label: str = "") -> dict[str, np.ndarray]:
@@ -540,6 +545,12 @@ def main() -> None:
         "control.io_thread_priority), an int below the control thread's, or 'none' (left at their own policy)",
     )
     ap.add_argument(
+        "--cpu-latency",
+        default="config",
+        help="the CPUs' wake-up latency limit [µs] held while the loop (and the paced bare calls) run: 'config' "
+        "(the cell's control.cpu_latency_us), an int >= 0, or 'none' (idle states left alone): the A/B of it",
+    )
+    ap.add_argument(
         "--python-codec",
         action="store_true",
         help="decode the arm's state and encode its command in Python only (lbr_codec without hardware._lbr_wire): "
@@ -559,8 +570,11 @@ def main() -> None:
         control["realtime_priority"] = None if args.realtime_priority == "none" else int(args.realtime_priority)
     if args.io_thread_priority != "config":
         control["io_thread_priority"] = None if args.io_thread_priority == "none" else int(args.io_thread_priority)
+    if args.cpu_latency != "config":
+        control["cpu_latency_us"] = None if args.cpu_latency == "none" else int(args.cpu_latency)
     cfg = load_cell_config("sim").with_overrides(zenoh={"connect": [f"tcp/127.0.0.1:{port}"]}, control=control)
     rt_priority = cfg.control.realtime_priority
+    latency_us = cfg.control.cpu_latency_us
     moves = 0
     statuses: dict[str, int] = {}
     stops: list[str] = []
@@ -578,6 +592,7 @@ def main() -> None:
     natives: list[str] = []
     scheduling: list[str] = []
     io_scheduling: list[str] = []
+    cpu_latency: list[str] = []
     load_wire = os.getloadavg()
     collections = CollectionTimes()
     gc.callbacks.append(collections)
@@ -587,7 +602,7 @@ def main() -> None:
         wait_commandable(cell.arm)
         cell_parts = (cell.kinematics, cell.urdf, cell.frames.T_base_task, cell.config)
         r1, s1, p1 = bare_costs(cell.kinematics, args.bare_calls, rng)
-        paced = [paced_bare_costs(cell.kinematics, args.paced_seconds / 2, args.rate, rt_priority, rng)]
+        paced = [paced_bare_costs(cell.kinematics, args.paced_seconds / 2, args.rate, rt_priority, latency_us, rng)]
         t_end = time.monotonic() + (0.0 if args.skip_wire else args.seconds)
         sampler = None if args.skip_wire else start_sampler(args.seconds + 60.0)
         rt_sampler = None if args.skip_wire or rt_priority is None else start_sampler(args.seconds + 60.0, rt_priority)
@@ -619,6 +634,7 @@ def main() -> None:
             tm = ex.loop.timing()
             scheduling.append(tm.scheduling)
             io_scheduling.append(tm.io_scheduling)
+            cpu_latency.append(tm.cpu_latency)
             computes.append(ex.loop.compute_times())
             cpu_ex = ex.loop.cpu_times()
             cpus.append(cpu_ex)
@@ -640,7 +656,7 @@ def main() -> None:
         rt_sampled, rt_stalls = ("", np.zeros((0, 2))) if rt_sampler is None else sampler_line(rt_sampler)
         witnessed = [sampler_line(w) for w in witnesses]
         r2, s2, p2 = bare_costs(cell.kinematics, args.bare_calls, rng)
-        paced.append(paced_bare_costs(cell.kinematics, args.paced_seconds / 2, args.rate, rt_priority, rng))
+        paced.append(paced_bare_costs(cell.kinematics, args.paced_seconds / 2, args.rate, rt_priority, latency_us, rng))
     inproc: dict[str, np.ndarray] = {}
     if args.inproc_seconds > 0.0:
         inproc = inprocess_loop(cell_parts, args.inproc_seconds, args.rate, rng)
@@ -686,6 +702,7 @@ def main() -> None:
         print(f"  control thread scheduling: {'; '.join(sorted(set(scheduling))) or '?'}")
         io_line = "; ".join(sorted(set(io_scheduling))) or "?"
         print(f"  I/O threads (zenoh's, the cautery keep-alive) while it ran: {io_line}")
+        print(f"  CPU idle states while it ran: {'; '.join(sorted(set(cpu_latency))) or '?'}")
         io_used = sorted(
             ((v[1] - io_cpu0.get(t, (v[0], 0.0))[1], v[0]) for t, v in io_cpu1.items()), reverse=True
         )

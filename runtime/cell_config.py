@@ -237,6 +237,14 @@ class ControlConfig(_Strict):
         "default-policy thread preempted while holding the interpreter lock (or a lock the loop takes) delays "
         "the loop; null leaves them at their own policy",
     )
+    cpu_latency_us: int | None = Field(
+        0,
+        ge=0,
+        le=2_000_000_000,
+        description="while the control loop runs, no CPU enters an idle state slower to wake than this [µs] "
+        "(Linux PM QoS, /dev/cpu_dma_latency, as cyclictest does); 0: the CPUs poll when idle (more power, "
+        "a steadier period); null leaves the idle states alone; refused by the OS -> a warning",
+    )
     tool_speed: float = Field(0.05, gt=0.0, le=0.25, description="Cartesian tip speed limit [m/s]")
     tool_speed_near_tissue: float = Field(
         0.01, gt=0.0, le=0.05, description="[m/s] within near_tissue_radius of the target"

@@ -38,6 +38,7 @@ import zenoh
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from hardware.cpu_latency import CPU_LATENCY_DEVICE, CpuLatencyStatus, cpu_latency_limit
 from hardware.errors import HardwareError
 from hardware.kinematics import RobotKinematics
 from hardware.realtime import ZENOH_CALLBACK_THREAD, RealtimeStatus, io_threads
@@ -455,6 +456,32 @@ def test_a_loop_without_realtime_priority_leaves_the_io_threads_alone(home: Cell
         assert ex.loop.io_threads is None and "not real-time" in r.timing.io_scheduling
     assert "cautery-keepalive" in found.values()
     assert during and set(during.values()) == {os.SCHED_OTHER}
+
+
+@hil
+def test_the_loop_holds_the_cpu_wake_up_latency_while_it_streams_and_releases_it_at_close(
+    home: Cell, probe: WireProbe
+) -> None:
+    limits: list[int | None] = []  # the kernel's limit in force, read from the loop thread in its first cycles
+    before = cpu_latency_limit()
+
+    def on_cycle(rec: CycleRecord) -> None:
+        if len(limits) < 20:
+            limits.append(cpu_latency_limit())
+
+    with executor(home, config(probe, control={"cpu_latency_us": 4}), on_cycle=on_cycle) as ex:
+        r = ex.move_to((0.01, -0.31, 0.05), Frame.TASK)
+        assert r.status is ExecutionStatus.DONE, why(r, probe)
+        held = ex.loop.cpu_latency
+        assert r.timing.cpu_latency == held.summary()
+    assert len(limits) == 20
+    if os.access(CPU_LATENCY_DEVICE, os.W_OK):
+        assert held.status is CpuLatencyStatus.APPLIED and held.limit_us == 4
+        assert before is not None and set(limits) == {min(before, 4)}
+    else:  # refused by this machine: the loop ran anyway, and says why
+        assert held.status in (CpuLatencyStatus.NOT_PERMITTED, CpuLatencyStatus.UNSUPPORTED) and held.detail
+        assert set(limits) == {before}
+    assert cpu_latency_limit() == before  # released once the loop has ended
 
 
 @hil

@@ -116,6 +116,7 @@ class JointMover:
                 max_deadline_misses=config.control.max_deadline_misses,
                 realtime_priority=config.control.realtime_priority,
                 io_thread_priority=config.control.io_thread_priority,
+                cpu_latency_us=config.control.cpu_latency_us,
             ),
             estop=estop,
             interlock=CauteryInterlock(config.safety.cautery_max_distance),

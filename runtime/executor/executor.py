@@ -526,6 +526,7 @@ class Executor:
             max_deadline_misses=config.control.max_deadline_misses,
             realtime_priority=config.control.realtime_priority,
             io_thread_priority=config.control.io_thread_priority,
+            cpu_latency_us=config.control.cpu_latency_us,
         )
         for name, value, high in (
             ("reach_tolerance [m]", reach_tolerance, 0.05),

@@ -63,6 +63,7 @@ import pinocchio as pin
 
 from hardware.arm import Arm
 from hardware.cautery import CauteryMode, CauteryUnit
+from hardware.cpu_latency import CPU_LATENCY_MAX_US, CpuLatencyResult, CpuLatencyStatus, request_cpu_latency
 from hardware.errors import HardwareError
 from hardware.kinematics import RobotKinematics
 from hardware.loop_pacer import CycleTiming, LoopPacer
@@ -265,6 +266,8 @@ class LoopTiming:
             they were left alone.
         gil_wait_p999, gil_wait_max: the wait for the interpreter lock after the kernel woke the loop thread
             (:attr:`hardware.loop_pacer.CycleTiming.gil_wait`) [s]; NaN when the pacer does not measure it.
+        cpu_latency: the CPUs' wake-up latency request while the loop ran (``CpuLatencyResult.summary``:
+            "CPU wake-up latency held at 0 µs …", or why not).
     """
 
     rate_hz: float
@@ -286,6 +289,7 @@ class LoopTiming:
     io_scheduling: str = ""
     gil_wait_p999: float = math.nan
     gil_wait_max: float = math.nan
+    cpu_latency: str = ""
 
     def summary(self) -> str:
         """One line in milliseconds."""
@@ -301,7 +305,9 @@ class LoopTiming:
             f"{self.period_p99 * ms:.3f} ms, max {self.period_max * ms:.3f} ms; jitter p99 "
             f"{self.jitter_p99 * ms:.3f} ms, max {self.jitter_max * ms:.3f} ms; missed {self.missed}, "
             f"skipped {self.skipped}, over budget {self.over_budget}; {gil}; "
-            f"{self.scheduling or 'scheduling unknown'}" + (f"; {self.io_scheduling}" if self.io_scheduling else "")
+            f"{self.scheduling or 'scheduling unknown'}"
+            + (f"; {self.io_scheduling}" if self.io_scheduling else "")
+            + (f"; {self.cpu_latency}" if self.cpu_latency else "")
         )
 
 
@@ -333,6 +339,10 @@ class LoopSettings:
             every message, and one preempted at the default policy while holding it keeps the loop waiting
             after its wake (:attr:`StreamingLoop.gil_wait_times`). None leaves them alone; so does a loop that
             did not get its own real-time priority (the I/O threads must never run above the loop).
+        cpu_latency_us: while the loop runs, no CPU enters an idle state slower to wake than this [µs], in
+            [0, 2e9] (:func:`hardware.cpu_latency.request_cpu_latency`; 0: the CPUs poll when idle); released
+            when the loop ends. None makes no request. A refusal is not an error: the loop runs,
+            ``LoopTiming.cpu_latency`` says why, and the deadline counter still guards every cycle.
     """
 
     rate_hz: float
@@ -343,6 +353,7 @@ class LoopSettings:
     switch_interval: float | None = 1e-4
     realtime_priority: int | None = None
     io_thread_priority: int | None = None
+    cpu_latency_us: int | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.rate_hz) and 10.0 <= self.rate_hz <= 1000.0):
@@ -368,6 +379,12 @@ class LoopSettings:
             )
         object.__setattr__(self, "realtime_priority", rp)
         object.__setattr__(self, "io_thread_priority", ip)
+        if self.cpu_latency_us is not None:
+            try:
+                lat = integer("cpu_latency_us", self.cpu_latency_us, low=0, high=CPU_LATENCY_MAX_US)
+            except HardwareError as e:
+                raise ExecutorError(f"{e} [µs] (or None to leave the CPU idle states alone)") from e
+            object.__setattr__(self, "cpu_latency_us", lat)
 
 
 def _fifo_priority(name: str, value: int | None, none_means: str) -> int | None:
@@ -511,6 +528,7 @@ class StreamingLoop:
         self._scheduling = RealtimeResult(RealtimeStatus.NOT_REQUESTED, None)
         self._io_threads: RaisedThreads | None = None
         self._io_scheduling = ""
+        self._cpu_latency = CpuLatencyResult(CpuLatencyStatus.NOT_REQUESTED, None)
         self._abort_reason: str | None = None
         self._reset_request: str | None = None
         self._reset_done = threading.Event()
@@ -560,6 +578,12 @@ class StreamingLoop:
         """The I/O threads raised while the loop runs (``LoopSettings.io_thread_priority``), None when none
         were (not asked for, the loop itself not real-time, or before the thread starts); put back at close."""
         return self._io_threads
+
+    @property
+    def cpu_latency(self) -> CpuLatencyResult:
+        """The CPUs' wake-up latency request of the loop's last run (``LoopSettings.cpu_latency_us``;
+        NOT_REQUESTED before the thread starts or when none is asked for); released when the loop ends."""
+        return self._cpu_latency
 
     @property
     def fault(self) -> LoopFault | None:
@@ -729,6 +753,7 @@ class StreamingLoop:
                 0, 0, 0,
                 self.scheduling.summary(),
                 self._io_scheduling,
+                cpu_latency=self._cpu_latency.summary(),
             )
         c = self._compute[:n]
         p50, p99, p999 = (float(x) for x in np.percentile(c, [50.0, 99.0, 99.9]))
@@ -754,6 +779,7 @@ class StreamingLoop:
             over_budget=self._over_budget,
             scheduling=self.scheduling.summary(),
             io_scheduling=self._io_scheduling,
+            cpu_latency=self._cpu_latency.summary(),
             gil_wait_p999=float(np.percentile(gil, 99.9)) if gil.size else math.nan,
             gil_wait_max=float(gil.max()) if gil.size else math.nan,
         )
@@ -771,6 +797,10 @@ class StreamingLoop:
         self._scheduling = make_thread_realtime(self.settings.realtime_priority)  # this thread only
         if self._scheduling.status in (RealtimeStatus.NOT_PERMITTED, RealtimeStatus.UNSUPPORTED):
             _log.warning("control loop: %s; the deadline counter still guards every cycle", self._scheduling.summary())
+        latency = request_cpu_latency(self.settings.cpu_latency_us)  # held until this thread ends
+        self._cpu_latency = latency.result
+        if latency.result.status in (CpuLatencyStatus.NOT_PERMITTED, CpuLatencyStatus.UNSUPPORTED):
+            _log.warning("control loop: %s; the deadline counter still guards every cycle", latency.result.summary())
         try:
             self._io_threads, self._io_scheduling = raise_io_threads(
                 self._scheduling, self.settings.io_thread_priority
@@ -789,6 +819,7 @@ class StreamingLoop:
         finally:
             if self._io_threads is not None:
                 self._io_threads.restore()
+            latency.release()
         self._done.set()  # only on a normal exit: a thread that died leaves the loop busy (Executor checks)
 
     def _loop(self) -> None:
