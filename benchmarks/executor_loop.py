@@ -134,26 +134,25 @@ def paced_bare_costs(
 
     def run() -> None:
         res["sched"] = make_thread_realtime(priority).summary()
-        latency = request_cpu_latency(latency_us)
-        res["latency"] = latency.result.summary()
-        otg = BareRuckig7(1.0 / rate, rng)
-        dls = BarePinocchio(kin.model, kin.tcp_id)
-        t_r, t_p, t_c = np.empty(n), np.empty(n), np.empty(n)
-        clock, cpu_clock = time.perf_counter, time.thread_time
-        pacer = LoopPacer(rate, spin_s=2e-4, clock=time.monotonic)
-        pacer.start()
-        for k in range(n):
-            pacer.wait()
-            c0 = cpu_clock()
-            t0 = clock()
-            otg.restart_if_finished(otg.new_target(k))
-            t1 = clock()
-            dls(_Q_BARE)
-            t2 = clock()
-            t_c[k] = cpu_clock() - c0
-            t_r[k], t_p[k] = t1 - t0, t2 - t1
-        latency.release()
-        res["r"], res["p"], res["c"] = t_r, t_p, t_c
+        with request_cpu_latency(latency_us) as latency:  # released however the thread ends
+            res["latency"] = latency.result.summary()
+            otg = BareRuckig7(1.0 / rate, rng)
+            dls = BarePinocchio(kin.model, kin.tcp_id)
+            t_r, t_p, t_c = np.empty(n), np.empty(n), np.empty(n)
+            clock, cpu_clock = time.perf_counter, time.thread_time
+            pacer = LoopPacer(rate, spin_s=2e-4, clock=time.monotonic)
+            pacer.start()
+            for k in range(n):
+                pacer.wait()
+                c0 = cpu_clock()
+                t0 = clock()
+                otg.restart_if_finished(otg.new_target(k))
+                t1 = clock()
+                dls(_Q_BARE)
+                t2 = clock()
+                t_c[k] = cpu_clock() - c0
+                t_r[k], t_p[k] = t1 - t0, t2 - t1
+            res["r"], res["p"], res["c"] = t_r, t_p, t_c
 
     th = threading.Thread(target=run, name="bare-calls-paced")
     th.start()

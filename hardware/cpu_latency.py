@@ -16,12 +16,16 @@ bare Pinocchio + Ruckig calls paced like the loop gained more (33–41 µs p50 a
 benchmark holds the same request while it measures them.
 
 The request lasts as long as the file stays open: :meth:`CpuLatencyRequest.release` closes it, and so does the
-kernel when the process ends however it ends (a crash cannot leave the CPUs polling). Holding 0 costs power
-and heat (the CPUs spin when idle); it does not take CPU time from runnable threads (a polling idle CPU
-switches to a runnable thread at once). Refused (no permission to open the device, which is root's by
-default; no such device: not Linux, a container without it), the loop runs anyway and the result says why —
-a choice of availability over timing, not over safety: the loop's deadline counter and the supervisor's
-arm-state watchdog guard every cycle whatever the idle states.
+kernel when the process ends however it ends (a crash cannot leave the CPUs polling); a child forked without
+``exec`` closes its inherited copy at once (``os.register_at_fork``), so it cannot keep the request alive
+either. An applied request means the kernel recorded it; it bounds the idle states only where a cpuidle driver
+chooses them (:func:`cpuidle_driver`, named in the summary; without one the request changes nothing). Holding 0
+costs power and heat: the CPUs spin when idle. It does not delay this machine's runnable threads (a polling
+idle CPU switches to one at once), but a polling CPU is a busy one to a hypervisor and, on a core shared by two
+hardware threads, to its sibling. Refused (no permission to open the device, which is root's by default; no
+such device: not Linux, a container without it), the loop runs anyway and the result says why — a choice of
+availability over timing, not over safety: the loop's deadline counter and the supervisor's arm-state watchdog
+guard every cycle whatever the idle states.
 """
 
 from __future__ import annotations
@@ -29,9 +33,12 @@ from __future__ import annotations
 import os
 import stat
 import struct
+import threading
+import weakref
 from dataclasses import dataclass
 from enum import Enum
 from types import TracebackType
+from typing import NoReturn
 
 from hardware.value_checks import integer
 
@@ -43,12 +50,17 @@ __all__ = [
     "CpuLatencyRequest",
     "request_cpu_latency",
     "cpu_latency_limit",
+    "cpuidle_driver",
 ]
 
 CPU_LATENCY_DEVICE = "/dev/cpu_dma_latency"
 CPU_LATENCY_MAX_US = 2_000_000_000
 """The largest limit [µs]: the kernel's ``PM_QOS_CPU_LATENCY_DEFAULT_VALUE`` (2000 s), no constraint."""
 _S32 = struct.Struct("=i")  # the device's value: one native-endian signed 32-bit integer [µs]
+_CPUIDLE_DRIVER = "/sys/devices/system/cpu/cpuidle/current_driver"
+# the device's open and write, by name here so that a test can refuse them for this module alone
+_open = os.open
+_write = os.write
 
 
 class CpuLatencyStatus(str, Enum):
@@ -80,12 +92,15 @@ class CpuLatencyResult:
 
     @property
     def applied(self) -> bool:
+        """True when the kernel recorded the request."""
         return self.status is CpuLatencyStatus.APPLIED
 
     def summary(self) -> str:
-        """One line for the log: 'CPU wake-up latency held at 0 µs' or why not."""
+        """One line for the log: 'CPU wake-up latency held at 0 µs (…, cpuidle driver haltpoll)' or why not."""
         if self.applied:
-            return f"CPU wake-up latency held at {self.limit_us} µs ({CPU_LATENCY_DEVICE})"
+            driver = cpuidle_driver()
+            where = f"cpuidle driver {driver}" if driver else "no cpuidle driver here: the idle states are not bounded"
+            return f"CPU wake-up latency held at {self.limit_us} µs ({CPU_LATENCY_DEVICE}, {where})"
         if self.status is CpuLatencyStatus.NOT_REQUESTED:
             return "CPU idle states left alone (no wake-up latency requested)"
         return f"CPU idle states left alone: {self.limit_us} µs {self.status.value} ({self.detail})"
@@ -94,12 +109,21 @@ class CpuLatencyResult:
 class CpuLatencyRequest:
     """A held (or refused) CPU wake-up latency request: :attr:`result` says which; :meth:`release` ends it.
 
-    A context manager: the request is released on leaving the block, however it is left.
+    A context manager: the request is released on leaving the block, however it is left. It owns an open file:
+    it cannot be copied or pickled (a copy's release would close a file descriptor the original still names).
     """
 
     def __init__(self, result: CpuLatencyResult, fd: int | None) -> None:
-        self.result = result
+        self._result = result
         self._fd = fd
+        if fd is not None:
+            with _held_lock:
+                _held.add(self)
+
+    @property
+    def result(self) -> CpuLatencyResult:
+        """What the request did."""
+        return self._result
 
     @property
     def held(self) -> bool:
@@ -124,8 +148,42 @@ class CpuLatencyRequest:
     ) -> None:
         self.release()
 
-    def __del__(self) -> None:
-        self.release()
+    def __copy__(self) -> NoReturn:
+        raise TypeError("a CpuLatencyRequest owns an open file and cannot be copied")
+
+    def __deepcopy__(self, memo: object) -> NoReturn:
+        raise TypeError("a CpuLatencyRequest owns an open file and cannot be copied")
+
+    def __reduce__(self) -> NoReturn:
+        raise TypeError("a CpuLatencyRequest owns an open file and cannot be pickled")
+
+    def __del__(self, _close: object = os.close) -> None:  # os.close bound now: at shutdown `os` may be gone
+        fd, self._fd = getattr(self, "_fd", None), None
+        if fd is not None and callable(_close):
+            try:
+                _close(fd)
+            except Exception:  # noqa: S110 - a finaliser must not raise
+                pass
+
+
+# every request held in this process, so that a child forked from it (without exec) drops its copies at once
+_held: weakref.WeakSet[CpuLatencyRequest] = weakref.WeakSet()
+_held_lock = threading.Lock()
+
+
+def _drop_in_child() -> None:
+    """In a forked child: close the inherited copies of the parent's requests (the parent's stay held)."""
+    for req in list(_held):
+        fd, req._fd = req._fd, None
+        if fd is not None:
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_drop_in_child)
 
 
 def request_cpu_latency(limit_us: int | None, device: str = CPU_LATENCY_DEVICE) -> CpuLatencyRequest:
@@ -144,14 +202,14 @@ def request_cpu_latency(limit_us: int | None, device: str = CPU_LATENCY_DEVICE) 
         return CpuLatencyRequest(CpuLatencyResult(CpuLatencyStatus.NOT_REQUESTED, None), None)
     limit = integer("CPU wake-up latency limit [µs]", limit_us, low=0, high=CPU_LATENCY_MAX_US)
     try:
-        fd = os.open(device, os.O_WRONLY | getattr(os, "O_CLOEXEC", 0))
+        fd = _open(device, os.O_WRONLY | getattr(os, "O_CLOEXEC", 0))
     except OSError as e:  # PermissionError: not ours to open; no such device; anything else the kernel says
         status = CpuLatencyStatus.NOT_PERMITTED if isinstance(e, PermissionError) else CpuLatencyStatus.UNSUPPORTED
         return CpuLatencyRequest(CpuLatencyResult(status, limit, f"{device}: {e.strerror}"), None)
     try:
         if not stat.S_ISCHR(os.fstat(fd).st_mode):
             raise OSError("not a character device (not the kernel's PM QoS device)")
-        written = os.write(fd, _S32.pack(limit))
+        written = _write(fd, _S32.pack(limit))  # the binary form: 4 bytes (any other length reads as hex text)
         if written != _S32.size:
             raise OSError(f"wrote {written} of {_S32.size} bytes")
     except OSError as e:  # not the device; EINVAL from a device that is not the PM QoS one
@@ -178,3 +236,15 @@ def cpu_latency_limit(device: str = CPU_LATENCY_DEVICE) -> int | None:
         return None
     value: int = _S32.unpack(data)[0]
     return value
+
+
+def cpuidle_driver(path: str = _CPUIDLE_DRIVER) -> str | None:
+    """The cpuidle driver choosing this machine's idle states ("intel_idle", "acpi_idle", "haltpoll"), or None
+    when there is none (``cpuidle.off``, a kernel or VM without one, not Linux): then no latency request bounds
+    the idle states."""
+    try:
+        with open(path, encoding="ascii") as f:
+            name = f.read().strip()
+    except (OSError, ValueError):
+        return None
+    return None if name in ("", "none") else name

@@ -25,6 +25,7 @@ import numpy as np
 import yaml
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from hardware.cpu_latency import CPU_LATENCY_MAX_US
 from hardware.zenoh_session import endpoint_set_problem
 from runtime.endpoint_scope import is_loopback_endpoint
 from runtime.errors import ConfigError
@@ -240,7 +241,7 @@ class ControlConfig(_Strict):
     cpu_latency_us: int | None = Field(
         0,
         ge=0,
-        le=2_000_000_000,
+        le=CPU_LATENCY_MAX_US,
         description="while the control loop runs, no CPU enters an idle state slower to wake than this [µs] "
         "(Linux PM QoS, /dev/cpu_dma_latency, as cyclictest does); 0: the CPUs poll when idle (more power, "
         "a steadier period); null leaves the idle states alone; refused by the OS -> a warning",

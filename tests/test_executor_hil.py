@@ -38,7 +38,7 @@ import zenoh
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hardware.cpu_latency import CPU_LATENCY_DEVICE, CpuLatencyStatus, cpu_latency_limit
+from hardware.cpu_latency import CPU_LATENCY_DEVICE, CPU_LATENCY_MAX_US, CpuLatencyStatus, cpu_latency_limit
 from hardware.errors import HardwareError
 from hardware.kinematics import RobotKinematics
 from hardware.realtime import ZENOH_CALLBACK_THREAD, RealtimeStatus, io_threads
@@ -469,19 +469,21 @@ def test_the_loop_holds_the_cpu_wake_up_latency_while_it_streams_and_releases_it
         if len(limits) < 20:
             limits.append(cpu_latency_limit())
 
-    with executor(home, config(probe, control={"cpu_latency_us": 4}), on_cycle=on_cycle) as ex:
+    # 37 µs: not a limit anything else here asks for, and one that text instead of binary would misstate (0x37)
+    with executor(home, config(probe, control={"cpu_latency_us": 37}), on_cycle=on_cycle) as ex:
         r = ex.move_to((0.01, -0.31, 0.05), Frame.TASK)
         assert r.status is ExecutionStatus.DONE, why(r, probe)
         held = ex.loop.cpu_latency
         assert r.timing.cpu_latency == held.summary()
     assert len(limits) == 20
     if os.access(CPU_LATENCY_DEVICE, os.W_OK):
-        assert held.status is CpuLatencyStatus.APPLIED and held.limit_us == 4
-        assert before is not None and set(limits) == {min(before, 4)}
+        assert held.status is CpuLatencyStatus.APPLIED and held.limit_us == 37
+        assert all(x is not None and x <= 37 for x in limits), limits  # ours, or a lower one of another process
+        if before == CPU_LATENCY_MAX_US:  # no other process held a limit: ours was the one in force
+            assert set(limits) == {37}
+            assert cpu_latency_limit() == CPU_LATENCY_MAX_US  # and it was released once the loop had ended
     else:  # refused by this machine: the loop ran anyway, and says why
         assert held.status in (CpuLatencyStatus.NOT_PERMITTED, CpuLatencyStatus.UNSUPPORTED) and held.detail
-        assert set(limits) == {before}
-    assert cpu_latency_limit() == before  # released once the loop has ended
 
 
 @hil
@@ -699,7 +701,8 @@ def test_abort_from_another_thread_stops_safely_and_a_reset_resumes(home: Cell, 
         r = ex.move_to((0.05, -0.42, 0.06), Frame.TASK)
         aborter.join(timeout=5.0)
         assert r.status is ExecutionStatus.ABORTED, why(r, probe)
-        assert r.fault is not None and r.fault.kind is FaultKind.ABORT and "Ctrl-C" in r.fault.message
+        assert r.fault is not None and r.fault.kind is FaultKind.ABORT
+        assert r.fault.message == "abort: operator pressed Ctrl-C", r.fault.message  # the kind named once
         assert r.stop is not None and np.max(np.abs(r.stop.qd_start)) > 1e-3  # stopped from motion
         q_rest = wait_at_rest(cell)
         assert np.all(np.abs(q_rest - r.stop.q_start) <= np.abs(r.stop.planned_distance) + 1e-4)

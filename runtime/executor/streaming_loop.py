@@ -63,7 +63,13 @@ import pinocchio as pin
 
 from hardware.arm import Arm
 from hardware.cautery import CauteryMode, CauteryUnit
-from hardware.cpu_latency import CPU_LATENCY_MAX_US, CpuLatencyResult, CpuLatencyStatus, request_cpu_latency
+from hardware.cpu_latency import (
+    CPU_LATENCY_MAX_US,
+    CpuLatencyRequest,
+    CpuLatencyResult,
+    CpuLatencyStatus,
+    request_cpu_latency,
+)
 from hardware.errors import HardwareError
 from hardware.kinematics import RobotKinematics
 from hardware.loop_pacer import CycleTiming, LoopPacer
@@ -99,6 +105,7 @@ __all__ = [
     "MotionFactory",
     "FaultKind",
     "LoopFault",
+    "fault_message",
     "StopRecord",
     "CycleRecord",
     "LoopTiming",
@@ -191,6 +198,31 @@ class LoopFault:
     cycle: int
     label: str
     message: str
+
+
+# a fault of this kind caused by a violation of that kind: the violation's own kind would repeat the cause
+# ("abort: estop: abort: …"), so the message names the fault's kind once and then the violation's text
+_SAME_CAUSE = {
+    (FaultKind.ESTOP, ViolationKind.ESTOP),
+    (FaultKind.ABORT, ViolationKind.ESTOP),
+    (FaultKind.DEADLINE, ViolationKind.DEADLINE),
+}
+
+
+def fault_message(kind: FaultKind, violations: Sequence[Violation]) -> str:
+    """The operator's line for a fault: ``"<kind>: <what>"``, the kind named once.
+
+    Each violation reads as ``str(v)`` (its kind, index and text: "safety: workspace[2]: …"), except one that
+    only restates the fault's cause (an e-stop's, an abort's, a deadline's), which reads as its text alone
+    ("estop: e-stop from zenoh: …", "abort: operator abort (Ctrl-C)"); a text that already begins with the
+    fault's kind is not prefixed again. With no violations, the kind alone.
+    """
+    parts = [v.message if (kind, v.kind) in _SAME_CAUSE and v.message else str(v) for v in violations]
+    text = "; ".join(parts)
+    if not text:
+        return kind.value
+    prefix = f"{kind.value}: "
+    return text if text.startswith(prefix) else prefix + text
 
 
 @dataclass(frozen=True)
@@ -381,9 +413,9 @@ class LoopSettings:
         object.__setattr__(self, "io_thread_priority", ip)
         if self.cpu_latency_us is not None:
             try:
-                lat = integer("cpu_latency_us", self.cpu_latency_us, low=0, high=CPU_LATENCY_MAX_US)
+                lat = integer("cpu_latency_us [µs]", self.cpu_latency_us, low=0, high=CPU_LATENCY_MAX_US)
             except HardwareError as e:
-                raise ExecutorError(f"{e} [µs] (or None to leave the CPU idle states alone)") from e
+                raise ExecutorError(f"{e} (or None to leave the CPU idle states alone)") from e
             object.__setattr__(self, "cpu_latency_us", lat)
 
 
@@ -797,11 +829,14 @@ class StreamingLoop:
         self._scheduling = make_thread_realtime(self.settings.realtime_priority)  # this thread only
         if self._scheduling.status in (RealtimeStatus.NOT_PERMITTED, RealtimeStatus.UNSUPPORTED):
             _log.warning("control loop: %s; the deadline counter still guards every cycle", self._scheduling.summary())
-        latency = request_cpu_latency(self.settings.cpu_latency_us)  # held until this thread ends
-        self._cpu_latency = latency.result
-        if latency.result.status in (CpuLatencyStatus.NOT_PERMITTED, CpuLatencyStatus.UNSUPPORTED):
-            _log.warning("control loop: %s; the deadline counter still guards every cycle", latency.result.summary())
+        latency: CpuLatencyRequest | None = None
         try:
+            latency = request_cpu_latency(self.settings.cpu_latency_us)  # held until this thread ends
+            self._cpu_latency = latency.result
+            if latency.result.status in (CpuLatencyStatus.NOT_PERMITTED, CpuLatencyStatus.UNSUPPORTED):
+                _log.warning(
+                    "control loop: %s; the deadline counter still guards every cycle", latency.result.summary()
+                )
             self._io_threads, self._io_scheduling = raise_io_threads(
                 self._scheduling, self.settings.io_thread_priority
             )
@@ -819,7 +854,8 @@ class StreamingLoop:
         finally:
             if self._io_threads is not None:
                 self._io_threads.restore()
-            latency.release()
+            if latency is not None:
+                latency.release()
         self._done.set()  # only on a normal exit: a thread that died leaves the loop busy (Executor checks)
 
     def _loop(self) -> None:
@@ -953,7 +989,8 @@ class StreamingLoop:
                 v = Violation(
                     ViolationKind.INVALID_INPUT, math.nan, math.nan, None, f"{type(e).__name__}: {e}"
                 )
-                self._fault = LoopFault(FaultKind.EXCEPTION, (v,), now, self._cycle_index, "", str(v))
+                message = fault_message(FaultKind.EXCEPTION, (v,))
+                self._fault = LoopFault(FaultKind.EXCEPTION, (v,), now, self._cycle_index, "", message)
             return "hold", None, snap
 
     def _running_cycle(
@@ -1081,10 +1118,7 @@ class StreamingLoop:
             for v in violations[:1]:
                 sup.trip(v, now)
         if self._fault is None:
-            text = "; ".join(str(v) for v in violations) or kind.value
-            prefix = f"{kind.value}: "  # not twice when the violation names the same kind ("estop: e-stop from …")
-            message = text if text.startswith(prefix) or text == kind.value else prefix + text
-            self._fault = LoopFault(kind, violations, now, self._cycle_index, label, message)
+            self._fault = LoopFault(kind, violations, now, self._cycle_index, label, fault_message(kind, violations))
         with self._lock:
             self._queue.clear()
             self._done.clear()  # busy until the stop has settled in HOLD (even if a chain just completed)
