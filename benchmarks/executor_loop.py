@@ -67,6 +67,7 @@ from bare_calls import BarePinocchio, BareRuckig7  # benchmarks/ (the script's o
 from hardware import lbr_codec
 from hardware.arm import ArmState, ConnectionQuality, SessionState
 from hardware.cautery import CauteryMode, CauteryState
+from hardware.cpu_affinity import available_cpus, control_cpu, pin_calling_thread
 from hardware.cpu_latency import request_cpu_latency
 from hardware.lbr_codec import encode_joint_position_command, native_codec_available
 from hardware.loop_pacer import LoopPacer
@@ -119,12 +120,19 @@ def bare_costs(kin, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.nd
 
 
 def paced_bare_costs(
-    kin, seconds: float, rate: float, priority: int | None, latency_us: int | None, rng: np.random.Generator
+    kin,
+    seconds: float,
+    rate: float,
+    priority: int | None,
+    latency_us: int | None,
+    cpu: int | None,
+    rng: np.random.Generator,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
     """The bare calls of :func:`bare_costs` as the loop runs its own: one Ruckig 7-DoF update with a new
     target, then one Pinocchio FK + Jacobian + 6×6 DLS, once per control period, in a thread paced by the
     loop's own :class:`hardware.loop_pacer.LoopPacer` at the loop's scheduling (SCHED_FIFO ``priority``),
-    holding the CPU wake-up latency request the loop holds (``latency_us`` [µs], None: none).
+    holding the CPU wake-up latency request the loop holds (``latency_us`` [µs], None: none), on the CPU
+    the loop runs on (``cpu``, None: any).
 
     Between cycles the thread sleeps, as the control thread does, so each call starts with the caches and
     branch predictors the other threads and processes left (back to back, the same calls run hot and cost
@@ -133,7 +141,7 @@ def paced_bare_costs(
     res: dict[str, object] = {}
 
     def run() -> None:
-        res["sched"] = make_thread_realtime(priority).summary()
+        res["sched"] = f"{make_thread_realtime(priority).summary()}, {pin_calling_thread(cpu).summary()}"
         with request_cpu_latency(latency_us) as latency:  # released however the thread ends
             res["latency"] = latency.result.summary()
             otg = BareRuckig7(1.0 / rate, rng)
@@ -550,6 +558,12 @@ def main() -> None:
         "(the cell's control.cpu_latency_us), an int >= 0, or 'none' (idle states left alone): the A/B of it",
     )
     ap.add_argument(
+        "--cpu",
+        default="config",
+        help="the CPU of the control thread (and of the paced bare calls; the mock KUKA on the others): 'config' "
+        "(the cell's control.cpu), an int, 'last', or 'none' (any CPU, the mock too): the A/B of it",
+    )
+    ap.add_argument(
         "--python-codec",
         action="store_true",
         help="decode the arm's state and encode its command in Python only (lbr_codec without hardware._lbr_wire): "
@@ -569,11 +583,14 @@ def main() -> None:
         control["realtime_priority"] = None if args.realtime_priority == "none" else int(args.realtime_priority)
     if args.io_thread_priority != "config":
         control["io_thread_priority"] = None if args.io_thread_priority == "none" else int(args.io_thread_priority)
+    if args.cpu != "config":
+        control["cpu"] = None if args.cpu == "none" else ("last" if args.cpu == "last" else int(args.cpu))
     if args.cpu_latency != "config":
         control["cpu_latency_us"] = None if args.cpu_latency == "none" else int(args.cpu_latency)
     cfg = load_cell_config("sim").with_overrides(zenoh={"connect": [f"tcp/127.0.0.1:{port}"]}, control=control)
     rt_priority = cfg.control.realtime_priority
     latency_us = cfg.control.cpu_latency_us
+    loop_cpu = control_cpu(cfg.control.cpu, available_cpus())
     moves = 0
     statuses: dict[str, int] = {}
     stops: list[str] = []
@@ -592,6 +609,8 @@ def main() -> None:
     scheduling: list[str] = []
     io_scheduling: list[str] = []
     cpu_latency: list[str] = []
+    cpu_affinity: list[str] = []
+    mock_cpus = "?"
     load_wire = os.getloadavg()
     collections = CollectionTimes()
     gc.callbacks.append(collections)
@@ -599,9 +618,12 @@ def main() -> None:
         if cell.mock_process is None:
             raise SystemExit(f"something else answers on port {port}: refusing to benchmark against it")
         wait_commandable(cell.arm)
+        if hasattr(os, "sched_getaffinity"):
+            mock_cpus = str(sorted(os.sched_getaffinity(cell.mock_process.pid)))
         cell_parts = (cell.kinematics, cell.urdf, cell.frames.T_base_task, cell.config)
         r1, s1, p1 = bare_costs(cell.kinematics, args.bare_calls, rng)
-        paced = [paced_bare_costs(cell.kinematics, args.paced_seconds / 2, args.rate, rt_priority, latency_us, rng)]
+        paced_as_loop = (args.paced_seconds / 2, args.rate, rt_priority, latency_us, loop_cpu, rng)
+        paced = [paced_bare_costs(cell.kinematics, *paced_as_loop)]
         t_end = time.monotonic() + (0.0 if args.skip_wire else args.seconds)
         sampler = None if args.skip_wire else start_sampler(args.seconds + 60.0)
         rt_sampler = None if args.skip_wire or rt_priority is None else start_sampler(args.seconds + 60.0, rt_priority)
@@ -634,6 +656,7 @@ def main() -> None:
             scheduling.append(tm.scheduling)
             io_scheduling.append(tm.io_scheduling)
             cpu_latency.append(tm.cpu_latency)
+            cpu_affinity.append(tm.cpu_affinity)
             computes.append(ex.loop.compute_times())
             cpu_ex = ex.loop.cpu_times()
             cpus.append(cpu_ex)
@@ -655,7 +678,7 @@ def main() -> None:
         rt_sampled, rt_stalls = ("", np.zeros((0, 2))) if rt_sampler is None else sampler_line(rt_sampler)
         witnessed = [sampler_line(w) for w in witnesses]
         r2, s2, p2 = bare_costs(cell.kinematics, args.bare_calls, rng)
-        paced.append(paced_bare_costs(cell.kinematics, args.paced_seconds / 2, args.rate, rt_priority, latency_us, rng))
+        paced.append(paced_bare_costs(cell.kinematics, *paced_as_loop))
     inproc: dict[str, np.ndarray] = {}
     if args.inproc_seconds > 0.0:
         inproc = inprocess_loop(cell_parts, args.inproc_seconds, args.rate, rng)
@@ -702,6 +725,7 @@ def main() -> None:
         io_line = "; ".join(sorted(set(io_scheduling))) or "?"
         print(f"  I/O threads (zenoh's, the cautery keep-alive) while it ran: {io_line}")
         print(f"  CPU idle states while it ran: {'; '.join(sorted(set(cpu_latency))) or '?'}")
+        print(f"  control thread {'; '.join(sorted(set(cpu_affinity))) or '?'}; the mock KUKA on CPUs {mock_cpus}")
         io_used = sorted(
             ((v[1] - io_cpu0.get(t, (v[0], 0.0))[1], v[0]) for t, v in io_cpu1.items()), reverse=True
         )

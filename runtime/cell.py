@@ -38,6 +38,7 @@ import yaml
 from hardware.arm import Arm
 from hardware.camera import Camera
 from hardware.cautery import CauteryUnit
+from hardware.cpu_affinity import available_cpus, control_cpu, other_cpus
 from hardware.errors import DeviceTimeoutError, HardwareError
 from hardware.kinematics import RobotKinematics
 from hardware.ros_messages import MsgType, decode, encode, header, new
@@ -294,6 +295,9 @@ def _spawn_mock(config: CellConfig, listen: str, ready_timeout_s: float) -> subp
     safe stop then runs against a live arm, as on the real cell — in the terminal's process group the mock
     died with the same keystroke, and the stop ran against an arm that was gone. This process stops it
     itself; should this process die without doing so, the mock stops on its own (``--parent-pid``).
+
+    When the cell puts the control thread on a CPU of its own (``control.cpu``) and another is available, the
+    mock runs on the others (``--cpus``), as a real arm's controller runs on a machine of its own.
     """
     workdir = Path(tempfile.mkdtemp(prefix="cautery-mock-"))
     cell_file = workdir / "cell.yaml"
@@ -304,10 +308,22 @@ def _spawn_mock(config: CellConfig, listen: str, ready_timeout_s: float) -> subp
         *(sys.executable, "-m", "runtime.cli.main", "sim", "kuka", "--cell", str(cell_file), "--listen", listen),
         *("--parent-pid", str(os.getpid())),
     ]
+    available = available_cpus()
+    loop_cpu = control_cpu(config.control.cpu, available)
+    mock_cpus: frozenset[int] = frozenset()
+    if loop_cpu is not None and loop_cpu in available and len(available) >= 2:
+        # the mock off the control thread's CPU: its 1 kHz work would evict the loop's caches between cycles
+        mock_cpus = other_cpus(loop_cpu, available)
+        cmd += ["--cpus", ",".join(str(c) for c in sorted(mock_cpus))]
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     try:
         with err_path.open("wb") as err:
             p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, env=env, start_new_session=True)
+        if mock_cpus:  # at once, while the new interpreter starts (it sets them again, for every thread)
+            try:
+                os.sched_setaffinity(p.pid, mock_cpus)
+            except OSError:  # it ended already: its ready wait below says why
+                pass
     except OSError:
         shutil.rmtree(workdir, ignore_errors=True)
         raise

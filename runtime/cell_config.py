@@ -246,6 +246,12 @@ class ControlConfig(_Strict):
         "(Linux PM QoS, /dev/cpu_dma_latency, as cyclictest does); 0: the CPUs poll when idle (more power, "
         "a steadier period); null leaves the idle states alone; refused by the OS -> a warning",
     )
+    cpu: Annotated[int, Field(ge=0, le=4095)] | Literal["last"] | None = Field(
+        None,
+        description="the CPU the control thread runs on, alone among the cell's busy work (a CPU number, e.g. an "
+        "isolcpus one; 'last': the highest CPU the process may use, when it may use two or more; null: any). "
+        "A sim cell's mock KUKA then runs on the other CPUs. Not available to the process -> a warning",
+    )
     tool_speed: float = Field(0.05, gt=0.0, le=0.25, description="Cartesian tip speed limit [m/s]")
     tool_speed_near_tissue: float = Field(
         0.01, gt=0.0, le=0.05, description="[m/s] within near_tissue_radius of the target"

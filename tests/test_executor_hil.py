@@ -38,6 +38,7 @@ import zenoh
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from hardware.cpu_affinity import AffinityStatus
 from hardware.cpu_latency import CPU_LATENCY_DEVICE, CPU_LATENCY_MAX_US, CpuLatencyStatus, cpu_latency_limit
 from hardware.errors import HardwareError
 from hardware.kinematics import RobotKinematics
@@ -456,6 +457,30 @@ def test_a_loop_without_realtime_priority_leaves_the_io_threads_alone(home: Cell
         assert ex.loop.io_threads is None and "not real-time" in r.timing.io_scheduling
     assert "cautery-keepalive" in found.values()
     assert during and set(during.values()) == {os.SCHED_OTHER}
+
+
+@hil
+def test_the_control_thread_alone_runs_on_the_configured_cpu(home: Cell, probe: WireProbe) -> None:
+    seen: list[frozenset[int]] = []  # the CPUs the kernel lets the loop thread run on, per cycle
+    main_before = os.sched_getaffinity(0)
+
+    def on_cycle(rec: CycleRecord) -> None:
+        if len(seen) < 50:
+            seen.append(frozenset(os.sched_getaffinity(0)))
+
+    last = max(main_before)
+    with executor(home, config(probe, control={"cpu": "last"}), on_cycle=on_cycle) as ex:
+        r = ex.move_to((0.01, -0.31, 0.05), Frame.TASK)
+        assert r.status is ExecutionStatus.DONE, why(r, probe)
+        pinned = ex.loop.cpu_affinity
+        assert r.timing.cpu_affinity == pinned.summary()
+    assert len(seen) == 50
+    if len(main_before) >= 2:
+        assert pinned.status is AffinityStatus.APPLIED and pinned.cpu == last
+        assert set(seen) == {frozenset({last})}
+    else:  # one CPU: nothing to keep apart, the thread is left where it is
+        assert pinned.status is AffinityStatus.NOT_REQUESTED and set(seen) == {frozenset(main_before)}
+    assert os.sched_getaffinity(0) == main_before  # only the control thread is pinned
 
 
 @hil

@@ -117,6 +117,7 @@ class JointMover:
                 realtime_priority=config.control.realtime_priority,
                 io_thread_priority=config.control.io_thread_priority,
                 cpu_latency_us=config.control.cpu_latency_us,
+                cpu=config.control.cpu,
             ),
             estop=estop,
             interlock=CauteryInterlock(config.safety.cautery_max_distance),

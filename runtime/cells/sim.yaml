@@ -22,6 +22,9 @@ zenoh:
   multicast_scouting: false
 control:
   rate_hz: 200
+  # the control thread on the highest CPU, the spawned mock KUKA on the others (their caches apart); a real
+  # cell names its control PC's CPU (an isolcpus one) or leaves it to the kernel (null, the default)
+  cpu: last
 safety:
   # The mock cell runs on a laptop beside everything else (2 shared cores in CI): the arm-state watchdog is
   # relaxed from the 0.05 s default to 0.1 s here only. A real cell keeps the default.

@@ -8,6 +8,7 @@ namespace=<ns>`` on stdout (tests wait for it), and on exit a summary of the loo
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -39,6 +40,17 @@ def mock_endpoints(zenoh_cfg: ZenohConfig, listen: list[str] | None = None) -> Z
     )
 
 
+def _cpu_list(text: str) -> set[int]:
+    """``"0,2"`` → {0, 2}; ValueError naming the text otherwise."""
+    try:
+        cpus = {int(part) for part in text.split(",")}
+    except ValueError as e:
+        raise ValueError(f"not a comma-separated list of CPU numbers: {text!r}") from e
+    if any(c < 0 for c in cpus):
+        raise ValueError(f"CPU numbers are >= 0, got {sorted(cpus)}")
+    return cpus
+
+
 # the mock's own bounds, checked as options (a usage error naming --rate, not the mock's rate_hz)
 _RATE = MOCK_KUKA_RANGES["rate_hz"]
 _TIMEOUT = MOCK_KUKA_RANGES["command_timeout"]
@@ -65,8 +77,28 @@ def kuka(
     parent_pid: int | None = typer.Option(
         None, "--parent-pid", min=1, help="stop when this process is no longer the parent (set by a spawning runtime)"
     ),
+    cpus: str = typer.Option(
+        "",
+        "--cpus",
+        help="run on these CPUs only, comma-separated (set by a spawning runtime: the CPUs other than its control "
+        "thread's); '' = any",
+    ),
 ) -> None:
     """Run the mock KUKA LBR Med node (and the mock ESU) over zenoh until Ctrl-C / SIGTERM."""
+    if cpus and hasattr(os, "sched_setaffinity"):
+        # first, before zenoh's threads start (they inherit it), and for every thread already running (the
+        # numeric libraries' workers, started at import)
+        try:
+            wanted = _cpu_list(cpus)
+            os.sched_setaffinity(0, wanted)
+            for task in os.listdir("/proc/self/task"):
+                try:
+                    os.sched_setaffinity(int(task), wanted)
+                except ProcessLookupError:  # a thread that ended meanwhile
+                    pass
+        except (ValueError, OSError) as e:
+            typer.echo(f"invalid --cpus {cpus!r}: {e} (expected CPU numbers this process may use, e.g. 0,1)", err=True)
+            raise typer.Exit(code=2) from e
     # imported here: pinocchio and the typestore are only needed by this command
     from sim_mock.errors import SimError
     from sim_mock.mock_kuka import MockKukaConfig, run_mock_kuka

@@ -527,6 +527,7 @@ class Executor:
             realtime_priority=config.control.realtime_priority,
             io_thread_priority=config.control.io_thread_priority,
             cpu_latency_us=config.control.cpu_latency_us,
+            cpu=config.control.cpu,
         )
         for name, value, high in (
             ("reach_tolerance [m]", reach_tolerance, 0.05),

@@ -63,6 +63,14 @@ import pinocchio as pin
 
 from hardware.arm import Arm
 from hardware.cautery import CauteryMode, CauteryUnit
+from hardware.cpu_affinity import (
+    AffinityResult,
+    AffinityStatus,
+    CpuChoice,
+    available_cpus,
+    control_cpu,
+    pin_calling_thread,
+)
 from hardware.cpu_latency import (
     CPU_LATENCY_MAX_US,
     CpuLatencyRequest,
@@ -300,6 +308,7 @@ class LoopTiming:
             (:attr:`hardware.loop_pacer.CycleTiming.gil_wait`) [s]; NaN when the pacer does not measure it.
         cpu_latency: the CPUs' wake-up latency request while the loop ran (``CpuLatencyResult.summary``:
             "CPU wake-up latency held at 0 µs …", or why not).
+        cpu_affinity: where the loop thread ran (``AffinityResult.summary``: "on CPU 1 only", or why not).
     """
 
     rate_hz: float
@@ -322,6 +331,7 @@ class LoopTiming:
     gil_wait_p999: float = math.nan
     gil_wait_max: float = math.nan
     cpu_latency: str = ""
+    cpu_affinity: str = ""
 
     def summary(self) -> str:
         """One line in milliseconds."""
@@ -340,6 +350,7 @@ class LoopTiming:
             f"{self.scheduling or 'scheduling unknown'}"
             + (f"; {self.io_scheduling}" if self.io_scheduling else "")
             + (f"; {self.cpu_latency}" if self.cpu_latency else "")
+            + (f"; the loop thread {self.cpu_affinity}" if self.cpu_affinity else "")
         )
 
 
@@ -375,6 +386,10 @@ class LoopSettings:
             [0, 2e9] (:func:`hardware.cpu_latency.request_cpu_latency`; 0: the CPUs poll when idle); released
             when the loop ends. None makes no request. A refusal is not an error: the loop runs,
             ``LoopTiming.cpu_latency`` says why, and the deadline counter still guards every cycle.
+        cpu: the loop thread runs on this CPU only (:func:`hardware.cpu_affinity.control_cpu`: a CPU number,
+            "last": the highest CPU the process may use when it may use two or more; None: any CPU), so that
+            its caches stay its own between cycles. A CPU the process may not use is not an error: the thread
+            runs on any CPU and ``LoopTiming.cpu_affinity`` says why.
     """
 
     rate_hz: float
@@ -386,6 +401,7 @@ class LoopSettings:
     realtime_priority: int | None = None
     io_thread_priority: int | None = None
     cpu_latency_us: int | None = None
+    cpu: CpuChoice = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.rate_hz) and 10.0 <= self.rate_hz <= 1000.0):
@@ -417,6 +433,10 @@ class LoopSettings:
             except HardwareError as e:
                 raise ExecutorError(f"{e} (or None to leave the CPU idle states alone)") from e
             object.__setattr__(self, "cpu_latency_us", lat)
+        try:
+            control_cpu(self.cpu, ())
+        except HardwareError as e:
+            raise ExecutorError(f"cpu: {e}") from e
 
 
 def _fifo_priority(name: str, value: int | None, none_means: str) -> int | None:
@@ -561,6 +581,7 @@ class StreamingLoop:
         self._io_threads: RaisedThreads | None = None
         self._io_scheduling = ""
         self._cpu_latency = CpuLatencyResult(CpuLatencyStatus.NOT_REQUESTED, None)
+        self._affinity = AffinityResult(AffinityStatus.NOT_REQUESTED, None)
         self._abort_reason: str | None = None
         self._reset_request: str | None = None
         self._reset_done = threading.Event()
@@ -610,6 +631,12 @@ class StreamingLoop:
         """The I/O threads raised while the loop runs (``LoopSettings.io_thread_priority``), None when none
         were (not asked for, the loop itself not real-time, or before the thread starts); put back at close."""
         return self._io_threads
+
+    @property
+    def cpu_affinity(self) -> AffinityResult:
+        """Where the loop thread runs (``LoopSettings.cpu``; NOT_REQUESTED before the thread starts, when no CPU
+        is asked for, or "last" with one CPU available)."""
+        return self._affinity
 
     @property
     def cpu_latency(self) -> CpuLatencyResult:
@@ -786,6 +813,7 @@ class StreamingLoop:
                 self.scheduling.summary(),
                 self._io_scheduling,
                 cpu_latency=self._cpu_latency.summary(),
+                cpu_affinity=self._affinity.summary(),
             )
         c = self._compute[:n]
         p50, p99, p999 = (float(x) for x in np.percentile(c, [50.0, 99.0, 99.9]))
@@ -812,6 +840,7 @@ class StreamingLoop:
             scheduling=self.scheduling.summary(),
             io_scheduling=self._io_scheduling,
             cpu_latency=self._cpu_latency.summary(),
+            cpu_affinity=self._affinity.summary(),
             gil_wait_p999=float(np.percentile(gil, 99.9)) if gil.size else math.nan,
             gil_wait_max=float(gil.max()) if gil.size else math.nan,
         )
@@ -829,6 +858,11 @@ class StreamingLoop:
         self._scheduling = make_thread_realtime(self.settings.realtime_priority)  # this thread only
         if self._scheduling.status in (RealtimeStatus.NOT_PERMITTED, RealtimeStatus.UNSUPPORTED):
             _log.warning("control loop: %s; the deadline counter still guards every cycle", self._scheduling.summary())
+        self._affinity = pin_calling_thread(control_cpu(self.settings.cpu, available_cpus()))  # this thread only
+        if self._affinity.status in (AffinityStatus.UNAVAILABLE, AffinityStatus.UNSUPPORTED):
+            _log.warning(
+                "control loop: runs %s; the deadline counter still guards every cycle", self._affinity.summary()
+            )
         latency: CpuLatencyRequest | None = None
         try:
             latency = request_cpu_latency(self.settings.cpu_latency_us)  # held until this thread ends
