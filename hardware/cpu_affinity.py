@@ -20,6 +20,7 @@ counter and the supervisor's arm-state watchdog guard every cycle wherever it ru
 
 from __future__ import annotations
 
+import errno
 import os
 from collections.abc import Collection
 from dataclasses import dataclass
@@ -45,11 +46,14 @@ _MAX_CPU = 4095  # the kernel's CONFIG_NR_CPUS ceiling on x86-64 (8192 on some a
 
 
 def available_cpus() -> frozenset[int]:
-    """The CPUs this process may run on now (``os.sched_getaffinity(0)``), or {} where that is not available
-    (not Linux)."""
+    """The CPUs the calling thread may run on now (``os.sched_getaffinity(0)``), or an empty set where that is
+    not available (not Linux, or refused)."""
     if not hasattr(os, "sched_getaffinity"):
         return frozenset()
-    return frozenset(os.sched_getaffinity(0))
+    try:
+        return frozenset(os.sched_getaffinity(0))
+    except OSError:  # a sandbox that refuses the call
+        return frozenset()
 
 
 def control_cpu(choice: CpuChoice, available: Collection[int]) -> int | None:
@@ -85,9 +89,11 @@ class AffinityStatus(str, Enum):
     APPLIED = "applied"
     """The calling thread now runs on that CPU only."""
     UNAVAILABLE = "unavailable"
-    """That CPU is not one this process may use (offline, outside a container's cpuset, no such CPU)."""
+    """The kernel has no such CPU for this thread (EINVAL: offline, outside a container's cpuset, no such CPU)."""
+    NOT_PERMITTED = "not_permitted"
+    """The kernel refused (EPERM: a cpuset or sandbox that does not allow it)."""
     UNSUPPORTED = "unsupported"
-    """No ``sched_setaffinity`` here (not Linux), or the kernel refused."""
+    """No ``sched_setaffinity`` here (not Linux), or another refusal."""
     NOT_REQUESTED = "not_requested"
     """No CPU was asked for (the thread runs wherever the kernel puts it)."""
 
@@ -134,11 +140,14 @@ def pin_calling_thread(cpu: int | None) -> AffinityResult:
     c = integer("control CPU", cpu, low=0, high=_MAX_CPU)
     if not hasattr(os, "sched_setaffinity"):
         return AffinityResult(AffinityStatus.UNSUPPORTED, c, "os.sched_setaffinity not available")
-    available = available_cpus()
-    if c not in available:
-        return AffinityResult(AffinityStatus.UNAVAILABLE, c, f"this process may use CPUs {sorted(available)}")
+    # asked of the kernel even when outside this thread's mask: a CPU kept free with isolcpus is in no default
+    # mask, and is exactly the one to use
+    before = sorted(available_cpus())
     try:
         os.sched_setaffinity(0, {c})
-    except OSError as e:  # EINVAL: offline since; EPERM: a cpuset that does not allow it
-        return AffinityResult(AffinityStatus.UNSUPPORTED, c, str(e))
+    except PermissionError as e:
+        return AffinityResult(AffinityStatus.NOT_PERMITTED, c, str(e))
+    except OSError as e:  # EINVAL: no such CPU online, or outside the cpuset
+        status = AffinityStatus.UNAVAILABLE if e.errno == errno.EINVAL else AffinityStatus.UNSUPPORTED
+        return AffinityResult(status, c, f"{e.strerror or e}; this thread may use CPUs {before}")
     return AffinityResult(AffinityStatus.APPLIED, c)

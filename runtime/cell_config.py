@@ -250,7 +250,8 @@ class ControlConfig(_Strict):
         None,
         description="the CPU the control thread runs on, alone among the cell's busy work (a CPU number, e.g. an "
         "isolcpus one; 'last': the highest CPU the process may use, when it may use two or more; null: any). "
-        "A sim cell's mock KUKA then runs on the other CPUs. Not available to the process -> a warning",
+        "A sim cell's mock KUKA then runs on the other CPUs. 'last' knows no core types: on a machine with "
+        "efficiency cores or hyper-threads, name a performance core. Refused by the OS -> a warning",
     )
     tool_speed: float = Field(0.05, gt=0.0, le=0.25, description="Cartesian tip speed limit [m/s]")
     tool_speed_near_tissue: float = Field(

@@ -27,6 +27,7 @@ import numpy as np
 import pytest
 import zenoh
 
+from hardware.cpu_affinity import available_cpus, other_cpus
 from hardware.ros_messages import MsgType, decode, encode, header, new
 from hardware.wire_keys import ProjectTopic, WireKeys
 from hardware.zenoh_session import ZenohEndpoints, open_session
@@ -129,8 +130,13 @@ def _spawn(args: tuple[str, ...], workdir: Path, ready_timeout_s: float) -> Mock
     endpoint = f"tcp/127.0.0.1:{port}"
     stderr_path = workdir / f"mock_kuka_{port}.stderr"
     err = stderr_path.open("w")
+    # placed as a sim cell places its own (control.cpu: last): off the control thread's CPU
+    available = available_cpus()
+    placement: list[str] = []
+    if len(available) >= 2:
+        placement = ["--cpus", ",".join(map(str, sorted(other_cpus(max(available), available))))]
     proc = subprocess.Popen(
-        [CAUTERY, "sim", "kuka", "--listen", endpoint, *args],
+        [CAUTERY, "sim", "kuka", "--listen", endpoint, *placement, *args],
         stdout=subprocess.PIPE,
         stderr=err,
         text=True,

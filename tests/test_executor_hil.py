@@ -473,6 +473,14 @@ def test_the_control_thread_alone_runs_on_the_configured_cpu(home: Cell, probe: 
         r = ex.move_to((0.01, -0.31, 0.05), Frame.TASK)
         assert r.status is ExecutionStatus.DONE, why(r, probe)
         pinned = ex.loop.cpu_affinity
+        loop_tid = next(t.native_id for t in threading.enumerate() if t.name == "cautery-control-loop")
+        others = {}  # every other thread of this process, zenoh's among them: none inherited the pin
+        for task in os.listdir("/proc/self/task"):
+            if int(task) != loop_tid:
+                try:
+                    others[int(task)] = frozenset(os.sched_getaffinity(int(task)))
+                except ProcessLookupError:  # ended meanwhile
+                    pass
         assert r.timing.cpu_affinity == pinned.summary()
     assert len(seen) == 50
     if len(main_before) >= 2:
@@ -481,6 +489,7 @@ def test_the_control_thread_alone_runs_on_the_configured_cpu(home: Cell, probe: 
     else:  # one CPU: nothing to keep apart, the thread is left where it is
         assert pinned.status is AffinityStatus.NOT_REQUESTED and set(seen) == {frozenset(main_before)}
     assert os.sched_getaffinity(0) == main_before  # only the control thread is pinned
+    assert others and set(others.values()) == {frozenset(main_before)}, others
 
 
 @hil

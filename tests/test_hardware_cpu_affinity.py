@@ -7,6 +7,7 @@ that thread and for no other; a sim cell that pins its control thread spawns its
 from __future__ import annotations
 
 import os
+import subprocess
 import threading
 from pathlib import Path
 from typing import Any
@@ -32,7 +33,7 @@ from runtime.cli.sim_kuka import _cpu_list
 from runtime.errors import ConfigError
 from runtime.executor.errors import ExecutorError
 from runtime.executor.streaming_loop import LoopSettings
-from tests.conftest import free_port, sim_cell_file
+from tests.conftest import CAUTERY, free_port, sim_cell_file
 
 pytestmark = pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="sched_setaffinity is Linux-only")
 
@@ -75,7 +76,7 @@ def test_the_mocks_cpu_list_is_parsed_or_refused_by_name(text: str) -> None:
     try:
         cpus = _cpu_list(text)
     except ValueError as e:
-        assert repr(text) in str(e) or "CPU numbers are >= 0" in str(e)
+        assert repr(text) in str(e) or "CPU numbers lie in [0, 4095]" in str(e)
     else:
         assert cpus and all(c >= 0 for c in cpus)
         assert cpus == {int(p) for p in text.split(",")}
@@ -104,14 +105,25 @@ def test_a_thread_pins_itself_and_no_other() -> None:
     assert os.sched_getaffinity(0) == before  # this thread is where it was
 
 
-def test_a_cpu_the_process_may_not_use_is_reported_not_raised() -> None:
+def test_a_cpu_the_kernel_does_not_have_is_reported_not_raised() -> None:
     before = os.sched_getaffinity(0)
-    absent = max(before) + 1
+    absent = 4095  # asked of the kernel, which has no such CPU here (EINVAL)
+    assert (os.cpu_count() or 1) < absent
     result, cpus = _in_thread(absent)
     assert result.status is AffinityStatus.UNAVAILABLE and str(sorted(before)) in result.detail
+    assert f"CPU {absent} unavailable" in result.summary()
     assert cpus == before
     result, cpus = _in_thread(None)
     assert result.status is AffinityStatus.NOT_REQUESTED and cpus == before
+
+
+def test_a_kernel_refusal_is_reported_not_raised(monkeypatch: pytest.MonkeyPatch) -> None:
+    def refuse(pid: int, cpus: object) -> None:
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(os, "sched_setaffinity", refuse)
+    result = pin_calling_thread(0)
+    assert result.status is AffinityStatus.NOT_PERMITTED and "not permitted" in result.detail
 
 
 def test_loop_settings_and_the_cell_config_check_the_cpu() -> None:
@@ -149,9 +161,21 @@ def test_a_sim_cell_spawns_its_mock_kuka_off_the_control_cpu(tmp_path: Path) -> 
         assert loop_cpu not in expected
 
 
-def test_the_mock_refuses_a_cpu_list_it_cannot_use_by_name() -> None:
+def test_the_mock_refuses_a_cpu_list_that_is_not_one_by_name() -> None:
     runner = CliRunner()
-    for bad in ("x", "0,-1", str(max(available_cpus()) + 7)):
+    for bad in ("x", "0,-1", "5000", "0,,1"):
         result = runner.invoke(app, ["sim", "kuka", "--cpus", bad, "--duration", "0.1"])
         assert result.exit_code == 2, (bad, result.output)
         assert f"invalid --cpus {bad!r}" in result.output
+
+
+@pytest.mark.hil
+def test_a_mock_whose_cpus_the_kernel_refuses_runs_anyway_and_says_so() -> None:
+    proc = subprocess.run(
+        [CAUTERY, "sim", "kuka", "--listen", f"tcp/127.0.0.1:{free_port()}", "--cpus", "4000", "--duration", "0.5"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "--cpus '4000' refused" in proc.stderr and "mock-kuka ready" in proc.stdout

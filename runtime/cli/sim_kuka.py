@@ -41,13 +41,13 @@ def mock_endpoints(zenoh_cfg: ZenohConfig, listen: list[str] | None = None) -> Z
 
 
 def _cpu_list(text: str) -> set[int]:
-    """``"0,2"`` → {0, 2}; ValueError naming the text otherwise."""
+    """``"0,2"`` → {0, 2}; ValueError naming the text and what is expected otherwise."""
     try:
         cpus = {int(part) for part in text.split(",")}
     except ValueError as e:
-        raise ValueError(f"not a comma-separated list of CPU numbers: {text!r}") from e
-    if any(c < 0 for c in cpus):
-        raise ValueError(f"CPU numbers are >= 0, got {sorted(cpus)}")
+        raise ValueError(f"expected comma-separated CPU numbers in [0, 4095], e.g. 0,1; got {text!r}") from e
+    if any(not 0 <= c <= 4095 for c in cpus):
+        raise ValueError(f"CPU numbers lie in [0, 4095], got {sorted(cpus)}")
     return cpus
 
 
@@ -90,15 +90,18 @@ def kuka(
         # numeric libraries' workers, started at import)
         try:
             wanted = _cpu_list(cpus)
+        except ValueError as e:
+            typer.echo(f"invalid --cpus {cpus!r}: {e}", err=True)
+            raise typer.Exit(code=2) from e
+        try:
             os.sched_setaffinity(0, wanted)
             for task in os.listdir("/proc/self/task"):
                 try:
                     os.sched_setaffinity(int(task), wanted)
                 except ProcessLookupError:  # a thread that ended meanwhile
                     pass
-        except (ValueError, OSError) as e:
-            typer.echo(f"invalid --cpus {cpus!r}: {e} (expected CPU numbers this process may use, e.g. 0,1)", err=True)
-            raise typer.Exit(code=2) from e
+        except OSError as e:  # refused by the kernel: the mock runs anyway, wherever it may
+            typer.echo(f"mock KUKA: --cpus {cpus!r} refused ({e}); running on any CPU", err=True)
     # imported here: pinocchio and the typestore are only needed by this command
     from sim_mock.errors import SimError
     from sim_mock.mock_kuka import MockKukaConfig, run_mock_kuka
