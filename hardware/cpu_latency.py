@@ -174,12 +174,7 @@ _held_lock = threading.Lock()
 def _drop_in_child() -> None:
     """In a forked child: close the inherited copies of the parent's requests (the parent's stay held)."""
     for req in list(_held):
-        fd, req._fd = req._fd, None
-        if fd is not None:
-            try:
-                os.close(fd)
-            except OSError:
-                pass
+        req.release()  # this process's copy of the file only
 
 
 if hasattr(os, "register_at_fork"):
