@@ -493,6 +493,19 @@ def test_the_control_thread_alone_runs_on_the_configured_cpu(home: Cell, probe: 
 
 
 @hil
+def test_a_control_cpu_the_kernel_refuses_is_reported_and_the_loop_runs_anyway(
+    home: Cell, probe: WireProbe, caplog: pytest.LogCaptureFixture
+) -> None:
+    with caplog.at_level("WARNING", logger="runtime.executor.streaming_loop"):
+        with executor(home, config(probe, control={"cpu": 4095})) as ex:  # no such CPU here
+            r = ex.move_to((0.01, -0.31, 0.05), Frame.TASK)
+            assert r.status is ExecutionStatus.DONE, why(r, probe)
+            refused = ex.loop.cpu_affinity
+    assert refused.status is AffinityStatus.UNAVAILABLE and "CPU 4095 unavailable" in r.timing.cpu_affinity
+    assert any("CPU 4095 unavailable" in rec.getMessage() for rec in caplog.records), caplog.text
+
+
+@hil
 def test_the_loop_holds_the_cpu_wake_up_latency_while_it_streams_and_releases_it_at_close(
     home: Cell, probe: WireProbe
 ) -> None:

@@ -859,7 +859,7 @@ class StreamingLoop:
         if self._scheduling.status in (RealtimeStatus.NOT_PERMITTED, RealtimeStatus.UNSUPPORTED):
             _log.warning("control loop: %s; the deadline counter still guards every cycle", self._scheduling.summary())
         self._affinity = pin_calling_thread(control_cpu(self.settings.cpu, available_cpus()))  # this thread only
-        if self._affinity.status in (AffinityStatus.UNAVAILABLE, AffinityStatus.UNSUPPORTED):
+        if self._affinity.status not in (AffinityStatus.APPLIED, AffinityStatus.NOT_REQUESTED):  # refused: say so
             _log.warning(
                 "control loop: runs %s; the deadline counter still guards every cycle", self._affinity.summary()
             )
