@@ -37,6 +37,7 @@ __all__ = [
     "available_cpus",
     "control_cpu",
     "other_cpus",
+    "rest_of_cell_cpus",
     "pin_calling_thread",
 ]
 
@@ -81,6 +82,20 @@ def other_cpus(cpu: int | None, available: Collection[int]) -> frozenset[int]:
     when ``cpu`` is None or the only one."""
     rest = frozenset(available) - {cpu}
     return rest if rest else frozenset(available)
+
+
+def rest_of_cell_cpus(choice: CpuChoice, available: Collection[int]) -> frozenset[int]:
+    """Where the rest of a cell (the mock KUKA) runs when the control thread takes ``choice``: the ``available``
+    CPUs but the control one, or an empty set — no placement — when the control thread takes none, one outside
+    ``available`` (an isolcpus CPU: the others' default mask leaves it out already), or the only one.
+
+    Raises:
+        HardwareError: ``choice`` is not a CPU choice (:func:`control_cpu`).
+    """
+    cpu = control_cpu(choice, available)
+    if cpu is None or cpu not in available or len(available) < 2:
+        return frozenset()
+    return other_cpus(cpu, available)
 
 
 class AffinityStatus(str, Enum):

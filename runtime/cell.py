@@ -38,7 +38,7 @@ import yaml
 from hardware.arm import Arm
 from hardware.camera import Camera
 from hardware.cautery import CauteryUnit
-from hardware.cpu_affinity import available_cpus, control_cpu, other_cpus
+from hardware.cpu_affinity import available_cpus, rest_of_cell_cpus
 from hardware.errors import DeviceTimeoutError, HardwareError
 from hardware.kinematics import RobotKinematics
 from hardware.ros_messages import MsgType, decode, encode, header, new
@@ -308,22 +308,14 @@ def _spawn_mock(config: CellConfig, listen: str, ready_timeout_s: float) -> subp
         *(sys.executable, "-m", "runtime.cli.main", "sim", "kuka", "--cell", str(cell_file), "--listen", listen),
         *("--parent-pid", str(os.getpid())),
     ]
-    available = available_cpus()
-    loop_cpu = control_cpu(config.control.cpu, available)
-    mock_cpus: frozenset[int] = frozenset()
-    if loop_cpu is not None and loop_cpu in available and len(available) >= 2:
-        # the mock off the control thread's CPU: its 1 kHz work would evict the loop's caches between cycles
-        mock_cpus = other_cpus(loop_cpu, available)
+    # the mock off the control thread's CPU: its 1 kHz work would evict the loop's caches between cycles
+    mock_cpus = rest_of_cell_cpus(config.control.cpu, available_cpus())
+    if mock_cpus:
         cmd += ["--cpus", ",".join(str(c) for c in sorted(mock_cpus))]
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     try:
         with err_path.open("wb") as err:
             p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, env=env, start_new_session=True)
-        if mock_cpus:  # at once, while the new interpreter starts (it sets them again, for every thread)
-            try:
-                os.sched_setaffinity(p.pid, mock_cpus)
-            except OSError:  # it ended already: its ready wait below says why
-                pass
     except OSError:
         shutil.rmtree(workdir, ignore_errors=True)
         raise

@@ -27,7 +27,7 @@ import numpy as np
 import pytest
 import zenoh
 
-from hardware.cpu_affinity import available_cpus, other_cpus
+from hardware.cpu_affinity import available_cpus, rest_of_cell_cpus
 from hardware.ros_messages import MsgType, decode, encode, header, new
 from hardware.wire_keys import ProjectTopic, WireKeys
 from hardware.zenoh_session import ZenohEndpoints, open_session
@@ -131,10 +131,8 @@ def _spawn(args: tuple[str, ...], workdir: Path, ready_timeout_s: float) -> Mock
     stderr_path = workdir / f"mock_kuka_{port}.stderr"
     err = stderr_path.open("w")
     # placed as a sim cell places its own (control.cpu: last): off the control thread's CPU
-    available = available_cpus()
-    placement: list[str] = []
-    if len(available) >= 2:
-        placement = ["--cpus", ",".join(map(str, sorted(other_cpus(max(available), available))))]
+    mock_cpus = rest_of_cell_cpus("last", available_cpus())
+    placement = ["--cpus", ",".join(map(str, sorted(mock_cpus)))] if mock_cpus else []
     proc = subprocess.Popen(
         [CAUTERY, "sim", "kuka", "--listen", endpoint, *placement, *args],
         stdout=subprocess.PIPE,

@@ -24,6 +24,7 @@ from hardware.cpu_affinity import (
     control_cpu,
     other_cpus,
     pin_calling_thread,
+    rest_of_cell_cpus,
 )
 from hardware.errors import HardwareError
 from runtime.cell import open_cell
@@ -67,8 +68,10 @@ def test_the_rest_of_the_cell_never_shares_the_control_cpu_when_another_is_avail
         assert rest  # never nowhere to run
     if cpu in available and len(available) >= 2:
         assert cpu not in rest and rest == available - {cpu}
+        assert rest_of_cell_cpus(choice, available) == rest  # the mock KUKA placed apart
     else:
         assert rest == available
+        assert rest_of_cell_cpus(choice, available) == frozenset()  # no placement
 
 
 @given(st.text(max_size=8))

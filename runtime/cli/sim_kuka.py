@@ -94,8 +94,7 @@ def kuka(
             typer.echo(f"invalid --cpus {cpus!r}: {e}", err=True)
             raise typer.Exit(code=2) from e
         try:
-            os.sched_setaffinity(0, wanted)
-            for task in os.listdir("/proc/self/task"):
+            for task in os.listdir("/proc/self/task"):  # the main thread among them
                 try:
                     os.sched_setaffinity(int(task), wanted)
                 except ProcessLookupError:  # a thread that ended meanwhile

@@ -467,6 +467,25 @@ def raise_io_threads(loop: RealtimeResult, priority: int | None) -> tuple[Raised
     return raised, raised.summary()
 
 
+class _OsRequest(Protocol):
+    """What a request to the OS for the loop thread reports (``RealtimeResult``, ``AffinityResult``,
+    ``CpuLatencyResult``): applied, not requested, or refused."""
+
+    @property
+    def applied(self) -> bool: ...
+
+    @property
+    def status(self) -> Enum: ...
+
+    def summary(self) -> str: ...
+
+
+def _warn_if_refused(result: _OsRequest) -> None:
+    """Log a request the OS refused (neither applied nor left unasked): the loop runs without it."""
+    if not result.applied and result.status.value != "not_requested":
+        _log.warning("control loop: %s; the deadline counter still guards every cycle", result.summary())
+
+
 def _distance(p: FloatArray, target: FloatArray) -> float:
     """‖p − target‖ [m] of two points [m], shape (3,) (NaN in → NaN out)."""
     d = p - target
@@ -856,21 +875,14 @@ class StreamingLoop:
 
     def _run(self) -> None:
         self._scheduling = make_thread_realtime(self.settings.realtime_priority)  # this thread only
-        if self._scheduling.status in (RealtimeStatus.NOT_PERMITTED, RealtimeStatus.UNSUPPORTED):
-            _log.warning("control loop: %s; the deadline counter still guards every cycle", self._scheduling.summary())
+        _warn_if_refused(self._scheduling)
         self._affinity = pin_calling_thread(control_cpu(self.settings.cpu, available_cpus()))  # this thread only
-        if self._affinity.status not in (AffinityStatus.APPLIED, AffinityStatus.NOT_REQUESTED):  # refused: say so
-            _log.warning(
-                "control loop: runs %s; the deadline counter still guards every cycle", self._affinity.summary()
-            )
+        _warn_if_refused(self._affinity)
         latency: CpuLatencyRequest | None = None
         try:
             latency = request_cpu_latency(self.settings.cpu_latency_us)  # held until this thread ends
             self._cpu_latency = latency.result
-            if latency.result.status in (CpuLatencyStatus.NOT_PERMITTED, CpuLatencyStatus.UNSUPPORTED):
-                _log.warning(
-                    "control loop: %s; the deadline counter still guards every cycle", latency.result.summary()
-                )
+            _warn_if_refused(latency.result)
             self._io_threads, self._io_scheduling = raise_io_threads(
                 self._scheduling, self.settings.io_thread_priority
             )
