@@ -8,8 +8,10 @@ gate, the perception settings the clouds were processed with in training, and pr
 
 Validation is strict: unknown fields are refused, no type coercion (``"256"`` is not an int, ``true`` is not a
 number), no NaN/inf, ``format_version`` must be one this code reads, and the graph I/O declared for each file
-must be the runtime contract (:func:`contract_io`) for the manifest's ``points`` and ``latent``. Any violation
-raises :class:`~models.errors.ManifestError` naming the dotted field(s).
+must be the runtime contract (:func:`contract_io`) for the manifest's ``points`` and ``latent``, and every field
+is stated, at any depth (nothing is filled with a default; the one exception is a setting of an outlier method
+other than the stated one, which is not used: :attr:`OutlierSpec.SETTINGS`). Any violation raises
+:class:`~models.errors.ManifestError` naming the dotted field(s).
 
 Imports numpy and pydantic only (never torch): the runtime reads manifests.
 """
@@ -19,11 +21,12 @@ from __future__ import annotations
 import json
 import math
 import re
+import types
 from collections.abc import Mapping
 from datetime import datetime
 from enum import Enum
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, ClassVar, Union, get_args, get_origin
 
 import numpy as np
 import numpy.typing as npt
@@ -74,6 +77,12 @@ Dim = Annotated[int, Field(ge=1)] | Annotated[str, Field(pattern=_IDENT)]
 
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
+
+    @classmethod
+    def may_be_absent(cls, raw: Mapping[str, Any]) -> frozenset[str]:
+        """The fields a manifest may leave out of this section as written (``raw``, parsed JSON): none, but
+        where the section's own values make a field unused (:meth:`OutlierSpec.may_be_absent`)."""
+        return frozenset()
 
 
 class StackRole(str, Enum):
@@ -329,7 +338,21 @@ class OodSpec(_Strict):
 
 class OutlierSpec(_Strict):
     """Outlier removal (``grid``: cell_size, min_neighbours; ``statistical``: neighbours, std_ratio;
-    ``radius``: radius, min_neighbours) — the runtime's ``runtime.perception`` filters of the same names."""
+    ``radius``: radius, min_neighbours) — the runtime's ``runtime.perception`` filters of the same names.
+
+    A manifest states ``method`` and every setting that method reads (:attr:`SETTINGS`); the other methods'
+    settings are not used and may be left out (when stated, they are held to their bounds all the same).
+    Lengths in m.
+    """
+
+    SETTINGS: ClassVar[Mapping[OutlierMethod, tuple[str, ...]]] = types.MappingProxyType(
+        {
+            OutlierMethod.NONE: (),
+            OutlierMethod.GRID: ("cell_size", "min_neighbours"),
+            OutlierMethod.STATISTICAL: ("neighbours", "std_ratio"),
+            OutlierMethod.RADIUS: ("radius", "min_neighbours"),
+        }
+    )
 
     method: OutlierMethod = OutlierMethod.GRID
     cell_size: float = Field(default=0.004, gt=0.0, le=0.1, description="[m] grid filter cell")
@@ -337,6 +360,17 @@ class OutlierSpec(_Strict):
     std_ratio: float = Field(default=2.0, gt=0.0, le=100.0)
     radius: float = Field(default=0.005, gt=0.0, le=0.5, description="[m]")
     min_neighbours: int = Field(default=6, ge=1, le=1000)
+
+    @classmethod
+    def may_be_absent(cls, raw: Mapping[str, Any]) -> frozenset[str]:
+        """The settings the stated ``method`` does not read; every setting when ``method`` is missing or not a
+        method (that alone is reported: which settings are needed depends on it)."""
+        settings = frozenset(cls.model_fields) - {"method"}
+        try:
+            method = OutlierMethod(raw.get("method"))
+        except ValueError:
+            return settings
+        return settings - frozenset(cls.SETTINGS[method])
 
 
 class PerceptionSpec(_Strict):
@@ -354,8 +388,9 @@ class PerceptionSpec(_Strict):
         default=None,
         gt=0.0,
         le=0.05,
-        description="[m] edge of the centroid grid farthest-point sampling chooses among; None (and absent, "
-        "as in stacks made before it existed) = sample the filtered points",
+        description="[m] edge of the centroid grid farthest-point sampling chooses among; None (JSON null) = "
+        "sample the filtered points. Must be stated: a manifest without it (as in stacks made before it "
+        "existed) is refused, since it cannot say which of the two its clouds were sampled with",
     )
     n_points: int = Field(default=256, ge=1, le=100_000)
     min_points: int = Field(default=512, ge=1, le=10_000_000)
@@ -611,10 +646,14 @@ def manifest_from_json(text: str | bytes, source: str = "<text>") -> Manifest:
         )
     missing = _missing_fields(raw)
     if missing:
+        outlier = ""
+        if any(f.startswith("perception.outlier.") for f in missing):
+            needs = "; ".join(f"{m.value}: {', '.join(f) or '-'}" for m, f in OutlierSpec.SETTINGS.items())
+            outlier = f"; perception.outlier states its method and the settings that method reads ({needs})"
         raise ManifestError(
             f"manifest {source}: missing {missing}: a manifest states every field of the model contract — a "
             "default in its place could change how the stack samples (the noise convention: std or the authors' "
-            "std²), ranks (the return normalisation) or sees (the perception) without a word",
+            "std²), ranks (the return normalisation) or sees (the perception) without a word" + outlier,
             tuple(missing),
         )
     try:
@@ -623,16 +662,39 @@ def manifest_from_json(text: str | bytes, source: str = "<text>") -> Manifest:
         raise _format(e, source) from e
 
 
-def _missing_fields(raw: dict[str, Any]) -> list[str]:
-    """The contract fields ``raw`` (a parsed manifest) leaves out: every top-level field, and every field of
-    the sections whose defaults would silently change the stack's behaviour."""
-    missing = [k for k in Manifest.model_fields if k not in raw]
-    for section, model in (("noise", NoiseSpec), ("return_normalisation", ReturnNormalisation),
-                           ("perception", PerceptionSpec)):  # fmt: skip
-        sub = raw.get(section)
-        if isinstance(sub, dict):
-            missing += [f"{section}.{k}" for k in model.model_fields if k not in sub]
+def _missing_fields(raw: Mapping[str, Any]) -> list[str]:
+    """The contract fields ``raw`` (a parsed manifest) leaves out, as dotted paths, at any depth: the top level,
+    every section and every section in a list (``files.policy.outputs.1.dtype``) — all but those a section's
+    own values make unused (:meth:`_Strict.may_be_absent`: the settings of the other outlier methods)."""
+    return _missing_in(raw, Manifest, "")
+
+
+def _missing_in(raw: Mapping[str, Any], model: type[BaseModel], prefix: str) -> list[str]:
+    optional = model.may_be_absent(raw) if issubclass(model, _Strict) else frozenset()
+    missing: list[str] = []
+    for name, info in model.model_fields.items():
+        if name in raw:
+            missing += _missing_below(raw[name], info.annotation, prefix + name)
+        elif name not in optional:
+            missing.append(prefix + name)
     return missing
+
+
+def _missing_below(value: Any, annotation: Any, path: str) -> list[str]:
+    """The fields missing inside ``value``, a field of type ``annotation`` found at ``path``: a JSON object
+    where the type is a section (or a section or None), a JSON array where it is a tuple (of sections). A value
+    of the wrong kind has nothing below it: the validation that follows refuses it, named."""
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return _missing_in(value, annotation, path + ".") if isinstance(value, dict) else []
+    origin = get_origin(annotation)
+    args = get_args(annotation)
+    if origin is Union or origin is types.UnionType:
+        sections = [a for a in args if isinstance(a, type) and issubclass(a, BaseModel)]
+        return _missing_below(value, sections[0], path) if len(sections) == 1 else []
+    if origin is tuple and isinstance(value, list):
+        items = [args[0]] * len(value) if len(args) == 2 and args[1] is Ellipsis else list(args)
+        return [m for i, v in enumerate(value[: len(items)]) for m in _missing_below(v, items[i], f"{path}.{i}")]
+    return []
 
 
 def load_manifest(path: str | Path) -> Manifest:

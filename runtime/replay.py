@@ -272,8 +272,8 @@ def _log_damage(log: TrialLog) -> str:
     parts = []
     if log.truncated:
         parts.append(f"TRUNCATED ({log.status.reason})")
-    if log.damaged:
-        parts.append(f"DAMAGED: {damage_summary(log.damaged)}")
+    if log.damaged or log.orphaned:
+        parts.append(f"DAMAGED: {damage_summary(log.damaged, log.orphaned)}")
     if not log.closed_cleanly and not log.truncated:
         parts.append("not closed cleanly (no trial end record)")
     return "; ".join(parts)

@@ -20,6 +20,8 @@ from models.manifest import (
     Manifest,
     NoiseConvention,
     NoiseSpec,
+    OutlierMethod,
+    OutlierSpec,
     StackFiles,
     StackRole,
     contract_io,
@@ -81,20 +83,53 @@ def test_valid_manifest_round_trips_and_starts_with_format_version() -> None:
 @pytest.mark.parametrize(
     "field",
     ["noise", "noise.convention", "return_normalisation", "return_normalisation.scale", "perception",
-     "perception.sampling_grid", "perception.crop_min", "horizon", "rollouts", "points", "ood", "start"],
+     "perception.sampling_grid", "perception.crop_min", "horizon", "rollouts", "points", "ood", "start",
+     "perception.outlier", "perception.outlier.method", "perception.outlier.cell_size",
+     "perception.outlier.min_neighbours", "observation.layout", "ood.metric", "ood.calibration",
+     "provenance.seed", "provenance.metrics", "files.policy.outputs.1.dtype"],
 )  # fmt: skip
 def test_every_contract_field_must_be_stated(field: str) -> None:
     """A manifest that leaves out its noise convention would sample with std instead of the authors' std²
-    (4.5x the noise at log_std -1.5), one without its perception would see clouds it was never trained on:
-    a field left out is refused, named, never filled with a default."""
+    (4.5x the noise at log_std -1.5), one without its perception would see clouds it was never trained on,
+    one without its outlier cell size filtered with 0.004 m whatever training used: a field left out, at any
+    depth, is refused, named by its full dotted path, never filled with a default."""
     data = copy.deepcopy(BASE)
     node: Any = data
     keys = field.split(".")
     for k in keys[:-1]:
-        node = node[k]
+        node = node[int(k)] if isinstance(node, list) else node[k]
     del node[keys[-1]]
     err = _refused(data, field)
     assert field in str(err) and "missing" in str(err)
+
+
+def test_an_empty_outlier_section_is_not_a_default_grid_filter() -> None:
+    """``"outlier": {}`` loaded as a grid filter with cell_size 0.004 m and min_neighbours 6, whatever the
+    training clouds were filtered with; the method is what is missing (the settings needed depend on it)."""
+    err = _refused(_set(BASE, "perception.outlier", {}), "perception.outlier.method")
+    assert err.fields == ("perception.outlier.method",) and "missing" in str(err)
+
+
+@HSET
+@given(
+    method=st.sampled_from(list(OutlierMethod)),
+    dropped=st.sets(st.sampled_from(sorted(set(OutlierSpec.model_fields) - {"method"}))),
+)
+def test_outlier_settings_are_stated_for_the_method_that_reads_them(method: OutlierMethod, dropped: set[str]) -> None:
+    """The settings the stated method reads must be stated (each one left out is named, with its full path);
+    the other methods' settings may be left out — they are not used."""
+    outlier = {k: v for k, v in BASE["perception"]["outlier"].items() if k not in dropped}
+    data = _set(BASE, "perception.outlier", {**outlier, "method": method.value})
+    needed = [k for k in OutlierSpec.model_fields if k in dropped and k in OutlierSpec.SETTINGS[method]]
+    if needed:
+        err = _refused(data, f"perception.outlier.{needed[0]}")
+        assert err.fields == tuple(f"perception.outlier.{k}" for k in needed), err
+        assert f"{method.value}: {', '.join(OutlierSpec.SETTINGS[method]) or '-'}" in str(err)
+        return
+    got = manifest_from_dict(data).perception.outlier
+    assert got.method is method
+    for k in OutlierSpec.SETTINGS[method]:
+        assert getattr(got, k) == BASE["perception"]["outlier"][k]
 
 
 non_ints = st.one_of(st.floats(allow_nan=False), st.text(max_size=5), st.booleans(), st.none())

@@ -4,6 +4,7 @@ corruption of a file (Hypothesis) and returns an in-order prefix of what was wri
 
 from __future__ import annotations
 
+import io
 import signal
 import subprocess
 import sys
@@ -13,7 +14,10 @@ from pathlib import Path
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from mcap.opcode import Opcode
 from mcap.reader import make_reader
+from mcap.records import Channel, Chunk, Message
+from mcap.stream_reader import StreamReader, breakup_chunk
 
 from runtime.trial_log import (
     LogReadError,
@@ -306,3 +310,67 @@ def test_a_private_record_is_skipped_as_the_spec_says_and_a_stray_message_is_dam
     log = TrialLog.open(stray)
     assert len(log.damaged) == 1 and "a message outside a chunk" in log.damaged[0], log.damaged
     assert log.message_count == total
+
+
+def _data_end(data: bytes) -> int:
+    """Offset [B] of the DataEnd record (where a killed writer's file would end: no summary after it)."""
+    import struct
+
+    offset = 8
+    while offset < len(data):
+        op, length = struct.unpack_from("<BQ", data, offset)
+        if op == Opcode.DATA_END:
+            return offset
+        offset += 9 + length
+    raise AssertionError("no DataEnd record")
+
+
+def test_messages_on_a_channel_defined_in_a_corrupt_chunk_of_a_killed_log_are_counted(tmp_path: Path) -> None:
+    """A channel's Schema and Channel records are in the chunk of its first message, and only a complete file
+    repeats them in its summary. A killed writer's file whose first chunk is corrupt: the later messages of the
+    channels defined there are read but have no topic — they used to vanish from ``log info``, the timeline and
+    replay; they are counted per channel id, and said to be unreadable."""
+    from runtime.trial_log import log_info
+
+    full = tmp_path / "full.mcap"
+    with TrialLogWriter(full, {"trial_id": "t"}, WriterSettings(chunk_size=4096)) as w:
+        for i in range(60):  # topic A alone first, well over a chunk: A is defined in chunk 1, B is not
+            w.log(LogTopic.JOINT_STATES, b.joint_state_msg(1.0 + i * 0.005, [i * 1e-3] * 7), stamp_ns=10**18 + i)
+        for i in range(60, 260):
+            w.log(LogTopic.JOINT_STATES, b.joint_state_msg(1.0 + i * 0.005, [i * 1e-3] * 7), stamp_ns=10**18 + i)
+            w.log(LogTopic.TRIAL_EVENTS, b.trial_event_msg(1.0, "t", f"s{i}"), stamp_ns=10**18 + i)
+    with open(full, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    ids = {ch.topic: cid for cid, ch in summary.channels.items()}
+    a_id, b_id = ids[LogTopic.JOINT_STATES.value], ids[LogTopic.TRIAL_EVENTS.value]
+    start, length = _chunks(full)[0]
+    data = full.read_bytes()
+    chunk1 = next(r for r in StreamReader(io.BytesIO(data), emit_chunks=True).records if isinstance(r, Chunk))
+    in_chunk1 = breakup_chunk(chunk1, validate_crc=True)  # what chunk 1 holds, from the intact file
+    defined = {r.id for r in in_chunk1 if isinstance(r, Channel)}
+    a_in_chunk1 = sum(1 for r in in_chunk1 if isinstance(r, Message) and r.channel_id == a_id)
+    assert defined == {a_id} and 0 < a_in_chunk1 < 260  # the construction: only A is defined in chunk 1
+    buf = bytearray(data[: _data_end(data)])  # killed before DataEnd: no summary repeating the channels
+    buf[start + length - 20] ^= 0xFF  # and chunk 1's compressed records are corrupt
+    p = tmp_path / "killed_bad_first_chunk.mcap"
+    p.write_bytes(bytes(buf))
+
+    log = TrialLog.open(p)
+    assert log.truncated and not log.complete
+    assert len(log.damaged) == 1 and f"at offset {start}" in log.damaged[0], log.damaged
+    lost = 260 - a_in_chunk1
+    assert dict(log.orphaned) == {a_id: lost}
+    assert LogTopic.JOINT_STATES.value not in log.topics and log.topics[LogTopic.TRIAL_EVENTS.value].count == 200
+    assert log.message_count == 200 and b_id not in log.orphaned
+    said = (
+        f"{lost} message(s) on 1 channel(s) whose definition was in a corrupt record cannot be read "
+        f"(channel id {a_id}: {lost})"
+    )
+    info = log_info(p)
+    assert dict(info.orphaned) == {a_id: lost} and info.to_dict()["orphaned"] == {str(a_id): lost}
+    assert said in info.render()
+    tl = log_timeline(p)
+    assert dict(tl.orphaned) == {a_id: lost} and said in tl.render()
+    report = recover(p, tmp_path / "recovered.mcap")  # the same count recover calls orphaned
+    assert report.orphaned == lost and report.messages == log.message_count

@@ -6,7 +6,11 @@ is unpacked. A file whose writer was killed ends in a partial record (or a parti
 it is returned and :attr:`TrialLog.truncated` is True. A record that does not unpack (a flipped bit, a bad
 sector: its CRC or its compression fails) but whose length frames it — the next record's header follows it —
 is skipped and named in :attr:`TrialLog.damaged` (its messages are lost; everything after it is read); only
-when no record header follows does the read stop there, as truncated. A complete file ends with the footer and
+when no record header follows does the read stop there, as truncated. A channel is defined (Schema and Channel
+records) in the chunk of its first message, and repeated in the summary of a complete file only: in a killed
+writer's file, the later messages of a channel whose defining chunk is corrupt are read but cannot be given a
+topic or a type — they are counted per channel id in :attr:`TrialLog.orphaned` (``recover``'s ``orphaned``)
+and named by :func:`damage_summary`, never dropped silently. A complete file ends with the footer and
 the closing magic. Messages come in file order (the order of the writer's ``log()`` calls), decoded with
 :func:`hardware.ros_messages.decode` (the project's typestore), or raw.
 
@@ -260,12 +264,23 @@ def _decode(topic: str, msg_type: str, seq: int, data: bytes) -> Any:
         raise LogReadError(topic, f"message #{seq} ({msg_type}) does not decode: {e}") from e
 
 
-def damage_summary(damaged: tuple[str, ...] | list[str]) -> str:
-    """One line naming a log's skipped corrupt records ("" when there are none): how many, and the first."""
-    if not damaged:
-        return ""
-    more = " …" if len(damaged) > 1 else ""
-    return f"{len(damaged)} corrupt record(s) skipped, their messages lost (the rest was read): {damaged[0]}{more}"
+def damage_summary(damaged: tuple[str, ...] | list[str], orphaned: Mapping[int, int] | None = None) -> str:
+    """One line naming a log's damage ("" when there is none): how many corrupt records were skipped, and the
+    first; and how many messages on how many channels cannot be read because their channel's definition was in
+    one of them (``orphaned``, ``{channel id: messages}``: :attr:`TrialLog.orphaned`)."""
+    parts = []
+    if damaged:
+        more = " …" if len(damaged) > 1 else ""
+        parts.append(
+            f"{len(damaged)} corrupt record(s) skipped, their messages lost (the rest was read): {damaged[0]}{more}"
+        )
+    if orphaned:
+        per = ", ".join(f"channel id {cid}: {n}" for cid, n in sorted(orphaned.items()))
+        parts.append(
+            f"{sum(orphaned.values())} message(s) on {len(orphaned)} channel(s) whose definition was in a corrupt "
+            f"record cannot be read ({per})"
+        )
+    return "; ".join(parts)
 
 
 class TrialLog:
@@ -331,6 +346,9 @@ class TrialLog:
             )
             for a in attachments
         }
+        self._orphaned = MappingProxyType(
+            {cid: c[0] for cid, c in sorted(counts.items()) if cid not in self._channels}
+        )
         topics: dict[str, TopicInfo] = {}
         for cid, ch in sorted(self._channels.items()):
             sch = self._schemas.get(ch.schema_id)
@@ -366,6 +384,15 @@ class TrialLog:
     def damaged(self) -> tuple[str, ...]:
         """The corrupt records the read skipped (offset, size, error each); their messages are lost."""
         return tuple(self.status.damaged)
+
+    @property
+    def orphaned(self) -> Mapping[int, int]:
+        """Messages read on channels the file does not define, ``{channel id: messages}`` (empty for an intact
+        file): the channel's Schema and Channel records were in a corrupt record, and a killed writer left no
+        summary repeating them. Their topic and type are unknown: they are in no :attr:`topics`, not in
+        :attr:`message_count`, and :meth:`messages` cannot return them (``recover`` does not copy them either,
+        and reports their total as ``orphaned``)."""
+        return self._orphaned
 
     @property
     def closed_cleanly(self) -> bool:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -54,6 +54,8 @@ class LogInfo:
         message_count: readable messages; dropped: as recorded by the writer (-1 when unknown: killed).
         topics, attachments: per topic / attachment.
         metadata: every metadata record (name, entries) in file order, but ``rosbag2``'s YAML body.
+        damaged: the corrupt records the read skipped; orphaned: ``{channel id: messages}`` read on channels
+            whose definition was in one of them (in no topic: :attr:`TrialLog.orphaned`).
     """
 
     path: str
@@ -75,6 +77,7 @@ class LogInfo:
     topics: tuple[TopicSummary, ...]
     attachments: tuple[AttachmentSummary, ...]
     metadata: tuple[tuple[str, Mapping[str, str]], ...]
+    orphaned: Mapping[int, int] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able dict (the ``--json`` output)."""
@@ -88,6 +91,7 @@ class LogInfo:
             "truncation_reason": self.truncation_reason,
             "readable_bytes": self.readable_bytes,
             "damaged": list(self.damaged),
+            "orphaned": {str(cid): n for cid, n in self.orphaned.items()},
             "closed_cleanly": self.closed_cleanly,
             "outcome": self.outcome,
             "start_ns": self.start_ns,
@@ -108,8 +112,8 @@ class LogInfo:
             f"log       {self.path}",
             f"size      {self.size_bytes} B ({self.readable_bytes} B readable), {state}, {closed}",
         ]
-        if self.damaged:
-            lines.append(f"DAMAGED   {damage_summary(self.damaged)}")
+        if self.damaged or self.orphaned:
+            lines.append(f"DAMAGED   {damage_summary(self.damaged, self.orphaned)}")
         lines += [
             f"profile   {self.profile} ({self.library})",
             f"outcome   {self.outcome or '-'}",
@@ -179,6 +183,7 @@ def log_info(path: str | Path) -> LogInfo:
         truncation_reason=log.status.reason,
         readable_bytes=log.status.readable_bytes,
         damaged=log.damaged,
+        orphaned=log.orphaned,
         closed_cleanly=log.closed_cleanly,
         outcome=end.get("outcome", "") if end is not None else "",
         start_ns=log.start_ns,

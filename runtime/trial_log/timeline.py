@@ -10,13 +10,15 @@ went back (a new sender). Times are seconds from the first of these messages in 
 (the wall-clock time each message was logged, ``time.time_ns()`` at reception).
 
 A message that cannot be decoded is listed as such (``undecodable``), never dropped: a truncated or damaged
-log still shows everything readable.
+log still shows everything readable, and says what its damage made unreadable — the corrupt records skipped and
+the messages whose channel was defined in one of them (counted per channel id: their topic is unknown).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from enum import Enum
 from pathlib import Path
@@ -90,6 +92,8 @@ class Timeline:
         last_command_s, last_unit_s: the last cautery command and unit status, listed or not [s from the
             first entry] (nan: none) — with repeats collapsed, where each stream really ended.
         damaged: the corrupt records the read skipped (their messages are missing from the timeline).
+        orphaned: ``{channel id: messages}`` read on channels whose definition was in one of them (their topic is
+            unknown, so they are missing too: :attr:`TrialLog.orphaned`).
     """
 
     path: str
@@ -102,6 +106,7 @@ class Timeline:
     last_command_s: float = math.nan
     last_unit_s: float = math.nan
     damaged: tuple[str, ...] = ()
+    orphaned: Mapping[int, int] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able dict (the ``--json`` output)."""
@@ -110,6 +115,7 @@ class Timeline:
             "truncated": self.truncated,
             "truncation_reason": self.truncation_reason,
             "damaged": list(self.damaged),
+            "orphaned": {str(cid): n for cid, n in self.orphaned.items()},
             "start_ns": self.start_ns,
             "last_command_s": None if math.isnan(self.last_command_s) else self.last_command_s,
             "last_unit_s": None if math.isnan(self.last_unit_s) else self.last_unit_s,
@@ -131,8 +137,8 @@ class Timeline:
         lines = [f"timeline of {self.path} (t = 0 at {start}, log time)"]
         if self.truncated:
             lines.append(f"TRUNCATED (a killed trial): what was readable; reading stopped: {self.truncation_reason}")
-        if self.damaged:
-            lines.append(f"DAMAGED: {damage_summary(self.damaged)}; what they held is missing below")
+        if self.damaged or self.orphaned:
+            lines.append(f"DAMAGED: {damage_summary(self.damaged, self.orphaned)}; what they held is missing below")
         for e in self.entries:
             lines.append(f"{e.time_s:9.3f} s  {e.source.value:<8} {e.text}")
 
@@ -231,4 +237,5 @@ def log_timeline(path: str | Path) -> Timeline:
         last_command_s=rel(TimelineSource.CAUTERY_COMMAND),
         last_unit_s=rel(TimelineSource.UNIT),
         damaged=log.damaged,
+        orphaned=log.orphaned,
     )
