@@ -297,6 +297,13 @@ class SafetyLimitsConfig(_Strict):
     max_tracking_error: float = Field(0.02, gt=0.0, le=0.5, description="commanded vs measured [rad]")
     cautery_max_distance: float = Field(0.01, gt=0.0, le=0.05, description="tip to target while energised [m]")
     stop_jerk: float = Field(50.0, gt=0.0, le=1000.0, description="joint jerk of the safe stop [rad/s^3]")
+    max_plan_age: float = Field(
+        120.0,
+        gt=0.0,
+        le=3600.0,
+        description="[s] from the depth frame's capture to the motion's start; an older plan is refused (the "
+        "tissue may have moved while the plan waited for the operator)",
+    )
 
     @model_validator(mode="after")
     def _box(self) -> SafetyLimitsConfig:
@@ -564,8 +571,9 @@ def parse_config_yaml(text: str | bytes | Any) -> Any:
 def load_cell_config(cell: str | Path | None = None) -> CellConfig:
     """Load a cell: ``None`` or ``"sim"`` → the built-in sim cell; otherwise a YAML file path.
 
-    Relative paths inside the file (calibration, stack, log dir, recording) are resolved against the file's
-    folder, except in the built-in sim cell, where the log dir is relative to the working directory.
+    Relative paths inside the file (calibration, stack, log dir, recording, the zenoh TLS files) are resolved
+    against the file's folder, except in the built-in sim cell, where the log dir is relative to the working
+    directory.
     """
     if cell is None or str(cell) == "sim":
         path, builtin = SIM_CELL_PATH, True
@@ -599,4 +607,8 @@ def load_cell_config(cell: str | Path | None = None) -> CellConfig:
         patch["camera"] = {"recording": p}
     if (p := rel(cfg.log.dir)) is not None:
         patch["log"] = {"dir": p}
+    tls = cfg.zenoh.tls
+    tls_rel = {n: q for n in ("root_ca", "cert", "key") if (q := rel(getattr(tls, n))) is not None}
+    if tls_rel:  # the PEM files beside the cell file, wherever the command runs (`cautery estop` from ~)
+        patch["zenoh"] = {"tls": {**tls.model_dump(mode="python"), **tls_rel}}
     return cfg.with_overrides(**patch) if patch else cfg

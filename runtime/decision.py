@@ -13,6 +13,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 from enum import Enum
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
@@ -23,7 +24,17 @@ from runtime.perception import PerceivedCloud, Perception, PerceptionError, Perc
 from runtime.perception.manifest_bridge import perception_settings_from_manifest
 from runtime.planner import Planner, PlannerSettings, PlanResult, PlanStatus
 
-__all__ = ["DecisionStatus", "Decision", "DecisionPipeline"]
+if TYPE_CHECKING:
+    from runtime.cell_config import ModelStackConfig
+
+__all__ = ["DecisionStatus", "Decision", "DecisionPipeline", "planner_settings"]
+
+
+def planner_settings(models: ModelStackConfig) -> PlannerSettings:
+    """The planner settings a cell asks for: its ``models.rollouts`` and ``models.horizon`` (None: the stack's
+    manifest's, paper 200 × 30); everything else at the planner's defaults (the gate on). ``cautery plan`` and
+    ``cautery trial`` both build their pipeline with this, so a cell's N and T are never silently ignored."""
+    return PlannerSettings(rollouts=models.rollouts, horizon=models.horizon)
 
 
 class DecisionStatus(str, Enum):

@@ -124,6 +124,43 @@ def test_file_relative_paths_resolve_against_file(tmp_path: Path) -> None:
     assert cfg.log.dir == tmp_path / "logs"
 
 
+def test_relative_tls_files_resolve_against_the_cell_file_from_any_working_directory(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """`cautery estop --cell /opt/cell/real.yaml` run from another folder: the PEM files named relative to the
+    cell file are found (they were looked up in the working directory: "the e-stop was NOT sent")."""
+    from runtime.cell import runtime_endpoints
+
+    cell_dir = tmp_path / "cell"
+    (cell_dir / "certs").mkdir(parents=True)
+    for n in ("ca", "cert", "key"):
+        (cell_dir / "certs" / f"{n}.pem").write_text("-----BEGIN CERTIFICATE-----\n")
+    tls = {"enabled": True, "root_ca": "certs/ca.pem", "cert": "certs/cert.pem", "key": str(cell_dir / "certs/key.pem")}
+    f = cell_dir / "real.yaml"
+    f.write_text(
+        yaml.safe_dump(
+            {
+                "name": "r",
+                "kind": "real",
+                "calibration": {"file": "c.json"},
+                "zenoh": {"connect": ["tls/192.168.1.10:7447"], "tls": tls},
+            }
+        )
+    )
+    elsewhere = tmp_path / "home"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    cfg = load_cell_config(f)
+    assert cfg.zenoh.tls.enabled
+    assert (cfg.zenoh.tls.root_ca, cfg.zenoh.tls.cert, cfg.zenoh.tls.key) == (
+        cell_dir / "certs" / "ca.pem",
+        cell_dir / "certs" / "cert.pem",
+        cell_dir / "certs" / "key.pem",  # an absolute path is kept as written
+    )
+    ep = runtime_endpoints(cfg.zenoh)  # checks that each file exists
+    assert ep.tls_root_ca == cell_dir / "certs" / "ca.pem"
+
+
 def test_missing_and_malformed_files(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="does not exist"):
         load_cell_config(tmp_path / "nope.yaml")

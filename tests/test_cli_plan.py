@@ -94,3 +94,78 @@ def test_without_seed_a_sim_cell_file_keeps_its_own_scene_seed(tmp_path: Path) -
     from_file = json.loads(result.stdout)
     assert from_file["seed"] == 3
     assert from_file["end_point_task"] == _plan()["end_point_task"]  # the same scene and plan as --seed 3
+
+
+def test_a_different_seed_for_a_calibrated_cell_with_perturbed_frames_is_refused(tmp_path: Path) -> None:
+    """The seed draws a perturbed sim cell's true frames: another seed than the file's with the file's
+    calibration would move (and cut) with frames the calibration does not fit."""
+    from runtime.cell_config import cell_config_from_dict
+    from runtime.cli.seed_options import seeded_cell
+    from runtime.errors import ConfigError
+
+    cal = tmp_path / "cal7.json"
+    data = {"name": "s7", "kind": "sim", "sim": {"seed": 7, "perturb_frames": True}, "calibration": {"file": str(cal)}}
+    cfg = cell_config_from_dict(data)
+    with pytest.raises(ConfigError) as ei:
+        seeded_cell(cfg, 8)
+    msg = str(ei.value)
+    assert "--seed 8" in msg and "sim.seed 7" in msg and str(cal) in msg and "--seed 7" in msg, msg
+    assert seeded_cell(cfg, 7)[1] == 7 and seeded_cell(cfg, None)[1] == 7  # its own scene: fine
+    unperturbed = cell_config_from_dict({**data, "sim": {"seed": 7}})
+    assert seeded_cell(unperturbed, 8)[1] == 8  # nominal frames in every scene: the calibration still fits
+    uncalibrated = cell_config_from_dict({**data, "calibration": {}})
+    assert seeded_cell(uncalibrated, 8)[1] == 8  # the sim cell makes its own calibration from the new scene
+    f = tmp_path / "s7.yaml"
+    f.write_text(json.dumps(data))
+    result = runner.invoke(app, ["plan", "--cell", str(f), "--seed", "8"])
+    assert result.exit_code == ExitCode.USAGE and "sim.seed 7" in result.output, result.output
+
+
+def test_the_cells_rollouts_and_horizon_are_the_plans(tmp_path: Path) -> None:
+    """``models.rollouts`` / ``models.horizon`` were validated and then ignored (200 × 30 planned)."""
+    f = tmp_path / "small.yaml"
+    f.write_text("name: small\nkind: sim\nsim: {seed: 3}\nmodels: {rollouts: 20, horizon: 10}\n")
+    result = runner.invoke(app, ["plan", "--cell", str(f), "--json"])
+    assert result.exit_code in (ExitCode.OK, ExitCode.REFUSED), result.output
+    out = json.loads(result.stdout)
+    assert out["rollouts"] == 20 and out["horizon"] == 10, out
+
+
+@pytest.mark.parametrize(
+    ("error", "code", "said"),
+    [
+        (None, ExitCode.REFUSED, "camera refused: DeviceTimeoutError: no depth frame within 5.0 s"),
+        (KeyboardInterrupt, ExitCode.ABORTED, "plan aborted (Ctrl-C)"),
+    ],
+)
+def test_a_camera_that_fails_to_deliver_a_frame_refuses_the_plan(
+    monkeypatch: pytest.MonkeyPatch, error: type[BaseException] | None, code: ExitCode, said: str
+) -> None:
+    """A frame timeout was a traceback and exit 1 (the same fault in a trial is a refusal, exit 3); Ctrl-C
+    while it waits was exit 130 (the README says 4)."""
+    import runtime.cell
+    from hardware.errors import DeviceTimeoutError
+
+    real_open = runtime.cell.open_camera
+    disconnected: list[bool] = []
+
+    def open_failing(cfg: Any) -> Any:
+        camera, frames, truth = real_open(cfg)
+
+        class _Failing:
+            def read(self, timeout_s: float) -> Any:
+                if error is not None:
+                    raise error
+                raise DeviceTimeoutError(f"no depth frame within {timeout_s} s")
+
+            def disconnect(self) -> None:
+                disconnected.append(True)
+                camera.disconnect()
+
+        return _Failing(), frames, truth
+
+    monkeypatch.setattr(runtime.cell, "open_camera", open_failing)
+    result = runner.invoke(app, ["plan", "--cell", "sim", "--seed", "3"])
+    assert result.exit_code == code, (result.exit_code, result.output)
+    assert said in result.output, result.output
+    assert disconnected == [True]

@@ -501,3 +501,95 @@ def test_no_motion_without_a_record(
     esu = [e for e in wire.drain_events(0.2) if e.kind == "esu_output"]
     assert not any("output on" in e.detail for e in esu), esu
     assert r.log_error, "the result must say the log is incomplete"
+
+
+# ------------------------------------------------------------------------------------------- the operator and time
+def test_a_cut_without_the_enable_held_is_no_success(mock_kuka, homing_stack: Path, tmp_path: Path) -> None:
+    """The operator types 'move' and 'cut' but never holds the hold key (a real terminal, nobody's hand on it):
+    the motion runs to its end with the cautery never on — and the trial says no cut was made (FAULT), where a
+    real cell used to report SUCCESS (exit 0)."""
+    import os
+
+    from runtime.trial import TerminalOperator
+    from runtime.trial.terminal_hold_key import TerminalHoldKey
+
+    master, slave = os.openpty()
+    try:
+        operator = TerminalOperator(
+            ask=lambda prompt: "move" if "'move'" in prompt else "cut",
+            show=lambda _: None,
+            hold=TerminalHoldKey(fd=slave),
+        )
+        r = TrialRunner(
+            _cfg(mock_kuka.endpoint, tmp_path / "logs"), TrialOptions(seed=3, models=homing_stack), operator
+        ).run()
+    finally:
+        os.close(master)
+        os.close(slave)
+    assert r.execution.get("status") == "done" and r.execution.get("cautery_on_time_s") == 0.0, r.execution
+    assert r.outcome is TrialOutcome.FAULT, (r.outcome, r.reason)
+    assert "the cautery was never on during the cut" in r.reason, r.reason
+    log = TrialLog.open(r.log_path)
+    cmds = [
+        decode(MsgType.CAUTERY_COMMAND, m.data) for m in log.messages([LogTopic.CAUTERY_COMMAND.value], decode=False)
+    ]
+    assert not any(c.enable for c in cmds)
+    assert _trial_end(r.log_path)["outcome"] == "fault"
+
+
+def test_an_estop_while_the_operator_reviews_aborts_before_any_motion(
+    mock_kuka, homing_stack: Path, tmp_path: Path
+) -> None:
+    """`cautery estop` (its sender, over zenoh) while the plan waits for 'move': the trial aborts (exit 4) the
+    moment the prompt returns, without asking to arm the cautery and without a setpoint — it used to ask both
+    words and end only in the executor."""
+    from hardware.zenoh_session import ZenohEndpoints, ZenohMode
+    from runtime.estop_sender import send_estop
+    from runtime.trial import TerminalOperator
+
+    client = ZenohEndpoints(mode=ZenohMode.CLIENT, connect=(mock_kuka.endpoint,))  # as `cautery estop` opens it
+    asked: list[str] = []
+    box: dict[str, TrialRunner] = {}
+
+    def ask(prompt: str) -> str:
+        asked.append(prompt)
+        report = send_estop(client, "lbr", "test e-stop at review", wait_s=5.0)
+        assert report.acknowledged, report
+        deadline = time.monotonic() + 5.0
+        while not box["runner"].abort_requested and time.monotonic() < deadline:
+            time.sleep(0.005)
+        return "move"
+
+    runner = TrialRunner(
+        _cfg(mock_kuka.endpoint, tmp_path / "logs"),
+        TrialOptions(seed=3, models=homing_stack),
+        TerminalOperator(ask=ask, show=lambda _: None),
+    )
+    box["runner"] = runner
+    r = runner.run()
+    assert r.outcome is TrialOutcome.ABORTED, (r.outcome, r.reason)
+    assert "e-stop" in r.reason and "test e-stop at review" in r.reason, r.reason
+    assert len(asked) == 1 and "'move'" in asked[0], asked  # never asked to arm the cautery
+    assert _commands_in(r.log_path) == 0
+    assert _trial_end(r.log_path)["outcome"] == "aborted"
+
+
+def test_a_plan_older_than_max_plan_age_is_refused(mock_kuka, homing_stack: Path, tmp_path: Path) -> None:
+    """The operator leaves the plan on screen past ``safety.max_plan_age``: the trial is refused at REVIEW, no
+    setpoint sent (the tissue may have moved since the frame was captured)."""
+
+    class _SlowReader(PreapprovedOperator):
+        def confirm_motion(self, summary: dict[str, Any]) -> bool:
+            time.sleep(0.6)
+            return True
+
+    cfg = _cfg(mock_kuka.endpoint, tmp_path / "logs", safety={"state_timeout": 0.3, "max_plan_age": 0.5})
+    r = TrialRunner(cfg, TrialOptions(seed=3, models=homing_stack), _SlowReader()).run()
+    assert r.outcome is TrialOutcome.REFUSED and r.last_state is TrialState.REVIEW, (r.outcome, r.reason)
+    assert "safety.max_plan_age 0.5 s" in r.reason and "s old" in r.reason, r.reason
+    assert _commands_in(r.log_path) == 0
+    actions = [
+        decode(MsgType.OPERATOR_ACTION, m.data).action
+        for m in TrialLog.open(r.log_path).messages([LogTopic.OPERATOR_ACTIONS.value], decode=False)
+    ]
+    assert actions[-1] == "plan_expired", actions

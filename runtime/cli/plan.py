@@ -3,7 +3,8 @@
 Prints the chosen end point (the estimated attachment, task frame), the truncation index, the predicted
 return, the out-of-distribution gate's score and threshold, and timings; in the sim cell also the true
 attachment and the distance to it. ``--png`` draws the rollouts, the chosen one and the convergence curves.
-Exit status: 0 planned, 3 refused (perception, out of distribution, no convergence), 2 bad input.
+Exit status: 0 planned, 3 refused (the camera, the model stack, perception, out of distribution, no
+convergence), 4 Ctrl-C, 2 bad input.
 """
 
 from __future__ import annotations
@@ -104,8 +105,9 @@ def plan(
     from models.stack import DEFAULT_STACK_DIR, load_stack
     from runtime.cell import CellError, open_camera
     from runtime.cell_config import load_cell_config
-    from runtime.decision import DecisionPipeline, DecisionStatus
+    from runtime.decision import DecisionPipeline, DecisionStatus, planner_settings
     from runtime.errors import ConfigError
+    from runtime.planner.errors import PlannerError
 
     if png is not None:
         check_output_file(png, "--png", (".png",))
@@ -127,13 +129,24 @@ def plan(
         print(f"cell refused: {e}", file=sys.stderr)
         raise typer.Exit(ExitCode.REFUSED) from e
     try:
-        t0 = time.perf_counter()
-        frame = camera.read(timeout_s=5.0)
-        capture_s = time.perf_counter() - t0
-    finally:
-        camera.disconnect()
-    pipeline = DecisionPipeline(stack, frames.T_task_camera)
-    decision = pipeline.decide(frame, seed=seed if plan_seed is None else plan_seed)
+        try:
+            t0 = time.perf_counter()
+            frame = camera.read(timeout_s=5.0)
+            capture_s = time.perf_counter() - t0
+        except Exception as e:  # noqa: BLE001 - HardwareError (a frame timeout), a recording that ended, ...
+            print(f"camera refused: {type(e).__name__}: {e}", file=sys.stderr)
+            raise typer.Exit(ExitCode.REFUSED) from e
+        finally:
+            camera.disconnect()
+        try:
+            pipeline = DecisionPipeline(stack, frames.T_task_camera, planner_settings(cfg.models))
+            decision = pipeline.decide(frame, seed=seed if plan_seed is None else plan_seed)
+        except PlannerError as e:  # the cell's N·T does not fit the stack; a network that fails to run
+            print(f"model stack refused: {e}", file=sys.stderr)
+            raise typer.Exit(ExitCode.REFUSED) from e
+    except KeyboardInterrupt:  # nothing moves in a plan: Ctrl-C ends it with the abort's status
+        print("plan aborted (Ctrl-C): nothing was planned", file=sys.stderr)
+        raise typer.Exit(ExitCode.ABORTED) from None
     summary = decision_summary(decision, None if truth is None else truth.attachment_task, capture_s)
     summary["threads"] = threads
     if png is not None and decision.plan is not None:

@@ -43,7 +43,10 @@ def seeded_cell(cfg: CellConfig, seed: int | None, option: str = "--seed") -> tu
     made in it fits only that scene), and 0 on a real cell. A real cell is returned unchanged.
 
     Raises:
-        ConfigError: a sim cell and a seed outside [0, SIM_SEED_MAX], naming the option.
+        ConfigError: a sim cell and a seed outside [0, SIM_SEED_MAX], naming the option; or a seed other than
+            the file's ``sim.seed`` for a sim cell whose frames are perturbed (``sim.perturb_frames``) and that
+            names a calibration file: the seed draws that scene's true frames, so the calibration made in the
+            file's scene would not fit the new one (the arm would move, and cut, with the wrong frames).
     """
     from runtime.cell_config import CellKind
     from runtime.errors import ConfigError
@@ -56,5 +59,12 @@ def seeded_cell(cfg: CellConfig, seed: int | None, option: str = "--seed") -> tu
         raise ConfigError(
             f"{option} {seed}: in the sim cell the seed is also the scene seed (sim.seed), an int within "
             f"[0, {SIM_SEED_MAX}]"
+        )
+    if seed != cfg.sim.seed and cfg.sim.perturb_frames and cfg.calibration.file is not None:
+        raise ConfigError(
+            f"{option} {seed}: this sim cell's frames are perturbed by its scene seed (sim.seed {cfg.sim.seed}) and "
+            f"its calibration file {cfg.calibration.file} was made in that scene; another seed draws other true "
+            f"frames the calibration does not fit. Use {option} {cfg.sim.seed} (or leave it out), or calibrate "
+            "a cell file with the new sim.seed"
         )
     return cfg.with_overrides(sim={"seed": seed}), seed

@@ -46,6 +46,11 @@ _LOG_CHECK_S = 0.1
 """How often the trial looks at its log writer during the motion [s]: a log that stopped recording (a full
 disk, a dead drive) stops the motion — safety and the record over finishing the cut."""
 
+_FAULT_STATUSES = frozenset({"stopped_safety", "fault"})
+"""Executor statuses that are a fault of the trial whatever else happened (``ExecutionStatus`` values): the
+supervisor, the deadline counter or the watchdog stopped the arm, or the cycle failed. An operator's Ctrl-C
+pressed after such a stop must not turn it into an abort (exit 4 instead of 5, and ``aborted`` in the log)."""
+
 
 @dataclass(frozen=True)
 class TrialOptions:
@@ -417,9 +422,20 @@ class TrialRunner:
 
     def _judge(self, execution: dict[str, Any]) -> tuple[TrialOutcome, TrialState, str]:
         status = execution.get("status")
-        if self._abort.is_set():  # the operator's abort: whatever the executor reports, it is the abort's stop
+        if status in _FAULT_STATUSES:  # a safety stop or a fault came first: an abort after it does not hide it
+            return TrialOutcome.FAULT, TrialState.FAULT, execution.get("message") or f"execution {status}"
+        if self._abort.is_set():  # the operator's abort (or an e-stop): it is the abort's stop
             return TrialOutcome.ABORTED, TrialState.ABORTED, self._abort_reason or f"aborted ({status})"
         if status == "done" and not self._safety_lines:
+            on_time = execution.get("cautery_on_time_s")
+            if not (isinstance(on_time, (int, float)) and on_time > 0.0):
+                return (
+                    TrialOutcome.FAULT,
+                    TrialState.FAULT,
+                    f"motion done but the cautery was never on during the cut (on time {on_time} s): the "
+                    "operator's enable was not held, or the interlock denied energy (tip too far from the "
+                    "target) — no cut was made",
+                )
             if self.config.kind is CellKind.SIM and not self._cut_registered.wait(1.0):
                 why = (
                     f"the mock unit: {self._cut_missed}"
@@ -445,7 +461,7 @@ class TrialRunner:
         from models.errors import ModelError
         from models.stack import DEFAULT_STACK_DIR, load_stack
         from runtime.cell import CellError, open_cell, wait_commandable
-        from runtime.decision import DecisionPipeline, DecisionStatus
+        from runtime.decision import DecisionPipeline, DecisionStatus, planner_settings
         from runtime.executor.executor import Executor
         from runtime.trial_log.builders import (
             camera_info_msg,
@@ -480,6 +496,10 @@ class TrialRunner:
             )
             raise _Refuse(TrialState.PREFLIGHT, str(PreflightRefused(check, msg))) from e
         self._cell = cell
+        # an e-stop from now on (the cell's zenoh key, `cautery estop`) aborts the trial at once, in every state:
+        # before the motion it ends the trial at the next check (a prompt returns and the trial stops), during it
+        # the executor stops the arm (it watches the same latch)
+        cell.estop.add_listener(self._on_estop)
         self._truth = cell.truth
         self._subscribe_wire(cell)
         if cfg.calibration.file is not None:
@@ -501,8 +521,8 @@ class TrialRunner:
             wait_commandable(cell.arm, opts.state_timeout)
         except CellError as e:
             raise _Refuse(TrialState.PREFLIGHT, str(PreflightRefused(PreflightCheck.ARM, str(e)))) from e
-        if cell.estop.is_triggered:
-            raise _Refuse(TrialState.PREFLIGHT, f"e-stop is latched ({cell.estop.reason}); reset it first")
+        if cell.estop.is_triggered:  # latched before the listener was added: the same abort
+            raise _Abort(f"e-stop latched before the motion ({cell.estop.reason})")
         self._check_abort()
         # ---- CAPTURE
         self._enter(TrialState.CAPTURE, f"camera {cell.camera.serial}")
@@ -510,6 +530,7 @@ class TrialRunner:
             frame = cell.camera.read(timeout_s=5.0)
         except Exception as e:  # noqa: BLE001 - a camera fault refuses before any motion
             raise _Refuse(TrialState.CAPTURE, str(PreflightRefused(PreflightCheck.CAMERA, str(e)))) from e
+        captured = time.monotonic()  # the frame is at least this old when the motion starts (a lower bound)
         img = depth_image_msg(frame)
         writer.log(LogTopic.DEPTH_IMAGE, img)
         writer.log(LogTopic.DEPTH_CAMERA_INFO, camera_info_msg(frame.intrinsics, frame.timestamp))
@@ -517,7 +538,7 @@ class TrialRunner:
         self._check_abort()
         # ---- PLAN
         self._enter(TrialState.PLAN, f"stack {Path(stack_dir).name}")
-        pipeline = DecisionPipeline(stack, f.T_task_camera)
+        pipeline = DecisionPipeline(stack, f.T_task_camera, planner_settings(cfg.models))
         decision = pipeline.decide(frame, seed=opts.seed)
         if decision.cloud is not None:
             writer.log(LogTopic.CLOUD, pointcloud_msg(decision.cloud.points, frame.timestamp))
@@ -555,12 +576,14 @@ class TrialRunner:
             self._operator_action("decline", "plan not confirmed")
             raise _Refuse(TrialState.REVIEW, "the operator did not confirm the plan (no motion)")
         self._operator_action("confirm", f"approach to {summary['end_point_task']}")
+        self._check_abort()  # an abort or e-stop while the operator read the plan: not asked to arm the cautery
         if not self.operator.arm_cautery_enable():
             self._operator_action("cautery_enable_refused", "")
             raise _Refuse(TrialState.REVIEW, "the operator did not arm the cautery enable (no motion)")
         self._operator_action("cautery_enable_armed", "")
         self._check_abort()
         self._require_log(TrialState.REVIEW)
+        self._require_fresh_plan(captured)
         # ---- APPROACH / CUT / RETRACT (the executor runs the chain; its phases become trial states)
         ex = Executor.from_cell(
             cell,
@@ -603,6 +626,26 @@ class TrialRunner:
         if result.status.value == "done":
             self._enter(TrialState.DONE, "retracted")
         return summary, execution
+
+    def _require_fresh_plan(self, captured: float) -> None:
+        """No motion on a stale scene: refuse in REVIEW when the depth frame the plan was made from was read
+        more than ``safety.max_plan_age`` [s] ago (monotonic ``captured``) — the tissue may have moved since
+        (it is deformable, and the operator may have left the prompt open)."""
+        age = time.monotonic() - captured
+        bound = self.config.safety.max_plan_age
+        if not age <= bound:
+            self._operator_action("plan_expired", f"{age:.1f} s")
+            raise _Refuse(
+                TrialState.REVIEW,
+                f"the plan is {age:.1f} s old (safety.max_plan_age {bound:g} s from the depth frame's capture to "
+                "the motion): the tissue may have moved — run the trial again for a fresh plan (no motion)",
+            )
+
+    def _on_estop(self, record: Any) -> None:
+        """The cell's e-stop latch fired: abort the trial. In a thread of its own, as the signal handler's abort
+        is: the triggering thread (a zenoh callback) must not wait for the operator's hold key to stop."""
+        reason = f"e-stop ({record.source.value}: {record.reason})"
+        threading.Thread(target=self.abort, args=(reason,), name="trial-estop-abort", daemon=True).start()
 
     def _close_executor(self) -> None:
         """Close the executor if there is one (its close stops the arm if it moves and ends the loop at the hold
