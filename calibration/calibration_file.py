@@ -69,9 +69,23 @@ __all__ = [
     "calibration_to_json",
     "load_calibration",
     "save_calibration",
+    "check_fit_data",
+    "REACH",
+    "FIT_MATCH_TOL",
 ]
 
 FORMAT_VERSION = 1
+REACH = {
+    TransformName.T_BASE_CAMERA: 3.0,
+    TransformName.T_BASE_TASK: 3.0,
+    TransformName.T_FLANGE_TCP: 0.5,
+}
+"""The farthest each transform's translation may reach [m]: a camera or a task frame beyond 3 m of the arm's
+base (an LBR Med reaches 0.8–0.82 m), or a tool tip beyond 0.5 m of the flange, is a file written in millimetres
+or mis-edited — refused rather than moved to."""
+FIT_MATCH_TOL = 1e-6
+"""How closely a file's transform must equal the one its fit data holds [m, and for rotation-matrix entries]:
+the file stores it as xyz + quaternion text (exact to ~1e-15); a hand edit or a mis-merge differs by far more."""
 BOUND_CEILING = ResidualBounds(rms=5e-3, max=10e-3)
 """No file may declare looser residual bounds than these [m] (a file cannot vouch for itself)."""
 
@@ -282,6 +296,17 @@ def parse_calibration(
         m = _File.model_validate_json(text, strict=True)
     except ValidationError as e:
         raise CalibrationMalformed(source, _format_errors(e)) from e
+    far = []
+    for name in TransformName:
+        xyz = getattr(m, name.value).xyz
+        reach = math.sqrt(sum(v * v for v in xyz))
+        if not reach <= REACH[name]:
+            far.append(
+                f"{name.value}.xyz {list(xyz)} reaches {reach:.3f} m, beyond {REACH[name]} m (metres expected; "
+                "written in millimetres?)"
+            )
+    if far:
+        raise CalibrationMalformed(source, far)
     base = Path(base_dir)
     try:
         camera = CameraCalibration(
@@ -322,6 +347,62 @@ def parse_calibration(
         return Calibration(cell=m.cell, robot_model=m.robot_model, camera=camera, **transforms)
     except CalibrationError as e:
         raise CalibrationMalformed(source, [str(e)]) from e
+
+
+# What each transform's fit data holds of the fitted result: (the array's names, first found wins; the matrix it is
+# part of; which part; required). The fit library's ``data_arrays`` write the first three kinds; the task-frame
+# routine also records the final frame (after its fixture's offset) and the tool the marks were touched with.
+_FITTED: dict[TransformName, tuple[tuple[tuple[str, ...], TransformName, str, bool], ...]] = {
+    TransformName.T_BASE_CAMERA: ((("T_base_camera",), TransformName.T_BASE_CAMERA, "matrix", True),),
+    TransformName.T_FLANGE_TCP: ((("tip_flange",), TransformName.T_FLANGE_TCP, "translation", True),),
+    TransformName.T_BASE_TASK: (
+        (("T_base_task_final", "T_base_task"), TransformName.T_BASE_TASK, "matrix", True),
+        (("T_flange_tcp",), TransformName.T_FLANGE_TCP, "matrix", False),  # recorded by the routine
+    ),
+}
+
+
+def check_fit_data(calibration: Calibration, source: str | Path) -> None:
+    """Each transform of ``calibration`` must be the one its fit data (``.npz``, pinned by its sha256) holds:
+    the file's values are what the arm moves with, the fit data is what was measured — a hand edit, a
+    mis-merge, or a step re-run after another used it (the task frame touched with an earlier tool, where the
+    fit data records that tool) would otherwise be believed.
+
+    Raises:
+        CalibrationMalformed: a fit data file that cannot be read, lacks the fitted array, or holds another
+            value (naming the transform, the array, both values and the tolerance :data:`FIT_MATCH_TOL`).
+    """
+    problems: list[str] = []
+    for t in calibration.transforms():
+        try:
+            with np.load(t.data_path, allow_pickle=False) as npz:
+                names = set(npz.files)
+                wanted = [k for keys, _, _, _ in _FITTED[t.name] for k in keys if k in names]
+                arrays = {k: np.asarray(npz[k], dtype=np.float64) for k in wanted}
+        except (OSError, ValueError, TypeError) as e:
+            problems.append(f"{t.name.value}: fit data {str(t.data_path)!r} cannot be read as .npz: {e}")
+            continue
+        for keys, of, part, required in _FITTED[t.name]:
+            M = getattr(calibration, of.value).matrix
+            want = M[:3, 3] if part == "translation" else M
+            key = next((k for k in keys if k in arrays), None)
+            if key is None:
+                if required:
+                    problems.append(
+                        f"{t.name.value}: fit data {str(t.data_path)!r} holds none of {list(keys)} (the fitted "
+                        f"{of.value} {part}): the file's value cannot be checked against its fit"
+                    )
+                continue
+            got = arrays[key]
+            if got.shape != want.shape or not np.allclose(got, want, rtol=0.0, atol=FIT_MATCH_TOL):
+                problems.append(
+                    f"{t.name.value}: the file's {of.value} {part} {np.round(want, 6).tolist()} is not the "
+                    f"fitted one in {str(t.data_path)!r} ({key}: {np.round(got, 6).tolist()}; tolerance "
+                    f"{FIT_MATCH_TOL:g}): the file was edited by hand or mis-merged, or a step was re-run since it "
+                    "was written (its fit data replaced) — re-run that step and every step after it"
+                )
+    if problems:
+        raise CalibrationMalformed(source, problems)
 
 
 def _relative_data(p: Path, base: Path) -> str:
@@ -427,7 +508,8 @@ def load_calibration(
         now: current time (timezone-aware); the current UTC time when None.
         expected_cell: the cell's name, checked when given.
         resolution: ``(width, height)`` [px] the camera streams at, checked when given.
-        verify_data: check that each transform's fit data exists beside the file with its recorded sha256.
+        verify_data: check that each transform's fit data exists beside the file with its recorded sha256, and
+            holds the file's transform (:func:`check_fit_data`).
 
     Raises:
         CalibrationMissing: the file (or, with ``verify_data``, a fit data file) does not exist.
@@ -457,6 +539,7 @@ def load_calibration(
                         f"the file records {t.data_sha256}"
                     ],
                 )
+        check_fit_data(cal, p)
     cal.check(
         expected_serial=expected_serial,
         expected_robot=expected_robot,

@@ -261,6 +261,14 @@ class ControlConfig(_Strict):
     tool_acceleration: float = Field(0.25, gt=0.0, le=2.0, description="[m/s^2]")
     tool_jerk: float = Field(2.0, gt=0.0, le=50.0, description="[m/s^3]")
     retract_height: float = Field(0.08, ge=0.02, le=0.3, description="[m] above the cut point, task frame z")
+    start_tolerance: float = Field(
+        0.03,
+        gt=0.0,
+        le=0.1,
+        description="[m] the tool tip must be this close to the model stack's start position when a trial "
+        "captures its frame (the paper's fixed initial pose): a tool elsewhere — over the tissue after a "
+        "retract — would be in the camera's view and the plan's first waypoint far from it",
+    )
 
     @model_validator(mode="after")
     def _slow_near_tissue(self) -> ControlConfig:

@@ -19,7 +19,7 @@ import numpy.typing as npt
 import yaml
 
 from models.errors import ModelError
-from models.stack import DEFAULT_STACK_DIR, load_stack
+from models.stack import DEFAULT_STACK_DIR, MANIFEST_HASH_KEY, load_stack
 from runtime.cell_config import parse_config_yaml
 from runtime.decision import Decision, DecisionPipeline
 from runtime.errors import CauteryRuntimeError
@@ -54,6 +54,8 @@ class ReplayReport:
         decision: the replayed decision (for plotting).
         log_damage: what is wrong with the log file itself ("" when it is complete and intact): truncated,
             corrupt records skipped, not closed cleanly — the replay used what could be read.
+        notes: what the replay found that is not a difference (e.g. the stack's manifest differs from the logged
+            one only in its provenance: the same stack).
     """
 
     log_path: Path
@@ -67,6 +69,7 @@ class ReplayReport:
     replayed: dict[str, Any]
     decision: Decision = field(repr=False)
     log_damage: str = ""
+    notes: tuple[str, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -80,6 +83,7 @@ class ReplayReport:
             "logged": self.logged,
             "replayed": self.replayed,
             "log_damage": self.log_damage,
+            "notes": list(self.notes),
         }
 
 
@@ -207,6 +211,13 @@ def replay_log(path: str | Path, models: str | Path | None = None, plan_id: str 
     hashes_logged = inputs.model_hashes or log.metadata(MetadataName.MODELS.value) or {}
     logged_hashes = {k: v for k, v in hashes_logged.items() if k != "dir"}
     same_stack = dict(stack.hashes) == logged_hashes
+    notes: list[str] = []
+    if not same_stack and _only_provenance_differs(stack, logged_hashes, inputs.model_manifest):
+        same_stack = True
+        notes.append(
+            "stack: the same graphs and contract as the logged stack; its manifest's provenance differs (e.g. "
+            "metrics recorded since by `cautery models eval --record`)"
+        )
     logged_settings = inputs.settings or {}
     conv = logged_settings.get("convergence") or {}
     try:
@@ -264,6 +275,29 @@ def replay_log(path: str | Path, models: str | Path | None = None, plan_id: str 
         replayed=replayed,
         decision=decision,
         log_damage=_log_damage(log),
+        notes=tuple(notes),
+    )
+
+
+def _only_provenance_differs(stack: Any, logged_hashes: dict[str, Any], logged_manifest: Any) -> bool:
+    """True when ``stack`` is the logged stack but for its manifest's provenance: every model file's sha256 as
+    logged, and the logged manifest (the log's ``model_manifest.json``) equal to the stack's in everything but
+    ``provenance`` (the record of how it was made, which plans never read). False when the log has no manifest
+    or it does not parse."""
+    from models.errors import ModelError
+    from models.manifest import manifest_from_json
+
+    files = {k: v for k, v in stack.hashes.items() if k != MANIFEST_HASH_KEY}
+    if logged_manifest is None or files != {k: v for k, v in logged_hashes.items() if k != MANIFEST_HASH_KEY}:
+        return False
+    try:
+        theirs = manifest_from_json(logged_manifest.data, source="the log's model_manifest.json")
+    except ModelError:
+        return False
+    ours = stack.manifest
+    return bool(
+        theirs.files == ours.files
+        and theirs.spec().model_dump(exclude={"provenance"}) == ours.spec().model_dump(exclude={"provenance"})
     )
 
 

@@ -55,8 +55,7 @@ def _transform(
     per_point: np.ndarray,
     date: datetime = DATE,
 ) -> CalibratedTransform:
-    rng = np.random.default_rng(seed)
-    T = make_transform(Rotation.from_rotvec(rng.normal(size=3)).as_matrix(), rng.normal(0, 0.5, 3))
+    T = _matrix(name, seed)
     return CalibratedTransform(
         name=name,
         matrix=T,
@@ -69,8 +68,26 @@ def _transform(
     )
 
 
+def _matrix(name: TransformName, seed: int) -> np.ndarray:
+    """A random rigid transform for ``name``, its translation within reach (a tool tip within 0.5 m)."""
+    rng = np.random.default_rng(seed)
+    scale = 0.1 if name is TransformName.T_FLANGE_TCP else 0.5
+    return make_transform(Rotation.from_rotvec(rng.normal(size=3)).as_matrix(), rng.normal(0, scale, 3))
+
+
+def _fitted(name: TransformName) -> dict[str, np.ndarray]:
+    """What the routines keep of the fitted result in ``name``'s fit data (seeds as in make_calibration)."""
+    seeds = {TransformName.T_BASE_CAMERA: 0, TransformName.T_FLANGE_TCP: 1, TransformName.T_BASE_TASK: 2}
+    if name is TransformName.T_BASE_CAMERA:
+        return {"T_base_camera": _matrix(name, 0)}
+    if name is TransformName.T_FLANGE_TCP:
+        return {"tip_flange": _matrix(name, 1)[:3, 3]}
+    return {"T_base_task_final": _matrix(name, seeds[name]), "T_flange_tcp": _matrix(TransformName.T_FLANGE_TCP, 1)}
+
+
 def make_calibration(folder: Path, stem: str = "cell", **dates: datetime) -> tuple[Path, Calibration]:
-    """A valid calibration of a med7 cell whose fit data are written beside ``folder/<stem>.json``."""
+    """A valid calibration of a med7 cell whose fit data (holding the fitted transforms, as the routines
+    write them) are written beside ``folder/<stem>.json``."""
     path = folder / f"{stem}.json"
     ddir = data_dir(path)
     rng = np.random.default_rng(0)
@@ -82,7 +99,9 @@ def make_calibration(folder: Path, stem: str = "cell", **dates: datetime) -> tup
     ts = {}
     for i, (name, method, fname, n) in enumerate(specs):
         per_point = np.abs(rng.normal(0, 2e-4, n))
-        sha = save_fit_data(ddir / fname, {"points": rng.normal(size=(n, 3)), "errors": per_point})
+        sha = save_fit_data(
+            ddir / fname, {"points": rng.normal(size=(n, 3)), "errors": per_point, **_fitted(name)}
+        )
         ts[name.value] = _transform(
             name, method, i, ddir / fname, sha, per_point, dates.get(name.value, DATE)
         )
@@ -416,3 +435,76 @@ def test_save_fit_data_is_atomic(tmp_path: Path) -> None:
         save_fit_data(p, {"a": np.array([{}], dtype=object)})
     assert np.load(p)["a"].tolist() == [0, 1, 2]
     assert os.listdir(tmp_path / "d") == ["x.npz"]
+
+
+# ------------------------------------------------------------------------------------------- file vs fit data
+def _saved(tmp_path: Path) -> tuple[Path, dict[str, Any]]:
+    path, cal = make_calibration(tmp_path)
+    save_calibration(path, cal)
+    return path, json.loads(path.read_text())
+
+
+_NAMES = [n.value for n in TransformName]
+
+
+@given(name=st.sampled_from(_NAMES), axis=st.integers(0, 2), delta=st.floats(1e-5, 0.05) | st.floats(-0.05, -1e-5))
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+def test_a_transform_edited_after_its_fit_is_refused(tmp_path: Path, name: str, axis: int, delta: float) -> None:
+    """A hand edit or a mis-merge of a transform's xyz (1 cm moves the cut 1 cm, and the workspace box moves
+    with the task frame, so nothing else would catch it): refused, naming the transform and its fit data."""
+    path, doc = _saved(tmp_path)
+    doc[name]["xyz"][axis] += delta
+    path.write_text(json.dumps(doc))
+    with pytest.raises(CalibrationMalformed) as ei:
+        load(path)
+    msg = str(ei.value)
+    assert "is not the fitted one" in msg and "tolerance 1e-06" in msg, msg
+    assert f"{name}:" in msg or "T_flange_tcp matrix" in msg, msg  # the tool: its own fit and the task's
+
+
+def test_an_unedited_file_matches_its_fit_data(tmp_path: Path) -> None:
+    path, doc = _saved(tmp_path)
+    doc["T_base_camera"]["xyz"][0] += 1e-8  # far below the tolerance: the file's text rounding
+    path.write_text(json.dumps(doc))
+    load(path)
+
+
+def test_a_task_frame_touched_with_another_tool_is_refused(tmp_path: Path) -> None:
+    """The tool re-fitted after the task frame was touched with the earlier one: the task frame is not valid
+    for the new tool (the marks were located with the old tip)."""
+    path, doc = _saved(tmp_path)
+    task_npz = data_dir(path) / "task.npz"
+    arrays = dict(np.load(task_npz))
+    arrays["T_flange_tcp"] = arrays["T_flange_tcp"].copy()
+    arrays["T_flange_tcp"][2, 3] += 0.002  # the earlier pivot's tip, 2 mm off
+    doc["T_base_task"]["data_sha256"] = save_fit_data(task_npz, arrays)
+    path.write_text(json.dumps(doc))
+    with pytest.raises(CalibrationMalformed, match=r"T_base_task: the file's T_flange_tcp matrix .* is not the fitted"):
+        load(path)
+
+
+def test_fit_data_without_the_fitted_transform_is_refused(tmp_path: Path) -> None:
+    path, doc = _saved(tmp_path)
+    npz = data_dir(path) / "handeye.npz"
+    arrays = {k: v for k, v in np.load(npz).items() if k != "T_base_camera"}
+    doc["T_base_camera"]["data_sha256"] = save_fit_data(npz, arrays)
+    path.write_text(json.dumps(doc))
+    with pytest.raises(CalibrationMalformed, match=r"holds none of \['T_base_camera'\] \(the fitted T_base_camera"):
+        load(path)
+
+
+@pytest.mark.parametrize(
+    ("name", "xyz", "reach"),
+    [
+        ("T_flange_tcp", [0.0, 0.0, 150.0], "reaches 150.000 m, beyond 0.5 m"),  # the tool in millimetres
+        ("T_base_camera", [400.0, -300.0, 600.0], "beyond 3.0 m"),
+        ("T_base_task", [0.0, 3.5, 0.0], "reaches 3.500 m, beyond 3.0 m"),
+    ],
+)
+def test_a_translation_beyond_reach_is_refused(tmp_path: Path, name: str, xyz: list[float], reach: str) -> None:
+    path, doc = _saved(tmp_path)
+    doc[name]["xyz"] = xyz
+    path.write_text(json.dumps(doc))
+    with pytest.raises(CalibrationMalformed, match="written in millimetres") as ei:
+        load(path, verify_data=False)
+    assert f"{name}.xyz" in str(ei.value) and reach in str(ei.value), str(ei.value)

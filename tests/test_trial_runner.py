@@ -80,6 +80,80 @@ def test_refused_when_model_stack_fails_verification(mock_kuka, homing_stack: Pa
     assert TrialState.CAPTURE not in rec.states
 
 
+def test_refused_when_the_cells_rollouts_do_not_fit_the_planner(mock_kuka, homing_stack: Path, tmp_path: Path) -> None:
+    """A cell asking for 10000 rollouts of 1000 steps (each within the config's bounds, their product past the
+    planner's): refused at PREFLIGHT, naming the model stack — it used to open the cell, capture, and FAULT at
+    PLAN (exit 5, which says the arm was stopped by a safety check)."""
+    cfg = _cfg(mock_kuka.endpoint, tmp_path / "logs", models={"rollouts": 10000, "horizon": 1000})
+    r = TrialRunner(cfg, TrialOptions(seed=2, models=homing_stack), PreapprovedOperator()).run()
+    assert r.outcome is TrialOutcome.REFUSED and r.last_state is TrialState.PREFLIGHT, (r.outcome, r.reason)
+    assert PreflightCheck.MODEL_STACK.value in r.reason and "rollouts" in r.reason, r.reason
+    assert _commands_in(r.log_path) == 0
+
+
+def test_a_plan_that_leaves_the_workspace_is_refused_before_the_review(
+    mock_kuka, homing_stack: Path, tmp_path: Path
+) -> None:
+    """A cell whose workspace box ends 9 cm above the table: the plan's retract point (8 cm above the cut) lies
+    outside it. Refused at PLAN, the operator never asked — it used to be confirmed and armed, then refused by
+    the executor ("outside the workspace")."""
+    asked: list[str] = []
+
+    class _Recording(PreapprovedOperator):
+        def confirm_motion(self, summary: dict[str, Any]) -> bool:
+            asked.append("confirm")
+            return True
+
+    cfg = _cfg(
+        mock_kuka.endpoint,
+        tmp_path / "logs",
+        safety={"state_timeout": 0.3, "workspace_min": [-0.15, -0.6, 0.015], "workspace_max": [0.15, -0.2, 0.09]},
+    )
+    r = TrialRunner(cfg, TrialOptions(seed=3, models=homing_stack), _Recording()).run()
+    assert r.outcome is TrialOutcome.REFUSED and r.last_state is TrialState.PLAN, (r.outcome, r.reason)
+    assert "the planned motion leaves the workspace" in r.reason and "retract point" in r.reason, r.reason
+    assert asked == []
+    assert _commands_in(r.log_path) == 0
+
+
+def test_a_tool_away_from_the_stacks_start_refuses_the_capture(mock_kuka, homing_stack: Path, tmp_path: Path) -> None:
+    """The mock arm's tip rests 0.02 mm from the stack's start; with a tolerance below that the trial is refused at
+    CAPTURE — no frame taken, no setpoint — naming the tip, the start, the distance and the way to move there."""
+    cfg = _cfg(mock_kuka.endpoint, tmp_path / "logs", control={"start_tolerance": 1e-6})
+    runner = TrialRunner(cfg, TrialOptions(seed=2, models=homing_stack), PreapprovedOperator())
+    r = runner.run()
+    # an e-stop reaching the listener after the trial ended (an echo of the cell's latch) changes nothing
+    from safety.estop import EStopRecord, EStopSource
+
+    runner._on_estop(EStopRecord(EStopSource.ZENOH, "late echo", time.monotonic()))
+    assert not runner.abort_requested
+    assert r.outcome is TrialOutcome.REFUSED and r.last_state is TrialState.CAPTURE, (r.outcome, r.reason)
+    assert "from the model stack's start [0.0, -0.3, 0.05] m" in r.reason, r.reason
+    assert "control.start_tolerance 0.001 mm" in r.reason, r.reason
+    assert "cautery move --cell sim --to 0 -0.3 0.05" in r.reason, r.reason
+    log = TrialLog.open(r.log_path)
+    assert sum(1 for _ in log.messages([LogTopic.DEPTH_IMAGE.value], decode=False)) == 0
+    assert _commands_in(r.log_path) == 0
+
+
+def test_unusable_waypoints_are_refused_before_the_review(
+    mock_kuka, homing_stack: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Waypoints the workspace check cannot read (its ExecutorError) refuse the trial at PLAN — not a FAULT."""
+    import runtime.executor.executor as executor_module
+    from runtime.executor.errors import ExecutorError
+
+    def unreadable(*args: Any, **kwargs: Any) -> Any:
+        raise ExecutorError("waypoints must have shape (N, 3) [m], got (2, 2)")
+
+    monkeypatch.setattr(executor_module, "trial_workspace_violations", unreadable)
+    cfg = _cfg(mock_kuka.endpoint, tmp_path / "logs")
+    r = TrialRunner(cfg, TrialOptions(seed=3, models=homing_stack), PreapprovedOperator()).run()
+    assert r.outcome is TrialOutcome.REFUSED and r.last_state is TrialState.PLAN, (r.outcome, r.reason)
+    assert "the planned waypoints are unusable: waypoints must have shape (N, 3)" in r.reason, r.reason
+    assert _commands_in(r.log_path) == 0
+
+
 def test_refused_when_calibration_missing(mock_kuka, homing_stack: Path, tmp_path: Path) -> None:
     cfg = _cfg(mock_kuka.endpoint, tmp_path / "logs", calibration={"file": tmp_path / "nope.json"})
     r = TrialRunner(cfg, TrialOptions(seed=1, models=homing_stack), PreapprovedOperator()).run()
@@ -399,6 +473,25 @@ def test_replay_reproduces_the_logged_decision(mock_kuka, homing_stack: Path, tm
     assert dict(TrialLog.open(cut).planner_inputs().model_hashes) == {}  # no summary in it
     rep3 = replay_log(cut)
     assert rep3.same_stack and rep3.reproduced and rep3.differences == (), rep3.differences
+    # the same stack with metrics recorded in its manifest since (`models eval --record`): still the same
+    # stack, a reproduction with a note — not "hashes differ" (its manifest's hash changed)
+    from models.manifest import Manifest, load_manifest, write_manifest
+    from models.training.sample_efficiency import record_metrics
+
+    evaluated = tmp_path / "evaluated_stack"
+    shutil.copytree(homing_stack, evaluated)
+    record_metrics(evaluated, {"held_out_accuracy": 0.9})
+    rep4 = replay_log(r.log_path, models=evaluated)
+    assert rep4.same_stack and rep4.reproduced and rep4.differences == (), rep4.differences
+    assert len(rep4.notes) == 1 and "provenance" in rep4.notes[0], rep4.notes
+    assert rep.notes == ()
+    # ... but another contract over the same graphs (here N) is another stack
+    recontracted = tmp_path / "recontracted_stack"
+    shutil.copytree(homing_stack, recontracted)
+    m = load_manifest(recontracted)
+    write_manifest(Manifest.build(m.spec().model_copy(update={"rollouts": 150}), m.files), recontracted)
+    rep5 = replay_log(r.log_path, models=recontracted)
+    assert not rep5.same_stack and not rep5.reproduced and rep5.notes == ()
 
 
 def _copy_without(src: Path, dst: Path, topic: str) -> None:

@@ -16,6 +16,13 @@ it was sent, the check missed its tolerance — the message says which step and 
 answered ``q``, Ctrl-C, SIGTERM, end of input: the arm stopped, nothing more saved); 5 fault (a calibration
 motion was stopped by the supervisor or the e-stop: the arm holds). Before the arm moves by itself (hand-eye
 pose set, check) the operator types ``move``.
+
+A real cell opens only with a calibration file that loads (its camera serial, robot, resolution and age), so
+its FIRST calibration — and one after the file expired or the camera was changed — cannot run from this command
+yet: the cell's supervisor fences every calibration motion with the workspace box in the task frame, and a real
+cell has no nominal frames to place that box with before it is calibrated (the sim's reference geometry is not
+a real cell's, and guessing one would put the fence where the table may not be). A real cell's first calibration
+needs such nominal frames in its config first; until then it is refused, naming the calibration file's problem.
 """
 
 from __future__ import annotations
@@ -139,7 +146,10 @@ def _session(cell: str, seed: int | None, nominal: bool, out: Path | None, as_js
         except (CauteryRuntimeError, HardwareError) as e:
             hint = ""
             if cfg.kind is CellKind.REAL and "calibration" in str(e):
-                hint = " (a real cell cannot be opened for its first calibration yet: see the calibrate module notes)"
+                hint = (
+                    " (a real cell opens only with a calibration file that loads, so its first calibration cannot "
+                    "run yet: it has no nominal frames to fence the motions with; see runtime/cli/calibrate.py)"
+                )
             raise _fail(f"cannot open cell {cfg.name!r}: {e}{hint}") from e
         with opened as c:
             try:

@@ -106,8 +106,7 @@ def plan(
     from runtime.cell import CellError, open_camera
     from runtime.cell_config import load_cell_config
     from runtime.decision import DecisionPipeline, DecisionStatus, planner_settings
-    from runtime.errors import ConfigError
-    from runtime.planner.errors import PlannerError
+    from runtime.errors import CauteryRuntimeError, ConfigError
 
     if png is not None:
         check_output_file(png, "--png", (".png",))
@@ -141,7 +140,7 @@ def plan(
         try:
             pipeline = DecisionPipeline(stack, frames.T_task_camera, planner_settings(cfg.models))
             decision = pipeline.decide(frame, seed=seed if plan_seed is None else plan_seed)
-        except PlannerError as e:  # the cell's N·T does not fit the stack; a network that fails to run
+        except CauteryRuntimeError as e:  # PlannerError: N·(T+1) too large, a network that fails; PerceptionError
             print(f"model stack refused: {e}", file=sys.stderr)
             raise typer.Exit(ExitCode.REFUSED) from e
     except KeyboardInterrupt:  # nothing moves in a plan: Ctrl-C ends it with the abort's status

@@ -67,6 +67,8 @@ def replay(
         print(f"  replayed: {report.replayed}")
         for line in report.differences:
             print(f"  difference: {line}")
+        for line in report.notes:
+            print(f"  note: {line}")
     if models is not None and not report.same_stack:
         raise typer.Exit(ExitCode.OK)
     raise typer.Exit(ExitCode.OK if report.reproduced else ExitCode.REFUSED)

@@ -124,7 +124,8 @@ def trial(
 
         operator = TerminalOperator(ask=ask, show=lambda t: console.print(t))
     try:
-        runner = TrialRunner(cfg, TrialOptions(seed=seed, models=models), operator, progress)
+        options = TrialOptions(seed=seed, models=models, cell_file=None if cell == "sim" else Path(cell))
+        runner = TrialRunner(cfg, options, operator, progress)
     except CauteryRuntimeError as e:
         console.print(f"[red]{e}[/red]")
         raise typer.Exit(ExitCode.USAGE) from e

@@ -54,7 +54,7 @@ from hardware.arm import Arm
 from hardware.cautery import CauteryUnit
 from hardware.errors import HardwareError
 from hardware.kinematics import RobotKinematics
-from runtime.cell_config import CellConfig
+from runtime.cell_config import CellConfig, SafetyLimitsConfig
 from runtime.executor.acceleration_governor import JointAccelerationGovernor
 from runtime.executor.cartesian_reference import CartesianReference, ReferenceLimits
 from runtime.executor.collector_pause import collector_paused, release_frozen
@@ -105,6 +105,8 @@ __all__ = [
     "CartesianSource",
     "CutSource",
     "Executor",
+    "workspace_violations",
+    "trial_workspace_violations",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -678,20 +680,12 @@ class Executor:
         """
         t_call = time.monotonic()
         try:
-            wp = np.array(waypoints_task, dtype=np.float64)
-            if wp.ndim == 1 and wp.shape == (3,):
-                wp = wp[None, :]
-            if wp.ndim != 2 or wp.shape[1] != 3 or wp.shape[0] < 1:
-                raise ExecutorError(f"waypoints must have shape (N, 3) [m], got {wp.shape}")
-            cut = CutMotion.from_config(wp[-1], self.config.cut, self.T_base_task)
-            up = retract_waypoint(cut.center_task, self.config.control.retract_height)
+            wp, cut, up = _trial_geometry(waypoints_task, self.config, self.T_base_task)
         except (ExecutorError, TypeError, ValueError) as e:
             return self._refused(f"invalid trial: {e}", t_call)
-        checks = [(f"waypoint {i}", p) for i, p in enumerate(wp)]
-        stroke = np.array([cut.amplitude, 0.0, 0.0])
-        checks += [("cut stroke +x", cut.center_task + stroke), ("cut stroke -x", cut.center_task - stroke)]
-        checks += [("retract point", up)]
-        bad = self._outside_workspace([(n, transform_points(self.T_base_task, p)) for n, p in checks])
+        bad = self._outside_workspace(
+            [(n, transform_points(self.T_base_task, p)) for n, p in _trial_checkpoints(wp, cut, up)]
+        )
         if bad:
             return self._refused("outside the workspace", t_call, bad)
         plan = self._trial_plan(wp, cut, up)
@@ -784,29 +778,8 @@ class Executor:
     def _outside_workspace(self, points: Sequence[tuple[str, FloatArray]]) -> tuple[Violation, ...]:
         """A WORKSPACE violation per base-frame point [m] outside the cell's box; value and bound in the TASK
         frame, where the box is configured (``safety.workspace_min`` … ``workspace_max``)."""
-        lo = np.array(self.config.safety.workspace_min)
-        hi = np.array(self.config.safety.workspace_max)
         R, t = self.T_base_task[:3, :3], self.T_base_task[:3, 3]
-        out: list[Violation] = []
-        for name, p_base in points:
-            p = (np.asarray(p_base) - t) @ R
-            excess = np.maximum(lo - p, p - hi)
-            axis = int(np.argmax(excess))
-            if not excess[axis] > 0.0:
-                continue
-            bound = float(hi[axis] if p[axis] > hi[axis] else lo[axis])
-            out.append(
-                Violation(
-                    ViolationKind.WORKSPACE,
-                    float(p[axis]),
-                    bound,
-                    axis,
-                    f"{name} at task {np.round(p, 4).tolist()} m is outside the workspace box: task "
-                    f"{'xyz'[axis]} = {p[axis]:.4f} m, bound {bound:.4f} m "
-                    f"(box {lo.tolist()} to {hi.tolist()})",
-                )
-            )
-        return tuple(out)
+        return workspace_violations([(name, (np.asarray(p) - t) @ R) for name, p in points], self.config.safety)
 
     def _snapshot_ok(self) -> tuple[FloatArray | None, str]:
         """The measured joints when the arm is ready to be commanded, else (None, why)."""
@@ -1075,3 +1048,88 @@ class Executor:
             setpoints_sent=self.loop.sent - sent0,
             message=message,
         )
+
+
+def workspace_violations(
+    points_task: Sequence[tuple[str, npt.ArrayLike]], safety: SafetyLimitsConfig
+) -> tuple[Violation, ...]:
+    """A WORKSPACE violation per named TASK-frame point [m], shape (3,) each, outside the cell's box
+    (``safety.workspace_min`` … ``workspace_max``), with the value and the bound of the worst axis."""
+    lo = np.array(safety.workspace_min)
+    hi = np.array(safety.workspace_max)
+    out: list[Violation] = []
+    for name, p_task in points_task:
+        p = np.asarray(p_task, dtype=np.float64)
+        if not np.isfinite(p).all():  # NaN compares false with every bound: it would pass as inside
+            axis = int(np.argmin(np.isfinite(p)))
+            out.append(
+                Violation(
+                    ViolationKind.NON_FINITE,
+                    float(p[axis]),
+                    math.nan,
+                    axis,
+                    f"{name} at task {p.tolist()} m is not a finite point (task {'xyz'[axis]} = {p[axis]})",
+                )
+            )
+            continue
+        excess = np.maximum(lo - p, p - hi)
+        axis = int(np.argmax(excess))
+        if not excess[axis] > 0.0:
+            continue
+        bound = float(hi[axis] if p[axis] > hi[axis] else lo[axis])
+        out.append(
+            Violation(
+                ViolationKind.WORKSPACE,
+                float(p[axis]),
+                bound,
+                axis,
+                f"{name} at task {np.round(p, 4).tolist()} m is outside the workspace box: task "
+                f"{'xyz'[axis]} = {p[axis]:.4f} m, bound {bound:.4f} m "
+                f"(box {lo.tolist()} to {hi.tolist()})",
+            )
+        )
+    return tuple(out)
+
+
+def _trial_geometry(
+    waypoints_task: npt.ArrayLike, config: CellConfig, T_base_task: FloatArray
+) -> tuple[FloatArray, CutMotion, FloatArray]:
+    """(waypoints [m] shape (N, 3), the cut about the last one, the retract point [m]), all in the TASK frame.
+
+    Raises:
+        ExecutorError: waypoints not of shape (N, 3) with N >= 1 (TypeError / ValueError: not numbers).
+    """
+    wp = np.array(waypoints_task, dtype=np.float64)
+    if wp.ndim == 1 and wp.shape == (3,):
+        wp = wp[None, :]
+    if wp.ndim != 2 or wp.shape[1] != 3 or wp.shape[0] < 1:
+        raise ExecutorError(f"waypoints must have shape (N, 3) [m], got {wp.shape}")
+    cut = CutMotion.from_config(wp[-1], config.cut, T_base_task)
+    return wp, cut, retract_waypoint(cut.center_task, config.control.retract_height)
+
+
+def _trial_checkpoints(wp: FloatArray, cut: CutMotion, up: FloatArray) -> list[tuple[str, FloatArray]]:
+    """The TASK-frame points [m] a trial's motion passes: each waypoint, both ends of the cut's stroke, the
+    retract point."""
+    checks = [(f"waypoint {i}", p) for i, p in enumerate(wp)]
+    stroke = np.array([cut.amplitude, 0.0, 0.0])
+    checks += [("cut stroke +x", cut.center_task + stroke), ("cut stroke -x", cut.center_task - stroke)]
+    return checks + [("retract point", up)]
+
+
+def trial_workspace_violations(
+    waypoints_task: npt.ArrayLike, config: CellConfig, T_base_task: npt.ArrayLike
+) -> tuple[Violation, ...]:
+    """The workspace violations of a trial's motion through ``waypoints_task`` [m], shape (N, 3), TASK frame —
+    the check :meth:`Executor.execute` refuses with, made before an executor exists (the trial asks it before
+    the operator reviews a plan that could never run).
+
+    Raises:
+        ExecutorError: the waypoints are not of shape (N, 3), or ``T_base_task`` not rigid.
+    """
+    T = check_transform(T_base_task, "T_base_task")
+    try:
+        wp, cut, up = _trial_geometry(waypoints_task, config, T)
+    except (TypeError, ValueError) as e:
+        raise ExecutorError(f"waypoints must be numbers of shape (N, 3) [m]: {e}") from e
+    return workspace_violations(_trial_checkpoints(wp, cut, up), config.safety)

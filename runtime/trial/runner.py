@@ -62,12 +62,15 @@ class TrialOptions:
         models: model stack folder (None: the cell's, else the shipped default).
         spawn_mock: sim cell only — start the mock KUKA process when none answers.
         state_timeout: wait this long for a commandable arm in preflight [s].
+        cell_file: the cell's file as the operator named it (None: the built-in sim cell, or not known), for the
+            commands the trial's messages suggest.
     """
 
     seed: int
     models: Path | None = None
     spawn_mock: bool = True
     state_timeout: float = 5.0
+    cell_file: Path | None = None
 
 
 @dataclass(frozen=True)
@@ -193,6 +196,7 @@ class TrialRunner:
         now = datetime.now(timezone.utc)
         self.trial_id = f"trial-{now:%Y%m%dT%H%M%S}-{config.name}-s{options.seed}-{uuid.uuid4().hex[:6]}"
         self._abort = threading.Event()
+        self._finished = threading.Event()  # set when the trial starts shutting down (the e-stop listener stops)
         self._abort_reason = ""
         self._lock = threading.RLock()  # abort() may run while this thread holds it (a signal handler)
         self._executor: Any = None
@@ -399,7 +403,9 @@ class TrialRunner:
                 outcome, state, reason = TrialOutcome.REFUSED, TrialState.REFUSED, e.reason
                 plan_summary = self._plan_summary
             except (_Abort, KeyboardInterrupt) as e:
-                outcome, state, reason = TrialOutcome.ABORTED, TrialState.ABORTED, str(e) or "operator abort (Ctrl-C)"
+                # the abort's own reason first (an e-stop's, when one ended a prompt), then the exception's
+                why = self._abort_reason or str(e) or "operator abort (Ctrl-C)"
+                outcome, state, reason = TrialOutcome.ABORTED, TrialState.ABORTED, why
                 plan_summary, execution = self._plan_summary, self._execution
             except Exception as e:  # noqa: BLE001 - any fault ends the same safe way
                 outcome, state = TrialOutcome.FAULT, TrialState.FAULT
@@ -462,7 +468,8 @@ class TrialRunner:
         from models.stack import DEFAULT_STACK_DIR, load_stack
         from runtime.cell import CellError, open_cell, wait_commandable
         from runtime.decision import DecisionPipeline, DecisionStatus, planner_settings
-        from runtime.executor.executor import Executor
+        from runtime.executor.errors import ExecutorError
+        from runtime.executor.executor import Executor, trial_workspace_violations
         from runtime.trial_log.builders import (
             camera_info_msg,
             depth_frame_info_msg,
@@ -496,7 +503,7 @@ class TrialRunner:
             )
             raise _Refuse(TrialState.PREFLIGHT, str(PreflightRefused(check, msg))) from e
         self._cell = cell
-        # an e-stop from now on (the cell's zenoh key, `cautery estop`) aborts the trial at once, in every state:
+        # an e-stop from now on (the cell's zenoh key, `cautery estop`) aborts the trial, in every state:
         # before the motion it ends the trial at the next check (a prompt returns and the trial stops), during it
         # the executor stops the arm (it watches the same latch)
         cell.estop.add_listener(self._on_estop)
@@ -517,15 +524,22 @@ class TrialRunner:
                 ],
             ),
         )
+        try:  # the planner's checks of the stack and the cell's N and T refuse here, before the arm is waited for
+            pipeline = DecisionPipeline(stack, f.T_task_camera, planner_settings(cfg.models))
+        except CauteryRuntimeError as e:  # InvalidPlannerSettings (N·(T+1) too large), RewriteParityError, ...
+            raise _Refuse(TrialState.PREFLIGHT, str(PreflightRefused(PreflightCheck.MODEL_STACK, str(e)))) from e
         try:
             wait_commandable(cell.arm, opts.state_timeout)
         except CellError as e:
             raise _Refuse(TrialState.PREFLIGHT, str(PreflightRefused(PreflightCheck.ARM, str(e)))) from e
         if cell.estop.is_triggered:  # latched before the listener was added: the same abort
-            raise _Abort(f"e-stop latched before the motion ({cell.estop.reason})")
+            raise _Abort(
+                f"e-stop latched before the motion ({cell.estop.reason}): clear its cause, then start the trial again"
+            )
         self._check_abort()
         # ---- CAPTURE
         self._enter(TrialState.CAPTURE, f"camera {cell.camera.serial}")
+        self._require_start_pose(cell, stack.manifest.start)
         try:
             frame = cell.camera.read(timeout_s=5.0)
         except Exception as e:  # noqa: BLE001 - a camera fault refuses before any motion
@@ -538,7 +552,6 @@ class TrialRunner:
         self._check_abort()
         # ---- PLAN
         self._enter(TrialState.PLAN, f"stack {Path(stack_dir).name}")
-        pipeline = DecisionPipeline(stack, f.T_task_camera, planner_settings(cfg.models))
         decision = pipeline.decide(frame, seed=opts.seed)
         if decision.cloud is not None:
             writer.log(LogTopic.CLOUD, pointcloud_msg(decision.cloud.points, frame.timestamp))
@@ -568,6 +581,16 @@ class TrialRunner:
         waypoints = decision.waypoints
         if waypoints is None:  # a PLANNED decision always carries them; refuse rather than guess
             raise _Refuse(TrialState.PLAN, "the decision is PLANNED but carries no waypoints (no motion)")
+        try:
+            outside = trial_workspace_violations(waypoints, cfg, f.T_base_task)
+        except ExecutorError as e:  # not a (N, 3) array of numbers: the executor would refuse it too
+            raise _Refuse(TrialState.PLAN, f"the planned waypoints are unusable: {e} (no motion)") from e
+        if outside:  # the executor would refuse it after the review: never ask the operator to approve it
+            others = [v.message.split(" at task ")[0] for v in outside[1:]]
+            more = f"; also outside: {', '.join(others)}" if others else ""
+            raise _Refuse(
+                TrialState.PLAN, f"the planned motion leaves the workspace: {outside[0].message}{more} (no motion)"
+            )
         self._check_abort()
         self._require_log(TrialState.PLAN)
         # ---- REVIEW
@@ -583,7 +606,6 @@ class TrialRunner:
         self._operator_action("cautery_enable_armed", "")
         self._check_abort()
         self._require_log(TrialState.REVIEW)
-        self._require_fresh_plan(captured)
         # ---- APPROACH / CUT / RETRACT (the executor runs the chain; its phases become trial states)
         ex = Executor.from_cell(
             cell,
@@ -596,6 +618,7 @@ class TrialRunner:
             aborted = self._abort.is_set()
         if aborted:
             raise _Abort(self._abort_reason)
+        self._require_fresh_plan(captured)  # the last check before the first setpoint (the executor is closed)
         self._enter(TrialState.APPROACH, f"{len(waypoints)} waypoints")
         watcher = threading.Thread(target=self._watch_phases, name="trial-phases", daemon=True)
         watcher.start()
@@ -627,6 +650,32 @@ class TrialRunner:
             self._enter(TrialState.DONE, "retracted")
         return summary, execution
 
+    def _require_start_pose(self, cell: Any, start: Any) -> None:
+        """Refuse in CAPTURE unless the tool tip is within ``control.start_tolerance`` [m] of the stack's start
+        position ``start`` [m], shape (3,), task frame: the policy was trained from that fixed initial pose (the
+        paper's protocol), and a tool elsewhere — above the tissue after a retract — would be in the frame."""
+        state = cell.arm.latest_state()
+        if state is None:  # preflight saw one; refuse rather than guess
+            raise _Refuse(TrialState.CAPTURE, "no arm state received: the tool tip is unknown (no motion)")
+        tip = cell.frames.base_to_task(cell.kinematics.tcp_position(state.q))
+        s = np.asarray(start, dtype=np.float64)
+        off = float(np.linalg.norm(tip - s))
+        bound = self.config.control.start_tolerance
+        if not off <= bound:
+            x, y, z = (float(v) for v in s)
+            raise _Refuse(
+                TrialState.CAPTURE,
+                f"the tool tip is at task {np.round(tip, 4).tolist()} m, {off * 1e3:.1f} mm from the model stack's "
+                f"start {np.round(s, 4).tolist()} m (control.start_tolerance {bound * 1e3:.3g} mm): the plan "
+                f"starts there and the camera must not see the tool — move it first (`cautery move --cell "
+                f"{self._cell_arg()} --to {x:g} {y:g} {z:g}`); no motion",
+            )
+
+    def _cell_arg(self) -> str:
+        """How this trial's cell is named on the command line: 'sim' for the built-in one, else its file."""
+        src = self.options.cell_file
+        return str(src) if src is not None else ("sim" if self.config.kind is CellKind.SIM else "<this cell's file>")
+
     def _require_fresh_plan(self, captured: float) -> None:
         """No motion on a stale scene: refuse in REVIEW when the depth frame the plan was made from was read
         more than ``safety.max_plan_age`` [s] ago (monotonic ``captured``) — the tissue may have moved since
@@ -642,9 +691,18 @@ class TrialRunner:
             )
 
     def _on_estop(self, record: Any) -> None:
-        """The cell's e-stop latch fired: abort the trial. In a thread of its own, as the signal handler's abort
-        is: the triggering thread (a zenoh callback) must not wait for the operator's hold key to stop."""
+        """The cell's e-stop latch fired: the trial is aborted now (the flag, before the trigger returns: the next
+        check ends the trial — a prompt waiting for the operator, as soon as it is answered); the executor's stop
+        and the enable's release follow in a thread of their own, as the signal handler's abort does (the
+        triggering thread, a zenoh callback, must not wait for the operator's hold key to stop). Nothing once the
+        trial is shutting down (its own re-trigger of the latch, an echo)."""
+        if self._finished.is_set():
+            return
         reason = f"e-stop ({record.source.value}: {record.reason})"
+        with self._lock:
+            if not self._abort.is_set():
+                self._abort_reason = reason
+                self._abort.set()
         threading.Thread(target=self.abort, args=(reason,), name="trial-estop-abort", daemon=True).start()
 
     def _close_executor(self) -> None:
@@ -665,12 +723,13 @@ class TrialRunner:
         """Cautery off, executor closed (its close stops and holds), cell closed. Never raises: every step runs
         even if an earlier one failed or a second Ctrl-C arrives (``BaseException`` is caught on purpose: a
         shutdown cut short could leave the arm streaming or the cell open)."""
+        self._finished.set()
         with suppress(BaseException):
             self.operator.release_cautery_enable()
         self._close_executor()
         cell, self._cell = self._cell, None
         if cell is not None:
-            if self._abort.is_set():
+            if self._abort.is_set() and not cell.estop.is_triggered:  # an e-stop that aborted is latched already
                 with suppress(BaseException):
                     cell.trigger_estop(EStopSource.CLI, self._abort_reason or "operator abort")
             with suppress(BaseException):
