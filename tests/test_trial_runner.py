@@ -642,21 +642,26 @@ def test_an_estop_while_the_operator_reviews_aborts_before_any_motion(
 
     client = ZenohEndpoints(mode=ZenohMode.CLIENT, connect=(mock_kuka.endpoint,))  # as `cautery estop` opens it
     asked: list[str] = []
+    shown: list[tuple[TrialState, str]] = []
     box: dict[str, TrialRunner] = {}
 
     def ask(prompt: str) -> str:
         asked.append(prompt)
         report = send_estop(client, "lbr", "test e-stop at review", wait_s=5.0)
         assert report.acknowledged, report
-        deadline = time.monotonic() + 5.0
-        while not box["runner"].abort_requested and time.monotonic() < deadline:
+        assert box["runner"].abort_requested  # latched before the trigger returned, so before the ack
+        deadline = time.monotonic() + 5.0  # the operator is told while the prompt still waits
+        while not any(s is TrialState.ABORTED for s, _ in shown) and time.monotonic() < deadline:
             time.sleep(0.005)
+        told = [d for s, d in shown if s is TrialState.ABORTED]
+        assert told and "test e-stop at review" in told[0] and "nothing moved" in told[0], shown
         return "move"
 
     runner = TrialRunner(
         _cfg(mock_kuka.endpoint, tmp_path / "logs"),
         TrialOptions(seed=3, models=homing_stack),
         TerminalOperator(ask=ask, show=lambda _: None),
+        lambda state, detail: shown.append((state, detail)),
     )
     box["runner"] = runner
     r = runner.run()

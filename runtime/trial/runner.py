@@ -703,7 +703,15 @@ class TrialRunner:
             if not self._abort.is_set():
                 self._abort_reason = reason
                 self._abort.set()
-        threading.Thread(target=self.abort, args=(reason,), name="trial-estop-abort", daemon=True).start()
+        threading.Thread(target=self._estop_abort, args=(reason,), name="trial-estop-abort", daemon=True).start()
+
+    def _estop_abort(self, reason: str) -> None:
+        """The e-stop's abort (its own thread): the executor's stop and the enable's release; before the motion,
+        the operator is told at once — a prompt on screen would otherwise give no sign of it."""
+        self.abort(reason)
+        if self._executor is None and not self._finished.is_set():
+            told = f"{reason}: the trial is aborted, nothing moved (a waiting prompt ends it at any answer)"
+            self._show(TrialState.ABORTED, told)
 
     def _close_executor(self) -> None:
         """Close the executor if there is one (its close stops the arm if it moves and ends the loop at the hold
