@@ -287,8 +287,8 @@ def _only_provenance_differs(stack: Any, logged_hashes: dict[str, Any], logged_m
     from models.errors import ModelError
     from models.manifest import manifest_from_json
 
-    files = {k: v for k, v in stack.hashes.items() if k != MANIFEST_HASH_KEY}
-    if logged_manifest is None or files != {k: v for k, v in logged_hashes.items() if k != MANIFEST_HASH_KEY}:
+    logged_files = {k: v for k, v in logged_hashes.items() if k != MANIFEST_HASH_KEY}
+    if logged_manifest is None or stack.manifest.hashes() != logged_files:  # the model files' sha256
         return False
     try:
         theirs = manifest_from_json(logged_manifest.data, source="the log's model_manifest.json")
@@ -306,8 +306,8 @@ def _log_damage(log: TrialLog) -> str:
     parts = []
     if log.truncated:
         parts.append(f"TRUNCATED ({log.status.reason})")
-    if log.damaged or log.orphaned:
-        parts.append(f"DAMAGED: {damage_summary(log.damaged, log.orphaned)}")
+    if damage := damage_summary(log.damaged, log.orphaned):
+        parts.append(f"DAMAGED: {damage}")
     if not log.closed_cleanly and not log.truncated:
         parts.append("not closed cleanly (no trial end record)")
     return "; ".join(parts)

@@ -683,9 +683,7 @@ class Executor:
             wp, cut, up = _trial_geometry(waypoints_task, self.config, self.T_base_task)
         except (ExecutorError, TypeError, ValueError) as e:
             return self._refused(f"invalid trial: {e}", t_call)
-        bad = self._outside_workspace(
-            [(n, transform_points(self.T_base_task, p)) for n, p in _trial_checkpoints(wp, cut, up)]
-        )
+        bad = workspace_violations(_trial_checkpoints(wp, cut, up), self.config.safety)  # task frame, as the box
         if bad:
             return self._refused("outside the workspace", t_call, bad)
         plan = self._trial_plan(wp, cut, up)

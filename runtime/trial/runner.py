@@ -220,11 +220,7 @@ class TrialRunner:
     # ------------------------------------------------------------------------------------------- abort
     def abort(self, reason: str = "operator abort") -> None:
         """Abort from any thread (Ctrl-C handler): motion → safe stop; otherwise the trial ends before moving."""
-        with self._lock:
-            if not self._abort.is_set():
-                self._abort_reason = reason
-                self._abort.set()
-            ex = self._executor
+        ex = self._latch_abort(reason)
         if ex is not None:  # first: the stop (cautery off first) must not wait for the console's reader
             ex.abort(reason)
         self.operator.release_cautery_enable()
@@ -238,6 +234,15 @@ class TrialRunner:
     def in_motion(self) -> bool:
         """True once the executor exists (from then on an abort is a safe stop, not an exception)."""
         return self._executor is not None
+
+    def _latch_abort(self, reason: str) -> Any:
+        """Mark the trial aborted with ``reason`` (the first reason stays); returns the executor, if any. Cheap and
+        never blocking beyond the runner's short lock: the e-stop's listener calls it in the triggering thread."""
+        with self._lock:
+            if not self._abort.is_set():
+                self._abort_reason = reason
+                self._abort.set()
+            return self._executor
 
     @property
     def abort_requested(self) -> bool:
@@ -699,10 +704,7 @@ class TrialRunner:
         if self._finished.is_set():
             return
         reason = f"e-stop ({record.source.value}: {record.reason})"
-        with self._lock:
-            if not self._abort.is_set():
-                self._abort_reason = reason
-                self._abort.set()
+        self._latch_abort(reason)
         threading.Thread(target=self._estop_abort, args=(reason,), name="trial-estop-abort", daemon=True).start()
 
     def _estop_abort(self, reason: str) -> None:

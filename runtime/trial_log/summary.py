@@ -112,8 +112,8 @@ class LogInfo:
             f"log       {self.path}",
             f"size      {self.size_bytes} B ({self.readable_bytes} B readable), {state}, {closed}",
         ]
-        if self.damaged or self.orphaned:
-            lines.append(f"DAMAGED   {damage_summary(self.damaged, self.orphaned)}")
+        if damage := damage_summary(self.damaged, self.orphaned):
+            lines.append(f"DAMAGED   {damage}")
         lines += [
             f"profile   {self.profile} ({self.library})",
             f"outcome   {self.outcome or '-'}",

@@ -137,8 +137,8 @@ class Timeline:
         lines = [f"timeline of {self.path} (t = 0 at {start}, log time)"]
         if self.truncated:
             lines.append(f"TRUNCATED (a killed trial): what was readable; reading stopped: {self.truncation_reason}")
-        if self.damaged or self.orphaned:
-            lines.append(f"DAMAGED: {damage_summary(self.damaged, self.orphaned)}; what they held is missing below")
+        if damage := damage_summary(self.damaged, self.orphaned):
+            lines.append(f"DAMAGED: {damage}; what they held is missing below")
         for e in self.entries:
             lines.append(f"{e.time_s:9.3f} s  {e.source.value:<8} {e.text}")
 
