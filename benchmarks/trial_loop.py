@@ -16,7 +16,7 @@ and prints the loop figures every trial reports (``TrialResult.execution["loop"]
 wake → end of work, p50 / p99 / p99.9, longest period, deadline misses, the wait for the interpreter lock
 after each wake), then the medians of each variant and their ratio, logged / unlogged.
 
-    python benchmarks/trial_loop.py [--pairs 3] [--rate 1000] [--first-seed 1] [--json out.json]
+    python benchmarks/trial_loop.py [--pairs 3] [--rate 1000] [--first-seed 1] [--state-timeout S] [--json out.json]
 """
 
 from __future__ import annotations
@@ -49,8 +49,14 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def run_trial(seed: int, rate: float, log_dir: Path, logged: bool) -> dict[str, Any]:
-    """One whole sim trial at ``rate`` [Hz]; its outcome and the loop's figures (seconds, counts)."""
+def run_trial(
+    seed: int, rate: float, log_dir: Path, logged: bool, state_timeout: float | None = None
+) -> dict[str, Any]:
+    """One whole sim trial at ``rate`` [Hz]; its outcome and the loop's figures (seconds, counts).
+
+    ``state_timeout`` [s] replaces the sim cell's arm-state watchdog (``safety.state_timeout``, 0.1 s) when
+    given; None keeps the cell file's.
+    """
     import runtime.trial.runner as runner_module
     from runtime.cell_config import load_cell_config
     from runtime.trial import PreapprovedOperator, TrialOptions, TrialRunner
@@ -61,6 +67,8 @@ def run_trial(seed: int, rate: float, log_dir: Path, logged: bool) -> dict[str, 
         log={"dir": log_dir, "min_free_mb": 10},
         sim={"seed": seed},
     )
+    if state_timeout is not None:
+        cfg = cfg.with_overrides(safety={"state_timeout": state_timeout})
     shipped = runner_module._wire_topics
     if not logged:
 
@@ -79,6 +87,7 @@ def run_trial(seed: int, rate: float, log_dir: Path, logged: bool) -> dict[str, 
     return {
         "seed": seed,
         "variant": "logged" if logged else "unlogged",
+        "state_timeout": cfg.safety.state_timeout,
         "outcome": res.outcome.value,
         "reason": res.reason,
         "loop": loop,
@@ -103,6 +112,12 @@ def main() -> None:
     ap.add_argument("--pairs", type=int, default=3, help="trial pairs (logged, unlogged), alternating")
     ap.add_argument("--rate", type=float, default=1000.0, help="control rate [Hz]")
     ap.add_argument("--first-seed", type=int, default=1, help="pair i uses scene/planner seed first+i")
+    ap.add_argument(
+        "--state-timeout",
+        type=float,
+        default=None,
+        help="arm-state watchdog [s] instead of the sim cell's 0.1 s (the tests' smoke run on a loaded machine)",
+    )
     ap.add_argument("--log-dir", type=Path, default=None)
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args()
@@ -115,10 +130,13 @@ def main() -> None:
         seed = args.first_seed + i
         order = (True, False) if i % 2 == 0 else (False, True)  # neither variant always runs first
         for logged in order:
-            r = run_trial(seed, args.rate, log_dir, logged)
+            r = run_trial(seed, args.rate, log_dir, logged, args.state_timeout)
             rows.append(r)
             print(_row(r), flush=True)
-    print(f"\n{len(rows)} trials at {args.rate:g} Hz in {time.monotonic() - t0:.0f} s; logs in {log_dir}")
+    watchdog = "the sim cell's" if args.state_timeout is None else f"{args.state_timeout:g} s"
+    took = time.monotonic() - t0
+    print(f"\n{len(rows)} trials at {args.rate:g} Hz (arm-state watchdog {watchdog}) in {took:.0f} s", end="")
+    print(f"; logs in {log_dir}")
     print(f"medians over the trials that streamed ({args.pairs} pairs, alternating in the same minutes):")
     print(f"  {'':30s} {'logged':>10s} {'unlogged':>10s} {'logged / unlogged':>18s}")
     for key, label, scale in FIGURES:

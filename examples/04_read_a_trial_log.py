@@ -1,10 +1,11 @@
 """Example 4: run one trial in the mock cell (or take a trial's log) and read back from its MCAP log what
 happened: the trial's states, when the electrode was energised, and what the mock unit said about the cut.
 
-python examples/04_read_a_trial_log.py [--log TRIAL.mcap] [--seed N] [--log-dir DIR]
+python examples/04_read_a_trial_log.py [--log TRIAL.mcap] [--seed N] [--log-dir DIR] [--cell FILE]
 
 Without ``--log`` it runs a trial first, as ``cautery trial --cell sim --yes`` does (the sim cell spawns the
-mock KUKA and its mock unit; the plan is confirmed without asking, which only a sim cell allows).
+mock KUKA and its mock unit; the plan is confirmed without asking, which only a sim cell allows). ``--cell``
+names another sim cell file (default: the built-in one).
 """
 
 from __future__ import annotations
@@ -18,9 +19,10 @@ from runtime.trial import PreapprovedOperator, TrialOptions, TrialRunner
 from runtime.trial_log import TimelineSource, TrialLog, log_timeline
 
 
-def run_trial(seed: int, log_dir: Path) -> Path:
-    """One trial in the sim cell, logs in ``log_dir``; the path of its log."""
-    cfg = load_cell_config("sim").with_overrides(log={"dir": log_dir})
+def run_trial(seed: int, log_dir: Path, cell: Path | None = None) -> Path:
+    """One trial in the sim cell (``cell``, or the built-in one for None), logs in ``log_dir``; the path of its
+    log."""
+    cfg = load_cell_config(cell).with_overrides(log={"dir": log_dir})
     result = TrialRunner(cfg, TrialOptions(seed=seed), PreapprovedOperator()).run()
     print(f"trial {result.trial_id}: {result.outcome.value} {result.reason}".rstrip())
     if result.log_path is None:
@@ -52,15 +54,16 @@ def main() -> None:
     ap.add_argument("--log", type=Path, default=None, help="a trial's MCAP log (default: run a trial first)")
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--log-dir", type=Path, default=None, help="where the trial logs (default: a temp dir)")
+    ap.add_argument("--cell", type=Path, default=None, help="a sim cell file (default: the built-in sim cell)")
     args = ap.parse_args()
     if args.log is not None:
         read_log(args.log)
         return
     if args.log_dir is not None:
-        read_log(run_trial(args.seed, args.log_dir))
+        read_log(run_trial(args.seed, args.log_dir, args.cell))
         return
     with tempfile.TemporaryDirectory(prefix="cautery-example-") as d:
-        read_log(run_trial(args.seed, Path(d)))
+        read_log(run_trial(args.seed, Path(d), args.cell))
 
 
 if __name__ == "__main__":

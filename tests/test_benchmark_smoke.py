@@ -114,14 +114,18 @@ def test_trial_success_runs_a_trial_and_its_replay(tmp_path: Path) -> None:
 def test_trial_loop_runs_a_pair_and_leaves_the_fast_wire_out_of_one_log_only(tmp_path: Path) -> None:
     from mcap.reader import make_reader
 
+    # the watchdog relaxed as in test_trial_runner.py: two whole trials on a shared 2-core CI machine, where a
+    # 100 ms stall of either process is not what this smoke run is about (the watchdog has its own HIL tests)
     out = _run(
-        "trial_loop.py", "--pairs", "1", "--rate", "200", "--log-dir", str(tmp_path / "logs"),
-        "--json", str(tmp_path / "t.json"),
+        "trial_loop.py", "--pairs", "1", "--rate", "200", "--state-timeout", "0.3", "--log-dir",
+        str(tmp_path / "logs"), "--json", str(tmp_path / "t.json"),
     )
-    assert "2 trials at 200 Hz" in out and "logged / unlogged" in out and "compute p99.9 [µs]" in out
+    assert "2 trials at 200 Hz (arm-state watchdog 0.3 s)" in out
+    assert "logged / unlogged" in out and "compute p99.9 [µs]" in out
     trials = json.loads((tmp_path / "t.json").read_text())["trials"]
     assert [t["variant"] for t in trials] == ["logged", "unlogged"]
     for t in trials:
+        assert t["state_timeout"] == 0.3, t
         assert t["outcome"] == "success" and t["loop"]["cycles"] > 0, t
         with open(t["log"], "rb") as f:
             summary = make_reader(f).get_summary()

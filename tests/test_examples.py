@@ -40,8 +40,13 @@ def test_03_plan_once() -> None:
 @pytest.mark.hil
 def test_04_read_a_trial_log(tmp_path: Path) -> None:
     """Runs a whole trial in the sim cell (its own mock), then reads the log back: the states in order, the
-    unit's energy timeline, and the mock unit's account of the cut (registered or missed, with why)."""
-    out = _run("04_read_a_trial_log.py", "--seed", "7", "--log-dir", str(tmp_path), timeout=300.0)
+    unit's energy timeline, and the mock unit's account of the cut (registered or missed, with why). The sim
+    cell on a free port with the arm-state watchdog relaxed to 0.3 s (a shared 2-core CI machine)."""
+    from tests.conftest import free_port, sim_cell_file
+
+    cell = sim_cell_file(tmp_path, f"tcp/127.0.0.1:{free_port()}")
+    logs_dir = tmp_path / "logs"
+    out = _run("04_read_a_trial_log.py", "--seed", "7", "--log-dir", str(logs_dir), "--cell", str(cell), timeout=300.0)
     assert "closed cleanly True" in out, out
     lines = out.splitlines()
     states = [ln.split()[3].rstrip(":") for ln in lines if ln.split()[1:3] == ["s", "trial"]]
@@ -50,7 +55,7 @@ def test_04_read_a_trial_log(tmp_path: Path) -> None:
     assert states.index("approach") < states.index("cut") < states.index("retract")
     assert any(ln.startswith("energy on ") for ln in lines), out
     assert " sim      cut_registered: " in out or " sim      cut_missed: no cut: " in out, out
-    logs = list(tmp_path.glob("*.mcap"))
+    logs = list(logs_dir.glob("*.mcap"))
     assert len(logs) == 1
     again = _run("04_read_a_trial_log.py", "--log", str(logs[0]))  # the same log read alone: the same account
     assert again.splitlines() == lines[1:], (again, out)
