@@ -16,7 +16,7 @@ and prints the loop figures every trial reports (``TrialResult.execution["loop"]
 wake → end of work, p50 / p99 / p99.9, longest period, deadline misses, the wait for the interpreter lock
 after each wake), then the medians of each variant and their ratio, logged / unlogged.
 
-    python benchmarks/trial_loop.py [--pairs 3] [--rate 1000] [--first-seed 1] [--state-timeout S] [--json out.json]
+    python benchmarks/trial_loop.py [--pairs 3] [--rate 1000] [--first-seed 1] [--cell FILE] [--json out.json]
 """
 
 from __future__ import annotations
@@ -49,26 +49,19 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def run_trial(
-    seed: int, rate: float, log_dir: Path, logged: bool, state_timeout: float | None = None
-) -> dict[str, Any]:
-    """One whole sim trial at ``rate`` [Hz]; its outcome and the loop's figures (seconds, counts).
-
-    ``state_timeout`` [s] replaces the sim cell's arm-state watchdog (``safety.state_timeout``, 0.1 s) when
-    given; None keeps the cell file's.
-    """
+def run_trial(seed: int, rate: float, log_dir: Path, logged: bool, cell: Path | None = None) -> dict[str, Any]:
+    """One whole sim trial at ``rate`` [Hz] in the sim cell file ``cell`` (None: the built-in sim cell), on a
+    free port of its own; its outcome and the loop's figures (seconds, counts)."""
     import runtime.trial.runner as runner_module
     from runtime.cell_config import load_cell_config
     from runtime.trial import PreapprovedOperator, TrialOptions, TrialRunner
 
-    cfg = load_cell_config("sim").with_overrides(
+    cfg = load_cell_config(cell).with_overrides(
         zenoh={"connect": [f"tcp/127.0.0.1:{_free_port()}"]},
         control={"rate_hz": rate},
         log={"dir": log_dir, "min_free_mb": 10},
         sim={"seed": seed},
     )
-    if state_timeout is not None:
-        cfg = cfg.with_overrides(safety={"state_timeout": state_timeout})
     shipped = runner_module._wire_topics
     if not logged:
 
@@ -88,6 +81,7 @@ def run_trial(
         "seed": seed,
         "variant": "logged" if logged else "unlogged",
         "state_timeout": cfg.safety.state_timeout,
+        "mock_command_timeout": cfg.sim.mock_command_timeout if cfg.sim is not None else None,
         "outcome": res.outcome.value,
         "reason": res.reason,
         "loop": loop,
@@ -113,10 +107,10 @@ def main() -> None:
     ap.add_argument("--rate", type=float, default=1000.0, help="control rate [Hz]")
     ap.add_argument("--first-seed", type=int, default=1, help="pair i uses scene/planner seed first+i")
     ap.add_argument(
-        "--state-timeout",
-        type=float,
+        "--cell",
+        type=Path,
         default=None,
-        help="arm-state watchdog [s] instead of the sim cell's 0.1 s (the tests' smoke run on a loaded machine)",
+        help="a sim cell file (default: the built-in sim cell; the tests' smoke run relaxes its watchdogs)",
     )
     ap.add_argument("--log-dir", type=Path, default=None)
     ap.add_argument("--json", type=Path, default=None)
@@ -130,13 +124,13 @@ def main() -> None:
         seed = args.first_seed + i
         order = (True, False) if i % 2 == 0 else (False, True)  # neither variant always runs first
         for logged in order:
-            r = run_trial(seed, args.rate, log_dir, logged, args.state_timeout)
+            r = run_trial(seed, args.rate, log_dir, logged, args.cell)
             rows.append(r)
             print(_row(r), flush=True)
-    watchdog = "the sim cell's" if args.state_timeout is None else f"{args.state_timeout:g} s"
+    w = rows[0]
     took = time.monotonic() - t0
-    print(f"\n{len(rows)} trials at {args.rate:g} Hz (arm-state watchdog {watchdog}) in {took:.0f} s", end="")
-    print(f"; logs in {log_dir}")
+    print(f"\n{len(rows)} trials at {args.rate:g} Hz in {took:.0f} s; logs in {log_dir}")
+    print(f"watchdogs: arm state {w['state_timeout']:g} s, the mock's commands {w['mock_command_timeout']:g} s")
     print(f"medians over the trials that streamed ({args.pairs} pairs, alternating in the same minutes):")
     print(f"  {'':30s} {'logged':>10s} {'unlogged':>10s} {'logged / unlogged':>18s}")
     for key, label, scale in FIGURES:

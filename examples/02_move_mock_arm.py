@@ -2,7 +2,9 @@
 
 Every setpoint goes through the safety supervisor; the motion is dry-run first. The cautery stays off.
 
-    python examples/02_move_mock_arm.py [--endpoint tcp/127.0.0.1:7447]
+    python examples/02_move_mock_arm.py [--endpoint tcp/127.0.0.1:7447] [--cell FILE]
+
+``--cell`` names a sim cell file (default: the built-in one); ``--endpoint`` replaces its ``zenoh.connect``.
 """
 
 from __future__ import annotations
@@ -19,8 +21,9 @@ from runtime.executor.executor import Executor, Frame
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--endpoint", default="tcp/127.0.0.1:7447", help="where the mock KUKA listens")
+    ap.add_argument("--cell", default="sim", help="a sim cell file (default: the built-in sim cell)")
     args = ap.parse_args()
-    cfg = load_cell_config("sim").with_overrides(zenoh={"connect": [args.endpoint]})
+    cfg = load_cell_config(args.cell).with_overrides(zenoh={"connect": [args.endpoint]})
     with open_cell(cfg) as cell:
         wait_commandable(cell.arm)
         q0 = cell.arm.latest_state().q

@@ -4,7 +4,9 @@ Opens the sim cell (as example 2), starts a move on a thread and, once the tip i
 through a zenoh client session of its own and waits for the runtime's acknowledgement. The motion ends with
 status ``estop``: cautery off (it was never on here), a jerk-limited stop, then hold.
 
-    python examples/05_estop_a_motion.py [--endpoint tcp/127.0.0.1:7447]
+    python examples/05_estop_a_motion.py [--endpoint tcp/127.0.0.1:7447] [--cell FILE]
+
+``--cell`` names a sim cell file (default: the built-in one); ``--endpoint`` replaces its ``zenoh.connect``.
 """
 
 from __future__ import annotations
@@ -25,8 +27,9 @@ from runtime.executor.executor import ExecutionResult, Executor, Frame
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--endpoint", default="tcp/127.0.0.1:7447", help="where the mock KUKA listens")
+    ap.add_argument("--cell", default="sim", help="a sim cell file (default: the built-in sim cell)")
     args = ap.parse_args()
-    cfg = load_cell_config("sim").with_overrides(zenoh={"connect": [args.endpoint]})
+    cfg = load_cell_config(args.cell).with_overrides(zenoh={"connect": [args.endpoint]})
     with open_cell(cfg) as cell:
         wait_commandable(cell.arm)
 

@@ -363,6 +363,14 @@ class SimSceneConfig(_Strict):
         description="draw the true camera pose, tool and task frame perturbed from nominal (seeded by 'seed'; "
         "see sim_mock.cell_truth); False = exactly nominal",
     )
+    mock_command_timeout: float = Field(
+        0.1,
+        ge=0.005,
+        le=10.0,
+        description="the mock KUKA's command watchdog [s]: no command for this long in COMMANDING_ACTIVE → it "
+        "holds and leaves commanding, as the real arm's FRI does (`cautery sim kuka --cell` and the mock a sim "
+        "cell spawns use it; --command-timeout overrides)",
+    )
 
     @field_validator("tissue_size")
     @classmethod

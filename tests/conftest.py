@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 import pytest
 import zenoh
+from hypothesis import settings as hypothesis_settings
 
 from hardware.cpu_affinity import available_cpus, rest_of_cell_cpus
 from hardware.ros_messages import MsgType, decode, encode, header, new
@@ -33,6 +34,12 @@ from hardware.wire_keys import ProjectTopic, WireKeys
 from hardware.zenoh_session import ZenohEndpoints, open_session
 
 CAUTERY = str(Path(sys.executable).with_name("cautery"))
+
+# No per-example deadline (Hypothesis's default is 200 ms): on a shared 2-core CI machine one example can stall
+# that long for reasons that are not the code's, and a deadline then fails the test as "flaky". Speed is
+# measured in benchmarks/, not here. A test that sets its own settings keeps them.
+hypothesis_settings.register_profile("cautery", deadline=None)
+hypothesis_settings.load_profile("cautery")
 
 
 _PANEL = str.maketrans({c: " " for c in "│╭╮╰╯─┃┏┓┗┛━"})
@@ -58,8 +65,9 @@ def panel_text(text: str) -> str:
 
 def sim_cell_file(tmp_path: Path, endpoint: str, **sections: dict[str, Any]) -> Path:
     """The built-in sim cell written to ``tmp_path/cell.yaml`` for a subprocess (``--cell FILE``): connected
-    to ``endpoint``, the arm-state watchdog relaxed to 0.3 s (a shared 2-core CI machine; the watchdogs have
-    their own tests), and ``sections`` replacing whole top-level sections (e.g. ``log={...}``)."""
+    to ``endpoint``, the arm-state watchdog relaxed to 0.3 s and the command watchdog of a mock the cell spawns
+    to 0.5 s (a shared 2-core CI machine; the watchdogs have their own tests), and ``sections`` replacing
+    whole top-level sections (e.g. ``log={...}``)."""
     import yaml
 
     from runtime.cell_config import load_cell_config
@@ -67,6 +75,7 @@ def sim_cell_file(tmp_path: Path, endpoint: str, **sections: dict[str, Any]) -> 
     data = load_cell_config("sim").model_dump(mode="json")
     data["zenoh"]["connect"] = [endpoint]
     data["safety"]["state_timeout"] = 0.3
+    data["sim"]["mock_command_timeout"] = 0.5
     data.update(sections)
     f = tmp_path / "cell.yaml"
     f.write_text(yaml.safe_dump(data))

@@ -10,6 +10,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from tests.conftest import sim_cell_file
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -67,7 +69,9 @@ def test_log_throughput_runs_through_its_three_parts() -> None:
 
 def test_mock_kuka_period_runs_with_a_command_stream() -> None:
     # the client process streams for max(seconds - 3, 1) s; its exit status is the benchmark's too
-    out = _run("mock_kuka_period.py", "--seconds", "4", "--stream-hz", "100")
+    # 8 s: the client (zenoh, the message types, the mock's imports) must find the mock commandable before the
+    # mock ends; on a loaded 2-core machine its start-up alone took seconds
+    out = _run("mock_kuka_period.py", "--seconds", "8", "--stream-hz", "100")
     assert "client: sent" in out and "deadline misses" in out and "commands               accepted" in out
 
 
@@ -114,18 +118,19 @@ def test_trial_success_runs_a_trial_and_its_replay(tmp_path: Path) -> None:
 def test_trial_loop_runs_a_pair_and_leaves_the_fast_wire_out_of_one_log_only(tmp_path: Path) -> None:
     from mcap.reader import make_reader
 
-    # the watchdog relaxed as in test_trial_runner.py: two whole trials on a shared 2-core CI machine, where a
-    # 100 ms stall of either process is not what this smoke run is about (the watchdog has its own HIL tests)
+    # the watchdogs relaxed as in the trial tests (conftest.sim_cell_file): two whole trials on a shared 2-core CI
+    # machine, where a 100 ms stall of either process is not what this smoke run is about (they have their own)
+    cell = sim_cell_file(tmp_path, "tcp/127.0.0.1:7447")  # each trial replaces the endpoint with a free port
     out = _run(
-        "trial_loop.py", "--pairs", "1", "--rate", "200", "--state-timeout", "0.3", "--log-dir",
-        str(tmp_path / "logs"), "--json", str(tmp_path / "t.json"),
+        "trial_loop.py", "--pairs", "1", "--rate", "200", "--cell", str(cell), "--log-dir", str(tmp_path / "logs"),
+        "--json", str(tmp_path / "t.json"),
     )
-    assert "2 trials at 200 Hz (arm-state watchdog 0.3 s)" in out
+    assert "2 trials at 200 Hz" in out and "watchdogs: arm state 0.3 s, the mock's commands 0.5 s" in out
     assert "logged / unlogged" in out and "compute p99.9 [µs]" in out
     trials = json.loads((tmp_path / "t.json").read_text())["trials"]
     assert [t["variant"] for t in trials] == ["logged", "unlogged"]
     for t in trials:
-        assert t["state_timeout"] == 0.3, t
+        assert (t["state_timeout"], t["mock_command_timeout"]) == (0.3, 0.5), t
         assert t["outcome"] == "success" and t["loop"]["cycles"] > 0, t
         with open(t["log"], "rb") as f:
             summary = make_reader(f).get_summary()

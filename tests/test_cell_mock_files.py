@@ -29,6 +29,8 @@ def test_the_spawned_mocks_files_go_when_the_cell_closes(tmp_path: Path, monkeyp
         assert cell.mock_process is not None  # nothing answered: it spawned one
         (workdir,) = mock_dirs(tmp)
         assert sorted(p.name for p in workdir.iterdir()) == ["cell.yaml", "mock.stderr"]
+        # the cell the mock was started with: its command watchdog is this cell's (0.5 s here, 0.1 s built in)
+        assert load_cell_config(workdir / "cell.yaml").sim.mock_command_timeout == 0.5  # type: ignore[union-attr]
     finally:
         cell.close()
     assert cell.mock_process.returncode == 0
@@ -105,3 +107,30 @@ def test_the_spawned_mock_is_out_of_the_terminals_reach_and_ends_with_its_parent
             parent.kill()
         if mock_pid and _alive(mock_pid):
             os.kill(mock_pid, signal.SIGKILL)
+
+
+@pytest.mark.parametrize(
+    ("cell_timeout", "option", "expected"),
+    [(None, (), "0.1"), (0.35, (), "0.35"), (0.35, ("--command-timeout", "0.2"), "0.2")],
+)
+def test_the_mock_takes_its_command_watchdog_from_the_cell_unless_told_otherwise(
+    tmp_path: Path, cell_timeout: float | None, option: tuple[str, ...], expected: str
+) -> None:
+    """``cautery sim kuka --cell FILE`` (how a sim cell spawns its mock) runs with the file's
+    ``sim.mock_command_timeout``; the built-in cell's is 0.1 s; ``--command-timeout`` wins."""
+    import subprocess
+
+    from tests.conftest import CAUTERY
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    cell = "sim"
+    if cell_timeout is not None:
+        cell = str(sim_cell_file(tmp_path, endpoint, sim={**load_cell_config("sim").model_dump(mode="json")["sim"],
+                                                           "mock_command_timeout": cell_timeout}))  # fmt: skip
+    p = subprocess.run(
+        [CAUTERY, "sim", "kuka", "--cell", cell, "--listen", endpoint, "--duration", "0.5", "--no-esu", *option],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    ready = [ln for ln in p.stdout.splitlines() if ln.startswith("mock-kuka ready")]
+    assert ready and ready[0].endswith(f" command_timeout={expected}"), p.stdout

@@ -22,9 +22,18 @@ def test_01_render_and_perceive() -> None:
     assert "→ 256 points (task frame)" in out and "true attachment" in out
 
 
+# the examples' motions on a mock and a cell with relaxed watchdogs (0.5 s commands, 0.3 s state): a shared
+# 2-core CI machine, where a 100 ms stall is not what these are about (the watchdogs have their own tests)
+RELAXED_MOCK = pytest.mark.parametrize("mock_kuka", [("--command-timeout", "0.5")], indirect=True)
+
+
 @pytest.mark.hil
-def test_02_move_mock_arm(mock_kuka) -> None:
-    out = _run("02_move_mock_arm.py", "--endpoint", mock_kuka.endpoint)
+@RELAXED_MOCK
+def test_02_move_mock_arm(mock_kuka, tmp_path: Path) -> None:
+    from tests.conftest import sim_cell_file
+
+    cell = sim_cell_file(tmp_path, mock_kuka.endpoint)
+    out = _run("02_move_mock_arm.py", "--endpoint", mock_kuka.endpoint, "--cell", str(cell))
     assert "status done" in out and "0 safety events" in out
 
 
@@ -62,7 +71,11 @@ def test_04_read_a_trial_log(tmp_path: Path) -> None:
 
 
 @pytest.mark.hil
-def test_05_estop_a_motion(mock_kuka) -> None:
-    out = _run("05_estop_a_motion.py", "--endpoint", mock_kuka.endpoint)
+@RELAXED_MOCK
+def test_05_estop_a_motion(mock_kuka, tmp_path: Path) -> None:
+    from tests.conftest import sim_cell_file
+
+    cell = sim_cell_file(tmp_path, mock_kuka.endpoint)
+    out = _run("05_estop_a_motion.py", "--endpoint", mock_kuka.endpoint, "--cell", str(cell))
     assert "e-stop acknowledged by 1 runtime(s)" in out and "latched: cli: example 5" in out, out
     assert "motion status estop" in out, out

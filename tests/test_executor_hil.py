@@ -333,13 +333,15 @@ def test_a_first_motion_that_starts_long_after_the_last_state_read_is_not_stoppe
     arrival): after a pause in reading longer than the watchdog's timeout — here a dry run of 0.3 s between
     the executor's last read and the loop's first cycle, as a trial's 14-waypoint approach takes — the first
     cycle must still see a fresh state (the loop waits for one before its first cycle), not stop on a stale one.
-    With the cell's own state timeout (0.1 s), not the loaded-machine 1 s of the other tests."""
+    With a tight state timeout (0.2 s), not the loaded-machine 1 s of the other tests: still shorter than the
+    0.3 s pause, so without that wait the first cycle's state is stale and the motion stops; not the sim cell's
+    0.1 s, which a stall of the shared CI machine (100-300 ms) during the rest of the move would trip."""
     cell = home
-    cfg = config(probe, safety={"state_timeout": 0.1})
+    cfg = config(probe, safety={"state_timeout": 0.2})
     slow_preflight = Executor._preflight
 
     def preflight(self: Executor, *args: Any, **kwargs: Any) -> Any:
-        time.sleep(0.3)  # nothing reads the arm's state meanwhile
+        time.sleep(0.3)  # nothing reads the arm's state meanwhile (longer than the 0.2 s timeout)
         return slow_preflight(self, *args, **kwargs)
 
     monkeypatch.setattr(Executor, "_preflight", preflight)

@@ -10,6 +10,7 @@ import math
 import queue
 import threading
 import time
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -26,12 +27,29 @@ from hardware.wire_keys import ProjectTopic
 from hardware.zenoh_arm import ZenohArm
 from hardware.zenoh_cautery import ZenohCautery
 from hardware.zenoh_session import ZenohEndpoints, open_session
-from tests.conftest import MockKukaProcess, WireProbe, free_port
+from sim_mock.mock_kuka import MockKukaConfig
+from tests.conftest import MockKukaProcess, WireProbe, _spawn, free_port
 
 pytestmark = pytest.mark.hil
 
 T_FLANGE_TCP = np.eye(4)
 T_FLANGE_TCP[2, 3] = 0.15  # the sim cell's nominal tool (runtime/cells/sim.yaml)
+
+# The mock's command watchdog where a test is not about it (its default 0.1 s is tested by
+# test_watchdog_stops_the_mock_and_it_holds): a stall of the shared 2-core CI machine between two commands
+# of the test thread (100-300 ms seen) would otherwise end commanding mid-test.
+RELAXED_COMMAND_TIMEOUT = 0.5
+RELAXED = ("--command-timeout", str(RELAXED_COMMAND_TIMEOUT))
+
+
+@pytest.fixture(scope="module")
+def mock_kuka_module(tmp_path_factory: pytest.TempPathFactory) -> Iterator[MockKukaProcess]:
+    """The module's shared mock (conftest's, used by test_bad_command_is_refused only) with the relaxed
+    command watchdog: a stall between the valid commands and the bad one must not make the mock hold and
+    ignore the bad one."""
+    mk = _spawn(RELAXED, tmp_path_factory.mktemp("mock_kuka"), 30.0)
+    yield mk
+    mk.stop()
 
 
 def wait_commandable(arm: ZenohArm, timeout_s: float = 5.0) -> ArmState:
@@ -71,6 +89,7 @@ def rearm(wire: WireProbe, arm: ZenohArm) -> ArmState:
 
 
 # -- the arm link ----------------------------------------------------------------------------------------
+@pytest.mark.parametrize("mock_kuka", [RELAXED], indirect=True)  # see RELAXED_COMMAND_TIMEOUT
 def test_small_joint_motion_is_tracked(mock_kuka: MockKukaProcess) -> None:
     """ZenohArm with its own session: a 0.05 rad motion over 0.5 s is tracked within 1 mrad."""
     with ZenohArm(endpoints=mock_kuka.endpoints(), connect_timeout_s=5.0) as arm:
@@ -140,7 +159,7 @@ def test_watchdog_stops_the_mock_and_it_holds(mock_kuka: MockKukaProcess, wire: 
     ("name", "change", "expect"),
     [
         ("position limit", (1, "limit+0.05"), "position limits"),
-        ("jump", (0, 0.2), "velocity limit"),
+        ("jump", (0, 1.0), "velocity limit"),  # a jump after any pause the relaxed watchdog allows (below)
         ("non-finite", (3, math.nan), "non-finite"),
     ],
 )
@@ -166,6 +185,12 @@ def test_bad_command_is_refused(
         bad = q0.copy()
         limit = robot_spec("med7").q_max[joint]
         bad[joint] = limit + 0.05 if value == "limit+0.05" else q0[joint] + float(value)  # type: ignore[arg-type]
+        if name == "jump":  # above the step the guard allows after the longest pause before the watchdog holds
+            c = MockKukaConfig()
+            allowed = robot_spec("med7").v_max[joint] * (
+                RELAXED_COMMAND_TIMEOUT * (1.0 + c.velocity_tolerance) + c.jump_tolerance_s
+            )
+            assert float(value) > allowed, (value, allowed)  # type: ignore[arg-type]
         if math.isnan(bad[joint]):
             raw = encode(
                 MsgType.LBR_JOINT_POSITION_COMMAND,
@@ -198,7 +223,9 @@ def test_arm_connect_times_out_without_a_mock() -> None:
 # -- the cautery link and the mock ESU ------------------------------------------------------------------
 def test_cautery_enable_disable_round_trip(mock_kuka: MockKukaProcess, wire: WireProbe) -> None:
     """enable → the unit reports CUT on, and stays on past its 0.5 s watchdog while the lease is renewed."""
-    unit = ZenohCautery(session=wire.session)
+    # a 1 s lease, not 0.25 s: a stall of the shared CI machine in a sleep here is not what this test is about
+    # (the lease has its own tests below); the renewals run past the lease, so they must extend it
+    unit = ZenohCautery(session=wire.session, lease_s=1.0)
     unit.connect()
     try:
         st = unit.wait_for_state(1.0)
@@ -208,7 +235,7 @@ def test_cautery_enable_disable_round_trip(mock_kuka: MockKukaProcess, wire: Wir
         while not unit.state().enabled and time.monotonic() < deadline:
             unit.wait_for_state(0.5)
         assert unit.state().enabled and unit.state().mode == CauteryMode.CUT
-        t_end = time.monotonic() + 0.8
+        t_end = time.monotonic() + 1.3  # past the unit's 0.5 s watchdog and the 1 s lease
         while time.monotonic() < t_end:  # the control loop renews the lease every cycle
             unit.enable(CauteryMode.CUT)
             time.sleep(0.01)
@@ -263,7 +290,9 @@ def test_lease_renewals_publish_nothing_from_the_callers_thread(
         publish(self, wait, repeat)
 
     monkeypatch.setattr(ZenohCautery, "_publish_current", recorded)
-    unit = ZenohCautery(session=wire.session, keepalive_s=0.1)
+    # a 1 s lease, not 0.25 s: a stall of the shared CI machine in the renewal loop is not what this test is
+    # about (the lease has its own tests); the loop runs past the lease, so the renewals must extend it
+    unit = ZenohCautery(session=wire.session, keepalive_s=0.1, lease_s=1.0)
     unit.connect()
     try:
         unit.wait_for_state(1.0)
@@ -274,21 +303,23 @@ def test_lease_renewals_publish_nothing_from_the_callers_thread(
         t0 = time.monotonic()
         unit.enable(CauteryMode.CUT)  # the edge: published at once, from this thread
         assert publishers.count(me) == 1
-        while time.monotonic() - t0 < 0.8:  # past the unit's 0.5 s watchdog
+        while time.monotonic() - t0 < 1.3:  # past the unit's 0.5 s watchdog and the 1 s lease
             unit.enable(CauteryMode.CUT)
             time.sleep(0.001)
         st = unit.wait_for_state(0.5)
         assert st.enabled and st.mode == CauteryMode.CUT and st.fault == "", st
         assert publishers.count(me) == 1, publishers  # the renewals published nothing themselves
         others = [n for n in publishers if n != me]
-        assert len(others) >= 4 and set(others) == {"cautery-keepalive"}, publishers
+        assert len(others) >= 7 and set(others) == {"cautery-keepalive"}, publishers
         arrivals = []
         while not commands.empty():
             t, raw = commands.get()
             if decode(MsgType.CAUTERY_COMMAND, raw).enable:
                 arrivals.append(t)
         gaps = np.diff(arrivals)
-        assert len(arrivals) >= 5 and gaps.max() < 0.3, gaps  # repeated every keepalive_s, under the 0.5 s watchdog
+        # repeated every keepalive_s (~13 in 1.3 s), each gap under the 0.5 s watchdog; the gap's margin above
+        # 0.1 s is scheduling only (a stall of the shared CI machine delays a repeat by 100-300 ms)
+        assert len(arrivals) >= 8 and gaps.max() < 0.45, gaps
     finally:
         unit.disconnect()
 
@@ -460,7 +491,9 @@ def test_cut_registered_when_energised_tip_dwells_at_the_attachment(
     mock_kuka: MockKukaProcess, wire: WireProbe
 ) -> None:
     arm = ZenohArm(session=wire.session, connect_timeout_s=5.0)
-    unit = ZenohCautery(session=wire.session)
+    # a 1 s lease, not 0.25 s: a stall of the shared CI machine between two renewals below is not what this
+    # test is about (the lease has its own tests); it also keeps the first enable on for the whole 0.6 s
+    unit = ZenohCautery(session=wire.session, lease_s=1.0)
     arm.connect()
     unit.connect()
     try:

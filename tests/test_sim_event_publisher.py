@@ -93,7 +93,12 @@ def test_over_zenoh_every_event_arrives_in_order() -> None:
     try:
         sink = declare_sim_event_publisher(link, "test/sim/events")
         assert sink.congestion_control == zenoh.CongestionControl.BLOCK
-        time.sleep(0.3)  # the subscriber's declaration reaches the publisher's side
+        # until the subscriber's declaration has reached the publisher's side: polled, not a fixed sleep (a stall
+        # of the shared CI machine can delay it past one)
+        deadline = time.monotonic() + 10.0
+        while not sink.matching_status.matching:
+            assert time.monotonic() < deadline, "the subscriber never matched the publisher"
+            time.sleep(0.02)
         pub = SimEventPublisher(sink)
         pub.publish(1.0, _events(500))
         assert pub.close(timeout_s=10.0)

@@ -65,6 +65,7 @@ class Wire:
         self.arm = ZenohArm(endpoints=ZenohEndpoints(connect=(f"tcp/127.0.0.1:{port}",)), connect_timeout_s=0.0)
         self.arm.connect()
         self.sent = 0
+        self._probes: list[zenoh.Subscriber[None]] = []
 
     def put(self, payload: bytes | None = None) -> int:
         self.sent += 1
@@ -83,7 +84,26 @@ class Wire:
                 return
         raise AssertionError("the arm never read a state over loopback")
 
+    def arrivals_at_the_arm(self) -> list[bytes]:
+        """The ``lbr/state`` payloads the arm's own session receives from now on, seen by a second (callback)
+        subscriber beside the arm's ring: a test can wait for a delivery without reading the ring (a read
+        empties it and moves the receive-time bound)."""
+        session = self.arm._link.session
+        assert session is not None
+        got: list[bytes] = []
+        self._probes.append(session.declare_subscriber("lbr/state", lambda s: got.append(s.payload.to_bytes())))
+        return got
+
+    def delivered(self, got: list[bytes], payload: bytes, timeout_s: float = 5.0) -> None:
+        """Until ``payload`` is the newest of ``got`` (:meth:`arrivals_at_the_arm`): in the arm's ring too. A
+        poll with a generous deadline, not a fixed sleep: a stall of the shared CI machine (100-300 ms) can
+        delay a delivery over loopback past any short sleep."""
+        assert until(lambda: bool(got) and got[-1] == payload, timeout_s), f"not delivered within {timeout_s} s"
+        time.sleep(0.01)  # the ring is filled in the same dispatch as the probe, maybe just after it
+
     def close(self) -> None:
+        for probe in self._probes:
+            probe.undeclare()
         self.arm.disconnect()
         self.pub.undeclare()
         self.session.close()  # type: ignore[no-untyped-call]
@@ -143,13 +163,14 @@ def test_states_are_decoded_on_the_readers_thread_only_when_it_reads(
 
 def test_received_is_the_previous_read_never_later_than_the_arrival(wire: Wire) -> None:
     arm = wire.arm
+    got = wire.arrivals_at_the_arm()
     before = time.monotonic()
     arm.latest_state()  # a read: the ring is empty after it
     after = time.monotonic()
     time.sleep(0.05)
     t_put = time.monotonic()
     sent = wire.put()
-    time.sleep(0.3)  # delivered over loopback long before (not read: reading would move the bound)
+    wire.delivered(got, state_bytes(sent))  # not read: reading would move the bound
     state = arm.latest_state()
     assert state is not None and index_of(state) == sent
     # it arrived after t_put; all the reader knows is that it came after its previous read
@@ -201,32 +222,37 @@ def test_a_read_never_waits_for_another_threads_read(wire: Wire, monkeypatch: py
     known = wire.arm.latest_state()
     assert known is not None
     decode = zenoh_arm.arm_state_from_cdr
-    inside = threading.Event()
+    inside, done = threading.Event(), threading.Event()  # the other thread's slow decode started, ended
 
     def slow(data: bytes, received: float) -> zenoh_arm.ArmState | None:
         inside.set()
-        time.sleep(0.3)
+        time.sleep(0.5)
+        done.set()
         return decode(data, received)
 
     monkeypatch.setattr(zenoh_arm, "arm_state_from_cdr", slow)
+    got = wire.arrivals_at_the_arm()
     sent = wire.put()
-    time.sleep(0.05)
+    wire.delivered(got, state_bytes(sent))  # in the ring, for the other thread's read to find
     other = threading.Thread(target=wire.arm.latest_state)
     other.start()
     try:
         assert inside.wait(2.0)
         t = time.perf_counter()
         assert wire.arm.latest_state() is known  # the other thread holds the ring: the stored state, at once
-        assert time.perf_counter() - t < 0.05
+        assert not done.is_set()  # returned while the other thread's read was still inside its slow decode
+        # well below the 0.5 s slow decode; the margin is for a stall of the shared CI machine
+        assert time.perf_counter() - t < 0.15
     finally:
         other.join()
     assert index_of(wire.arm.latest_state()) == sent  # the slow reader stored what it read
 
 
 def test_reading_after_disconnect_returns_the_last_state_and_raises_nothing(wire: Wire) -> None:
-    wire.put()
-    time.sleep(0.05)
+    sent = wire.put()
+    assert until(lambda: index_of(wire.arm.latest_state()) == sent, 5.0)  # polled: a stall may delay delivery
     state = wire.arm.latest_state()
+    assert index_of(state) == sent
     wire.arm.disconnect()
     wire.put()
     assert wire.arm.latest_state() is state
@@ -247,15 +273,16 @@ def test_a_polled_subscriber_needs_a_whole_positive_capacity(capacity: object) -
 def test_a_read_takes_only_the_newest_state(wire: Wire) -> None:
     """The ring keeps one state: a bad one replaced by a newer good one before a read is never decoded (not
     counted); a bad newest one is counted and the stored state stays (it goes stale)."""
+    got = wire.arrivals_at_the_arm()
     wire.put(b"\x00\x01\x00\x00garbage")
     good = wire.put()
-    time.sleep(0.3)  # both delivered, nothing read
+    wire.delivered(got, state_bytes(good))  # both delivered (in order, one publisher), nothing read
     state = wire.arm.latest_state()
     assert index_of(state) == good
     assert wire.arm.decode_errors == 0
     wire.put()
     wire.put(b"\x00\x01\x00\x00garbage")
-    time.sleep(0.3)
+    wire.delivered(got, b"\x00\x01\x00\x00garbage")
     assert wire.arm.latest_state() is state
     assert wire.arm.decode_errors == 1
 

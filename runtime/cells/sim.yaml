@@ -38,3 +38,5 @@ sim:
   stiffness: 1.0
   lift_height: 0.06
   camera_noise: 0.0005
+  # the mock KUKA's command watchdog: no setpoint for this long → it holds and leaves commanding (as FRI does)
+  mock_command_timeout: 0.1

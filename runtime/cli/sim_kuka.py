@@ -2,8 +2,9 @@
 
 The mock *listens* and the runtime *connects*: by default the mock listens on the cell's ``zenoh.listen``
 endpoints, or, when that list is empty, on the cell's ``zenoh.connect`` endpoints (the ones the runtime will
-dial). ``--listen`` overrides both. Once running it prints one line ``mock-kuka ready listen=<endpoints>
-namespace=<ns>`` on stdout (tests wait for it), and on exit a summary of the loop timing.
+dial). ``--listen`` overrides both. Its command watchdog is the cell's ``sim.mock_command_timeout`` (0.1 s;
+``--command-timeout`` overrides). Once running it prints one line ``mock-kuka ready listen=<endpoints>
+namespace=<ns> command_timeout=<s>`` on stdout (tests wait for it), and on exit a summary of the loop timing.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import typer
 
 from hardware.errors import HardwareError
 from hardware.zenoh_session import ZenohEndpoints, ZenohMode
-from runtime.cell_config import ZenohConfig, load_cell_config
+from runtime.cell_config import CellConfig, SimSceneConfig, ZenohConfig, load_cell_config
 from runtime.errors import ConfigError
 from sim_mock.mock_kuka_ranges import MOCK_KUKA_RANGES
 
@@ -51,6 +52,11 @@ def _cpu_list(text: str) -> set[int]:
     return cpus
 
 
+def _cell_command_timeout(cfg: CellConfig) -> float:
+    """The cell's ``sim.mock_command_timeout`` [s]; a real cell's file (no sim section) the mock's 0.1 s."""
+    return cfg.sim.mock_command_timeout if cfg.sim is not None else SimSceneConfig().mock_command_timeout
+
+
 # the mock's own bounds, checked as options (a usage error naming --rate, not the mock's rate_hz)
 _RATE = MOCK_KUKA_RANGES["rate_hz"]
 _TIMEOUT = MOCK_KUKA_RANGES["command_timeout"]
@@ -64,8 +70,12 @@ def kuka(
     rate: float = typer.Option(
         1000.0, "--rate", min=_RATE[0], max=_RATE[1], help="simulation and state rate in Hz, 100..1000"
     ),
-    command_timeout: float = typer.Option(
-        0.1, "--command-timeout", min=_TIMEOUT[0], max=_TIMEOUT[1], help="command watchdog in seconds, 0.005..10"
+    command_timeout: float | None = typer.Option(
+        None,
+        "--command-timeout",
+        min=_TIMEOUT[0],
+        max=_TIMEOUT[1],
+        help="command watchdog in seconds, 0.005..10 (default: the cell's sim.mock_command_timeout, 0.1)",
     ),
     no_commanding: bool = typer.Option(
         False, "--no-commanding", help="stay in MONITORING_READY until a sim/control 'rearm'"
@@ -117,7 +127,7 @@ def kuka(
             namespace=cfg.robot.namespace,
             home=tuple(cfg.robot.home_joints),
             rate_hz=rate,
-            command_timeout=command_timeout,
+            command_timeout=command_timeout if command_timeout is not None else _cell_command_timeout(cfg),
             commanding=not no_commanding,
         )
     except (HardwareError, SimError) as e:
@@ -126,7 +136,10 @@ def kuka(
 
     def ready() -> None:
         eps = ",".join(endpoints.listen)
-        print(f"mock-kuka ready listen={eps} namespace={config.namespace}", flush=True)
+        print(
+            f"mock-kuka ready listen={eps} namespace={config.namespace} command_timeout={config.command_timeout:g}",
+            flush=True,
+        )
 
     try:
         report = run_mock_kuka(
