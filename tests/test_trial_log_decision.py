@@ -250,8 +250,8 @@ def test_any_logged_rollouts_message_decodes_consistently_or_is_refused(tmp_path
         w.log(LogTopic.ROLLOUTS, msg)
     try:
         (d,) = TrialLog.open(path).decisions()
-    except LogReadError as e:
-        assert "fuzz" in str(e)
+    except LogReadError as e:  # names the file, the topic and the plan
+        assert str(path) in str(e) and "/planner/rollouts: plan 'fuzz'" in str(e), str(e)
         return
     n, p = f["n_rollouts"], f["n_points"]
     assert n >= 1 and p >= 2 and d.rollouts.shape == (n, p, 3) and d.returns.shape == (n,)
@@ -260,3 +260,23 @@ def test_any_logged_rollouts_message_decodes_consistently_or_is_refused(tmp_path
     if d.truncation_index is not None:
         assert 1 <= d.truncation_index <= p - 1
         assert d.waypoints is not None and d.waypoints.shape == (d.truncation_index + 1, 3)
+
+
+def test_a_logged_message_that_does_not_decode_names_the_file_the_topic_and_the_message(tmp_path: Path) -> None:
+    """Bytes that are not a message of the topic's type (a foreign or damaged writer) are refused by the reader
+    naming the log file, the topic, the message's sequence number and its type — a researcher with a folder
+    of logs learns which one."""
+    path = tmp_path / "trial-bad-summary.mcap"
+    p = _plan(3, PlanStatus.PLANNED)
+    with TrialLogWriter(path) as w:
+        for topic, msg in plan_messages(p, t=10.0, plan_id="p1", input_stamp=9.0):
+            w.log(topic, b"\x00\x01\x00\x00garbage" if topic is LogTopic.PLAN_SUMMARY else msg)
+    log = TrialLog.open(path)
+    pattern = rf"trial log {path}: /planner/summary: message #1 \(cautery_msgs/msg/PlanSummary\) does not decode"
+    with pytest.raises(LogReadError, match=pattern):
+        log.planner_inputs()
+    with pytest.raises(LogReadError, match=pattern):
+        log.decisions()
+    (raw,) = log.messages(LogTopic.PLAN_SUMMARY, decode=False)
+    with pytest.raises(LogReadError, match=pattern):
+        raw.decoded()

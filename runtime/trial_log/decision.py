@@ -194,22 +194,28 @@ class PlannerInputs:
     model_manifest: LoggedAttachment | None = field(repr=False)
 
 
-def _summary(m: Any) -> LoggedPlanSummary:
+def _summary(m: Any, source: str) -> LoggedPlanSummary:
+    """A ``PlanSummary`` message of the log ``source`` (its path, named by the errors) as a summary.
+
+    Raises:
+        LogReadError: settings that are not a JSON object, model roles and hashes of different lengths.
+    """
     try:
         settings = json.loads(m.settings_json) if m.settings_json else {}
     except json.JSONDecodeError as e:
-        raise LogReadError(
-            LogTopic.PLAN_SUMMARY.value, f"plan {m.plan_id!r}: settings_json is not JSON: {e}"
-        ) from e
+        where = f"{LogTopic.PLAN_SUMMARY.value}: plan {m.plan_id!r}"
+        raise LogReadError(source, f"{where}: settings_json is not JSON: {e}") from e
     if len(m.model_roles) != len(m.model_sha256):
         raise LogReadError(
-            LogTopic.PLAN_SUMMARY.value,
-            f"plan {m.plan_id!r}: {len(m.model_roles)} model roles but {len(m.model_sha256)} hashes",
+            source,
+            f"{LogTopic.PLAN_SUMMARY.value}: plan {m.plan_id!r}: {len(m.model_roles)} model roles but "
+            f"{len(m.model_sha256)} hashes",
         )
     if not isinstance(settings, dict):
         raise LogReadError(
-            LogTopic.PLAN_SUMMARY.value,
-            f"plan {m.plan_id!r}: settings_json is a {type(settings).__name__}, not an object",
+            source,
+            f"{LogTopic.PLAN_SUMMARY.value}: plan {m.plan_id!r}: settings_json is a {type(settings).__name__}, "
+            "not an object",
         )
     ep = m.end_point
     return LoggedPlanSummary(
@@ -230,38 +236,40 @@ def _summary(m: Any) -> LoggedPlanSummary:
     )
 
 
-def _rollouts(m: Any) -> dict[str, Any]:
-    """The arrays of a ``Rollouts`` message, checked against the invariants :func:`rollouts_msg` enforces.
+def _rollouts(m: Any, source: str) -> dict[str, Any]:
+    """The arrays of a ``Rollouts`` message of the log ``source`` (its path, named by the errors), checked
+    against the invariants :func:`rollouts_msg` enforces.
 
     Raises:
         LogReadError: sizes that do not fit N and T + 1 (N >= 1, T + 1 >= 2), a chosen index outside [0, N),
             a truncation index outside {-1} ∪ [1, T].
     """
     pid = str(m.plan_id)
+    where = f"{LogTopic.ROLLOUTS.value}: plan {pid!r}"
     n, p = int(m.n_rollouts), int(m.n_points)
     if n < 1 or p < 2:
-        raise LogReadError(LogTopic.ROLLOUTS.value, f"plan {pid!r}: N={n}, T+1={p}; need N >= 1 and T+1 >= 2")
+        raise LogReadError(source, f"{where}: N={n}, T+1={p}; need N >= 1 and T+1 >= 2")
     pos = np.asarray(m.positions, dtype=np.float32)
     if pos.size != n * p * 3:
         raise LogReadError(
-            LogTopic.ROLLOUTS.value,
-            f"plan {pid!r}: {pos.size} positions for N={n}, T+1={p} (need {n * p * 3})",
+            source,
+            f"{where}: {pos.size} positions for N={n}, T+1={p} (need {n * p * 3})",
         )
     rew = np.asarray(m.step_rewards, dtype=np.float32)
     if rew.size not in (0, n * p):
-        raise LogReadError(LogTopic.ROLLOUTS.value, f"plan {pid!r}: {rew.size} step rewards, need {n * p}")
+        raise LogReadError(source, f"{where}: {rew.size} step rewards, need {n * p}")
     ret = np.array(m.returns, dtype=np.float64)
     dm = np.array(m.mean_deltas, dtype=np.float64)
     ds = np.array(m.std_deltas, dtype=np.float64)
     for name, a, need in (("returns", ret, n), ("mean_deltas", dm, p - 1), ("std_deltas", ds, p - 1)):
         if a.shape != (need,):
-            raise LogReadError(LogTopic.ROLLOUTS.value, f"plan {pid!r}: {a.size} {name}, need {need}")
+            raise LogReadError(source, f"{where}: {a.size} {name}, need {need}")
     chosen, k = int(m.chosen), int(m.truncation_index)
     if not 0 <= chosen < n:
-        raise LogReadError(LogTopic.ROLLOUTS.value, f"plan {pid!r}: chosen index {chosen} outside [0, {n})")
+        raise LogReadError(source, f"{where}: chosen index {chosen} outside [0, {n})")
     if k != -1 and not 1 <= k <= p - 1:
         raise LogReadError(
-            LogTopic.ROLLOUTS.value, f"plan {pid!r}: truncation index {k} outside [1, {p - 1}] (or -1: none)"
+            source, f"{where}: truncation index {k} outside [1, {p - 1}] (or -1: none)"
         )
     return {
         "rollouts": _ro(pos.reshape(n, p, 3).copy()),
@@ -295,7 +303,7 @@ def decisions(log: TrialLog) -> list[LoggedDecision]:
                 bool(m.refuses),
             )
         elif lm.topic == LogTopic.PLAN_SUMMARY.value:
-            summaries[str(m.plan_id)] = _summary(m)
+            summaries[str(m.plan_id)] = _summary(m, str(log.path))
         else:
             paths[stamp_ns(m.header.stamp)] = _ro(positions_from_path(m))
     out = []
@@ -315,7 +323,7 @@ def decisions(log: TrialLog) -> list[LoggedDecision]:
                 gate=gates.get(pid),
                 summary=summaries.get(pid),
                 plan_path=paths.get(st),
-                **_rollouts(m),
+                **_rollouts(m, str(log.path)),
             )
         )
     return out
@@ -345,7 +353,7 @@ def planner_inputs(log: TrialLog, plan_id: str | None = None) -> PlannerInputs:
     summaries: dict[str, LoggedPlanSummary] = {}
     for lm in log.messages([t.value for t in _INPUT_TOPICS], decode=False):
         if lm.topic == LogTopic.PLAN_SUMMARY.value:
-            sm = _summary(lm.decoded())
+            sm = _summary(lm.decoded(), str(log.path))
             summaries.setdefault(sm.plan_id, sm)
         elif lm.topic == LogTopic.ROLLOUTS.value:
             m = lm.decoded()

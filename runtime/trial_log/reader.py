@@ -71,6 +71,7 @@ class LogMessage:
         sequence: the writer's per-topic counter (1, 2, ...; a gap means drops).
         data: the CDR bytes.
         msg: the decoded message (``decode=True``), else None.
+        log_path: the log file it was read from (named by a decode error; "" when unknown).
     """
 
     topic: str
@@ -80,12 +81,14 @@ class LogMessage:
     sequence: int
     data: bytes = field(repr=False)
     msg: Any = field(default=None, repr=False)
+    log_path: str = field(default="", repr=False)
 
     def decoded(self) -> Any:
-        """The message (decoding now if it was read raw); ``LogReadError`` when the bytes do not decode."""
+        """The message (decoding now if it was read raw); ``LogReadError`` naming the log file, the topic and
+        the message's sequence number when the bytes do not decode."""
         if self.msg is not None:
             return self.msg
-        return _decode(self.topic, self.msg_type, self.sequence, self.data)
+        return _decode(self.log_path, self.topic, self.msg_type, self.sequence, self.data)
 
 
 @dataclass(frozen=True, eq=False)
@@ -257,11 +260,13 @@ def iter_records(stream: IO[bytes], status: ScanStatus) -> Iterator[Any]:
             return
 
 
-def _decode(topic: str, msg_type: str, seq: int, data: bytes) -> Any:
+def _decode(log_path: str, topic: str, msg_type: str, seq: int, data: bytes) -> Any:
+    """``data`` decoded as ``msg_type``; ``LogReadError`` naming the file, the topic and the message."""
     try:
         return decode(msg_type, data)
     except MessageError as e:
-        raise LogReadError(topic, f"message #{seq} ({msg_type}) does not decode: {e}") from e
+        detail = f"{topic}: message #{seq} ({msg_type}) does not decode: {e}"
+        raise LogReadError(log_path or "<unknown file>", detail) from e
 
 
 def damage_summary(damaged: tuple[str, ...] | list[str], orphaned: Mapping[int, int] | None = None) -> str:
@@ -475,8 +480,9 @@ class TrialLog:
             topics: a topic, several, or None for all (``LogTopic`` members work).
             decode: decode each message (``LogMessage.msg``); False yields the CDR bytes only.
         Raises:
-            LogReadError: a message does not decode (names topic, sequence and type).
+            LogReadError: a message does not decode (names the file, topic, sequence and type).
         """
+        path = str(self._path)
         wanted: set[str] | None
         if topics is None:
             wanted = None
@@ -501,8 +507,8 @@ class TrialLog:
                     continue
                 ch = self._channels[r.channel_id]
                 mt = types[r.channel_id]
-                msg = _decode(ch.topic, mt, r.sequence, r.data) if decode else None
-                yield LogMessage(ch.topic, mt, r.log_time, r.publish_time, r.sequence, bytes(r.data), msg)
+                msg = _decode(path, ch.topic, mt, r.sequence, r.data) if decode else None
+                yield LogMessage(ch.topic, mt, r.log_time, r.publish_time, r.sequence, bytes(r.data), msg, path)
 
     def first(self, topic: str) -> LogMessage | None:
         """The first message on ``topic``, or None."""
