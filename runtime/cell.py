@@ -425,9 +425,14 @@ def _publish_truth(session: Any, keys: WireKeys, truth: SimTruth, seed: int, end
         )
 
 
-def _real_frames(config: CellConfig, serial: str) -> CellFrames:
+def _real_frames(config: CellConfig, serial: str, calibrating: bool = False) -> CellFrames:
+    """The frames of the cell's calibration file, loaded with every check (serial, robot, age, cell,
+    resolution, fit data). Unless ``calibrating``, also refused while the file's workbook holds a step redone
+    since the file was written (``CalibrationWorkbook.pending``: the file no longer says what was measured
+    last — e.g. the pivot redone, the task frame not yet); a calibration session opens with it, to finish."""
     from calibration.calibration_file import load_calibration
     from calibration.errors import CalibrationError
+    from runtime.calibration_routines.workbook import CalibrationWorkbook
 
     path = config.calibration.file
     if path is None:
@@ -441,8 +446,14 @@ def _real_frames(config: CellConfig, serial: str) -> CellFrames:
             expected_cell=config.name,
             resolution=(config.camera.width, config.camera.height),
         )
+        pending = [] if calibrating else CalibrationWorkbook(path, config.name, config.robot.model).pending(cal)
     except CalibrationError as e:
         raise CellError(f"calibration refused: {e}") from e
+    if pending:
+        raise CellError(
+            f"calibration refused: {path} is being redone and is not rewritten yet — " + "; ".join(pending)
+            + " (the file holds the frames measured before; nothing was opened)"
+        )
     return CellFrames(
         T_base_task=cal.T_base_task.matrix,
         T_base_camera=cal.T_base_camera.matrix,
@@ -458,11 +469,14 @@ def _filters(config: CellConfig) -> Any:
     return DepthFilterSettings(**config.camera.filters.model_dump())
 
 
-def open_camera(config: CellConfig, truth: SimTruth | None = None) -> tuple[Camera, CellFrames, SimTruth | None]:
+def open_camera(
+    config: CellConfig, truth: SimTruth | None = None, *, calibrating: bool = False
+) -> tuple[Camera, CellFrames, SimTruth | None]:
     """Open the cell's camera only (for capture and planning without the arm), connected.
 
     Returns (camera, frames, truth): the sim cell's virtual D405 filming its scene with the true frames (and
-    the truth), or the real D405 with the frames from the calibration file (truth None).
+    the truth), or the real D405 with the frames from the calibration file (truth None). ``calibrating``: a
+    calibration session, which may open with a file whose calibration is being redone (see ``_real_frames``).
 
     Raises:
         CellError: the camera is missing or the calibration is refused.
@@ -484,7 +498,7 @@ def open_camera(config: CellConfig, truth: SimTruth | None = None) -> tuple[Came
         frames = truth.frames
         if config.calibration.file is not None:  # the runtime believes the (recovered) file, not the truth
             try:
-                frames = _real_frames(config, camera.serial)
+                frames = _real_frames(config, camera.serial, calibrating)
             except BaseException:
                 camera.disconnect()
                 raise
@@ -505,7 +519,7 @@ def open_camera(config: CellConfig, truth: SimTruth | None = None) -> tuple[Came
     except HardwareError as e:
         raise CellError(f"camera: {e}") from e
     try:
-        frames = _real_frames(config, camera.serial)
+        frames = _real_frames(config, camera.serial, calibrating)
     except BaseException:
         camera.disconnect()
         raise
@@ -518,6 +532,7 @@ def open_cell(
     spawn_mock: bool = True,
     connect_timeout_s: float = 3.0,
     mock_ready_timeout_s: float = 30.0,
+    calibrating: bool = False,
 ) -> Cell:
     """Open every device of the cell and return it (close it, or use it as a context manager).
 
@@ -526,6 +541,8 @@ def open_cell(
         spawn_mock: sim cell only — start the mock KUKA process when none answers on the cell's endpoint.
         connect_timeout_s: wait this long for the arm's first state [s].
         mock_ready_timeout_s: wait this long for a spawned mock to come up [s].
+        calibrating: a calibration session (``cautery calibrate``): the calibration file may be one being
+            redone (a step refitted, the file not rewritten yet); anything else refuses such a file.
 
     Raises:
         CellError: a device is missing or refused (the message says which and why); nothing stays open.
@@ -540,7 +557,7 @@ def open_cell(
             truth = _sim_truth(config, tool_nominal)
             frames = truth.frames
             if config.calibration.file is not None:  # the runtime believes the (recovered) file, not the truth
-                frames = _real_frames(config, config.camera.serial or "sim-d405")
+                frames = _real_frames(config, config.camera.serial or "sim-d405", calibrating)
         try:
             session = open_session(runtime_endpoints(config.zenoh))
         except HardwareError as e:
@@ -581,7 +598,7 @@ def open_cell(
         cautery.connect()
         opened.insert(0, cautery.disconnect)
 
-        camera, frames, _ = open_camera(config, truth=truth)
+        camera, frames, _ = open_camera(config, truth=truth, calibrating=calibrating)
         opened.append(camera.disconnect)
         if truth is not None and config.sim is not None:
             ep = runtime_endpoints(config.zenoh)

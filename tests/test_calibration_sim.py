@@ -229,8 +229,9 @@ def test_cell_refuses_residuals_over_their_bounds(
 
 
 def test_hand_eye_fit_from_the_saved_data_refuses_tight_bounds(session: dict[str, Any]) -> None:
-    wb = CalibrationWorkbook(session["out"], "sim", "med7")
-    data = np.load(wb.fit_data_path(TransformName.T_BASE_CAMERA))
+    part = CalibrationWorkbook(session["out"], "sim", "med7").transform(TransformName.T_BASE_CAMERA)
+    assert part is not None and part.data_path.name.startswith("handeye-") and part.data_path.suffix == ".npz"
+    data = np.load(part.data_path)
     clouds = [data[f"cloud_{k}"] for k in range(len(data["captured"]))]
     again = fit_hand_eye(clouds, data["T_base_flange"], float(data["fiducial_radius"]))
     assert np.allclose(again.T_base_camera, session["cal"].T_base_camera.matrix, atol=1e-9)  # reproducible
@@ -252,11 +253,13 @@ def test_cell_refuses_a_malformed_calibration(session: dict[str, Any], mock: Moc
 
 def test_cell_refuses_fit_data_that_was_changed(session: dict[str, Any], mock: MockKukaProcess, tmp_path: Path) -> None:
     path = _copy(session, tmp_path)
-    npz = path.with_name(path.stem + ".data") / "pivot.npz"
+    part = CalibrationWorkbook(path, "sim", "med7").transform(TransformName.T_FLANGE_TCP)
+    assert part is not None
+    npz = part.data_path
     npz.write_bytes(npz.read_bytes() + b"\0")
     cause = _refused(mock, path)
     assert isinstance(cause, CalibrationMalformed)
-    assert "pivot.npz" in str(cause)
+    assert npz.name in str(cause)
 
 
 def test_too_few_poses_are_refused_before_anything_moves(session: dict[str, Any]) -> None:
@@ -321,6 +324,47 @@ def test_task_frame_is_stale_once_the_tool_is_recalibrated(session: dict[str, An
 
     wb.put_transform(replace(tool, date=tool.date + timedelta(seconds=1)))  # a pivot redone
     assert any("T_base_task again" in m for m in wb.missing())
+
+
+def _load(path: Path) -> Any:
+    return load_calibration(path, expected_serial="sim-d405", expected_robot="med7", max_age=timedelta(days=1))
+
+
+def test_a_redone_pivot_keeps_the_file_loadable_for_the_task_step_but_refuses_trials_until_it_is_finished(
+    session: dict[str, Any], mock: MockKukaProcess, tmp_path: Path
+) -> None:
+    """A pivot redone on a cell whose calibration file is in use writes its data to a new file: the file on disk
+    (still the old tool and the task frame touched with it) keeps loading, so a calibration session opens the
+    cell to redo the task frame — while anything else (a trial, a move, a plan) refuses the file until then,
+    naming the redone step and what finishes it. Finishing writes the file with the new tool."""
+    path = _copy(session, tmp_path)
+    wb = CalibrationWorkbook(path, "sim", "med7")
+    old_tool = wb.transform(TransformName.T_FLANGE_TCP)
+    assert old_tool is not None and wb.pending(_load(path)) == []
+    session["run"].release_arm()  # one commanding cell at a time (the module's session is done moving)
+    cfg = _cfg(mock, calibration={"file": path})
+    with open_cell(cfg, spawn_mock=False) as cell:  # the file as written opens every cell
+        assert cell.frames.source == str(path)
+    with open_cell(cfg, spawn_mock=False, calibrating=True) as cell:
+        run = CellCalibration.for_sim(cell, path)
+        try:
+            new_tool = run.pivot().transform
+        finally:
+            run.close()
+    assert new_tool.data_path != old_tool.data_path and old_tool.data_path.is_file()  # the pinned data kept
+    written = _load(path)  # the old file still loads, fit data and all
+    assert np.array_equal(written.T_flange_tcp.matrix, old_tool.matrix)
+    with pytest.raises(CellError, match=r"is being redone.*T_flange_tcp refitted.*T_base_task again.*calibrate task"):
+        open_cell(cfg, spawn_mock=False).close()  # (closed should it open)
+    with open_cell(cfg, spawn_mock=False, calibrating=True) as cell:
+        run = CellCalibration.for_sim(cell, path)
+        try:
+            run.task()
+        finally:
+            run.close()
+    with open_cell(cfg, spawn_mock=False) as cell:  # finished: the file holds the new tool and opens again
+        assert np.array_equal(cell.frames.T_flange_tcp, new_tool.matrix)
+    assert CalibrationWorkbook(path, "sim", "med7").pending(_load(path)) == []
 
 
 # ------------------------------------------------------------------------------------------- CLI

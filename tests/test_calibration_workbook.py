@@ -131,3 +131,67 @@ def test_a_part_of_any_bytes_is_refused(
             wb.missing()
     finally:
         f.write_bytes(original)
+
+
+def _written_book(folder: Any) -> tuple[CalibrationWorkbook, Any]:
+    """A workbook holding every part of a valid calibration, and that calibration written to its file."""
+    from calibration import save_calibration
+
+    path, cal = make_calibration(folder)
+    save_calibration(path, cal)
+    wb = CalibrationWorkbook(path, "cell", "med7")
+    wb.put_camera(cal.camera)
+    for t in cal.transforms():
+        wb.put_transform(t)
+    return wb, cal
+
+
+def test_pending_is_empty_while_the_file_holds_every_part_and_names_each_step_redone_since(tmp_path: Any) -> None:
+    """The runtime refuses a calibration file whose workbook holds a step redone since it was written
+    (``runtime.cell``); this is what it goes by."""
+    from dataclasses import replace
+    from datetime import timedelta
+
+    from calibration import save_fit_data
+
+    wb, cal = _written_book(tmp_path)
+    assert wb.pending(cal) == [] and wb.missing() == []
+    # the pivot redone: new fit data in a file of its own, a later date; the task frame is now stale
+    new_data = wb.new_fit_data_path(TransformName.T_FLANGE_TCP)
+    sha = save_fit_data(new_data, {"points": np.ones((3, 3))})
+    tool = replace(cal.T_flange_tcp, date=cal.T_flange_tcp.date + timedelta(hours=1), data_path=new_data,
+                   data_sha256=sha)  # fmt: skip
+    wb.put_transform(tool)
+    pending = wb.pending(cal)
+    assert any(m.startswith("T_flange_tcp refitted ") for m in pending), pending
+    assert pending[-1].startswith("to finish: ") and "T_base_task again" in pending[-1], pending
+    assert not any(m.startswith(("T_base_camera", "T_base_task refitted", "camera")) for m in pending), pending
+    # the same fit data under another date is a redone step too
+    wb2, cal2 = _written_book(tmp_path / "b")
+    wb2.put_transform(replace(cal2.T_base_camera, date=cal2.T_base_camera.date + timedelta(seconds=1)))
+    assert wb2.pending(cal2)[0].startswith("T_base_camera refitted ")
+    assert wb2.pending(cal2)[-1] == "every part is there but the file was not rewritten: run the last step again"
+    # new camera intrinsics (another resolution merged in)
+    wb3, cal3 = _written_book(tmp_path / "c")
+    i = cal3.camera.intrinsics[0]
+    wb3.put_camera(replace(cal3.camera, intrinsics=(replace(i, width=640, height=360),)))
+    assert wb3.pending(cal3)[0].startswith("camera intrinsics re-read ")
+
+
+def test_a_new_fit_never_writes_over_the_data_of_another(tmp_path: Any) -> None:
+    """Each fit's data go to a file of their own, even two fits stamped with the same time."""
+    from datetime import datetime, timezone
+
+    from calibration import save_fit_data
+
+    wb = CalibrationWorkbook(tmp_path / "cell.json", "cell", "med7")
+    now = datetime(2026, 12, 25, 3, 4, 5, 678901, tzinfo=timezone.utc)
+    first = wb.new_fit_data_path(TransformName.T_FLANGE_TCP, now)
+    assert first == wb.data / "pivot-20261225T030405.678901Z.npz"
+    save_fit_data(first, {"a": np.zeros(2)})
+    before = first.read_bytes()
+    second = wb.new_fit_data_path(TransformName.T_FLANGE_TCP, now)
+    assert second != first and not second.exists()
+    save_fit_data(second, {"a": np.ones(2)})
+    assert first.read_bytes() == before
+    assert wb.new_fit_data_path(TransformName.T_BASE_TASK, now).name.startswith("task-20261225T030405")

@@ -47,3 +47,23 @@ def test_end_of_input_or_enter_at_a_prompt(typed: str) -> None:
 def test_bad_cell_is_a_usage_error() -> None:
     r = CliRunner().invoke(app, ["calibrate", "check", "--cell", "no/such/cell.yaml"])
     assert r.exit_code == ExitCode.USAGE and "does not exist" in r.output
+
+
+@pytest.mark.parametrize("step", ["intrinsics", "handeye", "pivot", "task", "check"])
+def test_every_step_opens_the_cell_as_a_calibration_session(step: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """``cautery calibrate`` opens the cell with ``calibrating=True``: a real cell's file being redone (the
+    pivot refitted, the task frame not yet) must open for the step that finishes it — every other command
+    refuses such a file (``runtime.cell._real_frames``; end to end in test_calibration_sim.py)."""
+    import runtime.cli.calibrate as calibrate_cli
+    from runtime.cell import CellError
+
+    seen: list[dict[str, object]] = []
+
+    def refuse(cfg: object, **kwargs: object) -> None:
+        seen.append(kwargs)
+        raise CellError("stopped here by the test")
+
+    monkeypatch.setattr(calibrate_cli, "open_cell", refuse)
+    r = CliRunner().invoke(app, ["calibrate", step, "--cell", "sim"])
+    assert r.exit_code == ExitCode.REFUSED and "stopped here by the test" in r.output, r.output
+    assert seen == [{"calibrating": True}]

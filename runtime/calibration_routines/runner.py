@@ -187,7 +187,7 @@ class CellCalibration:
                 self.cell.camera,
                 self.prior.T_base_camera,
                 center,
-                self.workbook.fit_data_path(TransformName.T_BASE_CAMERA),
+                self.workbook.new_fit_data_path(TransformName.T_BASE_CAMERA, self.now),
                 settings=settings,
                 session=self.session,
                 before_capture=self.rig.before_capture if self.rig is not None else None,
@@ -207,7 +207,7 @@ class CellCalibration:
         out = run_pivot(
             positioner,
             self.tool_nominal[:3, :3],
-            self.workbook.fit_data_path(TransformName.T_FLANGE_TCP),
+            self.workbook.new_fit_data_path(TransformName.T_FLANGE_TCP, self.now),
             session=self.session,
             now=self.now,
         )
@@ -225,7 +225,7 @@ class CellCalibration:
         out = run_task_frame(
             positioner,
             tool.matrix,
-            self.workbook.fit_data_path(TransformName.T_BASE_TASK),
+            self.workbook.new_fit_data_path(TransformName.T_BASE_TASK, self.now),
             marks=marks,
             session=self.session,
             now=self.now,

@@ -9,6 +9,12 @@ calibration file is (re)written by :meth:`CalibrationWorkbook.write` whenever ev
 Dependencies: the task frame is touched with the calibrated tool, so its part records the sha256 of the tool
 part it used; if the pivot is redone afterwards the task frame must be redone too (refused otherwise).
 Camera intrinsics are merged per resolution (another serial or depth scale is refused).
+
+Every fit writes its data to a file of its own (``<step>-<UTC time>.npz``), never over the data the calibration
+file in use pins by sha256: while a redone step waits for the steps that depend on it (a pivot redone, the task
+frame not yet), the file on disk stays loadable, so the cell opens for the rest of the calibration. A cell opened
+for anything else refuses such a file while the workbook holds parts it does not (:meth:`pending`): the file no
+longer says what was last measured.
 """
 
 from __future__ import annotations
@@ -16,7 +22,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-from datetime import datetime
+from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
@@ -52,10 +58,11 @@ PART_COMMAND: dict[str, str] = {
 """The command that produces each part."""
 
 _FIT_DATA = {
-    TransformName.T_BASE_CAMERA: "handeye.npz",
-    TransformName.T_FLANGE_TCP: "pivot.npz",
-    TransformName.T_BASE_TASK: "task.npz",
+    TransformName.T_BASE_CAMERA: "handeye",
+    TransformName.T_FLANGE_TCP: "pivot",
+    TransformName.T_BASE_TASK: "task",
 }
+"""The stem of each fit's data file (``<stem>-<UTC time>.npz``)."""
 
 
 def _real(v: object) -> float:
@@ -104,9 +111,18 @@ class CalibrationWorkbook:
         self.data = data_dir(self.out)
         self.parts = self.data / "parts"
 
-    def fit_data_path(self, name: TransformName) -> Path:
-        """Where the fit data of ``name`` is kept (``<stem>.data/<step>.npz``)."""
-        return self.data / _FIT_DATA[name]
+    def new_fit_data_path(self, name: TransformName, now: datetime | None = None) -> Path:
+        """A file for the data of a new fit of ``name``: ``<stem>.data/<step>-<UTC time, µs>.npz`` (``now``,
+        default the clock), one that does not exist yet — the data a written calibration file pins are never
+        replaced (a redone step would otherwise break the file's sha256 before the file is rewritten)."""
+        t = (now or datetime.now(timezone.utc)).astimezone(timezone.utc)
+        base = f"{_FIT_DATA[name]}-{t.strftime('%Y%m%dT%H%M%S.%fZ')}"
+        path = self.data / f"{base}.npz"
+        k = 1
+        while path.exists():
+            path = self.data / f"{base}-{k}.npz"
+            k += 1
+        return path
 
     def _part(self, name: str) -> Path:
         return self.parts / f"{name}.json"
@@ -246,6 +262,33 @@ class CalibrationWorkbook:
         task_sha = self._task_tool_sha()
         if tool.is_file() and task_sha is not None and task_sha != file_sha256(tool):
             out.append(f"T_base_task again: the tool was recalibrated since ({PART_COMMAND['T_base_task']})")
+        return out
+
+    def pending(self, written: Calibration) -> list[str]:
+        """What the workbook holds that the calibration file ``written`` (loaded from :attr:`out`) does not — a
+        step redone since the file was written (other fit data or another date), then what is still to do (e.g.
+        the task frame again after the pivot) with the commands that finish it; empty when the file says what
+        was last measured (a part that is missing is not a step redone: the file still holds the last fit).
+
+        Raises:
+            CalibrationError: a part is malformed (names it: "redo it").
+        """
+        out = []
+        camera = self.camera()
+        if camera is not None and camera != written.camera:
+            out.append(f"camera intrinsics re-read ({self._part('camera')})")
+        for name in TransformName:
+            part = self.transform(name)
+            held: CalibratedTransform = getattr(written, name.value)
+            if part is not None and (part.data_sha256 != held.data_sha256 or part.date != held.date):
+                out.append(f"{name.value} refitted {part.date.isoformat()} ({self._part(name.value)})")
+        if out:
+            todo = self.missing()
+            out.append(
+                "to finish: " + "; ".join(todo)
+                if todo
+                else "every part is there but the file was not rewritten: run the last step again"
+            )
         return out
 
     def assemble(self) -> Calibration:

@@ -140,7 +140,7 @@ def _session(cell: str, seed: int | None, nominal: bool, out: Path | None, as_js
     # and the clean-up below stops the arm the safe way; further ones are ignored until that has finished.
     with InterruptGuard(lambda t: typer.echo(t, err=True)) as guard:
         try:
-            opened = open_cell(cfg)
+            opened = open_cell(cfg, calibrating=True)  # a file being redone opens, to finish it
         except KeyboardInterrupt:
             raise _fail(f"{guard.reason or 'interrupted'} while opening cell {cfg.name!r}", ExitCode.ABORTED) from None
         except (CauteryRuntimeError, HardwareError) as e:
