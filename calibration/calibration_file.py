@@ -13,7 +13,7 @@ Layout (``format_version`` 1; SI units; unknown fields are refused; NaN/inf refu
                         "method": "sphere_registration", "date": "2025-01-01T12:00:00+00:00",
                         "residuals": {"rms": .., "max": .., "per_point": [..]},
                         "bounds": {"rms": .., "max": ..},
-                        "data": "sim.data/handeye.npz", "data_sha256": "<64 hex>"},
+                        "data": "sim.data/handeye-20250101T120000.000000Z.npz", "data_sha256": "<64 hex>"},
       "T_flange_tcp": {...}, "T_base_task": {...}
     }
 
@@ -398,8 +398,9 @@ def check_fit_data(calibration: Calibration, source: str | Path) -> None:
                 problems.append(
                     f"{t.name.value}: the file's {of.value} {part} {np.round(want, 6).tolist()} is not the "
                     f"fitted one in {str(t.data_path)!r} ({key}: {np.round(got, 6).tolist()}; tolerance "
-                    f"{FIT_MATCH_TOL:g}): the file was edited by hand or mis-merged, or a step was re-run since it "
-                    "was written (its fit data replaced) — re-run that step and every step after it"
+                    f"{FIT_MATCH_TOL:g}): the file was edited by hand or mis-merged, or its fit data were replaced (by "
+                    "hand, or a step re-run before fit data got files of their own) — re-run that step and every "
+                    "step after it"
                 )
     if problems:
         raise CalibrationMalformed(source, problems)

@@ -6,7 +6,8 @@ status ``estop``: cautery off (it was never on here), a jerk-limited stop, then 
 
     python examples/05_estop_a_motion.py [--endpoint tcp/127.0.0.1:7447] [--cell FILE]
 
-``--cell`` names a sim cell file (default: the built-in one); ``--endpoint`` replaces its ``zenoh.connect``.
+``--cell`` names a sim cell file (default: the built-in one; a real cell is refused: the motion is not
+confirmed); ``--endpoint`` replaces its ``zenoh.connect``.
 """
 
 from __future__ import annotations
@@ -19,17 +20,21 @@ import numpy as np
 
 from hardware.zenoh_session import ZenohEndpoints, ZenohMode
 from runtime.cell import open_cell, wait_commandable
-from runtime.cell_config import load_cell_config
+from runtime.cell_config import CellKind, load_cell_config
 from runtime.estop_sender import send_estop
 from runtime.executor.executor import ExecutionResult, Executor, Frame
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--endpoint", default="tcp/127.0.0.1:7447", help="where the mock KUKA listens")
+    ap.add_argument("--endpoint", default=None, help="where the mock KUKA listens (default: the cell's)")
     ap.add_argument("--cell", default="sim", help="a sim cell file (default: the built-in sim cell)")
     args = ap.parse_args()
-    cfg = load_cell_config(args.cell).with_overrides(zenoh={"connect": [args.endpoint]})
+    cfg = load_cell_config(args.cell)
+    if cfg.kind is not CellKind.SIM:  # an example moves the arm unconfirmed: the mock's only (`cautery move` asks)
+        raise SystemExit(f"{args.cell}: cell {cfg.name!r} is a {cfg.kind.value} cell; the examples run sim cells")
+    if args.endpoint is not None:
+        cfg = cfg.with_overrides(zenoh={"connect": [args.endpoint]})
     with open_cell(cfg) as cell:
         wait_commandable(cell.arm)
 

@@ -446,9 +446,13 @@ def _real_frames(config: CellConfig, serial: str, calibrating: bool = False) -> 
             expected_cell=config.name,
             resolution=(config.camera.width, config.camera.height),
         )
-        pending = [] if calibrating else CalibrationWorkbook(path, config.name, config.robot.model).pending(cal)
+        # the workbook's parts beside the file (<stem>.data/parts), whatever the file was renamed to since
+        book = CalibrationWorkbook(Path(path).with_suffix(".json"), config.name, config.robot.model)
+        pending = [] if calibrating else book.pending(cal)
     except CalibrationError as e:
         raise CellError(f"calibration refused: {e}") from e
+    except OSError as e:  # the workbook's parts beside the file cannot be read
+        raise CellError(f"calibration refused: the parts beside {path} cannot be read: {e}") from e
     if pending:
         raise CellError(
             f"calibration refused: {path} is being redone and is not rewritten yet — " + "; ".join(pending)

@@ -29,6 +29,7 @@ from hardware.cpu_latency import CPU_LATENCY_MAX_US
 from hardware.zenoh_session import endpoint_set_problem
 from runtime.endpoint_scope import is_loopback_endpoint
 from runtime.errors import ConfigError
+from sim_mock.mock_kuka_ranges import MOCK_KUKA_RANGES
 
 __all__ = [
     "parse_config_yaml",
@@ -365,8 +366,8 @@ class SimSceneConfig(_Strict):
     )
     mock_command_timeout: float = Field(
         0.1,
-        ge=0.005,
-        le=10.0,
+        ge=MOCK_KUKA_RANGES["command_timeout"][0],
+        le=MOCK_KUKA_RANGES["command_timeout"][1],
         description="the mock KUKA's command watchdog [s]: no command for this long in COMMANDING_ACTIVE → it "
         "holds and leaves commanding, as the real arm's FRI does (`cautery sim kuka --cell` and the mock a sim "
         "cell spawns use it; --command-timeout overrides)",

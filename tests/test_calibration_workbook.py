@@ -134,16 +134,33 @@ def test_a_part_of_any_bytes_is_refused(
 
 
 def _written_book(folder: Any) -> tuple[CalibrationWorkbook, Any]:
-    """A workbook holding every part of a valid calibration, and that calibration written to its file."""
+    """A workbook holding every part of a valid calibration, that calibration written to its file, and the
+    file loaded back (what the runtime compares the parts with)."""
     from calibration import save_calibration
+    from tests.test_calibration_file import load
 
+    folder.mkdir(parents=True, exist_ok=True)
     path, cal = make_calibration(folder)
     save_calibration(path, cal)
     wb = CalibrationWorkbook(path, "cell", "med7")
     wb.put_camera(cal.camera)
     for t in cal.transforms():
         wb.put_transform(t)
-    return wb, cal
+    return wb, load(path)
+
+
+def _redo(wb: CalibrationWorkbook, held: Any, hours: float) -> Any:
+    """``held`` fitted again ``hours`` after (or, negative, before) its date: new fit data in a file of its own."""
+    from dataclasses import replace
+    from datetime import timedelta
+
+    from calibration import save_fit_data
+
+    data = wb.new_fit_data_path(held.name)
+    sha = save_fit_data(data, {"points": np.full((3, 3), hours)})
+    part = replace(held, date=held.date + timedelta(hours=hours), data_path=data, data_sha256=sha)
+    wb.put_transform(part)
+    return part
 
 
 def test_pending_is_empty_while_the_file_holds_every_part_and_names_each_step_redone_since(tmp_path: Any) -> None:
@@ -152,30 +169,78 @@ def test_pending_is_empty_while_the_file_holds_every_part_and_names_each_step_re
     from dataclasses import replace
     from datetime import timedelta
 
-    from calibration import save_fit_data
-
-    wb, cal = _written_book(tmp_path)
+    wb, cal = _written_book(tmp_path / "a")
     assert wb.pending(cal) == [] and wb.missing() == []
     # the pivot redone: new fit data in a file of its own, a later date; the task frame is now stale
-    new_data = wb.new_fit_data_path(TransformName.T_FLANGE_TCP)
-    sha = save_fit_data(new_data, {"points": np.ones((3, 3))})
-    tool = replace(cal.T_flange_tcp, date=cal.T_flange_tcp.date + timedelta(hours=1), data_path=new_data,
-                   data_sha256=sha)  # fmt: skip
-    wb.put_transform(tool)
+    _redo(wb, cal.T_flange_tcp, 1.0)
     pending = wb.pending(cal)
     assert any(m.startswith("T_flange_tcp refitted ") for m in pending), pending
     assert pending[-1].startswith("to finish: ") and "T_base_task again" in pending[-1], pending
     assert not any(m.startswith(("T_base_camera", "T_base_task refitted", "camera")) for m in pending), pending
-    # the same fit data under another date is a redone step too
+    # the same fit data under a later date is a redone step too
     wb2, cal2 = _written_book(tmp_path / "b")
     wb2.put_transform(replace(cal2.T_base_camera, date=cal2.T_base_camera.date + timedelta(seconds=1)))
     assert wb2.pending(cal2)[0].startswith("T_base_camera refitted ")
     assert wb2.pending(cal2)[-1] == "every part is there but the file was not rewritten: run the last step again"
-    # new camera intrinsics (another resolution merged in)
+    # camera intrinsics other than the file's (a focal length re-read)
     wb3, cal3 = _written_book(tmp_path / "c")
     i = cal3.camera.intrinsics[0]
-    wb3.put_camera(replace(cal3.camera, intrinsics=(replace(i, width=640, height=360),)))
-    assert wb3.pending(cal3)[0].startswith("camera intrinsics re-read ")
+    wb3.put_camera(replace(cal3.camera, intrinsics=(replace(i, fx=i.fx + 1.0),)))
+    assert wb3.pending(cal3)[0].startswith("camera intrinsics differ from the file's ")
+
+
+def test_parts_older_than_the_file_are_not_a_step_redone_and_their_folder_is_named(tmp_path: Any) -> None:
+    """An older fit in the parts (the file restored from a newer copy, or copied onto another calibration's
+    parts) is not "to finish": the advice to rewrite the file from the parts would replace the file with older
+    fits. The folder is named instead."""
+    wb, cal = _written_book(tmp_path)
+    _redo(wb, cal.T_base_task, -24.0)
+    pending = wb.pending(cal)
+    assert len(pending) == 1 and "holds a T_base_task fit of " in pending[0], pending
+    assert f"clear {wb.parts}" in pending[0] and "to finish" not in pending[0] and "refitted" not in pending[0]
+
+
+def test_the_same_intrinsics_in_another_order_are_the_files(tmp_path: Any) -> None:
+    """The camera part lists its resolutions in another order than the file (a part written by hand or by
+    another version): the same intrinsics, not a camera re-read."""
+    wb, cal = _written_book(tmp_path)
+    part = wb.parts / "camera.json"
+    doc = json.loads(part.read_text())
+    assert len(doc["intrinsics"]) == 2
+    doc["intrinsics"].reverse()
+    part.write_text(json.dumps(doc))
+    assert wb.camera() is not None and wb.camera().intrinsics != cal.camera.intrinsics  # type: ignore[union-attr]
+    assert wb.pending(cal) == []
+
+
+def test_the_cell_refuses_a_file_being_redone_unless_a_calibration_step_opens_it(tmp_path: Any) -> None:
+    """``runtime.cell._real_frames`` (every cell with a calibration file): the file being redone is refused
+    with the step and what finishes it, opened for ``calibrating``; a copy renamed to another suffix is
+    judged by the same parts (they lie beside it, by its stem)."""
+    import shutil
+
+    from runtime.cell import CellError, _real_frames
+    from runtime.cell_config import cell_config_from_dict, load_cell_config
+    from tests.test_calibration_file import SERIAL
+
+    wb, cal = _written_book(tmp_path)
+    renamed = shutil.copy(wb.out, wb.out.with_suffix(".cal"))
+
+    def config(file: Any) -> Any:
+        data = load_cell_config("sim").model_dump(mode="json")
+        data["name"] = "bench1"
+        data["calibration"] = {"file": str(file), "max_age_days": 3650}
+        return cell_config_from_dict(data)
+
+    for file in (wb.out, renamed):
+        assert _real_frames(config(file), SERIAL).source == str(file)
+    _redo(wb, cal.T_flange_tcp, 1.0)
+    for file in (wb.out, renamed):
+        with pytest.raises(CellError, match=r"is being redone and is not rewritten yet — T_flange_tcp refitted .*"
+                                            r"to finish: T_base_task again"):  # fmt: skip
+            _real_frames(config(file), SERIAL)
+        frames = _real_frames(config(file), SERIAL, calibrating=True)
+        assert np.array_equal(frames.T_flange_tcp, cal.T_flange_tcp.matrix)  # the file's, not the new part's
 
 
 def test_a_new_fit_never_writes_over_the_data_of_another(tmp_path: Any) -> None:

@@ -49,11 +49,18 @@ def test_bad_cell_is_a_usage_error() -> None:
     assert r.exit_code == ExitCode.USAGE and "does not exist" in r.output
 
 
-@pytest.mark.parametrize("step", ["intrinsics", "handeye", "pivot", "task", "check"])
-def test_every_step_opens_the_cell_as_a_calibration_session(step: str, monkeypatch: pytest.MonkeyPatch) -> None:
-    """``cautery calibrate`` opens the cell with ``calibrating=True``: a real cell's file being redone (the
-    pivot refitted, the task frame not yet) must open for the step that finishes it — every other command
-    refuses such a file (``runtime.cell._real_frames``; end to end in test_calibration_sim.py)."""
+@pytest.mark.parametrize(
+    ("step", "guided"),
+    [("intrinsics", True), ("pivot", True), ("task", True), ("handeye", False), ("check", False), ("all", False)],
+)
+def test_only_the_steps_that_do_not_move_a_real_arm_open_a_file_being_redone(
+    step: str, guided: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A real cell's file being redone (the pivot refitted, the task frame not yet) opens for the steps that
+    send the arm no command — intrinsics, and pivot and task, guided by hand — so the task step can finish it
+    (``open_cell(calibrating=True)``). Hand-eye, check and all move the arm by themselves with the file's tool
+    and fence: they open like every other command, which refuses such a file (``runtime.cell._real_frames``;
+    end to end in test_calibration_sim.py)."""
     import runtime.cli.calibrate as calibrate_cli
     from runtime.cell import CellError
 
@@ -66,4 +73,4 @@ def test_every_step_opens_the_cell_as_a_calibration_session(step: str, monkeypat
     monkeypatch.setattr(calibrate_cli, "open_cell", refuse)
     r = CliRunner().invoke(app, ["calibrate", step, "--cell", "sim"])
     assert r.exit_code == ExitCode.REFUSED and "stopped here by the test" in r.output, r.output
-    assert seen == [{"calibrating": True}]
+    assert seen == [{"calibrating": guided}]

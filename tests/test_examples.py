@@ -79,3 +79,14 @@ def test_05_estop_a_motion(mock_kuka, tmp_path: Path) -> None:
     out = _run("05_estop_a_motion.py", "--endpoint", mock_kuka.endpoint, "--cell", str(cell))
     assert "e-stop acknowledged by 1 runtime(s)" in out and "latched: cli: example 5" in out, out
     assert "motion status estop" in out, out
+
+
+@pytest.mark.parametrize("name", ["02_move_mock_arm.py", "05_estop_a_motion.py"])
+def test_the_moving_examples_refuse_a_real_cell(name: str, tmp_path: Path) -> None:
+    """They move the arm with no typed confirmation (``cautery move`` asks for one): a real cell's file is
+    refused before anything is opened."""
+    cell = tmp_path / "real.yaml"
+    cell.write_text(f"name: bench\nkind: real\ncalibration:\n  file: {tmp_path / 'cal.json'}\n")
+    p = subprocess.run([sys.executable, str(EXAMPLES / name), "--cell", str(cell)], capture_output=True, text=True,
+                       timeout=120)  # fmt: skip
+    assert p.returncode == 1 and "cell 'bench' is a real cell; the examples run sim cells" in p.stderr, p.stderr

@@ -4,6 +4,7 @@ matched to the right plan, and a bitwise comparison that says where a re-run div
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from types import MappingProxyType
 
@@ -272,7 +273,8 @@ def test_a_logged_message_that_does_not_decode_names_the_file_the_topic_and_the_
         for topic, msg in plan_messages(p, t=10.0, plan_id="p1", input_stamp=9.0):
             w.log(topic, b"\x00\x01\x00\x00garbage" if topic is LogTopic.PLAN_SUMMARY else msg)
     log = TrialLog.open(path)
-    pattern = rf"trial log {path}: /planner/summary: message #1 \(cautery_msgs/msg/PlanSummary\) does not decode"
+    what = "/planner/summary: message #1 (cautery_msgs/msg/PlanSummary) does not decode"
+    pattern = re.escape(f"trial log {path}: {what}")
     with pytest.raises(LogReadError, match=pattern):
         log.planner_inputs()
     with pytest.raises(LogReadError, match=pattern):

@@ -99,7 +99,7 @@ class Wire:
         poll with a generous deadline, not a fixed sleep: a stall of the shared CI machine (100-300 ms) can
         delay a delivery over loopback past any short sleep."""
         assert until(lambda: bool(got) and got[-1] == payload, timeout_s), f"not delivered within {timeout_s} s"
-        time.sleep(0.01)  # the ring is filled in the same dispatch as the probe, maybe just after it
+        time.sleep(0.2)  # the ring is filled in the same dispatch as the probe, maybe just after it (a margin)
 
     def close(self) -> None:
         for probe in self._probes:

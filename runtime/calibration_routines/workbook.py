@@ -265,24 +265,44 @@ class CalibrationWorkbook:
         return out
 
     def pending(self, written: Calibration) -> list[str]:
-        """What the workbook holds that the calibration file ``written`` (loaded from :attr:`out`) does not — a
-        step redone since the file was written (other fit data or another date), then what is still to do (e.g.
-        the task frame again after the pivot) with the commands that finish it; empty when the file says what
-        was last measured (a part that is missing is not a step redone: the file still holds the last fit).
+        """Why the calibration file ``written`` (loaded from :attr:`out`) is not what the workbook holds, with
+        what to do; empty when the file says what was last measured.
+
+        * a step redone since the file was written (its part is dated after the file's transform), then what is
+          still to do to finish (e.g. the task frame again after the pivot), with the commands;
+        * a part that differs from the file's but is not newer (parts of another calibration, e.g. an older
+          file restored over newer parts): the parts folder is named, to be cleared or the step redone;
+        * camera intrinsics that differ from the file's (compared per resolution; parts hold no date).
+
+        A part that is missing is not a step redone: the file still holds the last fit.
 
         Raises:
             CalibrationError: a part is malformed (names it: "redo it").
+            OSError: the parts cannot be read.
         """
         out = []
         camera = self.camera()
-        if camera is not None and camera != written.camera:
-            out.append(f"camera intrinsics re-read ({self._part('camera')})")
+        if camera is not None:
+            mine = {(i.width, i.height): i for i in camera.intrinsics}
+            theirs = {(i.width, i.height): i for i in written.camera.intrinsics}
+            same = (camera.serial, camera.depth_scale) == (written.camera.serial, written.camera.depth_scale)
+            if not same or mine != theirs:
+                out.append(f"camera intrinsics differ from the file's ({self._part('camera')})")
+        redone = False
         for name in TransformName:
             part = self.transform(name)
             held: CalibratedTransform = getattr(written, name.value)
-            if part is not None and (part.data_sha256 != held.data_sha256 or part.date != held.date):
+            if part is None or (part.data_sha256 == held.data_sha256 and part.date == held.date):
+                continue
+            if part.date > held.date:
+                redone = True
                 out.append(f"{name.value} refitted {part.date.isoformat()} ({self._part(name.value)})")
-        if out:
+            else:
+                out.append(
+                    f"{self._part(name.value)} holds a {name.value} fit of {part.date.isoformat()}, not the file's "
+                    f"of {held.date.isoformat()}: parts of another calibration (clear {self.parts} or redo the step)"
+                )
+        if redone:
             todo = self.missing()
             out.append(
                 "to finish: " + "; ".join(todo)

@@ -117,7 +117,17 @@ def _prompt(question: str) -> str:
 
 
 @contextmanager
-def _session(cell: str, seed: int | None, nominal: bool, out: Path | None, as_json: bool) -> Iterator[CellCalibration]:
+def _session(
+    cell: str, seed: int | None, nominal: bool, out: Path | None, as_json: bool, *, guided: bool = False
+) -> Iterator[CellCalibration]:
+    """The opened cell's calibration session (closed on exit), every error an exit status (module docstring).
+
+    ``guided``: a step that sends a real arm no command (intrinsics; pivot and task, where the operator guides
+    the arm by hand): it may open a calibration file being redone (``open_cell(calibrating=True)``: the pivot
+    redone, the task frame not yet), to finish it. The steps that move the arm by themselves (hand-eye, check,
+    all) open only with a file that holds what was measured last: they move it with the file's tool and fence.
+    A sim session writes a file of its own and opens with none.
+    """
     try:
         base = load_cell_config(cell)
         cfg = calibration_config(cell, seed, nominal)
@@ -140,7 +150,7 @@ def _session(cell: str, seed: int | None, nominal: bool, out: Path | None, as_js
     # and the clean-up below stops the arm the safe way; further ones are ignored until that has finished.
     with InterruptGuard(lambda t: typer.echo(t, err=True)) as guard:
         try:
-            opened = open_cell(cfg, calibrating=True)  # a file being redone opens, to finish it
+            opened = open_cell(cfg, calibrating=guided)  # see the docstring
         except KeyboardInterrupt:
             raise _fail(f"{guard.reason or 'interrupted'} while opening cell {cfg.name!r}", ExitCode.ABORTED) from None
         except (CauteryRuntimeError, HardwareError) as e:
@@ -232,7 +242,7 @@ def intrinsics(
     nominal: bool = _NOMINAL,
 ) -> None:
     """Read the depth stream's intrinsics and depth scale (the cell's resolution) into the calibration."""
-    with _session(cell, seed, nominal, out, as_json) as run:
+    with _session(cell, seed, nominal, out, as_json, guided=True) as run:
         cam = run.intrinsics()
         i = cam.intrinsics
         doc = {
@@ -282,7 +292,7 @@ def pivot(
     nominal: bool = _NOMINAL,
 ) -> None:
     """Tool tip offset from a pivot about the divot."""
-    with _session(cell, seed, nominal, out, as_json) as run:
+    with _session(cell, seed, nominal, out, as_json, guided=True) as run:
         o = run.pivot()
         doc = {"T_flange_tcp": _transform_doc(o.transform), "tip_mm": (o.result.tip_flange * 1e3).tolist()}
         _finish(run, "pivot", as_json, doc)
@@ -297,7 +307,7 @@ def task(
     nominal: bool = _NOMINAL,
 ) -> None:
     """Task frame from the fixture's marks, touched with the calibrated tip (run 'pivot' first)."""
-    with _session(cell, seed, nominal, out, as_json) as run:
+    with _session(cell, seed, nominal, out, as_json, guided=True) as run:
         o = run.task()
         _finish(run, "task", as_json, {"T_base_task": _transform_doc(o.transform)})
 
