@@ -13,6 +13,16 @@ from calibration.errors import CalibrationError, ResidualTooLarge
 
 __all__ = ["Residuals", "ResidualBounds"]
 
+
+def _rms(a: npt.NDArray[np.float64]) -> float:
+    """``sqrt(mean(a²))`` [m] of residuals ``a`` [m], shape (N,), N >= 1, scaled by the largest ``|a|`` so that
+    a huge finite value (a hand-edited file) does not overflow to inf; non-finite ``a`` gives a non-finite
+    result (refused by the caller)."""
+    m = float(np.max(np.abs(a)))
+    if m == 0.0 or not math.isfinite(m):
+        return m
+    return m * float(np.sqrt(np.mean(np.square(a / m))))
+
 FloatArray = npt.NDArray[np.float64]
 
 
@@ -59,7 +69,7 @@ class Residuals:
             )
         pp.setflags(write=False)
         object.__setattr__(self, "per_point", pp)
-        rms = float(np.sqrt(np.mean(pp**2)))
+        rms = _rms(pp)
         mx = float(np.max(pp))
         # The summary must describe the points (a hand-edited file must not claim a smaller RMS).
         for name, given, true in (("rms", self.rms, rms), ("max", self.max, mx)):
@@ -87,7 +97,7 @@ class Residuals:
         a = a.reshape(-1)
         if a.size == 0:
             raise CalibrationError("residuals: no points")
-        return cls(per_point=a, rms=float(np.sqrt(np.mean(a**2))), max=float(np.max(a)))
+        return cls(per_point=a, rms=_rms(a), max=float(np.max(a)))
 
     def check(self, bounds: ResidualBounds, what: str) -> None:
         """Raise :class:`ResidualTooLarge` naming ``what`` if the RMS or the max exceeds ``bounds``."""

@@ -508,3 +508,19 @@ def test_a_translation_beyond_reach_is_refused(tmp_path: Path, name: str, xyz: l
     with pytest.raises(CalibrationMalformed, match="written in millimetres") as ei:
         load(path, verify_data=False)
     assert f"{name}.xyz" in str(ei.value) and reach in str(ei.value), str(ei.value)
+
+
+@given(v=st.floats(min_value=0.0, max_value=1.7e308, allow_nan=False), n=st.integers(1, 5))
+@settings(max_examples=60)
+def test_residuals_of_any_finite_size_summarise_without_overflow(v: float, n: int) -> None:
+    """A hand-edited file's per-point residual may be any finite number: its RMS is computed without overflow
+    (it was inf, with a RuntimeWarning, for values above ~1e154) and equals the points' own."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        r = Residuals.from_per_point(np.full(n, v))
+        assert r.rms == pytest.approx(v, rel=1e-12) and r.max == v and np.isfinite(r.rms)
+        if v > 1e-6:  # (below, half the RMS is within the check's 1e-9 m tolerance)
+            with pytest.raises(CalibrationError, match="rms .* does not match per_point"):
+                Residuals(per_point=np.full(n, v), rms=v / 2.0, max=v)
