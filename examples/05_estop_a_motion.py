@@ -54,7 +54,8 @@ def main() -> None:
                 time.sleep(0.01)
             # the second node: a client session of its own to the cell's endpoint, as `cautery estop` opens
             report = send_estop(
-                ZenohEndpoints(mode=ZenohMode.CLIENT, connect=(args.endpoint,)), cfg.robot.namespace, "example 5"
+                ZenohEndpoints(mode=ZenohMode.CLIENT, connect=tuple(cfg.zenoh.connect)), cfg.robot.namespace,
+                "example 5"
             )
             mover.join(30.0)
         print(f"e-stop acknowledged by {len(report.acknowledged)} runtime(s) in {report.waited_s:.3f} s:")

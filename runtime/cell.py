@@ -446,9 +446,10 @@ def _real_frames(config: CellConfig, serial: str, calibrating: bool = False) -> 
             expected_cell=config.name,
             resolution=(config.camera.width, config.camera.height),
         )
-        # the workbook's parts beside the file (<stem>.data/parts), whatever the file was renamed to since
-        book = CalibrationWorkbook(Path(path).with_suffix(".json"), config.name, config.robot.model)
-        pending = [] if calibrating else book.pending(cal)
+        pending = []
+        if not calibrating:  # the workbook's parts beside the file (<stem>.data/parts), whatever its name now
+            book = CalibrationWorkbook(Path(path).with_suffix(".json"), config.name, config.robot.model)
+            pending = book.pending(cal)
     except CalibrationError as e:
         raise CellError(f"calibration refused: {e}") from e
     except OSError as e:  # the workbook's parts beside the file cannot be read

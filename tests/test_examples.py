@@ -33,7 +33,7 @@ def test_02_move_mock_arm(mock_kuka, tmp_path: Path) -> None:
     from tests.conftest import sim_cell_file
 
     cell = sim_cell_file(tmp_path, mock_kuka.endpoint)
-    out = _run("02_move_mock_arm.py", "--endpoint", mock_kuka.endpoint, "--cell", str(cell))
+    out = _run("02_move_mock_arm.py", "--cell", str(cell))  # the cell file's endpoint: the mock's
     assert "status done" in out and "0 safety events" in out
 
 
@@ -50,7 +50,7 @@ def test_03_plan_once() -> None:
 def test_04_read_a_trial_log(tmp_path: Path) -> None:
     """Runs a whole trial in the sim cell (its own mock), then reads the log back: the states in order, the
     unit's energy timeline, and the mock unit's account of the cut (registered or missed, with why). The sim
-    cell on a free port with the arm-state watchdog relaxed to 0.3 s (a shared 2-core CI machine)."""
+    cell on a free port with the watchdogs relaxed (conftest.sim_cell_file: a shared 2-core CI machine)."""
     from tests.conftest import free_port, sim_cell_file
 
     cell = sim_cell_file(tmp_path, f"tcp/127.0.0.1:{free_port()}")
@@ -76,7 +76,7 @@ def test_05_estop_a_motion(mock_kuka, tmp_path: Path) -> None:
     from tests.conftest import sim_cell_file
 
     cell = sim_cell_file(tmp_path, mock_kuka.endpoint)
-    out = _run("05_estop_a_motion.py", "--endpoint", mock_kuka.endpoint, "--cell", str(cell))
+    out = _run("05_estop_a_motion.py", "--cell", str(cell))  # the cell file's endpoint: the mock's
     assert "e-stop acknowledged by 1 runtime(s)" in out and "latched: cli: example 5" in out, out
     assert "motion status estop" in out, out
 

@@ -200,23 +200,15 @@ def _summary(m: Any, source: str) -> LoggedPlanSummary:
     Raises:
         LogReadError: settings that are not a JSON object, model roles and hashes of different lengths.
     """
+    where = f"{LogTopic.PLAN_SUMMARY.value}: plan {m.plan_id!r}"
     try:
         settings = json.loads(m.settings_json) if m.settings_json else {}
     except json.JSONDecodeError as e:
-        where = f"{LogTopic.PLAN_SUMMARY.value}: plan {m.plan_id!r}"
         raise LogReadError(source, f"{where}: settings_json is not JSON: {e}") from e
     if len(m.model_roles) != len(m.model_sha256):
-        raise LogReadError(
-            source,
-            f"{LogTopic.PLAN_SUMMARY.value}: plan {m.plan_id!r}: {len(m.model_roles)} model roles but "
-            f"{len(m.model_sha256)} hashes",
-        )
+        raise LogReadError(source, f"{where}: {len(m.model_roles)} model roles but {len(m.model_sha256)} hashes")
     if not isinstance(settings, dict):
-        raise LogReadError(
-            source,
-            f"{LogTopic.PLAN_SUMMARY.value}: plan {m.plan_id!r}: settings_json is a {type(settings).__name__}, "
-            "not an object",
-        )
+        raise LogReadError(source, f"{where}: settings_json is a {type(settings).__name__}, not an object")
     ep = m.end_point
     return LoggedPlanSummary(
         plan_id=str(m.plan_id),
