@@ -276,7 +276,7 @@ def test_log_info_and_recover_survive_any_corrupt_or_cut_file(
     except TrialLogError:
         assert not out.exists()  # no half-written recovery left behind
         return
-    rec = TrialLog.open(out)
+    rec = TrialLog.open(out, any_format=True)  # a damaged byte may be in the format it names
     assert rec.complete and rec.message_count == report.messages <= total
 
 

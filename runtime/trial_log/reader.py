@@ -14,6 +14,15 @@ and named by :func:`damage_summary`, never dropped silently. A complete file end
 the closing magic. Messages come in file order (the order of the writer's ``log()`` calls), decoded with
 :func:`hardware.ros_messages.decode` (the project's typestore), or raw.
 
+What this runtime reads is checked, not assumed. :meth:`TrialLog.open` refuses a file that is not a trial log
+of this log format (:data:`~runtime.trial_log.metadata.LOG_FORMAT`: the ``cautery.trial`` record's
+``log_format``, and the one the header's library names) — a log of another version of the runtime, or another
+program's MCAP file, would be read as if its layout were ours (``any_format=True`` opens it anyway, for
+``cautery log info``, which says so). And a channel whose recorded ``topic_type_hash`` (RIHS01, as rosbag2
+records it) is not the hash of this runtime's definition of its type is refused when its messages are
+decoded (:attr:`TopicInfo.definition_problem`): the bytes were written for another definition, and decoding
+them with ours would misread them, silently when the sizes happen to fit. Its raw bytes can still be read.
+
 :func:`runtime.trial_log.decision.decisions` and :func:`~runtime.trial_log.decision.planner_inputs` (also
 :meth:`TrialLog.decisions`, :meth:`TrialLog.planner_inputs`) give replay the plan's inputs and its decision.
 """
@@ -23,6 +32,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import io
+import re
 import struct
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
@@ -36,9 +46,9 @@ from mcap.records import Attachment, Channel, Chunk, Footer, Header, Message, Me
 from mcap.stream_reader import breakup_chunk
 
 from hardware.errors import MessageError
-from hardware.ros_messages import decode
+from hardware.ros_messages import decode, typestore
 from runtime.trial_log.errors import LogReadError
-from runtime.trial_log.metadata import MetadataName
+from runtime.trial_log.metadata import LOG_FORMAT, MetadataName
 
 if TYPE_CHECKING:
     from collections.abc import Mapping
@@ -53,11 +63,15 @@ __all__ = [
     "ScanStatus",
     "TrialLog",
     "damage_summary",
+    "log_format_problem",
+    "type_definition_problem",
     "iter_records",
 ]
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 _RECORD_HEAD = struct.Struct("<BQ")
+_LIBRARY_FORMAT = re.compile(r"^cautery-runtime \(([^)]*)\)")
+"""The writer's header library: ``cautery-runtime (<log format>); mcap-python <version>``."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -72,6 +86,8 @@ class LogMessage:
         data: the CDR bytes.
         msg: the decoded message (``decode=True``), else None.
         log_path: the log file it was read from (named by a decode error; "" when unknown).
+        definition_problem: why its bytes must not be decoded with this runtime's definition of ``msg_type``
+            (:attr:`TopicInfo.definition_problem`), "" when they may.
     """
 
     topic: str
@@ -82,12 +98,16 @@ class LogMessage:
     data: bytes = field(repr=False)
     msg: Any = field(default=None, repr=False)
     log_path: str = field(default="", repr=False)
+    definition_problem: str = field(default="", repr=False)
 
     def decoded(self) -> Any:
         """The message (decoding now if it was read raw); ``LogReadError`` naming the log file, the topic and
-        the message's sequence number when the bytes do not decode."""
+        the message's sequence number when the bytes do not decode, or were logged for another definition of
+        the type (:attr:`definition_problem`)."""
         if self.msg is not None:
             return self.msg
+        if self.definition_problem:
+            raise LogReadError(self.log_path or "<unknown file>", self.definition_problem)
         return _decode(self.log_path, self.topic, self.msg_type, self.sequence, self.data)
 
 
@@ -129,6 +149,10 @@ class TopicInfo:
         first_ns, last_ns: first and last log time [ns] (0 when no message).
         qos: the ``offered_qos_profiles`` YAML.
         message_encoding, schema_encoding: ``cdr`` and ``ros2msg`` for our logs.
+        type_hash: the channel's recorded ``topic_type_hash`` (RIHS01; "" when it has none).
+        definition_problem: why its messages are not decoded — the recorded hash is not the hash of this
+            runtime's definition of ``msg_type`` (a log of another version of the message); "" when they are
+            (also when no hash was recorded: then they are decoded by the type's name alone).
     """
 
     topic: str
@@ -139,6 +163,8 @@ class TopicInfo:
     qos: str
     message_encoding: str
     schema_encoding: str
+    type_hash: str = ""
+    definition_problem: str = ""
 
 
 @dataclass
@@ -269,6 +295,48 @@ def _decode(log_path: str, topic: str, msg_type: str, seq: int, data: bytes) -> 
         raise LogReadError(log_path or "<unknown file>", detail) from e
 
 
+def type_definition_problem(topic: str, msg_type: str, logged_hash: str) -> str:
+    """Why messages of ``topic``, logged as ``msg_type`` with type hash ``logged_hash`` (RIHS01), must not be
+    decoded with this runtime's definition of the type; "" when they may (the hashes agree, no hash was
+    recorded, or the type is not one this runtime knows — its decode then fails on its own, naming it)."""
+    if not logged_hash:
+        return ""
+    try:
+        ours = typestore().hash_rihs01(msg_type)
+    except KeyError:
+        return ""
+    if ours == logged_hash:
+        return ""
+    return (
+        f"{topic}: logged as {msg_type} with type hash {logged_hash}, but this runtime's {msg_type} hashes "
+        f"{ours}: the message's definition changed since the log was written, and its bytes would be misread "
+        "(read the log with the runtime version that wrote it)"
+    )
+
+
+def log_format_problem(log_format: str | None, header_format: str | None, library: str) -> str:
+    """Why a file is not a trial log this runtime reads; "" when it is.
+
+    Args:
+        log_format: the ``cautery.trial`` record's ``log_format`` (None without one): the file's format.
+        header_format: the log format the header's library names (``cautery-runtime (<format>); …``; None when
+            it names none): the file's format when it has no such record.
+        library: the header's library, quoted when neither names a format.
+    """
+    found = log_format if log_format is not None else header_format
+    if found is None:
+        return (
+            f"not a trial log of this runtime: no {MetadataName.TRIAL.value} record with a log_format, and the "
+            f"header's library is {library!r} (a trial log's is 'cautery-runtime ({LOG_FORMAT}); …')"
+        )
+    if found != LOG_FORMAT:
+        return (
+            f"written in log format {found!r}; this runtime reads {LOG_FORMAT!r} only (read it with the runtime "
+            "version that wrote it; `cautery log info` still summarises it)"
+        )
+    return ""
+
+
 def damage_summary(damaged: tuple[str, ...] | list[str], orphaned: Mapping[int, int] | None = None) -> str:
     """One line naming a log's damage ("" when there is none): how many corrupt records were skipped, and the
     first; and how many messages on how many channels cannot be read because their channel's definition was in
@@ -291,10 +359,12 @@ def damage_summary(damaged: tuple[str, ...] | list[str], orphaned: Mapping[int, 
 class TrialLog:
     """A trial log opened for reading (use :meth:`open`; a context manager)."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, *, any_format: bool = False) -> None:
         self._path = path
         with self._open_file() as f:
             self._scan(f)
+        if not any_format and self.format_problem:
+            raise LogReadError(str(path), self.format_problem)
 
     def _open_file(self) -> IO[bytes]:
         try:
@@ -303,9 +373,18 @@ class TrialLog:
             raise LogReadError(str(self._path), f"cannot open: {e.strerror or e}") from e
 
     @classmethod
-    def open(cls, path: str | Path) -> TrialLog:
-        """Open and index ``path`` (one linear read); ``LogReadError`` when it is not an MCAP file."""
-        return cls(Path(path))
+    def open(cls, path: str | Path, *, any_format: bool = False) -> TrialLog:
+        """Open and index ``path`` (one linear read).
+
+        Args:
+            path: the ``.mcap`` file.
+            any_format: open a file that is not a trial log of this runtime's log format too (to summarise it:
+                :attr:`format_problem` says what it is); by default that is refused.
+        Raises:
+            LogReadError: not an MCAP file; or (unless ``any_format``) not a trial log of
+                :data:`~runtime.trial_log.metadata.LOG_FORMAT` (:attr:`format_problem`).
+        """
+        return cls(Path(path), any_format=any_format)
 
     def _scan(self, f: IO[bytes]) -> None:
         self.status = ScanStatus()
@@ -355,20 +434,32 @@ class TrialLog:
             {cid: c[0] for cid, c in sorted(counts.items()) if cid not in self._channels}
         )
         topics: dict[str, TopicInfo] = {}
+        self._definition_problems: dict[int, str] = {}
         for cid, ch in sorted(self._channels.items()):
             sch = self._schemas.get(ch.schema_id)
             n, first, last = counts.get(cid, [0, 0, 0])
+            msg_type = sch.name if sch is not None else ""
+            type_hash = ch.metadata.get("topic_type_hash", "")
+            problem = type_definition_problem(ch.topic, msg_type, type_hash)
+            self._definition_problems[cid] = problem
             topics[ch.topic] = TopicInfo(
                 topic=ch.topic,
-                msg_type=sch.name if sch is not None else "",
+                msg_type=msg_type,
                 count=n,
                 first_ns=first,
                 last_ns=last,
                 qos=ch.metadata.get("offered_qos_profiles", ""),
                 message_encoding=ch.message_encoding,
                 schema_encoding=sch.encoding if sch is not None else "",
+                type_hash=type_hash,
+                definition_problem=problem,
             )
         self._topics = MappingProxyType(topics)
+        trial = self.metadata(MetadataName.TRIAL)
+        self._log_format = trial.get("log_format") if trial is not None else None
+        named = _LIBRARY_FORMAT.match(self._header.library)
+        self._header_format = named.group(1) if named else None
+        self._format_problem = log_format_problem(self._log_format, self._header_format, self._header.library)
 
     # -- properties ------------------------------------------------------------------------------------
     @property
@@ -398,6 +489,20 @@ class TrialLog:
         :attr:`message_count`, and :meth:`messages` cannot return them (``recover`` does not copy them either,
         and reports their total as ``orphaned``)."""
         return self._orphaned
+
+    @property
+    def log_format(self) -> str | None:
+        """The log format: the ``cautery.trial`` record's ``log_format``, else (no such record: lost in a
+        damaged record) the one the header's library names; None when neither names one (not a trial log of
+        this runtime)."""
+        return self._log_format if self._log_format is not None else self._header_format
+
+    @property
+    def format_problem(self) -> str:
+        """Why this runtime does not read the file as a trial log (another log format, or none); "" when it
+        does. :meth:`open` refuses the file with it unless
+        ``any_format``."""
+        return self._format_problem
 
     @property
     def closed_cleanly(self) -> bool:
@@ -480,7 +585,8 @@ class TrialLog:
             topics: a topic, several, or None for all (``LogTopic`` members work).
             decode: decode each message (``LogMessage.msg``); False yields the CDR bytes only.
         Raises:
-            LogReadError: a message does not decode (names the file, topic, sequence and type).
+            LogReadError: a message does not decode (names the file, topic, sequence and type), or (decoding)
+                its channel was logged for another definition of its type (:attr:`TopicInfo.definition_problem`).
         """
         path = str(self._path)
         wanted: set[str] | None
@@ -507,8 +613,13 @@ class TrialLog:
                     continue
                 ch = self._channels[r.channel_id]
                 mt = types[r.channel_id]
+                problem = self._definition_problems[r.channel_id]
+                if decode and problem:
+                    raise LogReadError(path, problem)
                 msg = _decode(path, ch.topic, mt, r.sequence, r.data) if decode else None
-                yield LogMessage(ch.topic, mt, r.log_time, r.publish_time, r.sequence, bytes(r.data), msg, path)
+                yield LogMessage(
+                    ch.topic, mt, r.log_time, r.publish_time, r.sequence, bytes(r.data), msg, path, problem
+                )
 
     def first(self, topic: str) -> LogMessage | None:
         """The first message on ``topic``, or None."""

@@ -17,7 +17,9 @@ class TopicSummary:
     """One topic: type, readable messages, first/last log time [ns], mean rate [Hz], sequence gaps.
 
     ``gaps`` counts the sequence numbers missing between the first and the last readable message (messages
-    the writer dropped because its queue was full).
+    the writer dropped because its queue was full). ``definition_problem``: why its messages are not decoded
+    (logged for another definition of the type: :attr:`~runtime.trial_log.reader.TopicInfo.definition_problem`),
+    "" when they are.
     """
 
     topic: str
@@ -27,6 +29,7 @@ class TopicSummary:
     last_ns: int
     rate_hz: float
     gaps: int
+    definition_problem: str = ""
 
 
 @dataclass(frozen=True)
@@ -56,6 +59,8 @@ class LogInfo:
         metadata: every metadata record (name, entries) in file order, but ``rosbag2``'s YAML body.
         damaged: the corrupt records the read skipped; orphaned: ``{channel id: messages}`` read on channels
             whose definition was in one of them (in no topic: :attr:`TrialLog.orphaned`).
+        log_format: the log format it names (None: none); format_problem: why this runtime does not read it
+            as a trial log ("" when it does: :attr:`TrialLog.format_problem` — replay and timeline refuse it).
     """
 
     path: str
@@ -78,6 +83,8 @@ class LogInfo:
     attachments: tuple[AttachmentSummary, ...]
     metadata: tuple[tuple[str, Mapping[str, str]], ...]
     orphaned: Mapping[int, int] = field(default_factory=dict)
+    log_format: str | None = None
+    format_problem: str = ""
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able dict (the ``--json`` output)."""
@@ -86,6 +93,8 @@ class LogInfo:
             "size_bytes": self.size_bytes,
             "profile": self.profile,
             "library": self.library,
+            "log_format": self.log_format,
+            "format_problem": self.format_problem,
             "complete": self.complete,
             "truncated": self.truncated,
             "truncation_reason": self.truncation_reason,
@@ -114,8 +123,11 @@ class LogInfo:
         ]
         if damage := damage_summary(self.damaged, self.orphaned):
             lines.append(f"DAMAGED   {damage}")
+        if self.format_problem:
+            lines.append(f"FORMAT    {self.format_problem}")
         lines += [
             f"profile   {self.profile} ({self.library})",
+            f"format    {self.log_format or '-'}",
             f"outcome   {self.outcome or '-'}",
             f"duration  {self.duration_s:.3f} s, {self.message_count} messages, "
             + (f"{self.dropped} dropped" if self.dropped >= 0 else "drops unknown"),
@@ -124,7 +136,9 @@ class LogInfo:
         w = max([len(t.topic) for t in self.topics] + [5])
         for t in self.topics:
             gaps = f"  {t.gaps} missing" if t.gaps else ""
-            lines.append(f"  {t.topic:<{w}}  {t.count:>7}  {t.rate_hz:8.2f} Hz  {t.msg_type}{gaps}")
+            other = "  ANOTHER DEFINITION (not decoded)" if t.definition_problem else ""
+            lines.append(f"  {t.topic:<{w}}  {t.count:>7}  {t.rate_hz:8.2f} Hz  {t.msg_type}{gaps}{other}")
+        lines += [f"  {t.definition_problem}" for t in self.topics if t.definition_problem]
         lines.append("attachments:" if self.attachments else "attachments: none")
         for a in self.attachments:
             ok = "sha256 ok" if a.verified else "sha256 UNVERIFIED"
@@ -146,8 +160,9 @@ def _count(text: str | None) -> int:
 
 
 def log_info(path: str | Path) -> LogInfo:
-    """Summarise the trial log at ``path`` (truncated logs too); ``LogReadError`` for a non-MCAP file."""
-    log = TrialLog.open(path)
+    """Summarise the trial log at ``path`` (truncated logs too, and a log of another log format: the summary
+    says so); ``LogReadError`` for a non-MCAP file."""
+    log = TrialLog.open(path, any_format=True)
     seqs: dict[str, tuple[int, int]] = {}
     for m in log.messages(decode=False):
         lo, hi = seqs.get(m.topic, (m.sequence, m.sequence))
@@ -165,6 +180,7 @@ def log_info(path: str | Path) -> LogInfo:
                 last_ns=t.last_ns,
                 rate_hz=(t.count - 1) / span if t.count > 1 and span > 0 else 0.0,
                 gaps=max(0, hi - lo + 1 - t.count),
+                definition_problem=t.definition_problem,
             )
         )
     end = log.trial_end
@@ -197,4 +213,6 @@ def log_info(path: str | Path) -> LogInfo:
             for a in log.attachments.values()
         ),
         metadata=metadata,
+        log_format=log.log_format,
+        format_problem=log.format_problem,
     )
