@@ -475,13 +475,20 @@ def _filters(config: CellConfig) -> Any:
 
 
 def open_camera(
-    config: CellConfig, truth: SimTruth | None = None, *, calibrating: bool = False
+    config: CellConfig,
+    truth: SimTruth | None = None,
+    *,
+    calibrating: bool = False,
+    sim_file_frames: CellFrames | None = None,
 ) -> tuple[Camera, CellFrames, SimTruth | None]:
     """Open the cell's camera only (for capture and planning without the arm), connected.
 
     Returns (camera, frames, truth): the sim cell's virtual D405 filming its scene with the true frames (and
     the truth), or the real D405 with the frames from the calibration file (truth None). ``calibrating``: a
     calibration session, which may open with a file whose calibration is being redone (see ``_real_frames``).
+    ``sim_file_frames``: a sim cell's frames already read from its calibration file (by ``open_cell``, before
+    it opened anything else): used as they are, the file is not read twice (the frames it checked are the ones
+    the cell runs with).
 
     Raises:
         CellError: the camera is missing or the calibration is refused.
@@ -501,7 +508,9 @@ def open_camera(
             serial=config.camera.serial or "sim-d405",
         )
         frames = truth.frames
-        if config.calibration.file is not None:  # the runtime believes the (recovered) file, not the truth
+        if sim_file_frames is not None:
+            frames = sim_file_frames
+        elif config.calibration.file is not None:  # the runtime believes the (recovered) file, not the truth
             try:
                 frames = _real_frames(config, camera.serial, calibrating)
             except BaseException:
@@ -555,14 +564,14 @@ def open_cell(
     keys = WireKeys(config.robot.namespace)
     tool_nominal = tool_transform(config.robot.tool.tcp_xyz, config.robot.tool.tcp_rpy)
     truth: SimTruth | None = None
+    file_frames: CellFrames | None = None
     mock: subprocess.Popen[bytes] | None = None
     opened: list[Any] = []
     try:
         if config.kind is CellKind.SIM:
             truth = _sim_truth(config, tool_nominal)
-            frames = truth.frames
             if config.calibration.file is not None:  # the runtime believes the (recovered) file, not the truth
-                frames = _real_frames(config, config.camera.serial or "sim-d405", calibrating)
+                file_frames = _real_frames(config, config.camera.serial or "sim-d405", calibrating)
         try:
             session = open_session(runtime_endpoints(config.zenoh))
         except HardwareError as e:
@@ -603,7 +612,7 @@ def open_cell(
         cautery.connect()
         opened.insert(0, cautery.disconnect)
 
-        camera, frames, _ = open_camera(config, truth=truth, calibrating=calibrating)
+        camera, frames, _ = open_camera(config, truth=truth, calibrating=calibrating, sim_file_frames=file_frames)
         opened.append(camera.disconnect)
         if truth is not None and config.sim is not None:
             ep = runtime_endpoints(config.zenoh)

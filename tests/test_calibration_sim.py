@@ -164,11 +164,22 @@ def test_check_moves_the_calibrated_tip_within_a_millimetre(session: dict[str, A
 
 
 def test_recovered_calibration_drives_the_sim_cell_but_not_its_truth(
-    session: dict[str, Any], mock: MockKukaProcess
+    session: dict[str, Any], mock: MockKukaProcess, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     first = session["cell"]
     cfg = _cfg(mock, calibration={"file": session["out"]})
+    import runtime.cell as cell_module
+
+    reads: list[Any] = []  # the file is read (and judged) once, before anything opens: the cell runs with those
+
+    def read_once(*args: Any, **kwargs: Any) -> Any:
+        reads.append(real_frames(*args, **kwargs))
+        return reads[-1]
+
+    real_frames = cell_module._real_frames
+    monkeypatch.setattr(cell_module, "_real_frames", read_once)
     with open_cell(cfg, spawn_mock=False) as cell:
+        assert len(reads) == 1 and cell.frames is reads[0]
         cal = session["cal"]
         assert cell.frames.source == str(session["out"])
         for name in ("T_base_camera", "T_flange_tcp", "T_base_task"):
