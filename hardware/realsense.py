@@ -18,6 +18,7 @@ from typing import Any
 import pyrealsense2 as rs
 
 from hardware.camera import CameraIntrinsics, DepthFrame
+from hardware.d405_modes import depth_mode_problem
 from hardware.depth_filters import DepthFilterSettings, DepthFrameProcessor, intrinsics_from_rs
 from hardware.device import DeviceContext
 from hardware.errors import DeviceNotFoundError, DeviceTimeoutError, HardwareError, NotConnectedError
@@ -71,6 +72,8 @@ class RealSenseCamera(DeviceContext):
         self._recording = Path(recording) if recording is not None else None
         if self._recording is not None and self._recording.suffix != ".db3":
             raise HardwareError(f"recording must be a rosbag2 .db3 file, got {str(self._recording)!r}")
+        if self._recording is None and (problem := depth_mode_problem(width, height, fps)):
+            raise HardwareError(f"RealSense depth mode: {problem}")  # a recording streams the mode it holds
         self._mode = (width, height, fps)
         self._filters = filters if filters is not None else DepthFilterSettings()
         self._pipeline: Any = None

@@ -26,6 +26,7 @@ import yaml
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from hardware.cpu_latency import CPU_LATENCY_MAX_US
+from hardware.d405_modes import depth_mode_problem
 from hardware.zenoh_session import endpoint_set_problem
 from runtime.endpoint_scope import is_loopback_endpoint
 from runtime.errors import ConfigError
@@ -147,6 +148,13 @@ class CameraConfig(_Strict):
         if v is not None and v.suffix != ".db3":
             raise ValueError(f"recording must be a rosbag2 .db3 file, got {str(v)!r}")
         return v
+
+    @model_validator(mode="after")
+    def _d405_mode(self) -> CameraConfig:
+        """width × height at fps must be one of the D405's depth modes (librealsense refuses any other at start)."""
+        if problem := depth_mode_problem(self.width, self.height, self.fps):
+            raise ValueError(f"width, height, fps: {problem}")
+        return self
 
 
 class CalibrationConfig(_Strict):

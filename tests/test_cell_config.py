@@ -423,3 +423,31 @@ def test_the_cells_tls_files_reach_every_session_made_from_it(tmp_path: Path, mo
     )
     assert off.zenoh.tls.cert == pem["cert"] and not off.zenoh.tls.enabled
     assert files(runtime_endpoints(off.zenoh)) == files(mock_endpoints(off.zenoh)) == (None, None, None)
+
+
+# the D405's depth modes, written out from librealsense's D405 device description (unit-tests/dds/d405.py)
+_D405 = {(1280, 720, f) for f in (5, 15, 30)} | {
+    (w, h, f) for w, h in ((848, 480), (640, 480), (640, 360), (480, 270), (424, 240)) for f in (5, 15, 30, 60, 90)
+}
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    width=st.sampled_from([424, 480, 640, 848, 1280]),
+    height=st.sampled_from([240, 270, 360, 480, 720]),
+    fps=st.sampled_from([5, 15, 30, 60, 90]),
+)
+@example(width=1280, height=720, fps=60).via("the largest size streams at 30 fps at most")
+@example(width=848, height=720, fps=30).via("a width and a height of two modes")
+def test_a_camera_mode_is_accepted_exactly_when_the_d405_streams_it(width: int, height: int, fps: int) -> None:
+    """Each of width, height, fps is a valid value alone; together they must be one of the device's modes —
+    else the cell's file is refused now, naming the modes, not at the camera's start on the day of a trial."""
+    data = {"name": "s", "kind": "sim", "sim": {}, "camera": {"width": width, "height": height, "fps": fps}}
+    if (width, height, fps) in _D405:
+        assert cell_config_from_dict(data).camera.width == width
+        return
+    with pytest.raises(ConfigError) as e:
+        cell_config_from_dict(data)
+    msg = str(e.value)
+    assert f"camera: Value error, width, height, fps: {width}x{height} at {fps} fps is not a depth mode" in msg
+    assert "1280x720 at 5/15/30 fps; 848x480 at 5/15/30/60/90 fps" in msg

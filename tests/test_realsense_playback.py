@@ -208,3 +208,7 @@ def test_missing_sources_are_reported_clearly(tmp_path: Path) -> None:
         assert s in str(e.value)
     with pytest.raises(HardwareError, match="fps"):
         RealSenseCamera(fps=31)
+    with pytest.raises(HardwareError, match="RealSense depth mode: 1280x720 at 90 fps is not a depth mode of the D405"):
+        RealSenseCamera(width=1280, height=720, fps=90)  # refused when built, not at pipeline.start()
+    RealSenseCamera(width=1280, height=720, fps=30)
+    RealSenseCamera(recording=tmp_path / "any.db3", width=1280, height=720, fps=90)  # a recording streams its own

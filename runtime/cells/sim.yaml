@@ -12,6 +12,7 @@ robot:
     tcp_rpy: [0.0, 0.0, 0.0]
 camera:
   serial: "sim-d405"
+  # width x height at fps: one of the D405's depth modes (hardware/d405_modes.py); any other is refused
   width: 848
   height: 480
   fps: 30
