@@ -306,8 +306,10 @@ def _log_damage(log: TrialLog) -> str:
     parts = []
     if log.truncated:
         parts.append(f"TRUNCATED ({log.status.reason})")
-    if damage := damage_summary(log.damaged, log.orphaned):
+    if damage := damage_summary(log.damaged, log.orphaned, log.unread):
         parts.append(f"DAMAGED: {damage}")
+    if log.recovered_loss:
+        parts.append(f"RECOVERED: {log.recovered_loss}")
     if not log.closed_cleanly and not log.truncated:
         parts.append("not closed cleanly (no trial end record)")
     return "; ".join(parts)

@@ -224,16 +224,24 @@ def test_a_corrupt_chunk_is_skipped_and_named_and_the_rest_is_read(
 def test_a_corrupt_record_with_no_record_after_it_ends_the_read(
     small_chunked_log: tuple[Path, int], tmp_path: Path
 ) -> None:
-    """A corrupt chunk whose length is hit too frames nothing after it: the read stops there, as truncated, and
-    says why (it does not read on from a guessed offset)."""
+    """A corrupt chunk whose length is hit too frames nothing after it. The read never goes on from a guessed
+    offset: in a complete file it goes on from the next record the file's intact (CRC-checked) summary indexes;
+    without one (a killed writer's file) it stops there, as truncated, and says why."""
     full, total = small_chunked_log
-    start, length = _chunks(full)[3]
+    chunks = _chunks(full)
+    start, length = chunks[3]
     buf = bytearray(full.read_bytes())
     buf[start + length - 20] ^= 0xFF  # its records do not unpack
     buf[start + 1] ^= 0x01  # and its length is one byte off: no record header where it now ends
     p = tmp_path / "bad_length.mcap"
     p.write_bytes(bytes(buf))
     log = _check_prefix(p, total)
+    assert log is not None and log.complete and not log.truncated
+    assert len(log.damaged) == 1 and f"at offset {start}" in log.damaged[0] and "no record follows it" in log.damaged[0]
+    assert f"read on from offset {chunks[4][0]}, the next record the file's intact summary indexes" in log.damaged[0]
+    killed = tmp_path / "bad_length_killed.mcap"
+    killed.write_bytes(bytes(buf[: chunks[-1][0]]))  # no summary: a killed writer's file
+    log = _check_prefix(killed, total)
     assert log is not None and log.truncated and not log.complete
     assert f"at offset {start}" in log.status.reason and "no record follows it" in log.status.reason
 
@@ -281,12 +289,18 @@ def test_log_info_and_recover_survive_any_corrupt_or_cut_file(
 
 
 def _insert_after_header(path: Path, record: bytes, out: Path) -> None:
+    """``record`` inserted after the header, as a writer that wrote it would have (the data section's CRC
+    recomputed: a byte inserted later is damage, which the CRC finds)."""
     import struct
+    import zlib
 
     data = path.read_bytes()
     _, length = struct.unpack_from("<BQ", data, 8)  # the header record, right after the magic
     at = 8 + 9 + length
-    out.write_bytes(data[:at] + record + data[at:])
+    new = bytearray(data[:at] + record + data[at:])
+    end = _data_end(bytes(new))
+    new[end + 9 : end + 13] = struct.pack("<I", zlib.crc32(bytes(new[:end])))
+    out.write_bytes(bytes(new))
 
 
 def test_a_private_record_is_skipped_as_the_spec_says_and_a_stray_message_is_damage(
@@ -374,3 +388,116 @@ def test_messages_on_a_channel_defined_in_a_corrupt_chunk_of_a_killed_log_are_co
     assert dict(tl.orphaned) == {a_id: lost} and said in tl.render()
     report = recover(p, tmp_path / "recovered.mcap")  # the same count recover calls orphaned
     assert report.orphaned == lost and report.messages == log.message_count
+
+
+def _flipped(full: Path, dest: Path, at: int, mask: int) -> Path:
+    buf = bytearray(full.read_bytes())
+    buf[at] ^= mask
+    dest.write_bytes(bytes(buf))
+    return dest
+
+
+def test_a_chunk_whose_opcode_byte_flipped_is_damage_not_a_record_to_skip(
+    small_chunked_log: tuple[Path, int], tmp_path: Path
+) -> None:
+    """0x06 (chunk) with one bit flipped reads 0x46 — a reserved opcode no MCAP version we write has. It was
+    skipped as a future record, silently: the chunk's messages gone, the log "complete, closed cleanly"."""
+    from runtime.trial_log import log_info
+
+    full, total = small_chunked_log
+    start, _ = _chunks(full)[3]
+    p = _flipped(full, tmp_path / "opcode.mcap", start, 0x40)
+    log = _check_prefix(p, total)
+    assert log is not None and log.complete and not log.truncated
+    assert len(log.damaged) == 1 and "(opcode 0x46, " in log.damaged[0] and f"at offset {start}" in log.damaged[0]
+    assert 0 < sum(log.unread.values()) == total - log.message_count  # the summary's counts say how many
+    assert set(log.unread) <= {LogTopic.JOINT_STATES.value, LogTopic.TRIAL_EVENTS.value}
+    rendered = log_info(p).render()
+    assert "DAMAGED   1 corrupt record(s) skipped" in rendered and "summary counts were not read" in rendered
+    assert "DAMAGED: " in log_timeline(p).render()
+
+
+def test_a_chunk_length_that_runs_past_the_end_skips_to_the_next_indexed_record(
+    small_chunked_log: tuple[Path, int], tmp_path: Path
+) -> None:
+    """A flipped bit in a chunk's length field of a complete file: the reader called everything after it a
+    killed trial's lost end (TRUNCATED, NOT closed cleanly); the file's intact summary says where the next
+    chunk starts, so one chunk is lost, not the rest of the log."""
+    full, total = small_chunked_log
+    chunks = _chunks(full)
+    start, _ = chunks[len(chunks) // 2]
+    p = _flipped(full, tmp_path / "length.mcap", start + 1 + 6, 0x01)  # a high byte of the u64 record length
+    log = _check_prefix(p, total)
+    assert log is not None and log.complete and not log.truncated and log.closed_cleanly
+    assert len(log.damaged) == 1 and f"corrupt record at offset {start}" in log.damaged[0], log.damaged
+    assert f"read on from the next record it indexes, at offset {chunks[len(chunks) // 2 + 1][0]}" in log.damaged[0]
+    seqs = [m.sequence for m in log.messages(LogTopic.JOINT_STATES.value, decode=False)]
+    assert seqs[-1] == 200 and 0 < total - log.message_count < total // 4
+    assert sum(log.unread.values()) == total - log.message_count
+    # without an intact summary there is nothing to resume from: the file reads as cut there
+    data = bytearray(p.read_bytes())
+    data[-12] ^= 0xFF  # inside the footer's summary CRC
+    q = tmp_path / "length-no-summary.mcap"
+    q.write_bytes(bytes(data))
+    cut = TrialLog.open(q)
+    assert cut.truncated and "runs" in cut.status.reason and cut.message_count < log.message_count
+
+
+def test_a_changed_byte_no_record_checks_is_found_by_the_data_sections_crc(
+    small_chunked_log: tuple[Path, int], tmp_path: Path
+) -> None:
+    """An attachment's bytes and a metadata record have no CRC of their own that the reader checks: the data
+    section's CRC (the writer records it) finds a changed byte there."""
+    from runtime.trial_log import log_info
+
+    full, _ = small_chunked_log
+    data = full.read_bytes()
+    at = data.index(b'"trial_id"') if b'"trial_id"' in data else data.index(b"trial_id")
+    p = _flipped(full, tmp_path / "metadata.mcap", at + 2, 0x01)  # the key's text: still a valid record
+    log = TrialLog.open(p, any_format=True)
+    assert log.complete and len(log.damaged) == 1 and "data section's CRC does not match" in log.damaged[0]
+    assert "DAMAGED" in log_info(p).render()
+    assert TrialLog.open(full).damaged == ()
+
+
+def test_a_recovered_file_says_what_its_source_had_lost(small_chunked_log: tuple[Path, int], tmp_path: Path) -> None:
+    """``log recover`` of a damaged log wrote a complete file that read as intact (no DAMAGED anywhere); the
+    loss is in its ``cautery.recovered`` record, and every reader shows it."""
+    from runtime.replay import _log_damage
+    from runtime.trial_log import log_info
+
+    full, _ = small_chunked_log
+    start, length = _chunks(full)[2]
+    src = _flipped(full, tmp_path / "damaged.mcap", start + length - 20, 0xFF)
+    out = tmp_path / "recovered.mcap"
+    recover(src, out)
+    rec = TrialLog.open(out)
+    assert rec.complete and rec.damaged == ()
+    assert rec.recovered_loss.startswith(f"recovered from {src}, which had 1 corrupt record(s)")
+    info = log_info(out)
+    assert f"RECOVERED {rec.recovered_loss}" in info.render() and info.to_dict()["recovered_loss"]
+    assert f"RECOVERED: {rec.recovered_loss}" in log_timeline(out).render()
+    assert rec.recovered_loss in _log_damage(rec)
+    intact = tmp_path / "from-intact.mcap"
+    recover(full, intact)
+    assert TrialLog.open(intact).recovered_loss == ""
+
+
+def test_a_changed_attachment_is_named_once_and_marked_in_the_summary(
+    small_chunked_log: tuple[Path, int], tmp_path: Path
+) -> None:
+    """An attachment whose bytes no longer have the sha256 the writer recorded was listed as "UNVERIFIED" (the
+    word for one without a record) in a log called clean; it is damage, named once (the data section's CRC,
+    which it also breaks, is not counted a second time)."""
+    from runtime.trial_log import log_info
+
+    full, _ = small_chunked_log
+    data = full.read_bytes()
+    at = data.index(b"calibration.json") + len("calibration.json")
+    at = data.index(b"{}", at)  # the attachment's two bytes, after its name and media type
+    p = _flipped(full, tmp_path / "attachment.mcap", at, 0x01)
+    log = TrialLog.open(p)
+    assert len(log.damaged) == 1 and log.damaged[0].startswith("attachment calibration.json: its bytes' sha256")
+    rendered = log_info(p).render()
+    assert "sha256 MISMATCH (damaged)" in rendered and "DAMAGED" in rendered
+    assert "sha256 ok" in log_info(full).render()

@@ -282,3 +282,37 @@ def test_a_logged_message_that_does_not_decode_names_the_file_the_topic_and_the_
     (raw,) = log.messages(LogTopic.PLAN_SUMMARY, decode=False)
     with pytest.raises(LogReadError, match=pattern):
         raw.decoded()
+
+
+def test_a_plan_lost_in_a_damaged_record_is_not_blamed_on_the_trial(tmp_path: Path) -> None:
+    """The chunk that held the plan fails its CRC: "no plan … the trial ended before planning" blamed the trial;
+    the file's summary counts the plan, so the message says the file lost it, and names the damage."""
+    from mcap.reader import make_reader
+
+    from runtime.trial_log import WriterSettings
+
+    path = tmp_path / "plan.mcap"
+    frame = _frame(100.0, 1)
+    with TrialLogWriter(path, {"trial_id": "lost-plan"}, WriterSettings(chunk_size=4096)) as w:
+        _log_inputs(w, frame, np.zeros((256, 3), np.float32))
+        plan = _plan(3, PlanStatus.PLANNED)
+        for topic, msg in plan_messages(plan, t=101.0, plan_id="p", input_stamp=frame.timestamp):
+            w.log(topic, msg)
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    rollouts_channel = next(c.id for c in summary.channels.values() if c.topic == LogTopic.ROLLOUTS.value)
+    chunk = next(ci for ci in summary.chunk_indexes if rollouts_channel in ci.message_index_offsets)
+    data = bytearray(path.read_bytes())
+    data[chunk.chunk_start_offset + chunk.chunk_length - 20] ^= 0xFF  # inside its compressed records
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    lost = r"summary counts 1 plan\(s\) there, lost in a damaged record: 1 corrupt"
+    with pytest.raises(LogReadError, match=lost) as e:
+        TrialLog.open(bad).planner_inputs()
+    assert "the trial ended before planning" not in str(e.value)
+    with pytest.raises(LogReadError, match="the trial ended before planning, or the log was cut before the plan"):
+        empty = tmp_path / "empty.mcap"
+        with TrialLogWriter(empty, {"trial_id": "no-plan"}) as w:
+            _log_inputs(w, frame, np.zeros((256, 3), np.float32))
+        TrialLog.open(empty).planner_inputs()

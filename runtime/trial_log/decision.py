@@ -357,10 +357,22 @@ def planner_inputs(log: TrialLog, plan_id: str | None = None) -> PlannerInputs:
             seen[lm.topic].append((lm.log_time_ns, stamp_ns(m.header.stamp), m))
     if target is None:
         if not plan_ids:
+            from runtime.trial_log.reader import damage_summary
+
+            lost = log.unread.get(LogTopic.ROLLOUTS.value, 0)
+            if lost:  # the summary counts a plan the read lost: the file, not the trial
+                why = f"the file's summary counts {lost} plan(s) there, lost in a damaged record: " + damage_summary(
+                    log.damaged, log.orphaned
+                )
+            elif log.damaged or log.orphaned:
+                why = (
+                    "the trial ended before planning, or the plan was in a damaged record: "
+                    + damage_summary(log.damaged, log.orphaned)
+                )
+            else:
+                why = "the trial ended before planning, or the log was cut before the plan"
             raise LogReadError(
-                str(log.path),
-                f"no plan in the log ({LogTopic.ROLLOUTS.value} is empty: the trial ended before planning, "
-                "or the log was cut before the plan; see 'cautery log info')",
+                str(log.path), f"no plan in the log ({LogTopic.ROLLOUTS.value} is empty: {why}; see 'cautery log info')"
             )
         raise LogReadError(str(log.path), f"no plan {plan_id!r} on {LogTopic.ROLLOUTS.value}; plans: {plan_ids}")
     summary = summaries.get(str(target.plan_id))

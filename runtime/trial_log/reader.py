@@ -34,6 +34,7 @@ import hashlib
 import io
 import re
 import struct
+import zlib
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,7 +43,21 @@ from typing import IO, TYPE_CHECKING, Any
 
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
-from mcap.records import Attachment, Channel, Chunk, Footer, Header, Message, Metadata, Schema
+from mcap.records import (
+    Attachment,
+    AttachmentIndex,
+    Channel,
+    Chunk,
+    ChunkIndex,
+    DataEnd,
+    Footer,
+    Header,
+    Message,
+    Metadata,
+    MetadataIndex,
+    Schema,
+    Statistics,
+)
 from mcap.stream_reader import breakup_chunk
 
 from hardware.errors import MessageError
@@ -63,6 +78,7 @@ __all__ = [
     "ScanStatus",
     "TrialLog",
     "damage_summary",
+    "unread_summary",
     "log_format_problem",
     "type_definition_problem",
     "iter_records",
@@ -178,7 +194,10 @@ class ScanStatus:
         size_bytes: file size [B].
         reason: why reading stopped early ("" when complete).
         damaged: the corrupt records skipped, each named with its offset, size and error (their messages are
-            lost; the read went on after them).
+            lost; the read went on after them) — or, when no record's own check failed, what showed the damage
+            (the data section's CRC, messages the summary counts that were not read).
+        unread: ``{topic: messages}`` a complete file's summary counts that were not read (in a corrupt record;
+            the topic is "channel id N" when its definition was lost too); empty when every one was read.
     """
 
     complete: bool = False
@@ -187,6 +206,17 @@ class ScanStatus:
     size_bytes: int = 0
     reason: str = ""
     damaged: list[str] = field(default_factory=list)
+    unread: dict[str, int] = field(default_factory=dict)
+
+
+_KNOWN_OPCODES = frozenset(int(o) for o in Opcode)
+"""The record opcodes of the MCAP specification (0x01-0x0F). 0x10-0x7F are reserved for later versions of
+it — none of which this runtime's writer (``mcap`` 1.x) writes, so one of them in a trial log is a damaged
+opcode byte (a chunk's 0x06 with a bit flipped reads 0x46); 0x80-0xFF are private records, skipped as the
+specification says."""
+_DATA_CRC_MISMATCH = "the data section's CRC does not match"
+_FOOTER_BYTES = _RECORD_HEAD.size + 20  # opcode, length, summary_start, summary_offset_start, summary_crc
+_DATA_END_BYTES = _RECORD_HEAD.size + 4  # opcode, length, data_section_crc
 
 
 def _parse(op: int, body: bytes) -> Any:
@@ -207,7 +237,13 @@ def _parse(op: int, body: bytes) -> Any:
         return Attachment.read(s)
     if op == Opcode.METADATA:
         return Metadata.read(s)
-    return None  # indexes, statistics, summary offsets, data end: not needed for a linear read
+    if op == Opcode.STATISTICS:
+        return Statistics.read(s)
+    if op == Opcode.DATA_END:
+        return DataEnd.read(s)
+    if 0x10 <= op <= 0x7F:
+        raise ValueError(f"opcode 0x{op:02x} is no record of the MCAP versions this runtime writes (a damaged byte)")
+    return None  # indexes, summary offsets, private records: not needed for a linear read
 
 
 def _framed_at(stream: IO[bytes], offset: int, size: int) -> bool:
@@ -225,22 +261,80 @@ def _framed_at(stream: IO[bytes], offset: int, size: int) -> bool:
     return bool(op != 0x00 and offset + _RECORD_HEAD.size + length <= size)
 
 
+def _summary_offsets(stream: IO[bytes], size: int) -> list[int] | None:
+    """The data-section offsets an intact summary indexes — every chunk, attachment and metadata record, and
+    the data end — sorted; None when the file does not end in a footer, the closing magic and a summary whose
+    CRC matches (a summary that cannot be trusted is not used). The stream's position is not kept."""
+    if size < 8 + _FOOTER_BYTES + 8:
+        return None
+    stream.seek(size - 8)
+    if stream.read(8) != MCAP_MAGIC:
+        return None
+    at = size - 8 - _FOOTER_BYTES
+    stream.seek(at)
+    raw = stream.read(_FOOTER_BYTES)
+    op, length = _RECORD_HEAD.unpack_from(raw)
+    if op != Opcode.FOOTER or length != 20:
+        return None
+    summary_start, _, summary_crc = struct.unpack_from("<QQI", raw, _RECORD_HEAD.size)
+    if not 8 + _DATA_END_BYTES <= summary_start <= at or summary_crc == 0:
+        return None
+    stream.seek(summary_start)
+    summary = stream.read(at - summary_start)
+    if zlib.crc32(raw[: _FOOTER_BYTES - 4], zlib.crc32(summary)) != summary_crc:
+        return None
+    offsets = {summary_start - _DATA_END_BYTES}
+    pos = 0
+    while pos + _RECORD_HEAD.size <= len(summary):
+        op, length = _RECORD_HEAD.unpack_from(summary, pos)
+        body = summary[pos + _RECORD_HEAD.size : pos + _RECORD_HEAD.size + length]
+        rs = ReadDataStream(io.BytesIO(body))
+        try:
+            if op == Opcode.CHUNK_INDEX:
+                offsets.add(ChunkIndex.read(rs).chunk_start_offset)
+            elif op == Opcode.ATTACHMENT_INDEX:
+                offsets.add(AttachmentIndex.read(rs).offset)
+            elif op == Opcode.METADATA_INDEX:
+                offsets.add(MetadataIndex.read(rs).offset)
+        except Exception:  # noqa: BLE001 - the CRC matched: a record this reader cannot parse is not an index
+            pass
+        pos += _RECORD_HEAD.size + length
+    return sorted(o for o in offsets if 8 <= o < summary_start)
+
+
+def _resume_at(stream: IO[bytes], size: int, offset: int) -> int | None:
+    """Where to read on after a record at ``offset`` whose length leads nowhere: the next record the file's
+    intact summary indexes (:func:`_summary_offsets`) that is framed; None without such a summary."""
+    offsets = _summary_offsets(stream, size)
+    if offsets is None:
+        return None
+    return next((o for o in offsets if o > offset and _framed_at(stream, o, size)), None)
+
+
 def iter_records(stream: IO[bytes], status: ScanStatus) -> Iterator[Any]:
     """The records of an MCAP stream in file order, chunks unpacked (CRC-checked); never reads past the end.
 
-    Yields ``Header``, ``Schema``, ``Channel``, ``Message``, ``Attachment``, ``Metadata``, then ``Footer``.
-    ``status`` is filled in when the generator ends: complete, or truncated with the reason, and the corrupt
-    records it skipped (module docstring).
+    Yields ``Header``, ``Schema``, ``Channel``, ``Message``, ``Attachment``, ``Metadata``, ``DataEnd``,
+    ``Statistics``, then ``Footer``. ``status`` is filled in when the generator ends: complete, or truncated
+    with the reason, and the corrupt records it skipped (module docstring). A complete file is checked
+    against itself too: the data section's CRC (when its writer recorded one) and the messages its summary
+    counts per channel; what does not match is named in ``status.damaged``.
     """
     stream.seek(0, io.SEEK_END)
     size = stream.tell()
     stream.seek(0)
     status.size_bytes = size
-    if stream.read(8) != MCAP_MAGIC:
+    magic = stream.read(8)
+    if magic != MCAP_MAGIC:
         raise LogReadError(getattr(stream, "name", "<stream>"), "not an MCAP file (bad magic)")
     offset = 8
     status.readable_bytes = offset
     chunked = False  # a chunk was read: every message of this file is in one
+    crc: int | None = zlib.crc32(magic)  # of the data section's bytes as read (None: some were skipped)
+    in_data = True  # before the data end record
+    read: dict[int, int] = {}  # messages read per channel id
+    topics: dict[int, str] = {}
+    stats: Statistics | None = None
     while True:
         head = stream.read(_RECORD_HEAD.size)
         if len(head) < _RECORD_HEAD.size:
@@ -250,10 +344,23 @@ def iter_records(stream: IO[bytes], status: ScanStatus) -> Iterator[Any]:
         op, length = _RECORD_HEAD.unpack(head)
         end = offset + _RECORD_HEAD.size + length
         if end > size:
-            status.truncated = True
-            status.reason = f"record (opcode 0x{op:02x}) at offset {offset} runs {end - size} B past the end"
-            return
+            what = f"record (opcode 0x{op:02x}) at offset {offset} runs {end - size} B past the end"
+            resume = _resume_at(stream, size, offset)
+            if resume is None:
+                status.truncated = True
+                status.reason = what
+                return
+            status.damaged.append(
+                f"corrupt record at offset {offset}: its length ({length} B) runs {end - size} B past the end of "
+                f"a file that ends in an intact summary; read on from the next record it indexes, at offset "
+                f"{resume} ({resume - offset} B skipped)"
+            )
+            stream.seek(resume)
+            offset, crc = resume, None
+            continue
         body = stream.read(length)
+        if in_data and crc is not None and op != Opcode.DATA_END:
+            crc = zlib.crc32(body, zlib.crc32(head, crc))
         try:
             if op == 0x00:
                 raise ValueError("opcode 0x00 is reserved (never a record)")
@@ -265,15 +372,36 @@ def iter_records(stream: IO[bytes], status: ScanStatus) -> Iterator[Any]:
         except Exception as e:  # any failure to unpack a record is corruption (zstd, lz4, struct, utf-8, ...)
             what = f"corrupt record (opcode 0x{op:02x}, {length} B) at offset {offset}: {type(e).__name__}: {e}"
             if not _framed_at(stream, end, size):  # its length leads nowhere: the framing is lost from here
-                status.truncated = True
-                status.reason = f"{what}; no record follows it"
-                return
+                resume = _resume_at(stream, size, offset)
+                if resume is None:
+                    status.truncated = True
+                    status.reason = f"{what}; no record follows it"
+                    return
+                status.damaged.append(f"{what}; no record follows it: read on from offset {resume}, the next "
+                                      "record the file's intact summary indexes")
+                stream.seek(resume)
+                offset, crc = resume, None
+                continue
             status.damaged.append(what)
             offset = end
             continue
         offset = end
         status.readable_bytes = offset
         for r in records:
+            if isinstance(r, Message):
+                read[r.channel_id] = read.get(r.channel_id, 0) + 1
+            elif isinstance(r, Channel):
+                topics.setdefault(r.id, r.topic)
+            elif isinstance(r, DataEnd):
+                in_data = False
+                if r.data_section_crc and crc is not None and crc != r.data_section_crc and not status.damaged:
+                    status.damaged.append(  # the only sign of it: no record's own check failed
+                        f"{_DATA_CRC_MISMATCH} (recorded 0x{r.data_section_crc:08x}, read "
+                        f"0x{crc:08x}): a byte of it changed after it was written, where no record's own check "
+                        "saw it (a metadata record, an attachment, a record's header)"
+                    )
+            elif isinstance(r, Statistics):
+                stats = r
             if r is not None:
                 yield r
         if isinstance(record, Footer):
@@ -283,6 +411,15 @@ def iter_records(stream: IO[bytes], status: ScanStatus) -> Iterator[Any]:
             else:
                 status.truncated = True
                 status.reason = "footer without the closing magic"
+            if stats is not None:
+                for c, n in sorted(stats.channel_message_counts.items()):
+                    if n > read.get(c, 0):
+                        status.unread[topics.get(c, f"channel id {c}")] = n - read.get(c, 0)
+                if status.unread and not status.damaged:
+                    status.damaged.append(  # the only sign of it: no record's own check failed
+                        f"{unread_summary(status.unread)}: a record of the data section was lost where no check "
+                        "saw it"
+                    )
             return
 
 
@@ -337,16 +474,30 @@ def log_format_problem(log_format: str | None, header_format: str | None, librar
     return ""
 
 
-def damage_summary(damaged: tuple[str, ...] | list[str], orphaned: Mapping[int, int] | None = None) -> str:
+def unread_summary(unread: Mapping[str, int]) -> str:
+    """``{topic: messages}`` not read as one phrase: "N message(s) the file's summary counts were not read
+    (topic: n, …)"."""
+    per = ", ".join(f"{t}: {n}" for t, n in sorted(unread.items()))
+    return f"{sum(unread.values())} message(s) the file's summary counts were not read ({per})"
+
+
+def damage_summary(
+    damaged: tuple[str, ...] | list[str],
+    orphaned: Mapping[int, int] | None = None,
+    unread: Mapping[str, int] | None = None,
+) -> str:
     """One line naming a log's damage ("" when there is none): how many corrupt records were skipped, and the
-    first; and how many messages on how many channels cannot be read because their channel's definition was in
-    one of them (``orphaned``, ``{channel id: messages}``: :attr:`TrialLog.orphaned`)."""
+    first; how many messages on how many channels cannot be read because their channel's definition was in
+    one of them (``orphaned``, ``{channel id: messages}``: :attr:`TrialLog.orphaned`); and how many messages the
+    file's summary counts were not read (``unread``: :attr:`TrialLog.unread`)."""
     parts = []
     if damaged:
         more = " …" if len(damaged) > 1 else ""
         parts.append(
             f"{len(damaged)} corrupt record(s) skipped, their messages lost (the rest was read): {damaged[0]}{more}"
         )
+    if unread and not (len(damaged) == 1 and damaged[0].startswith(unread_summary(unread))):
+        parts.append(unread_summary(unread))
     if orphaned:
         per = ", ".join(f"channel id {cid}: {n}" for cid, n in sorted(orphaned.items()))
         parts.append(
@@ -430,6 +581,15 @@ class TrialLog:
             )
             for a in attachments
         }
+        changed = [
+            f"attachment {a.name}: its bytes' sha256 {a.sha256[:16]}… is not the {a.recorded_sha256[:16]}… the "
+            "writer recorded: changed after it was written"
+            for a in self._attachments.values()
+            if a.recorded_sha256 is not None and a.recorded_sha256 != a.sha256
+        ]
+        if changed:  # they explain a data section CRC that does not match: not a second damage
+            self.status.damaged[:] = [d for d in self.status.damaged if not d.startswith(_DATA_CRC_MISMATCH)]
+            self.status.damaged.extend(changed)
         self._orphaned = MappingProxyType(
             {cid: c[0] for cid, c in sorted(counts.items()) if cid not in self._channels}
         )
@@ -489,6 +649,33 @@ class TrialLog:
         :attr:`message_count`, and :meth:`messages` cannot return them (``recover`` does not copy them either,
         and reports their total as ``orphaned``)."""
         return self._orphaned
+
+    @property
+    def recovered_loss(self) -> str:
+        """What the log this file was recovered from (``cautery log recover``: its ``cautery.recovered`` record)
+        had lost — truncated, corrupt records, messages that could not be read — and so is not in this file
+        either; "" for a file that was not recovered, or recovered from an intact one."""
+        rec = self.metadata(MetadataName.RECOVERED)
+        if rec is None:
+            return ""
+        lost = []
+        if rec.get("source_truncated") == "true":
+            lost.append(f"was truncated ({rec.get('reason') or 'a killed writer'})")
+        n_damaged = rec.get("source_damaged_records", "0")
+        if n_damaged not in ("", "0"):
+            lost.append(f"had {n_damaged} corrupt record(s) ({rec.get('damage', '')[:300]})")
+        n_orphaned = rec.get("orphaned_messages", "0")
+        if n_orphaned not in ("", "0"):
+            lost.append(f"held {n_orphaned} message(s) on channels whose definition was lost")
+        if not lost:
+            return ""
+        return f"recovered from {rec.get('source', '?')}, which " + " and ".join(lost) + ": what it lost is not here"
+
+    @property
+    def unread(self) -> Mapping[str, int]:
+        """``{topic: messages}`` the file's summary counts that were not read (in a corrupt record); empty for an
+        intact file, and for a file without a summary (a killed writer's: nothing to count against)."""
+        return MappingProxyType(self.status.unread)
 
     @property
     def log_format(self) -> str | None:

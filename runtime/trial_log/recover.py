@@ -149,6 +149,7 @@ def recover(
                     "reason": status.reason,
                     "messages": str(n_msg),
                     "source_damaged_records": str(len(status.damaged)),
+                    "source_unread_messages": str(sum(status.unread.values())),
                     "damage": "; ".join(status.damaged)[:2000],
                     "orphaned_messages": str(orphaned),
                 },

@@ -34,13 +34,15 @@ class TopicSummary:
 
 @dataclass(frozen=True)
 class AttachmentSummary:
-    """One attachment: name, media type, size [B], sha256, whether it matches the writer's record."""
+    """One attachment: name, media type, size [B], sha256, whether it matches the writer's record, and whether
+    the writer recorded one (an attachment that does not match a recorded sha256 is damaged)."""
 
     name: str
     media_type: str
     size: int
     sha256: str
     verified: bool
+    recorded: bool = True
 
 
 @dataclass(frozen=True)
@@ -61,6 +63,8 @@ class LogInfo:
             whose definition was in one of them (in no topic: :attr:`TrialLog.orphaned`).
         log_format: the log format it names (None: none); format_problem: why this runtime does not read it
             as a trial log ("" when it does: :attr:`TrialLog.format_problem` — replay and timeline refuse it).
+        unread: ``{topic: messages}`` the file's summary counts that were not read (:attr:`TrialLog.unread`).
+        recovered_loss: what the log this one was recovered from had lost (:attr:`TrialLog.recovered_loss`).
     """
 
     path: str
@@ -85,6 +89,8 @@ class LogInfo:
     orphaned: Mapping[int, int] = field(default_factory=dict)
     log_format: str | None = None
     format_problem: str = ""
+    unread: Mapping[str, int] = field(default_factory=dict)
+    recovered_loss: str = ""
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able dict (the ``--json`` output)."""
@@ -101,6 +107,8 @@ class LogInfo:
             "readable_bytes": self.readable_bytes,
             "damaged": list(self.damaged),
             "orphaned": {str(cid): n for cid, n in self.orphaned.items()},
+            "unread": dict(self.unread),
+            "recovered_loss": self.recovered_loss,
             "closed_cleanly": self.closed_cleanly,
             "outcome": self.outcome,
             "start_ns": self.start_ns,
@@ -121,8 +129,10 @@ class LogInfo:
             f"log       {self.path}",
             f"size      {self.size_bytes} B ({self.readable_bytes} B readable), {state}, {closed}",
         ]
-        if damage := damage_summary(self.damaged, self.orphaned):
+        if damage := damage_summary(self.damaged, self.orphaned, self.unread):
             lines.append(f"DAMAGED   {damage}")
+        if self.recovered_loss:
+            lines.append(f"RECOVERED {self.recovered_loss}")
         if self.format_problem:
             lines.append(f"FORMAT    {self.format_problem}")
         lines += [
@@ -141,7 +151,7 @@ class LogInfo:
         lines += [f"  {t.definition_problem}" for t in self.topics if t.definition_problem]
         lines.append("attachments:" if self.attachments else "attachments: none")
         for a in self.attachments:
-            ok = "sha256 ok" if a.verified else "sha256 UNVERIFIED"
+            ok = "sha256 ok" if a.verified else ("sha256 MISMATCH (damaged)" if a.recorded else "sha256 not recorded")
             lines.append(f"  {a.name}  {a.media_type}  {a.size} B  {a.sha256[:16]}…  {ok}")
         lines.append("metadata:")
         for name, entries in self.metadata:
@@ -209,10 +219,12 @@ def log_info(path: str | Path) -> LogInfo:
         dropped=dropped,
         topics=tuple(topics),
         attachments=tuple(
-            AttachmentSummary(a.name, a.media_type, len(a.data), a.sha256, a.verified)
+            AttachmentSummary(a.name, a.media_type, len(a.data), a.sha256, a.verified, a.recorded_sha256 is not None)
             for a in log.attachments.values()
         ),
         metadata=metadata,
         log_format=log.log_format,
         format_problem=log.format_problem,
+        unread=dict(log.unread),
+        recovered_loss=log.recovered_loss,
     )

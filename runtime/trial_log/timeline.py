@@ -107,6 +107,8 @@ class Timeline:
     last_unit_s: float = math.nan
     damaged: tuple[str, ...] = ()
     orphaned: Mapping[int, int] = field(default_factory=dict)
+    unread: Mapping[str, int] = field(default_factory=dict)
+    recovered_loss: str = ""
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able dict (the ``--json`` output)."""
@@ -116,6 +118,8 @@ class Timeline:
             "truncation_reason": self.truncation_reason,
             "damaged": list(self.damaged),
             "orphaned": {str(cid): n for cid, n in self.orphaned.items()},
+            "unread": dict(self.unread),
+            "recovered_loss": self.recovered_loss,
             "start_ns": self.start_ns,
             "last_command_s": None if math.isnan(self.last_command_s) else self.last_command_s,
             "last_unit_s": None if math.isnan(self.last_unit_s) else self.last_unit_s,
@@ -137,8 +141,10 @@ class Timeline:
         lines = [f"timeline of {self.path} (t = 0 at {start}, log time)"]
         if self.truncated:
             lines.append(f"TRUNCATED (a killed trial): what was readable; reading stopped: {self.truncation_reason}")
-        if damage := damage_summary(self.damaged, self.orphaned):
+        if damage := damage_summary(self.damaged, self.orphaned, self.unread):
             lines.append(f"DAMAGED: {damage}; what they held is missing below")
+        if self.recovered_loss:
+            lines.append(f"RECOVERED: {self.recovered_loss}, and is missing below")
         for e in self.entries:
             lines.append(f"{e.time_s:9.3f} s  {e.source.value:<8} {e.text}")
 
@@ -195,6 +201,9 @@ def log_timeline(path: str | Path) -> Timeline:
     present = [t for t in _TOPICS if t in log.topics]
     for i, msg in enumerate(log.messages(present, decode=False)):
         source, msg_type = _TOPICS[msg.topic]
+        if msg.definition_problem:  # logged for another definition of the type: its bytes are not read as ours
+            raw.append((msg.log_time_ns, i, source, f"undecodable {msg_type.value}: {msg.definition_problem}"))
+            continue
         try:
             m = decode(msg_type, msg.data)
         except HardwareError as e:
@@ -238,4 +247,6 @@ def log_timeline(path: str | Path) -> Timeline:
         last_unit_s=rel(TimelineSource.UNIT),
         damaged=log.damaged,
         orphaned=log.orphaned,
+        unread=dict(log.unread),
+        recovered_loss=log.recovered_loss,
     )

@@ -310,6 +310,7 @@ class TrialLogWriter:
             use_chunking=True,
             use_statistics=True,
             use_summary_offsets=True,
+            enable_data_crcs=True,  # the data section's CRC: the reader finds any byte changed after writing
             enable_crcs=True,
         )
         self._specs: dict[str, TopicSpec] = dict(TOPICS)
