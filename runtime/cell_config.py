@@ -27,10 +27,13 @@ from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationErr
 
 from hardware.cpu_latency import CPU_LATENCY_MAX_US
 from hardware.d405_modes import depth_mode_problem
+from hardware.robot_description import robot_spec
 from hardware.zenoh_session import endpoint_set_problem
 from runtime.endpoint_scope import is_loopback_endpoint
 from runtime.errors import ConfigError
+from sim_mock.errors import SimError
 from sim_mock.mock_kuka_ranges import MOCK_KUKA_RANGES
+from sim_mock.scene_params import SceneParams
 
 __all__ = [
     "parse_config_yaml",
@@ -73,6 +76,9 @@ Vec3 = Annotated[tuple[float, float, float], AfterValidator(_all_finite), Field(
 WORKSPACE_REACH = 2.0
 """Bound on every workspace-box coordinate [m] (task frame): an LBR Med reaches ~0.8 m, so a larger value is
 a box written in millimetres, or no box at all."""
+TOOL_SPEED_HEADROOM = 1.2
+"""[-] ``safety.max_tool_speed`` must be at least this times ``control.tool_speed``: the command runs a little
+ahead of the reference (pose feedback), and a limit at the planned speed itself would stop motions."""
 
 
 class _Strict(BaseModel):
@@ -101,7 +107,12 @@ class ToolConfig(_Strict):
 
 class RobotConfig(_Strict):
     model: Literal["med7", "med14"] = "med7"
-    namespace: str = Field("lbr", pattern=r"^[A-Za-z_][A-Za-z0-9_/]*$")
+    namespace: str = Field(
+        "lbr",
+        pattern=r"^[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*$",
+        description="zenoh key prefix: '/'-separated segments of letters, digits and '_' not starting with a "
+        "digit (e.g. 'lbr', 'robots/left'); no empty segment, no leading or trailing '/'",
+    )
     home_joints: tuple[float, float, float, float, float, float, float] = (
         0.0, 0.7034, 0.0, -1.7907, 0.0, 0.6475, 0.0,
     )
@@ -229,7 +240,13 @@ class ZenohConfig(_Strict):
 
 
 class ControlConfig(_Strict):
-    rate_hz: float = Field(200.0, ge=10.0, le=1000.0, description="setpoint rate; lbr_fri_ros2_stack default")
+    rate_hz: float = Field(
+        200.0,
+        ge=20.0,
+        le=1000.0,
+        description="setpoint rate [Hz]; lbr_fri_ros2_stack default; at least 20 Hz (the resolved-rate "
+        "controller's pose feedback, 20 /s, must stay below one per period)",
+    )
     max_deadline_misses: int = Field(10, ge=0, le=1000, description="consecutive misses before a fault")
     realtime_priority: int | None = Field(
         50,
@@ -391,6 +408,22 @@ class SimSceneConfig(_Strict):
             )
         return v
 
+    @model_validator(mode="after")
+    def _scene(self) -> SimSceneConfig:
+        """The scene the mock builds from these values (an attachment off the tissue is refused here, not by
+        the mock when a command opens the cell)."""
+        try:
+            SceneParams(
+                seed=self.seed,
+                tissue_size=self.tissue_size,
+                stiffness=self.stiffness,
+                attachment=self.attachment,
+                lift_height=self.lift_height,
+            )
+        except SimError as e:
+            raise ValueError(str(e)) from e
+        return self
+
 
 class CellConfig(_Strict):
     name: str = Field(pattern=r"^[A-Za-z0-9_.-]+$")
@@ -405,6 +438,32 @@ class CellConfig(_Strict):
     cut: CutConfig = CutConfig()
     log: LogConfig = LogConfig()
     sim: SimSceneConfig | None = None
+
+    @model_validator(mode="after")
+    def _home_within_margins(self) -> CellConfig:
+        """The home pose inside the joint limits less the supervisor's margin: every motion starts there."""
+        q_max = robot_spec(self.robot.model).q_max
+        margin = math.radians(self.safety.joint_margin_deg)
+        for i, (q, limit) in enumerate(zip(self.robot.home_joints, q_max, strict=True)):
+            if abs(q) > limit - margin:
+                raise ValueError(
+                    f"robot.home_joints A{i + 1} = {q:.4f} rad is outside the {self.robot.model}'s limit "
+                    f"±{limit:.4f} rad less safety.joint_margin_deg {self.safety.joint_margin_deg}° "
+                    f"(±{limit - margin:.4f} rad): the supervisor would refuse every motion from it"
+                )
+        return self
+
+    @model_validator(mode="after")
+    def _speed_under_the_supervisors(self) -> CellConfig:
+        """The reference's tool speed below the supervisor's tool speed limit, with room for tracking."""
+        bound = self.safety.max_tool_speed / TOOL_SPEED_HEADROOM
+        if self.control.tool_speed > bound:
+            raise ValueError(
+                f"control.tool_speed {self.control.tool_speed} m/s must be at most safety.max_tool_speed "
+                f"{self.safety.max_tool_speed} m/s / {TOOL_SPEED_HEADROOM} = {bound:.4g} m/s: the supervisor would "
+                "stop every motion that reaches the planned speed (the command overshoots the reference a little)"
+            )
+        return self
 
     @model_validator(mode="after")
     def _kind(self) -> CellConfig:

@@ -451,3 +451,70 @@ def test_a_camera_mode_is_accepted_exactly_when_the_d405_streams_it(width: int, 
     msg = str(e.value)
     assert f"camera: Value error, width, height, fps: {width}x{height} at {fps} fps is not a depth mode" in msg
     assert "1280x720 at 5/15/30 fps; 848x480 at 5/15/30/60/90 fps" in msg
+
+
+# ------------------------------------------------------------- values that loaded and failed on first use
+_SIM = {"name": "s", "kind": "sim", "sim": {}}
+
+
+@settings(max_examples=300, deadline=None)
+@given(ns=st.text(alphabet="ab_1/*$ ", max_size=12))
+@example(ns="lbr//x").via("an empty segment: the wire keys refuse it, and `cautery estop` crashed on it")
+@example(ns="lbr/").via("a trailing '/'")
+@example(ns="robots/left")
+def test_a_namespace_loads_exactly_when_the_wire_keys_take_it_as_it_is(ns: str) -> None:
+    from hardware.errors import HardwareError
+    from hardware.wire_keys import normalize_namespace
+
+    try:
+        wire_ok = normalize_namespace(ns) == ns
+    except HardwareError:
+        wire_ok = False
+    data = {**_SIM, "robot": {"namespace": ns}}
+    if wire_ok:
+        assert cell_config_from_dict(data).robot.namespace == ns
+    else:
+        with pytest.raises(ConfigError, match="robot.namespace"):
+            cell_config_from_dict(data)
+
+
+def test_a_home_pose_outside_the_joint_limits_less_the_margin_is_refused() -> None:
+    import math
+
+    home = [0.0, 0.7034, 0.0, -1.7907, 0.0, 0.6475, 0.0]
+    edge = math.radians(120.0 - 5.0)  # A2's limit less the default 5° margin
+    ok = cell_config_from_dict({**_SIM, "robot": {"home_joints": [home[0], edge - 1e-6, *home[2:]]}})
+    assert ok.robot.home_joints[1] == pytest.approx(edge - 1e-6)
+    for bad, joint in (([10.0, *home[1:]], "A1 = 10.0000"), ([home[0], edge + 1e-3, *home[2:]], "A2 = 2.0081")):
+        with pytest.raises(ConfigError, match=f"robot.home_joints {joint} rad is outside the med7's limit"):
+            cell_config_from_dict({**_SIM, "robot": {"home_joints": bad}})
+    with pytest.raises(ConfigError, match="less safety.joint_margin_deg 10.0"):  # a wider margin leaves less
+        cell_config_from_dict(
+            {**_SIM, "robot": {"home_joints": [home[0], edge - 1e-3, *home[2:]]}, "safety": {"joint_margin_deg": 10}}
+        )
+
+
+def test_a_rate_the_controller_cannot_run_is_refused_by_the_file() -> None:
+    """10–19 Hz loaded, then every motion was refused by the executor (its pose feedback needs kp·dt ≤ 1)."""
+    from runtime.executor.resolved_rate import RateGains
+
+    assert cell_config_from_dict({**_SIM, "control": {"rate_hz": 20}}).control.rate_hz == 20
+    assert RateGains().kp / 20.0 <= 1.0 and RateGains().kr / 20.0 <= 1.0  # the floor is the executor's own
+    with pytest.raises(ConfigError, match=r"control.rate_hz.*greater than or equal to 20"):
+        cell_config_from_dict({**_SIM, "control": {"rate_hz": 19.5}})
+
+
+def test_a_planned_speed_the_supervisor_would_stop_is_refused_by_the_file() -> None:
+    ok = cell_config_from_dict({**_SIM, "control": {"tool_speed": 0.05}, "safety": {"max_tool_speed": 0.06}})
+    assert ok.safety.max_tool_speed == 0.06
+    with pytest.raises(ConfigError, match=r"control.tool_speed 0.05 m/s must be at most safety.max_tool_speed 0.05"):
+        cell_config_from_dict({**_SIM, "control": {"tool_speed": 0.05}, "safety": {"max_tool_speed": 0.05}})
+    with pytest.raises(ConfigError, match="control.tool_speed 0.05 m/s must be at most safety.max_tool_speed 0.01"):
+        cell_config_from_dict({**_SIM, "safety": {"max_tool_speed": 0.01}})
+
+
+def test_a_sim_attachment_off_the_tissue_is_refused_by_the_file() -> None:
+    """It loaded, and each command that opened the cell died in a traceback (SimError from the mock's scene)."""
+    assert cell_config_from_dict({**_SIM, "sim": {"attachment": [0.0, -0.4]}}).sim.attachment == (0.0, -0.4)
+    with pytest.raises(ConfigError, match=r"sim: Value error, attachment \(5.0, 5.0\) m must lie on the tissue"):
+        cell_config_from_dict({**_SIM, "sim": {"attachment": [5.0, 5.0]}})

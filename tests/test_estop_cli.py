@@ -116,3 +116,26 @@ def test_with_no_runtime_the_estop_is_reported_not_delivered(start_mock_kuka: An
     r = _estop(cell, "--wait", "0.5")
     assert r.returncode == ExitCode.FAULT, (r.stdout, r.stderr)
     assert "NOT sent: cannot reach the cell" in r.stderr, r.stderr
+
+
+def test_an_estop_that_fails_in_any_way_says_not_sent_and_exits_5(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Whatever goes wrong while sending (a HardwareError from a key, a zenoh error), the operator reads that the
+    e-stop was NOT sent and to use the hardware e-stop — a traceback said neither (exit 1, not the documented 5)."""
+    import typer
+
+    import runtime.estop_sender as sender
+    from hardware.errors import HardwareError
+    from runtime.cli.estop import estop
+
+    def broken(*args: object, **kwargs: object) -> None:
+        raise HardwareError("namespace 'lbr//x' is not valid")
+
+    monkeypatch.setattr(sender, "send_estop", broken)
+    app = typer.Typer()
+    app.command()(estop)
+    from typer.testing import CliRunner
+
+    r = CliRunner().invoke(app, ["--cell", "sim", "--wait", "0.1"])
+    assert r.exit_code == ExitCode.FAULT, r.output
+    assert "the e-stop was NOT sent: HardwareError: namespace 'lbr//x' is not valid" in r.output
+    assert "use the cell's hardware e-stop" in r.output and r.exception is None or isinstance(r.exception, SystemExit)

@@ -846,7 +846,10 @@ def test_an_arm_that_sends_no_state_while_awaited_is_a_cell_error(home: Cell, mo
         ("joint limit", (0.0, -0.21, 0.01), {"safety": {"workspace_min": (-0.15, -0.6, 0.0)}},
          {ViolationKind.JOINT_POSITION, ViolationKind.STOP_DISTANCE}),  # fmt: skip
         ("below the table", (0.0, -0.40, 0.0), {}, {ViolationKind.WORKSPACE}),
-        ("speed", (0.0, -0.45, 0.05), {"control": {"tool_speed": 0.2}}, {ViolationKind.TOOL_SPEED}),
+        # a reference faster than the supervisor's limit: a cell file is refused for it (control.tool_speed above
+        # safety.max_tool_speed / 1.2), so the speed is set past the file's validation — the reference's own
+        # limit misconfigured or wrong, which the independent supervisor must still catch
+        ("speed", (0.0, -0.45, 0.05), {"unchecked control": {"tool_speed": 0.2}}, {ViolationKind.TOOL_SPEED}),
     ],
 )
 def test_bad_waypoint_is_refused_before_anything_is_sent(
@@ -859,7 +862,12 @@ def test_bad_waypoint_is_refused_before_anything_is_sent(
 ) -> None:
     cell = home
     cmd_q = probe.subscribe_raw(probe.keys.command)
+    sections = dict(sections)  # (the parameter is shared between runs)
+    unchecked = sections.pop("unchecked control", None)
     cfg = config(probe, **sections)
+    if unchecked is not None:
+        cfg = cfg.model_copy(update={"control": cfg.control.model_copy(update=unchecked)})  # not validated
+        assert cfg.control.tool_speed > cfg.safety.max_tool_speed
     with executor(cell, cfg) as ex:
         r = ex.move_to(target, Frame.TASK)
         assert r.status is ExecutionStatus.REFUSED, f"{case}: {r.status} {r.message}"

@@ -67,6 +67,12 @@ def estop(
     except EStopSendError as e:
         typer.echo(f"{e} — use the cell's hardware e-stop", err=True)
         raise typer.Exit(ExitCode.FAULT) from e
+    except Exception as e:  # noqa: BLE001 - whatever failed, the operator must read "NOT sent", not a traceback
+        typer.echo(
+            f"cell {cfg.name!r}: the e-stop was NOT sent: {type(e).__name__}: {e} — use the cell's hardware e-stop",
+            err=True,
+        )
+        raise typer.Exit(ExitCode.FAULT) from e
     if not report.delivered:
         seen = "a subscriber of the key was reachable, but " if report.subscriber_matched else ""
         typer.echo(
