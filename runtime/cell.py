@@ -64,6 +64,7 @@ __all__ = [
     "CUT_RADIUS",
     "CUT_DWELL",
     "wait_commandable",
+    "rearm_hint",
     "terminate_process",
 ]
 
@@ -421,7 +422,8 @@ def _publish_truth(session: Any, keys: WireKeys, truth: SimTruth, seed: int, end
     if not acked.is_set():
         raise CellError(
             f"the arm answering on {endpoint} is not the mock cell: it did not acknowledge the sim truth within "
-            f"{MOCK_ACK_TIMEOUT_S} s (a sim cell, whose plans --yes may confirm, drives only the mock KUKA)"
+            f"{MOCK_ACK_TIMEOUT_S} s (a sim cell, whose plans --yes may confirm, drives only the mock KUKA) — or it "
+            "is a mock KUKA started without its mock unit (`cautery sim kuka --no-esu`), which acknowledges it"
         )
 
 
@@ -646,9 +648,21 @@ def open_cell(
         raise
 
 
-def wait_commandable(arm: Arm, timeout_s: float = 5.0) -> None:
+def rearm_hint(config: CellConfig) -> str:
+    """What to do when a sim cell's arm answers but does not command (its mock left commanding when the last
+    command stream stopped, as the real arm's FRI session does); "" for a real cell (its pendant says)."""
+    if config.kind is not CellKind.SIM:
+        return ""
+    return (
+        "a mock KUKA leaves commanding when the commands stop, as the arm's FRI does: `cautery sim rearm` (with "
+        "this command's --cell) restarts its session, as the pendant would"
+    )
+
+
+def wait_commandable(arm: Arm, timeout_s: float = 5.0, hint: str = "") -> None:
     """Block until the arm reports a commandable session; ``CellError`` naming the state otherwise (also when
-    no state arrives at all within ``timeout_s`` [s]: the arm link's ``DeviceTimeoutError`` is its cause)."""
+    no state arrives at all within ``timeout_s`` [s]: the arm link's ``DeviceTimeoutError`` is its cause);
+    ``hint`` (e.g. :func:`rearm_hint`) is appended when a state arrived that does not command."""
     deadline = time.monotonic() + timeout_s
     st = arm.latest_state()
     while time.monotonic() < deadline:
@@ -659,7 +673,10 @@ def wait_commandable(arm: Arm, timeout_s: float = 5.0) -> None:
         if st.commandable:
             return
     state = "no state" if st is None else f"{st.session_state.name} / {st.connection_quality.name}"
-    raise CellError(f"the arm is not commandable after {timeout_s} s ({state}); needs COMMANDING_ACTIVE / GOOD")
+    then = f": {hint}" if hint and st is not None else ""
+    raise CellError(
+        f"the arm is not commandable after {timeout_s} s ({state}); needs COMMANDING_ACTIVE / GOOD{then}"
+    )
 
 
 

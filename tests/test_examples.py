@@ -81,6 +81,26 @@ def test_05_estop_a_motion(mock_kuka, tmp_path: Path) -> None:
     assert "motion status estop" in out, out
 
 
+@pytest.mark.hil
+@RELAXED_MOCK
+def test_05_ends_when_its_move_is_refused(mock_kuka, tmp_path: Path) -> None:
+    """A move refused before it starts (here: its 12 cm target beyond the workspace box) left the example
+    waiting forever for the arm to move."""
+    import yaml
+
+    from tests.conftest import sim_cell_file
+
+    cell = sim_cell_file(tmp_path, mock_kuka.endpoint)
+    data = yaml.safe_load(cell.read_text())
+    data["safety"]["workspace_max"] = [0.15, -0.25, 0.25]
+    cell.write_text(yaml.safe_dump(data))
+    p = subprocess.run(
+        [sys.executable, str(EXAMPLES / "05_estop_a_motion.py"), "--cell", str(cell)],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert p.returncode == 1 and "the move did not start: refused" in p.stderr, (p.stdout, p.stderr)
+
+
 @pytest.mark.parametrize("name", ["02_move_mock_arm.py", "05_estop_a_motion.py"])
 def test_the_moving_examples_refuse_a_real_cell(name: str, tmp_path: Path) -> None:
     """They move the arm with no typed confirmation (``cautery move`` asks for one): a real cell's file is

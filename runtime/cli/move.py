@@ -93,7 +93,7 @@ def move(
     timeout: float = typer.Option(0.0, "--timeout", help="motion timeout in seconds; 0 = from the dry run"),
 ) -> None:
     """Move the tool tip to X Y Z (orientation held) and report the final error in mm."""
-    from runtime.cell import open_cell, wait_commandable
+    from runtime.cell import open_cell, rearm_hint, wait_commandable
     from runtime.cell_config import CellKind, load_cell_config
 
     try:
@@ -128,7 +128,7 @@ def move(
     with guard:  # the first Ctrl-C stops the motion (the executor's safe stop); later ones cannot cut it short
         try:
             with open_cell(cfg) as c:
-                wait_commandable(c.arm)
+                wait_commandable(c.arm, hint=rearm_hint(cfg))
                 with Executor.from_cell(c) as ex:
                     result = ex.move_to(target, frame, timeout=timeout or None)
         except (CauteryRuntimeError, HardwareError) as e:  # HardwareError: a device that failed to open

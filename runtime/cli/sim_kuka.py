@@ -80,7 +80,12 @@ def kuka(
     no_commanding: bool = typer.Option(
         False, "--no-commanding", help="stay in MONITORING_READY until a sim/control 'rearm'"
     ),
-    no_esu: bool = typer.Option(False, "--no-esu", help="do not run the mock electrosurgical unit"),
+    no_esu: bool = typer.Option(
+        False,
+        "--no-esu",
+        help="do not run the mock electrosurgical unit (for tests of the arm alone: the unit acknowledges a sim "
+        "cell's scene, so trial, move and plan on a sim cell refuse a mock without it)",
+    ),
     duration: float = typer.Option(
         0.0, "--duration", min=0.0, help="stop after this many seconds; 0 = until Ctrl-C"
     ),

@@ -471,7 +471,7 @@ class TrialRunner:
     def _run_states(self) -> tuple[dict[str, Any], dict[str, Any]]:
         from models.errors import ModelError
         from models.stack import DEFAULT_STACK_DIR, load_stack
-        from runtime.cell import CellError, open_cell, wait_commandable
+        from runtime.cell import CellError, open_cell, rearm_hint, wait_commandable
         from runtime.decision import DecisionPipeline, DecisionStatus, planner_settings
         from runtime.executor.errors import ExecutorError
         from runtime.executor.executor import Executor, trial_workspace_violations
@@ -534,7 +534,7 @@ class TrialRunner:
         except CauteryRuntimeError as e:  # InvalidPlannerSettings (N·(T+1) too large), RewriteParityError, ...
             raise _Refuse(TrialState.PREFLIGHT, str(PreflightRefused(PreflightCheck.MODEL_STACK, str(e)))) from e
         try:
-            wait_commandable(cell.arm, opts.state_timeout)
+            wait_commandable(cell.arm, opts.state_timeout, hint=rearm_hint(cfg))
         except CellError as e:
             raise _Refuse(TrialState.PREFLIGHT, str(PreflightRefused(PreflightCheck.ARM, str(e)))) from e
         if cell.estop.is_triggered:  # latched before the listener was added: the same abort
