@@ -203,12 +203,16 @@ def replay_log(path: str | Path, models: str | Path | None = None, plan_id: str 
     frames = _frames(log)
     T_task_camera = np.linalg.inv(frames["T_base_task"]) @ frames["T_base_camera"]
     stack_dir = Path(models) if models is not None else _logged_stack_dir(log)
+    # the plan's summary; without one (a trial killed after planning) the stack its preflight loaded
+    hashes_logged = inputs.model_hashes or log.metadata(MetadataName.MODELS.value) or {}
     try:
         stack = load_stack(stack_dir)
     except ModelError as e:
-        raise ReplayError(f"model stack {stack_dir} refused: {e}") from e
-    # the plan's summary; without one (a trial killed after planning) the stack its preflight loaded
-    hashes_logged = inputs.model_hashes or log.metadata(MetadataName.MODELS.value) or {}
+        hint = ""
+        if models is None:  # the logged folder: moved or deleted since the trial; any copy of that stack replays
+            files = ", ".join(f"{k} {v[:12]}…" for k, v in sorted(hashes_logged.items()) if k != "dir")
+            hint = f" — the log names that folder; give a copy of the stack it planned with: --models DIR ({files})"
+        raise ReplayError(f"model stack {stack_dir} refused: {e}{hint}") from e
     logged_hashes = {k: v for k, v in hashes_logged.items() if k != "dir"}
     same_stack = dict(stack.hashes) == logged_hashes
     notes: list[str] = []

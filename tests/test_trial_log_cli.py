@@ -28,7 +28,8 @@ def _cli(*args: str) -> subprocess.CompletedProcess[str]:
 def trial_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     path = tmp_path_factory.mktemp("cli") / "trial.mcap"
     t0 = 1_700_000_000 * 10**9
-    with TrialLogWriter(path, {"trial_id": "cli-1", "cell": "sim"}) as w:
+    meta = {"trial_id": "cli-1", "cell": "sim", "note": "n" * 250, "operator": "o" * 100, "scene": "s" * 100}
+    with TrialLogWriter(path, meta) as w:
         w.attach(AttachmentName.CELL_CONFIG.value, CELL_YAML, "application/yaml")
         for i in range(201):  # 1 s at 200 Hz
             w.log(LogTopic.JOINT_STATES, b.joint_state_msg(1.0, np.zeros(7)), stamp_ns=t0 + i * 5_000_000)
@@ -51,6 +52,8 @@ def test_info_json_on_a_complete_log(trial_log: Path) -> None:
     assert topics["/lbr/joint_states"]["count"] == 201 and topics["/lbr/joint_states"]["gaps"] == 0
     assert topics["/lbr/joint_states"]["rate_hz"] == pytest.approx(200.0)
     assert topics["/trial/events"]["msg_type"] == "cautery_msgs/msg/TrialEvent"
+    # 4 events over 0.9 s are no stream: no rate (two events 46 µs apart read as "21911 Hz")
+    assert topics["/trial/events"]["count"] == 4 and topics["/trial/events"]["rate_hz"] == 0.0
     (att,) = info["attachments"]
     assert att["name"] == "cell_config.yaml" and att["size"] == len(CELL_YAML) and att["verified"]
     names = [m["name"] for m in info["metadata"]]
@@ -62,6 +65,11 @@ def test_info_json_on_a_complete_log(trial_log: Path) -> None:
 def test_info_text_and_a_truncated_log(trial_log: Path, tmp_path: Path) -> None:
     text = _cli("info", str(trial_log))
     assert text.returncode == 0 and "/lbr/joint_states" in text.stdout and "closed cleanly" in text.stdout
+    events = next(line for line in text.stdout.splitlines() if "/trial/events" in line)
+    assert " - " in events and "Hz" not in events, events
+    trial = next(line for line in text.stdout.splitlines() if line.startswith("  cautery.trial:"))
+    assert "max_queue=" in trial  # every key shown (the line was cut at 300 characters, its last keys lost)
+    assert f"note={'n' * 120}…," in trial  # a long value is cut, and marked
     cut = tmp_path / "cut.mcap"
     data = trial_log.read_bytes()
     end = data.index(b"cautery.trial_end") - 20  # inside the close-time records: as if killed before close

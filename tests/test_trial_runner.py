@@ -420,8 +420,10 @@ def test_a_cut_the_mock_unit_did_not_register_faults_the_trial_and_says_why(
 
 
 # ------------------------------------------------------------------------------------------- replay
-def test_replay_reproduces_the_logged_decision(mock_kuka, homing_stack: Path, tmp_path: Path) -> None:
-    from runtime.replay import replay_log
+def test_replay_reproduces_the_logged_decision(
+    mock_kuka, homing_stack: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from runtime.replay import ReplayError, replay_log
 
     box: dict[str, Any] = {}
 
@@ -492,6 +494,29 @@ def test_replay_reproduces_the_logged_decision(mock_kuka, homing_stack: Path, tm
     write_manifest(Manifest.build(m.spec().model_copy(update={"rollouts": 150}), m.files), recontracted)
     rep5 = replay_log(r.log_path, models=recontracted)
     assert not rep5.same_stack and not rep5.reproduced and rep5.notes == ()
+    # `cautery replay --models` with a stack that makes no plan exits 3 — it exited 0, the code for "the other
+    # stack planned", so a script over stacks could not tell a refusal from a plan
+    from typer.testing import CliRunner
+
+    from runtime.cli.app import app
+    from runtime.cli.exit_codes import ExitCode
+
+    refusing = tmp_path / "refusing_stack"
+    spec = paper_stack_spec(data="random (test)", tool="test", ood_threshold=1e-9)  # everything out of distribution
+    export_stack(StackNetworks.random(1), spec, refusing)
+    res = CliRunner().invoke(app, ["replay", str(r.log_path), "--models", str(refusing)])
+    assert res.exit_code == ExitCode.REFUSED and "'status': 'ood_refused'" in res.output, res.output
+    res = CliRunner().invoke(app, ["replay", str(r.log_path), "--models", str(small)])
+    planned = rep_small.replayed["status"] == "planned"
+    assert res.exit_code == (ExitCode.OK if planned else ExitCode.REFUSED), (rep_small.replayed, res.output)
+    # the logged stack's folder gone since the trial: the refusal asks for a copy, naming its files' hashes
+    import runtime.replay as replay_module
+
+    monkeypatch.setattr(replay_module, "_logged_stack_dir", lambda log: tmp_path / "moved_away")
+    with pytest.raises(ReplayError, match=r"give a copy of the stack it planned with: --models DIR \(decoder ") as e:
+        replay_log(r.log_path)
+    logged = TrialLog.open(r.log_path).metadata("cautery.models")
+    assert logged is not None and f"encoder {logged['encoder'][:12]}…" in str(e.value)
 
 
 def _copy_without(src: Path, dst: Path, topic: str) -> None:

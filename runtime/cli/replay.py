@@ -1,7 +1,8 @@
 """``cautery replay LOG``: re-run perception and planning from a trial log and compare with the logged decision.
 
 Exit status: 0 reproduced bit for bit (or, with ``--models``, the other stack planned), 3 diverged (the
-differences are listed), 2 the log or the stack is unusable.
+differences are listed; with ``--models``, the other stack made no plan: refused out of distribution, no
+convergence, perception refused), 2 the log or the stack is unusable.
 """
 
 from __future__ import annotations
@@ -69,6 +70,7 @@ def replay(
             print(f"  difference: {line}")
         for line in report.notes:
             print(f"  note: {line}")
-    if models is not None and not report.same_stack:
-        raise typer.Exit(ExitCode.OK)
+    if models is not None and not report.same_stack:  # another stack: 0 when it planned, 3 when it made no plan
+        planned = report.decision.plan is not None and report.replayed.get("status") == "planned"
+        raise typer.Exit(ExitCode.OK if planned else ExitCode.REFUSED)
     raise typer.Exit(ExitCode.OK if report.reproduced else ExitCode.REFUSED)

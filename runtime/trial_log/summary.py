@@ -9,12 +9,18 @@ from typing import Any
 
 from runtime.trial_log.reader import TrialLog, damage_summary
 
-__all__ = ["TopicSummary", "AttachmentSummary", "LogInfo", "log_info"]
+__all__ = ["TopicSummary", "AttachmentSummary", "LogInfo", "log_info", "RATE_MIN_MESSAGES", "RATE_MIN_SPAN_S"]
+
+RATE_MIN_MESSAGES = 3
+RATE_MIN_SPAN_S = 1.0
+"""A topic's mean rate is given for at least this many messages over at least this long [s] (else 0, shown
+"-"): two events 46 µs apart are no 21 kHz stream."""
 
 
 @dataclass(frozen=True)
 class TopicSummary:
-    """One topic: type, readable messages, first/last log time [ns], mean rate [Hz], sequence gaps.
+    """One topic: type, readable messages, first/last log time [ns], mean rate [Hz] (0 for fewer than
+    :data:`RATE_MIN_MESSAGES` messages or a span under :data:`RATE_MIN_SPAN_S`), sequence gaps.
 
     ``gaps`` counts the sequence numbers missing between the first and the last readable message (messages
     the writer dropped because its queue was full). ``definition_problem``: why its messages are not decoded
@@ -147,16 +153,17 @@ class LogInfo:
         for t in self.topics:
             gaps = f"  {t.gaps} missing" if t.gaps else ""
             other = "  ANOTHER DEFINITION (not decoded)" if t.definition_problem else ""
-            lines.append(f"  {t.topic:<{w}}  {t.count:>7}  {t.rate_hz:8.2f} Hz  {t.msg_type}{gaps}{other}")
+            rate = f"{t.rate_hz:8.2f} Hz" if t.rate_hz > 0 else f"{'-':>8}   "
+            lines.append(f"  {t.topic:<{w}}  {t.count:>7}  {rate}  {t.msg_type}{gaps}{other}")
         lines += [f"  {t.definition_problem}" for t in self.topics if t.definition_problem]
         lines.append("attachments:" if self.attachments else "attachments: none")
         for a in self.attachments:
             ok = "sha256 ok" if a.verified else ("sha256 MISMATCH (damaged)" if a.recorded else "sha256 not recorded")
             lines.append(f"  {a.name}  {a.media_type}  {a.size} B  {a.sha256[:16]}…  {ok}")
         lines.append("metadata:")
-        for name, entries in self.metadata:
-            shown = ", ".join(f"{k}={v}" for k, v in entries.items())
-            lines.append(f"  {name}: {shown[:300]}")
+        for name, entries in self.metadata:  # every key shown; a long value cut, marked (--json has it whole)
+            shown = ", ".join(f"{k}={v if len(v) <= 120 else v[:120] + '…'}" for k, v in entries.items())
+            lines.append(f"  {name}: {shown}")
         return "\n".join(lines)
 
 
@@ -188,7 +195,7 @@ def log_info(path: str | Path) -> LogInfo:
                 count=t.count,
                 first_ns=t.first_ns,
                 last_ns=t.last_ns,
-                rate_hz=(t.count - 1) / span if t.count > 1 and span > 0 else 0.0,
+                rate_hz=(t.count - 1) / span if t.count >= RATE_MIN_MESSAGES and span >= RATE_MIN_SPAN_S else 0.0,
                 gaps=max(0, hi - lo + 1 - t.count),
                 definition_problem=t.definition_problem,
             )
