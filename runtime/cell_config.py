@@ -370,7 +370,7 @@ class LogConfig(_Strict):
     # not re-validated: strict validation of the file's JSON form takes a path only as text, so an empty
     # ``log: {}`` section failed on the default itself
     dir: Path = Field(Path("logs"), validate_default=False)
-    min_free_mb: float = Field(500.0, ge=0.0)
+    min_free_mb: float = Field(500.0, ge=0.0, le=10_000_000.0, description="[MB] free on the log's disk")
 
 
 class SimSceneConfig(_Strict):

@@ -518,3 +518,10 @@ def test_a_sim_attachment_off_the_tissue_is_refused_by_the_file() -> None:
     assert cell_config_from_dict({**_SIM, "sim": {"attachment": [0.0, -0.4]}}).sim.attachment == (0.0, -0.4)
     with pytest.raises(ConfigError, match=r"sim: Value error, attachment \(5.0, 5.0\) m must lie on the tissue"):
         cell_config_from_dict({**_SIM, "sim": {"attachment": [5.0, 5.0]}})
+
+
+def test_an_infinite_free_space_floor_is_refused_by_the_file() -> None:
+    """``log.min_free_mb: .inf`` loaded, and every trial then refused its log folder."""
+    with pytest.raises(ConfigError, match="log.min_free_mb"):
+        cell_config_from_dict({**_SIM, "log": {"min_free_mb": float("inf")}})
+    assert cell_config_from_dict({**_SIM, "log": {"min_free_mb": 10_000_000}}).log.min_free_mb == 10_000_000

@@ -12,6 +12,7 @@ import signal
 import threading
 import time
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 
@@ -61,6 +62,19 @@ def test_handlers_are_restored_when_no_signal_came() -> None:
     with InterruptGuard(lambda _t: None):
         assert all(signal.getsignal(s) != before[s] for s in GUARDED_SIGNALS)
     assert {s: signal.getsignal(s) for s in GUARDED_SIGNALS} == before
+
+
+def test_a_final_guard_leaves_the_signals_ignored_even_when_none_came() -> None:
+    """``cautery trial``'s guard wraps the command up to its exit status: after the report a reflex Ctrl-C must
+    not kill the closing process (a FAULT's exit status 5 became 130)."""
+    before = {s: signal.getsignal(s) for s in GUARDED_SIGNALS}
+    try:
+        with InterruptGuard(lambda _t: None, final=True):
+            pass
+        assert all(signal.getsignal(s) is signal.SIG_IGN for s in GUARDED_SIGNALS)
+    finally:
+        for s, h in before.items():
+            signal.signal(s, h)
 
 
 def test_abort_needing_a_lock_the_main_thread_holds_does_not_deadlock() -> None:
@@ -118,3 +132,31 @@ def test_a_broken_pipe_does_not_stop_the_abort() -> None:
         _deliver(signal.SIGINT)
         _deliver(signal.SIGINT)
     assert aborts == ["operator abort (Ctrl-C)"]
+
+
+def test_cautery_trial_ends_with_a_final_guard(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The trial command's own guard is final: after its report, the signals stay ignored until it exits."""
+    from typer.testing import CliRunner
+
+    import runtime.cli.trial as trial_cli
+    from runtime.cli.app import app
+
+    made: list[InterruptGuard] = []
+
+    class Spy(InterruptGuard):
+        def __init__(self, *args, **kwargs) -> None:  # type: ignore[no-untyped-def]
+            super().__init__(*args, **kwargs)
+            made.append(self)
+
+    before = {s: signal.getsignal(s) for s in GUARDED_SIGNALS}
+    monkeypatch.setattr(trial_cli, "InterruptGuard", Spy)
+    try:  # a trial refused in preflight (no such stack): the quickest whole command
+        r = CliRunner().invoke(
+            app, ["trial", "--cell", "sim", "--yes", "--models", str(tmp_path / "none"), "--log-dir", str(tmp_path)]
+        )
+        assert r.exit_code == 3, r.output
+        assert len(made) == 1 and made[0]._final
+        assert all(signal.getsignal(s) is signal.SIG_IGN for s in GUARDED_SIGNALS)
+    finally:
+        for s, h in before.items():
+            signal.signal(s, h)

@@ -783,6 +783,20 @@ def test_abort_before_the_first_setpoint_ends_promptly_with_nothing_sent(home: C
     assert drain(cmd_q) == [], "commands reached the wire after an abort"
 
 
+@hil
+def test_a_timeout_shorter_than_the_motion_is_refused_before_anything_is_sent(home: Cell, probe: WireProbe) -> None:
+    """``cautery move --timeout 0.01`` started the motion and stopped it part way ("did not complete within
+    0.0 s"); the dry run knows how long it takes, so such a motion is not started."""
+    cell = home
+    cmd_q = probe.subscribe_raw(probe.keys.command)
+    with executor(cell) as ex:
+        r = ex.move_to((0.05, -0.42, 0.06), Frame.TASK, timeout=0.01)
+        assert r.status is ExecutionStatus.REFUSED and r.setpoints_sent == 0 and ex.loop.sent == 0, why(r, probe)
+        assert "longer than the timeout 0.01 s: it would be stopped part way" in r.message
+    time.sleep(0.3)
+    assert drain(cmd_q) == [], "commands reached the wire"
+
+
 # ------------------------------------------------------------------------------------------- stale state
 @hil
 def test_arm_state_stops_arriving_stops_the_motion(

@@ -73,8 +73,12 @@ def test_render_attachment_override_and_record(tmp_path: Path) -> None:
 
 def test_render_refuses_bad_parameters(tmp_path: Path) -> None:
     r = run("--attachment", "0.5", "-0.40", "--out", "x.ply", cwd=tmp_path)
-    assert r.returncode == 1
-    assert "attachment" in r.stderr and "must lie on the tissue" in r.stderr
+    assert r.returncode == 2  # a bad option value is a usage error, as every other command's (it exited 1)
+    assert "--attachment: attachment" in r.stderr and "must lie on the tissue" in r.stderr
     assert not (tmp_path / "x.ply").exists()
+    for option, value in (("--noise", "-1"), ("--lift-height", "0.5"), ("--stiffness", "0")):
+        r = run(option, value, "--out", "x.ply", cwd=tmp_path)
+        assert r.returncode == 2 and f"Invalid value for '{option}'" in r.stderr, (option, r.stderr)
+        assert not (tmp_path / "x.ply").exists()
     r = run("--cell", str(tmp_path / "missing.yaml"), cwd=tmp_path)
     assert r.returncode == 2 and "does not exist" in r.stderr

@@ -60,7 +60,12 @@ _CELL = typer.Option("sim", "--cell", help="'sim' or a cell YAML file")
 _SEED = typer.Option(
     None, "--seed", min=0, max=SIM_SEED_MAX, help="sim only: seed of the scene and of the true frames (< 2**31)"
 )
-_OUT = typer.Option(None, "--out", help="calibration file (.json); default: the cell's calibration.file")
+_OUT = typer.Option(
+    None,
+    "--out",
+    help="calibration file (.json); default: the cell's calibration.file, or, for a cell without one (the built-in "
+    "sim cell), <cell name>-calibration.json in the current folder (its fit data beside it, in <stem>.data/)",
+)
 _JSON = typer.Option(False, "--json", help="print one JSON document (guidance goes to stderr)")
 _NOMINAL = typer.Option(False, "--nominal", help="sim only: true frames exactly nominal (no perturbation)")
 

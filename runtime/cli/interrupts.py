@@ -46,6 +46,9 @@ class InterruptGuard:
         interruptible: on the first signal, raise ``KeyboardInterrupt`` when this returns True (default: always).
             A trial passes "the operator is at a prompt": the runner's own abort handles every other state.
         signals: which signals (default :data:`GUARDED_SIGNALS`).
+        final: the command ends with the guard (it wraps everything up to its exit status): the signals stay
+            ignored after it in any case, so a reflex Ctrl-C after the report (while the process closes its
+            sessions) cannot replace the command's exit status with a death by signal.
     """
 
     def __init__(
@@ -54,8 +57,10 @@ class InterruptGuard:
         on_abort: Callable[[str], None] | None = None,
         interruptible: Callable[[], bool] | None = None,
         signals: tuple[signal.Signals, ...] = GUARDED_SIGNALS,
+        final: bool = False,
     ) -> None:
         self._say = say
+        self._final = final
         self._on_abort = on_abort
         self._interruptible = interruptible if interruptible is not None else (lambda: True)
         self._signals = signals
@@ -111,5 +116,5 @@ class InterruptGuard:
         # After an abort the process only ends: a late signal during its teardown (thread joins, zenoh) must not
         # turn a clean abort into a death by signal, so the signals stay ignored. Otherwise: restored.
         for s, h in self._previous.items():
-            signal.signal(s, signal.SIG_IGN if self.count else h)
+            signal.signal(s, signal.SIG_IGN if self.count or self._final else h)
         self._previous.clear()

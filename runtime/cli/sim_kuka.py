@@ -87,7 +87,7 @@ def kuka(
         "cell's scene, so trial, move and plan on a sim cell refuse a mock without it)",
     ),
     duration: float = typer.Option(
-        0.0, "--duration", min=0.0, help="stop after this many seconds; 0 = until Ctrl-C"
+        0.0, "--duration", min=0.0, max=1e7, help="stop after this many seconds (at most 1e7); 0 = until Ctrl-C"
     ),
     parent_pid: int | None = typer.Option(
         None, "--parent-pid", min=1, help="stop when this process is no longer the parent (set by a spawning runtime)"

@@ -25,7 +25,7 @@ from runtime.errors import CauteryRuntimeError
 from sim_mock.cell_geometry import NOMINAL_INTRINSICS, NOMINAL_T_TASK_CAMERA
 from sim_mock.errors import SimError
 from sim_mock.scene import Scene, generate_scene
-from sim_mock.scene_params import SceneParams
+from sim_mock.scene_params import LIFT_HEIGHT_RANGE, STIFFNESS_RANGE, SceneParams
 from sim_mock.virtual_d405 import VirtualD405
 
 __all__ = ["render", "deproject_to_task", "scaled_intrinsics"]
@@ -101,9 +101,23 @@ def render(
     attachment: tuple[float, float] | None = typer.Option(
         None, "--attachment", help="attachment override X Y in metres, task frame"
     ),
-    lift_height: float | None = typer.Option(None, "--lift-height", help="far-edge lift in metres, 0..0.2"),
-    stiffness: float | None = typer.Option(None, "--stiffness", help="relative tissue stiffness (dimensionless)"),
-    noise: float | None = typer.Option(None, "--noise", help="depth noise sigma at 0.3 m, in metres, 0..0.02"),
+    lift_height: float | None = typer.Option(
+        None,
+        "--lift-height",
+        min=LIFT_HEIGHT_RANGE[0],
+        max=LIFT_HEIGHT_RANGE[1],
+        help="far-edge lift in metres, 0..0.2",
+    ),
+    stiffness: float | None = typer.Option(
+        None,
+        "--stiffness",
+        min=STIFFNESS_RANGE[0],
+        max=STIFFNESS_RANGE[1],
+        help="relative tissue stiffness (dimensionless), 0.01..100",
+    ),
+    noise: float | None = typer.Option(
+        None, "--noise", min=0.0, max=0.02, help="depth noise sigma at 0.3 m, in metres, 0..0.02"
+    ),
     record: Path | None = typer.Option(None, "--record", help="also record the raw frame to this .db3"),
 ) -> None:
     """Render a mock-cell scene through the virtual D405 to a task-frame point cloud."""
@@ -131,6 +145,10 @@ def render(
             attachment=attachment if attachment is not None else sim.attachment,
             lift_height=sim.lift_height if lift_height is None else lift_height,
         )
+    except SimError as e:  # an option's value (--attachment off the tissue): a usage error, as the others
+        typer.echo(f"error: --attachment: {e}" if attachment is not None else f"error: {e}", err=True)
+        raise typer.Exit(code=2) from e
+    try:
         filters = DepthFilterSettings(**cfg.camera.filters.model_dump())
         scene = generate_scene(params)
         camera = VirtualD405(

@@ -133,7 +133,11 @@ def trial(
     # Ctrl-C / SIGTERM / SIGHUP: the first one aborts (during motion: the executor's safe stop); it interrupts
     # only a prompt (every other state checks the abort itself); any further one is ignored, so the stop, the
     # cell's close and the log's close run to the end (see runtime.cli.interrupts).
-    guard = InterruptGuard(lambda t: console.print(f"[yellow]{t}[/yellow]"), runner.abort, prompting.is_set)
+    # After the report the process only closes: a reflex Ctrl-C then must not replace the trial's exit status
+    # (a FAULT's 5 read as 130), so the guard is final: the signals stay ignored until the process exits.
+    guard = InterruptGuard(
+        lambda t: console.print(f"[yellow]{t}[/yellow]"), runner.abort, prompting.is_set, final=True
+    )
     with guard:
         try:
             result = runner.run()

@@ -920,6 +920,12 @@ class Executor:
         if timeout is None:
             expected = pre.duration if pre is not None else 60.0
             timeout = 1.5 * expected + 5.0 + len(plan.factories) * self.settle_cycles * self.dt
+        elif pre is not None and pre.duration > timeout:  # it would be stopped part way: do not start it
+            return self._refused(
+                f"the dry run's motion takes {pre.duration:.3g} s, longer than the timeout {timeout:.3g} s: it "
+                "would be stopped part way (give a longer timeout, or none: then the dry run's duration sets it)",
+                t_call,
+            )
         n_events = len(self._events)
         sent0 = self.loop.sent
         on0 = self.loop.cautery_on_time
@@ -972,7 +978,7 @@ class Executor:
                     return timed_out
                 if now > deadline and not timed_out:
                     timed_out = True
-                    self.loop.request_abort(f"the motion did not complete within {timeout:.1f} s")
+                    self.loop.request_abort(f"the motion did not complete within {timeout:.3g} s")
                     stop_deadline = now + 10.0
                 if now > stop_deadline:
                     return timed_out
