@@ -64,17 +64,28 @@ def test_handlers_are_restored_when_no_signal_came() -> None:
     assert {s: signal.getsignal(s) for s in GUARDED_SIGNALS} == before
 
 
-def test_a_final_guard_leaves_the_signals_ignored_even_when_none_came() -> None:
+def test_after_a_final_guard_a_signal_ends_the_process_with_the_commands_status() -> None:
     """``cautery trial``'s guard wraps the command up to its exit status: after the report a reflex Ctrl-C must
-    not kill the closing process (a FAULT's exit status 5 became 130)."""
-    before = {s: signal.getsignal(s) for s in GUARDED_SIGNALS}
-    try:
-        with InterruptGuard(lambda _t: None, final=True):
-            pass
-        assert all(signal.getsignal(s) is signal.SIG_IGN for s in GUARDED_SIGNALS)
-    finally:
-        for s, h in before.items():
-            signal.signal(s, h)
+    not kill the closing process by signal (a FAULT's exit status 5 became 130) — it ends it with 5 — and a
+    teardown that hangs can still be ended (SIGTERM too). In a child process: the handler calls ``os._exit``."""
+    import subprocess
+    import sys
+
+    child = (
+        "import os, signal, sys, time\n"
+        "from runtime.cli.interrupts import InterruptGuard\n"
+        "g = InterruptGuard(lambda _t: None, final=True)\n"
+        "with g:\n"
+        "    g.final_status = 5\n"
+        "print('report', flush=False)\n"  # still buffered (a pipe) when the signal lands
+        "os.kill(os.getpid(), getattr(signal, sys.argv[1]))\n"
+        "time.sleep(5)\n"
+        "sys.exit(0)\n"
+    )
+    for sig in ("SIGINT", "SIGTERM"):
+        env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}  # the child's stdout buffered
+        p = subprocess.run([sys.executable, "-c", child, sig], capture_output=True, text=True, timeout=30, env=env)
+        assert p.returncode == 5 and p.stdout == "report\n", (sig, p.returncode, p.stdout, p.stderr)
 
 
 def test_abort_needing_a_lock_the_main_thread_holds_does_not_deadlock() -> None:
@@ -155,8 +166,8 @@ def test_cautery_trial_ends_with_a_final_guard(tmp_path: Path, monkeypatch: pyte
             app, ["trial", "--cell", "sim", "--yes", "--models", str(tmp_path / "none"), "--log-dir", str(tmp_path)]
         )
         assert r.exit_code == 3, r.output
-        assert len(made) == 1 and made[0]._final
-        assert all(signal.getsignal(s) is signal.SIG_IGN for s in GUARDED_SIGNALS)
+        assert len(made) == 1 and made[0]._final and made[0].final_status == 3
+        assert all(signal.getsignal(s) == made[0]._late for s in GUARDED_SIGNALS)
     finally:
         for s, h in before.items():
             signal.signal(s, h)

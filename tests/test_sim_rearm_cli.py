@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+import yaml
 
 from runtime.cli.exit_codes import ExitCode
 from tests.conftest import free_port, sim_cell_file
@@ -43,6 +44,13 @@ def test_a_real_cell_and_a_missing_mock_are_refused(tmp_path: Path) -> None:
     real.write_text(f"name: bench\nkind: real\ncalibration:\n  file: {tmp_path / 'cal.json'}\n")
     r = _cautery("sim", "rearm", "--cell", str(real))
     assert r.returncode == ExitCode.USAGE and "cell 'bench' is a real cell: only a mock KUKA takes a rearm" in r.stderr
+    listen_only = sim_cell_file(tmp_path, f"tcp/127.0.0.1:{free_port()}")
+    cfg = yaml.safe_load(listen_only.read_text())
+    cfg["zenoh"]["listen"], cfg["zenoh"]["connect"] = cfg["zenoh"]["connect"], []
+    listen_only.write_text(yaml.safe_dump(cfg))
+    r = _cautery("sim", "rearm", "--cell", str(listen_only))
+    assert r.returncode == ExitCode.USAGE and "has no zenoh connect endpoint" in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr
     nobody = sim_cell_file(tmp_path, f"tcp/127.0.0.1:{free_port()}")
     r = _cautery("sim", "rearm", "--cell", str(nobody), "--wait", "1")
     assert r.returncode == ExitCode.FAULT and "no mock KUKA answers on" in r.stderr, r.stderr

@@ -288,19 +288,30 @@ def test_log_info_and_recover_survive_any_corrupt_or_cut_file(
     assert rec.complete and rec.message_count == report.messages <= total
 
 
-def _insert_after_header(path: Path, record: bytes, out: Path) -> None:
-    """``record`` inserted after the header, as a writer that wrote it would have (the data section's CRC
-    recomputed: a byte inserted later is damage, which the CRC finds)."""
+def _inserted(data: bytes, at: int, record: bytes) -> bytes:
+    """``record`` inserted at offset ``at`` as a writer that wrote it would have: the data section's CRC
+    recomputed, the footer's offsets moved past it and its summary CRC with them (a byte inserted later, with
+    none of that, is damage — which those CRCs find)."""
     import struct
     import zlib
 
-    data = path.read_bytes()
-    _, length = struct.unpack_from("<BQ", data, 8)  # the header record, right after the magic
-    at = 8 + 9 + length
     new = bytearray(data[:at] + record + data[at:])
     end = _data_end(bytes(new))
     new[end + 9 : end + 13] = struct.pack("<I", zlib.crc32(bytes(new[:end])))
-    out.write_bytes(bytes(new))
+    footer = len(new) - 8 - 29
+    summary_start, summary_offset_start = (v + len(record) for v in struct.unpack_from("<QQ", new, footer + 9))
+    struct.pack_into("<QQ", new, footer + 9, summary_start, summary_offset_start)
+    crc = zlib.crc32(bytes(new[footer : footer + 25]), zlib.crc32(bytes(new[summary_start:footer])))
+    struct.pack_into("<I", new, footer + 25, crc)
+    return bytes(new)
+
+
+def _insert_after_header(path: Path, record: bytes, out: Path) -> None:
+    import struct
+
+    data = path.read_bytes()
+    _, length = struct.unpack_from("<BQ", data, 8)  # the header record, right after the magic
+    out.write_bytes(_inserted(data, 8 + 9 + length, record))
 
 
 def test_a_private_record_is_skipped_as_the_spec_says_and_a_stray_message_is_damage(
@@ -320,7 +331,7 @@ def test_a_private_record_is_skipped_as_the_spec_says_and_a_stray_message_is_dam
     start, _ = _chunks(full)[0]
     after = start + 9 + struct.unpack_from("<Q", data, start + 1)[0]  # just past the first chunk
     stray = tmp_path / "stray.mcap"
-    stray.write_bytes(data[:after] + bytes([0x05]) + struct.pack("<Q", len(body)) + body + data[after:])
+    stray.write_bytes(_inserted(data, after, bytes([0x05]) + struct.pack("<Q", len(body)) + body))
     log = TrialLog.open(stray)
     assert len(log.damaged) == 1 and "a message outside a chunk" in log.damaged[0], log.damaged
     assert log.message_count == total
@@ -501,3 +512,72 @@ def test_a_changed_attachment_is_named_once_and_marked_in_the_summary(
     rendered = log_info(p).render()
     assert "sha256 MISMATCH (damaged)" in rendered and "DAMAGED" in rendered
     assert "sha256 ok" in log_info(full).render()
+
+
+def _summary_record(data: bytes, opcode: int) -> int:
+    """Offset [B] of the first record with ``opcode`` in the file's summary section."""
+    import struct
+
+    footer = len(data) - 8 - 29
+    (pos,) = struct.unpack_from("<Q", data, footer + 9)
+    while pos < footer:
+        op, length = struct.unpack_from("<BQ", data, pos)
+        if op == opcode:
+            return int(pos)
+        pos += 9 + length
+    raise AssertionError(f"no record 0x{opcode:02x} in the summary")
+
+
+def test_a_damaged_summary_is_named_and_its_counts_are_not_believed(
+    small_chunked_log: tuple[Path, int], tmp_path: Path
+) -> None:
+    """A flipped bit in the summary's per-channel counts read as "256 message(s) … were not read" (a loss that
+    did not happen): the counts are compared only when the summary matches its CRC."""
+    full, total = small_chunked_log
+    data = full.read_bytes()
+    import struct
+
+    at = _summary_record(data, Opcode.STATISTICS) + 9 + 42 + 4 + 2  # the first channel's message count (u64)
+    (count,) = struct.unpack_from("<Q", data, at)
+    p = tmp_path / "summary.mcap"
+    p.write_bytes(data[:at] + struct.pack("<Q", count + 128) + data[at + 8 :])  # one bit more: 128 "unread"
+    log = TrialLog.open(p)
+    assert log.message_count == total and dict(log.unread) == {}
+    assert log.damaged == ("the file's summary does not match its CRC: its message counts are not compared "
+                           "with the messages read",)  # fmt: skip
+    # a writer that recorded no summary CRC: its counts cannot be known to be as written, so neither are they
+    buf = bytearray(p.read_bytes())
+    buf[len(buf) - 8 - 4 : len(buf) - 8] = b"\x00\x00\x00\x00"  # the footer's summary_crc
+    q = tmp_path / "summary-no-crc.mcap"
+    q.write_bytes(bytes(buf))
+    log = TrialLog.open(q)
+    assert log.message_count == total and dict(log.unread) == {} and log.damaged == ()
+
+
+def test_a_data_end_whose_length_flipped_reads_on_from_the_summary(
+    small_chunked_log: tuple[Path, int], tmp_path: Path
+) -> None:
+    """The data end record is the last record before the summary: with its length hit there was no indexed
+    record left to read on from, and the whole file read as a killed trial's."""
+    full, total = small_chunked_log
+    end = _data_end(full.read_bytes())
+    p = _flipped(full, tmp_path / "data-end.mcap", end + 1 + 6, 0x01)
+    log = TrialLog.open(p)
+    assert log.complete and not log.truncated and log.closed_cleanly and log.message_count == total
+    assert len(log.damaged) == 1 and f"corrupt record at offset {end}" in log.damaged[0], log.damaged
+
+
+def test_a_damaged_byte_in_the_format_record_is_damage_not_another_version(
+    small_chunked_log: tuple[Path, int], tmp_path: Path
+) -> None:
+    """The trial record's 'cautery-trial-log/1' with its last byte flipped read as a log of another version
+    (refused: "read it with the runtime version that wrote it"); the header names this format and the data
+    section's CRC says a byte changed, so it is read, and the damage named."""
+    full, total = small_chunked_log
+    data = full.read_bytes()
+    at = data.index(b"cautery-trial-log/1", data.index(b"log_format")) + len("cautery-trial-log/1") - 1
+    p = _flipped(full, tmp_path / "format-byte.mcap", at, 0x01)
+    log = TrialLog.open(p)
+    assert log.log_format == "cautery-trial-log/1" and log.format_problem == "" and log.message_count == total
+    assert any("log_format 'cautery-trial-log/0' is not the header's" in d for d in log.damaged), log.damaged
+    assert any(d.startswith("the data section's CRC does not match") for d in log.damaged), log.damaged

@@ -13,7 +13,9 @@ end. On exit the previous handlers are restored — unless a signal came, in whi
 
 from __future__ import annotations
 
+import os
 import signal
+import sys
 import threading
 from collections.abc import Callable
 from types import FrameType, TracebackType
@@ -46,9 +48,10 @@ class InterruptGuard:
         interruptible: on the first signal, raise ``KeyboardInterrupt`` when this returns True (default: always).
             A trial passes "the operator is at a prompt": the runner's own abort handles every other state.
         signals: which signals (default :data:`GUARDED_SIGNALS`).
-        final: the command ends with the guard (it wraps everything up to its exit status): the signals stay
-            ignored after it in any case, so a reflex Ctrl-C after the report (while the process closes its
-            sessions) cannot replace the command's exit status with a death by signal.
+        final: the command ends with the guard (it wraps everything up to its exit status, which it sets in
+            :attr:`final_status` before it leaves): after the guard, any of the signals ends the process at once
+            with that status — a reflex Ctrl-C after the report (while the process closes its sessions) cannot
+            replace it with a death by signal, and a teardown that hangs can still be ended (by SIGTERM too).
     """
 
     def __init__(
@@ -61,6 +64,8 @@ class InterruptGuard:
     ) -> None:
         self._say = say
         self._final = final
+        self.final_status = 1
+        """The exit status a signal after a final guard ends the process with (the command sets it)."""
         self._on_abort = on_abort
         self._interruptible = interruptible if interruptible is not None else (lambda: True)
         self._signals = signals
@@ -98,6 +103,15 @@ class InterruptGuard:
         if self._interruptible():
             raise KeyboardInterrupt(self.reason)
 
+    def _late(self, signum: int, frame: FrameType | None) -> None:
+        """A signal after a final guard: the command has ended; the process ends now, with its exit status."""
+        for stream in (sys.stdout, sys.stderr):  # the report may still sit in a buffer
+            try:
+                stream.flush()
+            except Exception:  # noqa: BLE001, S110 - a closed pipe: nothing more to show
+                pass
+        os._exit(self.final_status)
+
     def _run_abort(self) -> None:
         assert self._on_abort is not None
         try:
@@ -116,5 +130,5 @@ class InterruptGuard:
         # After an abort the process only ends: a late signal during its teardown (thread joins, zenoh) must not
         # turn a clean abort into a death by signal, so the signals stay ignored. Otherwise: restored.
         for s, h in self._previous.items():
-            signal.signal(s, signal.SIG_IGN if self.count or self._final else h)
+            signal.signal(s, self._late if self._final else signal.SIG_IGN if self.count else h)
         self._previous.clear()

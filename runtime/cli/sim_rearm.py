@@ -53,10 +53,14 @@ def rearm(
         )
         raise typer.Exit(ExitCode.USAGE)
     z = cfg.zenoh
-    endpoints = ZenohEndpoints(mode=ZenohMode.CLIENT, connect=tuple(z.connect), **z.tls.session_files())
+    if not z.connect:  # a cell whose runtime only listens: no endpoint to reach its mock on
+        typer.echo(f"cell {cfg.name!r} has no zenoh connect endpoint (listen only: {list(z.listen)}): nothing to "
+                   "rearm from here", err=True)  # fmt: skip
+        raise typer.Exit(ExitCode.USAGE)
     try:
+        endpoints = ZenohEndpoints(mode=ZenohMode.CLIENT, connect=tuple(z.connect), **z.tls.session_files())
         session = open_session(endpoints)
-    except HardwareError as e:
+    except HardwareError as e:  # a TLS file gone since the file was written; nothing listening
         typer.echo(f"no mock KUKA answers on {list(z.connect)}: cannot open a zenoh session: {e}", err=True)
         raise typer.Exit(ExitCode.FAULT) from e
     try:

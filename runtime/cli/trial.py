@@ -134,7 +134,7 @@ def trial(
     # only a prompt (every other state checks the abort itself); any further one is ignored, so the stop, the
     # cell's close and the log's close run to the end (see runtime.cli.interrupts).
     # After the report the process only closes: a reflex Ctrl-C then must not replace the trial's exit status
-    # (a FAULT's 5 read as 130), so the guard is final: the signals stay ignored until the process exits.
+    # (a FAULT's 5 read as 130), so the guard is final: a later signal ends the process with that status.
     guard = InterruptGuard(
         lambda t: console.print(f"[yellow]{t}[/yellow]"), runner.abort, prompting.is_set, final=True
     )
@@ -142,14 +142,17 @@ def trial(
         try:
             result = runner.run()
         except KeyboardInterrupt:  # only from a prompt outside the runner's own handling: nothing moved
+            guard.final_status = ExitCode.ABORTED
             console.print("[bold yellow]trial ABORTED[/bold yellow] — before any motion")
             raise typer.Exit(ExitCode.ABORTED) from None
         except Exception as e:  # noqa: BLE001 - the runner reports every ending; this is a bug, said plainly
+            guard.final_status = ExitCode.FAULT
             why = f"{type(e).__name__}: {e}"
             _tell(lambda: console.print(f"[bold red]trial FAULT[/bold red] — internal error: {why}"))
             raise typer.Exit(ExitCode.FAULT) from e
+        guard.final_status = exit_code(result)
         _tell(lambda: _report(console, result, as_json))
-        raise typer.Exit(exit_code(result))
+        raise typer.Exit(guard.final_status)
 
 
 def exit_code(result: Any) -> ExitCode:

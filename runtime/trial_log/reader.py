@@ -283,7 +283,7 @@ def _summary_offsets(stream: IO[bytes], size: int) -> list[int] | None:
     summary = stream.read(at - summary_start)
     if zlib.crc32(raw[: _FOOTER_BYTES - 4], zlib.crc32(summary)) != summary_crc:
         return None
-    offsets = {summary_start - _DATA_END_BYTES}
+    offsets = {summary_start - _DATA_END_BYTES, summary_start}  # the data end; the summary (a damaged data end)
     pos = 0
     while pos + _RECORD_HEAD.size <= len(summary):
         op, length = _RECORD_HEAD.unpack_from(summary, pos)
@@ -299,7 +299,25 @@ def _summary_offsets(stream: IO[bytes], size: int) -> list[int] | None:
         except Exception:  # noqa: BLE001 - the CRC matched: a record this reader cannot parse is not an index
             pass
         pos += _RECORD_HEAD.size + length
-    return sorted(o for o in offsets if 8 <= o < summary_start)
+    return sorted(o for o in offsets if 8 <= o <= summary_start)
+
+
+def _summary_intact(stream: IO[bytes], footer_at: int, footer_head: bytes, footer: Footer) -> bool | None:
+    """Whether the summary section ``[summary_start, footer_at)`` matches the footer's CRC (which covers it and
+    the footer's opcode, length, summary_start and summary_offset_start); None when it cannot be told (no
+    summary, or a writer that recorded no CRC). The stream's position is kept."""
+    if footer.summary_start == 0 or footer.summary_crc == 0:
+        return None
+    if not 8 <= footer.summary_start <= footer_at:
+        return False
+    pos = stream.tell()
+    try:
+        stream.seek(footer.summary_start)
+        summary = stream.read(footer_at - footer.summary_start)
+    finally:
+        stream.seek(pos)
+    fields = struct.pack("<QQ", footer.summary_start, footer.summary_offset_start)
+    return zlib.crc32(footer_head + fields, zlib.crc32(summary)) == footer.summary_crc
 
 
 def _resume_at(stream: IO[bytes], size: int, offset: int) -> int | None:
@@ -336,6 +354,7 @@ def iter_records(stream: IO[bytes], status: ScanStatus) -> Iterator[Any]:
     topics: dict[int, str] = {}
     stats: Statistics | None = None
     while True:
+        record_at = offset
         head = stream.read(_RECORD_HEAD.size)
         if len(head) < _RECORD_HEAD.size:
             status.truncated = True
@@ -411,7 +430,13 @@ def iter_records(stream: IO[bytes], status: ScanStatus) -> Iterator[Any]:
             else:
                 status.truncated = True
                 status.reason = "footer without the closing magic"
-            if stats is not None:
+            intact = _summary_intact(stream, record_at, head, record) if stats is not None else None
+            if intact is False:
+                status.damaged.append(
+                    "the file's summary does not match its CRC: its message counts are not compared with the "
+                    "messages read"
+                )
+            elif intact and stats is not None:  # counts only from a summary known to be as written
                 for c, n in sorted(stats.channel_message_counts.items()):
                     if n > read.get(c, 0):
                         status.unread[topics.get(c, f"channel id {c}")] = n - read.get(c, 0)
@@ -619,6 +644,17 @@ class TrialLog:
         self._log_format = trial.get("log_format") if trial is not None else None
         named = _LIBRARY_FORMAT.match(self._header.library)
         self._header_format = named.group(1) if named else None
+        if (
+            self.status.damaged  # the bytes changed: one of the two names may be the damaged byte
+            and self._log_format not in (None, self._header_format)
+            and self._header_format == LOG_FORMAT
+        ):
+            self.status.damaged.append(
+                f"the {MetadataName.TRIAL.value} record's log_format {self._log_format!r} is not the header's "
+                f"{self._header_format!r}, in a file whose bytes changed: read as the header's (a damaged byte "
+                "in the record, not a log of another version)"
+            )
+            self._log_format = self._header_format
         self._format_problem = log_format_problem(self._log_format, self._header_format, self._header.library)
 
     # -- properties ------------------------------------------------------------------------------------
