@@ -162,8 +162,9 @@ class CameraConfig(_Strict):
 
     @model_validator(mode="after")
     def _d405_mode(self) -> CameraConfig:
-        """width × height at fps must be one of the D405's depth modes (librealsense refuses any other at start)."""
-        if problem := depth_mode_problem(self.width, self.height, self.fps):
+        """width × height at fps must be one of the D405's depth modes (librealsense refuses any other at start);
+        a recording streams the mode it holds, and these are not used."""
+        if self.recording is None and (problem := depth_mode_problem(self.width, self.height, self.fps)):
             raise ValueError(f"width, height, fps: {problem}")
         return self
 

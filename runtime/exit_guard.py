@@ -23,7 +23,7 @@ import threading
 import weakref
 from typing import Any, Protocol
 
-__all__ = ["watch_cell", "watch_loop"]
+__all__ = ["close_left_open", "watch_cell", "watch_loop"]
 
 _log = logging.getLogger(__name__)
 
@@ -57,10 +57,11 @@ def watch_cell(cell: _Cell) -> None:
     _cells[id(cell)] = cell
 
 
-def _close_left_open() -> None:
+def close_left_open() -> None:
     """The exit hook: loops first (they send through the cells' links), then cells. Never raises. In a forked
     child (which inherits the hook but not the threads, and must not touch the parent's zenoh session) it
-    does nothing."""
+    does nothing. Also called by a process that ends itself without the interpreter's shutdown (``os._exit``
+    after a command's final signal: :mod:`runtime.cli.interrupts`)."""
     if os.getpid() != _OWNER_PID:
         return
     for loop in list(_loops.values()):
@@ -79,8 +80,10 @@ def _close_left_open() -> None:
             continue
 
 
+_close_left_open = close_left_open  # the hook's name in earlier versions (and tests)
+
 _register = getattr(threading, "_register_atexit", None)
 if callable(_register):
-    _register(_close_left_open)
+    _register(close_left_open)
 else:  # pragma: no cover - every CPython this project supports has it
-    atexit.register(_close_left_open)
+    atexit.register(close_left_open)

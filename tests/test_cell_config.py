@@ -451,6 +451,8 @@ def test_a_camera_mode_is_accepted_exactly_when_the_d405_streams_it(width: int, 
     msg = str(e.value)
     assert f"camera: Value error, width, height, fps: {width}x{height} at {fps} fps is not a depth mode" in msg
     assert "1280x720 at 5/15/30 fps; 848x480 at 5/15/30/60/90 fps" in msg
+    recorded = {**data, "camera": {**data["camera"], "recording": "scene.db3"}}  # streams the mode it holds
+    assert cell_config_from_dict(recorded).camera.recording is not None
 
 
 # ------------------------------------------------------------- values that loaded and failed on first use

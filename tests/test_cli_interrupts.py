@@ -74,6 +74,13 @@ def test_after_a_final_guard_a_signal_ends_the_process_with_the_commands_status(
     child = (
         "import os, signal, sys, time\n"
         "from runtime.cli.interrupts import InterruptGuard\n"
+        "from runtime.exit_guard import watch_loop\n"
+        "class Loop:\n"  # a control loop its owner left streaming: os._exit must not skip its stop
+        "    running = True\n"
+        "    def close(self, timeout=5.0):\n"
+        "        print('loop closed', file=sys.stderr, flush=True)\n"
+        "loop = Loop()\n"
+        "watch_loop(loop)\n"
         "g = InterruptGuard(lambda _t: None, final=True)\n"
         "with g:\n"
         "    g.final_status = 5\n"
@@ -86,6 +93,7 @@ def test_after_a_final_guard_a_signal_ends_the_process_with_the_commands_status(
         env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}  # the child's stdout buffered
         p = subprocess.run([sys.executable, "-c", child, sig], capture_output=True, text=True, timeout=30, env=env)
         assert p.returncode == 5 and p.stdout == "report\n", (sig, p.returncode, p.stdout, p.stderr)
+        assert "loop closed" in p.stderr, p.stderr
 
 
 def test_abort_needing_a_lock_the_main_thread_holds_does_not_deadlock() -> None:
@@ -146,7 +154,7 @@ def test_a_broken_pipe_does_not_stop_the_abort() -> None:
 
 
 def test_cautery_trial_ends_with_a_final_guard(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """The trial command's own guard is final: after its report, the signals stay ignored until it exits."""
+    """The trial command's own guard is final: after its report, a signal ends the process with its status."""
     from typer.testing import CliRunner
 
     import runtime.cli.trial as trial_cli

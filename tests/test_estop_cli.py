@@ -138,4 +138,5 @@ def test_an_estop_that_fails_in_any_way_says_not_sent_and_exits_5(monkeypatch: p
     r = CliRunner().invoke(app, ["--cell", "sim", "--wait", "0.1"])
     assert r.exit_code == ExitCode.FAULT, r.output
     assert "the e-stop was NOT sent: HardwareError: namespace 'lbr//x' is not valid" in r.output
-    assert "use the cell's hardware e-stop" in r.output and r.exception is None or isinstance(r.exception, SystemExit)
+    assert "use the cell's hardware e-stop" in r.output
+    assert r.exception is None or isinstance(r.exception, SystemExit), r.exception

@@ -284,7 +284,7 @@ def test_log_info_and_recover_survive_any_corrupt_or_cut_file(
     except TrialLogError:
         assert not out.exists()  # no half-written recovery left behind
         return
-    rec = TrialLog.open(out, any_format=True)  # a damaged byte may be in the format it names
+    rec = TrialLog.open(out)  # (a damaged byte in the format the trial record names is read as damage)
     assert rec.complete and rec.message_count == report.messages <= total
 
 
@@ -581,3 +581,12 @@ def test_a_damaged_byte_in_the_format_record_is_damage_not_another_version(
     assert log.log_format == "cautery-trial-log/1" and log.format_problem == "" and log.message_count == total
     assert any("log_format 'cautery-trial-log/0' is not the header's" in d for d in log.damaged), log.damaged
     assert any(d.startswith("the data section's CRC does not match") for d in log.damaged), log.damaged
+    # ... also once recovered (the copy has no data CRC: its record says what its source lost) and in a killed
+    # writer's file (no data end, so no CRC to check): both were refused as another version's
+    out = tmp_path / "format-byte-recovered.mcap"
+    recover(p, out)
+    assert TrialLog.open(out).log_format == "cautery-trial-log/1"
+    killed = tmp_path / "format-byte-killed.mcap"
+    killed.write_bytes(p.read_bytes()[: _data_end(p.read_bytes())])
+    cut = TrialLog.open(killed)
+    assert cut.truncated and cut.log_format == "cautery-trial-log/1" and cut.message_count == total

@@ -8,7 +8,12 @@ command: the FIRST one runs ``on_abort`` (in a helper thread, so that a lock the
 signal lands cannot deadlock it) and raises ``KeyboardInterrupt`` only when ``interruptible()`` says so (by
 default always); every later one is reported and otherwise ignored, so the stop and the clean-up run to the
 end. On exit the previous handlers are restored — unless a signal came, in which case the signals stay ignored
-(the command is ending; a late Ctrl-C must not turn a clean abort into a death by signal).
+(the command is ending; a late Ctrl-C must not turn a clean abort into a death by signal). A *final* guard
+(``cautery trial``: it wraps the command up to its exit status) instead leaves a handler that ends the
+process at once with that status (after closing whatever its owner left open), so a late signal can neither
+replace the status nor be ignored; it runs when the main thread next runs Python code (a wait that Python
+can interrupt ends then; a call stuck in native code does not — SIGKILL does). In a process that goes on
+after the command (a test, a Python caller) that handler stays installed until the caller restores its own.
 """
 
 from __future__ import annotations
@@ -49,9 +54,10 @@ class InterruptGuard:
             A trial passes "the operator is at a prompt": the runner's own abort handles every other state.
         signals: which signals (default :data:`GUARDED_SIGNALS`).
         final: the command ends with the guard (it wraps everything up to its exit status, which it sets in
-            :attr:`final_status` before it leaves): after the guard, any of the signals ends the process at once
-            with that status — a reflex Ctrl-C after the report (while the process closes its sessions) cannot
-            replace it with a death by signal, and a teardown that hangs can still be ended (by SIGTERM too).
+            :attr:`final_status` before it leaves): after the guard, any of the signals ends the process with
+            that status — a reflex Ctrl-C after the report (while the process closes its sessions) cannot
+            replace it with a death by signal, and a teardown waiting in Python can still be ended (SIGTERM
+            too; see the module docstring for one stuck in native code).
     """
 
     def __init__(
@@ -104,7 +110,12 @@ class InterruptGuard:
             raise KeyboardInterrupt(self.reason)
 
     def _late(self, signum: int, frame: FrameType | None) -> None:
-        """A signal after a final guard: the command has ended; the process ends now, with its exit status."""
+        """A signal after a final guard: the command has ended; the process ends now, with its exit status —
+        after the fallback that closes what its owner left open (a control loop still streaming: its stop;
+        a cell still open: cautery off first), which ``os._exit`` would skip with the interpreter's shutdown."""
+        from runtime.exit_guard import close_left_open
+
+        close_left_open()
         for stream in (sys.stdout, sys.stderr):  # the report may still sit in a buffer
             try:
                 stream.flush()
@@ -128,7 +139,8 @@ class InterruptGuard:
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
     ) -> None:
         # After an abort the process only ends: a late signal during its teardown (thread joins, zenoh) must not
-        # turn a clean abort into a death by signal, so the signals stay ignored. Otherwise: restored.
+        # turn a clean abort into a death by signal, so the signals stay ignored. A final guard: a late signal
+        # ends the process with the command's status (_late). Otherwise: restored.
         for s, h in self._previous.items():
             signal.signal(s, self._late if self._final else signal.SIG_IGN if self.count else h)
         self._previous.clear()

@@ -7,8 +7,9 @@ restarts the application on the pendant; this command is the mock's pendant: it 
 control on the cell's endpoints and waits until the arm reports COMMANDING_ACTIVE. Only a sim cell's mock has
 that key — a real cell is refused.
 
-Exit codes: 0 the arm commands (it already did, or it was rearmed); 2 bad command line or config, or a real
-cell; 5 no mock answered, or it did not command within ``--wait``.
+Exit codes: 0 the arm commands (it already did, or it was rearmed); 2 bad command line or config, a real
+cell, or a cell with no connect endpoint; 5 no mock answered (or its TLS files failed), or it did not command
+within ``--wait``.
 """
 
 from __future__ import annotations

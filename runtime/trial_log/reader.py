@@ -644,15 +644,16 @@ class TrialLog:
         self._log_format = trial.get("log_format") if trial is not None else None
         named = _LIBRARY_FORMAT.match(self._header.library)
         self._header_format = named.group(1) if named else None
+        bytes_changed = bool(self.status.damaged or self.status.truncated or self.recovered_loss)
         if (
-            self.status.damaged  # the bytes changed: one of the two names may be the damaged byte
+            bytes_changed  # damaged, cut (unverifiable), or recovered from such a file: a name may be the bad byte
             and self._log_format not in (None, self._header_format)
             and self._header_format == LOG_FORMAT
         ):
             self.status.damaged.append(
                 f"the {MetadataName.TRIAL.value} record's log_format {self._log_format!r} is not the header's "
-                f"{self._header_format!r}, in a file whose bytes changed: read as the header's (a damaged byte "
-                "in the record, not a log of another version)"
+                f"{self._header_format!r}, in a file whose bytes changed or cannot be checked: read as the "
+                "header's (a damaged byte in the record, not a log of another version)"
             )
             self._log_format = self._header_format
         self._format_problem = log_format_problem(self._log_format, self._header_format, self._header.library)
