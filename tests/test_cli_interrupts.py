@@ -96,6 +96,33 @@ def test_after_a_final_guard_a_signal_ends_the_process_with_the_commands_status(
         assert "loop closed" in p.stderr, p.stderr
 
 
+def test_a_final_guard_after_an_abort_ignores_late_signals_and_is_ignored_from_the_exit_hooks_on() -> None:
+    """After an abort (a signal during the command) the late ones are ignored, as without ``final`` (an operator
+    hammering Ctrl-C); and the handler a signal-free final guard leaves becomes SIG_IGN when the interpreter's
+    exit hooks run — its finalization would reset it to the default, and a signal then killed the trial with
+    -2 instead of its exit status (CI: a third Ctrl-C 0.6 s after the first)."""
+    import atexit
+
+    before = {s: signal.getsignal(s) for s in GUARDED_SIGNALS}
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            with InterruptGuard(lambda _t: None, final=True):
+                _deliver(signal.SIGINT)
+        assert all(signal.getsignal(s) is signal.SIG_IGN for s in GUARDED_SIGNALS)
+        g = InterruptGuard(lambda _t: None, final=True)
+        hooks = atexit._ncallbacks()
+        with g:
+            pass
+        assert all(signal.getsignal(s) == g._late for s in GUARDED_SIGNALS)
+        assert atexit._ncallbacks() == hooks + 1  # the exit hook that ignores them from then on
+        atexit.unregister(g._ignore_from_now)  # (not left for pytest's own exit)
+        g._ignore_from_now()  # what the exit hook does
+        assert all(signal.getsignal(s) is signal.SIG_IGN for s in GUARDED_SIGNALS)
+    finally:
+        for s, h in before.items():
+            signal.signal(s, h)
+
+
 def test_abort_needing_a_lock_the_main_thread_holds_does_not_deadlock() -> None:
     """The trial runner's abort takes a (non-reentrant) lock the main thread also takes: a handler calling it
     directly while the main thread holds it would hang forever."""

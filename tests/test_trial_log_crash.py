@@ -284,7 +284,7 @@ def test_log_info_and_recover_survive_any_corrupt_or_cut_file(
     except TrialLogError:
         assert not out.exists()  # no half-written recovery left behind
         return
-    rec = TrialLog.open(out)  # (a damaged byte in the format the trial record names is read as damage)
+    rec = TrialLog.open(out, any_format=True)  # a damaged header with the trial record cut off names no format
     assert rec.complete and rec.message_count == report.messages <= total
 
 

@@ -237,7 +237,7 @@ def test_refused_when_the_log_file_cannot_be_created(homing_stack: Path, tmp_pat
 
 
 def test_refused_when_too_little_disk_space(homing_stack: Path, tmp_path: Path) -> None:
-    cfg = _cfg("tcp/127.0.0.1:9", tmp_path / "logs").with_overrides(log={"min_free_mb": 1e12})
+    cfg = _cfg("tcp/127.0.0.1:9", tmp_path / "logs").with_overrides(log={"min_free_mb": 10_000_000})  # 10 TB
     r = TrialRunner(cfg, TrialOptions(seed=1, models=homing_stack), PreapprovedOperator()).run()
     assert r.outcome is TrialOutcome.REFUSED and PreflightCheck.DISK_SPACE.value in r.reason and "MB free" in r.reason
 

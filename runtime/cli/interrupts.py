@@ -9,15 +9,18 @@ signal lands cannot deadlock it) and raises ``KeyboardInterrupt`` only when ``in
 default always); every later one is reported and otherwise ignored, so the stop and the clean-up run to the
 end. On exit the previous handlers are restored — unless a signal came, in which case the signals stay ignored
 (the command is ending; a late Ctrl-C must not turn a clean abort into a death by signal). A *final* guard
-(``cautery trial``: it wraps the command up to its exit status) instead leaves a handler that ends the
-process at once with that status (after closing whatever its owner left open), so a late signal can neither
-replace the status nor be ignored; it runs when the main thread next runs Python code (a wait that Python
-can interrupt ends then; a call stuck in native code does not — SIGKILL does). In a process that goes on
+(``cautery trial``: it wraps the command up to its exit status) that saw no signal instead leaves a handler
+that ends the process at once with that status (after closing whatever its owner left open), so a late signal
+can neither replace the status nor be ignored while the process closes its sessions and joins its threads; it
+runs when the main thread next runs Python code (a wait Python can interrupt ends then; a call stuck in native
+code does not — SIGKILL does). From the interpreter's exit hooks on the signals are ignored (its finalization
+would reset a Python handler to the default: a signal then would kill the process). In a process that goes on
 after the command (a test, a Python caller) that handler stays installed until the caller restores its own.
 """
 
 from __future__ import annotations
 
+import atexit
 import os
 import signal
 import sys
@@ -139,8 +142,17 @@ class InterruptGuard:
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
     ) -> None:
         # After an abort the process only ends: a late signal during its teardown (thread joins, zenoh) must not
-        # turn a clean abort into a death by signal, so the signals stay ignored. A final guard: a late signal
-        # ends the process with the command's status (_late). Otherwise: restored.
+        # turn a clean abort into a death by signal, so the signals stay ignored. A final guard with no signal
+        # yet: a late one ends the process with the command's status (_late) until the interpreter's exit
+        # hooks run, and is ignored from then on. Otherwise: restored.
+        late = self._final and not self.count  # after an abort a late signal is ignored, as without final
         for s, h in self._previous.items():
-            signal.signal(s, self._late if self._final else signal.SIG_IGN if self.count else h)
+            signal.signal(s, self._late if late else signal.SIG_IGN if self.count or self._final else h)
+        if late:  # from the interpreter's exit on, ignored: its finalization resets a Python handler to the
+            atexit.register(self._ignore_from_now)  # default, and a signal then would kill the process
         self._previous.clear()
+
+    def _ignore_from_now(self) -> None:
+        for s in self._signals:
+            if signal.getsignal(s) == self._late:
+                signal.signal(s, signal.SIG_IGN)

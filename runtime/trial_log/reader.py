@@ -86,7 +86,7 @@ __all__ = [
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 _RECORD_HEAD = struct.Struct("<BQ")
-_LIBRARY_FORMAT = re.compile(r"^cautery-runtime \(([^)]*)\)")
+_LIBRARY_FORMAT = re.compile(r"cautery-runtime \(([^)]*)\)")
 """The writer's header library: ``cautery-runtime (<log format>); mcap-python <version>``."""
 
 
@@ -642,7 +642,7 @@ class TrialLog:
         self._topics = MappingProxyType(topics)
         trial = self.metadata(MetadataName.TRIAL)
         self._log_format = trial.get("log_format") if trial is not None else None
-        named = _LIBRARY_FORMAT.match(self._header.library)
+        named = _LIBRARY_FORMAT.search(self._header.library)  # (search: a damaged byte may precede it)
         self._header_format = named.group(1) if named else None
         bytes_changed = bool(self.status.damaged or self.status.truncated or self.recovered_loss)
         if (
