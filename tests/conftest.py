@@ -65,8 +65,9 @@ def panel_text(text: str) -> str:
 
 def sim_cell_file(tmp_path: Path, endpoint: str, **sections: dict[str, Any]) -> Path:
     """The built-in sim cell written to ``tmp_path/cell.yaml`` for a subprocess (``--cell FILE``): connected
-    to ``endpoint``, the arm-state watchdog relaxed to 0.3 s and the command watchdog of a mock the cell spawns
-    to 0.5 s (a shared 2-core CI machine; the watchdogs have their own tests), and ``sections`` replacing
+    to ``endpoint``, the arm-state watchdog relaxed to 0.3 s (and the control loop's consecutive deadline misses
+    to as long) and the command watchdog of a mock the cell spawns to 0.5 s (a shared 2-core CI machine; the
+    watchdogs have their own tests), and ``sections`` replacing
     whole top-level sections (e.g. ``log={...}``)."""
     import yaml
 
@@ -75,6 +76,7 @@ def sim_cell_file(tmp_path: Path, endpoint: str, **sections: dict[str, Any]) -> 
     data = load_cell_config("sim").model_dump(mode="json")
     data["zenoh"]["connect"] = [endpoint]
     data["safety"]["state_timeout"] = 0.3
+    data["control"]["max_deadline_misses"] = 60  # 0.3 s at the sim cell's 200 Hz, as the state watchdog
     data["sim"]["mock_command_timeout"] = 0.5
     data.update(sections)
     f = tmp_path / "cell.yaml"

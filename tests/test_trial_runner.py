@@ -37,7 +37,10 @@ def mock_kuka(request: pytest.FixtureRequest, start_mock_kuka: Any) -> Any:
 
 def _cfg(endpoint: str, log_dir: Path, **sections: dict[str, Any]) -> Any:
     cfg = load_cell_config("sim").with_overrides(
-        zenoh={"connect": [endpoint]}, log={"dir": log_dir, "min_free_mb": 1}, safety={"state_timeout": 0.3}
+        zenoh={"connect": [endpoint]},
+        log={"dir": log_dir, "min_free_mb": 1},
+        safety={"state_timeout": 0.3},
+        control={"max_deadline_misses": 60},  # 0.3 s at 200 Hz, as the state watchdog (a 55 ms CI stall faulted)
     )
     return cfg.with_overrides(**sections) if sections else cfg
 
