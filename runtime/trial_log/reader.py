@@ -209,11 +209,6 @@ class ScanStatus:
     unread: dict[str, int] = field(default_factory=dict)
 
 
-_KNOWN_OPCODES = frozenset(int(o) for o in Opcode)
-"""The record opcodes of the MCAP specification (0x01-0x0F). 0x10-0x7F are reserved for later versions of
-it — none of which this runtime's writer (``mcap`` 1.x) writes, so one of them in a trial log is a damaged
-opcode byte (a chunk's 0x06 with a bit flipped reads 0x46); 0x80-0xFF are private records, skipped as the
-specification says."""
 _DATA_CRC_MISMATCH = "the data section's CRC does not match"
 _FOOTER_BYTES = _RECORD_HEAD.size + 20  # opcode, length, summary_start, summary_offset_start, summary_crc
 _DATA_END_BYTES = _RECORD_HEAD.size + 4  # opcode, length, data_section_crc
@@ -276,13 +271,12 @@ def _summary_offsets(stream: IO[bytes], size: int) -> list[int] | None:
     op, length = _RECORD_HEAD.unpack_from(raw)
     if op != Opcode.FOOTER or length != 20:
         return None
-    summary_start, _, summary_crc = struct.unpack_from("<QQI", raw, _RECORD_HEAD.size)
-    if not 8 + _DATA_END_BYTES <= summary_start <= at or summary_crc == 0:
+    footer = Footer.read(ReadDataStream(io.BytesIO(raw[_RECORD_HEAD.size :])))
+    summary_start = footer.summary_start
+    if summary_start < 8 + _DATA_END_BYTES or not _summary_intact(stream, at, raw[: _RECORD_HEAD.size], footer):
         return None
     stream.seek(summary_start)
     summary = stream.read(at - summary_start)
-    if zlib.crc32(raw[: _FOOTER_BYTES - 4], zlib.crc32(summary)) != summary_crc:
-        return None
     offsets = {summary_start - _DATA_END_BYTES, summary_start}  # the data end; the summary (a damaged data end)
     pos = 0
     while pos + _RECORD_HEAD.size <= len(summary):
