@@ -45,11 +45,12 @@ from hardware.ros_messages import MsgType, decode, encode, header, new
 from hardware.wire_keys import ProjectTopic, WireKeys
 from hardware.zenoh_arm import ZenohArm
 from hardware.zenoh_cautery import ZenohCautery
-from hardware.zenoh_session import ZenohEndpoints, ZenohMode, open_session, put_blocking
-from runtime.cell_config import CellConfig, CellKind, ZenohConfig
+from hardware.zenoh_session import open_session, put_blocking
+from runtime.cell_config import CellConfig, CellKind
 from runtime.errors import CauteryRuntimeError
 from runtime.estop_acknowledger import latch_query_handler
 from runtime.exit_guard import watch_cell
+from runtime.zenoh_endpoints import runtime_endpoints
 from safety.estop import EStopLatch, EStopSource
 
 __all__ = [
@@ -152,18 +153,6 @@ def tool_transform(xyz: tuple[float, float, float], rpy: tuple[float, float, flo
     T[:3, :3] = Rotation.from_euler("xyz", rpy).as_matrix()
     T[:3, 3] = xyz
     return T
-
-
-def runtime_endpoints(z: ZenohConfig) -> ZenohEndpoints:
-    """The runtime's zenoh session settings from the cell's ``zenoh`` section (explicit, no multicast)."""
-    tls = z.tls
-    return ZenohEndpoints(
-        mode=ZenohMode(z.mode),
-        connect=tuple(z.connect),
-        listen=tuple(z.listen),
-        multicast_scouting=z.multicast_scouting,
-        **tls.session_files(),
-    )
 
 
 @dataclass

@@ -380,10 +380,11 @@ def test_the_cells_tls_files_reach_every_session_made_from_it(tmp_path: Path, mo
 
     import runtime.estop_sender
     from hardware.zenoh_session import ZenohEndpoints, ZenohMode
-    from runtime.cell import runtime_endpoints
+    import hardware.zenoh_session
     from runtime.cli.estop import estop
-    from runtime.cli.sim_kuka import mock_endpoints
+    from runtime.cli.sim_rearm import rearm
     from runtime.estop_sender import EStopSendError
+    from runtime.zenoh_endpoints import client_endpoints, mock_endpoints, runtime_endpoints
 
     pem = {n: tmp_path / f"{n}.pem" for n in ("root_ca", "cert", "key")}
     for p in pem.values():
@@ -405,6 +406,7 @@ def test_the_cells_tls_files_reach_every_session_made_from_it(tmp_path: Path, mo
 
     assert files(runtime_endpoints(cfg.zenoh)) == want
     assert files(mock_endpoints(cfg.zenoh)) == want
+    assert files(client_endpoints(cfg.zenoh)) == want
     sent: list[ZenohEndpoints] = []
 
     def capture(endpoints: ZenohEndpoints, *args: object, **kwargs: object) -> None:
@@ -417,12 +419,29 @@ def test_the_cells_tls_files_reach_every_session_made_from_it(tmp_path: Path, mo
     with pytest.raises(typer.Exit):
         estop(cell=str(cell), reason="test", wait=0.1)
     assert len(sent) == 1 and sent[0].mode is ZenohMode.CLIENT and files(sent[0]) == want
+    assert sent[0].connect == ("tls/192.168.1.10:7447",) and sent[0].listen == ()
+    # the mock's pendant (`cautery sim rearm`) reaches a sim cell with TLS the same way
+    opened: list[ZenohEndpoints] = []
+
+    def capture_session(endpoints: ZenohEndpoints) -> None:
+        opened.append(endpoints)
+        raise hardware.zenoh_session.HardwareError("captured before opening")
+
+    monkeypatch.setattr(hardware.zenoh_session, "open_session", capture_session)
+    sim = {**raw, "kind": "sim", "name": "s", "sim": {}}
+    sim.pop("calibration")
+    sim_cell = tmp_path / "sim.yaml"
+    sim_cell.write_text(yaml.safe_dump(sim))
+    with pytest.raises(typer.Exit):
+        rearm(cell=str(sim_cell), wait=0.1)
+    assert len(opened) == 1 and opened[0].mode is ZenohMode.CLIENT and files(opened[0]) == want
     # TLS off: no files, even when the section names them (and the endpoints are plain tcp/)
     off = cell_config_from_dict(
         {**raw, "zenoh": {"connect": ["tcp/127.0.0.1:7447"], "tls": {**raw["zenoh"]["tls"], "enabled": False}}}
     )
     assert off.zenoh.tls.cert == pem["cert"] and not off.zenoh.tls.enabled
     assert files(runtime_endpoints(off.zenoh)) == files(mock_endpoints(off.zenoh)) == (None, None, None)
+    assert files(client_endpoints(off.zenoh)) == (None, None, None)
 
 
 # the D405's depth modes, written out from librealsense's D405 device description (unit-tests/dds/d405.py)

@@ -35,17 +35,17 @@ def estop(
 ) -> None:
     """Raise the e-stop of a running trial or motion over zenoh (cautery off, jerk-limited stop, hold)."""
     from hardware.errors import HardwareError
-    from hardware.zenoh_session import ZenohEndpoints, ZenohMode
     from runtime.cell_config import load_cell_config
     from runtime.errors import ConfigError
     from runtime.estop_sender import EStopSendError, send_estop
+    from runtime.zenoh_endpoints import client_endpoints
 
     try:
         cfg = load_cell_config(None if cell == "sim" else Path(cell))
     except ConfigError as e:
         typer.echo(str(e), err=True)
         raise typer.Exit(ExitCode.USAGE) from e
-    z, tls = cfg.zenoh, cfg.zenoh.tls
+    z = cfg.zenoh
     if not z.connect:  # a valid cell whose runtime only listens: nothing to connect to, so nothing sent
         typer.echo(
             f"cell {cfg.name!r} has no zenoh connect endpoint (listen only: {list(z.listen)}): the e-stop was NOT "
@@ -54,11 +54,7 @@ def estop(
         )
         raise typer.Exit(ExitCode.FAULT)
     try:
-        endpoints = ZenohEndpoints(
-            mode=ZenohMode.CLIENT,  # forwarded by the node it connects to (a peer's would not be)
-            connect=tuple(z.connect),
-            **tls.session_files(),
-        )
+        endpoints = client_endpoints(z)
     except HardwareError as e:  # e.g. a TLS file gone since the config was written
         typer.echo(f"cell {cfg.name!r}: the e-stop was NOT sent: {e} — use the cell's hardware e-stop", err=True)
         raise typer.Exit(ExitCode.FAULT) from e

@@ -16,29 +16,12 @@ from pathlib import Path
 import typer
 
 from hardware.errors import HardwareError
-from hardware.zenoh_session import ZenohEndpoints, ZenohMode
-from runtime.cell_config import CellConfig, SimSceneConfig, ZenohConfig, load_cell_config
+from runtime.cell_config import CellConfig, SimSceneConfig, load_cell_config
 from runtime.errors import ConfigError
+from runtime.zenoh_endpoints import mock_endpoints
 from sim_mock.mock_kuka_ranges import MOCK_KUKA_RANGES
 
 __all__ = ["mock_endpoints", "kuka"]
-
-
-def mock_endpoints(zenoh_cfg: ZenohConfig, listen: list[str] | None = None) -> ZenohEndpoints:
-    """The mock's :class:`~hardware.zenoh_session.ZenohEndpoints` for a cell's ``zenoh`` section.
-
-    ``listen`` (the ``--listen`` override) wins; else the cell's listen endpoints; else its connect endpoints.
-    The mock is a peer with no connect endpoints of its own; TLS files are taken from the cell.
-    """
-    eps = tuple(listen) if listen else (zenoh_cfg.listen or zenoh_cfg.connect)
-    tls = zenoh_cfg.tls
-    return ZenohEndpoints(
-        mode=ZenohMode.PEER,
-        connect=(),
-        listen=tuple(eps),
-        multicast_scouting=zenoh_cfg.multicast_scouting,
-        **tls.session_files(),
-    )
 
 
 def _cpu_list(text: str) -> set[int]:

@@ -36,10 +36,11 @@ def rearm(
     from hardware.ros_messages import MsgType, encode, header, new
     from hardware.wire_keys import ProjectTopic, WireKeys
     from hardware.zenoh_arm import ZenohArm
-    from hardware.zenoh_session import ZenohEndpoints, ZenohMode, open_session, put_blocking
+    from hardware.zenoh_session import open_session, put_blocking
     from runtime.cell import CellError, wait_commandable
     from runtime.cell_config import CellKind, load_cell_config
     from runtime.errors import ConfigError
+    from runtime.zenoh_endpoints import client_endpoints
 
     try:
         cfg = load_cell_config(None if cell == "sim" else Path(cell))
@@ -59,7 +60,7 @@ def rearm(
                    "rearm from here", err=True)  # fmt: skip
         raise typer.Exit(ExitCode.USAGE)
     try:
-        endpoints = ZenohEndpoints(mode=ZenohMode.CLIENT, connect=tuple(z.connect), **z.tls.session_files())
+        endpoints = client_endpoints(z)
         session = open_session(endpoints)
     except HardwareError as e:  # a TLS file gone since the file was written; nothing listening
         typer.echo(f"no mock KUKA answers on {list(z.connect)}: cannot open a zenoh session: {e}", err=True)
