@@ -95,6 +95,32 @@ def pty_pair() -> Iterator[tuple[int, int]]:
         os.close(slave)
 
 
+_FIFO_PERMITTED: list[bool] = []
+
+
+def fifo_permitted() -> bool:
+    """Whether this machine's kernel grants ``SCHED_FIFO`` to a thread of this process, asked directly (not
+    through ``hardware.realtime``): the oracle the real-time tests assert against, so a product that reported
+    a refusal it never got from the kernel — and ran the control loop at the default policy — fails them
+    where real time is permitted, instead of taking the refusal branch."""
+    if not _FIFO_PERMITTED:
+        out: list[bool] = []
+
+        def ask() -> None:  # a throwaway thread: its policy ends with it
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(os.sched_get_priority_min(os.SCHED_FIFO)))
+            except PermissionError:
+                out.append(False)
+            else:
+                out.append(os.sched_getscheduler(0) == os.SCHED_FIFO)
+
+        t = threading.Thread(target=ask, name="fifo-oracle")
+        t.start()
+        t.join(5.0)
+        _FIFO_PERMITTED.append(bool(out and out[0]))
+    return _FIFO_PERMITTED[0]
+
+
 def free_port() -> int:
     """A TCP port on 127.0.0.1 that was free a moment ago."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:

@@ -466,7 +466,8 @@ def test_an_unedited_file_matches_its_fit_data(tmp_path: Path) -> None:
     path, doc = _saved(tmp_path)
     doc["T_base_camera"]["xyz"][0] += 1e-8  # far below the tolerance: the file's text rounding
     path.write_text(json.dumps(doc))
-    load(path)
+    cal = load(path)  # taken, and as the file says it (not the fit data's value: 1e-8 off it, seen here)
+    assert cal.T_base_camera.matrix[:3, 3].tolist() == pytest.approx(doc["T_base_camera"]["xyz"], abs=1e-12)
 
 
 def test_a_task_frame_touched_with_another_tool_is_refused(tmp_path: Path) -> None:

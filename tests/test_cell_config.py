@@ -378,9 +378,9 @@ def test_the_cells_tls_files_reach_every_session_made_from_it(tmp_path: Path, mo
     e-stop NOT delivered), or — were TLS dropped on one side — talk in plain text."""
     import typer
 
+    import hardware.zenoh_session
     import runtime.estop_sender
     from hardware.zenoh_session import ZenohEndpoints, ZenohMode
-    import hardware.zenoh_session
     from runtime.cli.estop import estop
     from runtime.cli.sim_rearm import rearm
     from runtime.estop_sender import EStopSendError

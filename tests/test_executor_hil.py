@@ -62,7 +62,7 @@ from runtime.executor.streaming_loop import CycleRecord, FaultKind
 from runtime.trial.terminal_hold_key import TerminalHoldKey
 from safety import MotionState, ViolationKind, predicted_stop_distance
 from safety.estop import EStopSource
-from tests.conftest import MockKukaProcess, WireProbe, _spawn, free_port
+from tests.conftest import MockKukaProcess, WireProbe, _spawn, fifo_permitted, free_port
 
 hil = pytest.mark.hil
 
@@ -430,6 +430,7 @@ def test_the_control_thread_alone_runs_at_the_configured_realtime_priority(home:
         while_streaming = {} if io is None else {tid: kernel_says(tid) for tid in io.raised}
         io_line = r.timing.io_scheduling
     assert policies
+    assert sched.status is (RealtimeStatus.APPLIED if fifo_permitted() else RealtimeStatus.NOT_PERMITTED), sched
     if sched.status is RealtimeStatus.APPLIED:
         assert set(policies) == {(os.SCHED_FIFO, 45)}
         # the cell's I/O threads (the arm state's callback thread, the cautery keep-alive) ran at 44 meanwhile

@@ -37,7 +37,7 @@ from runtime.errors import ConfigError
 from runtime.executor import streaming_loop
 from runtime.executor.errors import ExecutorError
 from runtime.executor.streaming_loop import LoopSettings
-from tests.conftest import free_port
+from tests.conftest import fifo_permitted, free_port
 
 pytestmark = pytest.mark.skipif(not hasattr(os, "SCHED_FIFO"), reason="SCHED_FIFO is Linux-only")
 
@@ -68,6 +68,7 @@ def test_a_request_is_applied_to_the_calling_thread_only_or_refused_with_the_rea
     before = os.sched_getscheduler(0)
     res, policy, prio = _in_thread(17)
     assert res.priority == 17
+    assert res.status is (RealtimeStatus.APPLIED if fifo_permitted() else RealtimeStatus.NOT_PERMITTED), res
     if res.status is RealtimeStatus.APPLIED:
         assert (policy, prio) == (os.SCHED_FIFO, 17)
         assert res.summary() == "SCHED_FIFO 17"
@@ -147,6 +148,7 @@ def test_raise_threads_raises_each_named_thread_and_restore_puts_it_back() -> No
     me = _kernel_says(threading.get_native_id())
     try:
         raised = raise_threads({tid: "waiter"}, 23)
+        assert bool(raised.raised) is fifo_permitted(), raised  # the kernel's answer, asked apart
         if raised.raised:  # permitted here: the kernel reports the policy for that thread, and no other
             assert dict(raised.raised) == {tid: "waiter"} and not raised.refused
             assert _kernel_says(tid) == (os.SCHED_FIFO, 23)
@@ -172,6 +174,7 @@ def test_two_overlapping_raises_put_a_thread_back_only_when_both_are_restored() 
     try:
         first = raise_threads({tid: "waiter"}, 23)
         second = raise_threads({tid: "waiter"}, 23)
+        assert bool(first.raised) is bool(second.raised) is fifo_permitted(), (first, second)
         if not first.raised:
             assert tid in first.refused and tid in second.refused  # not permitted here: nothing to hold
             return
@@ -203,6 +206,7 @@ def test_restore_leaves_a_reused_thread_id_alone() -> None:
     t, go, tid = _waiting_thread()
     try:
         raised = raise_threads({tid: "waiter"}, 23)
+        assert bool(raised.raised) is fifo_permitted(), raised
         if not raised.raised:
             return  # not permitted here: nothing raised, nothing to put back (tested above)
         # the same id, another start time: what restore sees once the thread has ended and its id is reused

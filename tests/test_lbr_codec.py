@@ -11,7 +11,7 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from hardware import lbr_codec
@@ -111,12 +111,21 @@ def test_property_fast_decode_agrees_with_the_generic_decoder(data: bytes) -> No
 
 
 @settings(max_examples=300, deadline=None)
-@given(st.binary(min_size=0, max_size=400))
+@given(
+    st.one_of(
+        st.binary(min_size=0, max_size=400),
+        st.binary(min_size=LBR_STATE_CDR_SIZE, max_size=LBR_STATE_CDR_SIZE),  # the fixed length, any header
+    )
+)
+@example(b"\x00\x01\x00\x00" + bytes(LBR_STATE_CDR_SIZE - 4 - 1))  # one byte short of the layout
+@example(b"\x00\x01\x00\x00" + bytes(LBR_STATE_CDR_SIZE - 4 + 1))  # one byte over
 def test_property_arbitrary_bytes_are_refused_or_left_to_the_generic_decoder(data: bytes) -> None:
     fast = _fast(data, 0.0)
-    if fast is None:
-        return  # not the fixed layout: the generic decoder decides (it has its own property tests)
-    assert _same(fast, _generic(data, 0.0))
+    if len(data) != LBR_STATE_CDR_SIZE:
+        assert fast is None, (len(data), fast)  # not the fixed layout: left to the generic decoder, never guessed
+    elif fast is not None:  # the fixed layout (little-endian CDR): the same answer as the generic decoder
+        assert data[:4] == b"\x00\x01\x00\x00"
+        assert _same(fast, _generic(data, 0.0))
 
 
 @settings(max_examples=100, deadline=None)

@@ -301,7 +301,7 @@ def test_decoder_raises_only_message_error_on_random_bytes(msg_type: MsgType, da
     st.integers(0, 400),
 )
 def test_decoder_on_corrupted_valid_messages(msg_type: MsgType, pos: int, byte: int, cut: int) -> None:
-    """Flip one byte and truncate: a message or MessageError, nothing else."""
+    """Flip one byte and truncate: a well-formed message or MessageError, nothing else."""
     fields: dict[str, object] = {}
     if msg_type not in (MsgType.LBR_JOINT_POSITION_COMMAND, MsgType.LBR_STATE, MsgType.JOINT_STATE):
         fields["header"] = header(5.0, "frame")
@@ -312,9 +312,11 @@ def test_decoder_on_corrupted_valid_messages(msg_type: MsgType, pos: int, byte: 
         raw[pos % len(raw)] = byte
     data = bytes(raw[: max(len(raw) - cut % (len(raw) + 1), 0)])
     try:
-        decode(msg_type, data)
+        msg = decode(msg_type, data)
     except MessageError:
-        pass
+        return
+    # what it decoded is a well-formed message of that type: it encodes, and reads back as itself
+    assert repr(decode(msg_type, encode(msg_type, msg))) == repr(msg)
 
 
 @settings(max_examples=300, deadline=None)

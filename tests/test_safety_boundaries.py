@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pytest
@@ -82,6 +83,13 @@ junk = st.one_of(
     st.just(Hostile()),
     st.just(object()),
 )
+
+
+def valid_or_junk(valid: st.SearchStrategy[Any]) -> st.SearchStrategy[tuple[bool, Any]]:
+    """``(True, v)`` with ``v`` from ``valid``, or ``(False, v)`` with ``v`` from :data:`junk` (which may be
+    valid by chance: only a True tag is a promise). A property over several arguments drawn this way reaches
+    its all-valid branch in about 1 / 2**n of the examples, instead of almost never from junk alone."""
+    return st.one_of(valid.map(lambda v: (True, v)), junk.map(lambda v: (False, v)))
 
 
 # ============================================================================ interlock re-arming
@@ -292,6 +300,11 @@ def test_property_real_array_and_as_float_take_only_numbers(x: object) -> None:
     f = as_float(x)
     if isinstance(x, (bool, str, bytes)):
         assert math.isnan(f)
+    if isinstance(x, (int, float)) and not isinstance(x, bool) and abs(x) < 1e300:  # a real number: its value
+        assert f == float(x) or (math.isnan(f) and math.isnan(float(x)))
+    if isinstance(x, list) and not has_text_or_bool(x) and all(isinstance(e, (int, float)) for e in x):
+        assert a is not None  # a list of real numbers is taken, value for value
+        np.testing.assert_array_equal(a, np.asarray(x, dtype=np.float64))
     for text in (np.array("0.5"), np.array(b"1"), np.True_, np.array([True])):
         assert math.isnan(as_float(text)) and real_array(text) is None
 
@@ -309,19 +322,36 @@ def test_property_trip_always_latches(now: object, violation: object) -> None:
     assert not v.ok  # RUNNING motion is no longer accepted
 
 
+finite_q = st.lists(st.floats(-10.0, 10.0), min_size=1, max_size=8)
+
+
 @settings(max_examples=200, deadline=None)
-@given(q=junk, state=junk, received=junk, quality=junk)
+@given(
+    q=valid_or_junk(st.one_of(finite_q, finite_q.map(np.array))),
+    state=valid_or_junk(st.integers(0, 10)),
+    received=valid_or_junk(st.one_of(st.floats(allow_nan=True), st.integers(-(10**400), 10**400))),
+    quality=valid_or_junk(st.integers(0, 3)),
+)
+@example(q=(True, [0.1, 0.2]), state=(True, 4), received=(True, 1.5), quality=(True, 2))
 def test_property_arm_snapshot_raises_only_safety_error(
-    q: object, state: object, received: object, quality: object
+    q: tuple[bool, Any], state: tuple[bool, Any], received: tuple[bool, Any], quality: tuple[bool, Any]
 ) -> None:
+    (q_ok, q_v), (s_ok, s_v), (r_ok, r_v), (c_ok, c_v) = q, state, received, quality
     try:
-        snap = ArmSnapshot(q, state, received, connection_quality=quality)  # type: ignore[arg-type]
+        snap = ArmSnapshot(q_v, s_v, r_v, connection_quality=c_v)
     except SafetyError as e:
+        assert not (q_ok and s_ok and r_ok and c_ok), f"valid arguments refused: {e}"
         assert "ArmSnapshot." in str(e)
         return
     assert snap.q_measured.dtype == np.float64 and snap.q_measured.ndim == 1 and not snap.q_measured.flags.writeable
     assert isinstance(snap.session_state, int) and isinstance(snap.received, float)
     assert isinstance(snap.connection_quality, int) and not isinstance(snap.connection_quality, bool)
+    if q_ok:  # the caller's values, a copy the caller cannot change under the supervisor
+        np.testing.assert_array_equal(snap.q_measured, np.asarray(q_v, dtype=np.float64))
+        if isinstance(q_v, np.ndarray):
+            assert q_v.flags.writeable and not np.shares_memory(q_v, snap.q_measured)
+    if s_ok and c_ok:
+        assert (snap.session_state, snap.connection_quality) == (s_v, c_v)
 
 
 def test_arm_snapshot_huge_time_is_a_violation_not_an_exception() -> None:
@@ -369,16 +399,34 @@ def test_watchdog_state_from_the_future_expires() -> None:
 
 # ============================================================================ validators of the values
 @settings(max_examples=300, deadline=None)
-@given(kind=st.one_of(st.sampled_from(list(ViolationKind)), junk), value=junk, bound=junk, index=junk, msg=junk)
-def test_property_violation_validates(kind: object, value: object, bound: object, index: object, msg: object) -> None:
+@given(
+    kind=valid_or_junk(st.sampled_from(list(ViolationKind))),
+    value=valid_or_junk(st.one_of(st.floats(), st.integers(-(10**400), 10**400))),
+    bound=valid_or_junk(st.one_of(st.floats(), st.integers(-5, 5))),
+    index=valid_or_junk(st.one_of(st.none(), st.integers(0, 6))),
+    msg=valid_or_junk(st.text(max_size=5)),
+)
+@example(kind=(True, ViolationKind.STEP), value=(True, 3), bound=(True, 0.5), index=(True, 2), msg=(True, "m"))
+def test_property_violation_validates(
+    kind: tuple[bool, Any], value: tuple[bool, Any], bound: tuple[bool, Any], index: tuple[bool, Any],
+    msg: tuple[bool, Any],
+) -> None:
+    args = (kind, value, bound, index, msg)
     try:
-        v = Violation(kind, value, bound, index, msg)  # type: ignore[arg-type]
+        v = Violation(*(a for _, a in args))
     except SafetyError as e:
+        assert not all(ok for ok, _ in args), f"valid arguments refused: {e}"
         assert "Violation." in str(e)
         return
     assert isinstance(v.kind, ViolationKind) and isinstance(v.value, float) and isinstance(v.bound, float)
     assert v.index is None or (type(v.index) is int and v.index >= 0)
     assert isinstance(v.message, str) and str(v)
+    if value[0] and abs(value[1]) < 1e300:
+        assert v.value == float(value[1]) or (math.isnan(v.value) and math.isnan(value[1]))
+    if bound[0]:
+        assert v.bound == float(bound[1]) or (math.isnan(v.bound) and math.isnan(bound[1]))
+    if index[0]:
+        assert v.index == index[1]
 
 
 @settings(max_examples=200, deadline=None)
@@ -400,36 +448,61 @@ def test_property_safety_event_validates(time: object, mode: object, action: obj
 
 
 @settings(max_examples=200, deadline=None)
-@given(source=st.one_of(st.sampled_from(list(EStopSource)), junk), reason=junk, time=junk)
-def test_property_estop_record_validates(source: object, reason: object, time: object) -> None:
+@given(
+    source=valid_or_junk(st.sampled_from(list(EStopSource))),
+    reason=valid_or_junk(st.text(max_size=5)),
+    time=valid_or_junk(st.one_of(st.floats(), st.integers(-(10**6), 10**6))),
+)
+@example(source=(True, EStopSource.CLI), reason=(True, "r"), time=(True, 2))
+@example(source=(True, EStopSource.ZENOH), reason=(True, ""), time=(True, math.inf))  # a clock that failed: NaN
+def test_property_estop_record_validates(
+    source: tuple[bool, Any], reason: tuple[bool, Any], time: tuple[bool, Any]
+) -> None:
     try:
-        rec = EStopRecord(source, reason, time)  # type: ignore[arg-type]
+        rec = EStopRecord(source[1], reason[1], time[1])
     except EStopError as e:
+        assert not (source[0] and reason[0] and time[0]), f"valid arguments refused: {e}"
         assert "EStopRecord." in str(e)
         return
     assert isinstance(rec.source, EStopSource) and isinstance(rec.reason, str)
     assert math.isfinite(rec.time) or math.isnan(rec.time)
+    if time[0]:  # a finite time kept as given, a non-finite one recorded as NaN
+        assert rec.time == float(time[1]) if math.isfinite(time[1]) else math.isnan(rec.time)
+    if source[0] and reason[0]:
+        assert (rec.source, rec.reason) == (source[1], reason[1])
 
 
 finite_vec = st.lists(st.floats(-10.0, 10.0), min_size=1, max_size=4)
+# three finite vectors of one length: a valid state (sizes drawn apart almost never match)
+same_size = st.integers(1, 7).flatmap(
+    lambda n: st.tuples(*(st.lists(st.floats(-10.0, 10.0), min_size=n, max_size=n) for _ in range(3)))
+)
 
 
 @settings(max_examples=200, deadline=None)
 @given(
-    q=st.one_of(finite_vec, junk),
-    qd=st.one_of(finite_vec, junk),
-    qdd=st.one_of(finite_vec, junk),
+    state=st.one_of(
+        same_size.map(lambda t: (True, t)),
+        st.tuples(st.one_of(finite_vec, junk), st.one_of(finite_vec, junk), st.one_of(finite_vec, junk)).map(
+            lambda t: (False, t)
+        ),
+    )
 )
-def test_property_motion_state_validates(q: object, qd: object, qdd: object) -> None:
+@example(state=(True, ([0.0, 1.0], [0.5, -0.5], [0.0, 0.0])))
+def test_property_motion_state_validates(state: tuple[bool, tuple[Any, Any, Any]]) -> None:
     """A stop cannot start from a NaN state: MotionState refuses it at construction (before: accepted)."""
+    ok, (q, qd, qdd) = state
     try:
-        ms = MotionState(q, qd, qdd)  # type: ignore[arg-type]
+        ms = MotionState(q, qd, qdd)
     except StopPlanningError as e:
+        assert not ok, f"a valid state refused: {e}"
         assert "MotionState." in str(e)
         return
     for arr in (ms.q, ms.qd, ms.qdd):
         assert arr.shape == ms.q.shape and arr.size > 0 and np.all(np.isfinite(arr))
     np.testing.assert_array_equal(ms.q, np.asarray(q, dtype=float))
+    np.testing.assert_array_equal(ms.qd, np.asarray(qd, dtype=float))
+    np.testing.assert_array_equal(ms.qdd, np.asarray(qdd, dtype=float))
 
 
 def test_motion_state_refuses_nan() -> None:
@@ -438,21 +511,27 @@ def test_motion_state_refuses_nan() -> None:
 
 
 @settings(max_examples=150, deadline=None)
-@given(dt=junk, grace=junk, tol=junk, future=junk)
+@given(
+    dt=valid_or_junk(st.floats(1e-4, 0.1)),
+    grace=valid_or_junk(st.floats(1e-3, 10.0)),
+    tol=valid_or_junk(st.floats(0.0, 0.1)),
+    future=valid_or_junk(st.floats(0.0, 0.1)),
+)
+@example(dt=(True, 0.005), grace=(True, 0.5), tol=(True, 0.0), future=(True, 0.001))
+@example(dt=(True, 0.1), grace=(True, 1e-3), tol=(True, 0.1), future=(True, 0.0))  # the documented bounds
+@example(dt=(True, 1e-4), grace=(True, 10.0), tol=(True, 0.0), future=(True, 0.1))
 def test_property_supervisor_parameters_raise_only_safety_error(
-    dt: object, grace: object, tol: object, future: object
+    dt: tuple[bool, Any], grace: tuple[bool, Any], tol: tuple[bool, Any], future: tuple[bool, Any]
 ) -> None:
     """Before the fix a non-numeric ``stop_grace`` (etc.) raised TypeError from ``math.isfinite``."""
     try:
         sup = SetpointSupervisor(
-            URDF,
-            LIMITS,
-            dt=dt,  # type: ignore[arg-type]
-            stop_grace=grace,  # type: ignore[arg-type]
-            position_tolerance=tol,  # type: ignore[arg-type]
-            future_tolerance=future,  # type: ignore[arg-type]
+            URDF, LIMITS, dt=dt[1], stop_grace=grace[1], position_tolerance=tol[1], future_tolerance=future[1]
         )
     except SafetyError as e:
+        assert not (dt[0] and grace[0] and tol[0] and future[0]), f"valid parameters refused: {e}"
         assert any(name in str(e) for name in ("dt", "stop_grace", "position_tolerance", "future_tolerance"))
         return
     assert 1e-4 <= sup.dt <= 0.1
+    if dt[0]:
+        assert sup.dt == dt[1]

@@ -96,11 +96,14 @@ def test_joint_position_reports_worst_joint() -> None:
 def test_joint_velocity_bounds(i: int) -> None:
     jl = limits(max_step=1.0)
     q0 = np.full(N, 0.3)
-    at = q0 + e(i, jl.v_max[i] * DT)
-    # at the bound (up to one rounding of the difference) passes; just past fails
-    v_at = (at - q0) / DT
-    if abs(v_at[i]) <= jl.v_max[i]:
-        assert check_joint_velocity(at, q0, DT, jl) is None
+    # at the bound passes: the largest step whose velocity, as computed, is not above it (a rounding or two
+    # below v_max * DT); just past fails
+    d = jl.v_max[i] * DT
+    while (q0[i] + d - q0[i]) / DT > jl.v_max[i]:
+        d = np.nextafter(d, 0.0)
+    at = q0 + e(i, d)
+    assert (at[i] - q0[i]) / DT == pytest.approx(jl.v_max[i], rel=1e-12)
+    assert check_joint_velocity(at, q0, DT, jl) is None
     past = q0 + e(i, jl.v_max[i] * DT * (1.0 + 1e-6))
     v = check_joint_velocity(past, q0, DT, jl)
     assert v is not None and v.kind is ViolationKind.JOINT_VELOCITY and v.index == i
@@ -227,8 +230,8 @@ def test_tool_speed() -> None:
     assert check_tool_speed(p0 + [0.0, 0.0, 0.25 * 0.5], p0, 0.5, 0.25) is None  # exactly at the bound
     v = check_tool_speed(p0 + [0.0, 0.0, np.nextafter(0.125, 1.0)], p0, 0.5, 0.25)
     assert v is not None and v.kind is ViolationKind.TOOL_SPEED and v.bound == 0.25
-    v = check_tool_speed(p0 + [3e-4, 4e-4, 0.0], p0, 0.005, 0.1)  # 0.5 mm in 5 ms = 0.1 m/s
-    assert v is None or math.isclose(v.value, 0.1)
+    v = check_tool_speed(p0 + [3e-4, 4e-4 * (1 - 1e-9), 0.0], p0, 0.005, 0.1)  # 0.5 mm in 5 ms = 0.1 m/s
+    assert v is None  # within one part in 1e9 of the bound, below it: passes
     v = check_tool_speed(p0 + [3e-4, 4.1e-4, 0.0], p0, 0.005, 0.1)
     assert v is not None and v.value > 0.1
     v = check_tool_speed(p0 + [NAN, 0, 0], p0, 0.005, 0.1)

@@ -155,7 +155,7 @@ def test_enable_from_another_thread() -> None:
         t = 0.0
         while not stop.is_set():
             il.set_operator_enable(True, t)
-            t += 1e-6
+            t = min(t + 1e-6, 0.5)  # presses between 0 and 0.5 s: every one held, within the timeout, at 1.0 s
 
     th = threading.Thread(target=operator)
     th.start()
@@ -165,4 +165,6 @@ def test_enable_from_another_thread() -> None:
     finally:
         stop.set()
         th.join()
-    assert any(results)  # energised once the press was seen, no exception, consistent decisions
+    assert True in results, "the press from the other thread was never seen"
+    first = results.index(True)
+    assert all(results[first:]), f"energy flapped off after {first} evaluations while the enable was held"

@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from safety import (
     STOP_LIMIT_SHRINK,
     JointLimits,
+    SafetyError,
     StopPlanningError,
     brake_envelope,
     brake_joint,
@@ -105,7 +106,7 @@ def test_known_stop() -> None:
     # constant-velocity stop with a plateau: d = v²/(2a) + v·a/(2j)
     v, am, j = 0.8, 4.0, 40.0
     assert stopping_distance([v], [0.0], am, j)[0] == pytest.approx(v * v / (2 * am) + v * am / (2 * j), rel=1e-12)
-    with pytest.raises(Exception, match="finite"):
+    with pytest.raises(SafetyError, match=r"brake_joint: velocity nan rad/s .* must be finite"):
         brake_joint(math.nan, 0.0, 5.0, 50.0)
 
 

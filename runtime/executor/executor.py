@@ -381,6 +381,11 @@ class CartesianSource:
         self.outcome = outcome
 
     def step(self, q_cmd: FloatArray, q_measured: FloatArray | None) -> MotionStep:
+        """One period: the reference's next tip position [m] and velocity [m/s], shape (3,) each, through the
+        resolved-rate drive from the last commanded joints ``q_cmd`` [rad], shape (7,), to the next setpoint
+        [rad], shape (7,). Once the reference has ended it holds the final point until the measured tip
+        (``q_measured`` [rad], shape (7,), None when unknown) is within ``settle_tolerance`` [m] and the
+        command has converged, or ``settle_cycles`` have passed."""
         ref = self.reference
         out = self.outcome
         out.cycles += 1
@@ -442,6 +447,12 @@ class CutSource:
         self.outcome = outcome
 
     def step(self, q_cmd: FloatArray, q_measured: FloatArray | None) -> MotionStep:
+        """One period: the lead-in's, then the oscillation's tip position [m] and velocity [m/s], shape (3,)
+        each, at ``k · dt`` [s] into the cut, through the drive from ``q_cmd`` [rad], shape (7,), to the next
+        setpoint [rad], shape (7,); energy is requested during the lead-in and the oscillation (not in the
+        tail), with the cut's centre [m], shape (3,), as the interlock's target; finished ``tail`` [s] after
+        the oscillation (the measured tip's distance from the centre [m] recorded from ``q_measured`` [rad],
+        shape (7,), when known)."""
         out = self.outcome
         out.cycles += 1
         lead = self._lead_in
