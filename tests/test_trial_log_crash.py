@@ -4,6 +4,7 @@ corruption of a file (Hypothesis) and returns an in-order prefix of what was wri
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import signal
 import subprocess
@@ -203,6 +204,12 @@ def test_a_corrupt_chunk_is_skipped_and_named_and_the_rest_is_read(
     assert log is not None
     assert log.complete and not log.truncated and log.closed_cleanly
     assert len(log.damaged) == 1 and f"at offset {start}" in log.damaged[0], log.damaged
+    # what the read found is handed out read-only: no caller can clear the damage it was told of
+    assert log.status.damaged == log.damaged and isinstance(log.status.damaged, tuple)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        log.status.truncated = True  # type: ignore[misc]
+    with pytest.raises(TypeError):
+        log.status.unread["x"] = 1  # type: ignore[index]
     assert 0 < total - log.message_count < total // 4  # one chunk's messages lost, not the rest of the log
     seqs = [m.sequence for m in log.messages(LogTopic.JOINT_STATES.value, decode=False)]
     assert seqs[0] == 1 and seqs[-1] == 200  # before and after the bad chunk

@@ -23,7 +23,7 @@ from runtime.trial_log.errors import InvalidLogInput, LogReadError, TrialLogErro
 from runtime.trial_log.metadata import LOG_FORMAT, AttachmentName, MetadataName
 from runtime.trial_log.plan_result import decision_differences, plan_messages
 from runtime.trial_log.qos import Durability, QosProfile, Reliability
-from runtime.trial_log.reader import LoggedAttachment, LogMessage, ScanStatus, TopicInfo, TrialLog
+from runtime.trial_log.reader import LoggedAttachment, LogMessage, ScanProgress, ScanStatus, TopicInfo, TrialLog
 from runtime.trial_log.recover import RecoverReport, recover
 from runtime.trial_log.summary import AttachmentSummary, LogInfo, TopicSummary, log_info
 from runtime.trial_log.timeline import Timeline, TimelineEntry, TimelineSource, log_timeline
@@ -58,6 +58,7 @@ __all__ = [
     "Reliability",
     "LoggedAttachment",
     "LogMessage",
+    "ScanProgress",
     "ScanStatus",
     "TopicInfo",
     "TrialLog",

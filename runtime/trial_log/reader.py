@@ -75,6 +75,7 @@ __all__ = [
     "LogMessage",
     "LoggedAttachment",
     "TopicInfo",
+    "ScanProgress",
     "ScanStatus",
     "TrialLog",
     "damage_summary",
@@ -183,9 +184,9 @@ class TopicInfo:
     definition_problem: str = ""
 
 
-@dataclass
+@dataclass(frozen=True)
 class ScanStatus:
-    """How a linear read of the file ended.
+    """How a linear read of the file ended (what :attr:`TrialLog.status` holds; read-only).
 
     Attributes:
         complete: the footer and the closing magic were read.
@@ -205,8 +206,33 @@ class ScanStatus:
     readable_bytes: int = 0
     size_bytes: int = 0
     reason: str = ""
+    damaged: tuple[str, ...] = ()
+    unread: Mapping[str, int] = field(default_factory=lambda: MappingProxyType({}))
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "damaged", tuple(self.damaged))
+        object.__setattr__(self, "unread", MappingProxyType(dict(self.unread)))
+
+
+@dataclass
+class ScanProgress:
+    """What :func:`iter_records` fills in as it reads (the fields of :class:`ScanStatus`, mutable); the
+    reader hands out its frozen :meth:`result`."""
+
+    complete: bool = False
+    truncated: bool = False
+    readable_bytes: int = 0
+    size_bytes: int = 0
+    reason: str = ""
     damaged: list[str] = field(default_factory=list)
     unread: dict[str, int] = field(default_factory=dict)
+
+    def result(self) -> ScanStatus:
+        """The read's outcome as it stands, frozen."""
+        return ScanStatus(
+            self.complete, self.truncated, self.readable_bytes, self.size_bytes, self.reason,
+            tuple(self.damaged), dict(self.unread),
+        )  # fmt: skip
 
 
 _DATA_CRC_MISMATCH = "the data section's CRC does not match"
@@ -323,7 +349,7 @@ def _resume_at(stream: IO[bytes], size: int, offset: int) -> int | None:
     return next((o for o in offsets if o > offset and _framed_at(stream, o, size)), None)
 
 
-def iter_records(stream: IO[bytes], status: ScanStatus) -> Iterator[Any]:
+def iter_records(stream: IO[bytes], status: ScanProgress) -> Iterator[Any]:
     """The records of an MCAP stream in file order, chunks unpacked (CRC-checked); never reads past the end.
 
     Yields ``Header``, ``Schema``, ``Channel``, ``Message``, ``Attachment``, ``Metadata``, ``DataEnd``,
@@ -533,6 +559,9 @@ class TrialLog:
         self._path = path
         with self._open_file() as f:
             self._scan(f)
+        self.status: ScanStatus = self._progress.result()
+        """How the read ended: complete, truncated, the damage found (frozen)."""
+        del self._progress
         if not any_format and self.format_problem:
             raise LogReadError(str(path), self.format_problem)
 
@@ -557,14 +586,14 @@ class TrialLog:
         return cls(Path(path), any_format=any_format)
 
     def _scan(self, f: IO[bytes]) -> None:
-        self.status = ScanStatus()
+        scan = self._progress = ScanProgress()
         self._header: Header | None = None
         self._schemas: dict[int, Schema] = {}
         self._channels: dict[int, Channel] = {}
         counts: dict[int, list[int]] = {}
         metas: list[tuple[str, dict[str, str]]] = []
         attachments: list[Attachment] = []
-        for r in iter_records(f, self.status):
+        for r in iter_records(f, scan):
             if isinstance(r, Message):
                 c = counts.get(r.channel_id)
                 if c is None:
@@ -584,7 +613,7 @@ class TrialLog:
             elif isinstance(r, Header):
                 self._header = r
         if self._header is None:
-            raise LogReadError(str(self._path), f"no MCAP header record ({self.status.reason})")
+            raise LogReadError(str(self._path), f"no MCAP header record ({scan.reason})")
         self._metadata_records = tuple((n, MappingProxyType(m)) for n, m in metas)
         recorded = {
             m["name"]: m.get("sha256") for n, m in metas if n == MetadataName.ATTACHMENT.value and "name" in m
@@ -607,8 +636,8 @@ class TrialLog:
             if a.recorded_sha256 is not None and a.recorded_sha256 != a.sha256
         ]
         if changed:  # they explain a data section CRC that does not match: not a second damage
-            self.status.damaged[:] = [d for d in self.status.damaged if not d.startswith(_DATA_CRC_MISMATCH)]
-            self.status.damaged.extend(changed)
+            scan.damaged[:] = [d for d in scan.damaged if not d.startswith(_DATA_CRC_MISMATCH)]
+            scan.damaged.extend(changed)
         self._orphaned = MappingProxyType(
             {cid: c[0] for cid, c in sorted(counts.items()) if cid not in self._channels}
         )
@@ -638,13 +667,13 @@ class TrialLog:
         self._log_format = trial.get("log_format") if trial is not None else None
         named = _LIBRARY_FORMAT.search(self._header.library)  # (search: a damaged byte may precede it)
         self._header_format = named.group(1) if named else None
-        bytes_changed = bool(self.status.damaged or self.status.truncated or self.recovered_loss)
+        bytes_changed = bool(scan.damaged or scan.truncated or self.recovered_loss)
         if (
             bytes_changed  # damaged, cut (unverifiable), or recovered from such a file: a name may be the bad byte
             and self._log_format not in (None, self._header_format)
             and self._header_format == LOG_FORMAT
         ):
-            self.status.damaged.append(
+            scan.damaged.append(
                 f"the {MetadataName.TRIAL.value} record's log_format {self._log_format!r} is not the header's "
                 f"{self._header_format!r}, in a file whose bytes changed or cannot be checked: read as the "
                 "header's (a damaged byte in the record, not a log of another version)"
@@ -670,7 +699,7 @@ class TrialLog:
     @property
     def damaged(self) -> tuple[str, ...]:
         """The corrupt records the read skipped (offset, size, error each); their messages are lost."""
-        return tuple(self.status.damaged)
+        return self.status.damaged
 
     @property
     def orphaned(self) -> Mapping[int, int]:
@@ -706,7 +735,7 @@ class TrialLog:
     def unread(self) -> Mapping[str, int]:
         """``{topic: messages}`` the file's summary counts that were not read (in a corrupt record); empty for an
         intact file, and for a file without a summary (a killed writer's: nothing to count against)."""
-        return MappingProxyType(self.status.unread)
+        return self.status.unread
 
     @property
     def log_format(self) -> str | None:
@@ -822,7 +851,7 @@ class TrialLog:
             for cid, ch in self._channels.items()
         }
         with self._open_file() as f:  # a handle per iteration: iterations may interleave
-            for r in iter_records(f, ScanStatus()):
+            for r in iter_records(f, ScanProgress()):
                 if not isinstance(r, Message) or r.channel_id not in ids:
                     continue
                 if start_ns is not None and r.log_time < start_ns:

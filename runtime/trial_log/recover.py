@@ -19,7 +19,7 @@ from mcap.writer import IndexType, Writer
 
 from runtime.trial_log.errors import LogReadError, TrialLogError
 from runtime.trial_log.metadata import ROSBAG2_METADATA_KEY, MetadataName, rosbag2_metadata_yaml
-from runtime.trial_log.reader import ScanStatus, iter_records
+from runtime.trial_log.reader import ScanProgress, iter_records
 from runtime.trial_log.writer import LogCompression
 
 __all__ = ["RecoverReport", "recover"]
@@ -75,7 +75,7 @@ def recover(
     except OSError as e:
         fin.close()
         raise TrialLogError(f"recover: cannot create {dst}: {e.strerror or e}") from e
-    status = ScanStatus()
+    status = ScanProgress()
     source_schemas: dict[int, Schema] = {}  # every schema and channel the source holds, by id
     source_channels: dict[int, Channel] = {}
     orphaned = 0
@@ -87,7 +87,7 @@ def recover(
     end_ns = 0
     try:
         with fin, fout:
-            for r in iter_records(fin, ScanStatus()):  # first pass: what the source describes, wherever it is
+            for r in iter_records(fin, ScanProgress()):  # first pass: what the source describes, wherever it is
                 if isinstance(r, Schema):
                     source_schemas.setdefault(r.id, r)
                 elif isinstance(r, Channel):
