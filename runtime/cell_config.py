@@ -54,6 +54,9 @@ __all__ = [
     "SimSceneConfig",
     "CellConfig",
     "SIM_CELL_PATH",
+    "TOOL_SPEED_HEADROOM",
+    "CUT_DISTANCE_HEADROOM",
+    "STATE_TIMEOUT_PERIODS",
     "load_cell_config",
     "cell_config_from_dict",
 ]
@@ -79,6 +82,16 @@ a box written in millimetres, or no box at all."""
 TOOL_SPEED_HEADROOM = 1.2
 """[-] ``safety.max_tool_speed`` must be at least this times ``control.tool_speed``: the command runs a little
 ahead of the reference (pose feedback), and a limit at the planned speed itself would stop motions."""
+
+CUT_DISTANCE_HEADROOM = 1.25
+"""[-] ``safety.cautery_max_distance`` must be at least this times ``cut.amplitude``: the interlock measures
+the tip's distance from the stroke's centre, so a stroke that reaches the distance would cut the energy off
+at every stroke end (and latch: the operator must press the enable again) — a trial without a cut."""
+
+STATE_TIMEOUT_PERIODS = 2.0
+"""[-] ``safety.state_timeout`` must be at least this many control periods: the loop reads the newest arm
+state once a period and stamps it with its previous read (a lower bound of its arrival), so every state looks
+at least one period old; a timeout of one period or less stops every motion as stale."""
 
 
 class _Strict(BaseModel):
@@ -463,6 +476,32 @@ class CellConfig(_Strict):
                 f"control.tool_speed {self.control.tool_speed} m/s must be at most safety.max_tool_speed "
                 f"{self.safety.max_tool_speed} m/s / {TOOL_SPEED_HEADROOM} = {bound:.4g} m/s: the supervisor would "
                 "stop every motion that reaches the planned speed (the command overshoots the reference a little)"
+            )
+        return self
+
+    @model_validator(mode="after")
+    def _stroke_inside_the_energy_distance(self) -> CellConfig:
+        """The cut's stroke well inside the distance the interlock allows energy at (its ends stay energised)."""
+        bound = self.safety.cautery_max_distance / CUT_DISTANCE_HEADROOM
+        if self.cut.amplitude > bound:
+            raise ValueError(
+                f"cut.amplitude {self.cut.amplitude} m must be at most safety.cautery_max_distance "
+                f"{self.safety.cautery_max_distance} m / {CUT_DISTANCE_HEADROOM} = {bound:.4g} m: the interlock "
+                "would turn the energy off at every stroke end and latch until the enable is pressed again (a trial "
+                "without a cut)"
+            )
+        return self
+
+    @model_validator(mode="after")
+    def _state_timeout_over_the_period(self) -> CellConfig:
+        """The arm state watchdog longer than the age every state has when the loop reads it (one period)."""
+        bound = STATE_TIMEOUT_PERIODS / self.control.rate_hz
+        if self.safety.state_timeout < bound:
+            raise ValueError(
+                f"safety.state_timeout {self.safety.state_timeout} s must be at least {STATE_TIMEOUT_PERIODS:g} "
+                f"control periods at control.rate_hz {self.control.rate_hz:g} ({bound:.4g} s): the loop reads the "
+                "arm state once a period, so every state is up to a period old when checked and the watchdog would "
+                "stop every motion as stale (raise the timeout or the rate)"
             )
         return self
 

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
+from typing import Any
 
 import pytest
 import yaml
@@ -519,7 +521,8 @@ def test_a_rate_the_controller_cannot_run_is_refused_by_the_file() -> None:
     """10–19 Hz loaded, then every motion was refused by the executor (its pose feedback needs kp·dt ≤ 1)."""
     from runtime.executor.resolved_rate import RateGains
 
-    assert cell_config_from_dict({**_SIM, "control": {"rate_hz": 20}}).control.rate_hz == 20
+    slow = {**_SIM, "control": {"rate_hz": 20}, "safety": {"state_timeout": 0.1}}  # two periods: see below
+    assert cell_config_from_dict(slow).control.rate_hz == 20
     assert RateGains().kp / 20.0 <= 1.0 and RateGains().kr / 20.0 <= 1.0  # the floor is the executor's own
     with pytest.raises(ConfigError, match=r"control.rate_hz.*greater than or equal to 20"):
         cell_config_from_dict({**_SIM, "control": {"rate_hz": 19.5}})
@@ -546,3 +549,28 @@ def test_an_infinite_free_space_floor_is_refused_by_the_file() -> None:
     with pytest.raises(ConfigError, match="log.min_free_mb"):
         cell_config_from_dict({**_SIM, "log": {"min_free_mb": float("inf")}})
     assert cell_config_from_dict({**_SIM, "log": {"min_free_mb": 10_000_000}}).log.min_free_mb == 10_000_000
+
+
+@pytest.mark.parametrize(
+    ("patch", "field", "bound"),
+    [
+        ({"cut": {"amplitude": 0.0081}}, "cut.amplitude 0.0081 m", "0.008 m"),  # 10 mm / 1.25
+        ({"cut": {"amplitude": 0.005}, "safety": {"cautery_max_distance": 0.006}}, "cut.amplitude 0.005 m", "0.0048 m"),
+        ({"control": {"rate_hz": 20.0}, "safety": {"state_timeout": 0.05}}, "safety.state_timeout 0.05 s", "0.1 s"),
+        ({"control": {"rate_hz": 100.0}, "safety": {"state_timeout": 0.019}}, "safety.state_timeout 0.019 s", "0.02 s"),
+    ],
+    ids=["stroke-past-energy-distance", "stroke-past-a-smaller-distance", "timeout-of-one-period", "just-short"],
+)
+def test_a_cell_whose_cut_or_watchdog_could_only_fail_in_motion_is_refused_at_load(
+    patch: dict[str, dict[str, Any]], field: str, bound: str
+) -> None:
+    """A stroke wider than the interlock's energy distance (less headroom) ends every trial without a cut; a
+    state watchdog of two periods or less stops every motion as stale (helper-60 found both on first use)."""
+    with pytest.raises(ConfigError, match=re.escape(field)) as e:
+        load_cell_config("sim").with_overrides(**patch)
+    assert bound in str(e.value), e.value
+    # at the bounds: taken
+    ok = load_cell_config("sim").with_overrides(
+        cut={"amplitude": 0.008}, control={"rate_hz": 20.0}, safety={"state_timeout": 0.1}
+    )
+    assert (ok.cut.amplitude, ok.safety.state_timeout) == (0.008, 0.1)

@@ -979,7 +979,10 @@ def test_cautery_energy_only_in_the_cut_and_only_near_the_target(home: Cell, pro
     """A cut stroke of ±15 mm with energy allowed within 10 mm: the interlock must switch the energy off as
     the tip swings beyond 10 mm (and keep it off: the operator would have to re-press the enable)."""
     cell = home
-    cfg = config(probe, cut={"duration": 1.5, "amplitude": 0.015})
+    cfg = config(probe, cut={"duration": 1.5})
+    # past the file's own check (a stroke beyond the energy distance is refused at load): the interlock must
+    # still hold on its own
+    cfg = cfg.model_copy(update={"cut": cfg.cut.model_copy(update={"amplitude": 0.015})})
     kin = tip_kinematics(cell)
     records: list[CycleRecord] = []
     caut_q = probe.subscribe_raw(probe.keys.project(ProjectTopic.CAUTERY_COMMAND))
