@@ -1,10 +1,10 @@
 """The cautery enable line over zenoh: ``CauteryCommand`` out, ``CauteryStatus`` in (project keys).
 
 The electrosurgical unit (real adapter or mock) switches its output off when commands stop arriving (its own
-watchdog, 0.5 s on the mock), so this link repeats the current request every ``keepalive_s`` from a background
-thread: if this process dies or the link drops, the unit goes off by itself. ``disable`` publishes at once
-(from the caller's thread, or right after the put in flight of a thread that is publishing) and never raises
-nor waits; ``disconnect`` disables first.
+watchdog: 0.25 s on the mock, the default ``lease_s``), so this link repeats the current request every
+``keepalive_s`` from a background thread: if this process dies or the link drops, the unit goes off by itself.
+``disable`` publishes at once (from the caller's thread, or right after the put in flight of a thread that is
+publishing) and never raises nor waits; ``disconnect`` disables first.
 
 An enable is a *lease* (dead-man's switch): ``enable()`` grants energy for ``lease_s`` only, and the caller's
 control loop must renew it by calling ``enable()`` again. A renewal only extends the lease: it publishes

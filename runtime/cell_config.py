@@ -32,7 +32,7 @@ from hardware.zenoh_session import endpoint_set_problem
 from runtime.endpoint_scope import is_loopback_endpoint
 from runtime.errors import ConfigError
 from sim_mock.errors import SimError
-from sim_mock.mock_kuka_ranges import MOCK_KUKA_RANGES
+from sim_mock.mock_kuka_ranges import MOCK_ESU_RANGES, MOCK_KUKA_RANGES
 from sim_mock.scene_params import SceneParams
 
 __all__ = [
@@ -410,6 +410,14 @@ class SimSceneConfig(_Strict):
         description="the mock KUKA's command watchdog [s]: no command for this long in COMMANDING_ACTIVE → it "
         "holds and leaves commanding, as the real arm's FRI does (`cautery sim kuka --cell` and the mock a sim "
         "cell spawns use it; --command-timeout overrides)",
+    )
+    mock_esu_command_timeout: float = Field(
+        0.25,
+        ge=MOCK_ESU_RANGES["command_timeout"][0],
+        le=MOCK_ESU_RANGES["command_timeout"][1],
+        description="the mock electrosurgical unit's watchdog [s]: energised and no cautery command for this long → "
+        "off, latched; 0.25 s, the runtime's cautery lease, bounds the energy after the runtime dies mid-cut "
+        "(`cautery sim kuka --cell` and the mock a sim cell spawns use it; --esu-command-timeout overrides)",
     )
 
     @field_validator("tissue_size")

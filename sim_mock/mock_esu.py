@@ -9,7 +9,8 @@ Wire: subscribes ``<prefix>/cautery/command`` (``CauteryCommand``), ``<prefix>/s
 Behaviour (:class:`EsuCore`, pure):
 
 * Output on while the latest command says ``enable`` with mode ``cut``/``coag``; off otherwise.
-* Watchdog: output on and no command for ``command_timeout`` (0.5 s) → off, latched with the fault
+* Watchdog: output on and no command for ``command_timeout`` (0.25 s: the runtime's cautery lease, so a runtime
+  that dies while energising leaves the output on no longer than a stalled one would) → off, latched with the fault
   ``"watchdog: ..."`` until a disable command (or a REARM) arrives; enable commands are refused meanwhile.
 * ``SimControl`` FAULT → off with fault ``"simulated fault"`` until REARM.
 * Cut: with a ``SimTruth`` received, the tip (forward kinematics of the measured joints with the truth's
@@ -47,6 +48,7 @@ from hardware.zenoh_link import ZenohLink
 from sim_mock.cut_physics import CutState, CutTracker, DwellMode
 from sim_mock.errors import SimError
 from sim_mock.event_publisher import SimEventPublisher, declare_sim_event_publisher
+from sim_mock.mock_kuka_ranges import MOCK_ESU_RANGES
 from sim_mock.sim_wire import SimControlAction, SimEventKind, SimEventRecord
 from sim_mock.value_checks import real_in
 
@@ -64,7 +66,8 @@ class MockEsuConfig:
         namespace: robot namespace (state key); prefix: project keys (None = namespace).
         rate_hz: loop rate [Hz], in [10, 500].
         status_rate_hz: periodic status rate [Hz], in (0, rate_hz].
-        command_timeout: watchdog [s], in [0.05, 5].
+        command_timeout: watchdog [s], in [0.05, 5]; default 0.25 s, the runtime's lease
+            (:class:`hardware.zenoh_cautery.ZenohCautery` ``lease_s``).
         dwell_mode: how the cut dwell adds up (:class:`~sim_mock.cut_physics.DwellMode`).
     """
 
@@ -73,7 +76,7 @@ class MockEsuConfig:
     prefix: str | None = None
     rate_hz: float = 100.0
     status_rate_hz: float = 50.0
-    command_timeout: float = 0.5
+    command_timeout: float = 0.25
     dwell_mode: DwellMode = DwellMode.PER_BURST
 
     def __post_init__(self) -> None:
@@ -86,7 +89,7 @@ class MockEsuConfig:
         status = real_in("mock ESU status_rate_hz", self.status_rate_hz, 0.0, rate, "Hz")
         if status == 0.0:
             raise SimError(f"mock ESU status_rate_hz must lie in (0, {rate}] Hz, got {self.status_rate_hz}")
-        timeout = real_in("mock ESU command_timeout", self.command_timeout, 0.05, 5.0, "s")
+        timeout = real_in("mock ESU command_timeout", self.command_timeout, *MOCK_ESU_RANGES["command_timeout"], "s")
         for name, v in (("rate_hz", rate), ("status_rate_hz", status), ("command_timeout", timeout)):
             object.__setattr__(self, name, v)
         try:

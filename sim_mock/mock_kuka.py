@@ -31,6 +31,7 @@ ESU, clean shutdown on SIGINT/SIGTERM.
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import logging
 import math
@@ -549,6 +550,7 @@ def run_mock_kuka(
     stop_event: threading.Event | None = None,
     on_ready: Callable[[], None] | None = None,
     parent_pid: int | None = None,
+    esu_command_timeout: float | None = None,
 ) -> MockKukaReport:
     """Run the mock KUKA process: open the session, start the node (and the mock ESU), wait, shut down.
 
@@ -556,6 +558,7 @@ def run_mock_kuka(
         config: the mock's parameters.
         endpoints: zenoh session of the mock (it listens; the runtime connects).
         esu: also run the mock electrosurgical unit on the same session.
+        esu_command_timeout: the unit's watchdog [s] (None: :class:`~sim_mock.mock_esu.MockEsuConfig`'s).
         duration_s: stop after this long [s]; 0 = until SIGINT/SIGTERM or ``stop_event``.
         stop_event: set it to stop (from another thread).
         on_ready: called once everything is declared and running.
@@ -591,9 +594,10 @@ def run_mock_kuka(
     try:
         kuka.start()
         if esu:
-            unit = MockEsu(
-                session, MockEsuConfig(model=config.model, namespace=config.namespace, prefix=config.prefix)
-            )
+            esu_config = MockEsuConfig(model=config.model, namespace=config.namespace, prefix=config.prefix)
+            if esu_command_timeout is not None:
+                esu_config = dataclasses.replace(esu_config, command_timeout=esu_command_timeout)
+            unit = MockEsu(session, esu_config)
             unit.start()
         gc.freeze()  # start-up objects out of the collector's way: shorter pauses in the 1 kHz loop
         if on_ready is not None:

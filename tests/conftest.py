@@ -66,8 +66,8 @@ def panel_text(text: str) -> str:
 def sim_cell_file(tmp_path: Path, endpoint: str, **sections: dict[str, Any]) -> Path:
     """The built-in sim cell written to ``tmp_path/cell.yaml`` for a subprocess (``--cell FILE``): connected
     to ``endpoint``, the arm-state watchdog relaxed to 0.3 s (and the control loop's consecutive deadline misses
-    to as long) and the command watchdog of a mock the cell spawns to 0.5 s (a shared 2-core CI machine; the
-    watchdogs have their own tests), and ``sections`` replacing
+    to as long) and the command watchdogs of a mock the cell spawns (the arm's, the unit's) to 0.5 s (a shared
+    2-core CI machine; the watchdogs have their own tests), and ``sections`` replacing
     whole top-level sections (e.g. ``log={...}``)."""
     import yaml
 
@@ -78,6 +78,7 @@ def sim_cell_file(tmp_path: Path, endpoint: str, **sections: dict[str, Any]) -> 
     data["safety"]["state_timeout"] = 0.3
     data["control"]["max_deadline_misses"] = 60  # 0.3 s at the sim cell's 200 Hz, as the state watchdog
     data["sim"]["mock_command_timeout"] = 0.5
+    data["sim"]["mock_esu_command_timeout"] = 0.5
     data.update(sections)
     f = tmp_path / "cell.yaml"
     f.write_text(yaml.safe_dump(data))
@@ -170,8 +171,11 @@ def _spawn(args: tuple[str, ...], workdir: Path, ready_timeout_s: float) -> Mock
     # placed as a sim cell places its own (control.cpu: last): off the control thread's CPU
     mock_cpus = rest_of_cell_cpus("last", available_cpus())
     placement = ["--cpus", ",".join(map(str, sorted(mock_cpus)))] if mock_cpus else []
+    # the mock unit's watchdog relaxed from its 0.25 s (the lease) to 0.5 s, as the arm's are: a stall of the
+    # shared CI machine delays a keep-alive repeat by 100-300 ms (the unit's watchdog has its own tests)
+    relax = () if "--esu-command-timeout" in args or "--no-esu" in args else ("--esu-command-timeout", "0.5")
     proc = subprocess.Popen(
-        [CAUTERY, "sim", "kuka", "--listen", endpoint, *placement, *args],
+        [CAUTERY, "sim", "kuka", "--listen", endpoint, *placement, *relax, *args],
         stdout=subprocess.PIPE,
         stderr=err,
         text=True,

@@ -133,4 +133,32 @@ def test_the_mock_takes_its_command_watchdog_from_the_cell_unless_told_otherwise
     )  # fmt: skip
     assert p.returncode == 0, p.stderr
     ready = [ln for ln in p.stdout.splitlines() if ln.startswith("mock-kuka ready")]
-    assert ready and ready[0].endswith(f" command_timeout={expected}"), p.stdout
+    assert ready and f" command_timeout={expected} " in ready[0], p.stdout
+    assert ready[0].endswith(" esu_command_timeout=none"), p.stdout  # --no-esu: no unit, no watchdog
+
+
+@pytest.mark.parametrize(
+    ("cell_timeout", "option", "expected"),
+    [(None, (), "0.25"), (0.5, (), "0.5"), (0.5, ("--esu-command-timeout", "0.3"), "0.3")],
+)
+def test_the_mock_unit_takes_its_watchdog_from_the_cell_unless_told_otherwise(
+    tmp_path: Path, cell_timeout: float | None, option: tuple[str, ...], expected: str
+) -> None:
+    """The mock unit's watchdog is the cell's ``sim.mock_esu_command_timeout`` (the built-in cell's 0.25 s, the
+    runtime's cautery lease); ``--esu-command-timeout`` wins."""
+    import subprocess
+
+    from tests.conftest import CAUTERY
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    cell = "sim"
+    if cell_timeout is not None:
+        cell = str(sim_cell_file(tmp_path, endpoint, sim={**load_cell_config("sim").model_dump(mode="json")["sim"],
+                                                           "mock_esu_command_timeout": cell_timeout}))  # fmt: skip
+    p = subprocess.run(
+        [CAUTERY, "sim", "kuka", "--cell", cell, "--listen", endpoint, "--duration", "0.5", *option],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    ready = [ln for ln in p.stdout.splitlines() if ln.startswith("mock-kuka ready")]
+    assert ready and ready[0].endswith(f" esu_command_timeout={expected}"), p.stdout

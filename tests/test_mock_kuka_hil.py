@@ -27,6 +27,7 @@ from hardware.wire_keys import ProjectTopic
 from hardware.zenoh_arm import ZenohArm
 from hardware.zenoh_cautery import ZenohCautery
 from hardware.zenoh_session import ZenohEndpoints, open_session
+from runtime.cell_config import load_cell_config
 from sim_mock.mock_kuka import MockKukaConfig
 from tests.conftest import MockKukaProcess, WireProbe, _spawn, free_port
 
@@ -454,6 +455,29 @@ def test_a_lease_that_ran_out_stays_out_until_disable(mock_kuka: MockKukaProcess
         unit.enable(CauteryMode.CUT)  # a renewal within the lease
     finally:
         unit.disconnect()
+
+
+@pytest.mark.parametrize("mock_kuka", [("--esu-command-timeout", "0.25")], indirect=True)
+def test_the_units_default_watchdog_ends_an_orphaned_enable_within_the_runtimes_lease(
+    mock_kuka: MockKukaProcess, wire: WireProbe
+) -> None:
+    """A runtime killed while it energises (kill -9: no off, no keep-alive) leaves one enable command behind:
+    the unit's own watchdog — 0.25 s by default, the runtime's lease — turns the output off (it was 0.5 s:
+    helper-60 measured the electrode on for 0.4 s after a kill mid-cut, the lease promising 0.25 s)."""
+    import inspect
+
+    from sim_mock.mock_esu import MockEsuConfig
+
+    lease = inspect.signature(ZenohCautery).parameters["lease_s"].default
+    assert MockEsuConfig().command_timeout <= lease == 0.25
+    assert load_cell_config("sim").sim.mock_esu_command_timeout == MockEsuConfig().command_timeout  # type: ignore[union-attr]
+    key = wire.keys.project(ProjectTopic.CAUTERY_COMMAND)
+    msg = new(MsgType.CAUTERY_COMMAND, header=header(time.time()), enable=True, mode="cut", seq=1)
+    wire.publish(key, MsgType.CAUTERY_COMMAND, msg)  # once: the process that sent it is gone
+    t0 = time.monotonic()
+    ev = wire.wait_event("esu_watchdog", timeout_s=2.0)
+    assert 0.25 <= ev.value < 0.4, ev  # the silence the unit measured when it switched off
+    assert time.monotonic() - t0 < 0.6
 
 
 def test_esu_watchdog_switches_off_and_latches(mock_kuka: MockKukaProcess, wire: WireProbe) -> None:

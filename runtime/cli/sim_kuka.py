@@ -19,7 +19,7 @@ from hardware.errors import HardwareError
 from runtime.cell_config import CellConfig, SimSceneConfig, load_cell_config
 from runtime.errors import ConfigError
 from runtime.zenoh_endpoints import mock_endpoints
-from sim_mock.mock_kuka_ranges import MOCK_KUKA_RANGES
+from sim_mock.mock_kuka_ranges import MOCK_ESU_RANGES, MOCK_KUKA_RANGES
 
 __all__ = ["mock_endpoints", "kuka"]
 
@@ -40,9 +40,15 @@ def _cell_command_timeout(cfg: CellConfig) -> float:
     return cfg.sim.mock_command_timeout if cfg.sim is not None else SimSceneConfig().mock_command_timeout
 
 
+def _cell_esu_command_timeout(cfg: CellConfig) -> float:
+    """The cell's ``sim.mock_esu_command_timeout`` [s]; a real cell's file the mock unit's 0.25 s."""
+    return (cfg.sim or SimSceneConfig()).mock_esu_command_timeout
+
+
 # the mock's own bounds, checked as options (a usage error naming --rate, not the mock's rate_hz)
 _RATE = MOCK_KUKA_RANGES["rate_hz"]
 _TIMEOUT = MOCK_KUKA_RANGES["command_timeout"]
+_ESU_TIMEOUT = MOCK_ESU_RANGES["command_timeout"]
 
 
 def kuka(
@@ -59,6 +65,14 @@ def kuka(
         min=_TIMEOUT[0],
         max=_TIMEOUT[1],
         help="command watchdog in seconds, 0.005..10 (default: the cell's sim.mock_command_timeout, 0.1)",
+    ),
+    esu_command_timeout: float | None = typer.Option(
+        None,
+        "--esu-command-timeout",
+        min=_ESU_TIMEOUT[0],
+        max=_ESU_TIMEOUT[1],
+        help="the mock electrosurgical unit's watchdog in seconds, 0.05..5 (default: the cell's "
+        "sim.mock_esu_command_timeout, 0.25)",
     ),
     no_commanding: bool = typer.Option(
         False, "--no-commanding", help="stay in MONITORING_READY until a sim/control 'rearm'"
@@ -122,10 +136,14 @@ def kuka(
         typer.echo(f"invalid mock KUKA option: {e}", err=True)
         raise typer.Exit(code=2) from e
 
+    esu_timeout = esu_command_timeout if esu_command_timeout is not None else _cell_esu_command_timeout(cfg)
+
     def ready() -> None:
         eps = ",".join(endpoints.listen)
+        unit = "none" if no_esu else f"{esu_timeout:g}"
         print(
-            f"mock-kuka ready listen={eps} namespace={config.namespace} command_timeout={config.command_timeout:g}",
+            f"mock-kuka ready listen={eps} namespace={config.namespace} command_timeout={config.command_timeout:g} "
+            f"esu_command_timeout={unit}",
             flush=True,
         )
 
@@ -134,6 +152,7 @@ def kuka(
             config,
             endpoints,
             esu=not no_esu,
+            esu_command_timeout=esu_timeout,
             duration_s=duration,
             on_ready=ready,
             parent_pid=parent_pid,
