@@ -74,3 +74,50 @@ def test_a_non_finite_waypoint_is_a_violation(points: list[tuple[float, float, f
     bad = trial_workspace_violations(wp, CFG, np.eye(4))
     assert [v.kind for v in bad] == [ViolationKind.NON_FINITE], bad
     assert bad[0].index == axis and bad[0].message.startswith(f"waypoint {i} ")
+
+
+def _rotation(rx: float, rz: float) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler("xz", [rx, rz]).as_matrix()
+    T[:3, 3] = [0.41, -0.07, 0.13]
+    return T
+
+
+@given(
+    axis=st.integers(0, 2),
+    high=st.booleans(),
+    u=st.floats(0.0, 1.0),
+    v=st.floats(0.0, 1.0),
+    rx=st.floats(-3.1, 3.1),
+    rz=st.floats(-3.1, 3.1),
+)
+@settings(max_examples=200, deadline=None)
+def test_a_move_target_on_a_face_of_the_box_is_inside_in_the_frame_it_is_given(
+    axis: int, high: bool, u: float, v: float, rx: float, rz: float
+) -> None:
+    """``cautery move --to 0 -0.6 0.1`` (the box's y face, task frame) was refused "task y = -0.6000 m, bound
+    -0.6000 m": the target went to base and back, rounded past the face. A task target is judged as given; a
+    base target mapped by the cell's frame is judged in the task frame, and the message shows the excess."""
+    from runtime.executor.executor import Frame, target_workspace_violations
+
+    p = LO + (HI - LO) * np.array([u, v, u])
+    p[axis] = HI[axis] if high else LO[axis]
+    T = _rotation(rx, rz)
+    assert target_workspace_violations(p[None, :], Frame.TASK, T, CFG.safety) == ()
+    p_base = T[:3, :3] @ p + T[:3, 3]
+    bad = target_workspace_violations(p_base[None, :], Frame.BASE, T, CFG.safety)
+    for viol in bad:  # only by rounding: then the message says so instead of "-0.6000 m, bound -0.6000 m"
+        assert abs(viol.value - viol.bound) < 1e-12 and "past the bound by" in viol.message, viol.message
+    out = p.copy()
+    out[axis] += 1e-4 if high else -1e-4
+    (viol,) = target_workspace_violations(out[None, :], Frame.TASK, T, CFG.safety)
+    assert viol.kind is ViolationKind.WORKSPACE and viol.index == axis and "past the bound" not in viol.message
+    assert f"task {'xyz'[axis]} = {out[axis]:.4f} m" in viol.message and "target 0 (task frame)" in viol.message
+    from runtime.executor.executor import workspace_violations
+
+    edge = p.copy()
+    edge[axis] = np.nextafter(edge[axis], np.inf if high else -np.inf)  # one rounding past the face
+    (viol,) = workspace_violations([("t", edge)], CFG.safety)
+    assert f"= {float(edge[axis])!r} m (past the bound by" in viol.message, viol.message

@@ -107,6 +107,7 @@ __all__ = [
     "Executor",
     "workspace_violations",
     "trial_workspace_violations",
+    "target_workspace_violations",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -732,7 +733,7 @@ class Executor:
             )
         T = self.T_base_task if fr is Frame.TASK else np.eye(4)
         pts_base = transform_points(T, pts)
-        bad = self._outside_workspace([(f"target {i} ({fr.value} frame)", x) for i, x in enumerate(pts_base)])
+        bad = target_workspace_violations(pts, fr, self.T_base_task, self.config.safety)
         if bad:
             return self._refused("outside the workspace", t_call, bad)
         limits = ReferenceLimits.from_control(self.config.control)
@@ -783,12 +784,6 @@ class Executor:
             outcomes.append(o_up2)
         checkpoints = [(o.phase, o.target_base) for o in outcomes]
         return _Plan(factories, outcomes, checkpoints)
-
-    def _outside_workspace(self, points: Sequence[tuple[str, FloatArray]]) -> tuple[Violation, ...]:
-        """A WORKSPACE violation per base-frame point [m] outside the cell's box; value and bound in the TASK
-        frame, where the box is configured (``safety.workspace_min`` … ``workspace_max``)."""
-        R, t = self.T_base_task[:3, :3], self.T_base_task[:3, 3]
-        return workspace_violations([(name, (np.asarray(p) - t) @ R) for name, p in points], self.config.safety)
 
     def _snapshot_ok(self) -> tuple[FloatArray | None, str]:
         """The measured joints when the arm is ready to be commanded, else (None, why)."""
@@ -1099,11 +1094,33 @@ def workspace_violations(
                 bound,
                 axis,
                 f"{name} at task {np.round(p, 4).tolist()} m is outside the workspace box: task "
-                f"{'xyz'[axis]} = {p[axis]:.4f} m, bound {bound:.4f} m "
+                f"{'xyz'[axis]} = {_past(float(p[axis]), bound)}, bound {bound:.4f} m "
                 f"(box {lo.tolist()} to {hi.tolist()})",
             )
         )
     return tuple(out)
+
+
+def target_workspace_violations(
+    points: FloatArray, frame: Frame, T_base_task: FloatArray, safety: SafetyLimitsConfig
+) -> tuple[Violation, ...]:
+    """A WORKSPACE violation per target [m], shape (N, 3), given in ``frame``, outside the cell's box (task
+    frame). A task-frame target is judged as given — the box's own frame: a round trip through the base frame
+    rounds a point on a face of the box past it —, a base-frame one mapped into the task frame by
+    ``T_base_task``, shape (4, 4)."""
+    named = [f"target {i} ({frame.value} frame)" for i in range(len(points))]
+    if frame is Frame.TASK:
+        return workspace_violations(list(zip(named, points, strict=True)), safety)
+    R, t = T_base_task[:3, :3], T_base_task[:3, 3]
+    return workspace_violations([(n, (np.asarray(p) - t) @ R) for n, p in zip(named, points, strict=True)], safety)
+
+
+def _past(value: float, bound: float) -> str:
+    """``value`` [m] to 4 decimals, or — when that would read as the bound itself — in full, with the excess."""
+    text = f"{value:.4f}"
+    if text != f"{bound:.4f}":
+        return f"{text} m"
+    return f"{value!r} m (past the bound by {abs(value - bound):.2g} m)"
 
 
 def _trial_geometry(
