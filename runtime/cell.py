@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -236,6 +237,7 @@ class Cell:
 
 
 _log = logging.getLogger(__name__)
+_ADDRESS_IN_USE = re.compile(r"Address already in use|AddrInUse|os error 98", re.IGNORECASE)
 
 _MOCK_DIRS: dict[int, Path] = {}
 """The temporary directory (its cell file, its stderr) of each mock KUKA process this process spawned, by pid."""
@@ -326,6 +328,13 @@ def _spawn_mock(config: CellConfig, listen: str, ready_timeout_s: float) -> subp
         if p.poll() is not None or time.monotonic() > deadline:
             _stop_process(p, keep_files=True)  # the error names its stderr
             tail = err_path.read_text(errors="replace")[-2000:]
+            if p.returncode is not None and _ADDRESS_IN_USE.search(tail):
+                raise CellError(
+                    f"no arm state on {WireKeys(config.robot.namespace).state!r} from {listen}, and no mock KUKA "
+                    f"could be started there: something already listens on {listen} without publishing that key "
+                    "(a mock or bridge of another robot.namespace, or a frozen one?); the spawned mock exited "
+                    f"{p.returncode}; stderr ({err_path}):\n{tail}"
+                )
             raise CellError(
                 f"the mock KUKA process did not become ready within {ready_timeout_s} s on {listen} "
                 f"(exit {p.returncode}); stderr ({err_path}):\n{tail}"
@@ -592,6 +601,12 @@ def open_cell(
                 raise CellError(f"the arm does not answer on {list(config.zenoh.connect)}: {e}") from e
             listen = (config.zenoh.listen or config.zenoh.connect)[0]
             mock = _spawn_mock(config, listen, mock_ready_timeout_s)
+            # said, not silent: an engineer watching a standalone mock must not believe that one moved
+            _log.warning(
+                "cell %r: no mock KUKA answered on %s within %.1f s (no arm state on %r): started this command's "
+                "own mock (pid %d), listening on %s; it stops with the command",
+                config.name, list(config.zenoh.connect), probe_s, keys.state, mock.pid, listen,
+            )  # fmt: skip
             arm = ZenohArm(session=session, namespace=config.robot.namespace, connect_timeout_s=10.0)
             try:
                 arm.connect()

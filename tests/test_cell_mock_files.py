@@ -3,10 +3,13 @@
 
 from __future__ import annotations
 
+import logging
 import tempfile
 from pathlib import Path
+from typing import Any
 
 import pytest
+import yaml
 
 from runtime.cell import CellError, open_cell
 from runtime.cell_config import load_cell_config
@@ -19,14 +22,21 @@ def mock_dirs(root: Path) -> list[Path]:
     return sorted(root.glob("cautery-mock-*"))
 
 
-def test_the_spawned_mocks_files_go_when_the_cell_closes(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_the_spawned_mocks_files_go_when_the_cell_closes(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
     tmp = tmp_path / "tmp"
     tmp.mkdir()
     monkeypatch.setattr(tempfile, "tempdir", str(tmp))
-    config = load_cell_config(sim_cell_file(tmp_path, f"tcp/127.0.0.1:{free_port()}"))
-    cell = open_cell(config, spawn_mock=True)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    config = load_cell_config(sim_cell_file(tmp_path, endpoint))
+    with caplog.at_level(logging.WARNING, logger="runtime.cell"):
+        cell = open_cell(config, spawn_mock=True)
     try:
-        assert cell.mock_process is not None  # nothing answered: it spawned one
+        assert cell.mock_process is not None  # nothing answered: it spawned one — and said so (helper-60: an
+        # engineer watching a standalone mock on a mistyped port saw "done" and believed that one moved)
+        (said,) = [r.getMessage() for r in caplog.records if "started this command's own mock" in r.getMessage()]
+        assert f"no mock KUKA answered on ['{endpoint}']" in said and f"(pid {cell.mock_process.pid})" in said
         (workdir,) = mock_dirs(tmp)
         assert sorted(p.name for p in workdir.iterdir()) == ["cell.yaml", "mock.stderr"]
         # the cell the mock was started with: its command watchdog is this cell's (0.5 s here, 0.1 s built in)
@@ -162,3 +172,21 @@ def test_the_mock_unit_takes_its_watchdog_from_the_cell_unless_told_otherwise(
     assert p.returncode == 0, p.stderr
     ready = [ln for ln in p.stdout.splitlines() if ln.startswith("mock-kuka ready")]
     assert ready and ready[0].endswith(f" esu_command_timeout={expected}"), p.stdout
+
+
+def test_a_mock_of_another_namespace_on_the_endpoint_is_named_not_a_spawn_timeout(
+    tmp_path: Path, start_mock_kuka: Any
+) -> None:
+    """The cell says ``robot.namespace: lbrx``, the mock on its endpoint publishes ``lbr/state``: no state
+    arrives, the mock this command starts cannot listen there — the error says so (it read as a mock that did
+    not become ready within 30 s)."""
+    mk = start_mock_kuka("--no-esu")
+    data = yaml.safe_load(sim_cell_file(tmp_path, mk.endpoint).read_text())
+    data["robot"]["namespace"] = "lbrx"
+    cell_file = tmp_path / "lbrx.yaml"
+    cell_file.write_text(yaml.safe_dump(data))
+    with pytest.raises(CellError) as info:
+        open_cell(load_cell_config(cell_file), spawn_mock=True)
+    msg = str(info.value)
+    assert f"no arm state on 'lbrx/state' from {mk.endpoint}" in msg, msg
+    assert f"something already listens on {mk.endpoint}" in msg and "another robot.namespace" in msg, msg
