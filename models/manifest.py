@@ -38,6 +38,7 @@ __all__ = [
     "FORMAT_VERSION",
     "SUPPORTED_FORMAT_VERSIONS",
     "MANIFEST_NAME",
+    "OOD_MARGIN_MAX",
     "StackRole",
     "TensorDType",
     "NoiseConvention",
@@ -68,6 +69,11 @@ __all__ = [
 FORMAT_VERSION = 1
 SUPPORTED_FORMAT_VERSIONS: tuple[int, ...] = (1,)
 MANIFEST_NAME = "manifest.json"
+
+OOD_MARGIN_MAX = 3.0
+"""[-] A calibrated OOD gate's ``threshold`` is at most this times its calibration's 99th percentile (training
+sets it to ``ood_margin`` × p99, ``ood_margin`` in [1, 3]): a threshold far above what in-distribution clouds
+score is a gate turned off — one edited number let a trial cut 117 mm from the target."""
 
 _IDENT = r"^[A-Za-z_][A-Za-z0-9_]*$"
 
@@ -330,6 +336,18 @@ class OodSpec(_Strict):
     metric: OodMetric = OodMetric.CHAMFER
     threshold: float = Field(gt=0.0, le=1.0)
     calibration: OodCalibration | None = None
+
+    @model_validator(mode="after")
+    def _threshold_within_its_calibration(self) -> OodSpec:
+        c = self.calibration
+        if c is not None and not self.threshold <= OOD_MARGIN_MAX * c.p99:
+            raise ValueError(
+                f"threshold: {self.threshold:.6g} m² is more than {OOD_MARGIN_MAX:g} × the calibration's p99 "
+                f"{c.p99:.6g} m² (= {OOD_MARGIN_MAX * c.p99:.6g} m²; max {c.max:.6g} m² over {c.n_clouds} "
+                "in-distribution clouds): a gate that far above its data refuses nothing — the stack must be "
+                "re-calibrated, not its threshold edited (turn the gate off on purpose with a stated reason)"
+            )
+        return self
 
     def is_out_of_distribution(self, value: float) -> bool:
         """True when the metric value [m²] exceeds the threshold, or is NaN (fail closed)."""

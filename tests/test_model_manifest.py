@@ -13,7 +13,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from models.defaults import AUTHORS_OBSERVATION, paper_stack_spec
-from models.errors import ManifestError, ModelInputError
+from models.errors import ManifestError, ModelError, ModelInputError
 from models.manifest import (
     FORMAT_VERSION,
     FileSpec,
@@ -348,3 +348,35 @@ def test_chamfer_refuses_bad_shapes_and_ood_fails_closed_on_nan() -> None:
     assert ood.is_out_of_distribution(float("nan"))
     assert ood.is_out_of_distribution(ood.threshold * 1.01)
     assert not ood.is_out_of_distribution(ood.threshold * 0.99)
+
+
+_CALIBRATION = {"n_clouds": 500, "mean": 1.9e-05, "std": 3.6e-06, "p95": 2.5e-05, "p99": 2.7e-05, "max": 3.0e-05}
+
+
+@HSET
+@given(margin=st.floats(min_value=0.01, max_value=1000.0))
+def test_a_calibrated_ood_threshold_far_above_its_data_is_refused(margin: float) -> None:
+    """helper-59 set a trained stack's threshold to 1 m² (its calibration's p99: 2.7e-5 m²): ``models verify``
+    said OK and a trial cut 117 mm from the target on a noisy scene. A calibrated gate's threshold is now at
+    most OOD_MARGIN_MAX × its p99 (training writes ``ood_margin`` × p99, the margin in [1, 3])."""
+    from models.manifest import OOD_MARGIN_MAX
+
+    threshold = margin * _CALIBRATION["p99"]
+    d = _set(_set(BASE, "ood.calibration", dict(_CALIBRATION)), "ood.threshold", threshold)
+    if threshold <= OOD_MARGIN_MAX * _CALIBRATION["p99"]:
+        assert manifest_from_dict(d).ood.threshold == threshold
+    else:
+        err = _refused(d, "ood.threshold")
+        assert f"more than {OOD_MARGIN_MAX:g} × the calibration's p99" in str(err) and "re-calibrated" in str(err)
+    # an uncalibrated gate (random weights, an imported checkpoint) is held to the plain bounds only
+    assert manifest_from_dict(_set(BASE, "ood.threshold", min(threshold, 1.0))).ood.calibration is None
+
+
+def test_training_refuses_an_ood_margin_the_manifest_would_refuse() -> None:
+    from models.manifest import OOD_MARGIN_MAX
+    from models.training.config import TrainingConfig
+
+    assert TrainingConfig(ood_margin=OOD_MARGIN_MAX).ood_margin == OOD_MARGIN_MAX
+    for bad in (0.99, OOD_MARGIN_MAX * 1.01, math.nan):
+        with pytest.raises(ModelError, match=r"ood_margin must be in \[1, 3\]"):
+            TrainingConfig(ood_margin=bad)

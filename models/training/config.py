@@ -17,6 +17,7 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 
 from models.errors import ModelError
+from models.manifest import OOD_MARGIN_MAX
 from models.training.cloud_dataset import CloudSource
 
 __all__ = [
@@ -291,7 +292,8 @@ class TrainingConfig:
     seed: int = 0
     workers: int = 2
     ood_margin: float = 1.5
-    """OOD threshold = ``ood_margin`` × the 99th percentile of held-out in-distribution Chamfer errors."""
+    """OOD threshold = ``ood_margin`` × the 99th percentile of held-out in-distribution Chamfer errors, in
+    [1, :data:`models.manifest.OOD_MARGIN_MAX`] (a manifest with a larger one is refused)."""
     sample_efficiency: bool = False
     """Train the sample-efficiency reward nets inside the run (off by default to keep the full run under an
     hour on the shared machine: ``cautery models eval --sample-efficiency`` computes and records them)."""
@@ -302,8 +304,10 @@ class TrainingConfig:
         _positive("workers", self.workers)
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ModelError(f"seed must be an int >= 0, got {self.seed!r}")
-        if not self.ood_margin >= 1.0:
-            raise ModelError(f"ood_margin must be >= 1, got {self.ood_margin}")
+        if not 1.0 <= self.ood_margin <= OOD_MARGIN_MAX:
+            raise ModelError(
+                f"ood_margin must be in [1, {OOD_MARGIN_MAX:g}] (models.manifest.OOD_MARGIN_MAX), got {self.ood_margin}"
+            )
 
     @classmethod
     def full(cls, seed: int = 0) -> TrainingConfig:
