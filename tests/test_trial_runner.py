@@ -215,11 +215,36 @@ def test_refused_when_camera_missing(mock_kuka, homing_stack: Path, tmp_path: Pa
     from runtime.trial import TerminalOperator
 
     answers = iter(["move", "cut"])
+    # the shipped stack: a real cell plans only with a calibrated out-of-distribution gate (the homing stack's
+    # is not: below)
     r = TrialRunner(
-        cfg, TrialOptions(seed=1, models=homing_stack, spawn_mock=False), TerminalOperator(ask=lambda _: next(answers))
+        cfg, TrialOptions(seed=1, spawn_mock=False), TerminalOperator(ask=lambda _: next(answers))
     ).run()
     assert r.outcome is TrialOutcome.REFUSED and "camera" in r.reason and "000000000000" in r.reason, r.reason
     assert _commands_in(r.log_path) == 0
+
+
+def test_a_real_cell_refuses_a_stack_whose_ood_gate_is_uncalibrated(homing_stack: Path, tmp_path: Path) -> None:
+    """A stack of random weights or an imported checkpoint has a placeholder threshold (the homing stack's:
+    1 m², which refuses nothing): a real cell does not plan with it — refused at preflight, before the cell
+    is opened; the sim cell's tests plan with it."""
+    from models.stack import load_stack
+    from runtime.trial import TerminalOperator
+
+    assert load_stack(homing_stack).manifest.ood.calibration is None
+    data = {
+        "name": "bench",
+        "kind": "real",
+        "calibration": {"file": str(tmp_path / "c.json")},
+        "zenoh": {"connect": ["tcp/127.0.0.1:9"]},
+        "log": {"dir": str(tmp_path / "logs"), "min_free_mb": 1},
+    }
+    r = TrialRunner(
+        cell_config_from_dict(data), TrialOptions(seed=1, models=homing_stack), TerminalOperator(ask=lambda _: "no")
+    ).run()
+    assert r.outcome is TrialOutcome.REFUSED and r.last_state is TrialState.PREFLIGHT, r
+    assert PreflightCheck.MODEL_STACK.value in r.reason and "gate is uncalibrated" in r.reason, r.reason
+    assert "1 m²" in r.reason and _commands_in(r.log_path) == 0
 
 
 def test_refused_when_log_dir_unwritable(homing_stack: Path, tmp_path: Path) -> None:

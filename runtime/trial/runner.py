@@ -494,6 +494,20 @@ class TrialRunner:
             stack = load_stack(stack_dir)
         except ModelError as e:
             raise _Refuse(TrialState.PREFLIGHT, str(PreflightRefused(PreflightCheck.MODEL_STACK, str(e)))) from e
+        ood = stack.manifest.ood
+        if cfg.kind is CellKind.REAL and ood.calibration is None:  # safety over convenience: README
+            raise _Refuse(
+                TrialState.PREFLIGHT,
+                str(
+                    PreflightRefused(
+                        PreflightCheck.MODEL_STACK,
+                        f"the stack at {stack_dir}'s out-of-distribution gate is uncalibrated (threshold "
+                        f"{ood.threshold:.3g} m² not derived from in-distribution clouds: random weights or an "
+                        "imported checkpoint): a real cell plans only with a gate calibrated on its data "
+                        "(manifest ood.calibration; a trained stack has one)",
+                    )
+                ),
+            )
         writer.attach_file(Path(stack_dir) / "manifest.json", "model_manifest.json")
         writer.add_metadata(MetadataName.MODELS, {**dict(stack.hashes), "dir": str(Path(stack_dir).resolve())})
         self._check_abort()
