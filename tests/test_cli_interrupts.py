@@ -206,3 +206,36 @@ def test_cautery_trial_ends_with_a_final_guard(tmp_path: Path, monkeypatch: pyte
     finally:
         for s, h in before.items():
             signal.signal(s, h)
+
+
+@pytest.mark.parametrize("sig", GUARDED_SIGNALS)
+def test_a_signal_while_the_app_imports_is_held_then_the_handlers_are_put_back(sig: signal.Signals) -> None:
+    from runtime.cli.main import _signals_held
+
+    before = signal.getsignal(sig)
+    with _signals_held() as held:
+        _deliver(sig)  # neither a KeyboardInterrupt nor the default action (SIGTERM, SIGHUP end the process)
+    assert held == [sig]
+    assert signal.getsignal(sig) is before
+
+
+@pytest.mark.parametrize("delay", [0.6, 1.1, 1.7])
+def test_ctrl_c_while_a_command_starts_is_an_abort_not_a_traceback(delay: float, tmp_path: Path) -> None:
+    """helper-59: ``cautery plan`` interrupted 0.8–2.5 s after its start printed a KeyboardInterrupt traceback
+    (exit 130) or open3d's ``ImportError`` (exit 1). From the entry point on, a Ctrl-C is an abort: exit 4,
+    before anything started (or, once the command runs, the command's own abort)."""
+    import subprocess
+
+    from runtime.cli.exit_codes import ExitCode
+    from tests.conftest import CAUTERY
+
+    p = subprocess.Popen(
+        [CAUTERY, "plan", "--cell", "sim"], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    time.sleep(delay)
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=120)
+    if p.returncode == ExitCode.ABORTED and "while starting" not in err:  # the command's own abort, later on
+        assert "aborted" in err + out, (out, err)
+    assert p.returncode == ExitCode.ABORTED, (p.returncode, err[-2000:])
+    assert "Traceback" not in err, err[-2000:]

@@ -8,14 +8,19 @@ its own (:mod:`runtime.cli.estop`; 0.95–1.28 s for the whole command, its publ
 
 from __future__ import annotations
 
+import contextlib
 import faulthandler
 import signal
 import sys
+from collections.abc import Iterator
 from typing import Any
 
+from runtime.cli.exit_codes import ExitCode
 from runtime.cli.usage_errors import run_app
 
 __all__ = ["main"]  # and `app`, the whole app, imported on first use (__getattr__)
+
+_HELD = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n))
 
 
 def __getattr__(name: str) -> Any:
@@ -42,9 +47,33 @@ def main() -> None:
         estop_app = typer.Typer(add_completion=False, pretty_exceptions_enable=False)
         estop_app.command()(estop)
         run_app(estop_app, sys.argv[2:], prog_name="cautery estop")
-    from runtime.cli.app import app
-
+    with _signals_held() as held:  # the whole app's imports: ~2 s in which nothing has started yet
+        from runtime.cli.app import app
+    if held:
+        name = signal.Signals(held[0]).name
+        sys.stderr.write(f"cautery: {name} while starting: aborted before anything was started\n")
+        sys.exit(int(ExitCode.ABORTED))
     run_app(app)  # Typer's standalone mode, with the value given in a bad option's message
+
+
+@contextlib.contextmanager
+def _signals_held() -> Iterator[list[int]]:
+    """Ctrl-C, SIGTERM and SIGHUP noted, not raised, while the block runs, then the previous handlers back: a
+    Ctrl-C in the middle of a library's import left a traceback, exit 130, or an open3d ``ImportError``
+    (exit 1) — the operator reads "aborted" (exit 4) as for any Ctrl-C before a trial starts."""
+    got: list[int] = []
+    previous: dict[int, Any] = {}
+
+    def note(signum: int, _frame: Any) -> None:
+        got.append(signum)
+
+    for sig in _HELD:
+        previous[sig] = signal.signal(sig, note)
+    try:
+        yield got
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 if __name__ == "__main__":
