@@ -119,6 +119,25 @@ def test_a_plan_that_leaves_the_workspace_is_refused_before_the_review(
     assert _commands_in(r.log_path) == 0
 
 
+def test_a_tool_outside_the_workspace_box_is_refused_with_advice_that_can_work(
+    mock_kuka, homing_stack: Path, tmp_path: Path
+) -> None:
+    """helper-59: a home pose with the tip below the box floor was refused with "move it first (`cautery move
+    --to 0 -0.3 0.05`)" — a move the supervisor refuses at once, its tip being outside the box. The refusal
+    now says no supervised motion starts there and what does (here the box floor raised above the rest pose)."""
+    cfg = _cfg(
+        mock_kuka.endpoint,
+        tmp_path / "logs",
+        control={"start_tolerance": 1e-6},
+        safety={"state_timeout": 0.3, "workspace_min": [-0.15, -0.6, 0.06]},  # the tip rests at task z 0.05
+    )
+    r = TrialRunner(cfg, TrialOptions(seed=2, models=homing_stack), PreapprovedOperator()).run()
+    assert r.outcome is TrialOutcome.REFUSED and r.last_state is TrialState.CAPTURE, (r.outcome, r.reason)
+    assert "the tool tip at task" in r.reason and "outside the workspace box: task z = 0.0500 m" in r.reason, r.reason
+    assert "no supervised motion can start outside the box" in r.reason and "robot.home_joints" in r.reason
+    assert _commands_in(r.log_path) == 0
+
+
 def test_a_tool_away_from_the_stacks_start_refuses_the_capture(mock_kuka, homing_stack: Path, tmp_path: Path) -> None:
     """The mock arm's tip rests 0.02 mm from the stack's start; with a tolerance below that the trial is refused at
     CAPTURE — no frame taken, no setpoint — naming the tip, the start, the distance and the way to move there."""

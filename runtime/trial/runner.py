@@ -681,7 +681,22 @@ class TrialRunner:
         off = float(np.linalg.norm(tip - s))
         bound = self.config.control.start_tolerance
         if not off <= bound:
+            from runtime.executor.executor import workspace_violations
+
             x, y, z = (float(v) for v in s)
+            outside = workspace_violations([("the tool tip", tip)], self.config.safety)
+            if outside:  # no supervised motion starts outside the box: `cautery move` would be refused too
+                fix = (
+                    "robot.home_joints of this sim cell put it there: correct them in the cell file"
+                    if self.config.kind is CellKind.SIM
+                    else "bring it inside by hand (the arm's pendant or hand guiding)"
+                )
+                raise _Refuse(
+                    TrialState.CAPTURE,
+                    f"{outside[0].message}: no supervised motion can start outside the box (`cautery move` is "
+                    f"refused there too) — {fix}, then move it to the model stack's start {np.round(s, 4).tolist()} "
+                    f"m (`cautery move --cell {self._cell_arg()} --to {x:g} {y:g} {z:g}`); no motion",
+                )
             raise _Refuse(
                 TrialState.CAPTURE,
                 f"the tool tip is at task {np.round(tip, 4).tolist()} m, {off * 1e3:.1f} mm from the model stack's "
