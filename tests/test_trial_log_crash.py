@@ -474,7 +474,13 @@ def test_a_changed_byte_no_record_checks_is_found_by_the_data_sections_crc(
     p = _flipped(full, tmp_path / "metadata.mcap", at + 2, 0x01)  # the key's text: still a valid record
     log = TrialLog.open(p, any_format=True)
     assert log.complete and len(log.damaged) == 1 and "data section's CRC does not match" in log.damaged[0]
-    assert "DAMAGED" in log_info(p).render()
+    rendered = log_info(p).render()
+    # no record was skipped and every message was read: the damage is named without a loss it did not cause
+    # (helper-59: "1 corrupt record(s) skipped, their messages lost" beside all 43563 messages read)
+    assert "DAMAGED   1 sign(s) of damage where no record was skipped: the data section's CRC" in rendered, rendered
+    assert "messages lost" not in rendered and log.message_count == TrialLog.open(full).message_count
+    tl = log_timeline(p).render()
+    assert "DAMAGED: 1 sign(s) of damage where no record was skipped" in tl and "missing below" not in tl
     assert TrialLog.open(full).damaged == ()
 
 

@@ -236,6 +236,9 @@ class ScanProgress:
 
 
 _DATA_CRC_MISMATCH = "the data section's CRC does not match"
+_SKIPPED = "corrupt record"
+"""How :func:`iter_records` names a record it skipped (its messages lost); every other damage entry is a sign of
+changed bytes that cost no record (a CRC, a summary, an attachment's hash, a format byte)."""
 _FOOTER_BYTES = _RECORD_HEAD.size + 20  # opcode, length, summary_start, summary_offset_start, summary_crc
 _DATA_END_BYTES = _RECORD_HEAD.size + 4  # opcode, length, data_section_crc
 
@@ -536,12 +539,17 @@ def damage_summary(
     one of them (``orphaned``, ``{channel id: messages}``: :attr:`TrialLog.orphaned`); and how many messages the
     file's summary counts were not read (``unread``: :attr:`TrialLog.unread`)."""
     parts = []
-    if damaged:
-        more = " …" if len(damaged) > 1 else ""
+    skipped = [d for d in damaged if d.startswith(_SKIPPED)]
+    other = [d for d in damaged if not d.startswith(_SKIPPED)]
+    if skipped:
+        more = " …" if len(skipped) > 1 else ""
         parts.append(
-            f"{len(damaged)} corrupt record(s) skipped, their messages lost (the rest was read): {damaged[0]}{more}"
+            f"{len(skipped)} corrupt record(s) skipped, their messages lost (the rest was read): {skipped[0]}{more}"
         )
-    if unread and not (len(damaged) == 1 and damaged[0].startswith(unread_summary(unread))):
+    if other:  # changed bytes no record's check saw, a summary that does not match: nothing skipped for them
+        more = " …" if len(other) > 1 else ""
+        parts.append(f"{len(other)} sign(s) of damage where no record was skipped: {other[0]}{more}")
+    if unread and not (len(other) == 1 and other[0].startswith(unread_summary(unread))):
         parts.append(unread_summary(unread))
     if orphaned:
         per = ", ".join(f"channel id {cid}: {n}" for cid, n in sorted(orphaned.items()))

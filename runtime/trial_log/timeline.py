@@ -142,7 +142,8 @@ class Timeline:
         if self.truncated:
             lines.append(f"TRUNCATED (a killed trial): what was readable; reading stopped: {self.truncation_reason}")
         if damage := damage_summary(self.damaged, self.orphaned, self.unread):
-            lines.append(f"DAMAGED: {damage}; what they held is missing below")
+            lost = any(d.startswith("corrupt record") for d in self.damaged) or self.orphaned or self.unread
+            lines.append(f"DAMAGED: {damage}" + ("; what they held is missing below" if lost else ""))
         if self.recovered_loss:
             lines.append(f"RECOVERED: {self.recovered_loss}, and is missing below")
         for e in self.entries:
