@@ -222,6 +222,16 @@ def replay_log(path: str | Path, models: str | Path | None = None, plan_id: str 
             "stack: the same graphs and contract as the logged stack; its manifest's provenance differs (e.g. "
             "metrics recorded since by `cautery models eval --record`)"
         )
+    if not same_stack and models is None:  # the logged folder, changed since the trial: not a reproduction
+        now = dict(stack.hashes)
+        changed = sorted(k for k in set(logged_hashes) | set(now) if logged_hashes.get(k) != now.get(k))
+        files = ", ".join(f"{k} {v[:12]}…" for k, v in sorted(logged_hashes.items()))
+        raise ReplayError(
+            f"the model stack in the logged folder {stack_dir} is not the one plan {inputs.plan_id!r} was made with "
+            f"({', '.join(changed)} changed since): replaying with it would not check the logged decision — give a "
+            f"copy of the stack it planned with: --models DIR ({files}), or this folder on purpose: --models "
+            f"{stack_dir} (compared as another stack)"
+        )
     logged_settings = inputs.settings or {}
     conv = logged_settings.get("convergence") or {}
     try:

@@ -564,6 +564,14 @@ def test_replay_reproduces_the_logged_decision(
         replay_log(r.log_path)
     logged = TrialLog.open(r.log_path).metadata("cautery.models")
     assert logged is not None and f"encoder {logged['encoder'][:12]}…" in str(e.value)
+    # ... and changed in its folder since (here its contract): not replayed as the logged stack and called
+    # DIVERGED, blaming the decision (helper-59) — refused, naming what changed and both ways on
+    monkeypatch.setattr(replay_module, "_logged_stack_dir", lambda log: recontracted)
+    with pytest.raises(ReplayError, match=r"is not the one plan .* was made with \(manifest changed since\)") as e:
+        replay_log(r.log_path)
+    assert f"--models {recontracted} (compared as another stack)" in str(e.value) and "--models DIR (" in str(e.value)
+    monkeypatch.setattr(replay_module, "_logged_stack_dir", lambda log: evaluated)  # provenance only: the same
+    assert replay_log(r.log_path).reproduced
 
 
 def _copy_without(src: Path, dst: Path, topic: str) -> None:
