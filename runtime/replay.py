@@ -199,7 +199,15 @@ def replay_log(path: str | Path, models: str | Path | None = None, plan_id: str 
     if logged is None:
         raise ReplayError(f"{path}: plan {inputs.plan_id!r} has no logged decision")
     if inputs.depth_frame is None:
-        raise ReplayError(f"{path}: the depth frame of plan {inputs.plan_id!r} is not in the log")
+        lost = any(d.startswith("corrupt record") for d in log.damaged) or log.truncated or log.recovered_loss
+        damage = damage_summary(log.damaged, log.orphaned, log.unread) or log.recovered_loss or "truncated"
+        why = (  # a damaged file: the frame is most likely what it lost, not something the trial never logged
+            f" — the file is damaged ({damage}): the frame was most likely in what it lost (`cautery log info` "
+            "names it)"
+            if lost
+            else ""
+        )
+        raise ReplayError(f"{path}: the depth frame of plan {inputs.plan_id!r} is not in the log{why}")
     frames = _frames(log)
     T_task_camera = np.linalg.inv(frames["T_base_task"]) @ frames["T_base_camera"]
     stack_dir = Path(models) if models is not None else _logged_stack_dir(log)

@@ -572,6 +572,25 @@ def test_replay_reproduces_the_logged_decision(
     assert f"--models {recontracted} (compared as another stack)" in str(e.value) and "--models DIR (" in str(e.value)
     monkeypatch.setattr(replay_module, "_logged_stack_dir", lambda log: evaluated)  # provenance only: the same
     assert replay_log(r.log_path).reproduced
+    # the depth frame lost in a corrupt chunk: the refusal says the file is damaged (it read as never logged)
+    from tests.test_trial_log_crash import _chunks
+
+    data = r.log_path.read_bytes()
+    for start, length in _chunks(r.log_path):
+        bad = bytearray(data)
+        bad[start + length - 20] ^= 0xFF  # the chunk's compressed records
+        hit = tmp_path / "lost_frame.mcap"
+        hit.write_bytes(bytes(bad))
+        if TrialLog.open(hit).planner_inputs().depth_frame is None:
+            break
+    else:
+        pytest.fail("no chunk of the log holds the depth frame")
+    with pytest.raises(ReplayError, match=r"is not in the log — the file is damaged \(1 corrupt record\(s\) skipped"):
+        replay_log(hit)
+    no_frame = tmp_path / "no_frame.mcap"  # left out whole, the file intact: no damage to blame
+    _copy_without(r.log_path, no_frame, LogTopic.DEPTH_IMAGE.value)
+    with pytest.raises(ReplayError, match=r"is not in the log$"):
+        replay_log(no_frame)
 
 
 def _copy_without(src: Path, dst: Path, topic: str) -> None:
