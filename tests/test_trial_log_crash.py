@@ -603,3 +603,25 @@ def test_a_damaged_byte_in_the_format_record_is_damage_not_another_version(
     killed.write_bytes(p.read_bytes()[: _data_end(p.read_bytes())])
     cut = TrialLog.open(killed)
     assert cut.truncated and cut.log_format == "cautery-trial-log/1" and cut.message_count == total
+
+
+def test_a_damaged_file_end_after_the_trial_ended_is_not_called_a_killed_trial(
+    small_chunked_log: tuple[Path, int], tmp_path: Path
+) -> None:
+    """helper-59: the closing magic (or the footer) of a cleanly closed trial's log damaged — `log info` said
+    "NOT closed cleanly (killed or crashed)" beside "outcome success". Its end record is read: the trial ended,
+    the file's end is what is damaged. A log cut in the middle (a killed trial) still reads as killed."""
+    from runtime.trial_log import log_info
+
+    full, _ = small_chunked_log
+    data = full.read_bytes()
+    end = tmp_path / "magic.mcap"
+    end.write_bytes(data[:-1] + bytes([data[-1] ^ 0xFF]))
+    info = log_info(end)
+    assert not info.closed_cleanly and info.trial_ended
+    assert "the trial ended (its end record is intact), the file's end is damaged or cut" in info.render()
+    assert "killed or crashed" not in info.render() and info.to_dict()["trial_ended"] is True
+    killed = tmp_path / "killed.mcap"
+    killed.write_bytes(data[: len(data) // 2])
+    k = log_info(killed)
+    assert not k.trial_ended and "NOT closed cleanly (killed or crashed)" in k.render()

@@ -71,6 +71,7 @@ class LogInfo:
             as a trial log ("" when it does: :attr:`TrialLog.format_problem` — replay and timeline refuse it).
         unread: ``{topic: messages}`` the file's summary counts that were not read (:attr:`TrialLog.unread`).
         recovered_loss: what the log this one was recovered from had lost (:attr:`TrialLog.recovered_loss`).
+        trial_ended: the ``cautery.trial_end`` record was read (the trial ended and its writer began to close).
     """
 
     path: str
@@ -97,6 +98,7 @@ class LogInfo:
     format_problem: str = ""
     unread: Mapping[str, int] = field(default_factory=dict)
     recovered_loss: str = ""
+    trial_ended: bool = False
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able dict (the ``--json`` output)."""
@@ -116,6 +118,7 @@ class LogInfo:
             "unread": dict(self.unread),
             "recovered_loss": self.recovered_loss,
             "closed_cleanly": self.closed_cleanly,
+            "trial_ended": self.trial_ended,
             "outcome": self.outcome,
             "start_ns": self.start_ns,
             "end_ns": self.end_ns,
@@ -130,7 +133,12 @@ class LogInfo:
     def render(self) -> str:
         """Human-readable text (the default output)."""
         state = "complete" if self.complete else f"TRUNCATED ({self.truncation_reason})"
-        closed = "closed cleanly" if self.closed_cleanly else "NOT closed cleanly (killed or crashed)"
+        if self.closed_cleanly:
+            closed = "closed cleanly"
+        elif self.trial_ended:  # its end record is there: the end of the file is what is missing or damaged
+            closed = "NOT closed cleanly: the trial ended (its end record is intact), the file's end is damaged or cut"
+        else:
+            closed = "NOT closed cleanly (killed or crashed)"
         lines = [
             f"log       {self.path}",
             f"size      {self.size_bytes} B ({self.readable_bytes} B readable), {state}, {closed}",
@@ -219,6 +227,7 @@ def log_info(path: str | Path) -> LogInfo:
         orphaned=log.orphaned,
         closed_cleanly=log.closed_cleanly,
         outcome=end.get("outcome", "") if end is not None else "",
+        trial_ended=end is not None,
         start_ns=log.start_ns,
         end_ns=log.end_ns,
         duration_s=(log.end_ns - log.start_ns) * 1e-9,
