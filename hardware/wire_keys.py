@@ -135,6 +135,12 @@ class WireKeys:
     def joint_states(self) -> str:
         return joint_states_key(self.namespace)
 
+    @property
+    def commanders(self) -> str:
+        """Root of the liveliness tokens of the processes that may command this arm (``<ns>/commanders``;
+        :class:`hardware.command_claim.CommandClaim`): no message is published there."""
+        return f"{self.namespace}/commanders"
+
     def project(self, topic: ProjectTopic | str) -> str:
         """Key of a project topic under this cell's prefix."""
         assert self.prefix is not None  # set in __post_init__

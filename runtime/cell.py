@@ -39,6 +39,7 @@ import yaml
 from hardware.arm import Arm
 from hardware.camera import Camera
 from hardware.cautery import CauteryUnit
+from hardware.command_claim import CommandClaim
 from hardware.cpu_affinity import available_cpus, rest_of_cell_cpus
 from hardware.errors import DeviceTimeoutError, HardwareError
 from hardware.kinematics import RobotKinematics
@@ -51,7 +52,7 @@ from runtime.cell_config import CellConfig, CellKind
 from runtime.errors import CauteryRuntimeError
 from runtime.estop_acknowledger import latch_query_handler
 from runtime.exit_guard import watch_cell
-from runtime.zenoh_endpoints import runtime_endpoints
+from runtime.zenoh_endpoints import client_endpoints, runtime_endpoints
 from safety.estop import EStopLatch, EStopSource
 
 __all__ = [
@@ -171,6 +172,8 @@ class Cell:
         keys: the wire's key expressions.
         truth: sim cell only — the ground truth (evaluation and mock hardware only).
         mock_process: sim cell only — the mock KUKA process this cell spawned (None if one was running).
+        command_claim: this process's claim to command the arm (:class:`hardware.command_claim.CommandClaim`),
+            held while the cell is open; None when opened with ``claim_command=False``.
     """
 
     config: CellConfig
@@ -185,6 +188,7 @@ class Cell:
     keys: WireKeys
     truth: SimTruth | None = None
     mock_process: subprocess.Popen[bytes] | None = None
+    command_claim: CommandClaim | None = None
     _subscribers: list[Any] = field(default_factory=list, repr=False)
     _closed: bool = field(default=False, repr=False)
 
@@ -217,6 +221,7 @@ class Cell:
             self.cautery.disconnect,
             self.camera.disconnect,
             self.arm.disconnect,
+            *([self.command_claim.release] if self.command_claim is not None else []),
             *[s.undeclare for s in self._subscribers],
             self.session.close,
         ):
@@ -547,6 +552,7 @@ def open_cell(
     connect_timeout_s: float = 3.0,
     mock_ready_timeout_s: float = 30.0,
     calibrating: bool = False,
+    claim_command: bool = True,
 ) -> Cell:
     """Open every device of the cell and return it (close it, or use it as a context manager).
 
@@ -557,6 +563,8 @@ def open_cell(
         mock_ready_timeout_s: wait this long for a spawned mock to come up [s].
         calibrating: a calibration session (``cautery calibrate``): the calibration file may be one being
             redone (a step refitted, the file not rewritten yet); anything else refuses such a file.
+        claim_command: hold the arm's command claim while the cell is open (one commander per arm): refused
+            when another runtime holds it. False only for a cell that never moves the arm.
 
     Raises:
         CellError: a device is missing or refused (the message says which and why); nothing stays open.
@@ -613,6 +621,10 @@ def open_cell(
             except DeviceTimeoutError as e2:
                 raise CellError(f"the spawned mock KUKA does not answer on {listen}: {e2}") from e2
         opened.append(arm.disconnect)
+        claim: CommandClaim | None = None
+        if claim_command:
+            claim = _claim_command(session, config, keys)
+            opened.insert(0, claim.release)
 
         cautery = ZenohCautery(session=session, prefix=config.robot.namespace)
         cautery.connect()
@@ -637,6 +649,7 @@ def open_cell(
             keys=keys,
             truth=truth,
             mock_process=mock,
+            command_claim=claim,
             _subscribers=subscribers,
         )
         watch_cell(cell)  # closed at interpreter exit if its owner never closes it (runtime.exit_guard)
@@ -650,6 +663,27 @@ def open_cell(
         if mock is not None:
             _stop_process(mock)
         raise
+
+
+def _claim_command(session: Any, config: CellConfig, keys: WireKeys) -> CommandClaim:
+    """The arm's command claim held on ``session``, asked through a client of the cell's connect endpoints
+    (:mod:`hardware.command_claim`: a peer would not see the tokens of the node's other peers); a listen-only
+    cell, or a client cell, asks on its own session."""
+    query = None
+    if config.zenoh.connect and config.zenoh.mode != "client":
+        try:
+            query = open_session(client_endpoints(config.zenoh))
+        except HardwareError as e:
+            raise CellError(f"cannot open a zenoh client to claim the arm's command: {e}") from e
+    try:
+        claim = CommandClaim(session, keys.commanders, query_session=query)
+        claim.claim()
+        return claim
+    except HardwareError as e:  # CommandClaimedError: another runtime commands this arm
+        raise CellError(str(e)) from e
+    finally:
+        if query is not None:
+            query.close()  # type: ignore[no-untyped-call]
 
 
 def rearm_hint(config: CellConfig) -> str:

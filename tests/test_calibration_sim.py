@@ -128,6 +128,9 @@ def session(mock: MockKukaProcess, tmp_path_factory: pytest.TempPathFactory) -> 
         try:
             cal = run.run_all()
             report = run.check(cal, points_task=[[0.0, -0.40, 0.05], [0.0, -0.3, 0.05]])
+            # done commanding: the module's tests open cells of their own on this arm (one claim at a time)
+            assert cell.command_claim is not None
+            cell.command_claim.release()
             yield {"cell": cell, "run": run, "cal": cal, "report": report, "out": out}
         finally:
             run.close()

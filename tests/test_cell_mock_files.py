@@ -190,3 +190,26 @@ def test_a_mock_of_another_namespace_on_the_endpoint_is_named_not_a_spawn_timeou
     msg = str(info.value)
     assert f"no arm state on 'lbrx/state' from {mk.endpoint}" in msg, msg
     assert f"something already listens on {mk.endpoint}" in msg and "another robot.namespace" in msg, msg
+
+
+def test_a_second_cell_on_one_arm_is_refused_while_the_first_is_open(tmp_path: Path, start_mock_kuka: Any) -> None:
+    """Two ``cautery move`` on one mock arm both streamed (helper-60: 95 and 24 setpoints, until the mock's
+    velocity guard tripped). The second cell is now refused before anything is sent, naming the holder; once
+    the first closes, the arm can be claimed again."""
+    mk = start_mock_kuka()
+    config = load_cell_config(sim_cell_file(tmp_path, mk.endpoint))
+    first = open_cell(config, spawn_mock=False)
+    try:
+        assert first.command_claim is not None and first.command_claim.held
+        with pytest.raises(CellError, match=r"another runtime is commanding the arm 'lbr'") as e:
+            open_cell(config, spawn_mock=False)
+        assert first.command_claim.key in str(e.value) and "nothing was sent" in str(e.value)
+        watcher = open_cell(config, spawn_mock=False, claim_command=False)  # a cell that never moves: let be
+        watcher.close()
+    finally:
+        first.close()
+    again = open_cell(config, spawn_mock=False)
+    try:
+        assert again.command_claim is not None and again.command_claim.held
+    finally:
+        again.close()
