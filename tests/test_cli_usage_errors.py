@@ -44,8 +44,9 @@ def test_what_is_not_an_option_value_gives_none() -> None:
     assert given_value(seed, ["plan", "--seedling", "3"]) is None
     assert given_value(_option("trial", "yes"), ["trial", "--yes"]) is None  # a flag has no value
     assert given_value(_option("replay", "log"), ["replay", "x.mcap"]) is None  # an argument
-    # several values: the first is not the bad one in `--to 0.12 x 0.2`
-    assert given_value(_option("move", "to"), ["move", "--to", "0.12", "x", "0.2"]) is None
+    # several values: all of them, as typed (which one is bad is not known: `--to 0.12 x 0.2`)
+    assert given_value(_option("move", "to"), ["move", "--to", "0.12", "x", "0.2"]) == "0.12 x 0.2"
+    assert given_value(_option("move", "to"), ["move", "--to", "0.12", "x"]) is None  # too few: not told
     assert given_value(None, ["--seed", "3"]) is None
 
 
@@ -126,3 +127,33 @@ def test_without_rich_a_bare_group_still_prints_its_help() -> None:
     )  # fmt: skip
     assert r.returncode == 2
     assert "kuka" in r.stdout + r.stderr and "render" in r.stdout + r.stderr, (r.stdout, r.stderr)
+
+
+def test_a_closed_stdout_pipe_is_said_and_exits_as_sigpipe() -> None:
+    """``cautery plan | true`` exited 1 with no word (helper-59), a status no command documents: now one line
+    on stderr and 141 (128 + SIGPIPE), what a shell reports for a program whose pipe ended."""
+    import subprocess
+    import sys
+
+    from runtime.cli.usage_errors import STDOUT_CLOSED
+
+    prog = (
+        "import typer\n"
+        "from runtime.cli.usage_errors import run_app\n"
+        "app = typer.Typer()\n"
+        "@app.command()\n"
+        "def talk() -> None:\n"
+        "    for _ in range(100000):\n"
+        "        print('x' * 80)\n"
+        "@app.command()\n"
+        "def other() -> None:\n"
+        "    pass\n"
+        "run_app(app, ['talk'])\n"
+    )
+    p = subprocess.Popen([sys.executable, "-c", prog], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert p.stdout is not None
+    p.stdout.read(100)
+    p.stdout.close()  # the reader ends, as `| head -c 100` does
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == STDOUT_CLOSED == 141, (p.returncode, err)
+    assert "stdout closed by its reader" in err and "Traceback" not in err, err

@@ -14,20 +14,43 @@ from typing import Any
 
 import typer
 
-__all__ = ["given_value", "run_app"]
+__all__ = ["STDOUT_CLOSED", "given_value", "run_app"]
+
+STDOUT_CLOSED = 141
+"""Exit status when stdout's reader ended first: 128 + SIGPIPE, what a shell reports for a program the pipe
+ended (Python ignores SIGPIPE and gets ``BrokenPipeError`` instead; it exited 1 with no word)."""
+
+
+def _stdout_closed() -> None:
+    """Exit :data:`STDOUT_CLOSED` with one line on stderr; stdout pointed at /dev/null first, so the
+    interpreter's own flush at exit does not fail on the closed pipe."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.__stdout__.fileno() if sys.__stdout__ is not None else 1)
+    except (OSError, ValueError):  # no stdout at all
+        pass
+    try:
+        print("cautery: stdout closed by its reader (a pipe that ended): the rest of the output is lost",
+              file=sys.stderr)  # fmt: skip
+    except OSError:  # stderr gone too
+        pass
+    sys.exit(STDOUT_CLOSED)
 
 
 def given_value(param: Any, args: Sequence[str]) -> str | None:
     """The text given on the command line for the option ``param``, or None when it cannot be told.
 
-    ``--seed -1`` and ``--seed=-1`` both give ``"-1"``. None for an argument (not an option), a flag, an option
-    that takes several values (``--to X Y Z``: which one was bad is not known), an option given more than once
-    (which one was bad is not known either) and an option that is not on the line.
+    ``--seed -1`` and ``--seed=-1`` both give ``"-1"``; an option of several values gives them all, as typed
+    (``--to a b c`` → ``"a b c"``: which one was bad is not known). None for an argument (not an option), a
+    flag, an option given more than once (which one was bad is not known) and an option not on the line.
     """
     # duck-typed: Typer's option class (its own copy of click's since 0.23) or click's
     if getattr(param, "param_type_name", None) != "option" or getattr(param, "is_flag", False):
         return None
-    if getattr(param, "nargs", 1) != 1 or getattr(param, "multiple", False):
+    nargs = getattr(param, "nargs", 1)
+    if not isinstance(nargs, int) or nargs < 1 or getattr(param, "multiple", False):
         return None
     opts = (*getattr(param, "opts", ()), *getattr(param, "secondary_opts", ()))
     names = [n for n in opts if isinstance(n, str) and n.startswith("-")]
@@ -38,12 +61,12 @@ def given_value(param: Any, args: Sequence[str]) -> str | None:
         if a == "--":
             break
         if a in names:
-            if i + 1 < len(args):
-                found.append(args[i + 1])
-            i += 2
+            if i + nargs < len(args):
+                found.append(" ".join(args[i + 1 : i + 1 + nargs]))
+            i += 1 + nargs
             continue
         for n in names:
-            if n.startswith("--") and a.startswith(n + "="):
+            if nargs == 1 and n.startswith("--") and a.startswith(n + "="):
                 found.append(a[len(n) + 1 :])
         i += 1
     return found[0] if len(found) == 1 else None
@@ -81,6 +104,12 @@ def run_app(app: Any, args: Sequence[str] | None = None, prog_name: str | None =
     rich = _rich(app)
     try:
         rv = app(args=argv, prog_name=prog_name, standalone_mode=False)
+    except BrokenPipeError:  # the reader of stdout ended (`… | head`): say so, once, and exit as SIGPIPE would
+        _stdout_closed()
+    except SystemExit as e:  # Typer's own answer to a closed stdout: exit 1, stdout wrapped, no word
+        if e.code == 1 and type(sys.stdout).__name__ == "PacifyFlushWrapper":
+            _stdout_closed()
+        raise
     except typer.BadParameter as e:
         given = given_value(e.param, argv)
         if given is not None and repr(given) not in e.message:
