@@ -95,7 +95,9 @@ at least one period old; a timeout of one period or less stops every motion as s
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+    # every number finite: a NaN failed the range checks with the bound's message ("rate_hz = nan: Input should be
+    # less than or equal to 1000"), now "Input should be a finite number"
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True, allow_inf_nan=False)
 
 
 class CellKind(str, Enum):

@@ -574,3 +574,20 @@ def test_a_cell_whose_cut_or_watchdog_could_only_fail_in_motion_is_refused_at_lo
         cut={"amplitude": 0.008}, control={"rate_hz": 20.0}, safety={"state_timeout": 0.1}
     )
     assert (ok.cut.amplitude, ok.safety.state_timeout) == (0.008, 0.1)
+
+
+@pytest.mark.parametrize(
+    ("patch", "field"),
+    [
+        ({"control": {"rate_hz": float("nan")}}, "control.rate_hz = nan"),
+        ({"control": {"tool_speed": float("inf")}}, "control.tool_speed = inf"),
+        ({"safety": {"workspace_max": [0.15, float("nan"), 0.25]}}, "safety.workspace_max.1 = nan"),
+        ({"cut": {"duration": float("-inf")}}, "cut.duration = -inf"),
+    ],
+)
+def test_a_non_finite_number_is_named_as_such_not_by_a_bound_it_fails(patch: dict[str, Any], field: str) -> None:
+    """helper-59: ``rate_hz: .nan`` was refused with "Input should be less than or equal to 1000" — true of no
+    NaN. Every number of a cell file must be finite, and the refusal says that."""
+    with pytest.raises(ConfigError) as e:
+        load_cell_config("sim").with_overrides(**patch)
+    assert f"{field}: Input should be a finite number" in str(e.value), e.value

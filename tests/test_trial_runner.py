@@ -274,6 +274,17 @@ def test_refused_when_log_dir_unwritable(homing_stack: Path, tmp_path: Path) -> 
     assert r.outcome is TrialOutcome.REFUSED and PreflightCheck.LOG_DIR.value in r.reason and r.log_path is None
 
 
+def test_a_log_dir_that_is_a_file_is_named_as_such(homing_stack: Path, tmp_path: Path) -> None:
+    """``--log-dir trial.mcap`` (a file): "cannot be written: File exists" (helper-59) — now what it is."""
+    a_file = tmp_path / "trial.mcap"
+    a_file.write_bytes(b"not a folder")
+    opts = TrialOptions(seed=1, models=homing_stack)
+    r = TrialRunner(_cfg("tcp/127.0.0.1:9", a_file), opts, PreapprovedOperator()).run()
+    assert r.outcome is TrialOutcome.REFUSED and r.log_path is None
+    assert f"log directory '{a_file}' is a file, not a directory" in r.reason, r.reason
+    assert a_file.read_bytes() == b"not a folder"
+
+
 def test_refused_when_the_log_file_cannot_be_created(homing_stack: Path, tmp_path: Path) -> None:
     cfg = _cfg("tcp/127.0.0.1:9", tmp_path / "logs")
     runner = TrialRunner(cfg, TrialOptions(seed=1, models=homing_stack), PreapprovedOperator())

@@ -39,6 +39,11 @@ class PreflightRefused(CauteryRuntimeError):
 
 def check_log_dir(path: Path, min_free_mb: float) -> Path:
     """Create ``path`` if needed, prove it is writable and has ``min_free_mb`` free [MB]; return it resolved."""
+    if path.exists() and not path.is_dir():  # mkdir's answer would be "File exists"
+        raise PreflightRefused(
+            PreflightCheck.LOG_DIR,
+            f"log directory {str(path)!r} is a file, not a directory: give a folder for the logs",
+        )
     try:
         path.mkdir(parents=True, exist_ok=True)
         probe = path / f".write-probe-{uuid.uuid4().hex}"
