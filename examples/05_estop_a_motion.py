@@ -18,11 +18,11 @@ import time
 
 import numpy as np
 
-from hardware.zenoh_session import ZenohEndpoints, ZenohMode
 from runtime.cell import open_cell, wait_commandable
 from runtime.cell_config import CellKind, load_cell_config
 from runtime.estop_sender import send_estop
 from runtime.executor.executor import ExecutionResult, Executor, Frame
+from runtime.zenoh_endpoints import client_endpoints
 
 
 def main() -> None:
@@ -45,7 +45,11 @@ def main() -> None:
 
         q0 = joints()
         start = cell.frames.base_to_task(cell.kinematics.tcp_position(q0))
-        target = start + np.array([0.08, 0.06, 0.06])  # a long move: 12 cm (task frame)
+        # a long move (up to 12 cm, task frame) from wherever the tip is, kept inside the workspace box (2 cm in)
+        lo = np.array(cfg.safety.workspace_min) + 0.02
+        hi = np.array(cfg.safety.workspace_max) - 0.02
+        step = np.array([0.08, 0.06, 0.06])
+        target = np.clip(np.where(start + step <= hi, start + step, start - step), lo, hi)
         results: list[ExecutionResult] = []
         with Executor.from_cell(cell) as ex:
             mover = threading.Thread(target=lambda: results.append(ex.move_to(target, Frame.TASK)))
@@ -57,10 +61,7 @@ def main() -> None:
                 time.sleep(0.01)
             # the second node: a client session of its own to the cell's endpoint (and its TLS files), as
             # `cautery estop` opens
-            endpoints = ZenohEndpoints(
-                mode=ZenohMode.CLIENT, connect=tuple(cfg.zenoh.connect), **cfg.zenoh.tls.session_files()
-            )
-            report = send_estop(endpoints, cfg.robot.namespace, "example 5")
+            report = send_estop(client_endpoints(cfg.zenoh), cfg.robot.namespace, "example 5")
             mover.join(30.0)
         print(f"e-stop acknowledged by {len(report.acknowledged)} runtime(s) in {report.waited_s:.3f} s:")
         for ack in report.acknowledged:

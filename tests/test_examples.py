@@ -83,16 +83,36 @@ def test_05_estop_a_motion(mock_kuka, tmp_path: Path) -> None:
 
 @pytest.mark.hil
 @RELAXED_MOCK
+def test_05_runs_from_wherever_the_tip_is(mock_kuka, tmp_path: Path) -> None:
+    """helper-60: after a move to the box's far side, example 5 aimed 12 cm on, outside the box, and was
+    refused; its target now stays inside the box from any start."""
+    from tests.conftest import CAUTERY, sim_cell_file
+
+    cell = sim_cell_file(tmp_path, mock_kuka.endpoint)
+    moved = subprocess.run(
+        [CAUTERY, "move", "--cell", str(cell), "--to", "0.1", "-0.4", "0.1"],
+        capture_output=True, text=True, timeout=180,
+    )  # fmt: skip
+    assert moved.returncode == 0, (moved.stdout, moved.stderr)
+    # the motion's end ended the mock's commanding session, as the real arm's: its pendant (the mock's) again
+    rearm = subprocess.run([CAUTERY, "sim", "rearm", "--cell", str(cell)], capture_output=True, text=True, timeout=60)
+    assert rearm.returncode == 0, (rearm.stdout, rearm.stderr)
+    out = _run("05_estop_a_motion.py", "--cell", str(cell))
+    assert "motion status estop" in out, out
+
+
+@pytest.mark.hil
+@RELAXED_MOCK
 def test_05_ends_when_its_move_is_refused(mock_kuka, tmp_path: Path) -> None:
-    """A move refused before it starts (here: its 12 cm target beyond the workspace box) left the example
-    waiting forever for the arm to move."""
+    """A move refused before it starts (here: the tip rests below the workspace box's floor, where no supervised
+    motion starts) left the example waiting forever for the arm to move."""
     import yaml
 
     from tests.conftest import sim_cell_file
 
     cell = sim_cell_file(tmp_path, mock_kuka.endpoint)
     data = yaml.safe_load(cell.read_text())
-    data["safety"]["workspace_max"] = [0.15, -0.25, 0.25]
+    data["safety"]["workspace_min"] = [-0.15, -0.6, 0.07]  # the tip rests at task z 0.05
     cell.write_text(yaml.safe_dump(data))
     p = subprocess.run(
         [sys.executable, str(EXAMPLES / "05_estop_a_motion.py"), "--cell", str(cell)],
