@@ -248,6 +248,10 @@ def test_cli_verify_passes_and_fails_naming_the_file(stack: Path) -> None:
     ok = runner.invoke(app, ["models", "verify", str(stack)])
     assert ok.exit_code == 0, ok.output
     assert "verified: OK" in ok.output
+    # what the gate is: this stack's threshold is a placeholder (no calibration) — a real cell refuses it
+    assert "ood gate: threshold" in ok.output and "UNCALIBRATED" in ok.output and "a real cell refuses it" in ok.output
+    shipped = runner.invoke(app, ["models", "verify", "--no-run"])
+    assert shipped.exit_code == 0 and "calibrated on 500 in-distribution clouds" in shipped.output, shipped.output
     path = stack / "policy.onnx"
     data = bytearray(path.read_bytes())
     data[-10] ^= 0xFF

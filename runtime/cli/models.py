@@ -51,6 +51,18 @@ def _print_report(report: VerificationReport) -> None:
         typer.echo(f"  {'ok  ' if f.ok else 'FAIL'} {f.role.value:8s} {f.file:20s} sha256 {digest}")
         for issue in f.issues:
             typer.echo(f"       {issue}")
+    m = report.manifest
+    if m is not None:  # not a problem of the files: what the gate is (a real cell plans only with a calibrated one)
+        c = m.ood.calibration
+        typer.echo(
+            f"  ood gate: threshold {m.ood.threshold:.3g} m², "
+            + (
+                f"calibrated on {c.n_clouds} in-distribution clouds (p99 {c.p99:.3g} m², max {c.max:.3g} m²)"
+                if c is not None
+                else "UNCALIBRATED (no ood.calibration: random weights or an imported checkpoint) — the sim cell "
+                "plans with it, a real cell refuses it"
+            )
+        )
     typer.echo("verified: OK" if report.ok else f"verification FAILED: {len(report.issues)} problem(s)")
 
 
