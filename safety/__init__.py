@@ -57,7 +57,7 @@ from safety.stop import (
     predicted_stop_distance,
     stop_acceleration,
 )
-from safety.supervisor import SetpointSupervisor, Verdict
+from safety.supervisor import SetpointSupervisor, StopBounds, Verdict
 from safety.tool_kinematics import ToolKinematics
 from safety.violation import SafetyAction, SafetyEvent, Violation, ViolationKind
 from safety.watchdog import DeadlineCounter, StateWatchdog
@@ -122,6 +122,7 @@ __all__ = [
     "ArmSnapshot",
     "Verdict",
     "SetpointSupervisor",
+    "StopBounds",
     # watchdogs, e-stop, interlock
     "StateWatchdog",
     "DeadlineCounter",

@@ -96,7 +96,7 @@ from safety.violation import SafetyAction, SafetyEvent, Violation, ViolationKind
 if TYPE_CHECKING:
     from safety import _check_kernel
 
-__all__ = ["Verdict", "SetpointSupervisor"]
+__all__ = ["Verdict", "StopBounds", "SetpointSupervisor"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -109,6 +109,26 @@ _Array = FloatArray | None
 _Before = tuple[_Array, _Array, _Array, _Array, _Array, bool, bool]
 _MIN_DT = 1e-4
 _MAX_DT = 0.1
+
+
+@dataclass(frozen=True)
+class StopBounds:
+    """The joint positions a stop must stay within while the supervisor is STOPPING.
+
+    Attributes:
+        lower, upper: [rad], shape (n,) each (read-only copies).
+    """
+
+    lower: FloatArray
+    upper: FloatArray
+
+    def __post_init__(self) -> None:
+        for name in ("lower", "upper"):
+            a = np.array(getattr(self, name), dtype=np.float64)
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+        if self.lower.shape != self.upper.shape or self.lower.ndim != 1:
+            raise SafetyError(f"StopBounds: lower {self.lower.shape} and upper {self.upper.shape} must be (n,) each")
 
 
 @dataclass(frozen=True)
@@ -281,12 +301,12 @@ class SetpointSupervisor:
             return None if self._q1 is None else self._q1.copy()
 
     @property
-    def stop_envelope(self) -> tuple[FloatArray, FloatArray] | None:
-        """(lower, upper) joint positions [rad], each (n,), a stop must stay within while STOPPING."""
+    def stop_envelope(self) -> StopBounds | None:
+        """The joint positions [rad] a stop must stay within while STOPPING, or None (not stopping)."""
         with self._lock:
             if self._stop_lo is None or self._stop_hi is None:
                 return None
-            return self._stop_lo.copy(), self._stop_hi.copy()
+            return StopBounds(self._stop_lo, self._stop_hi)
 
     @property
     def last_tip(self) -> FloatArray | None:

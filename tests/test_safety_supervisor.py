@@ -611,7 +611,8 @@ def test_stop_timeout_and_envelope() -> None:
     env = sup.stop_envelope
     s = sup.stop_start()
     assert env is not None and s is not None
-    lo, hi = env
+    lo, hi = env.lower, env.upper
+    assert not lo.flags.writeable and not hi.flags.writeable
     assert np.all(lo <= s.q) and np.all(s.q <= hi) and np.any(hi - lo > 1e-4)
     # too late: the stop must finish within its planned duration plus the grace period — by the clock and by
     # the number of setpoints. Here every row goes out on time, but the stop never comes to rest: after its

@@ -123,7 +123,7 @@ def assert_same_state(fast: SetpointSupervisor, ref: SetpointSupervisor, where: 
     ef, er = fast.stop_envelope, ref.stop_envelope
     assert (ef is None) == (er is None), where
     if ef is not None and er is not None:
-        assert same_array(ef[0], er[0]) and same_array(ef[1], er[1]), where
+        assert same_array(ef.lower, er.lower) and same_array(ef.upper, er.upper), where
     assert fast.accepted_count == ref.accepted_count, where
     evf, evr = fast.events(), ref.events()
     assert len(evf) == len(evr) and all(same_event(a, b) for a, b in zip(evf, evr, strict=True)), where
