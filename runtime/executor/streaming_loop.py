@@ -631,7 +631,6 @@ class StreamingLoop:
         self._cpu = np.zeros(settings.history)
         self._wakes = np.zeros(settings.history)
         self._over_budget = 0
-        self._completed: list[tuple[str, int, float]] = []
 
     # ------------------------------------------------------------------------------------ properties
     @property
@@ -708,11 +707,6 @@ class StreamingLoop:
     def busy(self) -> bool:
         """True while a submitted motion chain (or a stop after a fault) is not complete."""
         return not self._done.is_set()
-
-    @property
-    def completed(self) -> tuple[tuple[str, int, float], ...]:
-        """(label, cycle, monotonic time [s]) of every motion source that finished."""
-        return tuple(self._completed)
 
     # --------------------------------------------------------------------------------------- control
     def submit(self, factories: Sequence[MotionFactory]) -> None:
@@ -1108,7 +1102,6 @@ class StreamingLoop:
         if step is not None and step.finished:
             if self._cautery_on:
                 self._cautery_off(now)
-            self._completed.append((label, self._cycle_index, now))
             self._active = None
             with self._lock:
                 if not self._queue:
