@@ -623,7 +623,7 @@ def open_cell(
         opened.append(arm.disconnect)
         claim: CommandClaim | None = None
         if claim_command:
-            claim = _claim_command(session, config, keys)
+            claim = _claim_command(session, config, keys, estop)
             opened.insert(0, claim.release)
 
         cautery = ZenohCautery(session=session, prefix=config.robot.namespace)
@@ -665,25 +665,32 @@ def open_cell(
         raise
 
 
-def _claim_command(session: Any, config: CellConfig, keys: WireKeys) -> CommandClaim:
-    """The arm's command claim held on ``session``, asked through a client of the cell's connect endpoints
-    (:mod:`hardware.command_claim`: a peer would not see the tokens of the node's other peers); a listen-only
-    cell, or a client cell, asks on its own session."""
+def _claim_command(session: Any, config: CellConfig, keys: WireKeys, estop: EStopLatch) -> CommandClaim:
+    """The arm's command claim held on ``session``, asked and watched through a client of the cell's connect
+    endpoints, open while the claim is held (:mod:`hardware.command_claim`: a peer would not see the tokens of
+    the node's other peers); a listen-only cell, or a client cell, asks on its own session. Another runtime's
+    token appearing while it is held latches the cell's e-stop."""
     query = None
     if config.zenoh.connect and config.zenoh.mode != "client":
         try:
             query = open_session(client_endpoints(config.zenoh))
         except HardwareError as e:
             raise CellError(f"cannot open a zenoh client to claim the arm's command: {e}") from e
+
+    def conflict(key: str) -> None:
+        estop.trigger(EStopSource.ZENOH, f"another runtime claimed this arm while this one commands it ({key})")
+
     try:
-        claim = CommandClaim(session, keys.commanders, query_session=query)
-        claim.claim()
-        return claim
-    except HardwareError as e:  # CommandClaimedError: another runtime commands this arm
-        raise CellError(str(e)) from e
-    finally:
+        claim = CommandClaim(session, keys.commanders, query_session=query, owns_query=True, on_conflict=conflict)
+    except BaseException:
         if query is not None:
             query.close()  # type: ignore[no-untyped-call]
+        raise
+    try:
+        claim.claim()  # a refused claim is released: its query session closed with it
+    except HardwareError as e:  # CommandClaimedError: another runtime commands this arm
+        raise CellError(str(e)) from e
+    return claim
 
 
 def rearm_hint(config: CellConfig) -> str:

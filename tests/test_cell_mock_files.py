@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import logging
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
@@ -206,6 +207,23 @@ def test_a_second_cell_on_one_arm_is_refused_while_the_first_is_open(tmp_path: P
         assert first.command_claim.key in str(e.value) and "nothing was sent" in str(e.value)
         watcher = open_cell(config, spawn_mock=False, claim_command=False)  # a cell that never moves: let be
         watcher.close()
+        # a token that appears while the claim is held (a runtime that claimed while this one's was gone):
+        # the cell latches its e-stop — the loop stops the arm, the cautery goes off
+        from hardware.zenoh_session import ZenohEndpoints, ZenohMode, open_session
+
+        time.sleep(2.5)  # past the watch's confirmation: the refused cell's claim attempt stopped nothing
+        assert not first.estop.is_triggered, first.estop.reason
+        other = open_session(ZenohEndpoints(mode=ZenohMode.CLIENT, connect=(mk.endpoint,)))
+        try:
+            token = other.liveliness().declare_token(f"{first.keys.commanders}/pid1-elsewhere-00000000")
+            deadline = time.monotonic() + 10.0
+            while not first.estop.is_triggered and time.monotonic() < deadline:
+                time.sleep(0.02)
+            token.undeclare()
+        finally:
+            other.close()
+        assert first.estop.is_triggered
+        assert "another runtime claimed this arm" in (first.estop.reason or ""), first.estop.reason
     finally:
         first.close()
     again = open_cell(config, spawn_mock=False)

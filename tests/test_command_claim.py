@@ -8,6 +8,7 @@ while the first is alive, two at the same instant are never both granted, and a 
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Iterator
 from typing import Any
 
@@ -61,11 +62,65 @@ def test_a_claim_dies_with_its_session(sessions: list[Any]) -> None:
     """A runtime killed while it holds the claim (its session gone): the next one is not blocked by it."""
     a = claim(sessions, 1)
     a.claim()
-    sessions[1].close()
     b = claim(sessions, 2, timeout_s=1.0)
-    b.claim()  # zenoh withdrew the dead session's token
+    assert b.others() == [a.key]
+    sessions[1].close()
+    deadline = time.monotonic() + 10.0
+    while b.others() and time.monotonic() < deadline:  # zenoh withdraws the dead session's token
+        time.sleep(0.05)
+    b.claim()
     assert b.held
     b.release()
+
+
+def test_an_answer_that_does_not_list_the_claims_own_token_is_refused(sessions: list[Any]) -> None:
+    """Asked where the tokens cannot be seen (here: a session of a network of its own), no other holder is
+    proof of nothing: the claim is refused, not granted on an empty answer."""
+    alone = open_session(ZenohEndpoints(listen=(f"tcp/127.0.0.1:{free_port()}",)))
+    try:
+        c = CommandClaim(sessions[1], KEY, query_session=alone)
+        with pytest.raises(HardwareError, match="did not list this claim's own token") as e:
+            c.claim()
+        assert not isinstance(e.value, CommandClaimedError) and not c.held
+        assert claim(sessions, 2).others() == []  # its token withdrawn
+    finally:
+        alone.close()
+
+
+def test_a_token_that_appears_and_stays_while_the_claim_is_held_is_reported(sessions: list[Any]) -> None:
+    """A runtime stalled past zenoh's lease loses its token; another claims; both come back. The holder's
+    watch reports the other token once it has stayed ``confirm_s`` (the cell latches its e-stop on it) — but
+    not a second runtime's claim attempt, refused because this one holds the arm (its token withdrawn at once):
+    that must not stop the runtime it was refused for."""
+    seen: list[str] = []
+    got = threading.Event()
+
+    def conflict(key: str) -> None:
+        seen.append(key)
+        got.set()
+
+    a = CommandClaim(sessions[1], KEY, query_session=sessions[3], confirm_s=1.0, on_conflict=conflict)
+    a.claim()
+    with pytest.raises(CommandClaimedError):
+        claim(sessions, 2).claim()  # refused: its token came and went
+    time.sleep(1.5)
+    assert seen == [] and not got.is_set()
+    intruder = sessions[2].liveliness().declare_token(f"{KEY}/pid1-elsewhere-00000000")  # and stays
+    try:
+        assert got.wait(5.0), "the other token was not reported"
+        assert seen == [f"{KEY}/pid1-elsewhere-00000000"] and a.conflicts == tuple(seen)
+    finally:
+        intruder.undeclare()
+    a.release()
+    late = sessions[2].liveliness().declare_token(f"{KEY}/pid2-elsewhere-00000000")
+    time.sleep(1.5)
+    late.undeclare()
+    assert seen == [f"{KEY}/pid1-elsewhere-00000000"]  # released: no longer watching
+
+
+def test_the_confirmation_outlasts_a_refused_claims_token(sessions: list[Any]) -> None:
+    with pytest.raises(HardwareError, match=r"confirm_s must be in \(settle_s \+ timeout_s = 0.7, 60\]"):
+        CommandClaim(sessions[1], KEY, confirm_s=0.7)
 
 
 def _race(claims: list[CommandClaim]) -> list[bool]:
@@ -123,3 +178,4 @@ def test_peers_of_one_node_do_not_see_each_others_tokens_by_their_own_session(se
     assert CommandClaim(sessions[2], KEY).others() == []  # the peer's own view: blind to A
     assert claim(sessions, 2).others() == [a.key]  # through the client: seen
     a.release()
+
