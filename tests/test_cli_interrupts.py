@@ -209,13 +209,31 @@ def test_cautery_trial_ends_with_a_final_guard(tmp_path: Path, monkeypatch: pyte
 
 
 @pytest.mark.parametrize("sig", GUARDED_SIGNALS)
-def test_a_signal_while_the_app_imports_is_held_then_the_handlers_are_put_back(sig: signal.Signals) -> None:
+def test_a_signal_while_the_app_imports_ends_the_process_at_once_as_an_abort(sig: signal.Signals) -> None:
+    """Inside the hold (only imports run there) a signal ends the process at once: one line, exit 4 — a
+    SIGTERM to a spawned mock no longer waits for its imports. After the hold the handlers are as before."""
+    import subprocess
+    import sys
+
+    from runtime.cli.exit_codes import ExitCode
     from runtime.cli.main import _signals_held
 
+    prog = (
+        "import os, signal, sys, time\n"
+        "from runtime.cli.main import _signals_held\n"
+        "with _signals_held():\n"
+        f"    os.kill(os.getpid(), {int(sig)})\n"
+        "    time.sleep(5)\n"
+        "    print('not ended', flush=True)\n"
+    )
+    t0 = time.monotonic()
+    p = subprocess.run([sys.executable, "-c", prog], capture_output=True, text=True, timeout=60)
+    assert p.returncode == ExitCode.ABORTED and "not ended" not in p.stdout, (p.returncode, p.stdout, p.stderr)
+    assert f"cautery: {sig.name} while starting: aborted before anything was started" in p.stderr, p.stderr
+    assert time.monotonic() - t0 < 4.0  # at once, not after the block
     before = signal.getsignal(sig)
-    with _signals_held() as held:
-        _deliver(sig)  # neither a KeyboardInterrupt nor the default action (SIGTERM, SIGHUP end the process)
-    assert held == [sig]
+    with _signals_held():
+        assert signal.getsignal(sig) is not before
     assert signal.getsignal(sig) is before
 
 

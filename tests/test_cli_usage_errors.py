@@ -103,16 +103,22 @@ def _toy() -> typer.Typer:
 
 
 @pytest.mark.parametrize(
-    ("args", "code"),
-    [([], 0), (["--how", "exit4"], 4), (["--how", "ctrl-c"], 130), (["--how", "abort"], 1),
-     (["--how", "sysexit"], 7), (["--n", "-1"], 2), (["--bogus"], 2)],
+    ("args", "code", "ours"),
+    [([], 0, 0), (["--how", "exit4"], 4, 4), (["--how", "ctrl-c"], 130, 4), (["--how", "abort"], 1, 1),
+     (["--how", "sysexit"], 7, 7), (["--n", "-1"], 2, 2), (["--bogus"], 2, 2)],
 )
-def test_run_app_exits_as_typers_standalone_mode_does(args: list[str], code: int) -> None:
+def test_run_app_exits_as_typers_standalone_mode_does(
+    args: list[str], code: int, ours: int, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """As Typer's standalone mode, but a Ctrl-C that escaped the command (no guard of its own caught it: its
+    setup) is the abort every command documents, 4 — Typer's 130 is no status of ours (helper-59/62)."""
     from runtime.cli.usage_errors import run_app
 
     with pytest.raises(SystemExit) as ei:
         run_app(_toy(), args, prog_name="toy")
-    assert ei.value.code == code
+    assert ei.value.code == ours
+    if ours != code:
+        assert "interrupted (Ctrl-C) before the command started anything: aborted" in capsys.readouterr().err
     with pytest.raises(SystemExit) as ei:  # the reference: Typer itself
         _toy()(args=args, prog_name="toy")
     assert ei.value.code == code

@@ -10,13 +10,13 @@ from __future__ import annotations
 
 import contextlib
 import faulthandler
+import os
 import signal
 import sys
 from collections.abc import Iterator
 from typing import Any
 
 from runtime.cli.exit_codes import ExitCode
-from runtime.cli.usage_errors import run_app
 
 __all__ = ["main"]  # and `app`, the whole app, imported on first use (__getattr__)
 
@@ -35,42 +35,46 @@ def main() -> None:
     """Console-script entry point.
 
     ``kill -USR1 <pid>`` prints every thread's Python stack to stderr (a hung process can be diagnosed
-    without stopping it; the process goes on).
+    without stopping it; the process goes on). A Ctrl-C (SIGTERM, SIGHUP) while the command line imports what
+    it needs ends it at once: exit 4, nothing started (:func:`_signals_held`).
     """
-    if hasattr(signal, "SIGUSR1"):
-        faulthandler.register(signal.SIGUSR1, file=sys.stderr, all_threads=True)
-    if sys.argv[1:2] == ["estop"]:
-        import typer
+    with _signals_held():  # typer, then the command's modules: ~2 s in which nothing has started yet
+        if hasattr(signal, "SIGUSR1"):
+            faulthandler.register(signal.SIGUSR1, file=sys.stderr, all_threads=True)
+        from runtime.cli.usage_errors import run_app
 
-        from runtime.cli.estop import estop
+        if sys.argv[1:2] == ["estop"]:
+            import typer
 
-        estop_app = typer.Typer(add_completion=False, pretty_exceptions_enable=False)
-        estop_app.command()(estop)
-        run_app(estop_app, sys.argv[2:], prog_name="cautery estop")
-    with _signals_held() as held:  # the whole app's imports: ~2 s in which nothing has started yet
-        from runtime.cli.app import app
-    if held:
-        name = signal.Signals(held[0]).name
-        sys.stderr.write(f"cautery: {name} while starting: aborted before anything was started\n")
-        sys.exit(int(ExitCode.ABORTED))
-    run_app(app)  # Typer's standalone mode, with the value given in a bad option's message
+            from runtime.cli.estop import estop
+
+            estop_app = typer.Typer(add_completion=False, pretty_exceptions_enable=False)
+            estop_app.command()(estop)
+            app, args, prog = estop_app, sys.argv[2:], "cautery estop"
+        else:
+            from runtime.cli.app import app
+
+            args, prog = None, None
+    run_app(app, args, prog_name=prog)  # Typer's standalone mode, with the value given in a bad option's message
 
 
 @contextlib.contextmanager
-def _signals_held() -> Iterator[list[int]]:
-    """Ctrl-C, SIGTERM and SIGHUP noted, not raised, while the block runs, then the previous handlers back: a
-    Ctrl-C in the middle of a library's import left a traceback, exit 130, or an open3d ``ImportError``
-    (exit 1) — the operator reads "aborted" (exit 4) as for any Ctrl-C before a trial starts."""
-    got: list[int] = []
+def _signals_held() -> Iterator[None]:
+    """While the block runs, Ctrl-C, SIGTERM and SIGHUP end the process at once with one line and exit 4
+    (aborted): only imports run there, nothing to stop or close — a Ctrl-C in the middle of a library's import
+    left a traceback, exit 130, or an open3d ``ImportError`` (exit 1), and a SIGTERM to a spawned mock waited
+    for its imports. The previous handlers come back after the block."""
     previous: dict[int, Any] = {}
 
-    def note(signum: int, _frame: Any) -> None:
-        got.append(signum)
+    def leave(signum: int, _frame: Any) -> None:
+        name = signal.Signals(signum).name
+        os.write(2, f"cautery: {name} while starting: aborted before anything was started (nothing sent)\n".encode())
+        os._exit(int(ExitCode.ABORTED))
 
     for sig in _HELD:
-        previous[sig] = signal.signal(sig, note)
+        previous[sig] = signal.signal(sig, leave)
     try:
-        yield got
+        yield
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)

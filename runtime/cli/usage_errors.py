@@ -16,6 +16,13 @@ import typer
 
 __all__ = ["STDOUT_CLOSED", "given_value", "run_app"]
 
+ABORTED = 4
+"""Exit status of a Ctrl-C that reached Typer (``runtime.cli.exit_codes.ExitCode.ABORTED``; not imported: this
+module is loaded before the app)."""
+
+_TYPER_CTRL_C = 130
+"""What Typer returns for a KeyboardInterrupt that escaped the command (its standalone mode exits with it)."""
+
 STDOUT_CLOSED = 141
 """Exit status when stdout's reader ended first: 128 + SIGPIPE, what a shell reports for a program the pipe
 ended (Python ignores SIGPIPE and gets ``BrokenPipeError`` instead; it exited 1 with no word)."""
@@ -96,8 +103,9 @@ def _show(e: Any, rich: bool) -> None:
 def run_app(app: Any, args: Sequence[str] | None = None, prog_name: str | None = None) -> None:
     """Run the Typer ``app`` on ``args`` (default ``sys.argv[1:]``) as ``prog_name`` and exit with its code.
 
-    Exit codes as in Typer's standalone mode: a command's ``typer.Exit`` code (or ``sys.exit``'s), 0 after a
-    command returns None, 2 for a usage error, 1 for an abort, 130 for Ctrl-C. (Outside standalone mode Typer
+    Exit codes as in Typer's standalone mode — a command's ``typer.Exit`` code (or ``sys.exit``'s), 0 after a
+    command returns None, 2 for a usage error, 1 for an abort — but 4 (aborted) for a Ctrl-C that no
+    command's own guard caught, and 141 when stdout's reader ended first. (Outside standalone mode Typer
     returns an ``Exit``'s code as the call's value, so a command here must not return an int of its own.)
     """
     argv = list(sys.argv[1:] if args is None else args)
@@ -129,4 +137,7 @@ def run_app(app: Any, args: Sequence[str] | None = None, prog_name: str | None =
             raise
         _show(e, rich)
         sys.exit(getattr(e, "exit_code", 2))
+    if rv == _TYPER_CTRL_C:  # a Ctrl-C no command's own guard caught (its setup, before it starts anything)
+        print("cautery: interrupted (Ctrl-C) before the command started anything: aborted", file=sys.stderr)
+        sys.exit(ABORTED)
     sys.exit(rv if isinstance(rv, int) and not isinstance(rv, bool) else 0)
