@@ -57,6 +57,7 @@ from safety.estop import EStopLatch, EStopSource
 
 __all__ = [
     "CellError",
+    "CommandClaimRefused",
     "CellFrames",
     "SimTruth",
     "Cell",
@@ -79,6 +80,11 @@ CUT_DWELL = 1.0
 
 class CellError(CauteryRuntimeError):
     """The cell could not be opened (a device missing, the mock not answering, bad calibration)."""
+
+
+class CommandClaimRefused(CellError):
+    """The arm's command claim was not granted (another runtime commands it, or the claim could not be
+    confirmed): nothing was sent (:mod:`hardware.command_claim`)."""
 
 
 def _check_T(T: npt.ArrayLike, name: str) -> npt.NDArray[np.float64]:
@@ -330,10 +336,11 @@ def _spawn_mock(config: CellConfig, listen: str, ready_timeout_s: float) -> subp
     threading.Thread(target=pump, name="mock-kuka-stdout", daemon=True).start()
     deadline = time.monotonic() + ready_timeout_s
     while not ready.wait(0.1):
-        if p.poll() is not None or time.monotonic() > deadline:
+        exited = p.poll() is not None  # by itself (before this process stops it)
+        if exited or time.monotonic() > deadline:
             _stop_process(p, keep_files=True)  # the error names its stderr
             tail = err_path.read_text(errors="replace")[-2000:]
-            if p.returncode is not None and _ADDRESS_IN_USE.search(tail):
+            if exited and _ADDRESS_IN_USE.search(tail):
                 raise CellError(
                     f"no arm state on {WireKeys(config.robot.namespace).state!r} from {listen}, and no mock KUKA "
                     f"could be started there: something already listens on {listen} without publishing that key "
@@ -675,7 +682,7 @@ def _claim_command(session: Any, config: CellConfig, keys: WireKeys, estop: ESto
         try:
             query = open_session(client_endpoints(config.zenoh))
         except HardwareError as e:
-            raise CellError(f"cannot open a zenoh client to claim the arm's command: {e}") from e
+            raise CommandClaimRefused(f"cannot open a zenoh client to claim the arm's command: {e}") from e
 
     def conflict(key: str) -> None:
         estop.trigger(EStopSource.ZENOH, f"another runtime claimed this arm while this one commands it ({key})")
@@ -689,7 +696,7 @@ def _claim_command(session: Any, config: CellConfig, keys: WireKeys, estop: ESto
     try:
         claim.claim()  # a refused claim is released: its query session closed with it
     except HardwareError as e:  # CommandClaimedError: another runtime commands this arm
-        raise CellError(str(e)) from e
+        raise CommandClaimRefused(str(e)) from e
     return claim
 
 

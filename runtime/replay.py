@@ -230,6 +230,13 @@ def replay_log(path: str | Path, models: str | Path | None = None, plan_id: str 
             "stack: the same graphs and contract as the logged stack; its manifest's provenance differs (e.g. "
             "metrics recorded since by `cautery models eval --record`)"
         )
+    if not logged_hashes and models is None:  # the plan's summary and the preflight record both lost
+        raise ReplayError(
+            f"{path}: the log records no hashes of the stack plan {inputs.plan_id!r} was made with (the plan's "
+            "summary and the preflight's models record are missing: a damaged or cut file), so no stack can be "
+            f"checked against it — replay with a stack on purpose, as another stack: --models DIR (the logged "
+            f"folder: {stack_dir})"
+        )
     if not same_stack and models is None:  # the logged folder, changed since the trial: not a reproduction
         now = dict(stack.hashes)
         changed = sorted(k for k in set(logged_hashes) | set(now) if logged_hashes.get(k) != now.get(k))

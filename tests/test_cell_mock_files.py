@@ -12,7 +12,7 @@ from typing import Any
 import pytest
 import yaml
 
-from runtime.cell import CellError, open_cell
+from runtime.cell import CellError, CommandClaimRefused, open_cell
 from runtime.cell_config import load_cell_config
 from tests.conftest import free_port, sim_cell_file
 
@@ -202,7 +202,7 @@ def test_a_second_cell_on_one_arm_is_refused_while_the_first_is_open(tmp_path: P
     first = open_cell(config, spawn_mock=False)
     try:
         assert first.command_claim is not None and first.command_claim.held
-        with pytest.raises(CellError, match=r"another runtime is commanding the arm 'lbr'") as e:
+        with pytest.raises(CommandClaimRefused, match=r"another runtime is commanding the arm 'lbr'") as e:
             open_cell(config, spawn_mock=False)
         assert first.command_claim.key in str(e.value) and "nothing was sent" in str(e.value)
         watcher = open_cell(config, spawn_mock=False, claim_command=False)  # a cell that never moves: let be

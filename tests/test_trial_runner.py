@@ -243,6 +243,26 @@ def test_refused_when_camera_missing(mock_kuka, homing_stack: Path, tmp_path: Pa
     assert _commands_in(r.log_path) == 0
 
 
+def test_a_trial_on_an_arm_another_runtime_commands_is_refused_at_preflight_before_anything_is_sent(
+    mock_kuka, homing_stack: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """One commander per arm: a trial started while another cell holds the arm's claim is refused as an ARM
+    check — also on a host whose name says "camera" (the refusal names the holder's key, host included, and
+    was sorted by the words in it)."""
+    import socket
+
+    from runtime.cell import open_cell
+
+    monkeypatch.setattr(socket, "gethostname", lambda: "camera-pc")
+    cfg = _cfg(mock_kuka.endpoint, tmp_path / "logs")
+    with open_cell(cfg, spawn_mock=False) as holder:
+        assert holder.command_claim is not None and "camera-pc" in holder.command_claim.key
+        r = TrialRunner(cfg, TrialOptions(seed=1, models=homing_stack, spawn_mock=False), PreapprovedOperator()).run()
+    assert r.outcome is TrialOutcome.REFUSED and r.last_state is TrialState.PREFLIGHT, r
+    assert "preflight refused (arm)" in r.reason and "another runtime is commanding the arm" in r.reason, r.reason
+    assert _commands_in(r.log_path) == 0
+
+
 def test_a_real_cell_refuses_a_stack_whose_ood_gate_is_uncalibrated(homing_stack: Path, tmp_path: Path) -> None:
     """A stack of random weights or an imported checkpoint has a placeholder threshold (the homing stack's:
     1 m², which refuses nothing): a real cell does not plan with it — refused at preflight, before the cell
@@ -533,6 +553,12 @@ def test_replay_reproduces_the_logged_decision(
     assert dict(TrialLog.open(cut).planner_inputs().model_hashes) == {}  # no summary in it
     rep3 = replay_log(cut)
     assert rep3.same_stack and rep3.reproduced and rep3.differences == (), rep3.differences
+    # ... and without the preflight's record too: no stack's hashes anywhere — refused, not "every file changed"
+    blind = tmp_path / "no_hashes.mcap"
+    _copy_without(r.log_path, blind, LogTopic.PLAN_SUMMARY.value, metadata="cautery.models")
+    with pytest.raises(ReplayError, match=r"the log records no hashes of the stack .* --models DIR"):
+        replay_log(blind)
+    assert replay_log(blind, models=homing_stack).replayed["status"] == rep.replayed["status"]  # on purpose
     # the same stack with metrics recorded in its manifest since (`models eval --record`): still the same
     # stack, a reproduction with a note — not "hashes differ" (its manifest's hash changed)
     from models.manifest import Manifest, load_manifest, write_manifest
@@ -604,8 +630,9 @@ def test_replay_reproduces_the_logged_decision(
         replay_log(no_frame)
 
 
-def _copy_without(src: Path, dst: Path, topic: str) -> None:
-    """``src`` rewritten into ``dst`` with every record but the messages on ``topic`` (mcap reader → writer)."""
+def _copy_without(src: Path, dst: Path, topic: str, metadata: str | None = None) -> None:
+    """``src`` rewritten into ``dst`` with every record but the messages on ``topic`` (and the ``metadata``
+    record of that name, if given) (mcap reader → writer)."""
     from mcap.reader import make_reader
     from mcap.writer import Writer
 
@@ -630,7 +657,8 @@ def _copy_without(src: Path, dst: Path, topic: str) -> None:
         for a in reader.iter_attachments():
             w.add_attachment(a.create_time, a.log_time, a.name, a.media_type, a.data)
         for m in reader.iter_metadata():
-            w.add_metadata(m.name, dict(m.metadata))
+            if m.name != metadata:
+                w.add_metadata(m.name, dict(m.metadata))
         w.finish()
 
 

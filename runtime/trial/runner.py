@@ -471,7 +471,7 @@ class TrialRunner:
     def _run_states(self) -> tuple[dict[str, Any], dict[str, Any]]:
         from models.errors import ModelError
         from models.stack import DEFAULT_STACK_DIR, load_stack
-        from runtime.cell import CellError, open_cell, rearm_hint, wait_commandable
+        from runtime.cell import CellError, CommandClaimRefused, open_cell, rearm_hint, wait_commandable
         from runtime.decision import DecisionPipeline, DecisionStatus, planner_settings
         from runtime.executor.errors import ExecutorError
         from runtime.executor.executor import Executor, trial_workspace_violations
@@ -516,7 +516,9 @@ class TrialRunner:
         except CellError as e:
             msg = str(e)
             check = (
-                PreflightCheck.CALIBRATION
+                PreflightCheck.ARM  # the command claim: its holder's key names a host, which may say "camera"
+                if isinstance(e, CommandClaimRefused)
+                else PreflightCheck.CALIBRATION
                 if "calibration" in msg
                 else (PreflightCheck.CAMERA if "camera" in msg else PreflightCheck.ARM)
             )
@@ -687,7 +689,8 @@ class TrialRunner:
             outside = workspace_violations([("the tool tip", tip)], self.config.safety)
             if outside:  # no supervised motion starts outside the box: `cautery move` would be refused too
                 fix = (
-                    "robot.home_joints of this sim cell put it there: correct them in the cell file"
+                    "on a sim cell, its robot.home_joints (or its workspace box) put it there: correct the cell "
+                    "file; or a standalone mock's arm was left there: restart the mock"
                     if self.config.kind is CellKind.SIM
                     else "bring it inside by hand (the arm's pendant or hand guiding)"
                 )
