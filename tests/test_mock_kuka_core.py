@@ -184,11 +184,11 @@ def test_config_validation() -> None:
 
 # -- mock ESU ------------------------------------------------------------------------------------------
 def test_esu_output_and_watchdog_latch() -> None:
-    esu = EsuCore(MockEsuConfig())
+    esu = EsuCore(MockEsuConfig())  # its watchdog: 0.25 s, the runtime's cautery lease
     assert kinds(esu.command(0.0, True, "cut")) == [SimEventKind.ESU_OUTPUT]
     assert esu.enabled and esu.mode == CauteryMode.CUT
-    assert esu.step(0.4) == []
-    ev = esu.step(0.51)
+    assert esu.step(0.24) == []
+    ev = esu.step(0.26)
     assert SimEventKind.ESU_WATCHDOG in kinds(ev) and not esu.enabled and esu.fault.startswith("watchdog")
     esu.command(0.6, True, "cut")
     assert not esu.enabled  # latched
