@@ -94,6 +94,19 @@ state once a period and stamps it with its previous read (a lower bound of its a
 at least one period old; a timeout of one period or less stops every motion as stale."""
 
 
+def _within_headroom(
+    value: tuple[str, float], limit: tuple[str, float], headroom: float, unit: str, why: str
+) -> None:
+    """ValueError unless ``value`` (name, number) is at most ``limit`` (name, number) / ``headroom``, naming
+    both, the bound and ``why`` a larger value fails in motion."""
+    bound = limit[1] / headroom
+    if value[1] > bound:
+        raise ValueError(
+            f"{value[0]} {value[1]} {unit} must be at most {limit[0]} {limit[1]} {unit} / {headroom} = "
+            f"{bound:.4g} {unit}: {why}"
+        )
+
+
 class _Strict(BaseModel):
     # every number finite: a NaN failed the range checks with the bound's message ("rate_hz = nan: Input should be
     # less than or equal to 1000"), now "Input should be a finite number"
@@ -480,26 +493,27 @@ class CellConfig(_Strict):
     @model_validator(mode="after")
     def _speed_under_the_supervisors(self) -> CellConfig:
         """The reference's tool speed below the supervisor's tool speed limit, with room for tracking."""
-        bound = self.safety.max_tool_speed / TOOL_SPEED_HEADROOM
-        if self.control.tool_speed > bound:
-            raise ValueError(
-                f"control.tool_speed {self.control.tool_speed} m/s must be at most safety.max_tool_speed "
-                f"{self.safety.max_tool_speed} m/s / {TOOL_SPEED_HEADROOM} = {bound:.4g} m/s: the supervisor would "
-                "stop every motion that reaches the planned speed (the command overshoots the reference a little)"
-            )
+        _within_headroom(
+            ("control.tool_speed", self.control.tool_speed),
+            ("safety.max_tool_speed", self.safety.max_tool_speed),
+            TOOL_SPEED_HEADROOM,
+            "m/s",
+            "the supervisor would stop every motion that reaches the planned speed (the command overshoots the "
+            "reference a little)",
+        )
         return self
 
     @model_validator(mode="after")
     def _stroke_inside_the_energy_distance(self) -> CellConfig:
         """The cut's stroke well inside the distance the interlock allows energy at (its ends stay energised)."""
-        bound = self.safety.cautery_max_distance / CUT_DISTANCE_HEADROOM
-        if self.cut.amplitude > bound:
-            raise ValueError(
-                f"cut.amplitude {self.cut.amplitude} m must be at most safety.cautery_max_distance "
-                f"{self.safety.cautery_max_distance} m / {CUT_DISTANCE_HEADROOM} = {bound:.4g} m: the interlock "
-                "would turn the energy off at every stroke end and latch until the enable is pressed again (a trial "
-                "without a cut)"
-            )
+        _within_headroom(
+            ("cut.amplitude", self.cut.amplitude),
+            ("safety.cautery_max_distance", self.safety.cautery_max_distance),
+            CUT_DISTANCE_HEADROOM,
+            "m",
+            "the interlock would turn the energy off at every stroke end and latch until the enable is pressed "
+            "again (a trial without a cut)",
+        )
         return self
 
     @model_validator(mode="after")

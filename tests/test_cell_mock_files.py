@@ -120,6 +120,28 @@ def test_the_spawned_mock_is_out_of_the_terminals_reach_and_ends_with_its_parent
             os.kill(mock_pid, signal.SIGKILL)
 
 
+def _mock_ready_line(tmp_path: Path, field: str, cell_value: float | None, option: tuple[str, ...]) -> str:
+    """The ready line of ``cautery sim kuka --cell FILE`` (how a sim cell spawns its mock), the cell's
+    ``sim.<field>`` set to ``cell_value`` (None: the built-in cell), with ``option`` on the command line."""
+    import subprocess
+
+    from tests.conftest import CAUTERY
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    cell = "sim"
+    if cell_value is not None:
+        sim = {**load_cell_config("sim").model_dump(mode="json")["sim"], field: cell_value}
+        cell = str(sim_cell_file(tmp_path, endpoint, sim=sim))
+    p = subprocess.run(
+        [CAUTERY, "sim", "kuka", "--cell", cell, "--listen", endpoint, "--duration", "0.5", *option],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    ready = [ln for ln in p.stdout.splitlines() if ln.startswith("mock-kuka ready")]
+    assert ready, p.stdout
+    return ready[0] + " "
+
+
 @pytest.mark.parametrize(
     ("cell_timeout", "option", "expected"),
     [(None, (), "0.1"), (0.35, (), "0.35"), (0.35, ("--command-timeout", "0.2"), "0.2")],
@@ -127,25 +149,10 @@ def test_the_spawned_mock_is_out_of_the_terminals_reach_and_ends_with_its_parent
 def test_the_mock_takes_its_command_watchdog_from_the_cell_unless_told_otherwise(
     tmp_path: Path, cell_timeout: float | None, option: tuple[str, ...], expected: str
 ) -> None:
-    """``cautery sim kuka --cell FILE`` (how a sim cell spawns its mock) runs with the file's
-    ``sim.mock_command_timeout``; the built-in cell's is 0.1 s; ``--command-timeout`` wins."""
-    import subprocess
-
-    from tests.conftest import CAUTERY
-
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    cell = "sim"
-    if cell_timeout is not None:
-        cell = str(sim_cell_file(tmp_path, endpoint, sim={**load_cell_config("sim").model_dump(mode="json")["sim"],
-                                                           "mock_command_timeout": cell_timeout}))  # fmt: skip
-    p = subprocess.run(
-        [CAUTERY, "sim", "kuka", "--cell", cell, "--listen", endpoint, "--duration", "0.5", "--no-esu", *option],
-        capture_output=True, text=True, timeout=120,
-    )  # fmt: skip
-    assert p.returncode == 0, p.stderr
-    ready = [ln for ln in p.stdout.splitlines() if ln.startswith("mock-kuka ready")]
-    assert ready and f" command_timeout={expected} " in ready[0], p.stdout
-    assert ready[0].endswith(" esu_command_timeout=none"), p.stdout  # --no-esu: no unit, no watchdog
+    """``cautery sim kuka --cell FILE`` runs with the file's ``sim.mock_command_timeout``; the built-in cell's
+    is 0.1 s; ``--command-timeout`` wins."""
+    line = _mock_ready_line(tmp_path, "mock_command_timeout", cell_timeout, ("--no-esu", *option))
+    assert f" command_timeout={expected} " in line and " esu_command_timeout=none " in line, line  # no unit
 
 
 @pytest.mark.parametrize(
@@ -157,22 +164,8 @@ def test_the_mock_unit_takes_its_watchdog_from_the_cell_unless_told_otherwise(
 ) -> None:
     """The mock unit's watchdog is the cell's ``sim.mock_esu_command_timeout`` (the built-in cell's 0.25 s, the
     runtime's cautery lease); ``--esu-command-timeout`` wins."""
-    import subprocess
-
-    from tests.conftest import CAUTERY
-
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    cell = "sim"
-    if cell_timeout is not None:
-        cell = str(sim_cell_file(tmp_path, endpoint, sim={**load_cell_config("sim").model_dump(mode="json")["sim"],
-                                                           "mock_esu_command_timeout": cell_timeout}))  # fmt: skip
-    p = subprocess.run(
-        [CAUTERY, "sim", "kuka", "--cell", cell, "--listen", endpoint, "--duration", "0.5", *option],
-        capture_output=True, text=True, timeout=120,
-    )  # fmt: skip
-    assert p.returncode == 0, p.stderr
-    ready = [ln for ln in p.stdout.splitlines() if ln.startswith("mock-kuka ready")]
-    assert ready and ready[0].endswith(f" esu_command_timeout={expected}"), p.stdout
+    line = _mock_ready_line(tmp_path, "mock_esu_command_timeout", cell_timeout, option)
+    assert f" esu_command_timeout={expected} " in line, line
 
 
 def test_a_mock_of_another_namespace_on_the_endpoint_is_named_not_a_spawn_timeout(
