@@ -32,6 +32,7 @@ from collections.abc import Callable
 from typing import Any
 
 from hardware.errors import HardwareError
+from hardware.value_checks import real
 
 __all__ = ["CommandClaim", "CommandClaimedError"]
 
@@ -88,18 +89,10 @@ class CommandClaim:
         confirm_s: float = 2.0,
         on_conflict: Callable[[str], None] | None = None,
     ) -> None:
-        def real(v: object) -> bool:
-            return isinstance(v, (int, float)) and not isinstance(v, bool)
-
-        if not (real(timeout_s) and 0.0 < timeout_s <= 10.0):
-            raise HardwareError(f"CommandClaim timeout_s must be in (0, 10] s, got {timeout_s!r}")
-        if not (real(settle_s) and 0.0 <= settle_s <= 1.0):
-            raise HardwareError(f"CommandClaim settle_s must be in [0, 1] s, got {settle_s!r}")
-        if not (real(confirm_s) and settle_s + timeout_s < confirm_s <= 60.0):
-            raise HardwareError(
-                f"CommandClaim confirm_s must be in (settle_s + timeout_s = {settle_s + timeout_s:g}, 60] s (a "
-                f"refused claimant withdraws its token within settle_s + timeout_s), got {confirm_s!r}"
-            )
+        timeout_s = real("CommandClaim timeout_s", timeout_s, "s", low=0.0, high=10.0, low_open=True)
+        settle_s = real("CommandClaim settle_s", settle_s, "s", low=0.0, high=1.0)
+        # a refused claimant withdraws its token within settle_s + timeout_s: a conflict must outlast that
+        confirm_s = real("CommandClaim confirm_s", confirm_s, "s", low=settle_s + timeout_s, high=60.0, low_open=True)
         self._session = session
         self._query: Any = query_session if query_session is not None else session
         self._owns_query = bool(owns_query) and query_session is not None

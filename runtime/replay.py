@@ -29,7 +29,7 @@ from runtime.planner import ConvergenceSettings, PlannerSettings
 from runtime.trial.runner import FRAMES_ATTACHMENT
 from runtime.trial_log.metadata import MetadataName
 from runtime.trial_log.plan_result import decision_differences
-from runtime.trial_log.reader import TrialLog, damage_summary
+from runtime.trial_log.reader import TrialLog, damage_summary, skipped_records
 from runtime.trial_log.topics import LogTopic
 
 __all__ = ["ReplayError", "ReplayReport", "replay_log", "executed_path_task", "frames_from_json"]
@@ -199,7 +199,7 @@ def replay_log(path: str | Path, models: str | Path | None = None, plan_id: str 
     if logged is None:
         raise ReplayError(f"{path}: plan {inputs.plan_id!r} has no logged decision")
     if inputs.depth_frame is None:
-        lost = any(d.startswith("corrupt record") for d in log.damaged) or log.truncated or log.recovered_loss
+        lost = skipped_records(log.damaged) or log.truncated or log.recovered_loss
         damage = damage_summary(log.damaged, log.orphaned, log.unread) or log.recovered_loss or "truncated"
         why = (  # a damaged file: the frame is most likely what it lost, not something the trial never logged
             f" — the file is damaged ({damage}): the frame was most likely in what it lost (`cautery log info` "

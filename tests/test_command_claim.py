@@ -119,7 +119,7 @@ def test_a_token_that_appears_and_stays_while_the_claim_is_held_is_reported(sess
 
 
 def test_the_confirmation_outlasts_a_refused_claims_token(sessions: list[Any]) -> None:
-    with pytest.raises(HardwareError, match=r"confirm_s must be in \(settle_s \+ timeout_s = 0.7, 60\]"):
+    with pytest.raises(HardwareError, match=r"confirm_s must be a finite number in \(0.7, 60.0\] s"):
         CommandClaim(sessions[1], KEY, confirm_s=0.7)
 
 
@@ -163,10 +163,10 @@ def test_a_claim_on_a_closed_session_fails_closed(sessions: list[Any]) -> None:
 
 @pytest.mark.parametrize("bad", [0.0, -1.0, 11.0, True, "1", float("nan")])
 def test_the_query_timeout_and_the_settle_time_are_validated(sessions: list[Any], bad: object) -> None:
-    with pytest.raises(HardwareError, match=r"timeout_s must be in \(0, 10\] s, got"):
+    with pytest.raises(HardwareError, match=r"timeout_s must be a finite number in \(0.0, 10.0\] s, got"):
         CommandClaim(sessions[0], KEY, timeout_s=bad)  # type: ignore[arg-type]
     if bad != 0.0:
-        with pytest.raises(HardwareError, match=r"settle_s must be in \[0, 1\] s, got"):
+        with pytest.raises(HardwareError, match=r"settle_s must be a finite number in \[0.0, 1.0\] s, got"):
             CommandClaim(sessions[0], KEY, settle_s=bad)  # type: ignore[arg-type]
 
 

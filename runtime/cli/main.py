@@ -17,10 +17,9 @@ from collections.abc import Iterator
 from typing import Any
 
 from runtime.cli.exit_codes import ExitCode
+from runtime.cli.interrupts import GUARDED_SIGNALS
 
 __all__ = ["main"]  # and `app`, the whole app, imported on first use (__getattr__)
-
-_HELD = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n))
 
 
 def __getattr__(name: str) -> Any:
@@ -64,14 +63,14 @@ def _signals_held() -> Iterator[None]:
     (aborted): only imports run there, nothing to stop or close — a Ctrl-C in the middle of a library's import
     left a traceback, exit 130, or an open3d ``ImportError`` (exit 1), and a SIGTERM to a spawned mock waited
     for its imports. The previous handlers come back after the block."""
-    previous: dict[int, Any] = {}
+    previous: dict[signal.Signals, Any] = {}
 
     def leave(signum: int, _frame: Any) -> None:
         name = signal.Signals(signum).name
         os.write(2, f"cautery: {name} while starting: aborted before anything was started (nothing sent)\n".encode())
         os._exit(int(ExitCode.ABORTED))
 
-    for sig in _HELD:
+    for sig in GUARDED_SIGNALS:
         previous[sig] = signal.signal(sig, leave)
     try:
         yield

@@ -14,11 +14,9 @@ from typing import Any
 
 import typer
 
-__all__ = ["STDOUT_CLOSED", "given_value", "run_app"]
+from runtime.cli.exit_codes import ExitCode
 
-ABORTED = 4
-"""Exit status of a Ctrl-C that reached Typer (``runtime.cli.exit_codes.ExitCode.ABORTED``; not imported: this
-module is loaded before the app)."""
+__all__ = ["STDOUT_CLOSED", "given_value", "run_app"]
 
 _TYPER_CTRL_C = 130
 """What Typer returns for a KeyboardInterrupt that escaped the command (its standalone mode exits with it)."""
@@ -139,5 +137,5 @@ def run_app(app: Any, args: Sequence[str] | None = None, prog_name: str | None =
         sys.exit(getattr(e, "exit_code", 2))
     if rv == _TYPER_CTRL_C:  # a Ctrl-C no command's own guard caught (its setup, before it starts anything)
         print("cautery: interrupted (Ctrl-C) before the command started anything: aborted", file=sys.stderr)
-        sys.exit(ABORTED)
+        sys.exit(int(ExitCode.ABORTED))
     sys.exit(rv if isinstance(rv, int) and not isinstance(rv, bool) else 0)

@@ -79,6 +79,7 @@ __all__ = [
     "ScanStatus",
     "TrialLog",
     "damage_summary",
+    "skipped_records",
     "unread_summary",
     "log_format_problem",
     "type_definition_problem",
@@ -393,7 +394,7 @@ def iter_records(stream: IO[bytes], status: ScanProgress) -> Iterator[Any]:
                 status.reason = what
                 return
             status.damaged.append(
-                f"corrupt record at offset {offset}: its length ({length} B) runs {end - size} B past the end of "
+                f"{_SKIPPED} at offset {offset}: its length ({length} B) runs {end - size} B past the end of "
                 f"a file that ends in an intact summary; read on from the next record it indexes, at offset "
                 f"{resume} ({resume - offset} B skipped)"
             )
@@ -412,7 +413,7 @@ def iter_records(stream: IO[bytes], status: ScanProgress) -> Iterator[Any]:
             chunked = chunked or isinstance(record, Chunk)
             records = breakup_chunk(record, validate_crc=True) if isinstance(record, Chunk) else [record]
         except Exception as e:  # any failure to unpack a record is corruption (zstd, lz4, struct, utf-8, ...)
-            what = f"corrupt record (opcode 0x{op:02x}, {length} B) at offset {offset}: {type(e).__name__}: {e}"
+            what = f"{_SKIPPED} (opcode 0x{op:02x}, {length} B) at offset {offset}: {type(e).__name__}: {e}"
             if not _framed_at(stream, end, size):  # its length leads nowhere: the framing is lost from here
                 resume = _resume_at(stream, size, offset)
                 if resume is None:
@@ -529,6 +530,12 @@ def unread_summary(unread: Mapping[str, int]) -> str:
     return f"{sum(unread.values())} message(s) the file's summary counts were not read ({per})"
 
 
+def skipped_records(damaged: tuple[str, ...] | list[str]) -> tuple[str, ...]:
+    """The entries of a log's ``damaged`` that name a record the read skipped (its messages lost); the others
+    are signs of changed bytes that cost no record (a CRC, a summary, an attachment's hash, a format byte)."""
+    return tuple(d for d in damaged if d.startswith(_SKIPPED))
+
+
 def damage_summary(
     damaged: tuple[str, ...] | list[str],
     orphaned: Mapping[int, int] | None = None,
@@ -539,8 +546,8 @@ def damage_summary(
     one of them (``orphaned``, ``{channel id: messages}``: :attr:`TrialLog.orphaned`); and how many messages the
     file's summary counts were not read (``unread``: :attr:`TrialLog.unread`)."""
     parts = []
-    skipped = [d for d in damaged if d.startswith(_SKIPPED)]
-    other = [d for d in damaged if not d.startswith(_SKIPPED)]
+    skipped = skipped_records(damaged)
+    other = [d for d in damaged if d not in skipped]
     if skipped:
         more = " …" if len(skipped) > 1 else ""
         parts.append(

@@ -26,7 +26,7 @@ from typing import Any
 
 from hardware.errors import HardwareError
 from hardware.ros_messages import MsgType, decode
-from runtime.trial_log.reader import TrialLog, damage_summary
+from runtime.trial_log.reader import TrialLog, damage_summary, skipped_records
 from runtime.trial_log.topics import LogTopic
 
 __all__ = ["SILENCE_S", "TimelineSource", "TimelineEntry", "Timeline", "log_timeline"]
@@ -142,7 +142,7 @@ class Timeline:
         if self.truncated:
             lines.append(f"TRUNCATED (a killed trial): what was readable; reading stopped: {self.truncation_reason}")
         if damage := damage_summary(self.damaged, self.orphaned, self.unread):
-            lost = any(d.startswith("corrupt record") for d in self.damaged) or self.orphaned or self.unread
+            lost = skipped_records(self.damaged) or self.orphaned or self.unread
             lines.append(f"DAMAGED: {damage}" + ("; what they held is missing below" if lost else ""))
         if self.recovered_loss:
             lines.append(f"RECOVERED: {self.recovered_loss}, and is missing below")
