@@ -35,14 +35,10 @@ def _cpu_list(text: str) -> set[int]:
     return cpus
 
 
-def _cell_command_timeout(cfg: CellConfig) -> float:
-    """The cell's ``sim.mock_command_timeout`` [s]; a real cell's file (no sim section) the mock's 0.1 s."""
-    return cfg.sim.mock_command_timeout if cfg.sim is not None else SimSceneConfig().mock_command_timeout
-
-
-def _cell_esu_command_timeout(cfg: CellConfig) -> float:
-    """The cell's ``sim.mock_esu_command_timeout`` [s]; a real cell's file the mock unit's 0.25 s."""
-    return (cfg.sim or SimSceneConfig()).mock_esu_command_timeout
+def _mock_settings(cfg: CellConfig) -> SimSceneConfig:
+    """The cell's ``sim`` section, whose ``mock_command_timeout`` (0.1 s) and ``mock_esu_command_timeout``
+    (0.25 s) the mock runs with; a real cell's file (no sim section) gives the defaults."""
+    return cfg.sim or SimSceneConfig()
 
 
 # the mock's own bounds, checked as options (a usage error naming --rate, not the mock's rate_hz)
@@ -124,19 +120,20 @@ def kuka(
         raise typer.Exit(code=2) from e
     try:
         endpoints = mock_endpoints(cfg.zenoh, listen)
+        sim = _mock_settings(cfg)
         config = MockKukaConfig(
             model=cfg.robot.model,
             namespace=cfg.robot.namespace,
             home=tuple(cfg.robot.home_joints),
             rate_hz=rate,
-            command_timeout=command_timeout if command_timeout is not None else _cell_command_timeout(cfg),
+            command_timeout=command_timeout if command_timeout is not None else sim.mock_command_timeout,
             commanding=not no_commanding,
         )
     except (HardwareError, SimError) as e:
         typer.echo(f"invalid mock KUKA option: {e}", err=True)
         raise typer.Exit(code=2) from e
 
-    esu_timeout = esu_command_timeout if esu_command_timeout is not None else _cell_esu_command_timeout(cfg)
+    esu_timeout = esu_command_timeout if esu_command_timeout is not None else sim.mock_esu_command_timeout
 
     def ready() -> None:
         eps = ",".join(endpoints.listen)
