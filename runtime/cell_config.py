@@ -32,7 +32,7 @@ from hardware.zenoh_session import endpoint_set_problem
 from runtime.endpoint_scope import is_loopback_endpoint
 from runtime.errors import ConfigError
 from sim_mock.errors import SimError
-from sim_mock.mock_kuka_ranges import MOCK_ESU_RANGES, MOCK_KUKA_RANGES
+from sim_mock.mock_kuka_ranges import MOCK_ESU_COMMAND_TIMEOUT, MOCK_ESU_RANGES, MOCK_KUKA_RANGES
 from sim_mock.scene_params import SceneParams
 
 __all__ = [
@@ -427,7 +427,7 @@ class SimSceneConfig(_Strict):
         "cell spawns use it; --command-timeout overrides)",
     )
     mock_esu_command_timeout: float = Field(
-        0.25,
+        MOCK_ESU_COMMAND_TIMEOUT,
         ge=MOCK_ESU_RANGES["command_timeout"][0],
         le=MOCK_ESU_RANGES["command_timeout"][1],
         description="the mock electrosurgical unit's watchdog [s]: energised and no cautery command for this long → "

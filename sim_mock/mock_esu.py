@@ -48,7 +48,7 @@ from hardware.zenoh_link import ZenohLink
 from sim_mock.cut_physics import CutState, CutTracker, DwellMode
 from sim_mock.errors import SimError
 from sim_mock.event_publisher import SimEventPublisher, declare_sim_event_publisher
-from sim_mock.mock_kuka_ranges import MOCK_ESU_RANGES
+from sim_mock.mock_kuka_ranges import MOCK_ESU_COMMAND_TIMEOUT, MOCK_ESU_RANGES
 from sim_mock.sim_wire import SimControlAction, SimEventKind, SimEventRecord
 from sim_mock.value_checks import real_in
 
@@ -76,7 +76,7 @@ class MockEsuConfig:
     prefix: str | None = None
     rate_hz: float = 100.0
     status_rate_hz: float = 50.0
-    command_timeout: float = 0.25
+    command_timeout: float = MOCK_ESU_COMMAND_TIMEOUT
     dwell_mode: DwellMode = DwellMode.PER_BURST
 
     def __post_init__(self) -> None:
