@@ -70,8 +70,9 @@ pytestmark = pytest.mark.hil
 
 SEED = 4
 # the routines under test, not the watchdogs (they have their own tests): a CI run saw a 0.77 s stall of the arm
-# state in a calibration motion on the shared 2-vCPU machine; 1.0 s is the config's bound (and the mock's own
-# command timeout here)
+# state in a calibration motion on the shared 2-vCPU machine; 1.0 s is the config's bound. The mock's own
+# command timeout is 2.0 s: between the rig's rearm and the mover's first command the mover is built (its
+# kinematics, supervisor and loop), and CI on 518ec42 saw that take over 1 s — the mock left commanding first
 LOADED_MACHINE = {"state_timeout": 1.0, "max_tracking_error": 0.1}
 LOADED_CONTROL = {"max_deadline_misses": 100}
 
@@ -80,7 +81,7 @@ _MOCK = """
 import sys
 from sim_mock.mock_kuka import MockKukaConfig, run_mock_kuka
 from hardware.zenoh_session import ZenohEndpoints
-cfg = MockKukaConfig(command_timeout=1.0, jump_tolerance_s=0.05)
+cfg = MockKukaConfig(command_timeout=2.0, jump_tolerance_s=0.05)
 run_mock_kuka(cfg, ZenohEndpoints(listen=(sys.argv[1],)), on_ready=lambda: print("mock-kuka ready", flush=True))
 """
 
