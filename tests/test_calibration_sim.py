@@ -55,6 +55,7 @@ from runtime.calibration_routines.handeye_routine import (
     HandEyeSettings,
     run_handeye,
 )
+from runtime.calibration_routines.joint_mover import JointMover
 from runtime.calibration_routines.runner import CellCalibration
 from runtime.calibration_routines.session import OperatorSession
 from runtime.calibration_routines.workbook import CalibrationWorkbook
@@ -71,8 +72,8 @@ pytestmark = pytest.mark.hil
 SEED = 4
 # the routines under test, not the watchdogs (they have their own tests): a CI run saw a 0.77 s stall of the arm
 # state in a calibration motion on the shared 2-vCPU machine; 1.0 s is the config's bound. The mock's own
-# command timeout is 2.0 s: between the rig's rearm and the mover's first command the mover is built (its
-# kinematics, supervisor and loop), and CI on 518ec42 saw that take over 1 s — the mock left commanding first
+# command timeout is 2.0 s: CI on 518ec42 saw the gap between the rig's rearm and the mover's first command
+# pass 1 s (the mover was built in it — it now is built first — and the first motion is planned in it)
 LOADED_MACHINE = {"state_timeout": 1.0, "max_tracking_error": 0.1}
 LOADED_CONTROL = {"max_deadline_misses": 100}
 
@@ -380,6 +381,46 @@ def test_a_redone_pivot_keeps_the_file_loadable_for_the_task_step_but_refuses_tr
     with open_cell(cfg, spawn_mock=False) as cell:  # finished: the file holds the new tool and opens again
         assert np.array_equal(cell.frames.T_flange_tcp, new_tool.matrix)
     assert CalibrationWorkbook(path, "sim", "med7").pending(_load(path)) == []
+
+
+def test_the_mover_is_built_before_the_rig_rearms_the_arm(
+    session: dict[str, Any], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The arm leaves commanding after its command watchdog without a command: the rig's rearm comes after the
+    mover is built (kinematics, supervisor, loop — over 1 s on a loaded machine), right before the first command;
+    a rearm that fails closes the mover it was for."""
+    run = session["run"]
+    run.release_arm()
+    order: list[str] = []
+    built = JointMover.from_cell
+
+    def from_cell(*args: Any, **kwargs: Any) -> JointMover:
+        order.append("build")
+        return built(*args, **kwargs)
+
+    rearm = run.rig.rearm
+
+    def rearm_spy(*args: Any, **kwargs: Any) -> None:
+        order.append("rearm")
+        rearm(*args, **kwargs)
+
+    monkeypatch.setattr(JointMover, "from_cell", from_cell)
+    monkeypatch.setattr(run.rig, "rearm", rearm_spy)
+    try:
+        assert isinstance(run.mover, JointMover)
+        assert order == ["build", "rearm"]
+    finally:
+        run.release_arm()
+    closed: list[JointMover] = []
+
+    def refused(*args: Any, **kwargs: Any) -> None:
+        raise CellError("the arm is not commandable after 5 s")
+
+    monkeypatch.setattr(run.rig, "rearm", refused)
+    monkeypatch.setattr(JointMover, "close", lambda self: closed.append(self))
+    with pytest.raises(CellError, match="not commandable"):
+        run.mover  # noqa: B018 - the property opens the mover
+    assert len(closed) == 1 and run._mover is None
 
 
 # ------------------------------------------------------------------------------------------- CLI

@@ -135,10 +135,18 @@ class CellCalibration:
     def mover(self) -> JointMover:
         """The joint mover (opened on first use: the arm must be commandable)."""
         if self._mover is None:
-            if self.rig is not None:
-                self.rig.rearm()
-            wait_commandable(self.cell.arm, 5.0)
-            self._mover = JointMover.from_cell(self.cell, T_base_task=self.prior.T_base_task, caps=self.caps)
+            # built before the rearm: a mock arm leaves commanding after its command watchdog without a command,
+            # and building the mover (kinematics, supervisor, loop) between the rearm and the first command
+            # took long enough on a loaded machine for it to do so (CI on 518ec42)
+            mover = JointMover.from_cell(self.cell, T_base_task=self.prior.T_base_task, caps=self.caps)
+            try:
+                if self.rig is not None:
+                    self.rig.rearm()
+                wait_commandable(self.cell.arm, 5.0)
+            except BaseException:
+                mover.close()
+                raise
+            self._mover = mover
         return self._mover
 
     def release_arm(self) -> None:
