@@ -60,7 +60,7 @@ from runtime.executor.executor import (
 from runtime.executor.safety_limits import safety_limits_from_config
 from runtime.executor.streaming_loop import CycleRecord, FaultKind
 from runtime.trial.terminal_hold_key import TerminalHoldKey
-from safety import MotionState, ViolationKind, predicted_stop_distance
+from safety import MotionState, Violation, ViolationKind, predicted_stop_distance
 from safety.estop import EStopSource
 from tests.conftest import MockKukaProcess, WireProbe, _spawn, fifo_permitted, free_port
 
@@ -631,6 +631,109 @@ def test_the_stop_after_a_failed_send_continues_from_what_the_arm_was_sent(home:
     assert np.abs(qd[k - 2]).max() > 0.02, "the arm was not moving when the send failed"
     qdd = np.diff(qd, axis=0) / dt
     assert np.all(np.abs(qdd) <= a_max * (1 + 1e-6) + 1e-9), (np.abs(qdd).max(axis=0), a_max)
+
+
+def _sent_within_limits(sent: list[np.ndarray], dt: float, a_max: np.ndarray) -> None:
+    """The stream the arm received: moving at some point, every second difference within ``a_max``."""
+    q = np.array(sent)
+    qd = np.diff(q, axis=0) / dt
+    assert np.abs(qd).max() > 0.02, "the arm was never moving"
+    qdd = np.diff(qd, axis=0) / dt
+    assert np.all(np.abs(qdd) <= a_max * (1 + 1e-6) + 1e-9), (np.abs(qdd).max(axis=0), a_max)
+
+
+@hil
+@pytest.mark.parametrize("cause", ["abort", "failed send"])
+def test_a_stop_whose_first_row_cannot_be_sent_ends_the_stream(home: Cell, probe: WireProbe, cause: str) -> None:
+    """A fault mid-approach (an abort, or a send that raised) and then the stop's first row cannot be sent
+    either: the loop stops sending (the arm's command watchdog stops the arm) and keeps the fault. It planned
+    the stop again from the row the arm never got and sent the next one in the same cycle — two steps from the
+    arm's last command (twice the velocity for one period) — or, the second send raising inside the fault
+    path, its thread died with the loop left busy."""
+    cell = home
+    sent: list[np.ndarray] = []
+    calls = [0]
+    at = 120  # 0.6 s into the approach at 200 Hz: the joints are moving
+    fail = {at + 1} if cause == "abort" else {at, at + 1}
+    ex_ref: list[Executor] = []
+
+    class FlakyArm:
+        def __getattr__(self, name: str) -> Any:
+            return getattr(cell.arm, name)
+
+        def send_joint_position(self, q: np.ndarray) -> None:
+            calls[0] += 1
+            if calls[0] in fail:
+                raise HardwareError("ZenohArm: publishing the command failed (test)")
+            cell.arm.send_joint_position(q)
+            sent.append(np.array(q))
+            if cause == "abort" and calls[0] == at:
+                ex_ref[0].abort("operator abort (test)")  # the next cycle's fault path: the stop's first row
+
+    cfg = config(probe)
+    with Executor(
+        FlakyArm(),  # type: ignore[arg-type]
+        cell.cautery, cell.kinematics, cell.urdf, cell.frames.T_base_task, cfg,
+        estop=cell.estop, operator_enable=lambda: False,
+    ) as ex:  # fmt: skip
+        ex_ref.append(ex)
+        r = ex.move_to((0.05, -0.42, 0.06), Frame.TASK)
+        dt, a_max = ex.dt, ex.supervisor.limits.joints.a_max
+        assert isinstance(ex.loop.exit_error, HardwareError), ex.loop.exit_error
+        assert not ex.loop.cautery_on
+    assert r.status in (ExecutionStatus.FAULT, ExecutionStatus.ABORTED), why(r, probe)
+    assert r.fault is not None
+    assert calls[0] == at + 1, calls[0]  # nothing was sent, or tried, after the stop's row that failed
+    _sent_within_limits(sent, dt, a_max)
+
+
+@hil
+def test_a_supervisor_tripped_from_another_thread_gets_a_jerk_limited_stop(home: Cell, probe: WireProbe) -> None:
+    """``SetpointSupervisor.trip`` from outside the loop mid-approach: the loop runs its fault path on the
+    next cycle — the fault kept, a stop planned and streamed within the acceleration limit. It held at the last
+    setpoint at once (a velocity step: 0.6 rad/s to 0 in one period), with no fault and no stop recorded."""
+    cell = home
+    sent: list[np.ndarray] = []
+    calls = [0]
+    at = 120
+    tripped = threading.Event()
+    ex_ref: list[Executor] = []
+
+    class RecordingArm:
+        def __getattr__(self, name: str) -> Any:
+            return getattr(cell.arm, name)
+
+        def send_joint_position(self, q: np.ndarray) -> None:
+            calls[0] += 1
+            cell.arm.send_joint_position(q)
+            sent.append(np.array(q))
+            if calls[0] == at:
+                tripped.set()
+
+    def trip() -> None:
+        if tripped.wait(20.0):
+            v = Violation(ViolationKind.INTERLOCK, 1.0, 0.0, None, "found by another thread (test)")
+            ex_ref[0].supervisor.trip(v, time.monotonic())
+
+    cfg = config(probe)
+    th = threading.Thread(target=trip, daemon=True)
+    with Executor(
+        RecordingArm(),  # type: ignore[arg-type]
+        cell.cautery, cell.kinematics, cell.urdf, cell.frames.T_base_task, cfg,
+        estop=cell.estop, operator_enable=lambda: False,
+    ) as ex:  # fmt: skip
+        ex_ref.append(ex)
+        th.start()
+        r = ex.move_to((0.05, -0.42, 0.06), Frame.TASK)
+        th.join(5.0)
+        dt, a_max = ex.dt, ex.supervisor.limits.joints.a_max
+    assert tripped.is_set()
+    assert r.status is ExecutionStatus.STOPPED_SAFETY, why(r, probe)
+    assert r.fault is not None and r.fault.kind is FaultKind.SAFETY
+    assert r.fault.violations[0].message == "found by another thread (test)"
+    assert r.stop is not None and r.stop.rows > 3 and np.abs(r.stop.qd_start).max() > 0.02
+    assert calls[0] > at + r.stop.rows - 2  # the stop's rows went out
+    _sent_within_limits(sent, dt, a_max)
 
 
 # ----------------------------------------------------------------------------------------------- e-stop

@@ -98,6 +98,7 @@ from safety import (
     CauteryInterlock,
     DeadlineCounter,
     EStopLatch,
+    SafetyAction,
     SetpointSupervisor,
     StopPlanningError,
     SupervisorMode,
@@ -609,6 +610,7 @@ class StreamingLoop:
         self._stop: StopRecord | None = None
         self._stop_rows: FloatArray | None = None
         self._stop_k = 0
+        self._stop_planned = False  # the fault path planned (or tried to plan) the stop since the last reset
         self._hold_q: FloatArray | None = None
         self._hold_since = math.nan
         self._q_last: FloatArray | None = None
@@ -1009,6 +1011,12 @@ class StreamingLoop:
             try:
                 return self._running_cycle(timing, now, snap)
             except Exception as e:  # anything in the cycle: fail closed
+                if sup.mode is not _RUNNING:
+                    # the fault path had begun in this cycle and raised itself (its stop's first row could not
+                    # be sent, or planning the stop failed): the supervisor counts that row as the arm's last
+                    # command, so a second fault path would plan again from a row the arm never got and send a
+                    # setpoint two steps from its last command — stop sending instead
+                    return self._stop_sending(e, now, snap)
                 v = Violation(
                     ViolationKind.INVALID_INPUT,
                     math.nan,
@@ -1017,21 +1025,28 @@ class StreamingLoop:
                     f"exception in the control cycle: {type(e).__name__}: {e}",
                 )
                 label = self._active.label if self._active is not None else ""
-                return self._fault_cycle(FaultKind.EXCEPTION, (v,), now, snap, label)
+                try:
+                    return self._fault_cycle(FaultKind.EXCEPTION, (v,), now, snap, label)
+                except Exception as e2:  # the stop's first row cannot be sent either
+                    return self._stop_sending(e2, now, snap)
         try:
             if mode is _STOPPING:
                 return "stop", self._stopping_cycle(now, snap), snap
             return "hold", self._hold_cycle(now, snap), snap
         except Exception as e:  # even the stop / hold cannot be sent: stop sending (see the docstring)
-            self._cautery_off(now)
-            self._exit_error = e
-            if self._fault is None:
-                v = Violation(
-                    ViolationKind.INVALID_INPUT, math.nan, math.nan, None, f"{type(e).__name__}: {e}"
-                )
-                message = fault_message(FaultKind.EXCEPTION, (v,))
-                self._fault = LoopFault(FaultKind.EXCEPTION, (v,), now, self._cycle_index, "", message)
-            return "hold", None, snap
+            return self._stop_sending(e, now, snap)
+
+    def _stop_sending(self, e: Exception, now: float, snap: ArmSnapshot) -> tuple[str, None, ArmSnapshot]:
+        """A stop or hold setpoint could not be sent (or the fault path raised): cautery off, the fault kept
+        (the first one, or this exception), and the loop ends after this cycle (``exit_error``) — the arm's
+        own command watchdog stops it. Sending on would start from a setpoint the arm may never have got."""
+        self._cautery_off(now)
+        self._exit_error = e
+        if self._fault is None:
+            v = Violation(ViolationKind.INVALID_INPUT, math.nan, math.nan, None, f"{type(e).__name__}: {e}")
+            message = fault_message(FaultKind.EXCEPTION, (v,))
+            self._fault = LoopFault(FaultKind.EXCEPTION, (v,), now, self._cycle_index, "", message)
+        return "hold", None, snap
 
     def _running_cycle(
         self, timing: CycleTiming, now: float, snap: ArmSnapshot
@@ -1175,6 +1190,7 @@ class StreamingLoop:
         sup = self.supervisor
         self._stop_rows = None
         self._stop_k = 0
+        self._stop_planned = True
         if sup.mode is not _STOPPING:
             return
         start = sup.stop_start()
@@ -1203,6 +1219,17 @@ class StreamingLoop:
     def _stopping_cycle(self, now: float, snap: ArmSnapshot) -> FloatArray | None:
         rows = self._stop_rows
         sup = self.supervisor
+        if rows is None and not self._stop_planned:
+            # tripped from outside the loop (``SetpointSupervisor.trip`` from another thread): the fault path
+            # runs here, once — cautery off, the fault kept, the jerk-limited stop planned and its first row
+            # sent; holding at the last setpoint straight away would be a velocity step
+            trips = [e.violation for e in sup.events() if e.action is SafetyAction.STOP]
+            v = trips[-1] if trips else Violation(
+                ViolationKind.INVALID_INPUT, math.nan, math.nan, None, "the supervisor was tripped outside the loop"
+            )
+            label = self._active.label if self._active is not None else ""
+            _, q_sent, _ = self._fault_cycle(FaultKind.SAFETY, (v,), now, snap, label)
+            return q_sent
         if rows is None:
             sup.enter_hold()
             return self._hold_cycle(now, snap)
@@ -1273,6 +1300,7 @@ class StreamingLoop:
         self._active = None
         self._stop_rows = None
         self._stop_k = 0
+        self._stop_planned = False
         self._stop = None
         self._hold_q = None
         self._hold_since = math.nan
