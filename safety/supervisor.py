@@ -441,8 +441,12 @@ class SetpointSupervisor:
             self._enter_hold()
 
     def reset(self, operator_ack: str) -> None:
-        """Back to RUNNING (operator action). Motion history is cleared: the next setpoint is measured
-        against the measured joints again.
+        """Back to RUNNING (operator action). From HOLD at a known position the history restarts there, at
+        rest: the arm holds its last command, so the next setpoint is judged against it (step, velocity,
+        acceleration, and the measured joints' tracking error from it) — seeded from the measured joints, the
+        first setpoint after a reset could jump by the tracking gap in one period. Otherwise (nothing was ever
+        accepted, or a reset while STOPPING) the history is cleared and the next setpoint is measured against
+        the measured joints again.
 
         Raises:
             SafetyError: no acknowledgement text, or the e-stop latch is still triggered.
@@ -454,9 +458,13 @@ class SetpointSupervisor:
         if self._estop is not None and self._estop.is_triggered:
             raise SafetyError(f"cannot reset the supervisor while the e-stop is triggered ({self._estop.reason})")
         with self._lock:
+            hold = self._hold if self._mode is SupervisorMode.HOLD else None
             self._mode = SupervisorMode.RUNNING
             self._active = frozenset()
             self._clear_motion()
+            if hold is not None:
+                self._seed(hold)
+                self._commanded = True  # the hold was sent: the tracking check applies from the first setpoint
 
     # -------------------------------------------------------------- internals
     def _enter_stopping(self, now: float) -> SafetyAction:

@@ -21,6 +21,7 @@ command watchdog (default 0.1 s). On an idle machine the defaults hold (see benc
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import queue
@@ -734,6 +735,56 @@ def test_a_supervisor_tripped_from_another_thread_gets_a_jerk_limited_stop(home:
     assert r.stop is not None and r.stop.rows > 3 and np.abs(r.stop.qd_start).max() > 0.02
     assert calls[0] > at + r.stop.rows - 2  # the stop's rows went out
     _sent_within_limits(sent, dt, a_max)
+
+
+@hil
+def test_after_a_reset_the_loop_streams_its_hold_not_the_measured_joints(home: Cell, probe: WireProbe) -> None:
+    """An abort mid-approach, the stop held; the measured joints now lag the hold by more than a step (within
+    the tracking bound). After the operator's reset the loop streams the hold position — the arm's last
+    command — and nothing faults; it streamed the measured joints (a jump of the gap in one period)."""
+    cell = home
+    sent: list[np.ndarray] = []
+    lag = np.zeros(7)
+    calls = [0]
+    ex_ref: list[Executor] = []
+
+    class LaggingArm:
+        def __getattr__(self, name: str) -> Any:
+            return getattr(cell.arm, name)
+
+        def latest_state(self) -> Any:
+            st = cell.arm.latest_state()
+            return st if st is None else dataclasses.replace(st, q=st.q + lag)
+
+        def send_joint_position(self, q: np.ndarray) -> None:
+            calls[0] += 1
+            cell.arm.send_joint_position(q)
+            sent.append(np.array(q))
+            if calls[0] == 120:
+                ex_ref[0].abort("operator abort (test)")
+
+    cfg = config(probe)
+    with Executor(
+        LaggingArm(),  # type: ignore[arg-type]
+        cell.cautery, cell.kinematics, cell.urdf, cell.frames.T_base_task, cfg,
+        estop=cell.estop, operator_enable=lambda: False,
+    ) as ex:  # fmt: skip
+        ex_ref.append(ex)
+        r = ex.move_to((0.05, -0.42, 0.06), Frame.TASK)
+        assert r.status is ExecutionStatus.ABORTED, why(r, probe)
+        hold = ex.supervisor.hold_position
+        assert hold is not None and ex.loop.running
+        lag[1] = 3.0 * float(ex.supervisor.limits.joints.max_step[1])
+        assert lag[1] < ex.supervisor.limits.max_tracking_error
+        time.sleep(0.05)
+        ex.reset("operator: resumed (test)")
+        n = len(sent)
+        time.sleep(0.2)
+        assert ex.loop.fault is None, ex.loop.fault
+        after = np.array(sent[n:])
+        assert len(after) > 10
+        np.testing.assert_allclose(after, np.broadcast_to(hold, after.shape), atol=1e-12)
+        lag[:] = 0.0
 
 
 # ----------------------------------------------------------------------------------------------- e-stop

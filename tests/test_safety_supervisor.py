@@ -603,6 +603,59 @@ def test_estop_latch_is_consulted_and_blocks_reset() -> None:
     assert v.ok
 
 
+def test_a_reset_from_hold_restarts_at_the_hold_position_not_at_the_measured_joints() -> None:
+    """The arm holds its last command; its measured joints may lag it by up to the tracking bound. After a
+    reset the next setpoint is judged against the hold position, at rest: a setpoint at the measured joints
+    (the old seed) is a jump of that gap in one period and is refused; the hold itself passes, and the
+    tracking check applies from the first setpoint."""
+    lim = safety_limits()
+    gap = 3.0 * float(JL.max_step[1])  # over one step, inside the tracking bound
+    assert gap < lim.max_tracking_error
+    sup = make_supervisor()
+    now, _ = smooth_run(sup, 40)
+    sup.trip(Violation(ViolationKind.DEADLINE, 11, 10), now)
+    sup.enter_hold()
+    hold = sup.hold_position
+    assert hold is not None and sup.mode is SupervisorMode.HOLD
+    sup.reset("operator A: resumed")
+    assert sup.mode is SupervisorMode.RUNNING
+    np.testing.assert_array_equal(sup.last_accepted, hold)
+    measured = hold.copy()
+    measured[1] += gap
+
+    def snap(q: np.ndarray, t: float) -> ArmSnapshot:
+        return ArmSnapshot(q, COMMANDING_ACTIVE, t, connection_quality=CONNECTION_GOOD)
+
+    now += DT
+    jump = sup.check(measured, now, snap(measured, now))
+    assert not jump.ok
+    assert {ViolationKind.STEP, ViolationKind.JOINT_VELOCITY} & {v.kind for v in jump.violations}, jump.violations
+    # the same, on a fresh reset: the hold passes while the arm lags it within the bound ...
+    sup.enter_hold()
+    sup.reset("operator A: again")
+    now += DT
+    assert sup.check(hold, now, snap(measured, now)).ok
+    # ... and not beyond it
+    sup.enter_hold()
+    sup.reset("operator A: third")
+    far = hold.copy()
+    far[1] += 1.5 * lim.max_tracking_error
+    now += DT
+    v = sup.check(hold, now, snap(far, now))
+    assert not v.ok and ViolationKind.TRACKING_ERROR in {x.kind for x in v.violations}, v.violations
+
+
+def test_a_reset_with_nothing_ever_accepted_seeds_from_the_measured_joints() -> None:
+    sup = make_supervisor()
+    sup.trip(Violation(ViolationKind.DEADLINE, 11, 10), 10.0)  # before any setpoint: straight to HOLD
+    assert sup.mode is SupervisorMode.HOLD and sup.hold_position is None
+    sup.reset("operator A")
+    assert sup.last_accepted is None
+    q = HOME.copy()
+    q[0] += 0.003  # anywhere: the first setpoint is measured against the measured joints
+    assert sup.check(q, 10.01, ArmSnapshot(q, COMMANDING_ACTIVE, 10.01, connection_quality=CONNECTION_GOOD)).ok
+
+
 def test_stop_timeout_and_envelope() -> None:
     sup = make_supervisor()
     now, q = smooth_run(sup, 100)

@@ -748,8 +748,9 @@ class StreamingLoop:
                 self._abort_reason = text
 
     def reset(self, operator_ack: str, timeout: float = 2.0) -> None:
-        """Operator reset after a fault: the supervisor back to RUNNING (measured against the measured
-        joints again), the deadline counter and the latched fault cleared; the loop holds where it stands.
+        """Operator reset after a fault: the supervisor back to RUNNING (from the hold position, at rest:
+        :meth:`SetpointSupervisor.reset`), the deadline counter and the latched fault cleared; the loop holds
+        where it stands (its last command).
 
         Waits (up to ``timeout`` [s]) for a running stop to settle in HOLD first.
 
@@ -1283,7 +1284,10 @@ class StreamingLoop:
             return
         try:
             self._do_reset(ack)
-            if math.isfinite(snap.received):
+            seed = self.supervisor.last_accepted  # the hold position the supervisor restarts from, if known
+            if seed is not None:
+                self._q_last = seed
+            elif math.isfinite(snap.received):
                 self._q_last = np.array(snap.q_measured, dtype=np.float64)
         except BaseException as e:  # reported to the caller of reset()
             self._reset_error = e
