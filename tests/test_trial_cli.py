@@ -138,6 +138,12 @@ def test_trial_end_to_end_registers_the_cut(mock_kuka, tmp_path: Path) -> None:
     res = json.loads(p.stdout)
     assert res["outcome"] == "success" and res["sim"]["cut_registered"] is True, res
     assert res["safety_events"] == []
+    # the operator is told when to hold the enable and sees the electrode's state change
+    err = p.stderr
+    cut = err.index("executor phase cut: the enable is held for you")
+    on = err.index("ENERGY ON: the electrode is live")
+    off = err.index("energy off", on)
+    assert cut < on < off < err.index("● retract"), err[-3000:]
     log = TrialLog.open(res["log_path"])
     assert log.closed_cleanly and not log.truncated
     counts = {

@@ -745,6 +745,7 @@ def test_a_cut_without_the_enable_held_is_no_success(mock_kuka, homing_stack: Pa
     from runtime.trial.terminal_hold_key import TerminalHoldKey
 
     master, slave = os.openpty()
+    shown: list[tuple[TrialState, str]] = []
     try:
         operator = TerminalOperator(
             ask=lambda prompt: "move" if "'move'" in prompt else "cut",
@@ -752,7 +753,10 @@ def test_a_cut_without_the_enable_held_is_no_success(mock_kuka, homing_stack: Pa
             hold=TerminalHoldKey(fd=slave),
         )
         r = TrialRunner(
-            _cfg(mock_kuka.endpoint, tmp_path / "logs"), TrialOptions(seed=3, models=homing_stack), operator
+            _cfg(mock_kuka.endpoint, tmp_path / "logs"),
+            TrialOptions(seed=3, models=homing_stack),
+            operator,
+            lambda state, detail: shown.append((state, detail)),
         ).run()
     finally:
         os.close(master)
@@ -760,6 +764,9 @@ def test_a_cut_without_the_enable_held_is_no_success(mock_kuka, homing_stack: Pa
     assert r.execution.get("status") == "done" and r.execution.get("cautery_on_time_s") == 0.0, r.execution
     assert r.outcome is TrialOutcome.FAULT, (r.outcome, r.reason)
     assert "the cautery was never on during the cut" in r.reason, r.reason
+    # told when to hold it, and never shown the electrode live
+    assert (TrialState.CUT, "executor phase cut: hold SPACE now for energy; let go to switch it off") in shown
+    assert not any("ENERGY ON" in detail for _, detail in shown), shown
     log = TrialLog.open(r.log_path)
     cmds = [
         decode(MsgType.CAUTERY_COMMAND, m.data) for m in log.messages([LogTopic.CAUTERY_COMMAND.value], decode=False)

@@ -143,6 +143,11 @@ class TerminalOperator:
         self._show(f"cautery enable armed: hold {key} during the cut for energy; let go to switch it off")
         return True
 
+    @property
+    def cut_cue(self) -> str:
+        """Shown when the cut begins: the moment to hold the enable (energy only while it is held)."""
+        return f"hold {self._hold.key_name} now for energy; let go to switch it off"
+
     def cautery_enable_held(self) -> bool:
         return self._armed.is_set() and self._hold.held()
 
@@ -153,6 +158,8 @@ class TerminalOperator:
 
 class PreapprovedOperator(_EnableFlag):
     """``--yes``: confirms the plan and holds the enable without asking. Mock cell and tests only."""
+
+    cut_cue = "the enable is held for you (--yes, mock cell)"
 
     def confirm_motion(self, summary: dict[str, Any]) -> bool:
         return True

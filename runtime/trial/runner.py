@@ -213,7 +213,9 @@ class TrialRunner:
         self._truth: Any = None
         self._plan_summary: dict[str, Any] = {}
         self._execution: dict[str, Any] = {}
-        self._phases: queue.SimpleQueue[str | None] = queue.SimpleQueue()
+        # the executor's phase labels (str) and the cautery's output turning on/off (bool), from the loop thread
+        self._phases: queue.SimpleQueue[str | bool | None] = queue.SimpleQueue()
+        self._energy_seen = False
         self._display_error: str | None = None  # why the progress display failed (it is then not used again)
         self._log_error: str | None = None
 
@@ -319,11 +321,15 @@ class TrialRunner:
         except Exception:  # noqa: BLE001, S110 - never break the loop thread over a log message
             pass
 
-    def _on_cycle(self, record: Any) -> None:  # loop thread: never blocks, only hands the label over
+    def _on_cycle(self, record: Any) -> None:  # loop thread: never blocks, only hands changes over
         label = record.label
         if label != self._phase_seen:
             self._phase_seen = label
             self._phases.put(label)
+        on = record.cautery_on is True
+        if on is not self._energy_seen:
+            self._energy_seen = on
+            self._phases.put(on)
 
     def _watch_phases(self) -> None:
         """Turn the executor's phase changes into trial states (progress, log) outside the control thread."""
@@ -337,9 +343,13 @@ class TrialRunner:
                 return
             if not self._abort.is_set() and (why := self._log_failure()) is not None:
                 self.abort(f"{why}: the motion was stopped (no motion without a record)")
+            if isinstance(label, bool):  # the operator sees the electrode's state as it changes
+                self._show(self._state, "ENERGY ON: the electrode is live" if label else "energy off")
+                continue
             state = names.get(label)
             if state is not None and state is not self._state:
-                self._enter(state, f"executor phase {label}")
+                cue = getattr(self.operator, "cut_cue", "") if state is TrialState.CUT else ""
+                self._enter(state, f"executor phase {label}" + (f": {cue}" if cue else ""))
 
     def _subscribe_wire(self, cell: Any) -> None:
         writer = self._writer
