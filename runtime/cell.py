@@ -459,9 +459,11 @@ def _real_frames(config: CellConfig, serial: str, calibrating: bool = False) -> 
             resolution=(config.camera.width, config.camera.height),
         )
         pending = []
+        book = CalibrationWorkbook(Path(path).with_suffix(".json"), config.name, config.robot.model)
         if not calibrating:  # the workbook's parts beside the file (<stem>.data/parts), whatever its name now
-            book = CalibrationWorkbook(Path(path).with_suffix(".json"), config.name, config.robot.model)
             pending = book.pending(cal)
+        if config.sim is not None:
+            _same_sim_truth(config, path, book.sim_truth())
     except CalibrationError as e:
         raise CellError(f"calibration refused: {e}") from e
     except OSError as e:  # the workbook's parts beside the file cannot be read
@@ -477,6 +479,24 @@ def _real_frames(config: CellConfig, serial: str, calibrating: bool = False) -> 
         T_flange_tcp=cal.T_flange_tcp.matrix,
         source=str(path),
     )
+
+
+def _same_sim_truth(config: CellConfig, path: Path, held: dict[str, Any] | None) -> None:
+    """A sim cell runs with a calibration file only in the sim truth it was measured in (``sim.seed`` and
+    ``sim.perturb_frames`` draw the TRUE frames): in another, the file's frames do not fit the scene — the
+    OOD gate refused every plan, with nothing saying why. Parts that keep no sim truth (a real cell's) pass."""
+    sim = config.sim
+    assert sim is not None
+    if held is None:
+        return
+    mine = {"seed": sim.seed, "perturb_frames": sim.perturb_frames}
+    if held != mine:
+        raise CellError(
+            f"calibration refused: {path} was measured in the sim scene of sim.seed {held['seed']} with "
+            f"sim.perturb_frames {str(held['perturb_frames']).lower()}; this cell has sim.seed {sim.seed} and "
+            f"sim.perturb_frames {str(sim.perturb_frames).lower()} — its frames would not fit this scene "
+            "(set both in the cell file, or calibrate this scene: cautery calibrate all --cell FILE --out FILE)"
+        )
 
 
 def _filters(config: CellConfig) -> Any:

@@ -471,3 +471,48 @@ def test_parts_of_another_sim_truth_are_refused(session: dict[str, Any], mock: M
         with pytest.raises(CalibrationMismatch) as ei:
             CellCalibration.for_sim(other, session["out"])
     assert ei.value.found == {"seed": SEED, "perturb_frames": True}
+
+
+@pytest.mark.parametrize(
+    ("sim", "named"),
+    [
+        ({"seed": SEED + 1}, f"sim.seed {SEED + 1} and sim.perturb_frames true"),
+        ({"perturb_frames": False}, f"sim.seed {SEED} and sim.perturb_frames false"),
+    ],
+)
+def test_a_sim_cell_refuses_a_calibration_file_of_another_sim_truth(
+    session: dict[str, Any], mock: MockKukaProcess, sim: dict[str, Any], named: str
+) -> None:
+    """A sim calibration file in a sim cell of another seed (or without the perturbed frames it was measured
+    in): its frames do not fit the scene — every plan was refused by the OOD gate with nothing saying why. The
+    cell refuses to open, naming both truths and what to set."""
+    cfg = _cfg(mock, calibration={"file": session["out"]}, sim=sim)
+    with pytest.raises(CellError) as ei:
+        open_cell(cfg, spawn_mock=False)
+    msg = str(ei.value)
+    assert f"measured in the sim scene of sim.seed {SEED} with sim.perturb_frames true" in msg, msg
+    assert f"this cell has {named}" in msg and "set both in the cell file" in msg, msg
+    with open_cell(_cfg(mock, calibration={"file": session["out"]}), spawn_mock=False) as cell:  # its own truth
+        assert cell.frames.source == str(session["out"])
+
+
+def test_a_malformed_sim_truth_part_is_named(session: dict[str, Any], mock: MockKukaProcess, tmp_path: Path) -> None:
+    path = _copy(session, tmp_path)
+    part = path.with_name(path.stem + ".data") / "parts" / "sim.json"
+    for bad in ('{"seed": "4", "perturb_frames": true}', "[4, true]", "{not json"):
+        part.write_text(bad)
+        with pytest.raises(CellError, match=r"calibration refused: calibration part .*sim\.json"):
+            open_cell(_cfg(mock, calibration={"file": path}), spawn_mock=False)
+
+
+def test_the_sim_calibration_says_which_cell_file_it_fits(
+    session: dict[str, Any], capsys: pytest.CaptureFixture[str]
+) -> None:
+    from runtime.cli.calibrate import _finish
+
+    _finish(session["run"], "all", True, {})
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["missing"] == []
+    assert doc["use_with"] == (
+        f"a sim cell file with sim.seed: {SEED}, sim.perturb_frames: true, calibration.file: {session['out']}"
+    )

@@ -13,7 +13,6 @@ was opened with (its last calibration). They place the crop around the expected 
 
 from __future__ import annotations
 
-import json
 from datetime import datetime, timedelta
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -23,7 +22,6 @@ import numpy.typing as npt
 
 from calibration import (
     Calibration,
-    CalibrationError,
     CalibrationMismatch,
     CameraCalibration,
     TransformName,
@@ -103,17 +101,11 @@ class CellCalibration:
         sim = self.cell.config.sim
         assert sim is not None
         mine = {"seed": sim.seed, "perturb_frames": sim.perturb_frames}
-        path = self.workbook.parts / "sim.json"
-        if path.is_file():
-            try:
-                held = json.loads(path.read_text())
-            except ValueError as e:  # JSON or UTF-8
-                raise CalibrationError(f"calibration part {str(path)!r} is malformed: {e}; redo it") from e
-            if held != mine:
-                raise CalibrationMismatch("sim truth (seed, perturbation)", mine, held)
-            return
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(mine) + "\n")
+        held = self.workbook.sim_truth()
+        if held is None:
+            self.workbook.put_sim_truth(sim.seed, sim.perturb_frames)
+        elif held != mine:
+            raise CalibrationMismatch("sim truth (seed, perturbation)", mine, held)
 
     @classmethod
     def for_sim(
@@ -275,7 +267,8 @@ class CellCalibration:
         self.intrinsics()
         self.handeye()
         self.pivot()
-        self.task()
-        if self._write_if_complete() is None:
-            raise CalibrationIncomplete(self.workbook.missing())
+        self.task()  # the last part: it writes the file (each step writes it once every part exists)
+        missing = self.workbook.missing()
+        if missing:
+            raise CalibrationIncomplete(missing)
         return self.load()

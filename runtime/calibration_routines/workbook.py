@@ -127,6 +127,39 @@ class CalibrationWorkbook:
     def _part(self, name: str) -> Path:
         return self.parts / f"{name}.json"
 
+    # ------------------------------------------------------------------------------------------ sim truth
+    def sim_truth(self) -> dict[str, Any] | None:
+        """The sim truth the parts were measured in — ``{"seed": int, "perturb_frames": bool}`` (a sim cell's
+        session keeps it, ``parts/sim.json``) — or None (a real cell's parts).
+
+        Raises:
+            CalibrationError: the part is not such a JSON object (named, with what to do).
+        """
+        path = self._part("sim")
+        if not path.is_file():
+            return None
+        try:
+            held = json.loads(path.read_text())
+        except ValueError as e:  # JSON or UTF-8
+            raise CalibrationError(f"calibration part {str(path)!r} is malformed: {e}; redo it") from e
+        if (
+            not isinstance(held, dict)
+            or set(held) != {"seed", "perturb_frames"}
+            or type(held["seed"]) is not int
+            or type(held["perturb_frames"]) is not bool
+        ):
+            raise CalibrationError(
+                f"calibration part {str(path)!r} must hold {{'seed': int, 'perturb_frames': bool}}, got "
+                f"{held!r}; redo the calibration"
+            )
+        return held
+
+    def put_sim_truth(self, seed: int, perturb_frames: bool) -> None:
+        """Keep the sim truth of this session's parts (see :meth:`sim_truth`)."""
+        path = self._part("sim")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps({"seed": int(seed), "perturb_frames": bool(perturb_frames)}) + "\n")
+
     # ------------------------------------------------------------------------------------------ camera
     def put_camera(self, camera: CameraCalibration) -> CameraCalibration:
         """Record the camera; intrinsics merged per resolution with those already held.

@@ -230,6 +230,12 @@ def _finish(run: CellCalibration, step: str, as_json: bool, doc: dict[str, Any])
     doc = {"step": step, "cell": run.cell.config.name, **doc, "file": str(run.workbook.out), "missing": missing}
     if not missing:
         doc["accuracy_vs_truth"] = _accuracy_doc(run, run.load())
+        sim = run.cell.config.sim
+        if sim is not None:  # the file fits only the scene it was measured in (runtime.cell refuses another)
+            doc["use_with"] = (
+                f"a sim cell file with sim.seed: {sim.seed}, sim.perturb_frames: {str(sim.perturb_frames).lower()}, "
+                f"calibration.file: {run.workbook.out}"
+            )
     if as_json:
         typer.echo(json.dumps(doc, indent=2, default=float))
         return
