@@ -187,8 +187,15 @@ def executed_path_task(log: TrialLog, every: int = 10) -> npt.NDArray[np.float64
 
 
 def _summary(status: str, chosen: int, k: int | None, rollouts: npt.NDArray[np.float32]) -> dict[str, Any]:
+    """The decision in brief; ``chosen_used`` False: the planner's best rollout, not used (the plan refused)."""
     end = None if k is None else [float(v) for v in rollouts[chosen, k]]
-    return {"status": status, "chosen_index": int(chosen), "truncation_index": k, "end_point_task": end}
+    return {
+        "status": status,
+        "chosen_index": int(chosen),
+        "chosen_used": status == "planned",
+        "truncation_index": k,
+        "end_point_task": end,
+    }
 
 
 def replay_log(path: str | Path, models: str | Path | None = None, plan_id: str | None = None) -> ReplayReport:

@@ -201,6 +201,7 @@ def test_cautery_trial_ends_with_a_final_guard(tmp_path: Path, monkeypatch: pyte
             app, ["trial", "--cell", "sim", "--yes", "--models", str(tmp_path / "none"), "--log-dir", str(tmp_path)]
         )
         assert r.exit_code == 3, r.output
+        assert "trial REFUSED" in r.output and "registered the cut" not in r.output, r.output  # nothing moved
         assert len(made) == 1 and made[0]._final and made[0].final_status == 3
         assert all(signal.getsignal(s) == made[0]._late for s in GUARDED_SIGNALS)
     finally:

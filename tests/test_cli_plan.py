@@ -36,6 +36,24 @@ def test_plan_in_the_sim_cell_lands_near_the_attachment_on_one_and_two_threads()
     assert max(abs(a - b) for a, b in zip(one["end_point_task"], two["end_point_task"], strict=True)) < 1e-6
 
 
+def test_a_refused_plan_says_its_best_rollout_is_not_used(tmp_path: Path) -> None:
+    """A stack whose gate refuses everything: the summary names the planner's best rollout as not used (it
+    read "chosen #N", as if a trajectory had been chosen)."""
+    from models.defaults import paper_stack_spec
+    from models.export import StackNetworks, export_stack
+
+    refusing = tmp_path / "refusing_stack"
+    export_stack(
+        StackNetworks.random(1), paper_stack_spec(data="random (test)", tool="test", ood_threshold=1e-9), refusing
+    )
+    result = runner.invoke(app, ["plan", "--cell", "sim", "--seed", "3", "--models", str(refusing)])
+    assert result.exit_code == ExitCode.REFUSED, result.output
+    assert "decision: OOD_REFUSED" in result.output and "best (not used: no plan) #" in result.output, result.output
+    assert "chosen #" not in result.output
+    planned = runner.invoke(app, ["plan", "--cell", "sim", "--seed", "3"])
+    assert planned.exit_code == 0 and "chosen #" in planned.output, planned.output
+
+
 def test_threads_out_of_range_is_a_usage_error() -> None:
     result = runner.invoke(app, ["plan", "--cell", "sim", "--threads", "0"])
     assert result.exit_code == ExitCode.USAGE

@@ -156,6 +156,12 @@ def test_a_tool_away_from_the_stacks_start_refuses_the_capture(mock_kuka, homing
     log = TrialLog.open(r.log_path)
     assert sum(1 for _ in log.messages([LogTopic.DEPTH_IMAGE.value], decode=False)) == 0
     assert _commands_in(r.log_path) == 0
+    # its whole log has nothing to replay, and says so — not "or the log was cut"
+    from runtime.replay import replay_log
+    from runtime.trial_log.errors import LogReadError
+
+    with pytest.raises(LogReadError, match=r"the trial ended REFUSED in capture before planning \(.*nothing to replay"):
+        replay_log(r.log_path)
 
 
 def test_unusable_waypoints_are_refused_before_the_review(
@@ -418,6 +424,8 @@ def test_abort_during_cut_or_retract(mock_kuka, homing_stack: Path, tmp_path: Pa
     assert r.outcome is TrialOutcome.ABORTED, r
     assert r.last_state is at, r
     assert r.execution.get("phase_reached") == ("cut" if at is TrialState.CUT else "retract"), r.execution
+    # the abort's event line: its message, without the meaningless "(value 1, bound 0)" of a latch
+    assert f"estop: abort: test abort at {at.value} → stop" in r.safety_events, r.safety_events
     log = TrialLog.open(r.log_path)
     status = [
         decode(MsgType.CAUTERY_STATUS, m.data) for m in log.messages([LogTopic.CAUTERY_STATUS.value], decode=False)
@@ -590,6 +598,8 @@ def test_replay_reproduces_the_logged_decision(
     export_stack(StackNetworks.random(1), spec, refusing)
     res = CliRunner().invoke(app, ["replay", str(r.log_path), "--models", str(refusing)])
     assert res.exit_code == ExitCode.REFUSED and "'status': 'ood_refused'" in res.output, res.output
+    assert "'chosen_used': False" in res.output, res.output  # the best rollout of a refused plan: not used
+    assert rep.replayed["chosen_used"] is (rep.replayed["status"] == "planned") is True
     res = CliRunner().invoke(app, ["replay", str(r.log_path), "--models", str(small)])
     planned = rep_small.replayed["status"] == "planned"
     assert res.exit_code == (ExitCode.OK if planned else ExitCode.REFUSED), (rep_small.replayed, res.output)

@@ -65,7 +65,8 @@ def _print_human(s: dict[str, Any]) -> None:
         g = s["gate"]
         verdict = "accepted" if g["accepted"] else "REFUSED"
         print(f"  gate (reconstruction Chamfer): {g['score']:.3g} m² vs threshold {g['threshold']:.3g} m² → {verdict}")
-        print(f"  rollouts {s['rollouts']} × {s['horizon']} steps, chosen #{s['chosen_index']}, "
+        chosen = "chosen" if s["status"] == "planned" else "best (not used: no plan)"
+        print(f"  rollouts {s['rollouts']} × {s['horizon']} steps, {chosen} #{s['chosen_index']}, "
               f"predicted return {s['predicted_return']:.4g}")
     if s["end_point_task"] is not None:
         x, y, z = s["end_point_task"]

@@ -192,7 +192,8 @@ def _report(console: Any, result: Any, as_json: bool) -> None:
                 + ") m"
                 + ("" if dist is None else f", planned end point {dist * 1000:.1f} mm from it")
             )
-        console.print(f"  sim: mock unit registered the cut: {'yes' if s.get('cut_registered') else 'no'}")
+        if result.execution:  # the arm moved: did the mock unit see a cut? (before any motion: nothing to say)
+            console.print(f"  sim: mock unit registered the cut: {'yes' if s.get('cut_registered') else 'no'}")
     t = result.timings
     if t:
         console.print("  timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in t.items()))

@@ -33,6 +33,7 @@ from runtime.errors import CauteryRuntimeError
 from runtime.trial.operator_console import OperatorConsole
 from runtime.trial.preflight import PreflightCheck, PreflightRefused, check_log_dir
 from runtime.trial.states import TrialOutcome, TrialState
+from safety import ViolationKind
 from safety.estop import EStopSource
 
 __all__ = ["TrialOptions", "TrialResult", "TrialRunner", "FRAMES_ATTACHMENT"]
@@ -88,7 +89,7 @@ class TrialResult:
         execution: the executor's summary (empty before motion).
         timings: wall time per state [s].
         sim: sim cell only — true attachment, distance of the planned end point, cut registered by the mock.
-        safety_events: one line per safety event (value and bound).
+        safety_events: one line per safety event (value and bound; an e-stop's or abort's: its message).
         log_error: None when the log was closed whole (nothing dropped); else why it is not (a disk error,
             dropped messages): the file keeps what was flushed (``cautery log recover``).
     """
@@ -311,7 +312,9 @@ class TrialRunner:
         from runtime.trial_log.topics import LogTopic
 
         v = ev.violation
-        line = f"{v.kind.value}: {v.message} (value {v.value:.6g}, bound {v.bound:.6g}) → {ev.action.value}"
+        # an e-stop or abort carries no measured value (1 vs 0 is "triggered"): its message says it all
+        numbers = "" if v.kind is ViolationKind.ESTOP else f" (value {v.value:.6g}, bound {v.bound:.6g})"
+        line = f"{v.kind.value}: {v.message}{numbers} → {ev.action.value}"
         self._safety_lines.append(line)
         try:
             self._log(
@@ -434,7 +437,12 @@ class TrialRunner:
             try:  # BaseException: a second Ctrl-C here must not leave the log unclosed
                 report = self._writer.close(
                     outcome.value,
-                    {"reason": reason[:500], "state": state.value, "cut_registered": str(sim.get("cut_registered"))},
+                    {
+                        "reason": reason[:500],
+                        "state": state.value,
+                        "last_state": self._last_state.value,  # the last state reached before the ending
+                        "cut_registered": str(sim.get("cut_registered")),
+                    },
                 )
                 self._log_error = report.problem
             except BaseException as e:  # noqa: BLE001 - the result still reports; the file may be recoverable

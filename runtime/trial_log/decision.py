@@ -369,6 +369,14 @@ def planner_inputs(log: TrialLog, plan_id: str | None = None) -> PlannerInputs:
                     "the trial ended before planning, or the plan was in a damaged record: "
                     + damage_summary(log.damaged, log.orphaned)
                 )
+            elif (end := log.trial_end) is not None:  # a whole log: the trial ended before it planned
+                how = str(end.get("outcome", "?")).upper()
+                state = end.get("last_state")  # (logs before it record only the ending's state)
+                reason = end.get("reason")
+                why = (
+                    f"the trial ended {how}" + (f" in {state}" if state else "") + " before planning"
+                    + (f" ({reason})" if reason else "") + ": nothing to replay"
+                )
             else:
                 why = "the trial ended before planning, or the log was cut before the plan"
             raise LogReadError(
