@@ -43,7 +43,10 @@ class CalibrationMissing(CalibrationError):
     def __init__(self, path: Path, what: str = "calibration file") -> None:
         self.path = path
         self.what = what
-        super().__init__(f"{what} {str(path)!r} does not exist; run 'cautery calibrate' for this cell")
+        super().__init__(
+            f"{what} {str(path)!r} does not exist; calibrate this cell: "
+            f"cautery calibrate all --cell CELL --out {str(path)!r} (sim), or its steps one by one (real)"
+        )
 
 
 class CalibrationMalformed(CalibrationError):

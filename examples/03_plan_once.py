@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from models.errors import ModelError
 from models.stack import DEFAULT_STACK_DIR, load_stack
 from runtime.cell import open_camera
 from runtime.cell_config import load_cell_config
@@ -22,7 +23,10 @@ def main() -> None:
     ap.add_argument("--models", type=Path, default=DEFAULT_STACK_DIR)
     args = ap.parse_args()
     cfg = load_cell_config("sim").with_overrides(sim={"seed": args.seed})
-    stack = load_stack(args.models)
+    try:
+        stack = load_stack(args.models)
+    except ModelError as e:  # not a stack, a stack that fails its manifest: said, not a traceback
+        raise SystemExit(f"--models {args.models}: {e}") from e
     camera, frames, truth = open_camera(cfg)
     with camera:
         frame = camera.read()

@@ -19,15 +19,23 @@ from runtime.trial import PreapprovedOperator, TrialOptions, TrialRunner
 from runtime.trial_log import TimelineSource, TrialLog, log_timeline
 
 
-def run_trial(seed: int, log_dir: Path, cell: Path | None = None) -> Path:
+def run_trial(seed: int, log_dir: Path, cell: Path | None = None) -> tuple[Path, str]:
     """One trial in the sim cell (``cell``, or the built-in one for None), logs in ``log_dir``; the path of its
-    log."""
+    log and its outcome (``"success"``, ``"refused"``, ...)."""
     cfg = load_cell_config(cell).with_overrides(log={"dir": log_dir})
     result = TrialRunner(cfg, TrialOptions(seed=seed), PreapprovedOperator()).run()
     print(f"trial {result.trial_id}: {result.outcome.value} {result.reason}".rstrip())
     if result.log_path is None:
         raise SystemExit("the trial wrote no log (its log directory was refused)")
-    return Path(result.log_path)
+    return Path(result.log_path), result.outcome.value
+
+
+def run_and_read(seed: int, log_dir: Path, cell: Path | None) -> None:
+    """Run a trial, read its log; exit 1 (after reading it) when the trial was not a success."""
+    path, outcome = run_trial(seed, log_dir, cell)
+    read_log(path)
+    if outcome != "success":
+        raise SystemExit(f"the trial ended {outcome} (its log is read above)")
 
 
 def read_log(path: Path) -> None:
@@ -60,10 +68,10 @@ def main() -> None:
         read_log(args.log)
         return
     if args.log_dir is not None:
-        read_log(run_trial(args.seed, args.log_dir, args.cell))
+        run_and_read(args.seed, args.log_dir, args.cell)
         return
     with tempfile.TemporaryDirectory(prefix="cautery-example-") as d:
-        read_log(run_trial(args.seed, Path(d), args.cell))
+        run_and_read(args.seed, Path(d), args.cell)
 
 
 if __name__ == "__main__":

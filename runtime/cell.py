@@ -433,7 +433,8 @@ def _publish_truth(session: Any, keys: WireKeys, truth: SimTruth, seed: int, end
         raise CellError(
             f"the arm answering on {endpoint} is not the mock cell: it did not acknowledge the sim truth within "
             f"{MOCK_ACK_TIMEOUT_S} s (a sim cell, whose plans --yes may confirm, drives only the mock KUKA) — or it "
-            "is a mock KUKA started without its mock unit (`cautery sim kuka --no-esu`), which acknowledges it"
+            "is a mock KUKA started without its mock unit (`cautery sim kuka --no-esu`): the unit is what "
+            "acknowledges it"
         )
 
 

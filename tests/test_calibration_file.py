@@ -182,8 +182,8 @@ def test_save_is_atomic_and_refuses_unwritable_content(tmp_path: Path) -> None:
 
 
 def test_missing(tmp_path: Path) -> None:
-    with pytest.raises(CalibrationMissing, match="does not exist"):
-        load(tmp_path / "nope.json")
+    with pytest.raises(CalibrationMissing, match=r"does not exist; calibrate this cell: cautery calibrate all --cell "):
+        load(tmp_path / "nope.json")  # the command that writes it (the bare `cautery calibrate` only shows help)
     path, cal = make_calibration(tmp_path)
     save_calibration(path, cal)
     (data_dir(path) / "pivot.npz").unlink()

@@ -54,6 +54,14 @@ def test_a_refused_plan_says_its_best_rollout_is_not_used(tmp_path: Path) -> Non
     assert planned.exit_code == 0 and "chosen #" in planned.output, planned.output
 
 
+def test_plan_png_is_written_and_said(tmp_path: Path) -> None:
+    out = tmp_path / "plan.png"
+    result = runner.invoke(app, ["plan", "--cell", "sim", "--seed", "3", "--png", str(out)])
+    assert result.exit_code == 0, result.output
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert f"  wrote {out}" in result.output, result.output
+
+
 def test_threads_out_of_range_is_a_usage_error() -> None:
     result = runner.invoke(app, ["plan", "--cell", "sim", "--threads", "0"])
     assert result.exit_code == ExitCode.USAGE

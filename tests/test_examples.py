@@ -46,6 +46,15 @@ def test_03_plan_once() -> None:
     assert "decision: planned" in out and "mm apart" in out
 
 
+def test_03_names_a_models_folder_that_is_not_a_stack(tmp_path: Path) -> None:
+    p = subprocess.run(
+        [sys.executable, str(EXAMPLES / "03_plan_once.py"), "--models", str(tmp_path)],
+        capture_output=True, text=True, timeout=120.0,
+    )  # fmt: skip
+    assert p.returncode == 1 and "Traceback" not in p.stderr, p.stderr
+    assert f"--models {tmp_path}: no manifest at" in p.stderr, p.stderr
+
+
 @pytest.mark.hil
 def test_04_read_a_trial_log(tmp_path: Path) -> None:
     """Runs a whole trial in the sim cell (its own mock), then reads the log back: the states in order, the

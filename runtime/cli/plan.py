@@ -79,6 +79,8 @@ def _print_human(s: dict[str, Any]) -> None:
     t = s["timings_s"]
     print(f"  timings: capture {t['capture'] * 1e3:.1f} ms, perception {t['perception'] * 1e3:.1f} ms, "
           f"planning {t['planning'] * 1e3:.1f} ms")
+    if "png" in s:
+        print(f"  wrote {s['png']}")
 
 
 def plan(

@@ -70,6 +70,8 @@ def replay(
             print(f"  difference: {line}")
         for line in report.notes:
             print(f"  note: {line}")
+        if "png" in d:
+            print(f"  wrote {d['png']}")
     if models is not None and not report.same_stack:  # another stack: 0 when it planned, 3 when it made no plan
         planned = report.decision.plan is not None and report.replayed.get("status") == "planned"
         raise typer.Exit(ExitCode.OK if planned else ExitCode.REFUSED)

@@ -77,7 +77,7 @@ def kuka(
         False,
         "--no-esu",
         help="do not run the mock electrosurgical unit (for tests of the arm alone: the unit acknowledges a sim "
-        "cell's scene, so trial, move and plan on a sim cell refuse a mock without it)",
+        "cell's scene, so trial, move and calibrate on a sim cell refuse a mock without it; plan needs no mock)",
     ),
     duration: float = typer.Option(
         0.0, "--duration", min=0.0, max=1e7, help="stop after this many seconds (at most 1e7); 0 = until Ctrl-C"
