@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import logging
 import os
-import re
 import shutil
 import subprocess
 import sys
@@ -52,7 +51,7 @@ from runtime.cell_config import CellConfig, CellKind
 from runtime.errors import CauteryRuntimeError
 from runtime.estop_acknowledger import latch_query_handler
 from runtime.exit_guard import watch_cell
-from runtime.zenoh_endpoints import client_endpoints, runtime_endpoints
+from runtime.zenoh_endpoints import ADDRESS_IN_USE, client_endpoints, runtime_endpoints
 from safety.estop import EStopLatch, EStopSource
 
 __all__ = [
@@ -248,7 +247,6 @@ class Cell:
 
 
 _log = logging.getLogger(__name__)
-_ADDRESS_IN_USE = re.compile(r"Address already in use|AddrInUse|os error 98", re.IGNORECASE)
 
 _MOCK_DIRS: dict[int, Path] = {}
 """The temporary directory (its cell file, its stderr) of each mock KUKA process this process spawned, by pid."""
@@ -340,7 +338,7 @@ def _spawn_mock(config: CellConfig, listen: str, ready_timeout_s: float) -> subp
         if exited or time.monotonic() > deadline:
             _stop_process(p, keep_files=True)  # the error names its stderr
             tail = err_path.read_text(errors="replace")[-2000:]
-            if exited and _ADDRESS_IN_USE.search(tail):
+            if exited and ADDRESS_IN_USE.search(tail):
                 raise CellError(
                     f"no arm state on {WireKeys(config.robot.namespace).state!r} from {listen}, and no mock KUKA "
                     f"could be started there: something already listens on {listen} without publishing that key "

@@ -9,10 +9,15 @@ TLS cell. None of them scouts by multicast unless the cell says so (the clients 
 
 from __future__ import annotations
 
+import re
+
 from hardware.zenoh_session import ZenohEndpoints, ZenohMode
 from runtime.cell_config import ZenohConfig
 
-__all__ = ["client_endpoints", "mock_endpoints", "runtime_endpoints"]
+__all__ = ["ADDRESS_IN_USE", "client_endpoints", "mock_endpoints", "runtime_endpoints"]
+
+ADDRESS_IN_USE = re.compile(r"Address already in use|AddrInUse|os error 98", re.IGNORECASE)
+"""Zenoh's words when a listen endpoint is taken (its error text: there is no error type for it)."""
 
 
 def runtime_endpoints(z: ZenohConfig) -> ZenohEndpoints:

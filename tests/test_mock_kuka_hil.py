@@ -624,3 +624,28 @@ def test_the_mocks_sim_events_are_not_dropped_at_the_sender() -> None:
         unit.stop()
         kuka.stop()
         session.close()  # type: ignore[no-untyped-call]
+
+
+def test_a_mock_on_a_taken_endpoint_says_what_holds_it() -> None:
+    """Another listener on the endpoint: the mock says so and what to do first (it printed zenoh's text alone,
+    with its source paths), then zenoh's text (which a spawning cell reads); exit 1."""
+    import socket
+    import subprocess
+
+    from tests.conftest import CAUTERY
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        endpoint = f"tcp/127.0.0.1:{taken.getsockname()[1]}"
+        p = subprocess.run(
+            [CAUTERY, "sim", "kuka", "--listen", endpoint, "--duration", "1"],
+            capture_output=True, text=True, timeout=60,
+        )  # fmt: skip
+    assert p.returncode == 1, p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert lines[0] == (
+        f"mock KUKA failed: something already listens on {endpoint} — another mock (`cautery sim kuka`) or a "
+        "bridge? Stop it, or give another endpoint with --listen"
+    ), p.stderr
+    assert "Address already in use" in lines[1], p.stderr

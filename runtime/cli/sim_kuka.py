@@ -18,7 +18,7 @@ import typer
 from hardware.errors import HardwareError
 from runtime.cell_config import CellConfig, SimSceneConfig, load_cell_config
 from runtime.errors import ConfigError
-from runtime.zenoh_endpoints import mock_endpoints
+from runtime.zenoh_endpoints import ADDRESS_IN_USE, mock_endpoints
 from sim_mock.mock_kuka_ranges import MOCK_ESU_RANGES, MOCK_KUKA_RANGES
 
 __all__ = ["mock_endpoints", "kuka"]
@@ -155,7 +155,15 @@ def kuka(
             parent_pid=parent_pid,
         )
     except (HardwareError, SimError) as e:
-        typer.echo(f"mock KUKA failed: {e}", err=True)
+        text = str(e)
+        if ADDRESS_IN_USE.search(text):  # said first; zenoh's own text after it (a spawning cell reads it)
+            where = ", ".join(endpoints.listen)
+            typer.echo(
+                f"mock KUKA failed: something already listens on {where} — another mock (`cautery sim kuka`) or "
+                "a bridge? Stop it, or give another endpoint with --listen",
+                err=True,
+            )
+        typer.echo(f"mock KUKA failed: {text}", err=True)
         raise typer.Exit(code=1) from e
     summary = report.pacer.summary() if report.pacer is not None else "no cycles"
     print(
