@@ -77,6 +77,25 @@ def test_bad_value_names_field_and_value(patch: dict, field: str, value_fragment
     assert "test.yaml" in msg and field in msg and value_fragment in msg, msg
 
 
+def test_the_real_cell_template_loads_as_a_real_cell_with_the_real_defaults(tmp_path: Path) -> None:
+    """``runtime/cells/real.example.yaml``, copied beside its calibration: a real cell with no sim section, the
+    real cell's watchdog (not the sim's relaxed one), its calibration file resolved beside the copy; what it
+    marks FILL IN is said in it."""
+    from runtime.cell_config import SIM_CELL_PATH
+
+    template = SIM_CELL_PATH.with_name("real.example.yaml")
+    text = template.read_text()
+    assert text.count("FILL IN") >= 4
+    copy = tmp_path / "or.yaml"
+    copy.write_text(text)
+    cfg = load_cell_config(copy)
+    assert cfg.kind is CellKind.REAL and cfg.sim is None
+    assert cfg.calibration.file == tmp_path / "or-cell-1-calibration.json"
+    assert cfg.safety == cell_config_from_dict({"name": "r", "kind": "real", "calibration": {"file": "c"}}).safety
+    assert cfg.safety.state_timeout < load_cell_config("sim").safety.state_timeout
+    assert cfg.zenoh.connect == ("tcp/127.0.0.1:7447",) and not cfg.zenoh.tls.enabled
+
+
 def test_real_cell_requires_calibration_and_no_sim_section() -> None:
     with pytest.raises(ConfigError, match="calibration.file"):
         cell_config_from_dict({"name": "r", "kind": "real"})
