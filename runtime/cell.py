@@ -494,7 +494,8 @@ def _same_sim_truth(config: CellConfig, path: Path, held: dict[str, Any] | None)
             f"calibration refused: {path} was measured in the sim scene of sim.seed {held['seed']} with "
             f"sim.perturb_frames {str(held['perturb_frames']).lower()}; this cell has sim.seed {sim.seed} and "
             f"sim.perturb_frames {str(sim.perturb_frames).lower()} — its frames would not fit this scene "
-            "(set both in the cell file, or calibrate this scene: cautery calibrate all --cell FILE --out FILE)"
+            "(set both in the cell file, or calibrate this scene into a new file: cautery calibrate all --cell "
+            f"FILE --seed {sim.seed}{'' if sim.perturb_frames else ' --nominal'} --out NEW.json)"
         )
 
 

@@ -441,15 +441,16 @@ class SetpointSupervisor:
             self._enter_hold()
 
     def reset(self, operator_ack: str) -> None:
-        """Back to RUNNING (operator action). From HOLD at a known position the history restarts there, at
-        rest: the arm holds its last command, so the next setpoint is judged against it (step, velocity,
+        """Back to RUNNING from HOLD (operator action). From a known hold position the history restarts there,
+        at rest: the arm holds its last command, so the next setpoint is judged against it (step, velocity,
         acceleration, and the measured joints' tracking error from it) — seeded from the measured joints, the
-        first setpoint after a reset could jump by the tracking gap in one period. Otherwise (nothing was ever
-        accepted, or a reset while STOPPING) the history is cleared and the next setpoint is measured against
-        the measured joints again.
+        first setpoint after a reset could jump by the tracking gap in one period. With nothing ever accepted
+        the next setpoint is measured against the measured joints. In RUNNING nothing is latched: the history
+        stays (clearing it would let the next setpoint jump).
 
         Raises:
-            SafetyError: no acknowledgement text, or the e-stop latch is still triggered.
+            SafetyError: no acknowledgement text, the e-stop latch is still triggered, or the supervisor is
+                STOPPING (the stop still runs: a reset would judge its next row as if the arm were at rest).
         """
         if not isinstance(operator_ack, str) or not operator_ack.strip():
             raise SafetyError(
@@ -458,7 +459,16 @@ class SetpointSupervisor:
         if self._estop is not None and self._estop.is_triggered:
             raise SafetyError(f"cannot reset the supervisor while the e-stop is triggered ({self._estop.reason})")
         with self._lock:
-            hold = self._hold if self._mode is SupervisorMode.HOLD else None
+            mode = self._mode
+            if mode is SupervisorMode.STOPPING:
+                raise SafetyError(
+                    "cannot reset the supervisor while it is STOPPING: the stop still runs; reset once it holds "
+                    "(modes: running, stopping, hold)"
+                )
+            if mode is SupervisorMode.RUNNING:
+                self._active = frozenset()
+                return
+            hold = self._hold
             self._mode = SupervisorMode.RUNNING
             self._active = frozenset()
             self._clear_motion()

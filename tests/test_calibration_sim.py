@@ -492,6 +492,9 @@ def test_a_sim_cell_refuses_a_calibration_file_of_another_sim_truth(
     msg = str(ei.value)
     assert f"measured in the sim scene of sim.seed {SEED} with sim.perturb_frames true" in msg, msg
     assert f"this cell has {named}" in msg and "set both in the cell file" in msg, msg
+    # the command it names calibrates THIS cell's scene (its seed; --nominal for unperturbed frames)
+    nominal = "" if sim.get("perturb_frames", True) else " --nominal"
+    assert f"--seed {sim.get('seed', SEED)}{nominal} --out NEW.json" in msg, msg
     with open_cell(_cfg(mock, calibration={"file": session["out"]}), spawn_mock=False) as cell:  # its own truth
         assert cell.frames.source == str(session["out"])
 
@@ -514,5 +517,6 @@ def test_the_sim_calibration_says_which_cell_file_it_fits(
     doc = json.loads(capsys.readouterr().out)
     assert doc["missing"] == []
     assert doc["use_with"] == (
-        f"a sim cell file with sim.seed: {SEED}, sim.perturb_frames: true, calibration.file: {session['out']}"
+        f"a sim cell file with sim.seed: {SEED}, sim.perturb_frames: true, "
+        f"calibration.file: {Path(session['out']).resolve()}"
     )

@@ -682,6 +682,8 @@ def test_a_stop_whose_first_row_cannot_be_sent_ends_the_stream(home: Cell, probe
         dt, a_max = ex.dt, ex.supervisor.limits.joints.a_max
         assert isinstance(ex.loop.exit_error, HardwareError), ex.loop.exit_error
         assert not ex.loop.cautery_on
+        with pytest.raises(ExecutorError, match=r"has stopped sending .*nothing to reset — open a new one"):
+            ex.reset("operator (test)")  # at once: it waited its whole timeout for a stop that cannot end
     assert r.status in (ExecutionStatus.FAULT, ExecutionStatus.ABORTED), why(r, probe)
     assert r.fault is not None
     assert calls[0] == at + 1, calls[0]  # nothing was sent, or tried, after the stop's row that failed
@@ -774,8 +776,14 @@ def test_after_a_reset_the_loop_streams_its_hold_not_the_measured_joints(home: C
         assert r.status is ExecutionStatus.ABORTED, why(r, probe)
         hold = ex.supervisor.hold_position
         assert hold is not None and ex.loop.running
+        bound = ex.supervisor.limits.max_tracking_error
+        lag[1] = 1.5 * bound  # not where it was held: refused, nothing reset (it reset, then faulted at once)
+        time.sleep(0.05)
+        with pytest.raises(ExecutorError, match=r"reset refused: joint 1 is measured .* from the hold position"):
+            ex.reset("operator: resumed (test)")
+        assert ex.supervisor.mode.value == "hold" and ex.loop.fault is not None
         lag[1] = 3.0 * float(ex.supervisor.limits.joints.max_step[1])
-        assert lag[1] < ex.supervisor.limits.max_tracking_error
+        assert lag[1] < bound
         time.sleep(0.05)
         ex.reset("operator: resumed (test)")
         n = len(sent)

@@ -596,11 +596,32 @@ def test_estop_latch_is_consulted_and_blocks_reset() -> None:
     estop.reset("operator A: cleared")
     with pytest.raises(SafetyError, match="acknowledgement"):
         sup.reset("  ")
+    assert sup.mode is SupervisorMode.STOPPING
+    with pytest.raises(SafetyError, match="while it is STOPPING: the stop still runs"):
+        sup.reset("operator A: resumed")  # the stop's next row would be judged as if the arm were at rest
+    assert sup.mode is SupervisorMode.STOPPING
+    sup.enter_hold()
+    hold = sup.hold_position
     sup.reset("operator A: resumed")
-    assert sup.mode is SupervisorMode.RUNNING and sup.last_accepted is None
-    # after reset the history is re-seeded from the measured joints
-    v = sup.check(q, now + DT, ArmSnapshot(q, COMMANDING_ACTIVE, now + DT, connection_quality=CONNECTION_GOOD))
+    assert sup.mode is SupervisorMode.RUNNING
+    np.testing.assert_array_equal(sup.last_accepted, hold)  # restarted at the hold position
+    v = sup.check(hold, now + DT, ArmSnapshot(hold, COMMANDING_ACTIVE, now + DT, connection_quality=CONNECTION_GOOD))
     assert v.ok
+
+
+def test_a_reset_while_running_keeps_the_motion_history() -> None:
+    """Nothing is latched in RUNNING: a reset there keeps the history — cleared, the next setpoint was judged
+    as the first (seeded at the measured joints, at rest) and a velocity step passed."""
+    sup = make_supervisor()
+    now, q = smooth_run(sup, 40)
+    before = sup.stop_start()
+    sup.reset("operator A: nothing to reset")
+    after = sup.stop_start()
+    assert sup.mode is SupervisorMode.RUNNING and before is not None and after is not None
+    np.testing.assert_array_equal(after.qd, before.qd)
+    assert np.abs(after.qd).max() > 0.01  # moving: a setpoint that stops dead is a velocity step
+    v = sup.check(q, now, ArmSnapshot(q, COMMANDING_ACTIVE, now, connection_quality=CONNECTION_GOOD))
+    assert not v.ok, v
 
 
 def test_a_reset_from_hold_restarts_at_the_hold_position_not_at_the_measured_joints() -> None:

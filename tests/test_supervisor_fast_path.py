@@ -258,6 +258,9 @@ def test_fast_path_verdicts_equal_the_reference(
             if fast.mode is not SupervisorMode.RUNNING:
                 if estop.is_triggered:
                     estop.reset("operator: cleared")
+                if fast.mode is SupervisorMode.STOPPING:  # a reset needs the stop held (it refuses STOPPING)
+                    fast.enter_hold()
+                    ref.enter_hold()
                 fast.reset("operator: resumed")
                 ref.reset("operator: resumed")
                 hist = [q1.copy(), q1.copy()]

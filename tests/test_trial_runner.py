@@ -846,3 +846,24 @@ def test_a_plan_older_than_max_plan_age_is_refused(mock_kuka, homing_stack: Path
         for m in TrialLog.open(r.log_path).messages([LogTopic.OPERATOR_ACTIONS.value], decode=False)
     ]
     assert actions[-1] == "plan_expired", actions
+
+
+def test_a_flickering_electrode_shows_its_latest_state_not_every_change(tmp_path: Path) -> None:
+    """The energy lines come from the control thread's queue: a run of changes queued faster than the display
+    shows only its latest state (a flicker at the control rate printed one line per cycle), in order with the
+    phase changes around it; the end marker still ends the watcher."""
+    from runtime.cell_config import load_cell_config
+
+    shown: list[tuple[TrialState, str]] = []
+    cfg = load_cell_config("sim").with_overrides(log={"dir": tmp_path})
+    runner = TrialRunner(cfg, TrialOptions(seed=3), PreapprovedOperator(), lambda s, d: shown.append((s, d)))
+    for item in ("approach", "cut", True, False, True, False, True, "retract", False, True, False, None):
+        runner._phases.put(item)
+    runner._watch_phases()  # returns at the end marker
+    assert shown == [
+        (TrialState.APPROACH, "executor phase approach"),
+        (TrialState.CUT, "executor phase cut: the enable is held for you (--yes, mock cell)"),
+        (TrialState.CUT, "ENERGY ON: the electrode is live"),
+        (TrialState.RETRACT, "executor phase retract"),
+        (TrialState.RETRACT, "energy off"),
+    ], shown

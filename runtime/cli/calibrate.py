@@ -234,7 +234,7 @@ def _finish(run: CellCalibration, step: str, as_json: bool, doc: dict[str, Any])
         if sim is not None:  # the file fits only the scene it was measured in (runtime.cell refuses another)
             doc["use_with"] = (
                 f"a sim cell file with sim.seed: {sim.seed}, sim.perturb_frames: {str(sim.perturb_frames).lower()}, "
-                f"calibration.file: {run.workbook.out}"
+                f"calibration.file: {run.workbook.out.resolve()}"
             )
     if as_json:
         typer.echo(json.dumps(doc, indent=2, default=float))

@@ -655,11 +655,13 @@ class Executor:
         self.loop.request_abort(reason)
 
     def reset(self, operator_ack: str) -> None:
-        """Operator acknowledgement after a stop: the supervisor back to RUNNING, holding where the arm is.
+        """Operator acknowledgement after a stop: the supervisor back to RUNNING from its hold position (the
+        arm's last command; refused when the arm is measured farther from it than the tracking bound).
 
         Raises:
             SafetyError: empty acknowledgement, or the e-stop latch is still triggered (reset it first).
-            ExecutorError: the stop is still running.
+            ExecutorError: the stop is still running, the loop has stopped sending, or the arm is not at its
+                hold position.
         """
         self.loop.reset(operator_ack)
         self.interlock.deny()

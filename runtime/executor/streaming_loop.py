@@ -35,7 +35,8 @@ position of the stop), checked by the supervisor, every cycle for as long as thi
   operator reset of the supervisor.
 
 Sending stops only when the loop closes (after the arm is at rest) or when even the stop or the hold cannot be
-sent (an exception in STOPPING/HOLD): then the last command that reached the arm is the one it holds.
+sent (an exception in STOPPING/HOLD, or the fault path itself raising — its stop's first row not sent): then the
+last command that reached the arm is the one it holds, and its own command watchdog stops it.
 
 Events: the supervisor records every violation (value, bound) and calls its ``on_event`` callback; faults
 found here are passed to it with :meth:`SetpointSupervisor.trip`, so there is one event log. Timing: the
@@ -702,7 +703,8 @@ class StreamingLoop:
 
     @property
     def exit_error(self) -> BaseException | None:
-        """The exception that made the loop stop sending (in STOPPING/HOLD), or None."""
+        """The exception that made the loop stop sending (a stop or hold setpoint, or the fault path's first stop
+        row, could not be sent), or None."""
         return self._exit_error
 
     @property
@@ -758,12 +760,19 @@ class StreamingLoop:
             SafetyError: the acknowledgement is empty or the e-stop latch is still triggered.
             ExecutorError: the stop did not settle, or the loop did not take the reset in time.
         """
+        if self._exit_error is not None:  # a stop that could not be sent ended the loop in STOPPING
+            raise ExecutorError(
+                f"the control loop has stopped sending ({self._exit_error!r}); nothing to reset — open a new one"
+            )
         deadline = time.monotonic() + timeout
         while self.supervisor.mode is _STOPPING or (self.running and self._fault is not None and self.busy):
             if time.monotonic() > deadline:
                 raise ExecutorError(f"the stop is still running after {timeout} s; reset once the arm holds")
             self._done.wait(0.01)
         if not self.running:
+            st = self.arm.latest_state()
+            if st is not None:
+                self._refuse_reset_away_from_hold(np.asarray(st.q, dtype=np.float64))
             self._do_reset(operator_ack)
             return
         with self._lock:
@@ -1229,7 +1238,8 @@ class StreamingLoop:
                 ViolationKind.INVALID_INPUT, math.nan, math.nan, None, "the supervisor was tripped outside the loop"
             )
             label = self._active.label if self._active is not None else ""
-            _, q_sent, _ = self._fault_cycle(FaultKind.SAFETY, (v,), now, snap, label)
+            kind = FaultKind.ESTOP if v.kind is ViolationKind.ESTOP else FaultKind.SAFETY
+            _, q_sent, _ = self._fault_cycle(kind, (v,), now, snap, label)
             return q_sent
         if rows is None:
             sup.enter_hold()
@@ -1283,6 +1293,8 @@ class StreamingLoop:
         if ack is None:
             return
         try:
+            if math.isfinite(snap.received):
+                self._refuse_reset_away_from_hold(snap.q_measured)
             self._do_reset(ack)
             seed = self.supervisor.last_accepted  # the hold position the supervisor restarts from, if known
             if seed is not None:
@@ -1293,6 +1305,23 @@ class StreamingLoop:
             self._reset_error = e
         finally:
             self._reset_done.set()
+
+    def _refuse_reset_away_from_hold(self, q_measured: FloatArray) -> None:
+        """``ExecutorError`` (nothing reset) when the measured joints [rad], shape (n,), are farther from the hold
+        position — the arm's last command, where the reset restarts — than the tracking bound: the first setpoint
+        after it would fault at once, and every reset again."""
+        hold = self.supervisor.hold_position
+        if hold is None or self.supervisor.mode is not _HOLD:
+            return
+        gap = np.abs(np.asarray(q_measured, dtype=np.float64) - hold)
+        bound = self.supervisor.limits.max_tracking_error
+        i = int(np.argmax(gap))
+        if not gap[i] <= bound:
+            raise ExecutorError(
+                f"reset refused: joint {i} is measured {gap[i]:.6g} rad from the hold position (the arm's last "
+                f"command), bound {bound:.6g} rad (safety.max_tracking_error): the arm is not where it was held "
+                "— nothing was reset; open a new motion once it is at rest"
+            )
 
     def _do_reset(self, ack: str) -> None:
         self.supervisor.reset(ack)

@@ -50,6 +50,11 @@ class OperatorConsole(Protocol):
         """Disarm the enable (end of the motion, abort, fault): never held again in this trial."""
         ...
 
+    @property
+    def cut_cue(self) -> str:
+        """Shown when the cut begins: what to hold now for energy ("" for nothing to say)."""
+        ...
+
 
 class HeldInput(Protocol):
     """A dead-man input the operator holds (a key on the terminal, a foot pedal)."""

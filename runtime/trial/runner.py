@@ -46,6 +46,8 @@ ProgressCallback = Callable[[TrialState, str], None]
 _LOG_CHECK_S = 0.1
 """How often the trial looks at its log writer during the motion [s]: a log that stopped recording (a full
 disk, a dead drive) stops the motion — safety and the record over finishing the cut."""
+_QUEUE_EMPTY = object()
+"""Nothing more queued (distinct from the end marker None)."""
 
 _FAULT_STATUSES = frozenset({"stopped_safety", "fault"})
 """Executor statuses that are a fault of the trial whatever else happened (``ExecutionStatus`` values): the
@@ -337,6 +339,7 @@ class TrialRunner:
     def _watch_phases(self) -> None:
         """Turn the executor's phase changes into trial states (progress, log) outside the control thread."""
         names = {"approach": TrialState.APPROACH, "cut": TrialState.CUT, "retract": TrialState.RETRACT}
+        shown_energy = False
         while True:
             try:
                 label = self._phases.get(timeout=_LOG_CHECK_S)
@@ -347,12 +350,32 @@ class TrialRunner:
             if not self._abort.is_set() and (why := self._log_failure()) is not None:
                 self.abort(f"{why}: the motion was stopped (no motion without a record)")
             if isinstance(label, bool):  # the operator sees the electrode's state as it changes
-                self._show(self._state, "ENERGY ON: the electrode is live" if label else "energy off")
-                continue
+                on, following = self._latest_energy(label)
+                if on is not shown_energy:  # a flicker faster than the display: its latest state only
+                    shown_energy = on
+                    self._show(self._state, "ENERGY ON: the electrode is live" if on else "energy off")
+                if following is _QUEUE_EMPTY:
+                    continue
+                if following is None:  # the end marker
+                    return
+                label = str(following)
             state = names.get(label)
             if state is not None and state is not self._state:
                 cue = getattr(self.operator, "cut_cue", "") if state is TrialState.CUT else ""
                 self._enter(state, f"executor phase {label}" + (f": {cue}" if cue else ""))
+
+    def _latest_energy(self, on: bool) -> tuple[bool, object]:
+        """The latest of the energy states queued back to back from ``on``, and what ended the run: a phase
+        label, the end marker None, or ``_QUEUE_EMPTY``."""
+        while True:
+            try:
+                nxt = self._phases.get_nowait()
+            except queue.Empty:
+                return on, _QUEUE_EMPTY
+            if isinstance(nxt, bool):
+                on = nxt
+                continue
+            return on, nxt
 
     def _subscribe_wire(self, cell: Any) -> None:
         writer = self._writer

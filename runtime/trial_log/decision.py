@@ -369,7 +369,7 @@ def planner_inputs(log: TrialLog, plan_id: str | None = None) -> PlannerInputs:
                     "the trial ended before planning, or the plan was in a damaged record: "
                     + damage_summary(log.damaged, log.orphaned)
                 )
-            elif (end := log.trial_end) is not None:  # a whole log: the trial ended before it planned
+            elif (end := log.trial_end) is not None and end.get("outcome"):  # a whole trial's log: it ended first
                 how = str(end.get("outcome", "?")).upper()
                 state = end.get("last_state")  # (logs before it record only the ending's state)
                 reason = end.get("reason")
