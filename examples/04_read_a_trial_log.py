@@ -15,27 +15,27 @@ import tempfile
 from pathlib import Path
 
 from runtime.cell_config import load_cell_config
-from runtime.trial import PreapprovedOperator, TrialOptions, TrialRunner
+from runtime.trial import PreapprovedOperator, TrialOptions, TrialOutcome, TrialResult, TrialRunner
 from runtime.trial_log import TimelineSource, TrialLog, log_timeline
 
 
-def run_trial(seed: int, log_dir: Path, cell: Path | None = None) -> tuple[Path, str]:
-    """One trial in the sim cell (``cell``, or the built-in one for None), logs in ``log_dir``; the path of its
-    log and its outcome (``"success"``, ``"refused"``, ...)."""
+def run_trial(seed: int, log_dir: Path, cell: Path | None = None) -> TrialResult:
+    """One trial in the sim cell (``cell``, or the built-in one for None), logs in ``log_dir``; its result
+    (``log_path`` set: a trial that wrote no log ends the example)."""
     cfg = load_cell_config(cell).with_overrides(log={"dir": log_dir})
     result = TrialRunner(cfg, TrialOptions(seed=seed), PreapprovedOperator()).run()
     print(f"trial {result.trial_id}: {result.outcome.value} {result.reason}".rstrip())
     if result.log_path is None:
         raise SystemExit("the trial wrote no log (its log directory was refused)")
-    return Path(result.log_path), result.outcome.value
+    return result
 
 
 def run_and_read(seed: int, log_dir: Path, cell: Path | None) -> None:
     """Run a trial, read its log; exit 1 (after reading it) when the trial was not a success."""
-    path, outcome = run_trial(seed, log_dir, cell)
-    read_log(path)
-    if outcome != "success":
-        raise SystemExit(f"the trial ended {outcome} (its log is read above)")
+    result = run_trial(seed, log_dir, cell)
+    read_log(Path(result.log_path))
+    if result.outcome is not TrialOutcome.SUCCESS:
+        raise SystemExit(f"the trial ended {result.outcome.value} (its log is read above)")
 
 
 def read_log(path: Path) -> None:

@@ -488,8 +488,9 @@ def _same_sim_truth(config: CellConfig, path: Path, held: dict[str, Any] | None)
     assert sim is not None
     if held is None:
         return
-    mine = {"seed": sim.seed, "perturb_frames": sim.perturb_frames}
-    if held != mine:
+    from runtime.calibration_routines.workbook import sim_truth_record
+
+    if held != sim_truth_record(sim.seed, sim.perturb_frames):
         raise CellError(
             f"calibration refused: {path} was measured in the sim scene of sim.seed {held['seed']} with "
             f"sim.perturb_frames {str(held['perturb_frames']).lower()}; this cell has sim.seed {sim.seed} and "

@@ -593,40 +593,58 @@ def test_an_exception_escaping_the_cycle_mid_cut_turns_the_cautery_off_at_once(h
     assert off and off[0] - raised_at[0] < 0.1, (off[:1], raised_at[0])
 
 
+class HookedArm:
+    """The cell's arm with what these tests need around it: sends that raise (1-based call numbers in
+    ``fail``), a hook after each send that went out (``after(call)``), a lag added to the measured joints
+    [rad] shape (7,); every send that went out is kept (``sent``) and every call counted (``calls``)."""
+
+    def __init__(self, cell: Cell, fail: set[int] | None = None, after: Callable[[int], None] | None = None):
+        self.cell, self.fail, self.after = cell, fail or set(), after
+        self.calls = 0
+        self.sent: list[np.ndarray] = []
+        self.lag = np.zeros(7)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.cell.arm, name)
+
+    def latest_state(self) -> Any:
+        st = self.cell.arm.latest_state()
+        return st if st is None or not self.lag.any() else dataclasses.replace(st, q=st.q + self.lag)
+
+    def send_joint_position(self, q: np.ndarray) -> None:
+        self.calls += 1
+        if self.calls in self.fail:
+            raise HardwareError("ZenohArm: publishing the command failed (test)")
+        self.cell.arm.send_joint_position(q)
+        self.sent.append(np.array(q))
+        if self.after is not None:
+            self.after(self.calls)
+
+
+def hooked_executor(cell: Cell, probe: WireProbe, arm: HookedArm) -> Executor:
+    """An executor of the test config streaming through ``arm``, no operator enable."""
+    return Executor(
+        arm,  # type: ignore[arg-type]
+        cell.cautery, cell.kinematics, cell.urdf, cell.frames.T_base_task, config(probe),
+        estop=cell.estop, operator_enable=lambda: False,
+    )  # fmt: skip
+
+
 @hil
 def test_the_stop_after_a_failed_send_continues_from_what_the_arm_was_sent(home: Cell, probe: WireProbe) -> None:
     """The arm link raises on one send mid-approach. The stop that follows starts from the last setpoint that
     went out — the stream the arm receives stays within the acceleration limit across the failure. (Started
     from the setpoint that failed, the stop's first row would sit two steps from the arm's last command: for
     one period the arm would be asked for twice its velocity.)"""
-    cell = home
-    sent: list[np.ndarray] = []
-    calls = [0]
     fail_at = 120  # 0.6 s into the approach at 200 Hz: the joints are moving
-
-    class FlakyArm:
-        def __getattr__(self, name: str) -> Any:
-            return getattr(cell.arm, name)
-
-        def send_joint_position(self, q: np.ndarray) -> None:
-            calls[0] += 1
-            if calls[0] == fail_at:
-                raise HardwareError("ZenohArm: publishing the command failed (test)")
-            cell.arm.send_joint_position(q)
-            sent.append(np.array(q))
-
-    cfg = config(probe)
-    with Executor(
-        FlakyArm(),  # type: ignore[arg-type]
-        cell.cautery, cell.kinematics, cell.urdf, cell.frames.T_base_task, cfg,
-        estop=cell.estop, operator_enable=lambda: False,
-    ) as ex:  # fmt: skip
+    arm = HookedArm(home, fail={fail_at})
+    with hooked_executor(home, probe, arm) as ex:
         r = ex.move_to((0.05, -0.42, 0.06), Frame.TASK)
         dt, a_max = ex.dt, ex.supervisor.limits.joints.a_max
     assert r.status is ExecutionStatus.FAULT, why(r, probe)
     assert "publishing the command failed" in r.message
-    assert calls[0] > fail_at + 3 and r.stop is not None and r.stop.rows > 3  # the stop went out after it
-    q = np.array(sent)
+    assert arm.calls > fail_at + 3 and r.stop is not None and r.stop.rows > 3  # the stop went out after it
+    q = np.array(arm.sent)
     qd = np.diff(q, axis=0) / dt
     k = fail_at - 1  # the first row of the stop is sent[k]: between sent[k-1] and it, one period
     assert np.abs(qd[k - 2]).max() > 0.02, "the arm was not moving when the send failed"
@@ -651,32 +669,15 @@ def test_a_stop_whose_first_row_cannot_be_sent_ends_the_stream(home: Cell, probe
     the stop again from the row the arm never got and sent the next one in the same cycle — two steps from the
     arm's last command (twice the velocity for one period) — or, the second send raising inside the fault
     path, its thread died with the loop left busy."""
-    cell = home
-    sent: list[np.ndarray] = []
-    calls = [0]
     at = 120  # 0.6 s into the approach at 200 Hz: the joints are moving
-    fail = {at + 1} if cause == "abort" else {at, at + 1}
     ex_ref: list[Executor] = []
 
-    class FlakyArm:
-        def __getattr__(self, name: str) -> Any:
-            return getattr(cell.arm, name)
+    def abort_at(call: int) -> None:
+        if cause == "abort" and call == at:
+            ex_ref[0].abort("operator abort (test)")  # the next cycle's fault path: the stop's first row
 
-        def send_joint_position(self, q: np.ndarray) -> None:
-            calls[0] += 1
-            if calls[0] in fail:
-                raise HardwareError("ZenohArm: publishing the command failed (test)")
-            cell.arm.send_joint_position(q)
-            sent.append(np.array(q))
-            if cause == "abort" and calls[0] == at:
-                ex_ref[0].abort("operator abort (test)")  # the next cycle's fault path: the stop's first row
-
-    cfg = config(probe)
-    with Executor(
-        FlakyArm(),  # type: ignore[arg-type]
-        cell.cautery, cell.kinematics, cell.urdf, cell.frames.T_base_task, cfg,
-        estop=cell.estop, operator_enable=lambda: False,
-    ) as ex:  # fmt: skip
+    arm = HookedArm(home, fail={at + 1} if cause == "abort" else {at, at + 1}, after=abort_at)
+    with hooked_executor(home, probe, arm) as ex:
         ex_ref.append(ex)
         r = ex.move_to((0.05, -0.42, 0.06), Frame.TASK)
         dt, a_max = ex.dt, ex.supervisor.limits.joints.a_max
@@ -686,8 +687,8 @@ def test_a_stop_whose_first_row_cannot_be_sent_ends_the_stream(home: Cell, probe
             ex.reset("operator (test)")  # at once: it waited its whole timeout for a stop that cannot end
     assert r.status in (ExecutionStatus.FAULT, ExecutionStatus.ABORTED), why(r, probe)
     assert r.fault is not None
-    assert calls[0] == at + 1, calls[0]  # nothing was sent, or tried, after the stop's row that failed
-    _sent_within_limits(sent, dt, a_max)
+    assert arm.calls == at + 1, arm.calls  # nothing was sent, or tried, after the stop's row that failed
+    _sent_within_limits(arm.sent, dt, a_max)
 
 
 @hil
@@ -695,36 +696,18 @@ def test_a_supervisor_tripped_from_another_thread_gets_a_jerk_limited_stop(home:
     """``SetpointSupervisor.trip`` from outside the loop mid-approach: the loop runs its fault path on the
     next cycle — the fault kept, a stop planned and streamed within the acceleration limit. It held at the last
     setpoint at once (a velocity step: 0.6 rad/s to 0 in one period), with no fault and no stop recorded."""
-    cell = home
-    sent: list[np.ndarray] = []
-    calls = [0]
     at = 120
     tripped = threading.Event()
     ex_ref: list[Executor] = []
-
-    class RecordingArm:
-        def __getattr__(self, name: str) -> Any:
-            return getattr(cell.arm, name)
-
-        def send_joint_position(self, q: np.ndarray) -> None:
-            calls[0] += 1
-            cell.arm.send_joint_position(q)
-            sent.append(np.array(q))
-            if calls[0] == at:
-                tripped.set()
+    arm = HookedArm(home, after=lambda call: tripped.set() if call == at else None)
 
     def trip() -> None:
         if tripped.wait(20.0):
             v = Violation(ViolationKind.INTERLOCK, 1.0, 0.0, None, "found by another thread (test)")
             ex_ref[0].supervisor.trip(v, time.monotonic())
 
-    cfg = config(probe)
     th = threading.Thread(target=trip, daemon=True)
-    with Executor(
-        RecordingArm(),  # type: ignore[arg-type]
-        cell.cautery, cell.kinematics, cell.urdf, cell.frames.T_base_task, cfg,
-        estop=cell.estop, operator_enable=lambda: False,
-    ) as ex:  # fmt: skip
+    with hooked_executor(home, probe, arm) as ex:
         ex_ref.append(ex)
         th.start()
         r = ex.move_to((0.05, -0.42, 0.06), Frame.TASK)
@@ -735,8 +718,8 @@ def test_a_supervisor_tripped_from_another_thread_gets_a_jerk_limited_stop(home:
     assert r.fault is not None and r.fault.kind is FaultKind.SAFETY
     assert r.fault.violations[0].message == "found by another thread (test)"
     assert r.stop is not None and r.stop.rows > 3 and np.abs(r.stop.qd_start).max() > 0.02
-    assert calls[0] > at + r.stop.rows - 2  # the stop's rows went out
-    _sent_within_limits(sent, dt, a_max)
+    assert arm.calls > at + r.stop.rows - 2  # the stop's rows went out
+    _sent_within_limits(arm.sent, dt, a_max)
 
 
 @hil
@@ -744,55 +727,31 @@ def test_after_a_reset_the_loop_streams_its_hold_not_the_measured_joints(home: C
     """An abort mid-approach, the stop held; the measured joints now lag the hold by more than a step (within
     the tracking bound). After the operator's reset the loop streams the hold position — the arm's last
     command — and nothing faults; it streamed the measured joints (a jump of the gap in one period)."""
-    cell = home
-    sent: list[np.ndarray] = []
-    lag = np.zeros(7)
-    calls = [0]
     ex_ref: list[Executor] = []
-
-    class LaggingArm:
-        def __getattr__(self, name: str) -> Any:
-            return getattr(cell.arm, name)
-
-        def latest_state(self) -> Any:
-            st = cell.arm.latest_state()
-            return st if st is None else dataclasses.replace(st, q=st.q + lag)
-
-        def send_joint_position(self, q: np.ndarray) -> None:
-            calls[0] += 1
-            cell.arm.send_joint_position(q)
-            sent.append(np.array(q))
-            if calls[0] == 120:
-                ex_ref[0].abort("operator abort (test)")
-
-    cfg = config(probe)
-    with Executor(
-        LaggingArm(),  # type: ignore[arg-type]
-        cell.cautery, cell.kinematics, cell.urdf, cell.frames.T_base_task, cfg,
-        estop=cell.estop, operator_enable=lambda: False,
-    ) as ex:  # fmt: skip
+    arm = HookedArm(home, after=lambda call: ex_ref[0].abort("operator abort (test)") if call == 120 else None)
+    with hooked_executor(home, probe, arm) as ex:
         ex_ref.append(ex)
         r = ex.move_to((0.05, -0.42, 0.06), Frame.TASK)
         assert r.status is ExecutionStatus.ABORTED, why(r, probe)
         hold = ex.supervisor.hold_position
         assert hold is not None and ex.loop.running
         bound = ex.supervisor.limits.max_tracking_error
-        lag[1] = 1.5 * bound  # not where it was held: refused, nothing reset (it reset, then faulted at once)
+        arm.lag[1] = 1.5 * bound  # not where it was held: refused, nothing reset (it reset, then faulted at once)
         time.sleep(0.05)
         with pytest.raises(ExecutorError, match=r"reset refused: joint 1 is measured .* from the hold position"):
             ex.reset("operator: resumed (test)")
         assert ex.supervisor.mode.value == "hold" and ex.loop.fault is not None
-        lag[1] = 3.0 * float(ex.supervisor.limits.joints.max_step[1])
-        assert lag[1] < bound
+        arm.lag[1] = 3.0 * float(ex.supervisor.limits.joints.max_step[1])
+        assert arm.lag[1] < bound
         time.sleep(0.05)
         ex.reset("operator: resumed (test)")
-        n = len(sent)
+        n = len(arm.sent)
         time.sleep(0.2)
         assert ex.loop.fault is None, ex.loop.fault
-        after = np.array(sent[n:])
+        after = np.array(arm.sent[n:])
         assert len(after) > 10
         np.testing.assert_allclose(after, np.broadcast_to(hold, after.shape), atol=1e-12)
-        lag[:] = 0.0
+        arm.lag[:] = 0.0
 
 
 # ----------------------------------------------------------------------------------------------- e-stop

@@ -43,7 +43,7 @@ from runtime.calibration_routines.task_frame_routine import (
     TaskMarks,
     run_task_frame,
 )
-from runtime.calibration_routines.workbook import CalibrationWorkbook
+from runtime.calibration_routines.workbook import CalibrationWorkbook, sim_truth_record
 from runtime.cell import Cell, CellFrames, tool_transform, wait_commandable
 
 if TYPE_CHECKING:
@@ -100,7 +100,7 @@ class CellCalibration:
         """Sim cell: every part of one file must come from the same true frames (seed, perturbation)."""
         sim = self.cell.config.sim
         assert sim is not None
-        mine = {"seed": sim.seed, "perturb_frames": sim.perturb_frames}
+        mine = sim_truth_record(sim.seed, sim.perturb_frames)
         held = self.workbook.sim_truth()
         if held is None:
             self.workbook.put_sim_truth(sim.seed, sim.perturb_frames)

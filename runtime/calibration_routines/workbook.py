@@ -47,7 +47,7 @@ from calibration.calibration_file import file_sha256
 from runtime.calibration_routines.errors import CalibrationIncomplete
 from safety.numeric import real_array
 
-__all__ = ["PART_COMMAND", "CalibrationWorkbook"]
+__all__ = ["PART_COMMAND", "CalibrationWorkbook", "sim_truth_record"]
 
 PART_COMMAND: dict[str, str] = {
     "camera": "cautery calibrate intrinsics",
@@ -92,6 +92,13 @@ def _atomic_json(path: Path, doc: dict[str, Any]) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
     tmp.replace(path)
+
+
+def sim_truth_record(seed: int, perturb_frames: bool) -> dict[str, Any]:
+    """The sim truth a sim cell's calibration parts are measured in, as :meth:`CalibrationWorkbook.sim_truth`
+    holds it: ``{"seed": int, "perturb_frames": bool}`` (``sim.seed`` and ``sim.perturb_frames`` draw the TRUE
+    frames)."""
+    return {"seed": int(seed), "perturb_frames": bool(perturb_frames)}
 
 
 class CalibrationWorkbook:
@@ -158,7 +165,7 @@ class CalibrationWorkbook:
         """Keep the sim truth of this session's parts (see :meth:`sim_truth`)."""
         path = self._part("sim")
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps({"seed": int(seed), "perturb_frames": bool(perturb_frames)}) + "\n")
+        path.write_text(json.dumps(sim_truth_record(seed, perturb_frames)) + "\n")
 
     # ------------------------------------------------------------------------------------------ camera
     def put_camera(self, camera: CameraCalibration) -> CameraCalibration:

@@ -106,6 +106,7 @@ from safety import (
     Verdict,
     Violation,
     ViolationKind,
+    check_tracking,
     plan_joint_stop,
 )
 
@@ -1233,8 +1234,7 @@ class StreamingLoop:
             # tripped from outside the loop (``SetpointSupervisor.trip`` from another thread): the fault path
             # runs here, once — cautery off, the fault kept, the jerk-limited stop planned and its first row
             # sent; holding at the last setpoint straight away would be a velocity step
-            trips = [e.violation for e in sup.events() if e.action is SafetyAction.STOP]
-            v = trips[-1] if trips else Violation(
+            v = next((e.violation for e in reversed(sup.events()) if e.action is SafetyAction.STOP), None) or Violation(
                 ViolationKind.INVALID_INPUT, math.nan, math.nan, None, "the supervisor was tripped outside the loop"
             )
             label = self._active.label if self._active is not None else ""
@@ -1313,14 +1313,12 @@ class StreamingLoop:
         hold = self.supervisor.hold_position
         if hold is None or self.supervisor.mode is not _HOLD:
             return
-        gap = np.abs(np.asarray(q_measured, dtype=np.float64) - hold)
-        bound = self.supervisor.limits.max_tracking_error
-        i = int(np.argmax(gap))
-        if not gap[i] <= bound:
+        v = check_tracking(hold, np.asarray(q_measured, dtype=np.float64), self.supervisor.limits.max_tracking_error)
+        if v is not None:  # the very check the first setpoint after the reset would fail
             raise ExecutorError(
-                f"reset refused: joint {i} is measured {gap[i]:.6g} rad from the hold position (the arm's last "
-                f"command), bound {bound:.6g} rad (safety.max_tracking_error): the arm is not where it was held "
-                "— nothing was reset; open a new motion once it is at rest"
+                f"reset refused: joint {v.index} is measured {abs(v.value):.6g} rad from the hold position (the "
+                f"arm's last command), bound {v.bound:.6g} rad (safety.max_tracking_error): the arm is not where "
+                f"it was held — nothing was reset; open a new motion once it is at rest ({v.message})"
             )
 
     def _do_reset(self, ack: str) -> None:

@@ -46,8 +46,6 @@ ProgressCallback = Callable[[TrialState, str], None]
 _LOG_CHECK_S = 0.1
 """How often the trial looks at its log writer during the motion [s]: a log that stopped recording (a full
 disk, a dead drive) stops the motion — safety and the record over finishing the cut."""
-_QUEUE_EMPTY = object()
-"""Nothing more queued (distinct from the end marker None)."""
 
 _FAULT_STATUSES = frozenset({"stopped_safety", "fault"})
 """Executor statuses that are a fault of the trial whatever else happened (``ExecutionStatus`` values): the
@@ -337,45 +335,35 @@ class TrialRunner:
             self._phases.put(on)
 
     def _watch_phases(self) -> None:
-        """Turn the executor's phase changes into trial states (progress, log) outside the control thread."""
+        """Turn the executor's phase changes into trial states (progress, log) outside the control thread, and
+        show the electrode's state as it changes (a flicker queued faster than the display: its latest state)."""
         names = {"approach": TrialState.APPROACH, "cut": TrialState.CUT, "retract": TrialState.RETRACT}
         shown_energy = False
         while True:
             try:
-                label = self._phases.get(timeout=_LOG_CHECK_S)
+                batch: list[str | bool | None] = [self._phases.get(timeout=_LOG_CHECK_S)]
             except queue.Empty:
-                label = ""
-            if label is None:
-                return
+                batch = []
+            while True:  # what else is queued now, to collapse runs of energy changes
+                try:
+                    batch.append(self._phases.get_nowait())
+                except queue.Empty:
+                    break
             if not self._abort.is_set() and (why := self._log_failure()) is not None:
                 self.abort(f"{why}: the motion was stopped (no motion without a record)")
-            if isinstance(label, bool):  # the operator sees the electrode's state as it changes
-                on, following = self._latest_energy(label)
-                if on is not shown_energy:  # a flicker faster than the display: its latest state only
-                    shown_energy = on
-                    self._show(self._state, "ENERGY ON: the electrode is live" if on else "energy off")
-                if following is _QUEUE_EMPTY:
-                    continue
-                if following is None:  # the end marker
+            for k, item in enumerate(batch):
+                if item is None:  # the end marker
                     return
-                label = str(following)
-            state = names.get(label)
-            if state is not None and state is not self._state:
-                cue = getattr(self.operator, "cut_cue", "") if state is TrialState.CUT else ""
-                self._enter(state, f"executor phase {label}" + (f": {cue}" if cue else ""))
-
-    def _latest_energy(self, on: bool) -> tuple[bool, object]:
-        """The latest of the energy states queued back to back from ``on``, and what ended the run: a phase
-        label, the end marker None, or ``_QUEUE_EMPTY``."""
-        while True:
-            try:
-                nxt = self._phases.get_nowait()
-            except queue.Empty:
-                return on, _QUEUE_EMPTY
-            if isinstance(nxt, bool):
-                on = nxt
-                continue
-            return on, nxt
+                if isinstance(item, bool):
+                    later = batch[k + 1] if k + 1 < len(batch) else None
+                    if not isinstance(later, bool) and item is not shown_energy:  # the run's last
+                        shown_energy = item
+                        self._show(self._state, "ENERGY ON: the electrode is live" if item else "energy off")
+                    continue
+                state = names.get(item)
+                if state is not None and state is not self._state:
+                    cue = getattr(self.operator, "cut_cue", "") if state is TrialState.CUT else ""
+                    self._enter(state, f"executor phase {item}" + (f": {cue}" if cue else ""))
 
     def _subscribe_wire(self, cell: Any) -> None:
         writer = self._writer
